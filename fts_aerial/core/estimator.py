@@ -1,0 +1,260 @@
+"""State estimation from motion capture: multirotor pose plus payload swing angles.
+
+Swing angles from the two positions (DESIGN.md section 3): u = (gamma_p - gamma)/|gamma_p -
+gamma|, theta_y = asin(u_y), theta_x = atan2(u_x, -u_z), the inverse of gamma_p = gamma +
+l [Sx Cy, Sy, -Cx Cy]. Velocities come from alpha-beta trackers (constant-velocity Kalman filter
+in steady state), which also predict through short payload occlusions. The angular velocity
+comes from a gyro when one reports, else from the orientation stream through the SO(3) log map.
+
+Everything here is pure maths; the ``estimator`` node only converts messages and calls it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import Enum
+
+import numpy as np
+
+from fts_aerial.core.plant import PlantState
+from fts_aerial.core.so3 import log_so3, quat_to_rot
+
+__all__ = ['swing_from_positions', 'AlphaBetaTracker', 'EstimatorParams', 'Estimator',
+           'SwingStatus', 'Rejection', 'EstimatorOutput']
+
+
+def swing_from_positions(quad_position: np.ndarray, payload_position: np.ndarray
+                         ) -> tuple[np.ndarray, float]:
+    """(Theta = (theta_x, theta_y) [rad], measured cable length |gamma_p - gamma| [m])."""
+    d = np.asarray(payload_position, dtype=float) - np.asarray(quad_position, dtype=float)
+    length = float(np.linalg.norm(d))
+    if length < 1e-9:
+        raise ValueError('payload and multirotor positions coincide')
+    u = d / length
+    theta_y = math.asin(max(-1.0, min(1.0, float(u[1]))))
+    theta_x = math.atan2(float(u[0]), float(-u[2]))
+    return np.array([theta_x, theta_y]), length
+
+
+class AlphaBetaTracker:
+    """Alpha-beta filter per component: predict x += v dt, then correct with gains alpha, beta."""
+
+    def __init__(self, size: int, alpha: float, beta: float) -> None:
+        if not 0.0 < alpha <= 1.0 or not 0.0 < beta < 4.0 - 2.0 * alpha:
+            raise ValueError(f'alpha-beta gains out of the stable range: alpha={alpha}, '
+                             f'beta={beta}')
+        self.alpha = alpha
+        self.beta = beta
+        self.x = np.zeros(size)
+        self.v = np.zeros(size)
+        self.initialised = False
+
+    def reset(self, x: np.ndarray) -> None:
+        """Start at ``x`` with zero rate."""
+        self.x = np.asarray(x, dtype=float).copy()
+        self.v = np.zeros_like(self.x)
+        self.initialised = True
+
+    def predict(self, dt: float) -> np.ndarray:
+        """Advance by ``dt`` without a measurement; returns the predicted value."""
+        self.x = self.x + self.v * dt
+        return self.x.copy()
+
+    def update(self, z: np.ndarray, dt: float) -> None:
+        """Predict by ``dt`` then correct with the measurement ``z``."""
+        z = np.asarray(z, dtype=float)
+        if not self.initialised:
+            self.reset(z)
+            return
+        self.predict(dt)
+        r = z - self.x
+        self.x = self.x + self.alpha * r
+        self.v = self.v + (self.beta / dt) * r
+
+
+class SwingStatus(Enum):
+    """How the swing angles are known."""
+
+    MEASURED = 'measured'
+    PREDICTED = 'predicted'  # payload occluded for less than the occlusion timeout
+    LOST = 'lost'
+
+
+class Rejection(Enum):
+    """Why an input sample was rejected."""
+
+    NON_FINITE = 'non_finite'
+    NON_UNIT_QUATERNION = 'non_unit_quaternion'
+    STAMP_NOT_INCREASING = 'stamp_not_increasing'
+
+
+@dataclass(frozen=True)
+class EstimatorParams:
+    """Estimator settings.
+
+    Attributes:
+        cable_length_m: l, nominal cable length [m].
+        position_alpha, position_beta: alpha-beta gains of the position tracker.
+        swing_alpha, swing_beta: alpha-beta gains of the swing tracker.
+        occlusion_timeout_s: how long the swing is predicted through a payload occlusion [s].
+        stale_timeout_s: quad pose older than this stops the state output [s].
+        slack_ratio: measured cable length below slack_ratio * l flags a slack cable.
+        quaternion_tolerance: | |q| - 1 | above this rejects an orientation sample.
+        gyro_timeout_s: a gyro sample older than this is not used [s].
+        angular_velocity_filter_s: low-pass time constant for the rate from orientation [s].
+    """
+
+    cable_length_m: float
+    position_alpha: float = 1.0
+    position_beta: float = 1.0
+    swing_alpha: float = 1.0
+    swing_beta: float = 1.0
+    occlusion_timeout_s: float = 0.2
+    stale_timeout_s: float = 0.05
+    slack_ratio: float = 0.9
+    quaternion_tolerance: float = 1e-3
+    gyro_timeout_s: float = 0.05
+    angular_velocity_filter_s: float = 0.01
+
+
+@dataclass(frozen=True)
+class EstimatorOutput:
+    """The estimated state at the stamp of the mocap sample it comes from."""
+
+    stamp_ns: int
+    state: PlantState
+    swing_status: SwingStatus
+    slack_cable: bool
+    cable_length_measured_m: float
+
+
+class Estimator:
+    """Fuses quad poses, payload positions and (optionally) gyro rates.
+
+    Call :meth:`add_payload` and :meth:`add_gyro` as samples arrive and :meth:`add_quad_pose`
+    for each quad pose; the latter returns an :class:`EstimatorOutput` (or ``None`` while not
+    yet initialised). Rejected samples are counted in :attr:`rejections` and return ``None``.
+    """
+
+    def __init__(self, params: EstimatorParams) -> None:
+        self.params = params
+        self.position = AlphaBetaTracker(3, params.position_alpha, params.position_beta)
+        self.swing = AlphaBetaTracker(2, params.swing_alpha, params.swing_beta)
+        self.rejections: dict[Rejection, int] = {r: 0 for r in Rejection}
+        self._quad_stamp: int | None = None
+        self._payload_stamp: int | None = None
+        self._payload_position: np.ndarray | None = None
+        self._payload_used_stamp: int | None = None
+        self._rotation: np.ndarray | None = None
+        self._rate_from_pose = np.zeros(3)
+        self._gyro: np.ndarray | None = None
+        self._gyro_stamp: int | None = None
+        self._swing_stamp: int | None = None
+        self.cable_length_measured_m = params.cable_length_m
+
+    def _reject(self, why: Rejection) -> None:
+        self.rejections[why] += 1
+
+    def add_payload(self, stamp_ns: int, position: np.ndarray) -> bool:
+        """A payload marker position (world, m). Returns whether it was accepted."""
+        position = np.asarray(position, dtype=float)
+        if not np.all(np.isfinite(position)):
+            self._reject(Rejection.NON_FINITE)
+            return False
+        if self._payload_stamp is not None and stamp_ns <= self._payload_stamp:
+            self._reject(Rejection.STAMP_NOT_INCREASING)
+            return False
+        self._payload_stamp = stamp_ns
+        self._payload_position = position
+        return True
+
+    def add_gyro(self, stamp_ns: int, angular_velocity: np.ndarray) -> bool:
+        """A body angular velocity (FLU, rad/s) from a gyro. Returns whether it was accepted."""
+        w = np.asarray(angular_velocity, dtype=float)
+        if not np.all(np.isfinite(w)):
+            self._reject(Rejection.NON_FINITE)
+            return False
+        if self._gyro_stamp is not None and stamp_ns <= self._gyro_stamp:
+            self._reject(Rejection.STAMP_NOT_INCREASING)
+            return False
+        self._gyro = w
+        self._gyro_stamp = stamp_ns
+        return True
+
+    def add_quad_pose(self, stamp_ns: int, position: np.ndarray, quaternion_wxyz: np.ndarray
+                      ) -> EstimatorOutput | None:
+        """A quad pose (world ENU position [m], body->world quaternion (w, x, y, z))."""
+        position = np.asarray(position, dtype=float)
+        q = np.asarray(quaternion_wxyz, dtype=float)
+        if not (np.all(np.isfinite(position)) and np.all(np.isfinite(q))):
+            self._reject(Rejection.NON_FINITE)
+            return None
+        if abs(float(np.linalg.norm(q)) - 1.0) > self.params.quaternion_tolerance:
+            self._reject(Rejection.NON_UNIT_QUATERNION)
+            return None
+        if self._quad_stamp is not None and stamp_ns <= self._quad_stamp:
+            self._reject(Rejection.STAMP_NOT_INCREASING)
+            return None
+        rotation = quat_to_rot(q)
+        dt = 0.0 if self._quad_stamp is None else (stamp_ns - self._quad_stamp) * 1e-9
+        self._quad_stamp = stamp_ns
+        self.position.update(position, dt if dt > 0 else 1.0)
+        if self._rotation is not None and dt > 0.0:
+            raw = log_so3(self._rotation.T @ rotation) / dt
+            k = dt / (self.params.angular_velocity_filter_s + dt)
+            self._rate_from_pose = self._rate_from_pose + k * (raw - self._rate_from_pose)
+        self._rotation = rotation
+        status = self._update_swing(stamp_ns, position)
+        cable = self.cable_length_measured_m
+        slack = status is SwingStatus.MEASURED and \
+            cable < self.params.slack_ratio * self.params.cable_length_m
+        if status is SwingStatus.LOST:
+            swing, swing_rate = np.zeros(2), np.zeros(2)
+        else:
+            swing, swing_rate = self.predicted_swing(stamp_ns)
+        state = PlantState(position=self.position.x.copy(), velocity=self.position.v.copy(),
+                           swing=swing, swing_rate=swing_rate, rotation=rotation,
+                           angular_velocity=self._angular_velocity(stamp_ns))
+        return EstimatorOutput(stamp_ns=stamp_ns, state=state, swing_status=status,
+                               slack_cable=slack, cable_length_measured_m=cable)
+
+    def _angular_velocity(self, stamp_ns: int) -> np.ndarray:
+        if self._gyro is not None and self._gyro_stamp is not None and \
+                abs(stamp_ns - self._gyro_stamp) * 1e-9 <= self.params.gyro_timeout_s:
+            return self._gyro.copy()
+        return self._rate_from_pose.copy()
+
+    def _update_swing(self, stamp_ns: int, quad_position: np.ndarray) -> SwingStatus:
+        fresh = self._payload_stamp is not None and self._payload_stamp != self._payload_used_stamp
+        if fresh and self._payload_position is not None:
+            try:
+                theta, length = swing_from_positions(quad_position, self._payload_position)
+            except ValueError:
+                fresh = False
+            else:
+                self.cable_length_measured_m = length
+                dt = 0.0 if self._swing_stamp is None else (stamp_ns - self._swing_stamp) * 1e-9
+                self.swing.update(theta, dt if dt > 0 else 1.0)
+                self._swing_stamp = stamp_ns
+                self._payload_used_stamp = self._payload_stamp
+                return SwingStatus.MEASURED
+        if self._swing_stamp is None:
+            return SwingStatus.LOST
+        age = (stamp_ns - self._swing_stamp) * 1e-9
+        if age <= self.params.occlusion_timeout_s:
+            # predict from the last update without drifting the tracker state
+            return SwingStatus.PREDICTED
+        return SwingStatus.LOST
+
+    def predicted_swing(self, stamp_ns: int) -> tuple[np.ndarray, np.ndarray]:
+        """Swing angle and rate extrapolated to ``stamp_ns`` from the last measurement."""
+        if self._swing_stamp is None:
+            return np.zeros(2), np.zeros(2)
+        age = (stamp_ns - self._swing_stamp) * 1e-9
+        return self.swing.x + self.swing.v * age, self.swing.v.copy()
+
+    def is_stale(self, now_ns: int) -> bool:
+        """Whether the last accepted quad pose is older than the stale timeout."""
+        return self._quad_stamp is None or \
+            (now_ns - self._quad_stamp) * 1e-9 > self.params.stale_timeout_s

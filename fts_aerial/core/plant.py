@@ -1,0 +1,289 @@
+"""Plant dynamics of the quadrotor with a cable-suspended payload, paper (2)-(8).
+
+Generalised coordinates q = [x, y, z, theta_x, theta_y] (world ENU, rad); the payload sits at
+gamma_p = gamma + l [Sx Cy, Sy, -Cx Cy] (paper Fig. 1). The outer loop is (1),
+
+    M_c(q) q'' + V_c(q, q') q' + G(q) = u + F_qdis,   u = [f R e3, 0, 0],
+
+with the corrected (7)-(8) of DESIGN.md section 5. The inner loop is (2)-(3):
+R' = R sk(Omega), J Omega' + Omega x J Omega = tau + tau_dis.
+
+:func:`outer_loop_matrices` gives M_c, V_c and G explicitly (for the controller's model and the
+skew-symmetry test); :class:`Plant` integrates the same equations with a closed-form solve of
+M_c q'' = r (Schur complement on the (M+m) I_3 block) written in scalar arithmetic, which is what
+makes a 1 kHz RK4 plant fast in pure Python.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from fts_aerial.core.params import VehicleParams
+from fts_aerial.core.so3 import quat_to_rot, rot_to_quat
+
+__all__ = ['PlantState', 'Plant', 'outer_loop_matrices', 'payload_offset', 'total_energy',
+           'MAX_SUBSTEP_S']
+
+#: Longest RK4 substep the plant takes [s].
+MAX_SUBSTEP_S = 1e-3
+
+
+def _vec(n: int) -> np.ndarray:
+    return np.zeros(n)
+
+
+@dataclass(frozen=True)
+class PlantState:
+    """Full state of the system.
+
+    Attributes:
+        position: gamma, multirotor position in world ENU [m], (3,).
+        velocity: gamma', world [m/s], (3,).
+        swing: Theta = (theta_x, theta_y) [rad], (2,).
+        swing_rate: Theta' [rad/s], (2,).
+        rotation: R, body (FLU) -> world (ENU), (3, 3).
+        angular_velocity: Omega in the body frame [rad/s], (3,).
+    """
+
+    position: np.ndarray = field(default_factory=lambda: _vec(3))
+    velocity: np.ndarray = field(default_factory=lambda: _vec(3))
+    swing: np.ndarray = field(default_factory=lambda: _vec(2))
+    swing_rate: np.ndarray = field(default_factory=lambda: _vec(2))
+    rotation: np.ndarray = field(default_factory=lambda: np.eye(3))
+    angular_velocity: np.ndarray = field(default_factory=lambda: _vec(3))
+
+    def replace(self, **changes: np.ndarray) -> 'PlantState':
+        """Copy with some fields changed."""
+        return replace(self, **changes)
+
+
+def payload_offset(swing: np.ndarray) -> np.ndarray:
+    """Unit vector from the multirotor to the payload, [Sx Cy, Sy, -Cx Cy] (Fig. 1)."""
+    sx, cx = math.sin(swing[0]), math.cos(swing[0])
+    sy, cy = math.sin(swing[1]), math.cos(swing[1])
+    return np.array([sx * cy, sy, -cx * cy])
+
+
+def outer_loop_matrices(vehicle: VehicleParams, swing: np.ndarray, swing_rate: np.ndarray
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """M_c(q), V_c(q, q') and G(q) of (1), expanded in (4)-(8).
+
+    M_c = [[(M+m) I3, m l B], [m l B^T, m l^2 diag(Cy^2, 1)]] with B = d(payload_offset)/dTheta.
+    V_c holds the Christoffel terms, chosen so that 1/2 dM_c/dt - V_c is skew (Property 1).
+    G = [0, 0, (M+m) g, m g l Sx Cy, m g l Cx Sy].
+    """
+    big_m, m, l, g = (vehicle.mass_quad_kg, vehicle.mass_payload_kg, vehicle.cable_length_m,
+                      vehicle.gravity_m_s2)
+    sx, cx = math.sin(swing[0]), math.cos(swing[0])
+    sy, cy = math.sin(swing[1]), math.cos(swing[1])
+    dtx, dty = float(swing_rate[0]), float(swing_rate[1])
+    b = np.array([[cx * cy, -sx * sy], [0.0, cy], [sx * cy, cx * sy]])
+    # dB/dt
+    b_dot = np.array([
+        [-sx * cy * dtx - cx * sy * dty, -cx * sy * dtx - sx * cy * dty],
+        [0.0, -sy * dty],
+        [cx * cy * dtx - sx * sy * dty, -sx * sy * dtx + cx * cy * dty],
+    ])
+    mc = np.zeros((5, 5))
+    mc[:3, :3] = (big_m + m) * np.eye(3)
+    mc[:3, 3:] = m * l * b
+    mc[3:, :3] = m * l * b.T
+    mc[3, 3] = m * l * l * cy * cy
+    mc[4, 4] = m * l * l
+    vc = np.zeros((5, 5))
+    vc[:3, 3:] = m * l * b_dot
+    # Christoffel symbols of the (Theta, Theta) block m l^2 diag(Cy^2, 1):
+    # c_xx = -m l^2 Cy Sy dty, c_xy = -m l^2 Cy Sy dtx, c_yx = m l^2 Cy Sy dtx, c_yy = 0
+    vc[3, 3] = -m * l * l * cy * sy * dty
+    vc[3, 4] = -m * l * l * cy * sy * dtx
+    vc[4, 3] = m * l * l * cy * sy * dtx
+    gvec = np.array([0.0, 0.0, (big_m + m) * g, m * g * l * sx * cy, m * g * l * cx * sy])
+    return mc, vc, gvec
+
+
+def total_energy(vehicle: VehicleParams, state: PlantState) -> float:
+    """Kinetic + potential energy of multirotor and payload, plus rotational energy [J]."""
+    big_m, m, l, g = (vehicle.mass_quad_kg, vehicle.mass_payload_kg, vehicle.cable_length_m,
+                      vehicle.gravity_m_s2)
+    sx, cx = math.sin(state.swing[0]), math.cos(state.swing[0])
+    sy, cy = math.sin(state.swing[1]), math.cos(state.swing[1])
+    dtx, dty = state.swing_rate
+    v_p = state.velocity + l * np.array([cx * cy * dtx - sx * sy * dty, cy * dty,
+                                         sx * cy * dtx + cx * sy * dty])
+    z_p = state.position[2] - l * cx * cy
+    omega = state.angular_velocity
+    return float(0.5 * big_m * state.velocity @ state.velocity + 0.5 * m * v_p @ v_p
+                 + big_m * g * state.position[2] + m * g * z_p
+                 + 0.5 * omega @ vehicle.inertia @ omega)
+
+
+class Plant:
+    """The system integrated with RK4 substeps of at most :data:`MAX_SUBSTEP_S`.
+
+    The attitude is integrated as a unit quaternion and renormalised after every substep, so R
+    stays on SO(3) to machine precision.
+    """
+
+    def __init__(self, vehicle: VehicleParams, state: PlantState | None = None) -> None:
+        self.vehicle = vehicle
+        j = vehicle.inertia
+        self._j = tuple(float(v) for v in j.ravel())
+        self._jinv = tuple(float(v) for v in np.linalg.inv(j).ravel())
+        big_m, m = vehicle.mass_quad_kg, vehicle.mass_payload_kg
+        l, g = vehicle.cable_length_m, vehicle.gravity_m_s2  # noqa: E741
+        self._consts = (big_m, m, l, g, big_m + m, m * l, m * l * l)
+        self._y: list[float] = []
+        self.time_s = 0.0
+        self.reset(state if state is not None else PlantState())
+
+    def reset(self, state: PlantState, time_s: float = 0.0) -> None:
+        """Set the state (and clock)."""
+        q = rot_to_quat(np.asarray(state.rotation, dtype=float))
+        self._y = [*map(float, state.position), *map(float, state.velocity),
+                   *map(float, state.swing), *map(float, state.swing_rate),
+                   *map(float, q), *map(float, state.angular_velocity)]
+        self.time_s = time_s
+
+    @property
+    def state(self) -> PlantState:
+        """The current :class:`PlantState` (a fresh copy)."""
+        y = self._y
+        return PlantState(position=np.array(y[0:3]), velocity=np.array(y[3:6]),
+                          swing=np.array(y[6:8]), swing_rate=np.array(y[8:10]),
+                          rotation=quat_to_rot(np.array(y[10:14])),
+                          angular_velocity=np.array(y[14:17]))
+
+    @property
+    def payload_position(self) -> np.ndarray:
+        """gamma_p = gamma + l [Sx Cy, Sy, -Cx Cy] in world [m]."""
+        y = self._y
+        return np.array(y[0:3]) + self.vehicle.cable_length_m * payload_offset(np.array(y[6:8]))
+
+    @property
+    def energy(self) -> float:
+        """:func:`total_energy` of the current state [J]."""
+        return total_energy(self.vehicle, self.state)
+
+    def accelerations(self, thrust: float, torque: np.ndarray,
+                      force_disturbance_world: np.ndarray | None = None,
+                      torque_disturbance_body: np.ndarray | None = None) -> np.ndarray:
+        """(gamma'', Theta'', Omega') at the current state, shape (8,)."""
+        d = self._disturbances(force_disturbance_world, torque_disturbance_body)
+        dy = self._deriv(self._y, None, 0.0, float(thrust), *map(float, torque), *d)
+        return np.array(dy[3:6] + dy[8:10] + dy[14:17])
+
+    def step(self, thrust: float, torque: np.ndarray, dt: float, *,
+             force_disturbance_world: np.ndarray | None = None,
+             torque_disturbance_body: np.ndarray | None = None) -> PlantState:
+        """Advance by ``dt`` [s] with the applied wrench held constant.
+
+        Args:
+            thrust: f [N] along body +z, the thrust the rotors actually produce.
+            torque: tau (3,) [N m] in the body frame, actually produced.
+            dt: duration [s], split into RK4 substeps of at most 1 ms.
+            force_disturbance_world: optional extra force [d_x, d_y, d_z] (world, N) of (4)-(6).
+            torque_disturbance_body: optional extra torque tau_dis (body, N m) of (3).
+        """
+        if not dt > 0.0 or not math.isfinite(dt):
+            raise ValueError(f'dt must be a positive finite duration, got {dt}')
+        u = (float(thrust), *map(float, torque),
+             *self._disturbances(force_disturbance_world, torque_disturbance_body))
+        n = max(1, math.ceil(dt / MAX_SUBSTEP_S - 1e-9))
+        h = dt / n
+        y = self._y
+        deriv = self._deriv
+        for _ in range(n):
+            k1 = deriv(y, None, 0.0, *u)
+            k2 = deriv(y, k1, 0.5 * h, *u)
+            k3 = deriv(y, k2, 0.5 * h, *u)
+            k4 = deriv(y, k3, h, *u)
+            h6 = h / 6.0
+            y = [a + h6 * (b1 + 2.0 * (b2 + b3) + b4)
+                 for a, b1, b2, b3, b4 in zip(y, k1, k2, k3, k4)]
+            qn = 1.0 / math.sqrt(y[10] ** 2 + y[11] ** 2 + y[12] ** 2 + y[13] ** 2)
+            y[10] *= qn
+            y[11] *= qn
+            y[12] *= qn
+            y[13] *= qn
+        if not all(map(math.isfinite, y)):
+            raise FloatingPointError('plant state became non-finite')
+        self._y = y
+        self.time_s += dt
+        return self.state
+
+    @staticmethod
+    def _disturbances(force: np.ndarray | None, torque: np.ndarray | None) -> tuple[float, ...]:
+        f = (0.0, 0.0, 0.0) if force is None else tuple(map(float, force))
+        t = (0.0, 0.0, 0.0) if torque is None else tuple(map(float, torque))
+        return f + t
+
+    def _deriv(self, y: list[float], k: list[float] | None, h: float, f: float, t1: float,
+               t2: float, t3: float, dx: float, dy: float, dz: float, e1: float, e2: float,
+               e3: float) -> list[float]:
+        """State derivative at the RK4 stage y + h k (k = None: at y)."""
+        big_m, m, l, g, mt, mlh, ml2 = self._consts  # noqa: E741 (paper symbols)
+        (_, _, _, vx, vy, vz, thx, thy, dtx, dty, qw, qx, qy, qz, w1, w2, w3) = y
+        if k is not None:
+            (_, _, _, kvx, kvy, kvz, kthx, kthy, kdtx, kdty, kqw, kqx, kqy, kqz, kw1, kw2,
+             kw3) = k
+            vx += h * kvx
+            vy += h * kvy
+            vz += h * kvz
+            thx += h * kthx
+            thy += h * kthy
+            dtx += h * kdtx
+            dty += h * kdty
+            qw += h * kqw
+            qx += h * kqx
+            qy += h * kqy
+            qz += h * kqz
+            w1 += h * kw1
+            w2 += h * kw2
+            w3 += h * kw3
+        sx, cx = math.sin(thx), math.cos(thx)
+        sy, cy = math.sin(thy), math.cos(thy)
+        # R e3 from the quaternion
+        r13 = 2.0 * (qx * qz + qw * qy)
+        r23 = 2.0 * (qy * qz - qw * qx)
+        r33 = 1.0 - 2.0 * (qx * qx + qy * qy)
+        # centripetal terms of (4)-(6): h = sum d^2 p / dTheta^2 Theta' Theta'
+        dtx2, dty2, dtxy = dtx * dtx, dty * dty, 2.0 * dtx * dty
+        hx = -(dtx2 + dty2) * sx * cy - dtxy * cx * sy
+        hy = -dty2 * sy
+        hz = (dtx2 + dty2) * cx * cy - dtxy * sx * sy
+        # right-hand side r = u + F - V q' - G
+        rx = f * r13 + dx - mlh * hx
+        ry = f * r23 + dy - mlh * hy
+        rz = f * r33 + dz - mlh * hz - mt * g
+        rtx = 2.0 * ml2 * cy * sy * dtx * dty - m * g * l * sx * cy  # (7)
+        rty = -ml2 * cy * sy * dtx2 - m * g * l * cx * sy  # (8)
+        # Schur complement of the (M+m) I3 block: (m l^2 - m^2 l^2/(M+m)) D Theta'' = ...
+        b1r = cx * cy * rx + sx * cy * rz
+        b2r = -sx * sy * rx + cy * ry + cx * sy * rz
+        scale = mt / (big_m * ml2)
+        ddtx = (rtx - mlh * b1r / mt) * scale / (cy * cy)
+        ddty = (rty - mlh * b2r / mt) * scale
+        ax = (rx - mlh * (cx * cy * ddtx - sx * sy * ddty)) / mt
+        ay = (ry - mlh * (cy * ddty)) / mt
+        az = (rz - mlh * (sx * cy * ddtx + cx * sy * ddty)) / mt
+        # (2): quaternion kinematics q' = 1/2 q (x) [0, Omega]
+        dqw = -0.5 * (qx * w1 + qy * w2 + qz * w3)
+        dqx = 0.5 * (qw * w1 + qy * w3 - qz * w2)
+        dqy = 0.5 * (qw * w2 + qz * w1 - qx * w3)
+        dqz = 0.5 * (qw * w3 + qx * w2 - qy * w1)
+        # (3): J Omega' = tau + tau_dis - Omega x J Omega
+        j = self._j
+        jw1 = j[0] * w1 + j[1] * w2 + j[2] * w3
+        jw2 = j[3] * w1 + j[4] * w2 + j[5] * w3
+        jw3 = j[6] * w1 + j[7] * w2 + j[8] * w3
+        m1 = t1 + e1 - (w2 * jw3 - w3 * jw2)
+        m2 = t2 + e2 - (w3 * jw1 - w1 * jw3)
+        m3 = t3 + e3 - (w1 * jw2 - w2 * jw1)
+        ji = self._jinv
+        return [vx, vy, vz, ax, ay, az, dtx, dty, ddtx, ddty, dqw, dqx, dqy, dqz,
+                ji[0] * m1 + ji[1] * m2 + ji[2] * m3,
+                ji[3] * m1 + ji[4] * m2 + ji[5] * m3,
+                ji[6] * m1 + ji[7] * m2 + ji[8] * m3]

@@ -1,0 +1,129 @@
+"""SO(3) helpers. Rotations R map body (FLU) vectors to world (ENU) vectors.
+
+Quaternions in this module are scalar-first (w, x, y, z) unit quaternions; ROS messages carry
+(x, y, z, w) and MAVLink (w, x, y, z) in NED/FRD -- the adapters in ``msg_adapters`` convert.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = ['cross', 'sk', 'vex', 'exp_so3', 'log_so3', 'quat_to_rot', 'rot_to_quat', 'project_to_so3',
+           'yaw_of', 'rot_z', 'rot_x', 'rot_y', 'attitude_error']
+
+
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a x b for 3-vectors (np.cross is slow on this size)."""
+    a0, a1, a2 = float(a[0]), float(a[1]), float(a[2])
+    b0, b1, b2 = float(b[0]), float(b[1]), float(b[2])
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+
+
+def sk(x: np.ndarray) -> np.ndarray:
+    """sk(x): R^3 -> so(3) with sk(x) y = x cross y (paper notation)."""
+    return np.array([[0.0, -x[2], x[1]], [x[2], 0.0, -x[0]], [-x[1], x[0], 0.0]])
+
+
+def vex(s: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`sk` (the skew part of ``s`` is used)."""
+    return np.array([s[2, 1] - s[1, 2], s[0, 2] - s[2, 0], s[1, 0] - s[0, 1]]) * 0.5
+
+
+def exp_so3(w: np.ndarray) -> np.ndarray:
+    """Rodrigues: exp(sk(w)) for a rotation vector w [rad]."""
+    theta = float(np.linalg.norm(w))
+    if theta < 1e-9:
+        return np.eye(3) + sk(w)
+    k = sk(np.asarray(w) / theta)
+    return np.eye(3) + math.sin(theta) * k + (1.0 - math.cos(theta)) * (k @ k)
+
+
+def log_so3(r: np.ndarray) -> np.ndarray:
+    """Rotation vector w with exp_so3(w) = r, |w| <= pi."""
+    cos_theta = max(-1.0, min(1.0, (float(np.trace(r)) - 1.0) * 0.5))
+    theta = math.acos(cos_theta)
+    if theta < 1e-7:
+        return vex(r - r.T)
+    if math.pi - theta < 1e-4:
+        # near pi: axis from the symmetric part
+        b = (r + np.eye(3)) * 0.5
+        axis = np.sqrt(np.clip(np.diag(b), 0.0, None))
+        i = int(np.argmax(axis))
+        for j in range(3):
+            if j != i and b[i, j] < 0.0:
+                axis[j] = -axis[j]
+        axis /= np.linalg.norm(axis)
+        return axis * theta
+    return vex(r - r.T) * (theta / math.sin(theta))
+
+
+def quat_to_rot(q: np.ndarray) -> np.ndarray:
+    """(w, x, y, z) -> R. The quaternion is normalised first."""
+    w, x, y, z = np.asarray(q, dtype=float) / float(np.linalg.norm(q))
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+def rot_to_quat(r: np.ndarray) -> np.ndarray:
+    """R -> (w, x, y, z) with w >= 0 (Shepperd's method)."""
+    t = float(np.trace(r))
+    if t > 0.0:
+        s = math.sqrt(t + 1.0) * 2.0
+        q = np.array([0.25 * s, (r[2, 1] - r[1, 2]) / s, (r[0, 2] - r[2, 0]) / s,
+                      (r[1, 0] - r[0, 1]) / s])
+    elif r[0, 0] > r[1, 1] and r[0, 0] > r[2, 2]:
+        s = math.sqrt(1.0 + r[0, 0] - r[1, 1] - r[2, 2]) * 2.0
+        q = np.array([(r[2, 1] - r[1, 2]) / s, 0.25 * s, (r[0, 1] + r[1, 0]) / s,
+                      (r[0, 2] + r[2, 0]) / s])
+    elif r[1, 1] > r[2, 2]:
+        s = math.sqrt(1.0 + r[1, 1] - r[0, 0] - r[2, 2]) * 2.0
+        q = np.array([(r[0, 2] - r[2, 0]) / s, (r[0, 1] + r[1, 0]) / s, 0.25 * s,
+                      (r[1, 2] + r[2, 1]) / s])
+    else:
+        s = math.sqrt(1.0 + r[2, 2] - r[0, 0] - r[1, 1]) * 2.0
+        q = np.array([(r[1, 0] - r[0, 1]) / s, (r[0, 2] + r[2, 0]) / s,
+                      (r[1, 2] + r[2, 1]) / s, 0.25 * s])
+    if q[0] < 0.0:
+        q = -q
+    return q / np.linalg.norm(q)
+
+
+def project_to_so3(r: np.ndarray) -> np.ndarray:
+    """Nearest rotation to ``r`` in the Frobenius norm (polar decomposition by SVD)."""
+    u, _, vt = np.linalg.svd(r)
+    d = np.sign(np.linalg.det(u @ vt))
+    return u @ np.diag([1.0, 1.0, d]) @ vt
+
+
+def rot_x(a: float) -> np.ndarray:
+    """Rotation about world/body x by ``a`` [rad]."""
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def rot_y(a: float) -> np.ndarray:
+    """Rotation about y by ``a`` [rad]."""
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def rot_z(a: float) -> np.ndarray:
+    """Rotation about z by ``a`` [rad]."""
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def yaw_of(r: np.ndarray) -> float:
+    """ZYX yaw of R [rad] (ENU: 0 = body x along world east)."""
+    return math.atan2(r[1, 0], r[0, 0])
+
+
+def attitude_error(r: np.ndarray, r_d: np.ndarray) -> np.ndarray:
+    """e_R = 1/2 vex(R_d^T R - R^T R_d) (paper Sec. II-B)."""
+    # vex() takes the skew part, so vex(M) = 1/2 vex(M - M^T) for any M
+    return vex(r_d.T @ r)

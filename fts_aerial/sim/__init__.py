@@ -1,0 +1,1 @@
+"""Offline closed-loop simulation: scenarios, the 1 kHz plant loop, batch runs."""
