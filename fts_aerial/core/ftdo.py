@@ -197,8 +197,11 @@ class Ftdo:
     tau_dis_hat [N m, body]); ``set_input`` records the nominal wrench the controller applies.
     """
 
-    def __init__(self, vehicle: VehicleParams, gains: ObserverGains) -> None:
+    def __init__(self, vehicle: VehicleParams, gains: ObserverGains, *,
+                 velocity_is_interval_mean: bool = True) -> None:
         self.vehicle = vehicle
+        self.velocity_is_interval_mean = velocity_is_interval_mean
+        self._a_chi_prev: np.ndarray | None = None
         self._j = vehicle.inertia
         self._jinv = np.linalg.inv(self._j)
         self.translational = FiniteTimeObserver(
@@ -212,6 +215,7 @@ class Ftdo:
 
     def reset(self) -> None:
         """Restart both loops from xi = 0."""
+        self._a_chi_prev = None
         self.translational.reset()
         self.rotational.reset()
 
@@ -225,11 +229,22 @@ class Ftdo:
 
     def set_input(self, thrust: float, torque: np.ndarray, rotation: np.ndarray,
                   angular_velocity: np.ndarray) -> None:
-        """Record the nominal wrench (f [N], tau [N m]) applied from now on."""
+        """Record the nominal wrench (f [N], tau [N m]) applied from now on.
+
+        With ``velocity_is_interval_mean`` (velocities from backward differences of mocap
+        positions, as the estimator makes them) the measured velocity change between two samples
+        is produced by the inputs of the two periods before, half each; the translational channel
+        then takes the mean of the last two nominal accelerations, so that a change of input is
+        not mistaken for a disturbance.
+        """
         veh = self.vehicle
         a_chi = thrust * rotation[:, 2] / veh.total_mass_kg - np.array([0.0, 0.0,
                                                                          veh.gravity_m_s2])
         omega = np.asarray(angular_velocity, dtype=float)
         a_omega = self._jinv @ (np.asarray(torque) - cross(omega, self._j @ omega))
-        self.translational.set_input(a_chi)
+        held = a_chi
+        if self.velocity_is_interval_mean and self._a_chi_prev is not None:
+            held = 0.5 * (a_chi + self._a_chi_prev)
+        self._a_chi_prev = a_chi
+        self.translational.set_input(held)
         self.rotational.set_input(a_omega)

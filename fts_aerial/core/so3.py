@@ -27,7 +27,8 @@ def sk(x: np.ndarray) -> np.ndarray:
 
 
 def vex(s: np.ndarray) -> np.ndarray:
-    """Inverse of :func:`sk` (the skew part of ``s`` is used)."""
+    """Inverse of :func:`sk`; for any matrix it returns the vector of its skew part
+    (s - s^T)/2."""
     return np.array([s[2, 1] - s[1, 2], s[0, 2] - s[2, 0], s[1, 0] - s[0, 1]]) * 0.5
 
 
@@ -44,19 +45,18 @@ def log_so3(r: np.ndarray) -> np.ndarray:
     """Rotation vector w with exp_so3(w) = r, |w| <= pi."""
     cos_theta = max(-1.0, min(1.0, (float(np.trace(r)) - 1.0) * 0.5))
     theta = math.acos(cos_theta)
+    # vex() takes the skew part: vex(R) = sin(theta) axis
     if theta < 1e-7:
-        return vex(r - r.T)
+        return vex(r)
     if math.pi - theta < 1e-4:
-        # near pi: axis from the symmetric part
-        b = (r + np.eye(3)) * 0.5
-        axis = np.sqrt(np.clip(np.diag(b), 0.0, None))
-        i = int(np.argmax(axis))
-        for j in range(3):
-            if j != i and b[i, j] < 0.0:
-                axis[j] = -axis[j]
-        axis /= np.linalg.norm(axis)
+        # near pi: sym(R) = (1 + cos) I + (1 - cos) k k^T; take its strongest column
+        sym = 0.5 * (r + r.T) - (1.0 + cos_theta) * np.eye(3)
+        i = int(np.argmax(np.diag(sym)))
+        axis = sym[:, i] / np.linalg.norm(sym[:, i])
+        if axis @ vex(r) < 0.0:  # vex(R) = sin(theta) k fixes the sign
+            axis = -axis
         return axis * theta
-    return vex(r - r.T) * (theta / math.sin(theta))
+    return vex(r) * (theta / math.sin(theta))
 
 
 def quat_to_rot(q: np.ndarray) -> np.ndarray:

@@ -13,9 +13,9 @@ from typing import Callable
 
 import numpy as np
 
-from fts_aerial.core.controllers import GeometricController, make_controller
-from fts_aerial.core.damage import Mixer
-from fts_aerial.core.estimator import Estimator, EstimatorParams
+from fts_aerial.core.controllers import ControlOutput, GeometricController, make_controller
+from fts_aerial.core.damage import Mixer, MixerOutput
+from fts_aerial.core.estimator import Estimator, EstimatorOutput, EstimatorParams
 from fts_aerial.core.plant import Plant, PlantState
 from fts_aerial.core.so3 import exp_so3, rot_to_quat, rot_z
 from fts_aerial.sim.scenario import Scenario
@@ -47,6 +47,7 @@ class SimLog:
     scenario: str
     controller: str
     stamp_ns: list[int] = field(default_factory=list)
+    est_stamp_ns: list[int] = field(default_factory=list)
     position_m: list[np.ndarray] = field(default_factory=list)
     velocity_m_s: list[np.ndarray] = field(default_factory=list)
     swing_rad: list[np.ndarray] = field(default_factory=list)
@@ -80,6 +81,7 @@ class SimLog:
             if isinstance(value, list) and name != 'mocap':
                 out[name] = np.asarray(value)
         out['t_s'] = np.asarray(self.stamp_ns, dtype=np.int64) * 1e-9
+        out['stamp_ns'] = np.asarray(self.stamp_ns, dtype=np.int64)
         return out
 
 
@@ -160,7 +162,7 @@ def run_closed_loop(scenario: Scenario, controller: str | GeometricController, *
                 cmd = ctrl.update(est_out.state, goal, control_ns * 1e-9)
                 rotor = mixer.apply(cmd.thrust_n, cmd.torque_nm)
                 applied_thrust, applied_torque = rotor.thrust_n, rotor.torque_nm
-                _record(log, t_ns, truth, plant, est_out.state, goal, cmd, rotor, mixer)
+                _record(log, t_ns, truth, plant, est_out, goal, cmd, rotor, mixer)
             next_control += control_ns
         if t_ns >= duration_ns:
             break
@@ -178,10 +180,12 @@ def run_closed_loop(scenario: Scenario, controller: str | GeometricController, *
     return log
 
 
-def _record(log: SimLog, t_ns: int, truth: PlantState, plant: Plant, est: PlantState,
-            goal: np.ndarray, cmd, rotor, mixer: Mixer) -> None:  # noqa: ANN001
+def _record(log: SimLog, t_ns: int, truth: PlantState, plant: Plant, est_out: EstimatorOutput,
+            goal: np.ndarray, cmd: ControlOutput, rotor: MixerOutput, mixer: Mixer) -> None:
     rot = truth.rotation
+    est = est_out.state
     log.stamp_ns.append(t_ns)
+    log.est_stamp_ns.append(est_out.stamp_ns)
     log.position_m.append(truth.position)
     log.velocity_m_s.append(truth.velocity)
     log.swing_rad.append(truth.swing)

@@ -1,0 +1,139 @@
+"""Read MCAP bags: topics, metadata and decoded messages.
+
+Messages are decoded with the schema stored in the bag (``mcap_ros2``'s dynamic decoder), so a
+bag can be read without the message packages it was written with.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import IO, Any, Iterable, Iterator
+
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+
+from fts_aerial.bag.errors import BagError
+
+__all__ = ['BagReader', 'BagMessage']
+
+
+@dataclass(frozen=True)
+class BagMessage:
+    """One message: topic, type, log/publish time [ns], raw CDR and the decoded object."""
+
+    topic: str
+    type_name: str
+    log_time_ns: int
+    publish_time_ns: int
+    data: bytes
+    message: Any
+
+
+class BagReader:
+    """``with BagReader(path) as bag: for m in bag.messages(['/fts/cmd']): ...``"""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        self._stream: IO[bytes] | None = None
+        self._reader: Any = None
+
+    def __enter__(self) -> 'BagReader':
+        return self.open()
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def open(self) -> 'BagReader':
+        """Open and check the header and summary."""
+        try:
+            self._stream = open(self.path, 'rb')
+        except OSError as exc:
+            raise BagError(str(self.path), f'cannot open bag: {exc.strerror}') from exc
+        try:
+            self._reader = make_reader(self._stream, decoder_factories=[DecoderFactory()])
+            header = self._reader.get_header()
+        except Exception as exc:  # noqa: BLE001 -- the mcap library raises many kinds
+            self.close()
+            raise BagError(str(self.path), f'not a readable MCAP file: {exc}') from exc
+        if header.profile != 'ros2':
+            self.close()
+            raise BagError(str(self.path), f'MCAP profile is {header.profile!r}, not ros2')
+        return self
+
+    def close(self) -> None:
+        """Close the file."""
+        if self._stream is not None:
+            self._stream.close()
+        self._stream = None
+        self._reader = None
+
+    def _r(self) -> Any:
+        if self._reader is None:
+            raise BagError(str(self.path), 'bag is not open')
+        return self._reader
+
+    def topics(self) -> dict[str, str]:
+        """Topic name -> message type name."""
+        summary = self._summary()
+        return {ch.topic: summary.schemas[ch.schema_id].name
+                for ch in summary.channels.values()}
+
+    def channel_metadata(self) -> dict[str, dict[str, str]]:
+        """Topic name -> channel metadata (``offered_qos_profiles``)."""
+        return {ch.topic: dict(ch.metadata) for ch in self._summary().channels.values()}
+
+    def message_counts(self) -> dict[str, int]:
+        """Topic name -> number of messages, from the summary statistics."""
+        summary = self._summary()
+        stats = summary.statistics
+        counts = {ch.topic: 0 for ch in summary.channels.values()}
+        if stats is not None:
+            for cid, n in stats.channel_message_counts.items():
+                counts[summary.channels[cid].topic] = n
+        return counts
+
+    def _summary(self) -> Any:
+        try:
+            summary = self._r().get_summary()
+        except Exception as exc:  # noqa: BLE001
+            raise BagError(str(self.path), f'cannot read the summary: {exc}') from exc
+        if summary is None:
+            raise BagError(str(self.path), 'bag has no summary (not finalised?)')
+        return summary
+
+    def metadata(self, name: str) -> dict[str, Any] | None:
+        """The metadata record ``name`` (JSON values decoded), or None."""
+        for record in self._r().iter_metadata():
+            if record.name == name:
+                out: dict[str, Any] = {}
+                for k, v in record.metadata.items():
+                    try:
+                        out[k] = json.loads(v)
+                    except ValueError:
+                        out[k] = v
+                return out
+        return None
+
+    def messages(self, topics: Iterable[str] | None = None, *, decode: bool = True
+                 ) -> Iterator[BagMessage]:
+        """Messages in log-time order, optionally only of ``topics``."""
+        wanted = None if topics is None else list(topics)
+        try:
+            if decode:
+                for schema, channel, message, decoded in self._r().iter_decoded_messages(
+                        topics=wanted, log_time_order=True):
+                    yield BagMessage(channel.topic, schema.name if schema else '',
+                                     message.log_time, message.publish_time, message.data,
+                                     decoded)
+            else:
+                for schema, channel, message in self._r().iter_messages(topics=wanted,
+                                                                        log_time_order=True):
+                    yield BagMessage(channel.topic, schema.name if schema else '',
+                                     message.log_time, message.publish_time, message.data,
+                                     None)
+        except BagError:
+            raise
+        except Exception as exc:  # noqa: BLE001
+            raise BagError(str(self.path), f'cannot read messages: {exc}') from exc

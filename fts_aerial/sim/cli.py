@@ -1,0 +1,124 @@
+"""``fts-sim``: fly a scenario offline with one or all controllers, report like Table II.
+
+    fts-sim SCENARIO [--controller proposed|pd_ftdo|ec|all] [--duration S] [--json FILE]
+            [--plot FILE.png] [--mcap FILE.mcap] [--quiet]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any, Sequence
+
+from fts_aerial.core.controllers import CONTROLLERS
+from fts_aerial.core.metrics import DamageMark, compute_metrics
+from fts_aerial.core.params import ParamsError
+
+__all__ = ['main', 'simulate']
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog='fts-sim', description='Offline closed-loop simulation of a blade-damage scenario '
+        '(plant at 1 kHz, controller at its rate with zero-order hold).')
+    p.add_argument('scenario', help='scenario name (e.g. hover_blade_damage) or YAML path')
+    p.add_argument('--controller', default='proposed', choices=[*CONTROLLERS, 'all'])
+    p.add_argument('--duration', type=float, metavar='S', help='override the duration (s)')
+    p.add_argument('--json', metavar='FILE', help='write the metrics as JSON')
+    p.add_argument('--plot', metavar='FILE.png', help='write a Fig. 4/5-style figure')
+    p.add_argument('--mcap', metavar='FILE.mcap', help='record the run as a ROS 2 MCAP bag '
+                   '(with --controller all: one bag per controller, FILE.<controller>.mcap)')
+    p.add_argument('--quiet', action='store_true', help='print nothing but errors')
+    return p
+
+
+def bag_path(base: str, controller: str, several: bool) -> Path:
+    """Where the bag of ``controller`` goes."""
+    path = Path(base)
+    if not several:
+        return path
+    return path.with_name(f'{path.stem}.{controller}{path.suffix or ".mcap"}')
+
+
+def simulate(scenario_name: str, controllers: Sequence[str], *, duration: float | None = None,
+             mcap: str | None = None, progress: bool = False
+             ) -> tuple[list[dict[str, Any]], list[Any]]:
+    """Run ``controllers`` on a scenario; returns (metrics records, run series)."""
+    from fts_aerial.analysis.series import series_from_log
+    from fts_aerial.sim.runner import run_closed_loop
+    from fts_aerial.sim.scenario import load_scenario
+
+    scenario = load_scenario(scenario_name)
+    if duration is not None:
+        if not duration > 0:
+            raise ParamsError('--duration', 'duration', f'must be > 0, got {duration}')
+        scenario = scenario.with_duration(duration)
+    records, runs = [], []
+    live = progress and sys.stderr.isatty()
+    for name in controllers:
+        def report(frac: float, name: str = name) -> None:
+            print(f'\r  {name:<9} {frac * 100:5.1f}% of {scenario.duration_s:.0f} s simulated',
+                  end='', file=sys.stderr, flush=True)
+        if progress and not live:
+            print(f'  {name:<9} flying {scenario.duration_s:.0f} s ...', file=sys.stderr)
+        log = run_closed_loop(scenario, name, keep_mocap=mcap is not None,
+                              progress=report if live else None)
+        if progress:
+            print(f'{chr(13) if live else ""}  {name:<9} done in {log.wall_time_s:.1f} s wall '
+                  f'({scenario.duration_s / log.wall_time_s:.0f}x real time)      ',
+                  file=sys.stderr)
+        marks = [DamageMark(d.time_s, d.rotor, d.fraction) for d in scenario.damage]
+        series = series_from_log(log, marks)
+        record = compute_metrics(series.flight(), scenario=scenario.name, controller=name,
+                                 wall_time_s=log.wall_time_s)
+        records.append(record)
+        runs.append(series)
+        if mcap is not None:
+            from fts_aerial.sim.record import write_sim_bag
+            path = bag_path(mcap, name, len(controllers) > 1)
+            write_sim_bag(path, log, scenario)
+            if progress:
+                print(f'  {name:<9} bag written to {path}', file=sys.stderr)
+    return records, runs
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``fts-sim``."""
+    args = _parser().parse_args(argv)
+    names = list(CONTROLLERS) if args.controller == 'all' else [args.controller]
+    try:
+        records, runs = simulate(args.scenario, names, duration=args.duration, mcap=args.mcap,
+                                 progress=not args.quiet)
+    except ParamsError as exc:
+        print(f'fts-sim: {exc}', file=sys.stderr)
+        return 2
+    except FloatingPointError as exc:
+        print(f'fts-sim: the simulation diverged: {exc}', file=sys.stderr)
+        return 1
+    if not args.quiet:
+        from fts_aerial.analysis.report import convergence_table, metrics_table
+        print(f'\n{records[0]["scenario"]} ({records[0]["duration_s"]:.1f} s)')
+        print(metrics_table(records))
+        conv = convergence_table(records)
+        if conv:
+            print('\nFTDO convergence after each damage event (s, error < 10% of the jump):')
+            print(conv)
+    if args.json:
+        out: Any = records if len(records) > 1 else records[0]
+        path = Path(args.json)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(out, indent=2) + '\n')
+        if not args.quiet:
+            print(f'\nmetrics written to {path}')
+    if args.plot:
+        from fts_aerial.analysis.plots import plot_runs
+        plot_runs(runs, args.plot)
+        if not args.quiet:
+            print(f'figure written to {args.plot}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

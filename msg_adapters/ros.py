@@ -1,0 +1,261 @@
+"""Core objects <-> ROS 2 messages (DESIGN.md section 4).
+
+Conventions: world frame ``world`` (ENU), body frame ``base_link`` (FLU); core quaternions are
+(w, x, y, z), ROS quaternions (x, y, z, w); stamps are int nanoseconds in the core. The
+``*_from_msg`` functions only read attributes, so they accept rclpy messages and the objects the
+MCAP ROS 2 decoder returns alike.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Sequence
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import (PointStamped, PoseStamped, Transform, Twist, Vector3,
+                               Vector3Stamped, Wrench)
+from nav_msgs.msg import Odometry
+from sensor_msgs.msg import Imu, JointState, MultiDOFJointState
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+
+from fts_aerial.core.command import AttitudeThrustCommand
+from fts_aerial.core.controllers import ControlOutput
+from fts_aerial.core.plant import PlantState
+from fts_aerial.core.so3 import quat_to_rot, rot_to_quat
+
+WORLD_FRAME = 'world'
+BODY_FRAME = 'base_link'
+SWING_JOINTS = ('theta_x', 'theta_y')
+CMD_JOINT = 'base_link'
+
+__all__ = ['WORLD_FRAME', 'BODY_FRAME', 'SWING_JOINTS', 'ns_to_time', 'time_to_ns',
+           'pose_msg', 'pose_from_msg', 'goal_msg', 'goal_from_msg', 'odom_msg',
+           'odom_from_msg', 'swing_msg', 'swing_from_msg', 'cmd_msg', 'cmd_from_msg',
+           'vector3_msg', 'vector3_from_msg', 'imu_msg', 'imu_from_msg', 'float_array_msg',
+           'float_array_from_msg', 'diagnostics_msg', 'AdapterError']
+
+NS = 1_000_000_000
+
+
+class AdapterError(ValueError):
+    """A message does not have the layout the contract says."""
+
+
+# time -----------------------------------------------------------------------------------------
+def ns_to_time(stamp_ns: int) -> Time:
+    """int nanoseconds -> builtin_interfaces/Time."""
+    stamp_ns = int(stamp_ns)
+    return Time(sec=stamp_ns // NS, nanosec=stamp_ns % NS)
+
+
+def time_to_ns(stamp: Any) -> int:
+    """builtin_interfaces/Time -> int nanoseconds."""
+    return int(stamp.sec) * NS + int(stamp.nanosec)
+
+
+def _xyz(v: Any) -> np.ndarray:
+    return np.array([v.x, v.y, v.z], dtype=float)
+
+
+def _vector3(v: Sequence[float]) -> Vector3:
+    return Vector3(x=float(v[0]), y=float(v[1]), z=float(v[2]))
+
+
+def _quat_msg_from_wxyz(q: Sequence[float]) -> Any:
+    from geometry_msgs.msg import Quaternion
+    return Quaternion(w=float(q[0]), x=float(q[1]), y=float(q[2]), z=float(q[3]))
+
+
+def _wxyz(q: Any) -> np.ndarray:
+    return np.array([q.w, q.x, q.y, q.z], dtype=float)
+
+
+# mocap ------------------------------------------------------------------------------------------
+def pose_msg(stamp_ns: int, position: Sequence[float], quaternion_wxyz: Sequence[float],
+             frame_id: str = WORLD_FRAME) -> PoseStamped:
+    """A mocap pose: position [m] and body->world quaternion (w, x, y, z) in ``frame_id``."""
+    msg = PoseStamped()
+    msg.header.stamp = ns_to_time(stamp_ns)
+    msg.header.frame_id = frame_id
+    msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = map(float, position)
+    msg.pose.orientation = _quat_msg_from_wxyz(quaternion_wxyz)
+    return msg
+
+
+def pose_from_msg(msg: Any) -> tuple[int, np.ndarray, np.ndarray]:
+    """PoseStamped -> (stamp_ns, position [m], quaternion (w, x, y, z))."""
+    return (time_to_ns(msg.header.stamp), _xyz(msg.pose.position), _wxyz(msg.pose.orientation))
+
+
+# goal -------------------------------------------------------------------------------------------
+def goal_msg(stamp_ns: int, goal_m: Sequence[float], frame_id: str = WORLD_FRAME) -> PointStamped:
+    """gamma_d [m] in ``frame_id``."""
+    msg = PointStamped()
+    msg.header.stamp = ns_to_time(stamp_ns)
+    msg.header.frame_id = frame_id
+    msg.point.x, msg.point.y, msg.point.z = map(float, goal_m)
+    return msg
+
+
+def goal_from_msg(msg: Any) -> tuple[int, np.ndarray, str]:
+    """PointStamped -> (stamp_ns, gamma_d [m], frame_id)."""
+    return time_to_ns(msg.header.stamp), _xyz(msg.point), str(msg.header.frame_id)
+
+
+# state ------------------------------------------------------------------------------------------
+def odom_msg(stamp_ns: int, state: PlantState) -> Odometry:
+    """Pose in ``world``, twist in ``base_link`` (REP-105): linear = R^T gamma', angular = Omega."""
+    msg = Odometry()
+    msg.header.stamp = ns_to_time(stamp_ns)
+    msg.header.frame_id = WORLD_FRAME
+    msg.child_frame_id = BODY_FRAME
+    p = msg.pose.pose
+    p.position.x, p.position.y, p.position.z = map(float, state.position)
+    p.orientation = _quat_msg_from_wxyz(rot_to_quat(state.rotation))
+    msg.twist.twist.linear = _vector3(state.rotation.T @ state.velocity)
+    msg.twist.twist.angular = _vector3(state.angular_velocity)
+    return msg
+
+
+def odom_from_msg(msg: Any) -> tuple[int, PlantState]:
+    """Odometry -> (stamp_ns, PlantState with zero swing)."""
+    rot = quat_to_rot(_wxyz(msg.pose.pose.orientation))
+    return time_to_ns(msg.header.stamp), PlantState(
+        position=_xyz(msg.pose.pose.position), velocity=rot @ _xyz(msg.twist.twist.linear),
+        rotation=rot, angular_velocity=_xyz(msg.twist.twist.angular))
+
+
+def swing_msg(stamp_ns: int, swing_rad: Sequence[float], swing_rate_rad_s: Sequence[float]
+              ) -> JointState:
+    """Swing angles as JointState ``theta_x``, ``theta_y``: position [rad], velocity [rad/s]."""
+    msg = JointState()
+    msg.header.stamp = ns_to_time(stamp_ns)
+    msg.name = list(SWING_JOINTS)
+    msg.position = [float(v) for v in swing_rad]
+    msg.velocity = [float(v) for v in swing_rate_rad_s]
+    return msg
+
+
+def swing_from_msg(msg: Any) -> tuple[int, np.ndarray, np.ndarray]:
+    """JointState -> (stamp_ns, (theta_x, theta_y) [rad], rates [rad/s])."""
+    names = list(msg.name)
+    try:
+        ix, iy = names.index('theta_x'), names.index('theta_y')
+    except ValueError:
+        raise AdapterError(f'swing JointState must name theta_x and theta_y, got {names}') \
+            from None
+    pos, vel = list(msg.position), list(msg.velocity)
+    if len(pos) < len(names) or len(vel) < len(names):
+        raise AdapterError('swing JointState needs a position and a velocity per joint')
+    return (time_to_ns(msg.header.stamp), np.array([pos[ix], pos[iy]], dtype=float),
+            np.array([vel[ix], vel[iy]], dtype=float))
+
+
+# command ----------------------------------------------------------------------------------------
+def cmd_msg(stamp_ns: int, out: ControlOutput) -> MultiDOFJointState:
+    """One control step (DESIGN.md section 4, ``/fts/cmd``)."""
+    msg = MultiDOFJointState()
+    msg.header.stamp = ns_to_time(stamp_ns)
+    msg.header.frame_id = WORLD_FRAME
+    msg.joint_names = [CMD_JOINT]
+    tf = Transform()
+    tf.translation = _vector3(out.virtual_goal_m)
+    tf.rotation = _quat_msg_from_wxyz(rot_to_quat(out.rotation_desired))
+    tw = Twist()
+    tw.angular = _vector3(out.angular_velocity_desired)
+    wr = Wrench()
+    wr.force = _vector3((0.0, 0.0, out.thrust_n))
+    wr.torque = _vector3(out.torque_nm)
+    msg.transforms = [tf]
+    msg.twist = [tw]
+    msg.wrench = [wr]
+    return msg
+
+
+def cmd_from_msg(msg: Any) -> AttitudeThrustCommand:
+    """MultiDOFJointState -> :class:`AttitudeThrustCommand` (layout checked)."""
+    if len(msg.transforms) < 1 or len(msg.twist) < 1 or len(msg.wrench) < 1:
+        raise AdapterError('/fts/cmd needs one transform, one twist and one wrench')
+    tf, tw, wr = msg.transforms[0], msg.twist[0], msg.wrench[0]
+    q = _wxyz(tf.rotation)
+    norm = float(np.linalg.norm(q))
+    if not np.isfinite(norm) or norm < 1e-6:
+        raise AdapterError('/fts/cmd rotation is not a quaternion')
+    return AttitudeThrustCommand(
+        stamp_ns=time_to_ns(msg.header.stamp), thrust_n=float(wr.force.z),
+        torque_nm=_xyz(wr.torque), rotation_desired=quat_to_rot(q),
+        angular_velocity_desired=_xyz(tw.angular), virtual_goal_m=_xyz(tf.translation))
+
+
+# vectors, imu, arrays -----------------------------------------------------------------------------
+def vector3_msg(stamp_ns: int, frame_id: str, vec: Sequence[float]) -> Vector3Stamped:
+    """A stamped 3-vector in ``frame_id``."""
+    msg = Vector3Stamped()
+    msg.header.stamp = ns_to_time(stamp_ns)
+    msg.header.frame_id = frame_id
+    msg.vector = _vector3(vec)
+    return msg
+
+
+def vector3_from_msg(msg: Any) -> tuple[int, np.ndarray, str]:
+    """Vector3Stamped -> (stamp_ns, vector, frame_id)."""
+    return time_to_ns(msg.header.stamp), _xyz(msg.vector), str(msg.header.frame_id)
+
+
+def imu_msg(stamp_ns: int, angular_velocity_rad_s: Sequence[float],
+            quaternion_wxyz: Sequence[float] | None = None) -> Imu:
+    """Body angular velocity (FLU) and, when known, the orientation; unknown parts carry
+    covariance[0] = -1 as sensor_msgs/Imu prescribes."""
+    msg = Imu()
+    msg.header.stamp = ns_to_time(stamp_ns)
+    msg.header.frame_id = BODY_FRAME
+    msg.angular_velocity = _vector3(angular_velocity_rad_s)
+    if quaternion_wxyz is None:
+        cov = [0.0] * 9
+        cov[0] = -1.0
+        msg.orientation_covariance = cov
+    else:
+        msg.orientation = _quat_msg_from_wxyz(quaternion_wxyz)
+    acc = [0.0] * 9
+    acc[0] = -1.0
+    msg.linear_acceleration_covariance = acc
+    return msg
+
+
+def imu_from_msg(msg: Any) -> tuple[int, np.ndarray, np.ndarray | None]:
+    """Imu -> (stamp_ns, angular velocity [rad/s], quaternion (w, x, y, z) or None)."""
+    q = None if msg.orientation_covariance[0] == -1.0 else _wxyz(msg.orientation)
+    return time_to_ns(msg.header.stamp), _xyz(msg.angular_velocity), q
+
+
+def float_array_msg(values: Sequence[float], label: str = '') -> Float64MultiArray:
+    """A flat Float64MultiArray (one dimension labelled ``label``)."""
+    msg = Float64MultiArray()
+    values = [float(v) for v in values]
+    msg.layout.dim = [MultiArrayDimension(label=label, size=len(values), stride=len(values))]
+    msg.data = values
+    return msg
+
+
+def float_array_from_msg(msg: Any) -> np.ndarray:
+    """Float64MultiArray -> its data."""
+    return np.array(list(msg.data), dtype=float)
+
+
+def diagnostics_msg(stamp_ns: int, statuses: Sequence[tuple[str, int, str, dict[str, Any]]]
+                    ) -> DiagnosticArray:
+    """DiagnosticArray from (name, level 0..3, message, key/values) tuples."""
+    msg = DiagnosticArray()
+    msg.header.stamp = ns_to_time(stamp_ns)
+    out = []
+    for name, level, text, values in statuses:
+        st = DiagnosticStatus()
+        st.level = bytes([int(level)])
+        st.name = name
+        st.message = text
+        st.hardware_id = 'fts_aerial'
+        st.values = [KeyValue(key=str(k), value=str(v)) for k, v in values.items()]
+        out.append(st)
+    msg.status = out
+    return msg

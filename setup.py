@@ -1,0 +1,34 @@
+"""ament_python package fts_aerial (also installable with pip into a virtual environment)."""
+
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = 'fts_aerial'
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(include=['fts_aerial', 'fts_aerial.*', 'msg_adapters',
+                                    'msg_adapters.*']),
+    package_data={'fts_aerial': ['py.typed']},
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+        ('share/' + package_name + '/params', glob('params/*.yaml')),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='fts_aerial maintainers',
+    maintainer_email='maintainers@fts-aerial.invalid',
+    description='Fault-tolerant control of a quadrotor with a cable-suspended payload and '
+                'blade damage (FTDO, enhanced coupling, geometric SO(3) control).',
+    license='Apache-2.0',
+    tests_require=['pytest'],
+    entry_points={
+        'console_scripts': [
+            'fts-sim = fts_aerial.sim.cli:main',
+            'fts-analyze = fts_aerial.analysis.cli:main',
+        ],
+    },
+)

@@ -1,0 +1,49 @@
+"""Shared fixtures: the shipped parameter files and one offline run per scenario/controller."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PARAMS = ROOT / 'params'
+
+os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+os.environ.setdefault('ROS_DOMAIN_ID', '62')
+
+
+@pytest.fixture(scope='session')
+def hover_scenario():
+    from fts_aerial.sim.scenario import load_scenario
+    return load_scenario(PARAMS / 'hover_blade_damage.yaml')
+
+
+@pytest.fixture(scope='session')
+def flight_scenario():
+    from fts_aerial.sim.scenario import load_scenario
+    return load_scenario(PARAMS / 'flight_blade_damage.yaml')
+
+
+@pytest.fixture(scope='session')
+def vehicle(hover_scenario):
+    return hover_scenario.vehicle
+
+
+_RUNS: dict = {}
+
+
+def run_metrics(scenario, controller):
+    """Metrics and log of one offline run, computed once per session."""
+    key = (scenario.name, controller)
+    if key not in _RUNS:
+        from fts_aerial.analysis.series import series_from_log
+        from fts_aerial.core.metrics import DamageMark, compute_metrics
+        from fts_aerial.sim.runner import run_closed_loop
+        log = run_closed_loop(scenario, controller, keep_mocap=True)
+        marks = [DamageMark(d.time_s, d.rotor, d.fraction) for d in scenario.damage]
+        series = series_from_log(log, marks)
+        _RUNS[key] = (compute_metrics(series.flight(), scenario=scenario.name,
+                                      controller=controller, wall_time_s=log.wall_time_s), log)
+    return _RUNS[key]

@@ -1,0 +1,74 @@
+"""One contract for the three controllers (style: rotorpy test_controllers.py)."""
+
+import numpy as np
+import pytest
+
+from fts_aerial.core.controllers import CONTROLLERS, ControlOutput, desired_rotation, \
+    make_controller
+from fts_aerial.core.plant import PlantState
+from fts_aerial.core.so3 import exp_so3
+
+
+@pytest.fixture(params=sorted(CONTROLLERS))
+def controller(request, hover_scenario):
+    return make_controller(request.param, hover_scenario.vehicle, hover_scenario.gains)
+
+
+def test_contract_on_random_states(controller, vehicle):
+    rng = np.random.default_rng(7)
+    for _ in range(100):
+        st = PlantState(position=rng.normal(size=3), velocity=rng.normal(size=3),
+                        swing=rng.uniform(-0.5, 0.5, 2), swing_rate=rng.normal(size=2),
+                        rotation=exp_so3(rng.uniform(-0.4, 0.4, 3)),
+                        angular_velocity=rng.normal(size=3))
+        out = controller.update(st, rng.normal(size=3), 0.01)
+        assert isinstance(out, ControlOutput)
+        assert np.isfinite(out.thrust_n) and out.thrust_n >= 0.0
+        for arr, shape in [(out.torque_nm, (3,)), (out.rotation_desired, (3, 3)),
+                           (out.angular_velocity_desired, (3,)), (out.virtual_goal_m, (3,)),
+                           (out.force_disturbance_hat_n, (3,)),
+                           (out.torque_disturbance_hat_nm, (3,)), (out.f_gamma_n, (3,))]:
+            assert arr.shape == shape and np.all(np.isfinite(arr))
+        np.testing.assert_allclose(out.rotation_desired.T @ out.rotation_desired, np.eye(3),
+                                   atol=1e-12)
+        # the wrench is one the nominal rotors can produce
+        speeds, saturated = controller.mixer.speeds_for(out.thrust_n, out.torque_nm)
+        assert not saturated or np.all(speeds <= vehicle.motor_speed_max_rad_s + 1e-9)
+
+
+def test_at_the_goal_it_hovers(controller, vehicle):
+    goal = np.array([0.5, 0.3, 1.5])
+    st = PlantState(position=goal)
+    for _ in range(5):
+        out = controller.update(st, goal, 0.01)
+    # (the observer sees no disturbance: at most rounding-level estimates)
+    assert out.thrust_n == pytest.approx(vehicle.hover_thrust_n, rel=1e-6)
+    np.testing.assert_allclose(out.torque_nm, 0.0, atol=1e-9)
+    np.testing.assert_allclose(out.rotation_desired, np.eye(3), atol=1e-7)
+
+
+def test_position_error_tilts_towards_the_goal(controller):
+    out = controller.update(PlantState(), np.array([1.0, 0.0, 0.0]), 0.01)
+    assert out.rotation_desired[0, 2] > 0.0  # thrust axis leans to +x
+
+
+def test_desired_rotation_columns():
+    f = np.array([0.5, -0.2, 7.0])
+    rd = desired_rotation(f, 0.3)
+    np.testing.assert_allclose(rd[:, 2], f / np.linalg.norm(f))
+    assert rd[:, 1] @ np.array([np.cos(0.3), np.sin(0.3), 0.0]) == pytest.approx(0.0, abs=1e-12)
+    assert np.linalg.det(rd) == pytest.approx(1.0)
+
+
+def test_unknown_controller_is_named(hover_scenario):
+    with pytest.raises(ValueError, match='nope'):
+        make_controller('nope', hover_scenario.vehicle, hover_scenario.gains)
+
+
+def test_so3_log_exp_round_trip():
+    from fts_aerial.core.so3 import exp_so3, log_so3, quat_to_rot, rot_to_quat
+    rng = np.random.default_rng(11)
+    for w in [*rng.uniform(-2, 2, (50, 3)), np.array([np.pi - 1e-6, 0, 0]), np.zeros(3)]:
+        r = exp_so3(w)
+        np.testing.assert_allclose(log_so3(r), w, atol=1e-6)
+        np.testing.assert_allclose(quat_to_rot(rot_to_quat(r)), r, atol=1e-12)

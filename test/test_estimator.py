@@ -1,0 +1,93 @@
+"""Estimator maths: swing angles, trackers, rejections, occlusions, slack cable."""
+
+import numpy as np
+import pytest
+
+from fts_aerial.core.estimator import (AlphaBetaTracker, Estimator, EstimatorParams, Rejection,
+                                       SwingStatus, swing_from_positions)
+from fts_aerial.core.plant import payload_offset
+
+NS = 1_000_000_000
+Q_LEVEL = np.array([1.0, 0.0, 0.0, 0.0])
+
+
+def test_swing_from_positions_inverts_the_payload_model():
+    rng = np.random.default_rng(4)
+    for _ in range(100):
+        th = rng.uniform(-1.4, 1.4, 2)
+        quad = rng.normal(size=3)
+        theta, length = swing_from_positions(quad, quad + 0.98 * payload_offset(th))
+        np.testing.assert_allclose(theta, th, atol=1e-12)
+        assert length == pytest.approx(0.98)
+
+
+def test_tracker_differentiates_a_ramp_exactly():
+    tr = AlphaBetaTracker(1, 1.0, 1.0)
+    for k in range(10):
+        tr.update(np.array([0.5 * k * 0.01]), 0.01)
+    assert tr.v[0] == pytest.approx(0.5)
+    with pytest.raises(ValueError):
+        AlphaBetaTracker(1, 1.5, 0.1)
+
+
+def _est():
+    return Estimator(EstimatorParams(cable_length_m=1.0))
+
+
+def test_rejections_are_counted_and_nothing_non_finite_comes_out():
+    est = _est()
+    assert est.add_quad_pose(1, [0, 0, 1.0], Q_LEVEL) is not None
+    assert est.add_quad_pose(2, [np.nan, 0, 1.0], Q_LEVEL) is None
+    assert est.add_quad_pose(3, [0, 0, 1.0], [0.9, 0.0, 0.0, 0.0]) is None
+    assert est.add_quad_pose(1, [0, 0, 1.0], Q_LEVEL) is None  # backwards stamp
+    assert est.add_payload(5, [np.inf, 0, 0]) is False
+    assert est.rejections[Rejection.NON_FINITE] == 2
+    assert est.rejections[Rejection.NON_UNIT_QUATERNION] == 1
+    assert est.rejections[Rejection.STAMP_NOT_INCREASING] == 1
+    out = est.add_quad_pose(10_000_000, [0, 0, 1.0], Q_LEVEL)
+    assert np.all(np.isfinite(out.state.position)) and np.all(np.isfinite(out.state.swing))
+
+
+def test_occlusion_is_bridged_then_reported_lost():
+    est = _est()
+    dt = NS // 100
+    for k in range(20):  # swinging: theta_x = 0.1 k dt
+        th = np.array([0.1 * k * 0.01, 0.0])
+        est.add_payload(k * dt, np.array([0, 0, 2.0]) + payload_offset(th))
+        out = est.add_quad_pose(k * dt, [0, 0, 2.0], Q_LEVEL)
+        assert out.swing_status is SwingStatus.MEASURED
+    # payload hidden from now on: 0.2 s of prediction along the last rate, then lost
+    statuses = []
+    for k in range(20, 50):
+        out = est.add_quad_pose(k * dt, [0, 0, 2.0], Q_LEVEL)
+        statuses.append(out.swing_status)
+        if out.swing_status is SwingStatus.PREDICTED:
+            assert out.state.swing[0] == pytest.approx(0.1 * k * 0.01, abs=1e-9)
+    assert statuses[:20] == [SwingStatus.PREDICTED] * 20
+    assert statuses[-1] is SwingStatus.LOST
+
+
+def test_slack_cable_is_flagged():
+    est = _est()
+    est.add_payload(1, [0, 0, 1.5])  # 0.5 m below a 1 m cable's anchor
+    out = est.add_quad_pose(1, [0, 0, 2.0], Q_LEVEL)
+    assert out.slack_cable
+
+
+def test_angular_velocity_from_orientation_and_gyro():
+    from fts_aerial.core.so3 import exp_so3, rot_to_quat
+    est = Estimator(EstimatorParams(cable_length_m=1.0, angular_velocity_filter_s=1e-6))
+    w = np.array([0.2, -0.1, 0.3])
+    for k in range(5):
+        out = est.add_quad_pose(k * NS // 100, [0, 0, 1.0], rot_to_quat(exp_so3(w * k * 0.01)))
+    np.testing.assert_allclose(out.state.angular_velocity, w, atol=1e-5)
+    est.add_gyro(5 * NS // 100, [1.0, 2.0, 3.0])
+    out = est.add_quad_pose(5 * NS // 100, [0, 0, 1.0], rot_to_quat(exp_so3(w * 0.05)))
+    np.testing.assert_allclose(out.state.angular_velocity, [1.0, 2.0, 3.0])
+
+
+def test_stale_detection():
+    est = _est()
+    est.add_quad_pose(0, [0, 0, 1.0], Q_LEVEL)
+    assert not est.is_stale(40_000_000)
+    assert est.is_stale(60_000_000)
