@@ -1,2 +1,5 @@
-"""The only place that knows message layouts: core objects <-> ROS 2 messages (``ros``) and,
-later, MAVLink frames. Frames are converted here once, at the edge."""
+"""The only place that knows message layouts.
+
+Core objects <-> ROS 2 messages (``ros``) and MAVLink frames. Frames are converted here once, at
+the edge.
+"""

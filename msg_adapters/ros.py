@@ -105,7 +105,10 @@ def goal_from_msg(msg: Any) -> tuple[int, np.ndarray, str]:
 
 # state ------------------------------------------------------------------------------------------
 def odom_msg(stamp_ns: int, state: PlantState) -> Odometry:
-    """Pose in ``world``, twist in ``base_link`` (REP-105): linear = R^T gamma', angular = Omega."""
+    """Odometry: pose in ``world``, twist in ``base_link`` (REP-105).
+
+    twist.linear = R^T gamma', twist.angular = Omega.
+    """
     msg = Odometry()
     msg.header.stamp = ns_to_time(stamp_ns)
     msg.header.frame_id = WORLD_FRAME
@@ -188,7 +191,7 @@ def cmd_from_msg(msg: Any) -> AttitudeThrustCommand:
         angular_velocity_desired=_xyz(tw.angular), virtual_goal_m=_xyz(tf.translation))
 
 
-# vectors, imu, arrays -----------------------------------------------------------------------------
+# vectors, imu, arrays ---------------------------------------------------------------------
 def vector3_msg(stamp_ns: int, frame_id: str, vec: Sequence[float]) -> Vector3Stamped:
     """A stamped 3-vector in ``frame_id``."""
     msg = Vector3Stamped()
@@ -205,8 +208,10 @@ def vector3_from_msg(msg: Any) -> tuple[int, np.ndarray, str]:
 
 def imu_msg(stamp_ns: int, angular_velocity_rad_s: Sequence[float],
             quaternion_wxyz: Sequence[float] | None = None) -> Imu:
-    """Body angular velocity (FLU) and, when known, the orientation; unknown parts carry
-    covariance[0] = -1 as sensor_msgs/Imu prescribes."""
+    """Body angular velocity (FLU) and, when known, the orientation.
+
+    Unknown parts carry covariance[0] = -1 as sensor_msgs/Imu prescribes.
+    """
     msg = Imu()
     msg.header.stamp = ns_to_time(stamp_ns)
     msg.header.frame_id = BODY_FRAME

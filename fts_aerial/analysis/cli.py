@@ -1,5 +1,7 @@
-"""``fts-analyze BAG.mcap [BAG.mcap ...] [--json FILE] [--plot FILE.png]``: the metrics and the
-figure of ``fts-sim``, from bags alone."""
+"""``fts-analyze``: the metrics and the figure of ``fts-sim``, from bags alone.
+
+Usage: fts-analyze BAG.mcap [BAG.mcap ...] [--json FILE] [--plot FILE.png]
+"""
 
 from __future__ import annotations
 

@@ -1,5 +1,8 @@
-"""Figures in the style of the paper's Figs. 4-5: (a) position and swing angles, (b) control
-inputs, (c) FTDO estimates against the true lumped disturbance; one colour per controller."""
+"""Figures in the style of the paper's Figs. 4-5.
+
+(a) position and swing angles, (b) control inputs, (c) FTDO estimates against the true lumped
+disturbance; one colour per controller.
+"""
 
 from __future__ import annotations
 

@@ -12,8 +12,11 @@ def _f(value: Any, fmt: str) -> str:
 
 
 def metrics_table(records: Sequence[dict[str, Any]]) -> str:
-    """One row per controller: steady-state error (m), rise time (s), max / RMS swing (deg),
-    swing settle time (s), minimum altitude (m), real-time factor."""
+    """Format one row per controller.
+
+    Columns: steady-state error (m), rise time (s), max / RMS swing (deg), swing settle time (s),
+    minimum altitude (m), real-time factor.
+    """
     head1 = (f'{"":<10} {"steady-state error (m)":^26} {"rise time (s)":^17} '
              f'{"max swing (deg)":^15} {"rms swing (deg)":^15} {"settle":>7} {"min z":>6} '
              f'{"speed":>6}')

@@ -65,8 +65,10 @@ def series_from_log(log: Any, damage: list[DamageMark]) -> RunSeries:
 
 def damage_from_health(stamps_ns: np.ndarray, zeta_f: np.ndarray, t0_ns: int
                        ) -> list[DamageMark]:
-    """Damage events from a /sim/rotor_health series (zeta_f per rotor; healthy before the
-    first sample): one mark per rotor whose coefficient changed."""
+    """Damage events from a /sim/rotor_health series (zeta_f per rotor).
+
+    The rotors are healthy before the first sample; one mark per rotor whose coefficient changed.
+    """
     marks = []
     prev = np.ones(4)
     for stamp, z in zip(stamps_ns, zeta_f):
@@ -80,8 +82,10 @@ def damage_from_health(stamps_ns: np.ndarray, zeta_f: np.ndarray, t0_ns: int
 
 
 def _hold(base_ns: np.ndarray, stamps_ns: np.ndarray, values: np.ndarray) -> np.ndarray:
-    """values sampled at base times by zero-order hold (the last sample at or before; the first
-    sample before it starts)."""
+    """Sample ``values`` at the base times by zero-order hold.
+
+    The last sample at or before each base time is taken; the first one before the series starts.
+    """
     order = np.argsort(stamps_ns, kind='stable')
     stamps_ns, values = stamps_ns[order], values[order]
     idx = np.searchsorted(stamps_ns, base_ns, side='right') - 1

@@ -32,7 +32,7 @@ class BagMessage:
 
 
 class BagReader:
-    """``with BagReader(path) as bag: for m in bag.messages(['/fts/cmd']): ...``"""
+    """Reader of one bag: ``with BagReader(path) as bag: bag.messages(['/fts/cmd'])``."""
 
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)

@@ -1,6 +1,8 @@
-"""``ros2msg`` schema text with the full dependency text, as rosbag2 stores it in MCAP:
-the type's own .msg text, then for every type it uses (depth first, each once) a separator line
-of 80 '=' and ``MSG: pkg/Type`` followed by that type's text."""
+"""``ros2msg`` schema text with the full dependency text, as rosbag2 stores it in MCAP.
+
+The type's own .msg text comes first, then for every type it uses (depth first, each once) a
+separator line of 80 '=' and ``MSG: pkg/Type`` followed by that type's text.
+"""
 
 from __future__ import annotations
 

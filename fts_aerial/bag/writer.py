@@ -1,7 +1,9 @@
-"""MCAP writer in the layout rosbag2 itself writes: profile ``ros2``, ``ros2msg`` schemas with the
-full dependency text, ``cdr`` channels with ``offered_qos_profiles`` metadata, and the ``rosbag2``
-metadata record (``serialized_metadata``) written on close. Chunked, compressed (zstd), with
-CRCs. Messages are raw CDR bytes: nothing is deserialised on the way in.
+"""MCAP writer in the layout rosbag2 itself writes.
+
+Profile ``ros2``, ``ros2msg`` schemas with the full dependency text, ``cdr`` channels with
+``offered_qos_profiles`` metadata, and the ``rosbag2`` metadata record (``serialized_metadata``)
+written on close. Chunked, compressed (zstd), with CRCs. Messages are raw CDR bytes: nothing is
+deserialised on the way in.
 
 Timestamps are int nanoseconds: ``log_time`` = receive time, ``publish_time`` = send time.
 """

@@ -238,8 +238,8 @@ class Ftdo:
         not mistaken for a disturbance.
         """
         veh = self.vehicle
-        a_chi = thrust * rotation[:, 2] / veh.total_mass_kg - np.array([0.0, 0.0,
-                                                                         veh.gravity_m_s2])
+        gravity = np.array([0.0, 0.0, veh.gravity_m_s2])
+        a_chi = thrust * rotation[:, 2] / veh.total_mass_kg - gravity
         omega = np.asarray(angular_velocity, dtype=float)
         a_omega = self._jinv @ (np.asarray(torque) - cross(omega, self._j @ omega))
         held = a_chi

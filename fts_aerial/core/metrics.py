@@ -1,5 +1,6 @@
-"""Flight metrics of DESIGN.md section 6 (paper Table II style), computed one way everywhere:
-by ``fts-sim`` on its log and by ``fts-analyze`` on a bag.
+"""Flight metrics of DESIGN.md section 6 (paper Table II style).
+
+They are computed one way everywhere: by ``fts-sim`` on its log and by ``fts-analyze`` on a bag.
 
 - steady-state error per axis: mean |gamma - gamma_d| over the last 3 s (m);
 - rise time per axis: from 10% to 90% of the commanded step (s);
@@ -100,8 +101,11 @@ def _convergence(t: np.ndarray, err: np.ndarray, jump: float, i0: int, i1: int) 
 
 
 def observer_convergence(series: FlightSeries) -> list[dict[str, Any]]:
-    """One entry per damage event: ``time_s``, ``rotor``, ``fraction``, ``thrust_s`` and
-    ``torque_s`` [3] (None where the estimate never settles or nothing jumped)."""
+    """Convergence times, one entry per damage event.
+
+    Keys ``time_s``, ``rotor``, ``fraction``, ``thrust_s`` and ``torque_s`` [3]; None where the
+    estimate never settles or nothing jumped.
+    """
     out: list[dict[str, Any]] = []
     if series.force_hat_n is None or series.force_true_n is None or \
             series.torque_hat_nm is None or series.torque_true_nm is None:

@@ -10,8 +10,8 @@ import math
 
 import numpy as np
 
-__all__ = ['cross', 'sk', 'vex', 'exp_so3', 'log_so3', 'quat_to_rot', 'rot_to_quat', 'project_to_so3',
-           'yaw_of', 'rot_z', 'rot_x', 'rot_y', 'attitude_error']
+__all__ = ['cross', 'sk', 'vex', 'exp_so3', 'log_so3', 'quat_to_rot', 'rot_to_quat',
+           'project_to_so3',           'yaw_of', 'rot_z', 'rot_x', 'rot_y', 'attitude_error']
 
 
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -27,8 +27,10 @@ def sk(x: np.ndarray) -> np.ndarray:
 
 
 def vex(s: np.ndarray) -> np.ndarray:
-    """Inverse of :func:`sk`; for any matrix it returns the vector of its skew part
-    (s - s^T)/2."""
+    """Inverse of :func:`sk`.
+
+    For any matrix it returns the vector of its skew part (s - s^T)/2.
+    """
     return np.array([s[2, 1] - s[1, 2], s[0, 2] - s[2, 0], s[1, 0] - s[0, 1]]) * 0.5
 
 

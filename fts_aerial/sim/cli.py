@@ -1,7 +1,7 @@
 """``fts-sim``: fly a scenario offline with one or all controllers, report like Table II.
 
-    fts-sim SCENARIO [--controller proposed|pd_ftdo|ec|all] [--duration S] [--json FILE]
-            [--plot FILE.png] [--mcap FILE.mcap] [--quiet]
+Usage: fts-sim SCENARIO [--controller proposed|pd_ftdo|ec|all] [--duration S] [--json FILE]
+[--plot FILE.png] [--mcap FILE.mcap] [--quiet]
 """
 
 from __future__ import annotations

@@ -1,5 +1,7 @@
-"""Write an offline run as a bag with the topic contract of DESIGN.md section 4, so that the live
-graph and the offline simulator produce the same kind of bag."""
+"""Write an offline run as a bag with the topic contract of DESIGN.md section 4.
+
+The live graph and the offline simulator so produce the same kind of bag.
+"""
 
 from __future__ import annotations
 

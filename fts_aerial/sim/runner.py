@@ -1,5 +1,7 @@
-"""Offline closed loop: plant at 1 kHz (RK4 substeps of 1 ms), simulated mocap, the estimator
-maths the live node uses, the controller at its rate with zero-order hold, the damaged mixer.
+"""Offline closed loop.
+
+Plant at 1 kHz (RK4 substeps of 1 ms), simulated mocap, the estimator maths the live node uses,
+the controller at its rate with zero-order hold, the damaged mixer.
 
 All times are int nanoseconds on one grid so that logs, bags and metrics line up exactly.
 """
@@ -214,4 +216,3 @@ def _record(log: SimLog, t_ns: int, truth: PlantState, plant: Plant, est_out: Es
 def is_finite_log(log: SimLog) -> bool:
     """Whether every logged number is finite."""
     return all(np.all(np.isfinite(v)) for v in log.arrays().values())
-

@@ -1,5 +1,8 @@
-"""Scenarios: a ROS 2 parameter file naming the vehicle and gains files, the initial state, the
-goal, the duration, blade-damage events and optional mocap noise (see ``params/*.yaml``)."""
+"""Scenarios, loaded from ROS 2 parameter files (see ``params/*.yaml``).
+
+A scenario names the vehicle and gains files, the initial state, the goal, the duration,
+blade-damage events and optional mocap noise.
+"""
 
 from __future__ import annotations
 
@@ -25,8 +28,11 @@ class DamageEvent:
 
 @dataclass(frozen=True)
 class MocapModel:
-    """Simulated motion capture: rate [Hz], white noise on positions [m] and on the orientation
-    (rotation-vector std, rad), capture-to-delivery latency [s], RNG seed."""
+    """Simulated motion capture.
+
+    Rate [Hz], white noise on positions [m] and on the orientation (rotation-vector std, rad),
+    capture-to-delivery latency [s], RNG seed.
+    """
 
     rate_hz: float = 100.0
     position_noise_std_m: float = 0.0
@@ -59,8 +65,11 @@ class Scenario:
 
 
 def params_dirs() -> list[Path]:
-    """Where parameter files are looked up by name: $FTS_PARAMS_PATH (colon-separated), the
-    checkout's ``params/``, then the installed ``share/fts_aerial/params``."""
+    """Directories where parameter files are looked up by name.
+
+    $FTS_PARAMS_PATH (colon-separated), the checkout's ``params/``, then the installed
+    ``share/fts_aerial/params``.
+    """
     dirs = [Path(p) for p in os.environ.get('FTS_PARAMS_PATH', '').split(os.pathsep) if p]
     dirs.append(Path(__file__).resolve().parents[2] / 'params')
     try:
@@ -72,7 +81,7 @@ def params_dirs() -> list[Path]:
 
 
 def find_params_file(name: str | Path) -> Path:
-    """A path as given if it exists, else ``NAME`` or ``NAME.yaml`` in :func:`params_dirs`."""
+    """Resolve a path as given if it exists, else ``NAME[.yaml]`` in :func:`params_dirs`."""
     path = Path(name)
     if path.is_file():
         return path
@@ -81,7 +90,8 @@ def find_params_file(name: str | Path) -> Path:
             if candidate.is_file():
                 return candidate
     searched = ', '.join(str(d) for d in params_dirs())
-    raise ParamsError(str(name), '<file>', f'no such scenario or parameter file (searched {searched})')
+    raise ParamsError(str(name), '<file>',
+                      f'no such scenario or parameter file (searched {searched})')
 
 
 def load_scenario(name_or_path: str | Path) -> Scenario:

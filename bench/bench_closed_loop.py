@@ -1,0 +1,76 @@
+"""Benchmark: real-time factor and peak memory of one offline closed-loop run.
+
+Prints, for the hover scenario (plant at 1 kHz, controller at 100 Hz): the real-time factor of a
+whole run per controller, the peak resident memory, and where the time goes (plant RK4 per 1 ms,
+one controller update, one estimator update), all measured in this one run so the ratios can be
+compared even when the shared machine's absolute speed drifts.
+
+    python bench/bench_closed_loop.py [--scenario NAME] [--repeat N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import resource
+import time
+
+import numpy as np
+
+from fts_aerial.core.controllers import make_controller
+from fts_aerial.core.estimator import Estimator, EstimatorParams
+from fts_aerial.core.plant import Plant
+from fts_aerial.sim.runner import initial_state, run_closed_loop
+from fts_aerial.sim.scenario import load_scenario
+
+
+def _per_call(fn, n: int) -> float:
+    t0 = time.perf_counter()
+    for _ in range(n):
+        fn()
+    return (time.perf_counter() - t0) / n
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument('--scenario', default='hover_blade_damage')
+    p.add_argument('--repeat', type=int, default=3)
+    args = p.parse_args()
+    sc = load_scenario(args.scenario)
+    print(f'scenario {sc.name}: {sc.duration_s:.0f} s, plant RK4 at 1 kHz, controller at '
+          f'{sc.gains.rate_hz:.0f} Hz')
+    for name in ('proposed', 'pd_ftdo', 'ec'):
+        walls = [run_closed_loop(sc, name).wall_time_s for _ in range(args.repeat)]
+        best = min(walls)
+        print(f'  {name:<9} wall {best:6.2f} s (best of {args.repeat})  real-time factor '
+              f'{sc.duration_s / best:6.1f}x')
+    # where the time goes
+    plant = Plant(sc.vehicle, initial_state(sc))
+    f = sc.vehicle.hover_thrust_n
+    t_plant = _per_call(lambda: plant.step(f, np.zeros(3), 1e-3), 3000)
+    ctrl = make_controller('proposed', sc.vehicle, sc.gains)
+    st = plant.state
+    goal = np.array(sc.goal_m)
+    t_ctrl = _per_call(lambda: ctrl.update(st, goal, 0.01), 1000)
+    est = Estimator(EstimatorParams(cable_length_m=sc.vehicle.cable_length_m))
+    stamp = [0]
+    q = np.array([1.0, 0, 0, 0])
+
+    def est_step() -> None:
+        stamp[0] += 10_000_000
+        est.add_payload(stamp[0], [0, 0, 0.5])
+        est.add_quad_pose(stamp[0], [0, 0, 1.0], q)
+    t_est = _per_call(est_step, 1000)
+    per_second = 1000 * t_plant + sc.gains.rate_hz * (t_ctrl + t_est)
+    print(f'  plant RK4 step of 1 ms   {t_plant * 1e6:7.1f} us  '
+          f'({100 * 1000 * t_plant / per_second:4.1f}% of a simulated second)')
+    print(f'  controller update        {t_ctrl * 1e6:7.1f} us  '
+          f'({100 * sc.gains.rate_hz * t_ctrl / per_second:4.1f}%)')
+    print(f'  estimator update         {t_est * 1e6:7.1f} us  '
+          f'({100 * sc.gains.rate_hz * t_est / per_second:4.1f}%)')
+    print(f'  bound from these parts: {1.0 / per_second:5.1f}x real time')
+    peak_mib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    print(f'  peak resident memory {peak_mib:.0f} MiB')
+
+
+if __name__ == '__main__':
+    main()

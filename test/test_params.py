@@ -1,0 +1,104 @@
+"""Parameter and scenario files: strict loading, errors that name the file and the key."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+from fts_aerial.core.params import ParamsError, load_gains, load_vehicle
+from fts_aerial.sim.scenario import load_scenario
+
+from conftest import PARAMS, ROOT
+
+
+def test_shipped_files_load(hover_scenario, flight_scenario):
+    assert hover_scenario.vehicle.mass_quad_kg == 0.625
+    assert hover_scenario.gains.kp == (1.0, 1.0, 1.2)
+    assert [(d.time_s, d.rotor, d.fraction) for d in hover_scenario.damage] == \
+        [(10.0, 1, 0.3), (20.0, 2, 0.2)]
+    assert flight_scenario.vehicle.cable_length_m == 0.98
+    assert flight_scenario.gains.observer.eta_kappa_omega == (20.0, 20.0, 2.0)
+    assert load_vehicle(PARAMS / 'vehicle_f450.yaml').inertia[2, 2] == 0.0184
+    assert load_gains(PARAMS / 'gains_hover.yaml').observer.switching_gain == 10.0
+
+
+def _write(tmp_path: Path, name: str, doc) -> Path:
+    path = tmp_path / name
+    path.write_text(yaml.safe_dump(doc) if not isinstance(doc, str) else doc)
+    return path
+
+
+def _vehicle_doc(**changes):
+    doc = yaml.safe_load((PARAMS / 'vehicle_hover.yaml').read_text())
+    v = doc['/**']['ros__parameters']['vehicle']
+    for k, val in changes.items():
+        if val is None:
+            del v[k]
+        else:
+            v[k] = val
+    return doc
+
+
+@pytest.mark.parametrize('changes, key, why', [
+    ({'mass_quad_kg': None}, 'vehicle.mass_quad_kg', 'missing'),
+    ({'mass_quad_kg': -1.0}, 'vehicle.mass_quad_kg', 'must be > 0'),
+    ({'cable_length_m': 'long'}, 'vehicle.cable_length_m', 'expected a number'),
+    ({'rotor_count': 6}, 'vehicle.rotor_count', 'unknown key'),
+    ({'inertia_diag_kg_m2': [0.01, -0.01, 0.02]}, 'vehicle.inertia_diag_kg_m2[1]', 'must be > 0'),
+    ({'inertia_diag_kg_m2': None, 'inertia_kg_m2': [1, 2, 0, 2, 1, 0, 0, 0, 1]},
+     'vehicle.inertia_kg_m2', 'positive definite'),
+    ({'motor_speed_max_rad_s': 100.0}, 'vehicle.motor_speed_max_rad_s', 'hover thrust'),
+])
+def test_bad_vehicle_names_file_and_key(tmp_path, changes, key, why):
+    path = _write(tmp_path, 'v.yaml', _vehicle_doc(**changes))
+    with pytest.raises(ParamsError) as info:
+        load_vehicle(path)
+    assert info.value.source == str(path)
+    assert info.value.key == key
+    assert why in str(info.value)
+
+
+def test_not_yaml_and_missing_file(tmp_path):
+    with pytest.raises(ParamsError, match='not valid YAML'):
+        load_vehicle(_write(tmp_path, 'x.yaml', 'a: [b'))
+    with pytest.raises(ParamsError, match='cannot read'):
+        load_vehicle(tmp_path / 'absent.yaml')
+
+
+def _scenario_with(tmp_path, **damage_or_keys):
+    doc = yaml.safe_load((PARAMS / 'hover_blade_damage.yaml').read_text())
+    sc = doc['/**']['ros__parameters']['scenario']
+    sc['vehicle_file'] = str(PARAMS / 'vehicle_hover.yaml')
+    sc['gains_file'] = str(PARAMS / 'gains_hover.yaml')
+    for k, v in damage_or_keys.items():
+        if k in ('time_s', 'rotor', 'fraction'):
+            sc['damage'][k] = v
+        else:
+            sc[k] = v
+    return _write(tmp_path, 'scenario.yaml', doc)
+
+
+@pytest.mark.parametrize('change, key', [
+    ({'rotor': [5, 2]}, 'scenario.damage.rotor[0]'),
+    ({'fraction': [1.2, 0.2]}, 'scenario.damage.fraction[0]'),
+    ({'time_s': [-1.0, 20.0]}, 'scenario.damage.time_s[0]'),
+    ({'wind': 3.0}, 'scenario.wind'),
+    ({'time_s': [10.0]}, 'scenario.damage'),
+])
+def test_bad_scenario_is_one_line_naming_file_and_key(tmp_path, change, key):
+    path = _scenario_with(tmp_path, **change)
+    with pytest.raises(ParamsError) as info:
+        load_scenario(path)
+    assert info.value.key == key
+    proc = subprocess.run([sys.executable, '-m', 'fts_aerial.sim', str(path), '--quiet'],
+                          capture_output=True, text=True, cwd=ROOT)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and str(path) in lines[0] and key in lines[0]
+
+
+def test_unknown_scenario_name():
+    with pytest.raises(ParamsError, match='no such scenario'):
+        load_scenario('no_such_scenario')
