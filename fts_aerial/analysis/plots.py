@@ -29,7 +29,6 @@ def plot_runs(runs: Sequence[RunSeries], path: str | Path, *, title: str | None 
                   '(c) disturbance: estimate (solid) vs truth (dashed)']
     for c, text in enumerate(col_titles):
         axes[0, c].set_title(text)
-    spare = 0
     for run in runs:
         colour = COLOURS.get(run.controller, None)
         t = run.t_s
@@ -68,12 +67,13 @@ def plot_runs(runs: Sequence[RunSeries], path: str | Path, *, title: str | None 
         for mark in run.damage:
             for ax in axes.ravel():
                 ax.axvline(mark.time_s, color='grey', lw=0.6, alpha=0.4)
-    axes[5, 1].set_visible(spare > 0)
+    axes[5, 0].set_visible(False)
+    axes[5, 1].set_visible(False)
     for ax in axes.ravel():
         ax.grid(True, alpha=0.3)
-    for c in range(3):
-        axes[5, c].set_xlabel('time (s)')
-    axes[4, 1].set_xlabel('time (s)')
+    for ax in (axes[4, 0], axes[4, 1], axes[5, 2]):
+        ax.set_xlabel('time (s)')
+        ax.xaxis.set_tick_params(labelbottom=True)
     axes[0, 0].legend(loc='best', fontsize=8)
     name = title or (runs[0].scenario if runs else '')
     fig.suptitle(f'{name}: dotted = goal, grey lines = blade damage')

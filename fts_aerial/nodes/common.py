@@ -1,0 +1,232 @@
+"""What every node shares: QoS from the topic contract, typed parameter declaration, diagnostics,
+and the entry-point wrapper (spin, clean shutdown on SIGINT/SIGTERM)."""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from dataclasses import fields
+from typing import Any, Callable, Sequence
+
+import rclpy
+import rclpy.signals
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from fts_aerial.core.params import (ControllerGains, ParamsError, VehicleParams,
+                                    gains_from_mapping, vehicle_from_mapping)
+from fts_aerial.topics import TOPICS, QosSpec
+from msg_adapters.ros import diagnostics_msg
+
+__all__ = ['qos_profile', 'topic_qos', 'declare', 'declare_tree', 'vehicle_parameters',
+           'gains_parameters', 'Diagnostics', 'run', 'unflatten', 'now_ns', 'RateMeter']
+
+NS = 1_000_000_000
+
+
+def qos_profile(spec: QosSpec, depth: int | None = None) -> QoSProfile:
+    """rclpy QoS from a :class:`QosSpec` (optionally with a deeper history)."""
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST, depth=depth if depth is not None else spec.depth,
+        reliability=ReliabilityPolicy.RELIABLE if spec.reliability == 'reliable'
+        else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if spec.durability == 'transient_local'
+        else DurabilityPolicy.VOLATILE)
+
+
+def topic_qos(name: str, depth: int | None = None) -> QoSProfile:
+    """The contract QoS of topic ``name``."""
+    return qos_profile(TOPICS[name].qos, depth)
+
+
+def now_ns(node: Node) -> int:
+    """The node clock now [ns]."""
+    return node.get_clock().now().nanoseconds
+
+
+def declare(node: Node, name: str, default: Any, description: str, *,
+            minimum: float | None = None, maximum: float | None = None,
+            read_only: bool = False, dynamic_typing: bool = False) -> Any:
+    """Declare one parameter with a descriptor (and a range for scalars); return its value.
+
+    ``dynamic_typing`` accepts a file value of another type (1000 for 1000.0): the core loader
+    then checks it and names the key.
+    """
+    desc = ParameterDescriptor(description=description, read_only=read_only,
+                               dynamic_typing=dynamic_typing)
+    if minimum is not None or maximum is not None:
+        if isinstance(default, bool):
+            pass
+        elif isinstance(default, int):
+            desc.integer_range = [IntegerRange(from_value=int(minimum if minimum is not None
+                                                              else -2 ** 31),
+                                               to_value=int(maximum if maximum is not None
+                                                            else 2 ** 31 - 1), step=1)]
+        elif isinstance(default, float):
+            desc.floating_point_range = [FloatingPointRange(
+                from_value=float(minimum if minimum is not None else -1e300),
+                to_value=float(maximum if maximum is not None else 1e300), step=0.0)]
+    return node.declare_parameter(name, default, desc).value
+
+
+def unflatten(flat: dict[str, Any]) -> dict[str, Any]:
+    """ROS 2 dotted names -> nested mapping (``{'a.b': 1}`` -> ``{'a': {'b': 1}}``)."""
+    out: dict[str, Any] = {}
+    for key, value in flat.items():
+        cur = out
+        parts = key.split('.')
+        for part in parts[:-1]:
+            cur = cur.setdefault(part, {})
+        cur[parts[-1]] = list(value) if isinstance(value, (list, tuple)) or \
+            type(value).__name__ == 'array' else value
+    return out
+
+
+def declare_tree(node: Node, prefix: str, template: dict[str, Any], docs: dict[str, str]
+                 ) -> dict[str, Any]:
+    """Declare ``prefix.<key>`` for every key of a nested template; return the values, nested.
+
+    The template gives types (its values are placeholders); a parameter the files do not set
+    keeps the placeholder and the core loader then reports it with its name.
+    """
+    flat_template = _flat(template)
+    values: dict[str, Any] = {}
+    for key, default in flat_template.items():
+        full = f'{prefix}.{key}'
+        values[key] = declare(node, full, default, docs.get(key, full), dynamic_typing=True)
+    return unflatten(values)
+
+
+def _flat(mapping: dict[str, Any], prefix: str = '') -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in mapping.items():
+        if isinstance(v, dict):
+            out.update(_flat(v, f'{prefix}{k}.'))
+        else:
+            out[f'{prefix}{k}'] = v
+    return out
+
+
+_VEHICLE_TEMPLATE: dict[str, Any] = {
+    'mass_quad_kg': float('nan'), 'mass_payload_kg': float('nan'),
+    'cable_length_m': float('nan'), 'gravity_m_s2': 9.8,
+    'inertia_diag_kg_m2': [float('nan')] * 3, 'arm_length_m': float('nan'),
+    'thrust_coeff': float('nan'), 'torque_coeff': float('nan'),
+    'motor_speed_min_rad_s': 0.0, 'motor_speed_max_rad_s': float('nan')}
+
+_GAINS_TEMPLATE: dict[str, Any] = {
+    'kp': [float('nan')] * 3, 'kd': [float('nan')] * 3, 'vartheta': float('nan'),
+    'k_r': float('nan'), 'k_omega': float('nan'), 'yaw_desired_rad': 0.0,
+    'omega_d_filter_s': 0.04, 'rate_hz': 100.0,
+    'ftdo': {'c_alpha_chi': [float('nan')] * 3, 'c_beta_chi': [float('nan')] * 3,
+             'alpha_chi': 0.5, 'beta_chi': 2.0, 'eta_kappa_chi': [float('nan')] * 3,
+             'c_alpha_omega': [float('nan')] * 3, 'c_beta_omega': [float('nan')] * 3,
+             'alpha_omega': 0.5, 'beta_omega': 2.0, 'eta_kappa_omega': [float('nan')] * 3,
+             'switching': 'tanh', 'switching_gain': 10.0}}
+
+
+def _source(node: Node) -> str:
+    return f'node {node.get_fully_qualified_name()} parameters'
+
+
+def vehicle_parameters(node: Node) -> VehicleParams:
+    """Declare ``vehicle.*`` and build :class:`VehicleParams` (ParamsError names the key)."""
+    values = declare_tree(node, 'vehicle', _VEHICLE_TEMPLATE, {
+        'mass_quad_kg': 'M, multirotor mass [kg]', 'mass_payload_kg': 'm, payload mass [kg]',
+        'cable_length_m': 'l, cable length [m]', 'inertia_diag_kg_m2': 'J diagonal [kg m^2]',
+        'arm_length_m': 'd, half motor-to-motor distance [m]',
+        'thrust_coeff': 'c_T [N/(rad/s)^2]', 'torque_coeff': 'c_tau [N m/(rad/s)^2]'})
+    return vehicle_from_mapping(values, _source(node))
+
+
+def gains_parameters(node: Node) -> ControllerGains:
+    """Declare ``gains.*`` and build :class:`ControllerGains`."""
+    values = declare_tree(node, 'gains', _GAINS_TEMPLATE, {
+        'kp': 'K_p of (35) [N]', 'kd': 'K_d of (35) [N]', 'vartheta': 'vartheta of (24) [m]',
+        'k_r': 'k_R of (37)', 'k_omega': 'k_Omega of (37)', 'rate_hz': 'control rate [Hz]'})
+    return gains_from_mapping(values, _source(node))
+
+
+class RateMeter:
+    """Counts events and reports the rate over the last report period."""
+
+    def __init__(self) -> None:
+        self.total = 0
+        self._since = 0
+        self._t0 = time.monotonic()
+
+    def tick(self, n: int = 1) -> None:
+        """Count ``n`` events."""
+        self.total += n
+        self._since += n
+
+    def rate_hz(self) -> float:
+        """Events per second since the last call."""
+        t = time.monotonic()
+        rate = self._since / max(t - self._t0, 1e-9)
+        self._since = 0
+        self._t0 = t
+        return rate
+
+
+class Diagnostics:
+    """Publishes one DiagnosticStatus per node on /diagnostics once a second.
+
+    ``provider`` returns (level 0..3, message, key/values) for the status.
+    """
+
+    def __init__(self, node: Node, provider: Callable[[], tuple[int, str, dict[str, Any]]],
+                 period_s: float = 1.0) -> None:
+        self.node = node
+        self._provider = provider
+        self._pub = node.create_publisher(type(diagnostics_msg(0, [])), '/diagnostics',
+                                          topic_qos('/diagnostics'))
+        self._timer = node.create_timer(period_s, self.publish)
+
+    def publish(self) -> None:
+        """Publish the status now."""
+        level, text, values = self._provider()
+        clean = {k: (f'{v:.6g}' if isinstance(v, float) and math.isfinite(v) else v)
+                 for k, v in values.items()}
+        self._pub.publish(diagnostics_msg(now_ns(self.node), [
+            (self.node.get_fully_qualified_name(), level, text, clean)]))
+
+
+def run(node_factory: Callable[[Sequence[str]], Node], argv: Sequence[str] | None = None) -> int:
+    """Entry point for a node (ros2/demos talker.py pattern).
+
+    Spins until SIGINT/SIGTERM; a bad parameter set is reported in one line and gives exit code
+    2. ``node_factory`` may define ``close()`` on its node for work at shutdown.
+    """
+    args = list(sys.argv if argv is None else argv)
+    # rclpy's own handlers turn SIGINT and SIGTERM into a shutdown of the context, which ends
+    # spin() with ExternalShutdownException
+    rclpy.init(args=args, signal_handler_options=rclpy.signals.SignalHandlerOptions.ALL)
+    node = None
+    code = 0
+    try:
+        node = node_factory(rclpy.utilities.remove_ros_args(args))
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ParamsError as exc:
+        print(f'{args[0]}: {exc}', file=sys.stderr)
+        code = 2
+    finally:
+        if node is not None:
+            close = getattr(node, 'close', None)
+            if close is not None:
+                close()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+def dataclass_summary(obj: Any) -> str:
+    """key=value of a frozen dataclass, for a start-up log line."""
+    return ', '.join(f'{f.name}={getattr(obj, f.name)}' for f in fields(obj))
