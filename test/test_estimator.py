@@ -36,9 +36,10 @@ def _est():
 
 def test_rejections_are_counted_and_nothing_non_finite_comes_out():
     est = _est()
-    assert est.add_quad_pose(1, [0, 0, 1.0], Q_LEVEL) is not None
-    assert est.add_quad_pose(2, [np.nan, 0, 1.0], Q_LEVEL) is None
-    assert est.add_quad_pose(3, [0, 0, 1.0], [0.9, 0.0, 0.0, 0.0]) is None
+    assert est.add_quad_pose(1, [0, 0, 1.0], Q_LEVEL) is None  # first sample: no rates yet
+    assert est.add_quad_pose(2, [0, 0, 1.0], Q_LEVEL) is not None
+    assert est.add_quad_pose(3, [np.nan, 0, 1.0], Q_LEVEL) is None
+    assert est.add_quad_pose(4, [0, 0, 1.0], [0.9, 0.0, 0.0, 0.0]) is None
     assert est.add_quad_pose(1, [0, 0, 1.0], Q_LEVEL) is None  # backwards stamp
     assert est.add_payload(5, [np.inf, 0, 0]) is False
     assert est.rejections[Rejection.NON_FINITE] == 2
@@ -55,7 +56,7 @@ def test_occlusion_is_bridged_then_reported_lost():
         th = np.array([0.1 * k * 0.01, 0.0])
         est.add_payload(k * dt, np.array([0, 0, 2.0]) + payload_offset(th))
         out = est.add_quad_pose(k * dt, [0, 0, 2.0], Q_LEVEL)
-        assert out.swing_status is SwingStatus.MEASURED
+        assert k == 0 or out.swing_status is SwingStatus.MEASURED
     # payload hidden from now on: 0.2 s of prediction along the last rate, then lost
     statuses = []
     for k in range(20, 50):
@@ -69,6 +70,7 @@ def test_occlusion_is_bridged_then_reported_lost():
 
 def test_slack_cable_is_flagged():
     est = _est()
+    est.add_quad_pose(0, [0, 0, 2.0], Q_LEVEL)
     est.add_payload(1, [0, 0, 1.5])  # 0.5 m below a 1 m cable's anchor
     out = est.add_quad_pose(1, [0, 0, 2.0], Q_LEVEL)
     assert out.slack_cable
@@ -84,6 +86,16 @@ def test_angular_velocity_from_orientation_and_gyro():
     est.add_gyro(5 * NS // 100, [1.0, 2.0, 3.0])
     out = est.add_quad_pose(5 * NS // 100, [0, 0, 1.0], rot_to_quat(exp_so3(w * 0.05)))
     np.testing.assert_allclose(out.state.angular_velocity, [1.0, 2.0, 3.0])
+
+
+def test_a_dropout_restarts_the_rates():
+    est = _est()
+    for k in range(5):
+        est.add_quad_pose(k * NS // 100, [0.01 * k, 0, 1.0], Q_LEVEL)
+    assert est.add_quad_pose(2 * NS, [5.0, 0, 1.0], Q_LEVEL) is None  # 2 s gap, far away
+    out = est.add_quad_pose(2 * NS + NS // 100, [5.01, 0, 1.0], Q_LEVEL)
+    np.testing.assert_allclose(out.state.velocity, [1.0, 0, 0], atol=1e-9)
+    assert est.restarts == 1
 
 
 def test_stale_detection():

@@ -51,7 +51,7 @@ class RunSeries:
 def series_from_log(log: Any, damage: list[DamageMark]) -> RunSeries:
     """From a :class:`fts_aerial.sim.runner.SimLog`."""
     a = log.arrays()
-    t0 = int(a['stamp_ns'][0])
+    t0 = 0  # the scenario's t = 0
     return RunSeries(
         scenario=log.scenario, controller=log.controller,
         t_s=(a['stamp_ns'] - t0) * 1e-9, position_m=a['position_m'], goal_m=a['goal_m'],
@@ -59,7 +59,8 @@ def series_from_log(log: Any, damage: list[DamageMark]) -> RunSeries:
         force_hat_n=a['force_hat_n'], force_true_n=a['force_true_n'],
         torque_hat_nm=a['torque_hat_nm'], torque_true_nm=a['torque_true_nm'],
         motor_speeds_rad_s=a['motor_speeds_rad_s'],
-        damage=[DamageMark(d.time_s - t0 * 1e-9, d.rotor, d.fraction) for d in damage],
+        damage=[DamageMark((int(round(d.time_s * 1e9)) - t0) * 1e-9, d.rotor, d.fraction)
+                for d in damage],
         wall_time_s=log.wall_time_s, start_ns=t0)
 
 
@@ -140,7 +141,8 @@ def series_from_bag(path: str | Path) -> RunSeries:
     if not data['/fts/goal']:
         raise BagError(str(path), 'bag holds no goal (/fts/goal)')
     base = np.array([s for s, _ in odom], dtype=np.int64)
-    t0 = int(base[0])
+    # t = 0: the flight's start when the bag says it (fts-sim), else the first state
+    t0 = int(meta['start_ns']) if isinstance(meta.get('start_ns'), int) else int(base[0])
 
     def series(name: str) -> np.ndarray | None:
         rows = data[name]

@@ -31,13 +31,49 @@ class BagMessage:
     message: Any
 
 
+class _Scan:
+    """Everything readable from an unfinalised bag (no summary: the writer was killed)."""
+
+    def __init__(self, path: Path) -> None:
+        from mcap.records import Channel, Header, Message, Metadata, Schema
+        from mcap.stream_reader import StreamReader
+        self.profile = ''
+        self.schemas: dict[int, Any] = {}
+        self.channels: dict[int, Any] = {}
+        self.messages: list[Any] = []
+        self.metadata: list[Any] = []
+        self.truncated = False
+        with open(path, 'rb') as f:
+            try:
+                for record in StreamReader(f, skip_magic=False).records:
+                    if isinstance(record, Header):
+                        self.profile = record.profile
+                    elif isinstance(record, Schema):
+                        self.schemas[record.id] = record
+                    elif isinstance(record, Channel):
+                        self.channels[record.id] = record
+                    elif isinstance(record, Message):
+                        self.messages.append(record)
+                    elif isinstance(record, Metadata):
+                        self.metadata.append(record)
+            except Exception:  # noqa: BLE001 -- a torn last record ends the readable part
+                self.truncated = True
+        self.messages.sort(key=lambda m: m.log_time)
+
+
 class BagReader:
-    """Reader of one bag: ``with BagReader(path) as bag: bag.messages(['/fts/cmd'])``."""
+    """Reader of one bag: ``with BagReader(path) as bag: bag.messages(['/fts/cmd'])``.
+
+    A bag whose writer was killed has no summary: it is then read record by record up to the
+    last complete chunk (:attr:`finalised` is False).
+    """
 
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
         self._stream: IO[bytes] | None = None
         self._reader: Any = None
+        self._scan: _Scan | None = None
+        self.finalised = True
 
     def __enter__(self) -> 'BagReader':
         return self.open()
@@ -57,9 +93,18 @@ class BagReader:
         except Exception as exc:  # noqa: BLE001 -- the mcap library raises many kinds
             self.close()
             raise BagError(str(self.path), f'not a readable MCAP file: {exc}') from exc
-        if header.profile != 'ros2':
+        profile = header.profile
+        try:
+            summary = self._reader.get_summary()
+        except Exception:  # noqa: BLE001
+            summary = None
+        if summary is None:
+            self.finalised = False
+            self._scan = _Scan(self.path)
+            profile = self._scan.profile
+        if profile != 'ros2':
             self.close()
-            raise BagError(str(self.path), f'MCAP profile is {header.profile!r}, not ros2')
+            raise BagError(str(self.path), f'MCAP profile is {profile!r}, not ros2')
         return self
 
     def close(self) -> None:
@@ -76,16 +121,26 @@ class BagReader:
 
     def topics(self) -> dict[str, str]:
         """Topic name -> message type name."""
+        if self._scan is not None:
+            return {ch.topic: self._scan.schemas[ch.schema_id].name
+                    for ch in self._scan.channels.values()}
         summary = self._summary()
         return {ch.topic: summary.schemas[ch.schema_id].name
                 for ch in summary.channels.values()}
 
     def channel_metadata(self) -> dict[str, dict[str, str]]:
         """Topic name -> channel metadata (``offered_qos_profiles``)."""
+        if self._scan is not None:
+            return {ch.topic: dict(ch.metadata) for ch in self._scan.channels.values()}
         return {ch.topic: dict(ch.metadata) for ch in self._summary().channels.values()}
 
     def message_counts(self) -> dict[str, int]:
         """Topic name -> number of messages, from the summary statistics."""
+        if self._scan is not None:
+            counts = {ch.topic: 0 for ch in self._scan.channels.values()}
+            for m in self._scan.messages:
+                counts[self._scan.channels[m.channel_id].topic] += 1
+            return counts
         summary = self._summary()
         stats = summary.statistics
         counts = {ch.topic: 0 for ch in summary.channels.values()}
@@ -105,7 +160,8 @@ class BagReader:
 
     def metadata(self, name: str) -> dict[str, Any] | None:
         """The metadata record ``name`` (JSON values decoded), or None."""
-        for record in self._r().iter_metadata():
+        records = self._scan.metadata if self._scan is not None else self._r().iter_metadata()
+        for record in records:
             if record.name == name:
                 out: dict[str, Any] = {}
                 for k, v in record.metadata.items():
@@ -120,6 +176,9 @@ class BagReader:
                  ) -> Iterator[BagMessage]:
         """Messages in log-time order, optionally only of ``topics``."""
         wanted = None if topics is None else list(topics)
+        if self._scan is not None:
+            yield from self._scan_messages(wanted, decode)
+            return
         try:
             if decode:
                 for schema, channel, message, decoded in self._r().iter_decoded_messages(
@@ -137,3 +196,19 @@ class BagReader:
             raise
         except Exception as exc:  # noqa: BLE001
             raise BagError(str(self.path), f'cannot read messages: {exc}') from exc
+
+    def _scan_messages(self, wanted: list[str] | None, decode: bool) -> Iterator[BagMessage]:
+        assert self._scan is not None
+        factory = DecoderFactory()
+        decoders: dict[int, Any] = {}
+        for m in self._scan.messages:
+            ch = self._scan.channels[m.channel_id]
+            if wanted is not None and ch.topic not in wanted:
+                continue
+            schema = self._scan.schemas[ch.schema_id]
+            decoded = None
+            if decode:
+                if ch.id not in decoders:
+                    decoders[ch.id] = factory.decoder_for(ch.message_encoding, schema)
+                decoded = decoders[ch.id](m.data)
+            yield BagMessage(ch.topic, schema.name, m.log_time, m.publish_time, m.data, decoded)

@@ -29,7 +29,8 @@ from fts_aerial.core.params import ControllerGains, VehicleParams
 from fts_aerial.core.plant import PlantState
 from fts_aerial.core.so3 import attitude_error, cross, log_so3, sk
 
-__all__ = ['ControlOutput', 'GeometricController', 'ProposedController', 'PdFtdoController',
+__all__ = ['ControlOutput', 'GeometricController', 'inner_loop_torque', 'level_hold',
+           'ProposedController', 'PdFtdoController',
            'EnhancedCouplingController', 'CONTROLLERS', 'make_controller', 'swing_term',
            'swing_term_rate', 'desired_rotation']
 
@@ -91,6 +92,40 @@ def desired_rotation(f_gamma: np.ndarray, yaw_rad: float) -> np.ndarray:
     return np.column_stack([cross(r2, r3), r2, r3])
 
 
+def inner_loop_torque(inertia: np.ndarray, gains: ControllerGains, rotation: np.ndarray,
+                      angular_velocity: np.ndarray, rotation_desired: np.ndarray,
+                      omega_d: np.ndarray, omega_d_dot: np.ndarray, tau_dis_hat: np.ndarray
+                      ) -> np.ndarray:
+    """Inner loop (37), in N m, body frame.
+
+    tau = -k_R e_R - k_Omega e_Omega - tau_dis_hat + Omega x J Omega
+    - J (sk(Omega) R^T R_d Omega_d - R^T R_d Omega_d').
+    """
+    omega = angular_velocity
+    rt_rd = rotation.T @ rotation_desired
+    e_r = attitude_error(rotation, rotation_desired)
+    e_omega = omega - rt_rd @ omega_d
+    return (-gains.k_r * e_r - gains.k_omega * e_omega - tau_dis_hat
+            + cross(omega, inertia @ omega)
+            - inertia @ (sk(omega) @ rt_rd @ omega_d - rt_rd @ omega_d_dot))
+
+
+def level_hold(vehicle: VehicleParams, gains: ControllerGains, rotation: np.ndarray,
+               angular_velocity: np.ndarray, thrust_n: float, tau_dis_hat: np.ndarray
+               ) -> tuple[float, np.ndarray, np.ndarray]:
+    """The failsafe command without a position: level attitude at the current yaw.
+
+    Returns (thrust [N], torque (37) towards R_d = Rz(yaw) with Omega_d = 0 [N m], R_d).
+    """
+    yaw = math.atan2(rotation[1, 0], rotation[0, 0])
+    c, s_ = math.cos(yaw), math.sin(yaw)
+    r_d = np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]])
+    torque = inner_loop_torque(vehicle.inertia, gains, rotation, angular_velocity, r_d,
+                               np.zeros(3), np.zeros(3), tau_dis_hat)
+    f, tau = Mixer(vehicle).nominal_feasible(max(thrust_n, 0.0), torque)
+    return f, tau, r_d
+
+
 class GeometricController:
     """Shared outer-to-inner machinery; subclasses supply the outer-loop force.
 
@@ -142,13 +177,8 @@ class GeometricController:
         r_d = desired_rotation(f_gamma, self.gains.yaw_desired_rad)
         thrust = float(f_gamma @ rot[:, 2])  # (36)
         omega_d, omega_d_dot = self._desired_rates(r_d, dt)
-        e_r = attitude_error(rot, r_d)
-        rt_rd = rot.T @ r_d
-        e_omega = omega - rt_rd @ omega_d
-        j = self._j
-        torque = (-self.gains.k_r * e_r - self.gains.k_omega * e_omega - tau_dis_hat
-                  + cross(omega, j @ omega)
-                  - j @ (sk(omega) @ rt_rd @ omega_d - rt_rd @ omega_d_dot))  # (37)
+        torque = inner_loop_torque(self._j, self.gains, rot, omega, r_d, omega_d, omega_d_dot,
+                                   tau_dis_hat)
         thrust, torque = self.mixer.nominal_feasible(max(thrust, 0.0), torque)
         if self.uses_observer:
             self.observer.set_input(thrust, torque, rot, omega)

@@ -133,8 +133,9 @@ class Estimator:
     """Fuses quad poses, payload positions and (optionally) gyro rates.
 
     Call :meth:`add_payload` and :meth:`add_gyro` as samples arrive and :meth:`add_quad_pose`
-    for each quad pose; the latter returns an :class:`EstimatorOutput` (or ``None`` while not
-    yet initialised). Rejected samples are counted in :attr:`rejections` and return ``None``.
+    for each quad pose; the latter returns an :class:`EstimatorOutput`, or ``None`` for the
+    first sample and the first one after a gap longer than the stale timeout (the rates are not
+    known yet). Rejected samples are counted in :attr:`rejections` and return ``None``.
     """
 
     def __init__(self, params: EstimatorParams) -> None:
@@ -152,6 +153,7 @@ class Estimator:
         self._gyro_stamp: int | None = None
         self._swing_stamp: int | None = None
         self.cable_length_measured_m = params.cable_length_m
+        self.restarts = 0
 
     def _reject(self, why: Rejection) -> None:
         self.rejections[why] += 1
@@ -199,6 +201,13 @@ class Estimator:
         rotation = quat_to_rot(q)
         dt = 0.0 if self._quad_stamp is None else (stamp_ns - self._quad_stamp) * 1e-9
         self._quad_stamp = stamp_ns
+        if dt > self.params.stale_timeout_s:
+            # after a dropout the rates are unknown: start over, publish from the next sample
+            self.position.initialised = False
+            self._rotation = None
+            self._rate_from_pose = np.zeros(3)
+            self.restarts += 1
+        fresh_start = not self.position.initialised
         self.position.update(position, dt if dt > 0 else 1.0)
         if self._rotation is not None and dt > 0.0:
             raw = log_so3(self._rotation.T @ rotation) / dt
@@ -206,6 +215,8 @@ class Estimator:
             self._rate_from_pose = self._rate_from_pose + k * (raw - self._rate_from_pose)
         self._rotation = rotation
         status = self._update_swing(stamp_ns, position)
+        if fresh_start:
+            return None
         cable = self.cable_length_measured_m
         slack = status is SwingStatus.MEASURED and \
             cable < self.params.slack_ratio * self.params.cable_length_m
@@ -235,6 +246,8 @@ class Estimator:
             else:
                 self.cable_length_measured_m = length
                 dt = 0.0 if self._swing_stamp is None else (stamp_ns - self._swing_stamp) * 1e-9
+                if dt > self.params.occlusion_timeout_s:
+                    self.swing.initialised = False  # the rate before the gap is meaningless
                 self.swing.update(theta, dt if dt > 0 else 1.0)
                 self._swing_stamp = stamp_ns
                 self._payload_used_stamp = self._payload_stamp

@@ -1,5 +1,8 @@
-"""What every node shares: QoS from the topic contract, typed parameter declaration, diagnostics,
-and the entry-point wrapper (spin, clean shutdown on SIGINT/SIGTERM)."""
+"""What every node shares.
+
+QoS from the topic contract, typed parameter declaration, diagnostics, and the entry-point
+wrapper (spin, clean shutdown on SIGINT/SIGTERM).
+"""
 
 from __future__ import annotations
 

@@ -81,7 +81,7 @@ def write_sim_bag(path: str | Path, log: SimLog, scenario: Scenario,
                                                          'motor_speed_rad_s'), t_ns)
         meta: dict[str, Any] = {
             'scenario': scenario.name, 'controller': log.controller,
-            'source': 'fts-sim', 'scenario_file': scenario.source,
+            'source': 'fts-sim', 'scenario_file': scenario.source, 'start_ns': 0,
             'wall_time_s': log.wall_time_s,
             'damage': [{'stamp_ns': int(round(d.time_s * 1e9)), 'rotor': d.rotor,
                         'fraction': d.fraction} for d in scenario.damage],

@@ -1,0 +1,268 @@
+"""``controller`` node: FTDO + control on each new state, at most at the control rate.
+
+In: /fts/state/odom, /fts/state/swing, /fts/goal, /fts/imu. Out: /fts/cmd (stamped with the
+state it was computed from), /fts/disturbance/force (world), /fts/disturbance/torque (body).
+
+Goals: a goal with a non-finite coordinate or outside the geofence box is rejected, logged and
+counted; until a valid goal arrives the vehicle holds the position where the controller took
+over.
+
+Safe behaviour when the state goes stale (no state for ``stale_timeout_s``, 50 ms by default):
+the controller stops computing from the old state and instead, at the control rate, commands a
+level attitude at the current yaw (from the IMU orientation) with the last hover thrust, i.e.
+(M+m)(g - a_dis_hat_z) with the blade-damage compensation, reduced by ``failsafe.descent_fraction``
+so that the vehicle sinks slowly. Without a recent IMU orientation it publishes nothing, leaving
+the plant or the flight controller's own failsafe in charge. When states return the observer
+restarts and normal control resumes.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from enum import Enum
+from typing import Any, Sequence
+
+import numpy as np
+from geometry_msgs.msg import PointStamped, Vector3Stamped
+from nav_msgs.msg import Odometry
+from rclpy.node import Node
+from sensor_msgs.msg import Imu, JointState, MultiDOFJointState
+
+from fts_aerial.core.controllers import (CONTROLLERS, ControlOutput, level_hold,
+                                         make_controller)
+from fts_aerial.core.params import ParamsError
+from fts_aerial.core.so3 import quat_to_rot
+from fts_aerial.nodes.common import (Diagnostics, RateMeter, declare, gains_parameters,
+                                     now_ns, run, topic_qos, vehicle_parameters)
+from msg_adapters import ros
+
+__all__ = ['ControllerNode', 'Mode', 'main']
+
+NS = 1_000_000_000
+
+
+class Mode(Enum):
+    """What the controller is doing."""
+
+    WAITING = 'waiting for state'
+    HOLD = 'holding the take-over position (no valid goal)'
+    GOAL = 'flying to the goal'
+    FAILSAFE = 'state stale: level attitude, descending'
+    SILENT = 'state and IMU stale: not commanding'
+
+
+class ControllerNode(Node):
+    """FTDO + proposed / pd_ftdo / ec control."""
+
+    def __init__(self) -> None:
+        super().__init__('controller', namespace='/fts')
+        self.vehicle = vehicle_parameters(self)
+        self.gains = gains_parameters(self)
+        ctype = declare(self, 'controller_type', 'proposed',
+                        f'one of {", ".join(CONTROLLERS)}', read_only=True)
+        if ctype not in CONTROLLERS:
+            raise ParamsError(f'node {self.get_fully_qualified_name()} parameters',
+                              'controller_type', f'must be one of {", ".join(CONTROLLERS)}, '
+                              f'got {ctype!r}')
+        self.fence_min = np.array(declare(self, 'geofence.min_m', [-5.0, -5.0, 0.0],
+                                          'geofence box lower corner, world [m]'), dtype=float)
+        self.fence_max = np.array(declare(self, 'geofence.max_m', [5.0, 5.0, 4.0],
+                                          'geofence box upper corner, world [m]'), dtype=float)
+        if self.fence_min.shape != (3,) or self.fence_max.shape != (3,) or \
+                not np.all(self.fence_min < self.fence_max):
+            raise ParamsError(f'node {self.get_fully_qualified_name()} parameters',
+                              'geofence.min_m', 'need three values below geofence.max_m')
+        self.stale_timeout_s = declare(self, 'stale_timeout_s', 0.05,
+                                       'no state for this long -> failsafe [s]', minimum=0.005,
+                                       maximum=2.0)
+        self.swing_timeout_s = declare(self, 'swing_timeout_s', 0.25,
+                                       'swing older than this is taken as zero [s]',
+                                       minimum=0.0, maximum=5.0)
+        self.descent_fraction = declare(self, 'failsafe.descent_fraction', 0.05,
+                                        'failsafe thrust below the hover thrust (fraction)',
+                                        minimum=0.0, maximum=0.5)
+        self.imu_timeout_s = declare(self, 'failsafe.imu_timeout_s', 0.1,
+                                     'IMU orientation older than this is not used [s]',
+                                     minimum=0.001, maximum=2.0)
+        self.core = make_controller(ctype, self.vehicle, self.gains)
+        self.period_ns = int(round(NS / self.gains.rate_hz))
+        self._cmd_pub = self.create_publisher(MultiDOFJointState, '/fts/cmd',
+                                              topic_qos('/fts/cmd'))
+        self._force_pub = self.create_publisher(Vector3Stamped, '/fts/disturbance/force',
+                                                topic_qos('/fts/disturbance/force'))
+        self._torque_pub = self.create_publisher(Vector3Stamped, '/fts/disturbance/torque',
+                                                 topic_qos('/fts/disturbance/torque'))
+        self.create_subscription(Odometry, '/fts/state/odom', self._on_odom,
+                                 topic_qos('/fts/state/odom'))
+        self.create_subscription(JointState, '/fts/state/swing', self._on_swing,
+                                 topic_qos('/fts/state/swing'))
+        self.create_subscription(PointStamped, '/fts/goal', self._on_goal, topic_qos('/fts/goal'))
+        self.create_subscription(Imu, '/fts/imu', self._on_imu, topic_qos('/fts/imu'))
+        self.create_timer(self.period_ns * 1e-9 / 2.0, self._watchdog)
+        self.mode = Mode.WAITING
+        self.goal: np.ndarray | None = None
+        self.hold_position: np.ndarray | None = None
+        self.goals_accepted = 0
+        self.goals_rejected = 0
+        self.non_finite_outputs = 0
+        self.states_skipped = 0
+        self._swing: tuple[int, np.ndarray, np.ndarray] | None = None
+        self._imu: tuple[float, np.ndarray, np.ndarray | None] | None = None
+        self._last_state_stamp: int | None = None
+        self._last_state_rx = 0.0
+        self._last_out: ControlOutput | None = None
+        self._rate = RateMeter()
+        self._latency_ms = float('nan')
+        self._compute_ms = float('nan')
+        self.swing_missing = 0
+        Diagnostics(self, self._diagnostics)
+        self.get_logger().info(f'{ctype} controller at {self.gains.rate_hz:.0f} Hz, '
+                               f'geofence {self.fence_min.tolist()} .. {self.fence_max.tolist()}')
+
+    # inputs -------------------------------------------------------------------------------------
+    def _on_goal(self, msg: Any) -> None:
+        _, goal, frame = ros.goal_from_msg(msg)
+        why = None
+        if not np.all(np.isfinite(goal)):
+            why = 'non-finite coordinate'
+        elif frame not in ('', ros.WORLD_FRAME):
+            why = f'frame {frame!r} is not {ros.WORLD_FRAME!r}'
+        elif np.any(goal < self.fence_min) or np.any(goal > self.fence_max):
+            why = (f'outside the geofence {self.fence_min.tolist()} .. '
+                   f'{self.fence_max.tolist()}')
+        if why is not None:
+            self.goals_rejected += 1
+            self.get_logger().warning(f'goal {goal.tolist()} rejected: {why}')
+            return
+        self.goal = goal
+        self.goals_accepted += 1
+        self.get_logger().info(f'goal {goal.tolist()} accepted')
+
+    def _on_swing(self, msg: Any) -> None:
+        try:
+            self._swing = ros.swing_from_msg(msg)
+        except ros.AdapterError as exc:
+            self.get_logger().warning(f'swing message ignored: {exc}')
+
+    def _on_imu(self, msg: Any) -> None:
+        stamp, omega, quat = ros.imu_from_msg(msg)
+        if np.all(np.isfinite(omega)) and (quat is None or np.all(np.isfinite(quat))):
+            self._imu = (time.monotonic(), omega, quat)
+
+    def _on_odom(self, msg: Any) -> None:
+        t_rx = time.monotonic()
+        stamp, state = ros.odom_from_msg(msg)
+        if self._last_state_stamp is not None:
+            if stamp - self._last_state_stamp < self.period_ns // 2:
+                self.states_skipped += 1  # faster than the control rate: decimate
+                return
+        swing, swing_rate = np.zeros(2), np.zeros(2)
+        if self._swing is not None and \
+                abs(stamp - self._swing[0]) <= self.swing_timeout_s * NS:
+            swing, swing_rate = self._swing[1], self._swing[2]
+        else:
+            self.swing_missing += 1
+        state = state.replace(swing=swing, swing_rate=swing_rate)
+        if self._last_state_stamp is None or \
+                stamp - self._last_state_stamp > self.stale_timeout_s * NS or \
+                self.mode in (Mode.FAILSAFE, Mode.SILENT):
+            if self.mode in (Mode.FAILSAFE, Mode.SILENT):
+                self.get_logger().info('state is back: observer restarted, control resumes')
+            self.core.reset()
+            dt = self.period_ns * 1e-9
+        else:
+            dt = (stamp - self._last_state_stamp) * 1e-9
+        self._last_state_stamp = stamp
+        self._last_state_rx = t_rx
+        if self.hold_position is None:
+            self.hold_position = state.position.copy()
+        goal = self.goal if self.goal is not None else self.hold_position
+        self.mode = Mode.GOAL if self.goal is not None else Mode.HOLD
+        out = self.core.update(state, goal, dt)
+        if not _finite_output(out):
+            self.non_finite_outputs += 1
+            self.get_logger().error('controller produced a non-finite command: not sent; '
+                                    'observer restarted')
+            self.core.reset()
+            return
+        self._last_out = out
+        self._publish(stamp, out)
+        self._compute_ms = (time.monotonic() - t_rx) * 1e3
+        self._latency_ms = (now_ns(self) - stamp) * 1e-6
+
+    def _publish(self, stamp: int, out: ControlOutput) -> None:
+        self._cmd_pub.publish(ros.cmd_msg(stamp, out))
+        self._force_pub.publish(ros.vector3_msg(stamp, ros.WORLD_FRAME,
+                                                out.force_disturbance_hat_n))
+        self._torque_pub.publish(ros.vector3_msg(stamp, ros.BODY_FRAME,
+                                                 out.torque_disturbance_hat_nm))
+        self._rate.tick()
+
+    # safety -------------------------------------------------------------------------------------
+    def _watchdog(self) -> None:
+        if self._last_state_stamp is None:
+            return
+        now = time.monotonic()
+        if now - self._last_state_rx <= self.stale_timeout_s:
+            return
+        # only once per control period
+        if now - getattr(self, '_last_failsafe', 0.0) < self.period_ns * 1e-9 * 0.95:
+            return
+        self._last_failsafe = now
+        imu = self._imu
+        if imu is None or imu[2] is None or now - imu[0] > self.imu_timeout_s:
+            if self.mode is not Mode.SILENT:
+                self.get_logger().error('state and IMU orientation stale: no command sent')
+            self.mode = Mode.SILENT
+            return
+        if self.mode is not Mode.FAILSAFE:
+            self.get_logger().error(f'no state for {1e3 * (now - self._last_state_rx):.0f} ms:'
+                                    ' failsafe (level attitude, descending)')
+        self.mode = Mode.FAILSAFE
+        veh = self.vehicle
+        last = self._last_out
+        a_dis_z = 0.0 if last is None else last.force_disturbance_hat_n[2] / veh.total_mass_kg
+        tau_hat = np.zeros(3) if last is None else last.torque_disturbance_hat_nm
+        hover = veh.total_mass_kg * (veh.gravity_m_s2 - a_dis_z)
+        rot = quat_to_rot(imu[2])
+        thrust, torque, r_d = level_hold(veh, self.gains, rot, imu[1],
+                                         hover * (1.0 - self.descent_fraction), tau_hat)
+        position = self.hold_position if last is None else last.virtual_goal_m
+        out = ControlOutput(thrust_n=thrust, torque_nm=torque, rotation_desired=r_d,
+                            angular_velocity_desired=np.zeros(3), virtual_goal_m=position,
+                            force_disturbance_hat_n=np.zeros(3) if last is None
+                            else last.force_disturbance_hat_n,
+                            torque_disturbance_hat_nm=tau_hat, f_gamma_n=np.zeros(3))
+        if _finite_output(out):
+            self._publish(now_ns(self), out)
+
+    def _diagnostics(self) -> tuple[int, str, dict[str, Any]]:
+        level = {Mode.WAITING: 1, Mode.HOLD: 0, Mode.GOAL: 0, Mode.FAILSAFE: 2,
+                 Mode.SILENT: 2}[self.mode]
+        goal = self.goal.tolist() if self.goal is not None else None
+        return level, self.mode.value, {
+            'controller_type': self.core.name, 'cmd_rate_hz': self._rate.rate_hz(),
+            'commands_published': self._rate.total, 'latency_ms': self._latency_ms,
+            'compute_ms': self._compute_ms, 'goal_m': goal,
+            'goals_accepted': self.goals_accepted, 'goals_rejected': self.goals_rejected,
+            'states_skipped': self.states_skipped, 'swing_missing': self.swing_missing,
+            'non_finite_outputs': self.non_finite_outputs}
+
+
+def _finite_output(out: ControlOutput) -> bool:
+    return bool(math.isfinite(out.thrust_n) and np.all(np.isfinite(out.torque_nm))
+                and np.all(np.isfinite(out.rotation_desired))
+                and np.all(np.isfinite(out.angular_velocity_desired))
+                and np.all(np.isfinite(out.virtual_goal_m))
+                and np.all(np.isfinite(out.force_disturbance_hat_n))
+                and np.all(np.isfinite(out.torque_disturbance_hat_nm)))
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``ros2 run fts_aerial controller``."""
+    return run(lambda _args: ControllerNode(), argv)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,138 @@
+"""``estimator`` node: mocap (quad pose, payload marker) and gyro -> /fts/state/odom, swing.
+
+Thin: messages in through ``msg_adapters``, :class:`fts_aerial.core.estimator.Estimator`,
+messages out. It publishes on each accepted quad pose, with that pose's stamp, so it stops by
+itself when the quad pose goes stale; the swing is published while it is measured or bridged
+through a short occlusion and withheld once it is lost.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Sequence
+
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Odometry
+from rclpy.node import Node
+from sensor_msgs.msg import Imu, JointState
+
+from fts_aerial.core.estimator import Estimator, EstimatorParams, Rejection, SwingStatus
+from fts_aerial.nodes.common import Diagnostics, RateMeter, declare, now_ns, run, topic_qos
+from msg_adapters import ros
+
+__all__ = ['EstimatorNode', 'main']
+
+
+class EstimatorNode(Node):
+    """Mocap-to-state estimator."""
+
+    def __init__(self) -> None:
+        super().__init__('estimator', namespace='/fts')
+        cable = declare(self, 'vehicle.cable_length_m', 1.0, 'l, nominal cable length [m]',
+                        dynamic_typing=True)
+        p = 'estimator.'
+        params = EstimatorParams(
+            cable_length_m=float(cable),
+            position_alpha=declare(self, p + 'position_alpha', 1.0,
+                                   'alpha of the position tracker (1 = raw)', minimum=0.01,
+                                   maximum=1.0),
+            position_beta=declare(self, p + 'position_beta', 1.0,
+                                  'beta of the position tracker (1 with alpha 1 = backward '
+                                  'difference)', minimum=0.001, maximum=2.0),
+            swing_alpha=declare(self, p + 'swing_alpha', 1.0, 'alpha of the swing tracker',
+                                minimum=0.01, maximum=1.0),
+            swing_beta=declare(self, p + 'swing_beta', 1.0, 'beta of the swing tracker',
+                               minimum=0.001, maximum=2.0),
+            occlusion_timeout_s=declare(self, p + 'occlusion_timeout_s', 0.2,
+                                        'payload occlusion bridged by prediction [s]',
+                                        minimum=0.0, maximum=5.0),
+            stale_timeout_s=declare(self, p + 'stale_timeout_s', 0.05,
+                                    'quad pose gap after which the rates restart [s]',
+                                    minimum=0.001, maximum=5.0),
+            slack_ratio=declare(self, p + 'slack_ratio', 0.9,
+                                'cable shorter than this fraction of l is slack', minimum=0.1,
+                                maximum=1.0),
+            quaternion_tolerance=declare(self, p + 'quaternion_tolerance', 1e-3,
+                                         'allowed | |q| - 1 |', minimum=1e-9, maximum=0.5),
+            gyro_timeout_s=declare(self, p + 'gyro_timeout_s', 0.05,
+                                   'gyro sample older than this is not used [s]', minimum=0.0,
+                                   maximum=1.0),
+            angular_velocity_filter_s=declare(self, p + 'angular_velocity_filter_s', 0.01,
+                                              'low-pass on the rate from orientation [s]',
+                                              minimum=1e-6, maximum=1.0))
+        self.core = Estimator(params)
+        self._odom_pub = self.create_publisher(Odometry, '/fts/state/odom',
+                                               topic_qos('/fts/state/odom'))
+        self._swing_pub = self.create_publisher(JointState, '/fts/state/swing',
+                                                topic_qos('/fts/state/swing'))
+        self.create_subscription(PoseStamped, '/mocap/quad/pose', self._on_quad,
+                                 topic_qos('/mocap/quad/pose'))
+        self.create_subscription(PoseStamped, '/mocap/payload/pose', self._on_payload,
+                                 topic_qos('/mocap/payload/pose'))
+        self.create_subscription(Imu, '/fts/imu', self._on_imu, topic_qos('/fts/imu'))
+        self._in = RateMeter()
+        self._out = RateMeter()
+        self._status = SwingStatus.LOST
+        self._slack = False
+        self._slack_reported = False
+        self._last_latency_ms = float('nan')
+        self._lost_reported = False
+        Diagnostics(self, self._diagnostics)
+
+    def _on_payload(self, msg: Any) -> None:
+        stamp, position, _ = ros.pose_from_msg(msg)
+        self.core.add_payload(stamp, position)
+
+    def _on_imu(self, msg: Any) -> None:
+        stamp, omega, _ = ros.imu_from_msg(msg)
+        self.core.add_gyro(stamp, omega)
+
+    def _on_quad(self, msg: Any) -> None:
+        self._in.tick()
+        stamp, position, quat = ros.pose_from_msg(msg)
+        out = self.core.add_quad_pose(stamp, position, quat)
+        if out is None:
+            return
+        self._status = out.swing_status
+        if out.swing_status is not SwingStatus.LOST:
+            self._swing_pub.publish(ros.swing_msg(stamp, out.state.swing, out.state.swing_rate))
+            self._lost_reported = False
+        elif not self._lost_reported:
+            self.get_logger().warning('payload not seen for longer than the occlusion timeout:'
+                                      ' swing reported lost')
+            self._lost_reported = True
+        self._odom_pub.publish(ros.odom_msg(stamp, out.state))
+        self._out.tick()
+        self._last_latency_ms = (now_ns(self) - stamp) * 1e-6
+        if out.slack_cable and not self._slack_reported:
+            self.get_logger().warning(
+                f'slack cable: payload {out.cable_length_measured_m:.3f} m from the quad, '
+                f'cable {self.core.params.cable_length_m:.3f} m (Assumption 2 broken)')
+        self._slack = out.slack_cable
+        self._slack_reported = out.slack_cable
+
+    def _diagnostics(self) -> tuple[int, str, dict[str, Any]]:
+        rej = self.core.rejections
+        level, text = 0, 'ok'
+        if self._status is SwingStatus.LOST:
+            level, text = 1, 'swing lost'
+        if self._slack:
+            level, text = 1, 'slack cable'
+        if self.core.is_stale(now_ns(self)):
+            level, text = 2, 'quad pose stale: no state published'
+        return level, text, {
+            'quad_pose_rate_hz': self._in.rate_hz(), 'state_rate_hz': self._out.rate_hz(),
+            'states_published': self._out.total, 'swing_status': self._status.value,
+            'slack_cable': self._slack, 'latency_ms': self._last_latency_ms,
+            'rejected_non_finite': rej[Rejection.NON_FINITE],
+            'rejected_non_unit_quaternion': rej[Rejection.NON_UNIT_QUATERNION],
+            'rejected_stamp_not_increasing': rej[Rejection.STAMP_NOT_INCREASING],
+            'restarts_after_dropout': self.core.restarts}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``ros2 run fts_aerial estimator``."""
+    return run(lambda _args: EstimatorNode(), argv)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,276 @@
+"""``plant`` node: the simulated vehicle in real time.
+
+It takes /fts/cmd (thrust and torque through the damaged mixer), integrates the plant (2)-(8)
+in RK4 substeps of at most 1 ms up to the wall clock whenever a command arrives or a mocap frame
+is due, and publishes what a mocap system would (/mocap/quad/pose, /mocap/payload/pose at
+``scenario.mocap.rate_hz`` with noise, latency, dropouts and payload occlusions), /fts/imu (body
+rate and attitude, as a flight controller reports them) and ground truth on /sim/truth/...,
+/sim/rotor_health and /sim/motor_speeds.
+
+The vehicle waits, frozen at its initial state, until the first command arrives: that instant is
+t = 0 of the scenario (damage event times count from it). Blade damage comes from the scenario's
+events and can be set at runtime: ``rotor_damage`` = four fractions Delta H / H, e.g.
+``ros2 param set /fts/plant rotor_damage "[0.3, 0.0, 0.0, 0.0]"``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from typing import Any, Sequence
+
+import numpy as np
+from geometry_msgs.msg import PoseStamped, Vector3Stamped
+from nav_msgs.msg import Odometry
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.node import Node
+from sensor_msgs.msg import Imu, JointState, MultiDOFJointState
+from std_msgs.msg import Float64MultiArray
+
+from fts_aerial.core.damage import Mixer
+from fts_aerial.core.params import ParamsError
+from fts_aerial.core.plant import Plant, PlantState
+from fts_aerial.core.so3 import exp_so3, rot_to_quat, rot_z
+from fts_aerial.nodes.common import (Diagnostics, RateMeter, declare, now_ns, run, topic_qos,
+                                     vehicle_parameters)
+from msg_adapters import ros
+
+__all__ = ['PlantNode', 'main', 'windows_from_flat']
+
+NS = 1_000_000_000
+
+
+def windows_from_flat(values: Sequence[float], source: str, key: str) -> list[tuple[int, int]]:
+    """[start, end, start, end, ...] in s -> [(start_ns, end_ns), ...] (checked)."""
+    values = [float(v) for v in values]
+    if len(values) % 2:
+        raise ParamsError(source, key, 'needs pairs of start and end times [s]')
+    out = []
+    for i in range(0, len(values), 2):
+        start, end = values[i], values[i + 1]
+        if not (math.isfinite(start) and math.isfinite(end)) or end <= start or start < 0:
+            raise ParamsError(source, f'{key}[{i}]', f'window {start}..{end} s is not valid')
+        out.append((int(start * NS), int(end * NS)))
+    return out
+
+
+class PlantNode(Node):
+    """Real-time simulated vehicle with blade damage."""
+
+    def __init__(self) -> None:
+        super().__init__('plant', namespace='/fts')
+        source = f'node {self.get_fully_qualified_name()} parameters'
+        self.vehicle = vehicle_parameters(self)
+        s = 'scenario.'
+        initial = declare(self, s + 'initial_position_m', [0.0, 0.0, 1.0],
+                          'initial multirotor position, world [m]')
+        yaw = declare(self, s + 'initial_yaw_rad', 0.0, 'initial yaw [rad]', dynamic_typing=True)
+        times = declare(self, s + 'damage.time_s', [0.0], 'damage event times [s]')
+        rotors = declare(self, s + 'damage.rotor', [0], 'damage event rotors (1..4; 0 = none)')
+        fractions = declare(self, s + 'damage.fraction', [0.0], 'damage fractions Delta H / H')
+        m = s + 'mocap.'
+        self.mocap_rate_hz = declare(self, m + 'rate_hz', 100.0, 'mocap frame rate [Hz]',
+                                     minimum=1.0, maximum=1000.0)
+        self.pos_std = declare(self, m + 'position_noise_std_m', 0.0,
+                               'white noise on mocap positions [m]', minimum=0.0, maximum=1.0,
+                               dynamic_typing=True)
+        self.rot_std = declare(self, m + 'orientation_noise_std_rad', 0.0,
+                               'white noise on the mocap orientation [rad]', minimum=0.0,
+                               maximum=1.0, dynamic_typing=True)
+        self.latency_ns = int(NS * float(declare(self, m + 'latency_s', 0.0,
+                                                 'capture-to-delivery latency [s]',
+                                                 minimum=0.0, maximum=1.0,
+                                                 dynamic_typing=True)))
+        seed = declare(self, m + 'seed', 0, 'noise seed', dynamic_typing=True)
+        self.drop_p = declare(self, m + 'dropout_probability', 0.0,
+                              'chance that a mocap frame is lost', minimum=0.0, maximum=1.0)
+        drop_flat = declare(self, m + 'dropouts_s', [0.0],
+                            'mocap dropout windows [start, end, ...] s from take-off ([0] none)')
+        occl_flat = declare(self, m + 'payload_occlusions_s', [0.0],
+                            'payload occlusion windows [start, end, ...] s ([0] none)')
+        self.dropouts = [] if list(drop_flat) == [0.0] else \
+            windows_from_flat(drop_flat, source, m + 'dropouts_s')
+        self.occlusions = [] if list(occl_flat) == [0.0] else \
+            windows_from_flat(occl_flat, source, m + 'payload_occlusions_s')
+        self.rng = np.random.default_rng(int(seed))
+        self.events = []
+        for i, (t, rotor, frac) in enumerate(zip(times, rotors, fractions)):
+            if int(rotor) == 0:
+                continue
+            if int(rotor) not in (1, 2, 3, 4) or not 0.0 <= float(frac) < 1.0 or float(t) < 0:
+                raise ParamsError(source, f'{s}damage[{i}]',
+                                  f'event (t={t}, rotor={rotor}, fraction={frac}) is not valid')
+            self.events.append((int(float(t) * NS), int(rotor), float(frac)))
+        self.events.sort()
+        self.mixer = Mixer(self.vehicle)
+        self.plant = Plant(self.vehicle, PlantState(position=np.array(initial, dtype=float),
+                                                    rotation=rot_z(float(yaw))))
+        declare(self, 'rotor_damage', [0.0, 0.0, 0.0, 0.0],
+                'blade damage fraction Delta H / H of each rotor; set it to damage in flight')
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self._wrench = (0.0, np.zeros(3))
+        self._truth_dis = (np.zeros(3), np.zeros(3))
+        self._speeds = np.zeros(4)
+        self._start_ns: int | None = None
+        self._sim_ns = 0
+        self._pending: deque[tuple[int, Any, Any]] = deque()
+        self.frames = RateMeter()
+        self.cmds = RateMeter()
+        self.rejected_cmds = 0
+        self.damage_log: list[dict[str, Any]] = []
+        q = topic_qos
+        self._quad_pub = self.create_publisher(PoseStamped, '/mocap/quad/pose',
+                                               q('/mocap/quad/pose'))
+        self._payload_pub = self.create_publisher(PoseStamped, '/mocap/payload/pose',
+                                                  q('/mocap/payload/pose'))
+        self._imu_pub = self.create_publisher(Imu, '/fts/imu', q('/fts/imu'))
+        self._odom_pub = self.create_publisher(Odometry, '/sim/truth/odom', q('/sim/truth/odom'))
+        self._swing_pub = self.create_publisher(JointState, '/sim/truth/swing',
+                                                q('/sim/truth/swing'))
+        self._force_pub = self.create_publisher(Vector3Stamped, '/sim/truth/disturbance/force',
+                                                q('/sim/truth/disturbance/force'))
+        self._torque_pub = self.create_publisher(Vector3Stamped, '/sim/truth/disturbance/torque',
+                                                 q('/sim/truth/disturbance/torque'))
+        self._health_pub = self.create_publisher(Float64MultiArray, '/sim/rotor_health',
+                                                 q('/sim/rotor_health'))
+        self._speed_pub = self.create_publisher(Float64MultiArray, '/sim/motor_speeds',
+                                                q('/sim/motor_speeds'))
+        self.create_subscription(MultiDOFJointState, '/fts/cmd', self._on_cmd, q('/fts/cmd'))
+        self.create_timer(1.0 / self.mocap_rate_hz, self._on_frame)
+        Diagnostics(self, self._diagnostics)
+        self.get_logger().info(
+            f'plant at {np.round(initial, 3).tolist()} m, mocap {self.mocap_rate_hz:.0f} Hz, '
+            f'noise {self.pos_std * 1e3:.2f} mm / {math.degrees(self.rot_std):.3f} deg, '
+            f'{len(self.events)} damage events; waiting for the first /fts/cmd')
+
+    # simulation clock ---------------------------------------------------------------------------
+    def _advance_to_now(self) -> int:
+        """Integrate up to the wall clock; returns now [ns]."""
+        now = now_ns(self)
+        if self._start_ns is None:
+            return now
+        target = now - self._start_ns
+        while self._sim_ns < target:
+            nxt = target
+            if self.events and self.events[0][0] <= nxt:
+                nxt = max(self.events[0][0], self._sim_ns)
+            if nxt > self._sim_ns:
+                f, tau = self._wrench
+                self.plant.step(f, tau, (nxt - self._sim_ns) * 1e-9)
+                self._sim_ns = nxt
+            while self.events and self.events[0][0] <= self._sim_ns:
+                _, rotor, frac = self.events.pop(0)
+                self._apply_damage(rotor, frac)
+        return now
+
+    def _apply_damage(self, rotor: int, fraction: float) -> None:
+        self.mixer.set_damage(rotor, fraction)
+        stamp = (self._start_ns or now_ns(self)) + self._sim_ns
+        self.damage_log.append({'stamp_ns': stamp, 'rotor': rotor, 'fraction': fraction})
+        self.get_logger().warning(f'rotor {rotor} blades cut by {fraction * 100:.0f}% '
+                                  f'at t = {self._sim_ns * 1e-9:.2f} s')
+        self._reapply()
+
+    def _reapply(self) -> None:
+        if self._last_cmd is not None:
+            self._set_wrench(*self._last_cmd)
+
+    _last_cmd: tuple[float, np.ndarray] | None = None
+
+    def _set_wrench(self, thrust: float, torque: np.ndarray) -> None:
+        out = self.mixer.apply(thrust, torque)
+        self._wrench = (out.thrust_n, out.torque_nm)
+        r = self.plant.state.rotation
+        self._truth_dis = ((out.thrust_n - out.nominal_thrust_n) * r[:, 2],
+                           out.torque_nm - out.nominal_torque_nm)
+        self._speeds = out.motor_speeds_rad_s
+
+    def _on_set_parameters(self, params: list[Any]) -> SetParametersResult:
+        for p in params:
+            if p.name == 'rotor_damage':
+                values = list(p.value) if p.value is not None else []
+                if len(values) != 4 or not all(isinstance(v, float) and 0.0 <= v < 1.0
+                                               for v in values):
+                    return SetParametersResult(successful=False,
+                                               reason='rotor_damage needs four fractions in '
+                                               '[0, 1)')
+                self._advance_to_now()
+                for rotor, frac in enumerate(values, start=1):
+                    if frac != self.mixer.damage_fraction[rotor - 1]:
+                        self._apply_damage(rotor, frac)
+        return SetParametersResult(successful=True)
+
+    # inputs and outputs -------------------------------------------------------------------------
+    def _on_cmd(self, msg: Any) -> None:
+        try:
+            cmd = ros.cmd_from_msg(msg)
+        except ros.AdapterError as exc:
+            self.rejected_cmds += 1
+            self.get_logger().warning(f'/fts/cmd rejected: {exc}')
+            return
+        if not cmd.is_finite():
+            self.rejected_cmds += 1
+            self.get_logger().warning('/fts/cmd with a non-finite field rejected')
+            return
+        if self._start_ns is None:
+            self._start_ns = now_ns(self)
+            self.get_logger().info('first command: flying')
+            while self.events and self.events[0][0] <= 0:
+                _, rotor, frac = self.events.pop(0)
+                self._apply_damage(rotor, frac)
+        self._advance_to_now()
+        self._last_cmd = (cmd.thrust_n, cmd.torque_nm)
+        self._set_wrench(cmd.thrust_n, cmd.torque_nm)
+        self.cmds.tick()
+
+    def _lost(self, windows: list[tuple[int, int]]) -> bool:
+        return any(a <= self._sim_ns < b for a, b in windows)
+
+    def _on_frame(self) -> None:
+        now = self._advance_to_now()
+        stamp = now if self._start_ns is None else self._start_ns + self._sim_ns
+        st = self.plant.state
+        rot = st.rotation
+        if self.rot_std > 0:
+            rot = rot @ exp_so3(self.rng.normal(0.0, self.rot_std, 3))
+        noise = (lambda: self.rng.normal(0.0, self.pos_std, 3)) if self.pos_std > 0 \
+            else (lambda: 0.0)
+        quad = ros.pose_msg(stamp, st.position + noise(), rot_to_quat(rot))
+        payload = ros.pose_msg(stamp, self.plant.payload_position + noise(), (1.0, 0.0, 0.0, 0.0))
+        dropped = self._lost(self.dropouts) or (self.drop_p > 0 and self.rng.random() <
+                                                self.drop_p)
+        if not dropped:
+            self._pending.append((stamp + self.latency_ns,
+                                  None if self._lost(self.occlusions) else payload, quad))
+        while self._pending and self._pending[0][0] <= now:
+            _, payload_msg, quad_msg = self._pending.popleft()
+            if payload_msg is not None:
+                self._payload_pub.publish(payload_msg)
+            self._quad_pub.publish(quad_msg)
+            self.frames.tick()
+        self._imu_pub.publish(ros.imu_msg(stamp, st.angular_velocity, rot_to_quat(st.rotation)))
+        self._odom_pub.publish(ros.odom_msg(stamp, st))
+        self._swing_pub.publish(ros.swing_msg(stamp, st.swing, st.swing_rate))
+        self._force_pub.publish(ros.vector3_msg(stamp, ros.WORLD_FRAME, self._truth_dis[0]))
+        self._torque_pub.publish(ros.vector3_msg(stamp, ros.BODY_FRAME, self._truth_dis[1]))
+        self._health_pub.publish(ros.float_array_msg(self.mixer.zeta_f, 'zeta_f'))
+        self._speed_pub.publish(ros.float_array_msg(self._speeds, 'motor_speed_rad_s'))
+
+    def _diagnostics(self) -> tuple[int, str, dict[str, Any]]:
+        flying = self._start_ns is not None
+        st = self.plant.state
+        return 0, 'flying' if flying else 'waiting for the first command', {
+            'sim_time_s': self._sim_ns * 1e-9, 'mocap_rate_hz': self.frames.rate_hz(),
+            'cmd_rate_hz': self.cmds.rate_hz(), 'commands_rejected': self.rejected_cmds,
+            'position_m': np.round(st.position, 4).tolist(),
+            'swing_deg': np.round(np.degrees(st.swing), 3).tolist(),
+            'rotor_damage': self.mixer.damage_fraction.tolist()}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``ros2 run fts_aerial plant``."""
+    return run(lambda _args: PlantNode(), argv)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

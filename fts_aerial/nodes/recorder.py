@@ -1,0 +1,181 @@
+"""``recorder`` node: every named topic (or every topic it discovers) into one MCAP bag.
+
+Messages are taken raw (CDR bytes, never deserialised) with log_time = receive time and
+publish_time = the DDS source timestamp; the subscription's QoS follows what the publishers offer
+(best effort if any publisher is, transient local if all are). The bag is written in rosbag2's
+layout by :class:`fts_aerial.bag.writer.BagWriter`, chunked and compressed, flushed to disk at
+least once a second (so a SIGKILL loses at most the last second) and finalised on SIGINT/SIGTERM.
+At the end it logs, per topic, what it received and wrote and any loss DDS reported.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Any, Sequence
+
+from rclpy.event_handler import SubscriptionEventCallbacks
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from fts_aerial.bag.errors import BagError
+from fts_aerial.bag.writer import BagWriter
+from fts_aerial.nodes.common import Diagnostics, declare, now_ns, run
+from fts_aerial.topics import QosSpec
+
+__all__ = ['RecorderNode', 'main']
+
+_IGNORED = {'/rosout', '/parameter_events'}
+
+
+class RecorderNode(Node):
+    """Raw MCAP recorder."""
+
+    def __init__(self) -> None:
+        super().__init__('recorder', namespace='/fts')
+        self.wanted = [t for t in declare(self, 'topics', [''],
+                                          'topics to record; empty = all discovered') if t]
+        default_out = f'fts_{time.strftime("%Y%m%d_%H%M%S")}.mcap'
+        self.output = Path(declare(self, 'output', default_out, 'bag file to write'))
+        self.flush_period_s = declare(self, 'flush_period_s', 0.5,
+                                      'flush to disk at least this often [s]', minimum=0.05,
+                                      maximum=1.0)
+        discovery = declare(self, 'discovery_period_s', 0.2, 'topic discovery period [s]',
+                            minimum=0.05, maximum=10.0)
+        self.depth = declare(self, 'queue_depth', 1000, 'subscription history depth',
+                             minimum=10, maximum=100000)
+        self.metadata_json = declare(self, 'metadata_json', '{}',
+                                     'JSON object stored as the fts_aerial metadata record')
+        compression = declare(self, 'compression', 'zstd', 'zstd, lz4 or none')
+        try:
+            self.extra_metadata = json.loads(self.metadata_json)
+            if not isinstance(self.extra_metadata, dict):
+                raise ValueError('not an object')
+        except ValueError as exc:
+            from fts_aerial.core.params import ParamsError
+            raise ParamsError(f'node {self.get_fully_qualified_name()} parameters',
+                              'metadata_json', f'must be a JSON object: {exc}') from exc
+        self.bag = BagWriter(self.output, compression=compression).open()
+        self.received: dict[str, int] = {}
+        self.lost: dict[str, int] = {}
+        self.write_errors = 0
+        self._subs: dict[str, Any] = {}
+        self._skipped: set[str] = set()
+        self._start_ns = now_ns(self)
+        self.create_timer(discovery, self._discover)
+        self.create_timer(self.flush_period_s, self._flush)
+        Diagnostics(self, self._diagnostics)
+        self.get_logger().info(f'recording {"all topics" if not self.wanted else self.wanted} '
+                               f'to {self.output}')
+        self._discover()
+
+    def _qos_for(self, topic: str) -> tuple[QoSProfile, QosSpec]:
+        infos = self.get_publishers_info_by_topic(topic)
+        best_effort = any(i.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT
+                          for i in infos)
+        latched = bool(infos) and all(i.qos_profile.durability ==
+                                      DurabilityPolicy.TRANSIENT_LOCAL for i in infos)
+        depth = max([self.depth] + [int(i.qos_profile.depth) for i in infos])
+        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
+                         reliability=ReliabilityPolicy.BEST_EFFORT if best_effort
+                         else ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL if latched
+                         else DurabilityPolicy.VOLATILE)
+        offered = QosSpec('best_effort' if best_effort else 'reliable',
+                          'transient_local' if latched else 'volatile',
+                          max([1] + [int(i.qos_profile.depth) for i in infos]))
+        return qos, offered
+
+    def _discover(self) -> None:
+        for topic, types in self.get_topic_names_and_types():
+            if topic in self._subs or topic in self._skipped or topic in _IGNORED:
+                continue
+            if self.wanted and topic not in self.wanted:
+                continue
+            if not self.get_publishers_info_by_topic(topic):
+                continue  # only subscribers so far: wait for a publisher to learn its QoS
+            type_name = types[0]
+            try:
+                msg_type = _import_type(type_name)
+                qos, offered = self._qos_for(topic)
+                self.bag.add_topic(topic, type_name, offered)
+            except (BagError, ImportError, AttributeError, ValueError) as exc:
+                self._skipped.add(topic)
+                self.get_logger().error(f'not recording {topic} ({type_name}): {exc}')
+                continue
+            self.received[topic] = 0
+            self.lost[topic] = 0
+            events = SubscriptionEventCallbacks(
+                message_lost=lambda info, t=topic: self._on_lost(t, info))
+            self._subs[topic] = self.create_subscription(
+                msg_type, topic, lambda data, info, t=topic: self._on_message(t, data, info),
+                qos, raw=True, event_callbacks=events)
+            self.get_logger().info(f'recording {topic} [{type_name}]')
+
+    def _on_lost(self, topic: str, info: Any) -> None:
+        self.lost[topic] += int(getattr(info, 'total_count_change', 1))
+
+    def _on_message(self, topic: str, data: bytes, info: Any) -> None:
+        log_time = now_ns(self)
+        self.received[topic] += 1
+        publish_time = None
+        if isinstance(info, dict):
+            publish_time = info.get('source_timestamp')
+        try:
+            self.bag.write(topic, data, log_time, publish_time)
+        except BagError as exc:
+            self.write_errors += 1
+            if self.write_errors == 1:
+                self.get_logger().error(f'write failed: {exc}')
+
+    def _flush(self) -> None:
+        if self.bag.is_open:
+            self.bag.flush()
+
+    def _diagnostics(self) -> tuple[int, str, dict[str, Any]]:
+        lost = sum(self.lost.values())
+        level = 1 if lost or self.write_errors else 0
+        return level, f'recording {len(self._subs)} topics', {
+            'output': str(self.output), 'topics': len(self._subs),
+            'received': sum(self.received.values()),
+            'written': sum(self.bag.counts.values()), 'lost': lost,
+            'write_errors': self.write_errors}
+
+    def close(self) -> None:
+        """Finalise the bag and report what was recorded."""
+        if not self.bag.is_open:
+            return
+        meta = {'source': 'recorder', 'recorder_start_ns': self._start_ns,
+                **self.extra_metadata}
+        self.bag.add_metadata('fts_aerial', meta)
+        counts = dict(self.bag.counts)
+        self.bag.close()
+        total_rx = sum(self.received.values())
+        total_w = sum(counts.values())
+        lost = sum(self.lost.values())
+        lines = [f'  {t}: received {self.received.get(t, 0)}, written {n}'
+                 + (f', LOST {self.lost[t]}' if self.lost.get(t) else '')
+                 for t, n in sorted(counts.items())]
+        # the context may already be shut down: print, the log may be gone
+        print(f'[recorder] {self.output}: {len(counts)} topics, {total_rx} received, '
+              f'{total_w} written, {lost} reported lost by DDS, {self.write_errors} write '
+              f'errors\n' + '\n'.join(lines), flush=True)
+
+
+def _import_type(type_name: str) -> Any:
+    """'geometry_msgs/msg/PoseStamped' -> the Python message class."""
+    import importlib
+    pkg, kind, name = type_name.split('/')
+    if kind != 'msg':
+        raise ValueError(f'{type_name} is not a message type')
+    return getattr(importlib.import_module(f'{pkg}.msg'), name)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``ros2 run fts_aerial recorder``."""
+    return run(lambda _args: RecorderNode(), argv)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

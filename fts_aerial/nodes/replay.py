@@ -1,0 +1,131 @@
+"""``replay`` node: republish a bag with its original timing, like ``ros2 bag play``.
+
+Parameters: ``bag`` (path), ``rate`` (time factor), ``topics`` (only these; empty = all),
+``start_offset_s`` (skip the first seconds), ``exit_when_done``. Messages go out as the raw CDR
+recorded, on publishers with the QoS the bag's ``offered_qos_profiles`` gives, so the estimator
+and the controller can be re-run on recorded mocap.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Iterator, Sequence
+
+import rclpy
+import yaml
+from rclpy.node import Node
+
+from fts_aerial.bag.errors import BagError
+from fts_aerial.bag.reader import BagMessage, BagReader
+from fts_aerial.core.params import ParamsError
+from fts_aerial.nodes.common import declare, qos_profile, run
+from fts_aerial.nodes.recorder import _import_type
+from fts_aerial.topics import QosSpec
+
+__all__ = ['ReplayNode', 'main', 'qos_from_offered']
+
+
+def qos_from_offered(text: str) -> QosSpec:
+    """Choose the QoS to republish with, from ``offered_qos_profiles`` YAML.
+
+    Reliable unless every publisher was best effort; transient local if every one was.
+    """
+    try:
+        profiles = yaml.safe_load(text) or []
+    except yaml.YAMLError:
+        profiles = []
+    rel = [str(p.get('reliability', 'reliable')) for p in profiles if isinstance(p, dict)]
+    dur = [str(p.get('durability', 'volatile')) for p in profiles if isinstance(p, dict)]
+    depth = max([10] + [int(p.get('depth', 10)) for p in profiles if isinstance(p, dict)])
+    best_effort = bool(rel) and all(r in ('best_effort', '2') for r in rel)
+    latched = bool(dur) and all(d in ('transient_local', '1') for d in dur)
+    return QosSpec('best_effort' if best_effort else 'reliable',
+                   'transient_local' if latched else 'volatile', depth)
+
+
+class ReplayNode(Node):
+    """Bag player."""
+
+    def __init__(self) -> None:
+        super().__init__('replay', namespace='/fts')
+        source = f'node {self.get_fully_qualified_name()} parameters'
+        path = declare(self, 'bag', '', 'bag to play')
+        self.rate = declare(self, 'rate', 1.0, 'playback rate factor', minimum=0.01,
+                            maximum=100.0)
+        wanted = [t for t in declare(self, 'topics', [''], 'topics to play; empty = all') if t]
+        offset = declare(self, 'start_offset_s', 0.0, 'skip this much of the bag [s]',
+                         minimum=0.0, maximum=1e6)
+        self.exit_when_done = declare(self, 'exit_when_done', True, 'shut down at the end')
+        if not path:
+            raise ParamsError(source, 'bag', 'give the bag to play (-p bag:=FILE.mcap)')
+        try:
+            self.reader = BagReader(path).open()
+            topics = self.reader.topics()
+            metadata = self.reader.channel_metadata()
+        except BagError as exc:
+            raise ParamsError(source, 'bag', str(exc)) from exc
+        unknown = [t for t in wanted if t not in topics]
+        if unknown:
+            raise ParamsError(source, 'topics', f'not in the bag: {", ".join(unknown)}')
+        self.pubs = {}
+        for topic, type_name in topics.items():
+            if wanted and topic not in wanted:
+                continue
+            spec = qos_from_offered(metadata.get(topic, {}).get('offered_qos_profiles', ''))
+            self.pubs[topic] = self.create_publisher(_import_type(type_name), topic,
+                                                     qos_profile(spec))
+        self._iter: Iterator[BagMessage] = self.reader.messages(list(self.pubs), decode=False)
+        self._next: BagMessage | None = None
+        self._t0_log: int | None = None
+        self._t0_wall = 0.0
+        self._offset_ns = int(offset * 1e9)
+        self.published = 0
+        self.done = False
+        # give subscribers a moment to match before the first message
+        self._start_at = time.monotonic() + 0.5
+        self.create_timer(0.001, self._tick)
+        self.get_logger().info(f'playing {len(self.pubs)} topics from {path} at x{self.rate}')
+
+    def _tick(self) -> None:
+        if self.done or time.monotonic() < self._start_at:
+            return
+        now = time.monotonic()
+        while True:
+            if self._next is None:
+                self._next = next(self._iter, None)
+                if self._next is None:
+                    self._finish()
+                    return
+            m = self._next
+            if self._t0_log is None:
+                self._t0_log = m.log_time_ns + self._offset_ns
+                self._t0_wall = now
+            if m.log_time_ns < self._t0_log:
+                self._next = None
+                continue
+            due = self._t0_wall + (m.log_time_ns - self._t0_log) * 1e-9 / self.rate
+            if due > now:
+                return
+            self.pubs[m.topic].publish(m.data)
+            self.published += 1
+            self._next = None
+
+    def _finish(self) -> None:
+        self.done = True
+        self.get_logger().info(f'replay finished: {self.published} messages')
+        self.reader.close()
+        if self.exit_when_done:
+            rclpy.try_shutdown()
+
+    def close(self) -> None:
+        """Close the bag."""
+        self.reader.close()
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``ros2 run fts_aerial replay --ros-args -p bag:=FILE.mcap``."""
+    return run(lambda _args: ReplayNode(), argv)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
