@@ -24,11 +24,17 @@ setup(
     description='Fault-tolerant control of a quadrotor with a cable-suspended payload and '
                 'blade damage (FTDO, enhanced coupling, geometric SO(3) control).',
     license='Apache-2.0',
-    tests_require=['pytest'],
     entry_points={
         'console_scripts': [
             'fts-sim = fts_aerial.sim.cli:main',
             'fts-analyze = fts_aerial.analysis.cli:main',
+            'fts-bringup = fts_aerial.bringup:main',
+            'fts-goal = fts_aerial.nodes.goal:main',
+            'estimator = fts_aerial.nodes.estimator:main',
+            'controller = fts_aerial.nodes.controller:main',
+            'plant = fts_aerial.nodes.plant:main',
+            'recorder = fts_aerial.nodes.recorder:main',
+            'replay = fts_aerial.nodes.replay:main',
         ],
     },
 )

@@ -20,7 +20,8 @@ import numpy as np
 from fts_aerial.core.plant import PlantState
 from fts_aerial.core.so3 import log_so3, quat_to_rot
 
-__all__ = ['swing_from_positions', 'AlphaBetaTracker', 'EstimatorParams', 'Estimator',
+__all__ = ['estimator_params_from_mapping', 'swing_from_positions', 'AlphaBetaTracker',
+           'EstimatorParams', 'Estimator',
            'SwingStatus', 'Rejection', 'EstimatorOutput']
 
 
@@ -116,6 +117,31 @@ class EstimatorParams:
     quaternion_tolerance: float = 1e-3
     gyro_timeout_s: float = 0.05
     angular_velocity_filter_s: float = 0.01
+
+
+def estimator_params_from_mapping(mapping: dict, cable_length_m: float,
+                                  source: str = '<mapping>') -> EstimatorParams:
+    """Build :class:`EstimatorParams` from the ``estimator`` mapping of a parameter file.
+
+    Keys are the field names; every key is optional, unknown keys are refused.
+    """
+    from fts_aerial.core.params import _Fields
+    f = _Fields(mapping, source, 'estimator.')
+    values = {}
+    for name in ('position_alpha', 'position_beta', 'swing_alpha', 'swing_beta',
+                 'occlusion_timeout_s', 'stale_timeout_s', 'slack_ratio', 'quaternion_tolerance',
+                 'gyro_timeout_s', 'angular_velocity_filter_s'):
+        if f.has(name):
+            values[name] = f.number(name, positive=True)
+    f.finish()
+    params = EstimatorParams(cable_length_m=cable_length_m, **values)
+    try:
+        AlphaBetaTracker(1, params.position_alpha, params.position_beta)
+        AlphaBetaTracker(1, params.swing_alpha, params.swing_beta)
+    except ValueError as exc:
+        from fts_aerial.core.params import ParamsError
+        raise ParamsError(source, 'estimator', str(exc)) from None
+    return params
 
 
 @dataclass(frozen=True)

@@ -237,6 +237,7 @@ class PlantNode(Node):
             else (lambda: 0.0)
         quad = ros.pose_msg(stamp, st.position + noise(), rot_to_quat(rot))
         payload = ros.pose_msg(stamp, self.plant.payload_position + noise(), (1.0, 0.0, 0.0, 0.0))
+        self._imu_pub.publish(ros.imu_msg(stamp, st.angular_velocity, rot_to_quat(st.rotation)))
         dropped = self._lost(self.dropouts) or (self.drop_p > 0 and self.rng.random() <
                                                 self.drop_p)
         if not dropped:
@@ -248,7 +249,8 @@ class PlantNode(Node):
                 self._payload_pub.publish(payload_msg)
             self._quad_pub.publish(quad_msg)
             self.frames.tick()
-        self._imu_pub.publish(ros.imu_msg(stamp, st.angular_velocity, rot_to_quat(st.rotation)))
+        if self._start_ns is None:
+            return  # ground truth only from take-off on: t = 0 of a bag is the flight's start
         self._odom_pub.publish(ros.odom_msg(stamp, st))
         self._swing_pub.publish(ros.swing_msg(stamp, st.swing, st.swing_rate))
         self._force_pub.publish(ros.vector3_msg(stamp, ros.WORLD_FRAME, self._truth_dis[0]))

@@ -17,7 +17,7 @@ import numpy as np
 
 from fts_aerial.core.controllers import ControlOutput, GeometricController, make_controller
 from fts_aerial.core.damage import Mixer, MixerOutput
-from fts_aerial.core.estimator import Estimator, EstimatorOutput, EstimatorParams
+from fts_aerial.core.estimator import Estimator, EstimatorOutput
 from fts_aerial.core.plant import Plant, PlantState
 from fts_aerial.core.so3 import exp_so3, rot_to_quat, rot_z
 from fts_aerial.sim.scenario import Scenario
@@ -115,7 +115,7 @@ def run_closed_loop(scenario: Scenario, controller: str | GeometricController, *
     latency_ns = int(round(scenario.mocap.latency_s * NS))
     plant = Plant(veh, initial_state(scenario))
     mixer = Mixer(veh)
-    estimator = Estimator(EstimatorParams(cable_length_m=veh.cable_length_m))
+    estimator = Estimator(scenario.estimator)
     rng = np.random.default_rng(scenario.mocap.seed)
     pos_std = scenario.mocap.position_noise_std_m
     rot_std = scenario.mocap.orientation_noise_std_rad

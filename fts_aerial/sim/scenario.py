@@ -10,6 +10,7 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
+from fts_aerial.core.estimator import EstimatorParams, estimator_params_from_mapping
 from fts_aerial.core.params import (ControllerGains, ParamsError, VehicleParams, _Fields,
                                     load_gains, load_ros_parameters, load_vehicle)
 
@@ -57,6 +58,8 @@ class Scenario:
     mocap: MocapModel
     vehicle_file: str
     gains_file: str
+    estimator: EstimatorParams
+    estimator_file: str | None = None
 
     def with_duration(self, duration_s: float) -> 'Scenario':
         """Same scenario, another duration."""
@@ -105,6 +108,18 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     gains_file = path.parent / f.string('gains_file')
     vehicle = load_vehicle(vehicle_file)
     gains = load_gains(gains_file)
+    if f.has('estimator_file'):
+        estimator_file: Path | None = path.parent / f.string('estimator_file')
+    else:
+        try:
+            estimator_file = find_params_file('estimator.yaml')
+        except ParamsError:
+            estimator_file = None
+    estimator = EstimatorParams(cable_length_m=vehicle.cable_length_m)
+    if estimator_file is not None:
+        est_params = load_ros_parameters(estimator_file, '/fts/estimator')
+        estimator = estimator_params_from_mapping(est_params.get('estimator', {}),
+                                                  vehicle.cable_length_m, str(estimator_file))
     duration = f.number('duration_s', positive=True)
     d = f.sub('damage')
     times = d.vector('time_s', None)
@@ -145,7 +160,8 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         initial_yaw_rad=f.number('initial_yaw_rad'),
         goal_m=f.vector('goal_m', 3),  # type: ignore[arg-type]
         damage=tuple(sorted(events, key=lambda e: e.time_s)), mocap=mocap,
-        vehicle_file=str(vehicle_file), gains_file=str(gains_file))
+        vehicle_file=str(vehicle_file), gains_file=str(gains_file), estimator=estimator,
+        estimator_file=None if estimator_file is None else str(estimator_file))
     f.finish()
     root.finish()
     return scenario

@@ -1,0 +1,404 @@
+"""``fts-bringup``: start the graph as child processes, watch it, stop it, summarise the run.
+
+    fts-bringup [--profile sim|field] [--scenario NAME] [--controller TYPE] [--duration S]
+                [--record DIR] [--goal X Y Z] [--params FILE ...] [--only NODE,...]
+
+Profiles:
+
+- ``sim``: plant (simulated vehicle), estimator, controller, recorder, all on this machine.
+  DDS is kept on loopback (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``) and on a domain of its
+  own (``ROS_DOMAIN_ID`` from the environment, else one derived from the process id).
+- ``field``: estimator, controller, recorder on the ground station, for a vehicle whose mocap
+  driver (e.g. vrpn_mocap) publishes /mocap/quad/pose and /mocap/payload/pose. Discovery then
+  follows the environment: set ``ROS_DOMAIN_ID`` to the lab's domain and
+  ``ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET`` (or ``ROS_STATIC_PEERS`` with the onboard computer's
+  address) on both the ground station and the onboard computer; bringup does not change them.
+
+Nodes start in the order recorder, plant, estimator, controller (so the bag holds everything)
+and stop on Ctrl-C or when ``--duration`` is over in the order plant, estimator, controller,
+recorder: the data sources first, so that the bag ends with the flight, the recorder last.
+Each node's output goes to ``DIR/logs/<node>.log``. A node that dies is reported with its exit
+code and last log lines, and bringup then stops the rest and exits 1. At the end it prints the
+run's metrics from the bag (the same as ``fts-analyze``) and writes ``DIR/metrics.json`` and
+``DIR/run.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Any, Sequence
+
+__all__ = ['main', 'NodeSpec', 'plan_nodes']
+
+PROFILES = {'sim': ['recorder', 'plant', 'estimator', 'controller'],
+            'field': ['recorder', 'estimator', 'controller']}
+# the sources stop first, so the bag ends with the flight; the recorder stops last
+STOP_ORDER = ['plant', 'replay', 'estimator', 'controller', 'mavlink_bridge', 'recorder']
+
+
+@dataclass
+class NodeSpec:
+    """One child process."""
+
+    name: str
+    module: str
+    params_files: list[Path]
+    overrides: dict[str, str] = field(default_factory=dict)
+
+    def command(self) -> list[str]:
+        """The command line that starts it."""
+        cmd = [sys.executable, '-u', '-m', self.module, '--ros-args']
+        for f in self.params_files:
+            cmd += ['--params-file', str(f)]
+        for k, v in self.overrides.items():
+            cmd += ['-p', f'{k}:={v}']
+        return cmd
+
+
+@dataclass
+class Child:
+    """A running node."""
+
+    spec: NodeSpec
+    proc: subprocess.Popen[bytes]
+    log_path: Path
+    log: IO[bytes]
+
+    def tail(self, n: int = 12) -> str:
+        """The last ``n`` lines of its log."""
+        if not self.log.closed:
+            self.log.flush()
+        try:
+            lines = self.log_path.read_text(errors='replace').splitlines()
+        except OSError:
+            return ''
+        return '\n'.join('    ' + line for line in lines[-n:])
+
+
+def plan_nodes(profile: str, scenario: Any, controller: str, bag: Path | None,
+               extra_params: Sequence[Path], only: Sequence[str] | None,
+               metadata: dict[str, Any]) -> list[NodeSpec]:
+    """The nodes of a profile with their parameter files, in start order."""
+    from fts_aerial.sim.scenario import find_params_file
+    vehicle, gains = Path(scenario.vehicle_file), Path(scenario.gains_file)
+    scen = Path(scenario.source)
+    est_file = Path(scenario.estimator_file) if scenario.estimator_file else \
+        find_params_file('estimator.yaml')
+    ctrl_file = find_params_file('controller.yaml')
+    extra = list(extra_params)
+    specs = {
+        'plant': NodeSpec('plant', 'fts_aerial.nodes.plant', [vehicle, scen, *extra]),
+        'estimator': NodeSpec('estimator', 'fts_aerial.nodes.estimator',
+                              [vehicle, est_file, *extra]),
+        'controller': NodeSpec('controller', 'fts_aerial.nodes.controller',
+                               [vehicle, gains, ctrl_file, *extra],
+                               {'controller_type': controller}),
+        'recorder': NodeSpec('recorder', 'fts_aerial.nodes.recorder', [*extra], {
+            'output': str(bag) if bag is not None else '/dev/null',
+            'metadata_json': json.dumps(json.dumps(metadata))}),
+    }
+    names = PROFILES[profile]
+    if bag is None:
+        names = [n for n in names if n != 'recorder']
+    if only:
+        unknown = [n for n in only if n not in specs]
+        if unknown:
+            raise SystemExit(f'fts-bringup: --only names unknown nodes: {", ".join(unknown)} '
+                             f'(known: {", ".join(specs)})')
+        names = [n for n in names if n in only]
+    return [specs[n] for n in names]
+
+
+class Status:
+    """Live status from the graph (position error, swing, damage, loop rate)."""
+
+    def __init__(self, goal: Sequence[float]) -> None:
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from nav_msgs.msg import Odometry
+        from sensor_msgs.msg import JointState
+        from std_msgs.msg import Float64MultiArray
+
+        from fts_aerial.nodes.common import topic_qos
+        self.rclpy = rclpy
+        rclpy.init()
+        self.node = rclpy.create_node('bringup', namespace='/fts')
+        self.goal = list(goal)
+        self.position: list[float] | None = None
+        self.swing_deg = [float('nan')] * 2
+        self.max_swing_deg = 0.0
+        self.damage: list[float] = [0.0] * 4
+        self.cmd_rate = float('nan')
+        self.controller_mode = ''
+        self.truth = False
+        n = self.node
+        n.create_subscription(Odometry, '/sim/truth/odom', self._truth, topic_qos(
+            '/sim/truth/odom'))
+        n.create_subscription(Odometry, '/fts/state/odom', self._est, topic_qos(
+            '/fts/state/odom'))
+        n.create_subscription(JointState, '/fts/state/swing', self._swing,
+                              topic_qos('/fts/state/swing'))
+        n.create_subscription(Float64MultiArray, '/sim/rotor_health', self._health,
+                              topic_qos('/sim/rotor_health'))
+        n.create_subscription(DiagnosticArray, '/diagnostics', self._diag,
+                              topic_qos('/diagnostics'))
+
+    def _truth(self, msg: Any) -> None:
+        self.truth = True
+        p = msg.pose.pose.position
+        self.position = [p.x, p.y, p.z]
+
+    def _est(self, msg: Any) -> None:
+        if not self.truth:
+            p = msg.pose.pose.position
+            self.position = [p.x, p.y, p.z]
+
+    def _swing(self, msg: Any) -> None:
+        self.swing_deg = [math.degrees(v) for v in msg.position[:2]]
+        self.max_swing_deg = max(self.max_swing_deg, *map(abs, self.swing_deg))
+
+    def _health(self, msg: Any) -> None:
+        self.damage = [1.0 - max(z, 0.0) ** (1.0 / 3.0) for z in msg.data]
+
+    def _diag(self, msg: Any) -> None:
+        for st in msg.status:
+            if st.name == '/fts/controller':
+                values = {kv.key: kv.value for kv in st.values}
+                try:
+                    self.cmd_rate = float(values.get('cmd_rate_hz', 'nan'))
+                except ValueError:
+                    pass
+                self.controller_mode = st.message
+
+    def spin(self, seconds: float) -> None:
+        """Process callbacks for about ``seconds``."""
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.rclpy.spin_once(self.node, timeout_sec=max(0.0, end - time.monotonic()))
+
+    def node_up(self, name: str) -> bool:
+        """Whether /fts/<name> is in the graph."""
+        return ('/fts', name) in [(ns, n) for n, ns in
+                                  self.node.get_node_names_and_namespaces()]
+
+    def publish_goal(self, goal: Sequence[float]) -> Any:
+        """Latch a goal on /fts/goal (kept alive by this process)."""
+        from geometry_msgs.msg import PointStamped
+
+        from fts_aerial.nodes.common import now_ns, topic_qos
+        from msg_adapters.ros import goal_msg
+        pub = self.node.create_publisher(PointStamped, '/fts/goal', topic_qos('/fts/goal'))
+        pub.publish(goal_msg(now_ns(self.node), goal))
+        self.goal = list(goal)
+        return pub
+
+    def line(self, elapsed: float) -> str:
+        """One status line."""
+        err = float('nan')
+        if self.position is not None:
+            err = math.dist(self.position, self.goal)
+        damaged = ', '.join(f'r{i + 1} {d * 100:.0f}%' for i, d in enumerate(self.damage)
+                            if d > 1e-6) or 'none'
+        return (f't {elapsed:6.1f} s | cmd {self.cmd_rate:5.1f} Hz | error {err:6.3f} m | '
+                f'swing {self.swing_deg[0]:5.1f} {self.swing_deg[1]:5.1f} deg '
+                f'(max {self.max_swing_deg:4.1f}) | damage {damaged}')
+
+    def close(self) -> None:
+        """Leave the graph."""
+        self.node.destroy_node()
+        self.rclpy.try_shutdown()
+
+
+def _stop(children: list[Child], timeout_s: float = 8.0) -> None:
+    order = sorted(children, key=lambda c: STOP_ORDER.index(c.spec.name)
+                   if c.spec.name in STOP_ORDER else 0)
+    for child in order:
+        if child.proc.poll() is None:
+            child.proc.send_signal(signal.SIGINT)
+            try:
+                child.proc.wait(timeout=timeout_s)
+            except subprocess.TimeoutExpired:
+                child.proc.terminate()
+                try:
+                    child.proc.wait(timeout=3.0)
+                except subprocess.TimeoutExpired:
+                    child.proc.kill()
+                    child.proc.wait()
+        child.log.close()
+
+
+def _dead(children: list[Child]) -> Child | None:
+    for c in children:
+        if c.proc.poll() is not None:
+            return c
+    return None
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``fts-bringup``."""
+    from fts_aerial.core.controllers import CONTROLLERS
+    p = argparse.ArgumentParser(prog='fts-bringup', description=__doc__.splitlines()[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter,
+                                epilog='\n'.join(__doc__.splitlines()[4:]))
+    p.add_argument('--profile', choices=sorted(PROFILES), default='sim')
+    p.add_argument('--scenario', default='hover_blade_damage',
+                   help='scenario name or file (vehicle, gains, start, goal, damage)')
+    p.add_argument('--controller', choices=sorted(CONTROLLERS), default='proposed')
+    p.add_argument('--duration', type=float, metavar='S',
+                   help='flight time, then stop (default: the scenario duration; 0 = until '
+                   'Ctrl-C)')
+    p.add_argument('--record', metavar='DIR', help='record every topic to DIR/run.mcap')
+    p.add_argument('--goal', type=float, nargs=3, metavar=('X', 'Y', 'Z'),
+                   help='goal (world, m); default: the scenario goal')
+    p.add_argument('--params', type=Path, nargs='+', default=[], metavar='FILE',
+                   help='extra ROS 2 parameter files given to every node')
+    p.add_argument('--only', help='comma-separated subset of the profile nodes')
+    p.add_argument('--domain-id', type=int, help='ROS_DOMAIN_ID (sim profile)')
+    p.add_argument('--quiet', action='store_true', help='no live status line')
+    args = p.parse_args(argv)
+
+    from fts_aerial.core.params import ParamsError
+    from fts_aerial.sim.scenario import load_scenario
+    try:
+        scenario = load_scenario(args.scenario)
+        for f in args.params:
+            if not f.is_file():
+                raise ParamsError(str(f), '<file>', 'no such parameter file')
+    except ParamsError as exc:
+        print(f'fts-bringup: {exc}', file=sys.stderr)
+        return 2
+    if args.goal is not None and not all(math.isfinite(v) for v in args.goal):
+        print('fts-bringup: --goal needs three finite coordinates', file=sys.stderr)
+        return 2
+    goal = list(args.goal) if args.goal is not None else list(scenario.goal_m)
+    duration = scenario.duration_s if args.duration is None else args.duration
+    if args.profile == 'sim':
+        os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+        if args.domain_id is not None:
+            os.environ['ROS_DOMAIN_ID'] = str(args.domain_id)
+        else:
+            os.environ.setdefault('ROS_DOMAIN_ID', str(100 + os.getpid() % 100))
+    run_dir = Path(args.record) if args.record else Path(tempfile.mkdtemp(prefix='fts_run_'))
+    run_dir.mkdir(parents=True, exist_ok=True)
+    (run_dir / 'logs').mkdir(exist_ok=True)
+    bag = run_dir / 'run.mcap' if args.record else None
+    meta = {'scenario': scenario.name, 'controller': args.controller, 'profile': args.profile,
+            'goal_m': goal, 'source': 'fts-bringup'}
+    only = [n.strip() for n in args.only.split(',')] if args.only else None
+    specs = plan_nodes(args.profile, scenario, args.controller, bag, args.params, only, meta)
+    print(f'fts-bringup: profile {args.profile}, scenario {scenario.name}, controller '
+          f'{args.controller}, ROS_DOMAIN_ID={os.environ.get("ROS_DOMAIN_ID", "0")}, '
+          f'logs in {run_dir / "logs"}', flush=True)
+    status = Status(goal)
+    children: list[Child] = []
+    interrupted = False
+    failed: Child | None = None
+
+    def on_signal(signum: int, _frame: Any) -> None:
+        nonlocal interrupted
+        interrupted = True
+    previous = signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    goal_pub = None
+    try:
+        for spec in specs:
+            log_path = run_dir / 'logs' / f'{spec.name}.log'
+            log = open(log_path, 'wb')
+            proc = subprocess.Popen(spec.command(), stdout=log, stderr=subprocess.STDOUT,
+                                    env=dict(os.environ), start_new_session=True)
+            child = Child(spec, proc, log_path, log)
+            children.append(child)
+            deadline = time.monotonic() + 20.0
+            while not status.node_up(spec.name):
+                status.spin(0.05)
+                if proc.poll() is not None or time.monotonic() > deadline or interrupted:
+                    break
+            if proc.poll() is not None or not status.node_up(spec.name):
+                if not interrupted:
+                    failed = child
+                break
+            print(f'  {spec.name:<11} up (pid {proc.pid})', flush=True)
+            if spec.name == 'recorder':
+                status.spin(0.3)  # let it discover the first topics
+        if failed is None and not interrupted:
+            if any(s.name == 'controller' for s in specs):
+                goal_pub = status.publish_goal(goal)
+                print(f'  goal {goal} m published on /fts/goal', flush=True)
+            t0 = time.monotonic()
+            last_line = 0.0
+            tty = sys.stdout.isatty() and not args.quiet
+            while not interrupted:
+                status.spin(0.1)
+                elapsed = time.monotonic() - t0
+                dead = _dead(children)
+                if dead is not None:
+                    failed = dead
+                    break
+                if not args.quiet and (tty or elapsed - last_line >= 5.0):
+                    line = status.line(elapsed)
+                    print(('\r' + line + '   ') if tty else line, end='' if tty else '\n',
+                          flush=True)
+                    last_line = elapsed
+                if duration > 0 and elapsed >= duration:
+                    break
+            if tty:
+                print()
+    finally:
+        signal.signal(signal.SIGINT, previous)
+        if goal_pub is not None:
+            status.node.destroy_publisher(goal_pub)
+        _stop(children)
+        status.close()
+    if failed is not None:
+        code = failed.proc.returncode
+        print(f'fts-bringup: node {failed.spec.name} '
+              f'{"exited with code " + str(code) if code is not None else "did not come up"}'
+              f'; last lines of {failed.log_path}:\n{failed.tail()}', file=sys.stderr)
+        return 1
+    print('fts-bringup: stopped' + (' on request' if interrupted else ''), flush=True)
+    for c in children:
+        if c.spec.name == 'recorder':
+            lines = c.tail(60).splitlines()
+            start = next((i for i, line in enumerate(lines) if '[recorder]' in line), None)
+            if start is not None:
+                print('\n'.join(line.strip() for line in lines[start:start + 1]))
+    if bag is not None and bag.is_file():
+        return _summarise(bag, run_dir)
+    return 0
+
+
+def _summarise(bag: Path, run_dir: Path) -> int:
+    from fts_aerial.analysis.cli import analyze_bag
+    from fts_aerial.analysis.plots import plot_runs
+    from fts_aerial.analysis.report import convergence_table, metrics_table
+    from fts_aerial.bag.errors import BagError
+    try:
+        record, series = analyze_bag(bag)
+    except BagError as exc:
+        print(f'fts-bringup: cannot summarise {bag}: {exc}', file=sys.stderr)
+        return 1
+    print(f'\n{record["scenario"]} through the live graph ({record["duration_s"]:.1f} s '
+          f'recorded in {bag})')
+    print(metrics_table([record]))
+    conv = convergence_table([record])
+    if conv:
+        print('\nFTDO convergence after each damage event (s):')
+        print(conv)
+    (run_dir / 'metrics.json').write_text(json.dumps(record, indent=2) + '\n')
+    plot_runs([series], run_dir / 'run.png')
+    print(f'\nmetrics: {run_dir / "metrics.json"}  figure: {run_dir / "run.png"}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
