@@ -102,7 +102,9 @@ def plan_nodes(profile: str, scenario: Any, controller: str, bag: Path | None,
                               [vehicle, est_file, *extra]),
         'controller': NodeSpec('controller', 'fts_aerial.nodes.controller',
                                [vehicle, gains, ctrl_file, *extra],
-                               {'controller_type': controller}),
+                               {'controller_type': controller,
+                                # the simulated plant waits frozen: take over with the goal
+                                'goal_wait_s': '5.0' if profile == 'sim' else '0.0'}),
         'recorder': NodeSpec('recorder', 'fts_aerial.nodes.recorder', [*extra], {
             'output': str(bag) if bag is not None else '/dev/null',
             'metadata_json': json.dumps(json.dumps(metadata))}),
@@ -311,6 +313,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, on_signal)
     goal_pub = None
     try:
+        if any(s.name == 'controller' for s in specs):
+            goal_pub = status.publish_goal(goal)  # latched: the controller finds it at start
+            print(f'  goal {goal} m latched on /fts/goal', flush=True)
         for spec in specs:
             log_path = run_dir / 'logs' / f'{spec.name}.log'
             log = open(log_path, 'wb')
@@ -331,9 +336,6 @@ def main(argv: Sequence[str] | None = None) -> int:
             if spec.name == 'recorder':
                 status.spin(0.3)  # let it discover the first topics
         if failed is None and not interrupted:
-            if any(s.name == 'controller' for s in specs):
-                goal_pub = status.publish_goal(goal)
-                print(f'  goal {goal} m published on /fts/goal', flush=True)
             t0 = time.monotonic()
             last_line = 0.0
             tty = sys.stdout.isatty() and not args.quiet

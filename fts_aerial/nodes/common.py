@@ -7,6 +7,7 @@ wrapper (spin, clean shutdown on SIGINT/SIGTERM).
 from __future__ import annotations
 
 import math
+import os
 import sys
 import time
 from dataclasses import fields
@@ -198,6 +199,19 @@ class Diagnostics:
             (self.node.get_fully_qualified_name(), level, text, clean)]))
 
 
+def make_executor() -> Any:
+    """The single-threaded executor, or with FTS_EXECUTOR=events rclpy's experimental C++
+    events executor (less overhead per callback; not the default: timers did not fire with it
+    in the Jazzy wheels)."""
+    if os.environ.get('FTS_EXECUTOR', 'single') == 'events':
+        try:
+            from rclpy.experimental import EventsExecutor
+            return EventsExecutor()
+        except (ImportError, AttributeError):
+            pass
+    return SingleThreadedExecutor()
+
+
 def run(node_factory: Callable[[Sequence[str]], Node], argv: Sequence[str] | None = None) -> int:
     """Entry point for a node (ros2/demos talker.py pattern).
 
@@ -212,7 +226,7 @@ def run(node_factory: Callable[[Sequence[str]], Node], argv: Sequence[str] | Non
     code = 0
     try:
         node = node_factory(rclpy.utilities.remove_ros_args(args))
-        executor = SingleThreadedExecutor()
+        executor = make_executor()
         executor.add_node(node)
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):

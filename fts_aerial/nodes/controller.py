@@ -5,7 +5,8 @@ state it was computed from), /fts/disturbance/force (world), /fts/disturbance/to
 
 Goals: a goal with a non-finite coordinate or outside the geofence box is rejected, logged and
 counted; until a valid goal arrives the vehicle holds the position where the controller took
-over.
+over. With ``goal_wait_s`` > 0 (simulations whose plant waits frozen for the first command) the
+controller takes over only once a goal is there or that time has passed.
 
 Safe behaviour when the state goes stale (no state for ``stale_timeout_s``, 50 ms by default):
 the controller stops computing from the old state and instead, at the control rate, commands a
@@ -85,6 +86,11 @@ class ControllerNode(Node):
         self.imu_timeout_s = declare(self, 'failsafe.imu_timeout_s', 0.1,
                                      'IMU orientation older than this is not used [s]',
                                      minimum=0.001, maximum=2.0)
+        self.goal_wait_s = declare(self, 'goal_wait_s', 0.0,
+                                   'wait this long for a goal before taking over (and holding '
+                                   'the position) [s]; for simulations that start frozen',
+                                   minimum=0.0, maximum=60.0)
+        self._first_state_rx: float | None = None
         self.core = make_controller(ctype, self.vehicle, self.gains)
         self.period_ns = int(round(NS / self.gains.rate_hz))
         self._cmd_pub = self.create_publisher(MultiDOFJointState, '/fts/cmd',
@@ -153,6 +159,10 @@ class ControllerNode(Node):
     def _on_odom(self, msg: Any) -> None:
         t_rx = time.monotonic()
         stamp, state = ros.odom_from_msg(msg)
+        if self._first_state_rx is None:
+            self._first_state_rx = t_rx
+        if self.goal is None and t_rx - self._first_state_rx < self.goal_wait_s:
+            return  # not taken over yet: waiting for a goal
         if self._last_state_stamp is not None:
             if stamp - self._last_state_stamp < self.period_ns // 2:
                 self.states_skipped += 1  # faster than the control rate: decimate

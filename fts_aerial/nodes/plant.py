@@ -136,6 +136,7 @@ class PlantNode(Node):
         self._speed_pub = self.create_publisher(Float64MultiArray, '/sim/motor_speeds',
                                                 q('/sim/motor_speeds'))
         self.create_subscription(MultiDOFJointState, '/fts/cmd', self._on_cmd, q('/fts/cmd'))
+        self._frame_ns = int(round(NS / self.mocap_rate_hz))
         self.create_timer(1.0 / self.mocap_rate_hz, self._on_frame)
         Diagnostics(self, self._diagnostics)
         self.get_logger().info(
@@ -144,12 +145,15 @@ class PlantNode(Node):
             f'{len(self.events)} damage events; waiting for the first /fts/cmd')
 
     # simulation clock ---------------------------------------------------------------------------
-    def _advance_to_now(self) -> int:
-        """Integrate up to the wall clock; returns now [ns]."""
+    def _advance_to_now(self, grid_ns: int | None = None) -> int:
+        """Integrate up to the wall clock (or only up to the sim time ``grid_ns`` if that is
+        earlier); returns now [ns]."""
         now = now_ns(self)
         if self._start_ns is None:
             return now
         target = now - self._start_ns
+        if grid_ns is not None:
+            target = min(target, grid_ns)
         while self._sim_ns < target:
             nxt = target
             if self.events and self.events[0][0] <= nxt:
@@ -227,7 +231,13 @@ class PlantNode(Node):
         return any(a <= self._sim_ns < b for a, b in windows)
 
     def _on_frame(self) -> None:
-        now = self._advance_to_now()
+        # frames on an exact grid, as a mocap system's frame clock gives them: the timer fires a
+        # little late, so integrate only up to the grid instant (commands, arriving between
+        # frames, move the simulation on to the wall clock)
+        grid = None
+        if self._start_ns is not None:
+            grid = (now_ns(self) - self._start_ns) // self._frame_ns * self._frame_ns
+        now = self._advance_to_now(grid)
         stamp = now if self._start_ns is None else self._start_ns + self._sim_ns
         st = self.plant.state
         rot = st.rotation

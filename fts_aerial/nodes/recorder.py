@@ -1,8 +1,10 @@
 """``recorder`` node: every named topic (or every topic it discovers) into one MCAP bag.
 
 Messages are taken raw (CDR bytes, never deserialised) with log_time = receive time and
-publish_time = the DDS source timestamp; the subscription's QoS follows what the publishers offer
-(best effort if any publisher is, transient local if all are). The bag is written in rosbag2's
+publish_time = the DDS source timestamp. The contract topics (DESIGN.md section 4) are subscribed
+at start with their contract QoS, so the first messages of a node are not missed; any other topic
+is picked up by discovery, with a QoS that follows what its publishers offer (best effort if any
+publisher is, transient local if all are). The bag is written in rosbag2's
 layout by :class:`fts_aerial.bag.writer.BagWriter`, chunked and compressed, flushed to disk at
 least once a second (so a SIGKILL loses at most the last second) and finalised on SIGINT/SIGTERM.
 At the end it logs, per topic, what it received and wrote and any loss DDS reported.
@@ -21,8 +23,8 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 from fts_aerial.bag.errors import BagError
 from fts_aerial.bag.writer import BagWriter
-from fts_aerial.nodes.common import Diagnostics, declare, now_ns, run
-from fts_aerial.topics import QosSpec
+from fts_aerial.nodes.common import Diagnostics, declare, now_ns, qos_profile, run
+from fts_aerial.topics import TOPICS, QosSpec
 
 __all__ = ['RecorderNode', 'main']
 
@@ -68,6 +70,7 @@ class RecorderNode(Node):
         Diagnostics(self, self._diagnostics)
         self.get_logger().info(f'recording {"all topics" if not self.wanted else self.wanted} '
                                f'to {self.output}')
+        self._subscribe_contract()
         self._discover()
 
     def _qos_for(self, topic: str) -> tuple[QoSProfile, QosSpec]:
@@ -87,6 +90,32 @@ class RecorderNode(Node):
                           max([1] + [int(i.qos_profile.depth) for i in infos]))
         return qos, offered
 
+    def _subscribe_contract(self) -> None:
+        """Subscribe to the contract topics at once, with the contract QoS, so that nothing a
+        node sends before discovery would have found it is missed."""
+        for topic in TOPICS.values():
+            if self.wanted and topic.name not in self.wanted:
+                continue
+            self._subscribe(topic.name, topic.type_name, qos_profile(topic.qos, self.depth),
+                            topic.qos)
+
+    def _subscribe(self, topic: str, type_name: str, qos: QoSProfile, offered: QosSpec) -> None:
+        try:
+            msg_type = _import_type(type_name)
+            self.bag.add_topic(topic, type_name, offered)
+        except (BagError, ImportError, AttributeError, ValueError) as exc:
+            self._skipped.add(topic)
+            self.get_logger().error(f'not recording {topic} ({type_name}): {exc}')
+            return
+        self.received[topic] = 0
+        self.lost[topic] = 0
+        events = SubscriptionEventCallbacks(
+            message_lost=lambda info, t=topic: self._on_lost(t, info))
+        self._subs[topic] = self.create_subscription(
+            msg_type, topic, lambda data, info, t=topic: self._on_message(t, data, info),
+            qos, raw=True, event_callbacks=events)
+        self.get_logger().info(f'recording {topic} [{type_name}]')
+
     def _discover(self) -> None:
         for topic, types in self.get_topic_names_and_types():
             if topic in self._subs or topic in self._skipped or topic in _IGNORED:
@@ -95,23 +124,8 @@ class RecorderNode(Node):
                 continue
             if not self.get_publishers_info_by_topic(topic):
                 continue  # only subscribers so far: wait for a publisher to learn its QoS
-            type_name = types[0]
-            try:
-                msg_type = _import_type(type_name)
-                qos, offered = self._qos_for(topic)
-                self.bag.add_topic(topic, type_name, offered)
-            except (BagError, ImportError, AttributeError, ValueError) as exc:
-                self._skipped.add(topic)
-                self.get_logger().error(f'not recording {topic} ({type_name}): {exc}')
-                continue
-            self.received[topic] = 0
-            self.lost[topic] = 0
-            events = SubscriptionEventCallbacks(
-                message_lost=lambda info, t=topic: self._on_lost(t, info))
-            self._subs[topic] = self.create_subscription(
-                msg_type, topic, lambda data, info, t=topic: self._on_message(t, data, info),
-                qos, raw=True, event_callbacks=events)
-            self.get_logger().info(f'recording {topic} [{type_name}]')
+            qos, offered = self._qos_for(topic)
+            self._subscribe(topic, types[0], qos, offered)
 
     def _on_lost(self, topic: str, info: Any) -> None:
         self.lost[topic] += int(getattr(info, 'total_count_change', 1))

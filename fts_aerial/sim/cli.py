@@ -1,7 +1,7 @@
 """``fts-sim``: fly a scenario offline with one or all controllers, report like Table II.
 
 Usage: fts-sim SCENARIO [--controller proposed|pd_ftdo|ec|all] [--duration S] [--json FILE]
-[--plot FILE.png] [--mcap FILE.mcap] [--quiet]
+[--plot FILE.png] [--mcap FILE.mcap] [--params FILE ...] [--quiet]
 """
 
 from __future__ import annotations
@@ -30,6 +30,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument('--plot', metavar='FILE.png', help='write a Fig. 4/5-style figure')
     p.add_argument('--mcap', metavar='FILE.mcap', help='record the run as a ROS 2 MCAP bag '
                    '(with --controller all: one bag per controller, FILE.<controller>.mcap)')
+    p.add_argument('--params', nargs='+', default=[], metavar='FILE',
+                   help='parameter files over the scenario, vehicle, gains and estimator '
+                   'settings (as fts-bringup --params)')
     p.add_argument('--quiet', action='store_true', help='print nothing but errors')
     return p
 
@@ -43,14 +46,14 @@ def bag_path(base: str, controller: str, several: bool) -> Path:
 
 
 def simulate(scenario_name: str, controllers: Sequence[str], *, duration: float | None = None,
-             mcap: str | None = None, progress: bool = False
+             mcap: str | None = None, progress: bool = False, overlays: Sequence[str] = ()
              ) -> tuple[list[dict[str, Any]], list[Any]]:
     """Run ``controllers`` on a scenario; returns (metrics records, run series)."""
     from fts_aerial.analysis.series import series_from_log
     from fts_aerial.sim.runner import run_closed_loop
     from fts_aerial.sim.scenario import load_scenario
 
-    scenario = load_scenario(scenario_name)
+    scenario = load_scenario(scenario_name, overlays)
     if duration is not None:
         if not duration > 0:
             raise ParamsError('--duration', 'duration', f'must be > 0, got {duration}')
@@ -90,7 +93,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     names = list(CONTROLLERS) if args.controller == 'all' else [args.controller]
     try:
         records, runs = simulate(args.scenario, names, duration=args.duration, mcap=args.mcap,
-                                 progress=not args.quiet)
+                                 progress=not args.quiet, overlays=args.params)
     except ParamsError as exc:
         print(f'fts-sim: {exc}', file=sys.stderr)
         return 2

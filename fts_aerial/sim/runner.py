@@ -95,6 +95,7 @@ def initial_state(scenario: Scenario) -> PlantState:
 
 def run_closed_loop(scenario: Scenario, controller: str | GeometricController, *,
                     duration_s: float | None = None, keep_mocap: bool = False,
+                    command_latency_s: float = 0.0,
                     progress: Callable[[float], None] | None = None) -> SimLog:
     """Fly ``scenario`` with ``controller`` and return the log.
 
@@ -103,6 +104,8 @@ def run_closed_loop(scenario: Scenario, controller: str | GeometricController, *
         controller: a name (``proposed``, ``pd_ftdo``, ``ec``) or a controller object.
         duration_s: overrides the scenario's duration.
         keep_mocap: also keep every simulated mocap frame (for bag writing).
+        command_latency_s: the command reaches the rotors this long after the state sample it
+            was computed from (the live graph's transport and compute time).
         progress: called now and then with the fraction done.
     """
     veh = scenario.vehicle
@@ -134,6 +137,8 @@ def run_closed_loop(scenario: Scenario, controller: str | GeometricController, *
 
     # the wrench held by the zero-order hold
     applied_thrust, applied_torque = 0.0, np.zeros(3)
+    cmd_latency_ns = int(round(command_latency_s * NS))
+    queued: deque[tuple[int, float, np.ndarray]] = deque()
     est_out = None
     t_ns = 0
     next_control = 0
@@ -163,15 +168,24 @@ def run_closed_loop(scenario: Scenario, controller: str | GeometricController, *
             if est_out is not None:
                 cmd = ctrl.update(est_out.state, goal, control_ns * 1e-9)
                 rotor = mixer.apply(cmd.thrust_n, cmd.torque_nm)
-                applied_thrust, applied_torque = rotor.thrust_n, rotor.torque_nm
+                if cmd_latency_ns > 0:
+                    queued.append((t_ns + cmd_latency_ns, cmd.thrust_n, cmd.torque_nm))
+                else:
+                    applied_thrust, applied_torque = rotor.thrust_n, rotor.torque_nm
                 _record(log, t_ns, truth, plant, est_out, goal, cmd, rotor, mixer)
             next_control += control_ns
+        while queued and queued[0][0] <= t_ns:
+            _, f_cmd, tau_cmd = queued.popleft()
+            late = mixer.apply(f_cmd, tau_cmd)
+            applied_thrust, applied_torque = late.thrust_n, late.torque_nm
         if t_ns >= duration_ns:
             break
         t_next = min(next_control, next_mocap, duration_ns,
                      min((e[0] for e in events), default=duration_ns))
         if pending:
             t_next = min(t_next, pending[0].stamp_ns + latency_ns)
+        if queued:
+            t_next = min(t_next, queued[0][0])
         t_next = max(t_next, t_ns + 1)
         plant.step(applied_thrust, applied_torque, (t_next - t_ns) * 1e-9)
         t_ns = t_next

@@ -6,13 +6,16 @@ blade-damage events and optional mocap noise.
 
 from __future__ import annotations
 
+import copy
 import os
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any, Sequence
 
 from fts_aerial.core.estimator import EstimatorParams, estimator_params_from_mapping
-from fts_aerial.core.params import (ControllerGains, ParamsError, VehicleParams, _Fields,
-                                    load_gains, load_ros_parameters, load_vehicle)
+from fts_aerial.core.params import (ControllerGains, ParamsError, VehicleParams, _deep_merge,
+                                    _Fields, gains_from_mapping, load_ros_parameters,
+                                    vehicle_from_mapping)
 
 __all__ = ['DamageEvent', 'MocapModel', 'Scenario', 'load_scenario', 'find_params_file',
            'params_dirs']
@@ -67,6 +70,13 @@ class Scenario:
         return replace(self, duration_s=float(duration_s))
 
 
+def _section(path: Path, key: str) -> dict[str, Any]:
+    params = load_ros_parameters(path)
+    if key not in params:
+        raise ParamsError(str(path), key, 'missing')
+    return params[key]
+
+
 def params_dirs() -> list[Path]:
     """Directories where parameter files are looked up by name.
 
@@ -97,17 +107,36 @@ def find_params_file(name: str | Path) -> Path:
                       f'no such scenario or parameter file (searched {searched})')
 
 
-def load_scenario(name_or_path: str | Path) -> Scenario:
-    """Load a scenario file (by path or by name) with its vehicle and gains files."""
+def _overlay(base: dict[str, Any], files: Sequence[str | Path], key: str) -> dict[str, Any]:
+    """``base`` with the ``key`` mapping of every section of ``files`` merged over it."""
+    out = copy.deepcopy(base)
+    for file in files:
+        params = load_ros_parameters(file)
+        if isinstance(params.get(key), dict):
+            _deep_merge(out, params[key])
+    return out
+
+
+def load_scenario(name_or_path: str | Path, overlays: Sequence[str | Path] = ()) -> Scenario:
+    """Load a scenario file (by path or by name) with its vehicle, gains and estimator files.
+
+    ``overlays`` are further parameter files, applied in order over the scenario, vehicle,
+    gains and estimator settings, as ``fts-bringup --params`` gives them to the nodes.
+    """
     path = find_params_file(name_or_path)
     source = str(path)
     params = load_ros_parameters(path)
+    if overlays:
+        params['scenario'] = _overlay(params.get('scenario', {}), overlays, 'scenario')
+        source = ' + '.join([source, *map(str, overlays)])
     root = _Fields(params, source, '')
     f = root.sub('scenario')
     vehicle_file = path.parent / f.string('vehicle_file')
     gains_file = path.parent / f.string('gains_file')
-    vehicle = load_vehicle(vehicle_file)
-    gains = load_gains(gains_file)
+    vehicle = vehicle_from_mapping(_overlay(_section(vehicle_file, 'vehicle'), overlays,
+                                            'vehicle'), str(vehicle_file))
+    gains = gains_from_mapping(_overlay(_section(gains_file, 'gains'), overlays, 'gains'),
+                               str(gains_file))
     if f.has('estimator_file'):
         estimator_file: Path | None = path.parent / f.string('estimator_file')
     else:
@@ -115,11 +144,11 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
             estimator_file = find_params_file('estimator.yaml')
         except ParamsError:
             estimator_file = None
-    estimator = EstimatorParams(cable_length_m=vehicle.cable_length_m)
-    if estimator_file is not None:
-        est_params = load_ros_parameters(estimator_file, '/fts/estimator')
-        estimator = estimator_params_from_mapping(est_params.get('estimator', {}),
-                                                  vehicle.cable_length_m, str(estimator_file))
+    est_map = {} if estimator_file is None else \
+        load_ros_parameters(estimator_file, '/fts/estimator').get('estimator', {})
+    estimator = estimator_params_from_mapping(_overlay(est_map, overlays, 'estimator'),
+                                              vehicle.cable_length_m,
+                                              str(estimator_file or 'estimator defaults'))
     duration = f.number('duration_s', positive=True)
     d = f.sub('damage')
     times = d.vector('time_s', None)
