@@ -200,9 +200,11 @@ class Diagnostics:
 
 
 def make_executor() -> Any:
-    """The single-threaded executor, or with FTS_EXECUTOR=events rclpy's experimental C++
-    events executor (less overhead per callback; not the default: timers did not fire with it
-    in the Jazzy wheels)."""
+    """Choose the executor: single-threaded, or with FTS_EXECUTOR=events the experimental one.
+
+    rclpy's C++ events executor has less overhead per callback, but is not the default: timers
+    did not fire with it in the Jazzy wheels.
+    """
     if os.environ.get('FTS_EXECUTOR', 'single') == 'events':
         try:
             from rclpy.experimental import EventsExecutor
