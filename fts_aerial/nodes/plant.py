@@ -146,8 +146,10 @@ class PlantNode(Node):
 
     # simulation clock ---------------------------------------------------------------------------
     def _advance_to_now(self, grid_ns: int | None = None) -> int:
-        """Integrate up to the wall clock (or only up to the sim time ``grid_ns`` if that is
-        earlier); returns now [ns]."""
+        """Integrate up to the wall clock and return now [ns].
+
+        With ``grid_ns`` integrate only up to that sim time if it is earlier.
+        """
         now = now_ns(self)
         if self._start_ns is None:
             return now

@@ -91,8 +91,10 @@ class RecorderNode(Node):
         return qos, offered
 
     def _subscribe_contract(self) -> None:
-        """Subscribe to the contract topics at once, with the contract QoS, so that nothing a
-        node sends before discovery would have found it is missed."""
+        """Subscribe to the contract topics at once, with the contract QoS.
+
+        Nothing a node sends before discovery would have found it is then missed.
+        """
         for topic in TOPICS.values():
             if self.wanted and topic.name not in self.wanted:
                 continue
