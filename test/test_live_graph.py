@@ -1,0 +1,184 @@
+"""The live graph over real DDS (loopback, a domain per test): flights, bad input, failures."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import time
+
+import numpy as np
+import pytest
+from geometry_msgs.msg import PointStamped, PoseStamped
+from nav_msgs.msg import Odometry
+from sensor_msgs.msg import MultiDOFJointState
+
+from fts_aerial.analysis.cli import analyze_bag
+from fts_aerial.bag.reader import BagReader
+from fts_aerial.nodes.common import topic_qos
+from msg_adapters import ros
+
+from conftest import PARAMS
+from live_helpers import Bringup, Probe, fresh_domain, wait_for
+
+pytestmark = pytest.mark.live
+
+GOAL = np.array([1.0, 1.2, 1.8])
+
+
+def _all_floats(obj, depth=0):
+    """Every float inside a decoded message."""
+    if depth > 12:
+        return
+    if isinstance(obj, float):
+        yield obj
+    elif isinstance(obj, (list, tuple)):
+        for item in obj:
+            yield from _all_floats(item, depth + 1)
+    elif hasattr(obj, '__slots__') or hasattr(obj, '__dict__'):
+        names = getattr(obj, '__slots__', None) or list(vars(obj))
+        for name in names:
+            if not name.startswith('__'):
+                yield from _all_floats(getattr(obj, name, None), depth + 1)
+
+
+def _assert_bag_finite(path, injected=()):
+    """No node published a non-finite number (the test's own bad inputs aside)."""
+    count = 0
+    with BagReader(path) as bag:
+        for m in bag.messages():
+            if m.topic in injected:
+                continue
+            for value in _all_floats(m.message):
+                assert math.isfinite(value), f'non-finite value on {m.topic}'
+            count += 1
+    assert count > 1000
+
+
+def test_flight_with_mocap_noise_end_to_end(tmp_path):
+    """flight_blade_damage, 25 s, 0.5 mm / 0.1 deg mocap noise: within 2 cm, swing < 10 deg;
+    the bag alone reproduces the summary."""
+    run = Bringup(['--scenario', 'flight_blade_damage', '--duration', '25', '--params',
+                   str(PARAMS / 'mocap_noise_lab.yaml')], fresh_domain(), tmp_path / 'noisy')
+    assert run.wait(timeout=120) == 0, run.output()
+    record = json.loads((tmp_path / 'noisy' / 'metrics.json').read_text())
+    assert np.linalg.norm(np.array(record['final_position_m']) - GOAL) < 0.02, record
+    assert max(record['max_swing_deg']) < 10.0, record
+    again, _ = analyze_bag(tmp_path / 'noisy' / 'run.mcap')
+    assert again == record
+    assert BagReader(tmp_path / 'noisy' / 'run.mcap').open().finalised
+    _assert_bag_finite(tmp_path / 'noisy' / 'run.mcap')
+    assert 'LOST' not in run.output()
+
+
+def test_live_graph_agrees_with_the_offline_simulator(tmp_path):
+    """Same scenario, noise off: final positions within 1 cm, max swing within 1.5 deg."""
+    from fts_aerial.sim.cli import simulate
+    run = Bringup(['--scenario', 'flight_blade_damage', '--duration', '22'], fresh_domain(),
+                  tmp_path / 'live')
+    offline, _ = simulate('flight_blade_damage', ['proposed'], duration=22.0)
+    assert run.wait(timeout=120) == 0, run.output()
+    live = json.loads((tmp_path / 'live' / 'metrics.json').read_text())
+    off = offline[0]
+    assert np.linalg.norm(np.subtract(live['final_position_m'], off['final_position_m'])) < 0.01
+    assert abs(max(live['max_swing_deg']) - max(off['max_swing_deg'])) < 1.5, (live, off)
+
+
+def test_bad_input_never_crashes_nor_leaks_non_finite_values(tmp_path):
+    """NaN pose, non-unit quaternion, 0.3 s payload occlusion, 2 s mocap dropout, goal outside
+    the fence, NaN goal -- in one flight."""
+    overlay = tmp_path / 'faults.yaml'
+    overlay.write_text(
+        '/fts/plant:\n  ros__parameters:\n    scenario:\n      mocap:\n'
+        '        payload_occlusions_s: [3.0, 3.3]\n        dropouts_s: [6.0, 8.0]\n'
+        '/fts/controller:\n  ros__parameters:\n    failsafe:\n      descent_fraction: 0.02\n')
+    domain = fresh_domain()
+    run = Bringup(['--scenario', 'flight_blade_damage', '--duration', '0', '--params',
+                   str(overlay)], domain, tmp_path / 'bad')
+    run.wait_up('controller')
+    probe = Probe(domain)
+    try:
+        quad_pub = probe.node.create_publisher(PoseStamped, '/mocap/quad/pose',
+                                               topic_qos('/mocap/quad/pose'))
+        goal_pub = probe.node.create_publisher(PointStamped, '/fts/goal',
+                                               topic_qos('/fts/goal'))
+        cmds = []
+        probe.subscribe(MultiDOFJointState, '/fts/cmd', topic_qos('/fts/cmd'),
+                        lambda m: cmds.append(ros.cmd_from_msg(m)))
+        wait_for(lambda: len(cmds) > 50, 20, 'commands')
+        now = time.time_ns()
+        bad = ros.pose_msg(now, [float('nan'), 0.0, 1.5], [1.0, 0.0, 0.0, 0.0])
+        skewed = ros.pose_msg(now + 1, [0.0, 0.0, 1.5], [0.8, 0.1, 0.0, 0.0])
+        for _ in range(5):
+            quad_pub.publish(bad)
+            quad_pub.publish(skewed)
+            time.sleep(0.02)
+        goal_pub.publish(ros.goal_msg(now, [50.0, 0.0, 1.0]))  # outside the fence
+        time.sleep(0.2)
+        nan_goal = ros.goal_msg(now, [1.0, 1.2, 1.8])
+        nan_goal.point.y = float('nan')
+        goal_pub.publish(nan_goal)
+        time.sleep(11.0)  # through the occlusion (3 s) and the dropout (6-8 s) and back
+        assert run.proc.poll() is None, run.output()
+        for c in cmds:
+            assert c.is_finite()
+    finally:
+        probe.close()
+    assert run.stop() == 0, run.output()
+    logs = {p.stem: p.read_text() for p in (tmp_path / 'bad' / 'logs').glob('*.log')}
+    assert 'rejected: outside the geofence' in logs['controller']
+    assert 'rejected: non-finite coordinate' in logs['controller']
+    assert 'failsafe' in logs['controller'] and 'state is back' in logs['controller']
+    assert 'swing reported lost' in logs['estimator']
+    bag = tmp_path / 'bad' / 'run.mcap'
+    _assert_bag_finite(bag, injected=('/mocap/quad/pose', '/fts/goal'))
+    diag = {}
+    with BagReader(bag) as reader:
+        for m in reader.messages(['/diagnostics']):
+            for st in m.message.status:
+                diag[st.name] = {kv.key: kv.value for kv in st.values}
+    assert int(diag['/fts/estimator']['rejected_non_finite']) >= 1
+    assert int(diag['/fts/estimator']['rejected_non_unit_quaternion']) >= 1
+    assert int(diag['/fts/controller']['goals_rejected']) == 2
+    record, _ = analyze_bag(bag)
+    # the accepted goal (the scenario's) is still flown to after the dropout
+    assert np.linalg.norm(np.array(record['final_position_m']) - GOAL) < 0.05, record
+
+
+def test_estimator_killed_in_flight(tmp_path):
+    """The controller goes to its failsafe within the stale timeout (50 ms) plus one watchdog
+    period of the last state; bringup reports the dead node and exits non-zero."""
+    domain = fresh_domain()
+    run = Bringup(['--scenario', 'flight_blade_damage', '--duration', '0'], domain,
+                  tmp_path / 'kill')
+    run.wait_up('controller')
+    probe = Probe(domain)
+    states, cmds = [], []
+    try:
+        probe.subscribe(Odometry, '/fts/state/odom', topic_qos('/fts/state/odom'),
+                        lambda m: states.append((time.monotonic(), ros.time_to_ns(
+                            m.header.stamp))))
+        probe.subscribe(MultiDOFJointState, '/fts/cmd', topic_qos('/fts/cmd'),
+                        lambda m: cmds.append((time.monotonic(), ros.time_to_ns(
+                            m.header.stamp), m)))
+        wait_for(lambda: len(states) > 200, 20, 'states')
+        os.kill(run.pid_of('estimator'), signal.SIGKILL)
+        time.sleep(1.0)
+    finally:
+        probe.close()
+    code = run.wait(timeout=60)
+    assert code == 1
+    assert 'node estimator exited with code -9' in run.output()
+    last_rx, last_stamp = states[-1]
+    state_stamps = {s for _, s in states}
+    failsafe = [(rx, m) for rx, stamp, m in cmds if rx > last_rx and stamp not in state_stamps]
+    assert failsafe, 'no failsafe command after the estimator died'
+    first_rx, first = failsafe[0]
+    assert first_rx - last_rx < 0.050 + 0.010, f'{(first_rx - last_rx) * 1e3:.1f} ms'
+    # level attitude at a thrust just below hover
+    cmd = ros.cmd_from_msg(first)
+    assert abs(cmd.rotation_desired[2, 2] - 1.0) < 1e-9
+    assert 0.9 * 16.07 < cmd.thrust_n < 16.07 * 1.1
+    for _, m in failsafe:
+        assert ros.cmd_from_msg(m).is_finite()
