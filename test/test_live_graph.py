@@ -119,7 +119,7 @@ def test_bad_input_never_crashes_nor_leaks_non_finite_values(tmp_path):
         nan_goal = ros.goal_msg(now, [1.0, 1.2, 1.8])
         nan_goal.point.y = float('nan')
         goal_pub.publish(nan_goal)
-        time.sleep(11.0)  # through the occlusion (3 s) and the dropout (6-8 s) and back
+        time.sleep(14.0)  # through the occlusion (3 s) and the dropout (6-8 s) and back
         assert run.proc.poll() is None, run.output()
         for c in cmds:
             assert c.is_finite()

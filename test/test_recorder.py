@@ -81,7 +81,7 @@ def test_recorder_keeps_every_message(tmp_path):
         assert set(counts) >= set(names)
     for name in names:
         assert counts[name] == sent[name], (name, counts[name], sent[name], out)
-    assert '0 reported lost by DDS' in out
+    assert ' 0 lost, 0 write errors' in out
 
 
 def test_sigkill_loses_at_most_the_last_second(tmp_path):

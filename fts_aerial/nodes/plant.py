@@ -137,7 +137,7 @@ class PlantNode(Node):
                                                 q('/sim/motor_speeds'))
         self.create_subscription(MultiDOFJointState, '/fts/cmd', self._on_cmd, q('/fts/cmd'))
         self._frame_ns = int(round(NS / self.mocap_rate_hz))
-        self.create_timer(1.0 / self.mocap_rate_hz, self._on_frame)
+        self._frame_timer = self.create_timer(1.0 / self.mocap_rate_hz, self._on_frame)
         Diagnostics(self, self._diagnostics)
         self.get_logger().info(
             f'plant at {np.round(initial, 3).tolist()} m, mocap {self.mocap_rate_hz:.0f} Hz, '
@@ -155,7 +155,7 @@ class PlantNode(Node):
             return now
         target = now - self._start_ns
         if grid_ns is not None:
-            target = min(target, grid_ns)
+            target = grid_ns
         while self._sim_ns < target:
             nxt = target
             if self.events and self.events[0][0] <= nxt:
@@ -220,6 +220,7 @@ class PlantNode(Node):
             return
         if self._start_ns is None:
             self._start_ns = now_ns(self)
+            self._frame_timer.reset()  # frames at take-off + k periods
             self.get_logger().info('first command: flying')
             while self.events and self.events[0][0] <= 0:
                 _, rotor, frac = self.events.pop(0)
@@ -238,7 +239,10 @@ class PlantNode(Node):
         # frames, move the simulation on to the wall clock)
         grid = None
         if self._start_ns is not None:
-            grid = (now_ns(self) - self._start_ns) // self._frame_ns * self._frame_ns
+            # the frame timer is phased to take-off: the nearest grid instant is at most a
+            # timer jitter away (integrating up to 1 ms ahead of the wall clock is harmless)
+            grid = round((now_ns(self) - self._start_ns) / self._frame_ns) * self._frame_ns
+            grid = max(grid, self._sim_ns)
         now = self._advance_to_now(grid)
         stamp = now if self._start_ns is None else self._start_ns + self._sim_ns
         st = self.plant.state

@@ -7,17 +7,21 @@ is picked up by discovery, with a QoS that follows what its publishers offer (be
 publisher is, transient local if all are). The bag is written in rosbag2's
 layout by :class:`fts_aerial.bag.writer.BagWriter`, chunked and compressed, flushed to disk at
 least once a second (so a SIGKILL loses at most the last second) and finalised on SIGINT/SIGTERM.
-At the end it logs, per topic, what it received and wrote and any loss DDS reported.
+At the end it logs, per topic, what it received and wrote.
+
+The subscriptions live on a second node that no executor waits on; a thread drains them all in
+turn (log_time is the DDS receive timestamp, so polling adds no error). An rclpy executor would
+wake and rebuild its wait set for every message, which at ~1600 messages/s cost 40% of a core.
 """
 
 from __future__ import annotations
 
 import json
+import threading
 import time
 from pathlib import Path
 from typing import Any, Sequence
 
-from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
@@ -60,11 +64,15 @@ class RecorderNode(Node):
                               'metadata_json', f'must be a JSON object: {exc}') from exc
         self.bag = BagWriter(self.output, compression=compression).open()
         self.received: dict[str, int] = {}
-        self.lost: dict[str, int] = {}
         self.write_errors = 0
         self._subs: dict[str, Any] = {}
         self._skipped: set[str] = set()
         self._start_ns = now_ns(self)
+        self._data = Node('recorder_data', namespace='/fts', context=self.context,
+                          start_parameter_services=False)
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._poll, name='recorder-poll', daemon=True)
         self.create_timer(discovery, self._discover)
         self.create_timer(self.flush_period_s, self._flush)
         Diagnostics(self, self._diagnostics)
@@ -72,6 +80,7 @@ class RecorderNode(Node):
                                f'to {self.output}')
         self._subscribe_contract()
         self._discover()
+        self._thread.start()
 
     def _qos_for(self, topic: str) -> tuple[QoSProfile, QosSpec]:
         infos = self.get_publishers_info_by_topic(topic)
@@ -110,12 +119,9 @@ class RecorderNode(Node):
             self.get_logger().error(f'not recording {topic} ({type_name}): {exc}')
             return
         self.received[topic] = 0
-        self.lost[topic] = 0
-        events = SubscriptionEventCallbacks(
-            message_lost=lambda info, t=topic: self._on_lost(t, info))
-        self._subs[topic] = self.create_subscription(
-            msg_type, topic, lambda data, info, t=topic: self._on_message(t, data, info),
-            qos, raw=True, event_callbacks=events)
+        # on the data node, which no executor waits on: the poll thread drains it
+        self._subs[topic] = self._data.create_subscription(
+            msg_type, topic, lambda *_: None, qos, raw=True)
         self.get_logger().info(f'recording {topic} [{type_name}]')
 
     def _discover(self) -> None:
@@ -129,28 +135,48 @@ class RecorderNode(Node):
             qos, offered = self._qos_for(topic)
             self._subscribe(topic, types[0], qos, offered)
 
-    def _on_lost(self, topic: str, info: Any) -> None:
-        self.lost[topic] += int(getattr(info, 'total_count_change', 1))
+    def _poll(self) -> None:
+        """Drain every subscription; sleep a little when nothing came.
+
+        One pass takes all queued messages of all topics, so the cost per message stays small
+        however many topics there are (an executor wakes and rebuilds its wait set per message).
+        """
+        while not self._stop.is_set():
+            got = 0
+            for topic, sub in list(self._subs.items()):
+                while True:
+                    with sub.handle:
+                        taken = sub.handle.take_message(sub.msg_type, True)
+                    if taken is None:
+                        break
+                    self._on_message(topic, taken[0], taken[1])
+                    got += 1
+            if not got:
+                time.sleep(0.001)
 
     def _on_message(self, topic: str, data: bytes, info: Any) -> None:
-        log_time = now_ns(self)
-        self.received[topic] += 1
-        publish_time = None
+        log_time = publish_time = None
         if isinstance(info, dict):
-            publish_time = info.get('source_timestamp')
-        try:
-            self.bag.write(topic, data, log_time, publish_time)
-        except BagError as exc:
-            self.write_errors += 1
-            if self.write_errors == 1:
-                self.get_logger().error(f'write failed: {exc}')
+            log_time = info.get('received_timestamp') or None
+            publish_time = info.get('source_timestamp') or None
+        if log_time is None:
+            log_time = time.time_ns()
+        self.received[topic] += 1
+        with self._lock:
+            try:
+                self.bag.write(topic, data, log_time, publish_time)
+            except BagError as exc:
+                self.write_errors += 1
+                if self.write_errors == 1:
+                    self.get_logger().error(f'write failed: {exc}')
 
     def _flush(self) -> None:
-        if self.bag.is_open:
-            self.bag.flush()
+        with self._lock:
+            if self.bag.is_open:
+                self.bag.flush()
 
     def _diagnostics(self) -> tuple[int, str, dict[str, Any]]:
-        lost = sum(self.lost.values())
+        lost = sum(self.received.values()) - sum(self.bag.counts.values())
         level = 1 if lost or self.write_errors else 0
         return level, f'recording {len(self._subs)} topics', {
             'output': str(self.output), 'topics': len(self._subs),
@@ -160,6 +186,8 @@ class RecorderNode(Node):
 
     def close(self) -> None:
         """Finalise the bag and report what was recorded."""
+        self._stop.set()
+        self._thread.join(timeout=5.0)
         if not self.bag.is_open:
             return
         meta = {'source': 'recorder', 'recorder_start_ns': self._start_ns,
@@ -169,14 +197,15 @@ class RecorderNode(Node):
         self.bag.close()
         total_rx = sum(self.received.values())
         total_w = sum(counts.values())
-        lost = sum(self.lost.values())
+        lost = total_rx - total_w
         lines = [f'  {t}: received {self.received.get(t, 0)}, written {n}'
-                 + (f', LOST {self.lost[t]}' if self.lost.get(t) else '')
-                 for t, n in sorted(counts.items())]
+                 + (f', LOST {self.received.get(t, 0) - n}' if self.received.get(t, 0) != n
+                    else '') for t, n in sorted(counts.items())]
         # the context may already be shut down: print, the log may be gone
         print(f'[recorder] {self.output}: {len(counts)} topics, {total_rx} received, '
-              f'{total_w} written, {lost} reported lost by DDS, {self.write_errors} write '
-              f'errors\n' + '\n'.join(lines), flush=True)
+              f'{total_w} written, {lost} lost, {self.write_errors} write errors\n'
+              + '\n'.join(lines), flush=True)
+        self._data.destroy_node()
 
 
 def _import_type(type_name: str) -> Any:
