@@ -20,18 +20,22 @@ $(STAMP): requirements.txt setup.py
 	$(PY) -m pip install --quiet --no-deps -e .
 	touch $(STAMP)
 
-# The main job: hover with blade damage, all three controllers, recorded, summarised, plotted.
+# The main job: hover with blade damage. First the three controllers offline (Table II-style
+# comparison, Fig. 4-style figure), then the proposed one through the live ROS 2 graph (plant,
+# estimator, controller, recorder over DDS on loopback), recorded, summarised and plotted.
 demo: venv
 	$(PY) -m fts_aerial.sim hover_blade_damage --controller all \
-		--json $(OUT)/demo.json --plot $(OUT)/demo.png --mcap $(OUT)/demo.mcap
-	$(PY) -m fts_aerial.analysis.cli $(OUT)/demo.proposed.mcap --quiet --json $(OUT)/demo_bag.json
-	@echo "bags: $(OUT)/demo.<controller>.mcap  metrics: $(OUT)/demo.json  figure: $(OUT)/demo.png"
+		--json $(OUT)/offline/metrics.json --plot $(OUT)/offline/compare.png \
+		--mcap $(OUT)/offline/hover.mcap
+	$(PY) -m fts_aerial.bringup --scenario hover_blade_damage --record $(OUT)/live
+	@echo "offline: $(OUT)/offline/  live run: $(OUT)/live/run.mcap, metrics.json, run.png"
 
 test: venv
 	$(PY) -m pytest -q test
 
 bench: venv
 	$(PY) bench/bench_closed_loop.py
+	$(PY) bench/bench_live_latency.py
 
 lint: venv
 	$(PY) -m flake8 fts_aerial msg_adapters test bench

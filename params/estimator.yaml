@@ -12,3 +12,4 @@
       quaternion_tolerance: 0.001
       gyro_timeout_s: 0.05
       angular_velocity_filter_s: 0.01
+      pairing_tolerance_s: 0.004   # payload and quad poses of one frame

@@ -104,6 +104,9 @@ class EstimatorParams:
         quaternion_tolerance: | |q| - 1 | above this rejects an orientation sample.
         gyro_timeout_s: a gyro sample older than this is not used [s].
         angular_velocity_filter_s: low-pass time constant for the rate from orientation [s].
+        pairing_tolerance_s: a payload sample pairs with a quad pose of a stamp at most this
+            far away (both bodies of one mocap frame); otherwise the swing is predicted, never
+            computed from positions of different instants.
     """
 
     cable_length_m: float
@@ -117,6 +120,7 @@ class EstimatorParams:
     quaternion_tolerance: float = 1e-3
     gyro_timeout_s: float = 0.05
     angular_velocity_filter_s: float = 0.01
+    pairing_tolerance_s: float = 0.004
 
 
 def estimator_params_from_mapping(mapping: dict, cable_length_m: float,
@@ -130,7 +134,7 @@ def estimator_params_from_mapping(mapping: dict, cable_length_m: float,
     values = {}
     for name in ('position_alpha', 'position_beta', 'swing_alpha', 'swing_beta',
                  'occlusion_timeout_s', 'stale_timeout_s', 'slack_ratio', 'quaternion_tolerance',
-                 'gyro_timeout_s', 'angular_velocity_filter_s'):
+                 'gyro_timeout_s', 'angular_velocity_filter_s', 'pairing_tolerance_s'):
         if f.has(name):
             values[name] = f.number(name, positive=True)
     f.finish()
@@ -263,7 +267,9 @@ class Estimator:
         return self._rate_from_pose.copy()
 
     def _update_swing(self, stamp_ns: int, quad_position: np.ndarray) -> SwingStatus:
-        fresh = self._payload_stamp is not None and self._payload_stamp != self._payload_used_stamp
+        fresh = self._payload_stamp is not None and \
+            self._payload_stamp != self._payload_used_stamp and \
+            abs(stamp_ns - self._payload_stamp) <= self.params.pairing_tolerance_s * 1e9
         if fresh and self._payload_position is not None:
             try:
                 theta, length = swing_from_positions(quad_position, self._payload_position)

@@ -5,16 +5,17 @@ state it was computed from), /fts/disturbance/force (world), /fts/disturbance/to
 
 Goals: a goal with a non-finite coordinate or outside the geofence box is rejected, logged and
 counted; until a valid goal arrives the vehicle holds the position where the controller took
-over. With ``goal_wait_s`` > 0 (simulations whose plant waits frozen for the first command) the
-controller takes over only once a goal is there or that time has passed.
+over. It takes over only once something subscribes to /fts/cmd. With ``goal_wait_s`` > 0
+(simulations whose plant waits frozen for the first command) it takes over only once a goal is
+there or that time has passed.
 
 Safe behaviour when the state goes stale (no state for ``stale_timeout_s``, 50 ms by default):
 the controller stops computing from the old state and instead, at the control rate, commands a
 level attitude at the current yaw (from the IMU orientation) with the last hover thrust, i.e.
-(M+m)(g - a_dis_hat_z) with the blade-damage compensation, reduced by ``failsafe.descent_fraction``
-so that the vehicle sinks slowly. Without a recent IMU orientation it publishes nothing, leaving
-the plant or the flight controller's own failsafe in charge. When states return the observer
-restarts and normal control resumes.
+(M+m)(g - a_dis_hat_z) with the blade-damage compensation, reduced by
+``failsafe.descent_fraction`` so that the vehicle sinks slowly. Without a recent IMU
+orientation it publishes nothing, leaving the plant or the flight controller's own failsafe in
+charge. When states return the observer restarts and normal control resumes.
 """
 
 from __future__ import annotations
@@ -91,6 +92,7 @@ class ControllerNode(Node):
                                    'the position) [s]; for simulations that start frozen',
                                    minimum=0.0, maximum=60.0)
         self._first_state_rx: float | None = None
+        self._no_consumer_logged = False
         self.core = make_controller(ctype, self.vehicle, self.gains)
         self.period_ns = int(round(NS / self.gains.rate_hz))
         self._cmd_pub = self.create_publisher(MultiDOFJointState, '/fts/cmd',
@@ -163,6 +165,14 @@ class ControllerNode(Node):
             self._first_state_rx = t_rx
         if self.goal is None and t_rx - self._first_state_rx < self.goal_wait_s:
             return  # not taken over yet: waiting for a goal
+        if self._cmd_pub.get_subscription_count() == 0:
+            # nobody takes the commands yet (plant or bridge not matched): running the observer
+            # on inputs that are never applied would wind its estimate up
+            if not self._no_consumer_logged:
+                self.get_logger().warning('no subscriber on /fts/cmd yet: not controlling')
+                self._no_consumer_logged = True
+            self._last_state_stamp = None
+            return
         if self._last_state_stamp is not None:
             if stamp - self._last_state_stamp < self.period_ns // 2:
                 self.states_skipped += 1  # faster than the control rate: decimate

@@ -58,17 +58,22 @@ class EstimatorNode(Node):
                                    maximum=1.0),
             angular_velocity_filter_s=declare(self, p + 'angular_velocity_filter_s', 0.01,
                                               'low-pass on the rate from orientation [s]',
-                                              minimum=1e-6, maximum=1.0))
+                                              minimum=1e-6, maximum=1.0),
+            pairing_tolerance_s=declare(self, p + 'pairing_tolerance_s', 0.004,
+                                        'payload and quad stamps of one frame differ by at '
+                                        'most this [s]', minimum=0.0, maximum=0.1))
         self.core = Estimator(params)
         self._odom_pub = self.create_publisher(Odometry, '/fts/state/odom',
                                                topic_qos('/fts/state/odom'))
         self._swing_pub = self.create_publisher(JointState, '/fts/state/swing',
                                                 topic_qos('/fts/state/swing'))
-        self.create_subscription(PoseStamped, '/mocap/quad/pose', self._on_quad,
-                                 topic_qos('/mocap/quad/pose'))
+        # created in this order so that, when a frame's three messages are ready together, the
+        # executor takes the gyro and the payload before the quad pose that triggers the output
+        self.create_subscription(Imu, '/fts/imu', self._on_imu, topic_qos('/fts/imu'))
         self.create_subscription(PoseStamped, '/mocap/payload/pose', self._on_payload,
                                  topic_qos('/mocap/payload/pose'))
-        self.create_subscription(Imu, '/fts/imu', self._on_imu, topic_qos('/fts/imu'))
+        self.create_subscription(PoseStamped, '/mocap/quad/pose', self._on_quad,
+                                 topic_qos('/mocap/quad/pose'))
         self._in = RateMeter()
         self._out = RateMeter()
         self._status = SwingStatus.LOST
