@@ -103,3 +103,17 @@ def test_stale_detection():
     est.add_quad_pose(0, [0, 0, 1.0], Q_LEVEL)
     assert not est.is_stale(40_000_000)
     assert est.is_stale(60_000_000)
+
+
+def test_payload_of_another_frame_is_not_paired():
+    """A payload sample 10 ms older than the quad pose must not give the swing (the positions
+    would be of different instants); the swing is predicted instead."""
+    est = _est()
+    dt = NS // 100
+    for k in range(5):
+        est.add_payload(k * dt, np.array([0.01 * k, 0, 1.0]) + payload_offset([0.0, 0.0]))
+        est.add_quad_pose(k * dt, [0.01 * k, 0, 2.0], Q_LEVEL)
+    # the quad has moved on, the payload sample is the previous frame's
+    out = est.add_quad_pose(5 * dt, [0.05, 0, 2.0], Q_LEVEL)
+    assert out.swing_status is SwingStatus.PREDICTED
+    np.testing.assert_allclose(out.state.swing, 0.0, atol=1e-12)
