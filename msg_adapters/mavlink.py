@@ -1,0 +1,203 @@
+"""Core objects <-> MAVLink fields: the one place where NED/FRD exists.
+
+ROS side (and the whole project): world ENU, body FLU, quaternions (w, x, y, z) in the core.
+MAVLink side (PX4): world NED, body FRD, quaternions written (w, x, y, z).
+
+    v_ned = P v_enu,   P = [[0, 1, 0], [1, 0, 0], [0, 0, -1]]   (P = P^T = P^-1)
+    v_frd = F v_flu,   F = diag(1, -1, -1)                       (F = F^T = F^-1)
+    R_ned (FRD -> NED) = P R_enu F
+
+So a yaw of 0 in ENU (nose east) is a yaw of +90 deg in NED. FLU y points left and z up, FRD y
+right and z down: a nose-down pitch rate is positive about FLU y and negative about FRD y, and
+rates about z change sign likewise; roll rates keep theirs.
+
+Collective thrust: PX4 takes a normalised thrust in [0, 1]; :class:`ThrustModel` maps newtons to
+it and back, either linear through the hover point (``hover``: thrust = hover_throttle f /
+((M + m) g)) or quadratic in the rotor speed (``quadratic``: thrust = sqrt(f / f_max)).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from fts_aerial.core.command import AttitudeThrustCommand
+from fts_aerial.core.so3 import quat_to_rot, rot_to_quat
+
+__all__ = ['P_ENU_NED', 'F_FLU_FRD', 'rotation_enu_to_ned', 'rotation_ned_to_enu',
+           'rates_flu_to_frd', 'rates_frd_to_flu', 'ThrustModel', 'AttitudeTarget',
+           'encode_attitude_target', 'decode_attitude_target', 'TYPE_MASKS',
+           'PX4_MAIN_MODE_OFFBOARD', 'px4_custom_mode', 'attitude_from_quaternion_msg',
+           'limit_tilt']
+
+P_ENU_NED = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+F_FLU_FRD = np.diag([1.0, -1.0, -1.0])
+
+#: SET_ATTITUDE_TARGET type_mask values by name (bits: 1, 2, 4 ignore body rates, 64 ignore
+#: thrust, 128 ignore attitude).
+TYPE_MASKS = {'attitude_thrust': 1 | 2 | 4, 'rates_thrust': 128, 'attitude_rates_thrust': 0}
+
+PX4_MAIN_MODE_OFFBOARD = 6
+
+
+def px4_custom_mode(main_mode: int, sub_mode: int = 0) -> int:
+    """PX4's custom_mode word: main mode in bits 16-23, sub mode in bits 24-31."""
+    return (int(main_mode) << 16) | (int(sub_mode) << 24)
+
+
+def rotation_enu_to_ned(r_enu: np.ndarray) -> np.ndarray:
+    """R (FLU -> ENU) -> R (FRD -> NED)."""
+    return P_ENU_NED @ r_enu @ F_FLU_FRD
+
+
+def rotation_ned_to_enu(r_ned: np.ndarray) -> np.ndarray:
+    """R (FRD -> NED) -> R (FLU -> ENU)."""
+    return P_ENU_NED @ r_ned @ F_FLU_FRD
+
+
+def rates_flu_to_frd(omega_flu: np.ndarray) -> np.ndarray:
+    """Body rates FLU -> FRD [rad/s]."""
+    return F_FLU_FRD @ np.asarray(omega_flu, dtype=float)
+
+
+def rates_frd_to_flu(omega_frd: np.ndarray) -> np.ndarray:
+    """Body rates FRD -> FLU [rad/s]."""
+    return F_FLU_FRD @ np.asarray(omega_frd, dtype=float)
+
+
+@dataclass(frozen=True)
+class ThrustModel:
+    """Collective thrust [N] <-> PX4 normalised thrust [0, 1].
+
+    Attributes:
+        kind: ``hover`` (linear through the hover point) or ``quadratic``.
+        hover_thrust_n: (M + m) g [N] (``hover``).
+        hover_throttle: normalised thrust that holds (M + m) g (``hover``).
+        max_thrust_n: thrust at normalised 1 (``quadratic``) [N].
+    """
+
+    kind: str
+    hover_thrust_n: float
+    hover_throttle: float = 0.5
+    max_thrust_n: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.kind not in ('hover', 'quadratic'):
+            raise ValueError(f"thrust model must be 'hover' or 'quadratic', got {self.kind!r}")
+        for name in ('hover_thrust_n', 'hover_throttle', 'max_thrust_n'):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f'thrust model {name} must be a positive number, got {value}')
+        if self.hover_throttle >= 1.0:
+            raise ValueError('hover_throttle must be below 1')
+
+    def normalise(self, thrust_n: float) -> float:
+        """N -> [0, 1] (clamped; non-finite -> 0)."""
+        if not math.isfinite(thrust_n) or thrust_n <= 0.0:
+            return 0.0
+        if self.kind == 'hover':
+            u = self.hover_throttle * thrust_n / self.hover_thrust_n
+        else:
+            u = math.sqrt(thrust_n / self.max_thrust_n)
+        return min(1.0, max(0.0, u))
+
+    def newtons(self, normalised: float) -> float:
+        """[0, 1] -> N (the input clamped first)."""
+        u = min(1.0, max(0.0, normalised)) if math.isfinite(normalised) else 0.0
+        if self.kind == 'hover':
+            return u * self.hover_thrust_n / self.hover_throttle
+        return u * u * self.max_thrust_n
+
+
+@dataclass(frozen=True)
+class AttitudeTarget:
+    """SET_ATTITUDE_TARGET content, already in MAVLink conventions.
+
+    q_wxyz: FRD -> NED unit quaternion; body_rates_frd [rad/s]; thrust in [0, 1]; type_mask.
+    """
+
+    q_wxyz: tuple[float, float, float, float]
+    body_rates_frd: tuple[float, float, float]
+    thrust: float
+    type_mask: int
+
+
+def limit_tilt(r_enu: np.ndarray, tilt_max_rad: float) -> np.ndarray:
+    """R_d with its thrust axis tilted at most ``tilt_max_rad`` from vertical (yaw kept)."""
+    z = r_enu[:, 2]
+    tilt = math.acos(max(-1.0, min(1.0, float(z[2]))))
+    if tilt <= tilt_max_rad:
+        return r_enu
+    horiz = np.array([z[0], z[1], 0.0])
+    n = float(np.linalg.norm(horiz))
+    horiz = horiz / n if n > 1e-12 else np.array([1.0, 0.0, 0.0])
+    z_new = math.sin(tilt_max_rad) * horiz + np.array([0.0, 0.0, math.cos(tilt_max_rad)])
+    x_old = r_enu[:, 0]
+    y_new = np.cross(z_new, x_old)
+    if np.linalg.norm(y_new) < 1e-9:
+        y_new = np.cross(z_new, r_enu[:, 1])
+        y_new = np.cross(y_new, z_new)
+    y_new /= np.linalg.norm(y_new)
+    return np.column_stack([np.cross(y_new, z_new), y_new, z_new])
+
+
+def encode_attitude_target(cmd: AttitudeThrustCommand, model: ThrustModel, *, type_mask: int,
+                           tilt_max_rad: float, max_rate_rad_s: float,
+                           max_thrust_n: float) -> AttitudeTarget | None:
+    """/fts/cmd -> SET_ATTITUDE_TARGET fields, or None if the command cannot be made safe.
+
+    Non-finite fields give None (nothing is sent). Otherwise every field on the wire is finite
+    and in range: the tilt is limited, the rates clamped to +-max_rate, the thrust to
+    [0, max_thrust] N before normalisation, the quaternion normalised.
+    """
+    r = np.asarray(cmd.rotation_desired, dtype=float)
+    rates = np.asarray(cmd.angular_velocity_desired, dtype=float)
+    thrust = float(cmd.thrust_n)
+    finite = bool(np.all(np.isfinite(r)) and np.all(np.isfinite(rates)) and math.isfinite(thrust))
+    if r.shape != (3, 3) or rates.shape != (3,) or not finite:
+        return None
+    # re-orthonormalise what came over the wire (a quaternion message always decodes to a
+    # rotation, but a caller may hand a raw matrix)
+    u, _, vt = np.linalg.svd(r)
+    r = u @ np.diag([1.0, 1.0, float(np.sign(np.linalg.det(u @ vt)))]) @ vt
+    r = limit_tilt(r, tilt_max_rad)
+    q = rot_to_quat(rotation_enu_to_ned(r))
+    w = np.clip(rates_flu_to_frd(rates), -max_rate_rad_s, max_rate_rad_s)
+    t = model.normalise(min(max(thrust, 0.0), max_thrust_n))
+    return AttitudeTarget(q_wxyz=tuple(float(v) for v in q),  # type: ignore[arg-type]
+                          body_rates_frd=tuple(float(v) for v in w),  # type: ignore[arg-type]
+                          thrust=float(t), type_mask=int(type_mask))
+
+
+def decode_attitude_target(msg: Any, model: ThrustModel
+                           ) -> tuple[np.ndarray, np.ndarray, float, int] | None:
+    """SET_ATTITUDE_TARGET -> (R_d FLU -> ENU, Omega_d FLU [rad/s], thrust [N], type_mask).
+
+    None when a field is non-finite or the quaternion is not close to unit norm.
+    """
+    q = np.array(msg.q, dtype=float)
+    rates = np.array([msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate], dtype=float)
+    if not (np.all(np.isfinite(q)) and np.all(np.isfinite(rates)) and
+            math.isfinite(msg.thrust)) or abs(float(np.linalg.norm(q)) - 1.0) > 1e-3:
+        return None
+    r_enu = rotation_ned_to_enu(quat_to_rot(q))
+    return r_enu, rates_frd_to_flu(rates), model.newtons(float(msg.thrust)), int(msg.type_mask)
+
+
+def attitude_from_quaternion_msg(msg: Any) -> tuple[np.ndarray, np.ndarray] | None:
+    """ATTITUDE_QUATERNION -> (R FLU -> ENU, Omega FLU [rad/s]); None if non-finite."""
+    q = np.array([msg.q1, msg.q2, msg.q3, msg.q4], dtype=float)
+    w = np.array([msg.rollspeed, msg.pitchspeed, msg.yawspeed], dtype=float)
+    if not (np.all(np.isfinite(q)) and np.all(np.isfinite(w))) or np.linalg.norm(q) < 0.5:
+        return None
+    return rotation_ned_to_enu(quat_to_rot(q)), rates_frd_to_flu(w)
+
+
+def attitude_quaternion_fields(rotation_enu: np.ndarray, omega_flu: np.ndarray
+                               ) -> tuple[list[float], list[float]]:
+    """R (FLU -> ENU), Omega FLU -> ATTITUDE_QUATERNION q1..q4 and roll/pitch/yaw speed."""
+    q = rot_to_quat(rotation_enu_to_ned(rotation_enu))
+    return [float(v) for v in q], [float(v) for v in rates_flu_to_frd(omega_flu)]
