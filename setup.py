@@ -35,6 +35,7 @@ setup(
             'plant = fts_aerial.nodes.plant:main',
             'recorder = fts_aerial.nodes.recorder:main',
             'replay = fts_aerial.nodes.replay:main',
+            'mavlink_bridge = fts_aerial.nodes.mavlink_bridge:main',
         ],
     },
 )

@@ -41,7 +41,8 @@ from typing import IO, Any, Sequence
 __all__ = ['main', 'NodeSpec', 'plan_nodes']
 
 PROFILES = {'sim': ['recorder', 'plant', 'estimator', 'controller'],
-            'field': ['recorder', 'estimator', 'controller']}
+            'field': ['recorder', 'estimator', 'controller'],
+            'sitl': ['recorder', 'plant', 'estimator', 'controller', 'mavlink_bridge']}
 # the sources stop first, so the bag ends with the flight; the recorder stops last
 STOP_ORDER = ['plant', 'replay', 'estimator', 'controller', 'mavlink_bridge', 'recorder']
 
@@ -87,7 +88,8 @@ class Child:
 
 def plan_nodes(profile: str, scenario: Any, controller: str, bag: Path | None,
                extra_params: Sequence[Path], only: Sequence[str] | None,
-               metadata: dict[str, Any]) -> list[NodeSpec]:
+               metadata: dict[str, Any], mavlink_url: str | None = None,
+               plant_url: str | None = None) -> list[NodeSpec]:
     """The nodes of a profile with their parameter files, in start order."""
     from fts_aerial.sim.scenario import find_params_file
     vehicle, gains = Path(scenario.vehicle_file), Path(scenario.gains_file)
@@ -105,11 +107,19 @@ def plan_nodes(profile: str, scenario: Any, controller: str, bag: Path | None,
                                {'controller_type': controller,
                                 # the simulated plant waits frozen: take over with the goal
                                 'goal_wait_s': '5.0' if profile == 'sim' else '0.0'}),
+        'mavlink_bridge': NodeSpec('mavlink_bridge', 'fts_aerial.nodes.mavlink_bridge',
+                                   [vehicle, *extra], {'url': mavlink_url or ''}),
         'recorder': NodeSpec('recorder', 'fts_aerial.nodes.recorder', [*extra], {
             'output': str(bag) if bag is not None else '/dev/null',
             'metadata_json': json.dumps(json.dumps(metadata))}),
     }
-    names = PROFILES[profile]
+    names = list(PROFILES[profile])
+    if mavlink_url and 'mavlink_bridge' not in names:
+        names.append('mavlink_bridge')
+    if 'mavlink_bridge' in names:
+        specs['controller'].overrides['require_offboard_active'] = 'true'
+    if profile == 'sitl':
+        specs['plant'].overrides.update({'input': 'mavlink', 'mavlink.url': plant_url or ''})
     if bag is None:
         names = [n for n in names if n != 'recorder']
     if only:
@@ -193,6 +203,39 @@ class Status:
         return ('/fts', name) in [(ns, n) for n, ns in
                                   self.node.get_node_names_and_namespaces()]
 
+    def call(self, service: str, value: bool, timeout: float = 5.0) -> tuple[bool, str]:
+        """Call a std_srvs/SetBool service; (success, message)."""
+        from std_srvs.srv import SetBool
+        client = self.node.create_client(SetBool, service)
+        try:
+            if not client.wait_for_service(timeout_sec=timeout):
+                return False, f'{service} not available'
+            future = client.call_async(SetBool.Request(data=value))
+            end = time.monotonic() + timeout
+            while not future.done() and time.monotonic() < end:
+                self.spin(0.05)
+            if not future.done():
+                return False, f'{service}: no answer'
+            res = future.result()
+            return bool(res.success), str(res.message)
+        finally:
+            self.node.destroy_client(client)
+
+    def arm_and_offboard(self, give_up: Any, timeout: float = 20.0) -> bool:
+        """Arm, then switch to OFFBOARD through the bridge's services, retrying while the
+        bridge refuses (the setpoint stream must run for a second first)."""
+        end = time.monotonic() + timeout
+        for service in ('/fts/mavlink/arm', '/fts/mavlink/offboard'):
+            while True:
+                ok, text = self.call(service, True)
+                print(f'  {service}: {text}', flush=True)
+                if ok:
+                    break
+                if give_up() or time.monotonic() > end:
+                    return False
+                self.spin(0.5)
+        return True
+
     def publish_goal(self, goal: Sequence[float]) -> Any:
         """Latch a goal on /fts/goal (kept alive by this process)."""
         from geometry_msgs.msg import PointStamped
@@ -265,7 +308,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument('--params', type=Path, nargs='+', default=[], metavar='FILE',
                    help='extra ROS 2 parameter files given to every node')
     p.add_argument('--only', help='comma-separated subset of the profile nodes')
-    p.add_argument('--domain-id', type=int, help='ROS_DOMAIN_ID (sim profile)')
+    p.add_argument('--domain-id', type=int, help='ROS_DOMAIN_ID (sim and sitl profiles)')
+    p.add_argument('--mavlink-url', help='add the MAVLink bridge to the profile, talking to '
+                   'this URL (e.g. udpout:127.0.0.1:14540 for PX4 SITL)')
     p.add_argument('--quiet', action='store_true', help='no live status line')
     args = p.parse_args(argv)
 
@@ -284,7 +329,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     goal = list(args.goal) if args.goal is not None else list(scenario.goal_m)
     duration = scenario.duration_s if args.duration is None else args.duration
-    if args.profile == 'sim':
+    if args.profile in ('sim', 'sitl'):
         os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
         if args.domain_id is not None:
             os.environ['ROS_DOMAIN_ID'] = str(args.domain_id)
@@ -297,7 +342,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     meta = {'scenario': scenario.name, 'controller': args.controller, 'profile': args.profile,
             'goal_m': goal, 'source': 'fts-bringup'}
     only = [n.strip() for n in args.only.split(',')] if args.only else None
-    specs = plan_nodes(args.profile, scenario, args.controller, bag, args.params, only, meta)
+    mavlink_url, plant_url = args.mavlink_url, None
+    if args.profile == 'sitl':
+        port = 15000 + int(os.environ['ROS_DOMAIN_ID']) % 200 * 2
+        plant_url = f'udpin:127.0.0.1:{port}'
+        mavlink_url = mavlink_url or f'udpout:127.0.0.1:{port}'
+    specs = plan_nodes(args.profile, scenario, args.controller, bag, args.params, only, meta,
+                       mavlink_url, plant_url)
     print(f'fts-bringup: profile {args.profile}, scenario {scenario.name}, controller '
           f'{args.controller}, ROS_DOMAIN_ID={os.environ.get("ROS_DOMAIN_ID", "0")}, '
           f'logs in {run_dir / "logs"}', flush=True)
@@ -335,6 +386,16 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f'  {spec.name:<11} up (pid {proc.pid})', flush=True)
             if spec.name == 'recorder':
                 status.spin(0.3)  # let it discover the first topics
+        if failed is None and not interrupted and any(s.name == 'mavlink_bridge'
+                                                      for s in specs):
+            if not status.arm_and_offboard(lambda: interrupted or _dead(children) is not None):
+                failed = _dead(children)
+                if failed is None and not interrupted:
+                    print('fts-bringup: the vehicle did not accept arming and OFFBOARD',
+                          file=sys.stderr)
+                    _stop(children)
+                    status.close()
+                    return 1
         if failed is None and not interrupted:
             t0 = time.monotonic()
             last_line = 0.0

@@ -55,6 +55,8 @@ TOPICS: dict[str, Topic] = {t.name: t for t in [
     # internal: the four motor speeds the mixer commands [rad/s]
     Topic('/sim/motor_speeds', 'std_msgs/msg/Float64MultiArray', RELIABLE),
     Topic('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray', RELIABLE),
+    # internal: the MAVLink bridge says whether the vehicle is armed and in OFFBOARD
+    Topic('/fts/vehicle/offboard_active', 'std_msgs/msg/Bool', RELIABLE),
 ]}
 
 

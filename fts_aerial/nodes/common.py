@@ -16,7 +16,8 @@ from typing import Any, Callable, Sequence
 import rclpy
 import rclpy.signals
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import (ExternalShutdownException, MultiThreadedExecutor,
+                             SingleThreadedExecutor)
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
@@ -214,7 +215,8 @@ def make_executor() -> Any:
     return SingleThreadedExecutor()
 
 
-def run(node_factory: Callable[[Sequence[str]], Node], argv: Sequence[str] | None = None) -> int:
+def run(node_factory: Callable[[Sequence[str]], Node], argv: Sequence[str] | None = None, *,
+        multithreaded: bool = False) -> int:
     """Entry point for a node (ros2/demos talker.py pattern).
 
     Spins until SIGINT/SIGTERM; a bad parameter set is reported in one line and gives exit code
@@ -228,7 +230,7 @@ def run(node_factory: Callable[[Sequence[str]], Node], argv: Sequence[str] | Non
     code = 0
     try:
         node = node_factory(rclpy.utilities.remove_ros_args(args))
-        executor = make_executor()
+        executor = MultiThreadedExecutor(num_threads=3) if multithreaded else make_executor()
         executor.add_node(node)
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):

@@ -30,6 +30,7 @@ from geometry_msgs.msg import PointStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from sensor_msgs.msg import Imu, JointState, MultiDOFJointState
+from std_msgs.msg import Bool
 
 from fts_aerial.core.controllers import (CONTROLLERS, ControlOutput, level_hold,
                                          make_controller)
@@ -93,6 +94,12 @@ class ControllerNode(Node):
                                    minimum=0.0, maximum=60.0)
         self._first_state_rx: float | None = None
         self._no_consumer_logged = False
+        self.require_offboard = declare(self, 'require_offboard_active', False,
+                                        'observer runs only while /fts/vehicle/offboard_active '
+                                        'is true (commands stream regardless)')
+        self.offboard_active = False
+        self.create_subscription(Bool, '/fts/vehicle/offboard_active', self._on_offboard,
+                                 topic_qos('/fts/vehicle/offboard_active'))
         self.core = make_controller(ctype, self.vehicle, self.gains)
         self.period_ns = int(round(NS / self.gains.rate_hz))
         self._cmd_pub = self.create_publisher(MultiDOFJointState, '/fts/cmd',
@@ -147,6 +154,11 @@ class ControllerNode(Node):
         self.goals_accepted += 1
         self.get_logger().info(f'goal {goal.tolist()} accepted')
 
+    def _on_offboard(self, msg: Any) -> None:
+        if bool(msg.data) != self.offboard_active:
+            self.get_logger().info(f'vehicle offboard active: {bool(msg.data)}')
+        self.offboard_active = bool(msg.data)
+
     def _on_swing(self, msg: Any) -> None:
         try:
             self._swing = ros.swing_from_msg(msg)
@@ -199,6 +211,10 @@ class ControllerNode(Node):
             self.hold_position = state.position.copy()
         goal = self.goal if self.goal is not None else self.hold_position
         self.mode = Mode.GOAL if self.goal is not None else Mode.HOLD
+        if self.require_offboard and not self.offboard_active:
+            # the commands do not reach the rotors yet (disarmed, not in OFFBOARD): an observer
+            # running on them would wind up
+            self.core.reset()
         out = self.core.update(state, goal, dt)
         if not _finite_output(out):
             self.non_finite_outputs += 1

@@ -135,7 +135,16 @@ class PlantNode(Node):
                                                  q('/sim/rotor_health'))
         self._speed_pub = self.create_publisher(Float64MultiArray, '/sim/motor_speeds',
                                                 q('/sim/motor_speeds'))
-        self.create_subscription(MultiDOFJointState, '/fts/cmd', self._on_cmd, q('/fts/cmd'))
+        self.input = declare(self, 'input', 'ros', "'ros' (/fts/cmd) or 'mavlink' (SET_ATTITUDE_"
+                             "TARGET through an emulated PX4)", read_only=True)
+        self.px4 = None
+        if self.input == 'ros':
+            self.create_subscription(MultiDOFJointState, '/fts/cmd', self._on_cmd,
+                                     q('/fts/cmd'))
+        elif self.input == 'mavlink':
+            self._setup_mavlink(source)
+        else:
+            raise ParamsError(source, 'input', f"must be 'ros' or 'mavlink', got {self.input!r}")
         self._frame_ns = int(round(NS / self.mocap_rate_hz))
         self._frame_timer = self.create_timer(1.0 / self.mocap_rate_hz, self._on_frame)
         Diagnostics(self, self._diagnostics)
@@ -143,6 +152,59 @@ class PlantNode(Node):
             f'plant at {np.round(initial, 3).tolist()} m, mocap {self.mocap_rate_hz:.0f} Hz, '
             f'noise {self.pos_std * 1e3:.2f} mm / {math.degrees(self.rot_std):.3f} deg, '
             f'{len(self.events)} damage events; waiting for the first /fts/cmd')
+
+    def _setup_mavlink(self, source: str) -> None:
+        from fts_aerial.core.autopilot import AttitudeRateController
+        from fts_aerial.nodes.mavlink_bridge import load_signing_key, open_connection
+        from fts_aerial.nodes.px4_emulator import Px4Emulator
+        from msg_adapters.mavlink import ThrustModel
+        m = 'mavlink.'
+        url = declare(self, m + 'url', 'udpin:127.0.0.1:14580', 'where the vehicle listens')
+        sysid = declare(self, m + 'system_id', 1, 'vehicle system id', minimum=1, maximum=255)
+        kind = declare(self, m + 'thrust_model', 'hover', 'hover or quadratic (as the bridge)')
+        hover_throttle = declare(self, m + 'hover_throttle', 0.5, 'normalised hover thrust',
+                                 minimum=0.05, maximum=0.95)
+        loss = declare(self, m + 'loss_timeout_s', 1.0, 'offboard-loss failsafe after [s]',
+                       minimum=0.05, maximum=10.0)
+        self.failsafe_descent = declare(self, m + 'failsafe_descent_fraction', 0.1,
+                                        'failsafe thrust below hover (fraction)', minimum=0.0,
+                                        maximum=0.5)
+        self.autopilot_dt = 1.0 / declare(self, m + 'autopilot_rate_hz', 500.0,
+                                          'attitude controller rate [Hz]', minimum=50.0,
+                                          maximum=1000.0)
+        key_file = declare(self, m + 'signing_key_file', '', 'signing key (empty: off)')
+        max_thrust = 4.0 * self.vehicle.thrust_coeff * self.vehicle.motor_speed_max_rad_s ** 2
+        try:
+            model = ThrustModel(kind, self.vehicle.hover_thrust_n, hover_throttle, max_thrust)
+        except ValueError as exc:
+            raise ParamsError(source, m + 'thrust_model', str(exc)) from exc
+        conn = open_connection(url, system_id=sysid, component_id=1, source=source)
+        self.px4 = Px4Emulator(conn, model, loss_timeout_s=loss,
+                               signing_key=load_signing_key(key_file) if key_file else None,
+                               logger=self.get_logger())
+        self.autopilot = AttitudeRateController(self.vehicle.inertia)
+        self.create_timer(1.0, self.px4.send_heartbeat)
+        self.get_logger().info(f'MAVLink input on {url} (system {sysid}), thrust model {kind}')
+
+    def _autopilot_step(self, dt: float) -> None:
+        """One autopilot period: setpoint (or failsafe) -> torque -> damaged rotors -> plant."""
+        assert self.px4 is not None
+        st = self.plant.state
+        sp = self.px4.setpoint()
+        if self.px4.check_loss() or sp is None:
+            yaw = math.atan2(st.rotation[1, 0], st.rotation[0, 0])
+            r_sp, w_ff = rot_z(yaw), np.zeros(3)
+            thrust = self.vehicle.hover_thrust_n * (1.0 - self.failsafe_descent)
+        else:
+            r_sp = sp.rotation if sp.use_attitude else st.rotation
+            w_ff = sp.rates if sp.use_rates else np.zeros(3)
+            thrust = sp.thrust_n
+        if not self.px4.armed:
+            thrust = 0.0
+        tau = self.autopilot.torque(st.rotation, st.angular_velocity, r_sp, w_ff, dt)
+        self._set_wrench(thrust, tau)
+        f, tau_act = self._wrench
+        self.plant.step(f, tau_act, dt)
 
     # simulation clock ---------------------------------------------------------------------------
     def _advance_to_now(self, grid_ns: int | None = None) -> int:
@@ -160,7 +222,13 @@ class PlantNode(Node):
             nxt = target
             if self.events and self.events[0][0] <= nxt:
                 nxt = max(self.events[0][0], self._sim_ns)
-            if nxt > self._sim_ns:
+            if nxt > self._sim_ns and self.px4 is not None:
+                # autopilot in the loop: step in its periods
+                step_ns = int(self.autopilot_dt * 1e9)
+                nxt = min(nxt, self._sim_ns + step_ns)
+                self._autopilot_step((nxt - self._sim_ns) * 1e-9)
+                self._sim_ns = nxt
+            elif nxt > self._sim_ns:
                 f, tau = self._wrench
                 self.plant.step(f, tau, (nxt - self._sim_ns) * 1e-9)
                 self._sim_ns = nxt
@@ -219,21 +287,26 @@ class PlantNode(Node):
             self.get_logger().warning('/fts/cmd with a non-finite field rejected')
             return
         if self._start_ns is None:
-            self._start_ns = now_ns(self)
-            self._frame_timer.reset()  # frames at take-off + k periods
-            self.get_logger().info('first command: flying')
-            while self.events and self.events[0][0] <= 0:
-                _, rotor, frac = self.events.pop(0)
-                self._apply_damage(rotor, frac)
+            self._take_off('first command: flying')
         self._advance_to_now()
         self._last_cmd = (cmd.thrust_n, cmd.torque_nm)
         self._set_wrench(cmd.thrust_n, cmd.torque_nm)
         self.cmds.tick()
 
+    def _take_off(self, why: str) -> None:
+        self._start_ns = now_ns(self)
+        self._frame_timer.reset()  # frames at take-off + k periods
+        self.get_logger().info(why)
+        while self.events and self.events[0][0] <= 0:
+            _, rotor, frac = self.events.pop(0)
+            self._apply_damage(rotor, frac)
+
     def _lost(self, windows: list[tuple[int, int]]) -> bool:
         return any(a <= self._sim_ns < b for a, b in windows)
 
     def _on_frame(self) -> None:
+        if self.px4 is not None and self._start_ns is None and self.px4.flying:
+            self._take_off('armed and in OFFBOARD: flying')
         # frames on an exact grid, as a mocap system's frame clock gives them: the timer fires a
         # little late, so integrate only up to the grid instant (commands, arriving between
         # frames, move the simulation on to the wall clock)
@@ -254,6 +327,8 @@ class PlantNode(Node):
         quad = ros.pose_msg(stamp, st.position + noise(), rot_to_quat(rot))
         payload = ros.pose_msg(stamp, self.plant.payload_position + noise(), (1.0, 0.0, 0.0, 0.0))
         self._imu_pub.publish(ros.imu_msg(stamp, st.angular_velocity, rot_to_quat(st.rotation)))
+        if self.px4 is not None:
+            self.px4.send_attitude(st.rotation, st.angular_velocity)
         dropped = self._lost(self.dropouts) or (self.drop_p > 0 and self.rng.random() <
                                                 self.drop_p)
         if not dropped:
@@ -277,12 +352,21 @@ class PlantNode(Node):
     def _diagnostics(self) -> tuple[int, str, dict[str, Any]]:
         flying = self._start_ns is not None
         st = self.plant.state
-        return 0, 'flying' if flying else 'waiting for the first command', {
+        extra = {} if self.px4 is None else {**self.px4.counters(), 'armed': self.px4.armed,
+                                             'offboard': self.px4.offboard,
+                                             'failsafe': self.px4.failsafe}
+        values = {
             'sim_time_s': self._sim_ns * 1e-9, 'mocap_rate_hz': self.frames.rate_hz(),
             'cmd_rate_hz': self.cmds.rate_hz(), 'commands_rejected': self.rejected_cmds,
             'position_m': np.round(st.position, 4).tolist(),
             'swing_deg': np.round(np.degrees(st.swing), 3).tolist(),
-            'rotor_damage': self.mixer.damage_fraction.tolist()}
+            'rotor_damage': self.mixer.damage_fraction.tolist(), **extra}
+        return 0, 'flying' if flying else 'waiting for the first command', values
+
+    def close(self) -> None:
+        """Close the MAVLink link."""
+        if self.px4 is not None:
+            self.px4.close()
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -1,0 +1,368 @@
+"""``mavlink_bridge`` node: /fts/cmd -> SET_ATTITUDE_TARGET to a PX4 flight controller.
+
+Connection (parameter ``url``, as pymavlink spells it): ``udpout:HOST:PORT`` (we send first, e.g.
+to PX4 SITL's offboard port 14540 or the plant's MAVLink mode), ``udpin:HOST:PORT`` (we listen),
+or a serial device ``/dev/ttyACM0`` with ``baud``. Our ids (``system_id``, ``component_id`` =
+191, an onboard computer) and the target's (``target_system``, ``target_component``).
+
+Out, per /fts/cmd: one SET_ATTITUDE_TARGET with the quaternion in NED/FRD written (w, x, y, z),
+body rates FRD, normalised thrust from the thrust model (``thrust_model``: hover | quadratic),
+``type_mask`` from ``setpoint`` (attitude_thrust, rates_thrust, attitude_rates_thrust) and a
+monotonic ``time_boot_ms``. Every field is finite and in range (tilt and thrust clamps); a
+command that cannot be made so is dropped and counted. HEARTBEAT at 1 Hz as an onboard
+controller.
+
+In: HEARTBEAT (armed, mode; published on /fts/vehicle/offboard_active), ATTITUDE_QUATERNION
+(-> /fts/imu), COMMAND_ACK, STATUSTEXT (-> the ROS log). /diagnostics carries the link's health.
+
+Services (std_srvs/SetBool): /fts/mavlink/arm and /fts/mavlink/offboard, refused until the
+setpoint stream has run for ``stream_before_mode_s`` (1 s, as PX4 requires); the reply says what
+the vehicle acknowledged. The node is single-threaded (rclpy's multi-threaded executor delayed
+/fts/cmd by more than the stale timeout here), so a call pauses the stream until the
+COMMAND_ACK, at most ``ack_timeout_s`` (0.5 s): call the services before take-off, as PX4's
+offboard start-up wants anyway.
+
+Stale /fts/cmd (``stale_timeout_s``, 50 ms): with ``stale_behaviour: stop`` (default) the stream
+stops, so PX4's offboard-loss failsafe takes over; with ``hover`` it streams a level attitude at
+the hover thrust for at most ``hover_failsafe_s``, then stops.
+
+Signing (optional): ``signing_key_file`` holds the 32-byte key (raw, or 64 hex digits); outgoing
+messages are signed, and with ``accept_unsigned: false`` unsigned incoming ones are ignored.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import threading
+import time
+from pathlib import Path
+from typing import Any, Sequence
+
+os.environ.setdefault('MAVLINK20', '1')  # MAVLink 2, needed for signing; before pymavlink
+
+import numpy as np  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+from sensor_msgs.msg import Imu, MultiDOFJointState  # noqa: E402
+from std_msgs.msg import Bool  # noqa: E402
+from std_srvs.srv import SetBool  # noqa: E402
+
+from fts_aerial.core.command import AttitudeThrustCommand  # noqa: E402
+from fts_aerial.core.params import ParamsError  # noqa: E402
+from fts_aerial.core.so3 import rot_to_quat, rot_z  # noqa: E402
+from fts_aerial.nodes.common import (Diagnostics, RateMeter, declare, now_ns, run,  # noqa
+                                     topic_qos, vehicle_parameters)
+from msg_adapters import mavlink as mav_adapter  # noqa: E402
+from msg_adapters import ros  # noqa: E402
+
+__all__ = ['MavlinkBridgeNode', 'main', 'open_connection', 'load_signing_key']
+
+MAV_TYPE_ONBOARD_CONTROLLER = 18
+MAV_AUTOPILOT_INVALID = 8
+MAV_MODE_FLAG_SAFETY_ARMED = 128
+MAV_CMD_COMPONENT_ARM_DISARM = 400
+MAV_CMD_DO_SET_MODE = 176
+MAV_RESULT = {0: 'accepted', 1: 'temporarily rejected', 2: 'denied', 3: 'unsupported',
+              4: 'failed', 5: 'in progress', 6: 'cancelled'}
+
+
+def load_signing_key(path: str | Path) -> bytes:
+    """A 32-byte MAVLink 2 signing key from a file (raw bytes or 64 hex digits)."""
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise ParamsError(str(path), 'signing_key_file', f'cannot read: {exc.strerror}') \
+            from exc
+    text = data.strip()
+    if len(text) == 64:
+        try:
+            return bytes.fromhex(text.decode())
+        except (ValueError, UnicodeDecodeError):
+            pass
+    if len(data) == 32:
+        return data
+    raise ParamsError(str(path), 'signing_key_file',
+                      'needs 32 raw bytes or 64 hexadecimal digits')
+
+
+def open_connection(url: str, *, system_id: int, component_id: int, baud: int = 57600,
+                    source: str = 'url') -> Any:
+    """A pymavlink connection for ``url``; a bad URL is a ParamsError naming it."""
+    from pymavlink import mavutil
+    if not url or not (url.startswith(('udpin:', 'udpout:', 'udp:', 'tcp:', 'tcpin:'))
+                       or url.startswith('/dev/') or url.upper().startswith('COM')):
+        raise ParamsError(source, 'url', f'{url!r} is not a MAVLink URL (udpin:HOST:PORT, '
+                          'udpout:HOST:PORT, tcp:HOST:PORT or a serial device)')
+    try:
+        return mavutil.mavlink_connection(url, baud=baud, source_system=system_id,
+                                          source_component=component_id, autoreconnect=True)
+    except Exception as exc:  # noqa: BLE001 -- pymavlink raises OSError, ValueError, ...
+        raise ParamsError(source, 'url', f'cannot open {url!r}: {exc}') from exc
+
+
+class MavlinkBridgeNode(Node):
+    """ROS 2 <-> PX4 over MAVLink."""
+
+    def __init__(self) -> None:
+        super().__init__('mavlink_bridge', namespace='/fts')
+        source = f'node {self.get_fully_qualified_name()} parameters'
+        self.vehicle = vehicle_parameters(self)
+        url = declare(self, 'url', 'udpout:127.0.0.1:14540', 'MAVLink connection URL')
+        baud = declare(self, 'baud', 921600, 'serial baud rate', minimum=1200, maximum=4000000)
+        self.sysid = declare(self, 'system_id', 1, 'our MAVLink system id', minimum=1,
+                             maximum=255)
+        self.compid = declare(self, 'component_id', 191, 'our component id (onboard computer)',
+                              minimum=1, maximum=255)
+        self.target_sys = declare(self, 'target_system', 1, 'flight controller system id',
+                                  minimum=1, maximum=255)
+        self.target_comp = declare(self, 'target_component', 1,
+                                   'flight controller component id', minimum=0, maximum=255)
+        setpoint = declare(self, 'setpoint', 'attitude_thrust',
+                           f'type_mask: one of {", ".join(mav_adapter.TYPE_MASKS)}')
+        if setpoint not in mav_adapter.TYPE_MASKS:
+            raise ParamsError(source, 'setpoint', f'must be one of '
+                              f'{", ".join(mav_adapter.TYPE_MASKS)}, got {setpoint!r}')
+        self.type_mask = mav_adapter.TYPE_MASKS[setpoint]
+        kind = declare(self, 'thrust_model', 'hover', 'hover (linear through the hover point) or '
+                       'quadratic')
+        hover_throttle = declare(self, 'hover_throttle', 0.5,
+                                 'normalised thrust that holds (M+m) g', minimum=0.05,
+                                 maximum=0.95)
+        max_thrust = 4.0 * self.vehicle.thrust_coeff * self.vehicle.motor_speed_max_rad_s ** 2
+        try:
+            self.model = mav_adapter.ThrustModel(kind, self.vehicle.hover_thrust_n,
+                                                 hover_throttle, max_thrust)
+        except ValueError as exc:
+            raise ParamsError(source, 'thrust_model', str(exc)) from exc
+        self.tilt_max = math.radians(declare(self, 'tilt_max_deg', 35.0, 'tilt clamp [deg]',
+                                             minimum=1.0, maximum=80.0))
+        self.rate_max = declare(self, 'rate_max_rad_s', 4.0, 'body-rate clamp [rad/s]',
+                                minimum=0.1, maximum=20.0)
+        self.thrust_max = declare(self, 'thrust_max_n', 0.9 * max_thrust, 'thrust clamp [N]',
+                                  minimum=0.0, maximum=1e4)
+        self.stale_timeout_s = declare(self, 'stale_timeout_s', 0.05,
+                                       '/fts/cmd older than this stops the stream [s]',
+                                       minimum=0.005, maximum=5.0)
+        self.stale_behaviour = declare(self, 'stale_behaviour', 'stop', 'stop or hover')
+        if self.stale_behaviour not in ('stop', 'hover'):
+            raise ParamsError(source, 'stale_behaviour', "must be 'stop' or 'hover'")
+        self.hover_failsafe_s = declare(self, 'hover_failsafe_s', 2.0,
+                                        'longest level hover stream after a stale command [s]',
+                                        minimum=0.0, maximum=30.0)
+        self.stream_before_mode_s = declare(self, 'stream_before_mode_s', 1.0,
+                                            'setpoints must stream this long before arm and '
+                                            'offboard [s]', minimum=0.0, maximum=10.0)
+        self.ack_timeout_s = declare(self, 'ack_timeout_s', 0.5,
+                                     'wait this long for COMMAND_ACK (the setpoint stream '
+                                     'pauses meanwhile) [s]', minimum=0.05, maximum=5.0)
+        key_file = declare(self, 'signing_key_file', '', '32-byte signing key (empty: off)')
+        self.accept_unsigned = declare(self, 'accept_unsigned', True,
+                                       'accept unsigned incoming messages when signing is on')
+        self.conn = open_connection(url, system_id=self.sysid, component_id=self.compid,
+                                    baud=baud, source=source)
+        self.signing = bool(key_file)
+        if self.signing:
+            key = load_signing_key(key_file)
+            allow = None if self.accept_unsigned else (lambda _mav, _msg_id: False)
+            self.conn.setup_signing(key, sign_outgoing=True, allow_unsigned_callback=allow)
+        self._boot = time.monotonic()
+        self._lock = threading.Lock()
+        self._stream_start: float | None = None
+        self._last_cmd_rx: float | None = None
+        self._stale_since: float | None = None
+        self._last_send = 0.0
+        self.sent = RateMeter()
+        self.dropped = 0
+        self.heard = RateMeter()
+        self._last_heard: float | None = None
+        self.armed = False
+        self.custom_mode = 0
+        self._acks: dict[int, tuple[threading.Event, list[int]]] = {}
+        self._yaw = 0.0
+        self._latency_ms = float('nan')
+        self._imu_pub = self.create_publisher(Imu, '/fts/imu', topic_qos('/fts/imu'))
+        self._status_pub = self.create_publisher(Bool, '/fts/vehicle/offboard_active',
+                                                 topic_qos('/fts/vehicle/offboard_active'))
+        self.create_subscription(MultiDOFJointState, '/fts/cmd', self._on_cmd,
+                                 topic_qos('/fts/cmd'))
+        self.create_timer(0.01, self._watchdog)
+        self.create_timer(1.0, self._heartbeat)
+        self.create_service(SetBool, '/fts/mavlink/arm', self._on_arm)
+        self.create_service(SetBool, '/fts/mavlink/offboard', self._on_offboard)
+        self._stop = threading.Event()
+        self._rx = threading.Thread(target=self._receive, name='mavlink-rx', daemon=True)
+        self._rx.start()
+        Diagnostics(self, self._diagnostics)
+        self.get_logger().info(f'MAVLink {url} as {self.sysid}/{self.compid} -> '
+                               f'{self.target_sys}/{self.target_comp}, setpoint {setpoint}, '
+                               f'thrust model {kind}, signing {"on" if self.signing else "off"}')
+
+    # out ------------------------------------------------------------------------------------
+    def _time_boot_ms(self) -> int:
+        return int((time.monotonic() - self._boot) * 1000) & 0xFFFFFFFF
+
+    def _send_target(self, target: mav_adapter.AttitudeTarget) -> None:
+        with self._lock:
+            self.conn.mav.set_attitude_target_send(
+                self._time_boot_ms(), self.target_sys, self.target_comp, target.type_mask,
+                list(target.q_wxyz), *target.body_rates_frd, target.thrust)
+        self.sent.tick()
+        self._last_send = time.monotonic()
+
+    def _on_cmd(self, msg: Any) -> None:
+        try:
+            cmd = ros.cmd_from_msg(msg)
+        except ros.AdapterError:
+            self.dropped += 1
+            return
+        target = mav_adapter.encode_attitude_target(
+            cmd, self.model, type_mask=self.type_mask, tilt_max_rad=self.tilt_max,
+            max_rate_rad_s=self.rate_max, max_thrust_n=self.thrust_max)
+        if target is None:
+            self.dropped += 1
+            return
+        now = time.monotonic()
+        if self._last_cmd_rx is None or now - self._last_cmd_rx > self.stale_timeout_s:
+            self._stream_start = now
+        self._last_cmd_rx = now
+        self._stale_since = None
+        self._send_target(target)
+        self._latency_ms = (now_ns(self) - cmd.stamp_ns) * 1e-6
+
+    def _watchdog(self) -> None:
+        now = time.monotonic()
+        if self._last_cmd_rx is None or now - self._last_cmd_rx <= self.stale_timeout_s:
+            return
+        if self._stale_since is None:
+            self._stale_since = now
+            self._stream_start = None
+            self.get_logger().warning(
+                '/fts/cmd stale: ' + ('setpoint stream stopped (PX4 offboard-loss failsafe '
+                                      'takes over)' if self.stale_behaviour == 'stop' else
+                                      'streaming a level hover setpoint'))
+        if self.stale_behaviour == 'hover' and now - self._stale_since <= self.hover_failsafe_s:
+            cmd = AttitudeThrustCommand(now_ns(self), self.vehicle.hover_thrust_n, np.zeros(3),
+                                        rot_z(self._yaw), np.zeros(3), np.zeros(3))
+            target = mav_adapter.encode_attitude_target(
+                cmd, self.model, type_mask=mav_adapter.TYPE_MASKS['attitude_thrust'],
+                tilt_max_rad=self.tilt_max, max_rate_rad_s=self.rate_max,
+                max_thrust_n=self.thrust_max)
+            if target is not None:
+                self._send_target(target)
+
+    def _heartbeat(self) -> None:
+        with self._lock:
+            self.conn.mav.heartbeat_send(MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID, 0,
+                                         0, 4)
+        self._status_pub.publish(Bool(data=self.offboard_active))
+
+    @property
+    def offboard_active(self) -> bool:
+        """Armed and in PX4 OFFBOARD, as the vehicle's last HEARTBEAT said."""
+        main_mode = (self.custom_mode >> 16) & 0xFF
+        return self.armed and main_mode == mav_adapter.PX4_MAIN_MODE_OFFBOARD
+
+    # in -------------------------------------------------------------------------------------
+    def _receive(self) -> None:
+        while not self._stop.is_set():
+            try:
+                msg = self.conn.recv_match(blocking=True, timeout=0.1)
+            except Exception as exc:  # noqa: BLE001 -- a broken link must not kill the node
+                self.get_logger().error(f'MAVLink receive failed: {exc}', throttle_duration_sec=5)
+                time.sleep(0.1)
+                continue
+            if msg is None:
+                continue
+            kind = msg.get_type()
+            if kind == 'BAD_DATA':
+                continue
+            if msg.get_srcSystem() != self.target_sys:
+                continue
+            self._last_heard = time.monotonic()
+            self.heard.tick()
+            if kind == 'HEARTBEAT':
+                was = self.offboard_active
+                self.armed = bool(msg.base_mode & MAV_MODE_FLAG_SAFETY_ARMED)
+                self.custom_mode = int(msg.custom_mode)
+                if self.offboard_active != was:
+                    self._status_pub.publish(Bool(data=self.offboard_active))
+                    self.get_logger().info(f'vehicle armed={self.armed}, offboard='
+                                           f'{self.offboard_active}')
+            elif kind == 'ATTITUDE_QUATERNION':
+                got = mav_adapter.attitude_from_quaternion_msg(msg)
+                if got is not None:
+                    r, w = got
+                    self._yaw = math.atan2(r[1, 0], r[0, 0])
+                    self._imu_pub.publish(ros.imu_msg(now_ns(self), w, rot_to_quat(r)))
+            elif kind == 'COMMAND_ACK':
+                entry = self._acks.get(int(msg.command))
+                if entry is not None:
+                    entry[1].append(int(msg.result))
+                    entry[0].set()
+            elif kind == 'STATUSTEXT':
+                self.get_logger().info(f'vehicle: {msg.text}')
+
+    def _command(self, command: int, params: Sequence[float], what: str) -> tuple[bool, str]:
+        streamed = 0.0 if self._stream_start is None else time.monotonic() - self._stream_start
+        if streamed < self.stream_before_mode_s:
+            return False, (f'refused: the setpoint stream has run {streamed:.2f} s, '
+                           f'{self.stream_before_mode_s:.1f} s needed first')
+        event, results = threading.Event(), []
+        self._acks[command] = (event, results)
+        p = list(params) + [0.0] * (7 - len(params))
+        with self._lock:
+            self.conn.mav.command_long_send(self.target_sys, self.target_comp, command, 0, *p)
+        if not event.wait(timeout=self.ack_timeout_s):
+            return False, (f'{what}: no COMMAND_ACK from the vehicle within '
+                           f'{self.ack_timeout_s:.1f} s')
+        result = results[-1]
+        return result == 0, f'{what}: vehicle answered {MAV_RESULT.get(result, result)}'
+
+    def _on_arm(self, request: Any, response: Any) -> Any:
+        response.success, response.message = self._command(
+            MAV_CMD_COMPONENT_ARM_DISARM, [1.0 if request.data else 0.0],
+            'arm' if request.data else 'disarm')
+        return response
+
+    def _on_offboard(self, request: Any, response: Any) -> Any:
+        if request.data:
+            params = [1.0, float(mav_adapter.PX4_MAIN_MODE_OFFBOARD)]  # custom mode enabled
+        else:
+            params = [1.0, 3.0]  # PX4 main mode POSCTL
+        response.success, response.message = self._command(
+            MAV_CMD_DO_SET_MODE, params, 'offboard on' if request.data else 'offboard off')
+        return response
+
+    def _diagnostics(self) -> tuple[int, str, dict[str, Any]]:
+        now = time.monotonic()
+        up = self._last_heard is not None and now - self._last_heard < 2.0
+        streaming = self._last_cmd_rx is not None and now - self._last_cmd_rx <= \
+            self.stale_timeout_s
+        level = 0 if up else 2
+        text = ('link up' if up else 'link down: vehicle not heard for 2 s') + \
+            (', streaming' if streaming else ', not streaming')
+        sig = self.conn.mav.signing
+        return level, text, {
+            'link_up': up, 'last_heard_s': None if self._last_heard is None
+            else now - self._last_heard, 'setpoint_rate_hz': self.sent.rate_hz(),
+            'setpoints_sent': self.sent.total, 'commands_dropped': self.dropped,
+            'rx_rate_hz': self.heard.rate_hz(), 'armed': self.armed,
+            'offboard_active': self.offboard_active, 'latency_ms': self._latency_ms,
+            'signing': self.signing, 'rejected_unsigned': sig.reject_count,
+            'bad_signatures': sig.badsig_count}
+
+    def close(self) -> None:
+        """Stop the receive thread and close the link."""
+        self._stop.set()
+        self._rx.join(timeout=1.0)
+        self.conn.close()
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``ros2 run fts_aerial mavlink_bridge``."""
+    return run(lambda _args: MavlinkBridgeNode(), argv)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
