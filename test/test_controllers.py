@@ -72,3 +72,25 @@ def test_so3_log_exp_round_trip():
         r = exp_so3(w)
         np.testing.assert_allclose(log_so3(r), w, atol=1e-6)
         np.testing.assert_allclose(quat_to_rot(rot_to_quat(r)), r, atol=1e-12)
+
+
+def test_autopilot_holds_attitude_with_a_damaged_rotor(flight_scenario):
+    """The plant's PX4-style attitude controller (MAVLink mode): the rate integral absorbs the
+    damage torque and the attitude error falls below 0.1 deg within 3 s."""
+    from fts_aerial.core.autopilot import AttitudeRateController
+    from fts_aerial.core.damage import Mixer
+    from fts_aerial.core.plant import Plant
+    from fts_aerial.core.so3 import log_so3, rot_x, rot_z
+    veh = flight_scenario.vehicle
+    ap = AttitudeRateController(veh.inertia)
+    plant = Plant(veh, PlantState(position=np.array([0, 0, 5.0])))
+    mixer = Mixer(veh)
+    mixer.set_damage(2, 0.1)
+    target = rot_z(0.3) @ rot_x(0.1)
+    for _ in range(1500):
+        st = plant.state
+        out = mixer.apply(veh.hover_thrust_n, ap.torque(st.rotation, st.angular_velocity, target,
+                                                        np.zeros(3), 0.002))
+        plant.step(out.thrust_n, out.torque_nm, 0.002)
+    err = np.degrees(np.linalg.norm(log_so3(plant.state.rotation.T @ target)))
+    assert err < 0.1

@@ -1,0 +1,317 @@
+"""The MAVLink bridge and the plant's MAVLink mode over real UDP sockets on 127.0.0.1."""
+
+from __future__ import annotations
+
+import os
+import re
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from datetime import datetime
+
+os.environ.setdefault('MAVLINK20', '1')
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
+
+from fts_aerial.core.controllers import ControlOutput  # noqa: E402
+from fts_aerial.core.so3 import rot_to_quat, rot_x, rot_z  # noqa: E402
+from fts_aerial.nodes.common import topic_qos  # noqa: E402
+from msg_adapters import ros  # noqa: E402
+from msg_adapters.mavlink import ThrustModel, rotation_enu_to_ned  # noqa: E402
+
+from conftest import PARAMS  # noqa: E402
+from live_helpers import ROOT, Bringup, Probe, fresh_domain, live_env  # noqa: E402
+
+pytestmark = pytest.mark.live
+F450_HOVER_N = (1.46 + 0.18) * 9.8
+
+
+def _free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(('127.0.0.1', 0))
+        return s.getsockname()[1]
+
+
+class UdpListener:
+    """A plain UDP socket and pymavlink's parser: independent of the bridge's code path."""
+
+    def __init__(self, port: int) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(('127.0.0.1', port))
+        self.sock.settimeout(0.05)
+        self.parser = mavlink2.MAVLink(None)
+        self.parser.robust_parsing = True
+        self.got: list[tuple[float, object]] = []
+        self.raw: list[bytes] = []
+        self.peer = None
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                data, self.peer = self.sock.recvfrom(4096)
+            except socket.timeout:
+                continue
+            now = time.monotonic()
+            self.raw.append(data)
+            for msg in self.parser.parse_buffer(data) or []:
+                self.got.append((now, msg))
+
+    def of(self, kind: str) -> list[tuple[float, object]]:
+        return [(t, m) for t, m in self.got if m.get_type() == kind]
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=1)
+        self.sock.close()
+
+
+def _bridge(domain: int, port: int, *extra: str) -> subprocess.Popen:
+    return subprocess.Popen(
+        [sys.executable, '-m', 'fts_aerial.nodes.mavlink_bridge', '--ros-args', '--params-file',
+         str(PARAMS / 'vehicle_f450.yaml'), '-p', f'url:=udpout:127.0.0.1:{port}', *extra],
+        cwd=ROOT, env=live_env(domain), stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+
+
+def _stream(probe: Probe, seconds: float, out: ControlOutput, rate: float = 100.0) -> list[float]:
+    from sensor_msgs.msg import MultiDOFJointState
+    pub = probe.node.create_publisher(MultiDOFJointState, '/fts/cmd', topic_qos('/fts/cmd'))
+    deadline = time.monotonic() + 10
+    while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
+        time.sleep(0.05)
+    sent = []
+    t0 = time.monotonic()
+    k = 0
+    while time.monotonic() - t0 < seconds:
+        due = t0 + k / rate
+        while time.monotonic() < due:
+            time.sleep(0.0002)
+        pub.publish(ros.cmd_msg(time.time_ns(), out))
+        sent.append(time.monotonic())
+        k += 1
+    return sent
+
+
+def _command(thrust: float, rotation: np.ndarray) -> ControlOutput:
+    return ControlOutput(thrust, np.zeros(3), rotation, np.array([0.1, -0.2, 0.05]), np.zeros(3),
+                         np.zeros(3), np.zeros(3), np.zeros(3))
+
+
+def test_setpoints_on_the_wire_and_stale_stop():
+    port, domain = _free_port(), fresh_domain()
+    listener = UdpListener(port)
+    bridge = _bridge(domain, port, '-p', 'setpoint:=attitude_rates_thrust', '-p',
+                     'hover_throttle:=0.6')
+    probe = Probe(domain)
+    rd = rot_z(0.4) @ rot_x(0.1)
+    try:
+        sent = _stream(probe, 3.0, _command(15.0, rd))
+        time.sleep(0.5)
+    finally:
+        probe.close()
+        bridge.send_signal(signal.SIGINT)
+        bridge.wait(timeout=20)
+        listener.close()
+    targets = listener.of('SET_ATTITUDE_TARGET')
+    # rate: at least 99 per second over the middle of the stream
+    t_mid = [t for t, _ in targets if sent[0] + 0.5 <= t < sent[0] + 2.5]
+    assert len(t_mid) >= 2 * 99, len(t_mid)
+    model = ThrustModel('hover', F450_HOVER_N, 0.6)
+    expected_q = rot_to_quat(rotation_enu_to_ned(rd))
+    boot = []
+    for _, m in targets:
+        assert m.get_srcSystem() == 1 and m.get_srcComponent() == 191
+        assert (m.target_system, m.target_component, m.type_mask) == (1, 1, 0)
+        q = np.array(m.q)
+        assert abs(np.linalg.norm(q) - 1.0) < 1e-6
+        np.testing.assert_allclose(q, expected_q, atol=1e-6)
+        assert m.thrust == pytest.approx(model.normalise(15.0), abs=1e-6)
+        np.testing.assert_allclose([m.body_roll_rate, m.body_pitch_rate, m.body_yaw_rate],
+                                   [0.1, 0.2, -0.05], atol=1e-6)  # FLU -> FRD
+        boot.append(m.time_boot_ms)
+    assert boot == sorted(boot)
+    assert listener.of('HEARTBEAT')
+    hb = listener.of('HEARTBEAT')[0][1]
+    assert hb.type == 18  # onboard controller
+    # the stream stops within 100 ms of the last command
+    assert targets[-1][0] - sent[-1] < 0.100
+
+
+def test_hover_failsafe_streams_for_a_bounded_time():
+    port, domain = _free_port(), fresh_domain()
+    listener = UdpListener(port)
+    bridge = _bridge(domain, port, '-p', 'stale_behaviour:=hover', '-p', 'hover_failsafe_s:=0.5')
+    probe = Probe(domain)
+    try:
+        sent = _stream(probe, 1.5, _command(15.0, rot_x(0.3)))
+        time.sleep(1.5)
+    finally:
+        probe.close()
+        bridge.send_signal(signal.SIGINT)
+        bridge.wait(timeout=20)
+        listener.close()
+    after = [(t, m) for t, m in listener.of('SET_ATTITUDE_TARGET') if t > sent[-1] + 0.06]
+    assert after, 'no failsafe setpoints'
+    assert after[-1][0] - sent[-1] < 0.5 + 0.15
+    model = ThrustModel('hover', F450_HOVER_N, 0.5)
+    for _, m in after:
+        assert m.thrust == pytest.approx(model.normalise(F450_HOVER_N), abs=1e-6)
+        r = rotation_enu_to_ned(np.eye(3))  # level: roll = pitch = 0 in NED too
+        q = np.array(m.q)
+        assert abs(2 * (q[0] * q[1] + q[2] * q[3])) < 1e-6 and abs(q[0] * q[2] - q[3] * q[1]) \
+            < 1e-6, (q, r)
+
+
+def _plant(domain: int, port: int, *extra: str) -> subprocess.Popen:
+    return subprocess.Popen(
+        [sys.executable, '-m', 'fts_aerial.nodes.plant', '--ros-args', '--params-file',
+         str(PARAMS / 'vehicle_f450.yaml'), '--params-file',
+         str(PARAMS / 'flight_blade_damage.yaml'), '-p', 'input:=mavlink', '-p',
+         f'mavlink.url:=udpin:127.0.0.1:{port}', *extra], cwd=ROOT, env=live_env(domain),
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+
+
+def _diag(probe: Probe, name: str, seconds: float = 2.5) -> dict:
+    from diagnostic_msgs.msg import DiagnosticArray
+    got = {}
+
+    def on(msg):
+        for st in msg.status:
+            if st.name == name:
+                got.update({kv.key: kv.value for kv in st.values})
+    sub = probe.subscribe(DiagnosticArray, '/diagnostics', topic_qos('/diagnostics'), on)
+    time.sleep(seconds)
+    probe.node.destroy_subscription(sub)
+    return got
+
+
+def test_signing_rejects_unsigned_wrong_and_replayed_setpoints(tmp_path):
+    from pymavlink import mavutil
+    key = bytes(range(32))
+    key_file = tmp_path / 'key.bin'
+    key_file.write_bytes(key)
+    port, domain = _free_port(), fresh_domain()
+    plant = _plant(domain, port, '-p', f'mavlink.signing_key_file:={key_file}')
+    probe = Probe(domain)
+    try:
+        time.sleep(2.0)
+        good = mavutil.mavlink_connection(f'udpout:127.0.0.1:{port}', source_system=1,
+                                          source_component=191)
+        good.setup_signing(key, sign_outgoing=True)
+        bad = mavutil.mavlink_connection(f'udpout:127.0.0.1:{port}', source_system=1,
+                                         source_component=192)
+        bad.setup_signing(bytes(32), sign_outgoing=True)
+        unsigned = mavutil.mavlink_connection(f'udpout:127.0.0.1:{port}', source_system=1,
+                                              source_component=193)
+        for i in range(20):
+            good.mav.set_attitude_target_send(i, 1, 1, 7, [1, 0, 0, 0], 0, 0, 0, 0.5)
+            bad.mav.set_attitude_target_send(i, 1, 1, 7, [1, 0, 0, 0], 0, 0, 0, 0.5)
+            unsigned.mav.set_attitude_target_send(i, 1, 1, 7, [1, 0, 0, 0], 0, 0, 0, 0.5)
+            time.sleep(0.01)
+        # replay: the last signed datagram again, byte for byte
+        msg = good.mav.set_attitude_target_encode(99, 1, 1, 7, [1, 0, 0, 0], 0, 0, 0, 0.5)
+        frame = msg.pack(good.mav)
+        raw = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        for _ in range(2):
+            raw.sendto(frame, ('127.0.0.1', port))
+            time.sleep(0.02)
+        raw.close()
+        counts = _diag(probe, '/fts/plant')
+    finally:
+        probe.close()
+        plant.send_signal(signal.SIGINT)
+        plant.wait(timeout=20)
+    assert int(counts['setpoints_accepted']) == 21, counts  # 20 signed + the first copy
+    assert int(counts['rejected_unsigned']) >= 20, counts
+    assert int(counts['bad_signatures']) >= 21, counts  # 20 wrong keys + the replay
+
+
+def _log_time(line: str) -> float:
+    m = re.search(r'\[(\d+\.\d+)\]', line)
+    return float(m.group(1))
+
+
+def test_sitl_flight_end_to_end_and_the_failsafes(tmp_path):
+    """fts-bringup --profile sitl: arms, OFFBOARD, flies within 3 cm with swing < 12 deg; then
+    with the controller killed the bridge stops its stream within 100 ms (bringup then stops
+    the rest: the plant's own failsafe is tested on its own below)."""
+    domain = fresh_domain()
+    run = Bringup(['--profile', 'sitl', '--scenario', 'flight_blade_damage', '--duration', '0'],
+                  domain, tmp_path / 'sitl')
+    run.wait_up('mavlink_bridge')
+    deadline = time.monotonic() + 30
+    while '/fts/mavlink/offboard: offboard on: vehicle answered accepted' not in run.output():
+        assert time.monotonic() < deadline and run.proc.poll() is None, run.output()
+        time.sleep(0.2)
+    time.sleep(25.0)
+    kill_time = time.time()
+    os.kill(run.pid_of('controller'), signal.SIGKILL)
+    time.sleep(2.0)
+    code = run.wait(timeout=60)
+    assert code == 1 and 'node controller exited with code -9' in run.output()
+    logs = {p.stem: p.read_text() for p in (tmp_path / 'sitl' / 'logs').glob('*.log')}
+    stale = [line for line in logs['mavlink_bridge'].splitlines()
+             if '/fts/cmd stale' in line and _log_time(line) > kill_time - 0.05]
+    assert stale, logs['mavlink_bridge']
+    assert _log_time(stale[0]) - kill_time < 0.100 + 0.02
+    # the flight before the kill: the bag's last 3 s include the failsafe descent, so look at
+    # the state just before the kill
+    from fts_aerial.analysis.series import series_from_bag
+    s = series_from_bag(tmp_path / 'sitl' / 'run.mcap')
+    t_kill = (kill_time * 1e9 - s.start_ns) * 1e-9
+    k = int(np.searchsorted(s.t_s, t_kill)) - 5
+    assert np.linalg.norm(s.position_m[k] - np.array([1.0, 1.2, 1.8])) < 0.03
+    assert np.degrees(np.abs(s.swing_rad[:k]).max()) < 12.0
+    assert datetime.fromtimestamp(kill_time).year >= 2024
+
+
+def test_plant_offboard_loss_failsafe():
+    """The emulated PX4 refuses OFFBOARD without a stream, accepts it with one, and after 1 s
+    without setpoints reports AUTO.LAND (level, descending) in its HEARTBEAT."""
+    from pymavlink import mavutil
+    port, domain = _free_port(), fresh_domain()
+    plant = _plant(domain, port)
+    try:
+        time.sleep(2.0)
+        gcs = mavutil.mavlink_connection(f'udpout:127.0.0.1:{port}', source_system=1,
+                                         source_component=191)
+
+        def ack(command, *params):
+            gcs.mav.command_long_send(1, 1, command, 0, *params, *([0.0] * (7 - len(params))))
+            end = time.monotonic() + 2
+            while time.monotonic() < end:
+                m = gcs.recv_match(type='COMMAND_ACK', blocking=True, timeout=0.1)
+                if m is not None and m.command == command:
+                    return m.result
+            return None
+        gcs.mav.heartbeat_send(18, 8, 0, 0, 4)
+        assert ack(176, 1.0, 6.0) == 1  # OFFBOARD refused: no stream yet
+        for i in range(100):
+            gcs.mav.set_attitude_target_send(i, 1, 1, 7, [0.7071, 0, 0, 0.7071], 0, 0, 0, 0.5)
+            time.sleep(0.01)
+        assert ack(400, 1.0) == 0
+        assert ack(176, 1.0, 6.0) == 0
+        for i in range(100):
+            gcs.mav.set_attitude_target_send(i, 1, 1, 7, [0.7071, 0, 0, 0.7071], 0, 0, 0, 0.5)
+            time.sleep(0.01)
+        stopped = time.monotonic()
+        modes = []
+        end = stopped + 2.5
+        while time.monotonic() < end:
+            m = gcs.recv_match(type='HEARTBEAT', blocking=True, timeout=0.2)
+            if m is not None:
+                modes.append((time.monotonic() - stopped, (m.custom_mode >> 16) & 0xFF,
+                              m.base_mode & 128))
+    finally:
+        plant.send_signal(signal.SIGINT)
+        out = plant.communicate(timeout=20)[0].decode()
+    assert any(main == 6 and armed for t, main, armed in modes if t < 0.9), modes
+    assert all(main == 4 for t, main, _ in modes if t > 1.3), (modes, out)
+    assert 'failsafe, holding level and descending' in out
