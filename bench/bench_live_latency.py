@@ -61,7 +61,7 @@ def main() -> None:
     p.add_argument('--scenario', default='flight_blade_damage')
     p.add_argument('--no-record', action='store_true', help='without the recorder')
     args = p.parse_args()
-    domain = 200 + os.getpid() % 30
+    domain = 223 + os.getpid() % 8  # 215-232: safe on Linux
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
                ROS_DOMAIN_ID=str(domain))
     run_dir = Path(tempfile.mkdtemp(prefix='fts_bench_'))

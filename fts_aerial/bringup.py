@@ -334,7 +334,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.domain_id is not None:
             os.environ['ROS_DOMAIN_ID'] = str(args.domain_id)
         else:
-            os.environ.setdefault('ROS_DOMAIN_ID', str(100 + os.getpid() % 100))
+            os.environ.setdefault('ROS_DOMAIN_ID', str(1 + os.getpid() % 100))
     run_dir = Path(args.record) if args.record else Path(tempfile.mkdtemp(prefix='fts_run_'))
     run_dir.mkdir(parents=True, exist_ok=True)
     (run_dir / 'logs').mkdir(exist_ok=True)

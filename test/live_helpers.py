@@ -17,7 +17,7 @@ from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 
 ROOT = Path(__file__).resolve().parents[1]
-_NEXT_DOMAIN = [140 + os.getpid() % 50]
+_NEXT_DOMAIN = [10 + os.getpid() % 40]  # safe range on Linux: 1-101 (and 215-232)
 
 
 def fresh_domain() -> int:
