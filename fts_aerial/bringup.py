@@ -222,8 +222,10 @@ class Status:
             self.node.destroy_client(client)
 
     def arm_and_offboard(self, give_up: Any, timeout: float = 20.0) -> bool:
-        """Arm, then switch to OFFBOARD through the bridge's services, retrying while the
-        bridge refuses (the setpoint stream must run for a second first)."""
+        """Arm, then switch to OFFBOARD through the bridge's services.
+
+        It retries while the bridge refuses (the setpoint stream must run for a second first).
+        """
         end = time.monotonic() + timeout
         for service in ('/fts/mavlink/arm', '/fts/mavlink/offboard'):
             while True:

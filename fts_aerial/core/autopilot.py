@@ -1,5 +1,6 @@
-"""An autopilot-style attitude controller (as a PX4 flight controller runs it), for the plant's
-MAVLink mode: attitude P to a rate setpoint, rate PID to a torque.
+"""An autopilot-style attitude controller, as a PX4 flight controller runs it.
+
+For the plant's MAVLink mode: attitude P to a rate setpoint, rate PID to a torque.
 
     Omega_sp = K_att e_att + Omega_ff,     e_att = log(R^T R_sp)^vee (body, rad)
     tau = J (K_p e_w + K_i int e_w + K_d de_w/dt) + Omega x J Omega,   e_w = Omega_sp - Omega
