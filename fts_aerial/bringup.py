@@ -445,21 +445,16 @@ def main(argv: Sequence[str] | None = None) -> int:
 def _summarise(bag: Path, run_dir: Path) -> int:
     from fts_aerial.analysis.cli import analyze_bag
     from fts_aerial.analysis.plots import plot_runs
-    from fts_aerial.analysis.report import convergence_table, metrics_table
+    from fts_aerial.analysis.report import print_report, write_json
     from fts_aerial.bag.errors import BagError
     try:
         record, series = analyze_bag(bag)
     except BagError as exc:
         print(f'fts-bringup: cannot summarise {bag}: {exc}', file=sys.stderr)
         return 1
-    print(f'\n{record["scenario"]} through the live graph ({record["duration_s"]:.1f} s '
-          f'recorded in {bag})')
-    print(metrics_table([record]))
-    conv = convergence_table([record])
-    if conv:
-        print('\nFTDO convergence after each damage event (s):')
-        print(conv)
-    (run_dir / 'metrics.json').write_text(json.dumps(record, indent=2) + '\n')
+    print_report([record], f'\n{record["scenario"]} through the live graph '
+                 f'({record["duration_s"]:.1f} s recorded in {bag})')
+    write_json([record], run_dir / 'metrics.json')
     plot_runs([series], run_dir / 'run.png')
     print(f'\nmetrics: {run_dir / "metrics.json"}  figure: {run_dir / "run.png"}')
     return 0

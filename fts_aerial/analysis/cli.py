@@ -6,7 +6,6 @@ Usage: fts-analyze BAG.mcap [BAG.mcap ...] [--json FILE] [--plot FILE.png]
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 from typing import Any, Sequence
@@ -44,17 +43,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             return 2
         records.append(record)
         runs.append(series)
+    from fts_aerial.analysis.report import print_report, write_json
     if not args.quiet:
-        from fts_aerial.analysis.report import convergence_table, metrics_table
-        print(metrics_table(records))
-        conv = convergence_table(records)
-        if conv:
-            print('\nFTDO convergence after each damage event (s):')
-            print(conv)
+        print_report(records)
     if args.json:
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps(records if len(records) > 1 else records[0],
-                                              indent=2) + '\n')
+        write_json(records, args.json)
     if args.plot:
         from fts_aerial.analysis.plots import plot_runs
         plot_runs(runs, args.plot)

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
 from typing import Any, Sequence
 
-__all__ = ['metrics_table', 'convergence_table']
+__all__ = ['metrics_table', 'convergence_table', 'print_report', 'write_json']
 
 
 def _f(value: Any, fmt: str) -> str:
@@ -53,3 +55,23 @@ def convergence_table(records: Sequence[dict[str, Any]]) -> str:
                          f'{_f(tq[0], "7.2f"):>7} {_f(tq[1], "7.2f"):>7} '
                          f'{_f(tq[2], "7.2f"):>7}')
     return '\n'.join(lines) if any_rows else ''
+
+
+def print_report(records: Sequence[dict[str, Any]], title: str | None = None) -> None:
+    """Print the metrics table, and the observer table when there is one."""
+    if title:
+        print(title)
+    print(metrics_table(records))
+    conv = convergence_table(records)
+    if conv:
+        print('\nFTDO convergence after each damage event (s, error < 10% of the jump):')
+        print(conv)
+
+
+def write_json(records: Sequence[dict[str, Any]], path: str | Path) -> Path:
+    """Write the records (one object for one record, else a list) as JSON."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(records[0] if len(records) == 1 else list(records), indent=2)
+                    + '\n')
+    return path

@@ -7,7 +7,6 @@ Usage: fts-sim SCENARIO [--controller proposed|pd_ftdo|ec|all] [--duration S] [-
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 from typing import Any, Sequence
@@ -100,19 +99,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except FloatingPointError as exc:
         print(f'fts-sim: the simulation diverged: {exc}', file=sys.stderr)
         return 1
+    from fts_aerial.analysis.report import print_report, write_json
     if not args.quiet:
-        from fts_aerial.analysis.report import convergence_table, metrics_table
-        print(f'\n{records[0]["scenario"]} ({records[0]["duration_s"]:.1f} s)')
-        print(metrics_table(records))
-        conv = convergence_table(records)
-        if conv:
-            print('\nFTDO convergence after each damage event (s, error < 10% of the jump):')
-            print(conv)
+        print_report(records, f'\n{records[0]["scenario"]} ({records[0]["duration_s"]:.1f} s)')
     if args.json:
-        out: Any = records if len(records) > 1 else records[0]
-        path = Path(args.json)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(out, indent=2) + '\n')
+        path = write_json(records, args.json)
         if not args.quiet:
             print(f'\nmetrics written to {path}')
     if args.plot:
