@@ -105,8 +105,10 @@ def plan_nodes(profile: str, scenario: Any, controller: str, bag: Path | None,
         'controller': NodeSpec('controller', 'fts_aerial.nodes.controller',
                                [vehicle, gains, ctrl_file, *extra],
                                {'controller_type': controller,
-                                # the simulated plant waits frozen: take over with the goal
-                                'goal_wait_s': '5.0' if profile == 'sim' else '0.0'}),
+                                # the simulated plant waits frozen: take over with the goal,
+                                # which bringup sends once discovery has settled
+                                'goal_wait_s': '30.0' if profile in ('sim', 'sitl')
+                                else '0.0'}),
         'mavlink_bridge': NodeSpec('mavlink_bridge', 'fts_aerial.nodes.mavlink_bridge',
                                    [vehicle, *extra], {'url': mavlink_url or ''}),
         'recorder': NodeSpec('recorder', 'fts_aerial.nodes.recorder', [*extra], {
@@ -238,6 +240,27 @@ class Status:
                 self.spin(0.5)
         return True
 
+    def wait_settled(self, nodes: Sequence[str], give_up: Any, timeout: float = 20.0) -> bool:
+        """Wait until discovery has settled.
+
+        Every subscriber the started nodes need on the main topics must be known to the graph:
+        a flight that starts while endpoints are still being matched can lose its first
+        commands or bag them late.
+        """
+        need = {'/fts/state/odom': int('controller' in nodes) + int('recorder' in nodes),
+                '/mocap/quad/pose': int('estimator' in nodes) + int('recorder' in nodes),
+                '/fts/cmd': int('plant' in nodes or 'mavlink_bridge' in nodes)
+                + int('recorder' in nodes),
+                '/fts/goal': int('controller' in nodes) + int('recorder' in nodes)}
+        end = time.monotonic() + timeout
+        while time.monotonic() < end and not give_up():
+            if all(len(self.node.get_subscriptions_info_by_topic(t)) >= n
+                   for t, n in need.items()):
+                self.spin(0.5)  # and a little more for the matching itself
+                return True
+            self.spin(0.1)
+        return False
+
     def publish_goal(self, goal: Sequence[float]) -> Any:
         """Latch a goal on /fts/goal (kept alive by this process)."""
         from geometry_msgs.msg import PointStamped
@@ -366,9 +389,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, on_signal)
     goal_pub = None
     try:
-        if any(s.name == 'controller' for s in specs):
-            goal_pub = status.publish_goal(goal)  # latched: the controller finds it at start
-            print(f'  goal {goal} m latched on /fts/goal', flush=True)
         for spec in specs:
             log_path = run_dir / 'logs' / f'{spec.name}.log'
             log = open(log_path, 'wb')
@@ -388,6 +408,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f'  {spec.name:<11} up (pid {proc.pid})', flush=True)
             if spec.name == 'recorder':
                 status.spin(0.3)  # let it discover the first topics
+        if failed is None and not interrupted and any(s.name == 'controller' for s in specs):
+            status.wait_settled([s.name for s in specs], lambda: interrupted)
+            goal_pub = status.publish_goal(goal)  # latched
+            print(f'  goal {goal} m published on /fts/goal', flush=True)
         if failed is None and not interrupted and any(s.name == 'mavlink_bridge'
                                                       for s in specs):
             if not status.arm_and_offboard(lambda: interrupted or _dead(children) is not None):

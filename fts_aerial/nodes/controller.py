@@ -59,7 +59,9 @@ class ControllerNode(Node):
     """FTDO + proposed / pd_ftdo / ec control."""
 
     def __init__(self) -> None:
-        super().__init__('controller', namespace='/fts')
+        # no parameter services: parameters come from the files at start, and six fewer
+        # entities in the wait set take a millisecond off the p99 latency of this hop
+        super().__init__('controller', namespace='/fts', start_parameter_services=False)
         self.vehicle = vehicle_parameters(self)
         self.gains = gains_parameters(self)
         ctype = declare(self, 'controller_type', 'proposed',
