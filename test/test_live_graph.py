@@ -132,6 +132,7 @@ def test_bad_input_never_crashes_nor_leaks_non_finite_values(tmp_path):
     assert 'failsafe' in logs['controller'] and 'state is back' in logs['controller']
     assert 'swing reported lost' in logs['estimator']
     bag = tmp_path / 'bad' / 'run.mcap'
+    assert BagReader(bag).open().finalised  # SIGINT to bringup leaves a finalised bag
     _assert_bag_finite(bag, injected=('/mocap/quad/pose', '/fts/goal'))
     diag = {}
     with BagReader(bag) as reader:
