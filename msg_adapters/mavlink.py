@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from fts_aerial.core.command import AttitudeThrustCommand
-from fts_aerial.core.so3 import quat_to_rot, rot_to_quat
+from fts_aerial.core.so3 import project_to_so3, quat_to_rot, rot_to_quat
 
 __all__ = ['P_ENU_NED', 'F_FLU_FRD', 'rotation_enu_to_ned', 'rotation_ned_to_enu',
            'rates_flu_to_frd', 'rates_frd_to_flu', 'ThrustModel', 'AttitudeTarget',
@@ -161,9 +161,7 @@ def encode_attitude_target(cmd: AttitudeThrustCommand, model: ThrustModel, *, ty
         return None
     # re-orthonormalise what came over the wire (a quaternion message always decodes to a
     # rotation, but a caller may hand a raw matrix)
-    u, _, vt = np.linalg.svd(r)
-    r = u @ np.diag([1.0, 1.0, float(np.sign(np.linalg.det(u @ vt)))]) @ vt
-    r = limit_tilt(r, tilt_max_rad)
+    r = limit_tilt(project_to_so3(r), tilt_max_rad)
     q = rot_to_quat(rotation_enu_to_ned(r))
     w = np.clip(rates_flu_to_frd(rates), -max_rate_rad_s, max_rate_rad_s)
     t = model.normalise(min(max(thrust, 0.0), max_thrust_n))

@@ -27,9 +27,10 @@ from fts_aerial.core.damage import Mixer
 from fts_aerial.core.ftdo import Ftdo
 from fts_aerial.core.params import ControllerGains, VehicleParams
 from fts_aerial.core.plant import PlantState
-from fts_aerial.core.so3 import attitude_error, cross, log_so3, sk
+from fts_aerial.core.so3 import attitude_error, cross, log_so3, rot_z, sk, yaw_of
 
 __all__ = ['ControlOutput', 'GeometricController', 'inner_loop_torque', 'level_hold',
+           'hover_thrust_estimate',
            'ProposedController', 'PdFtdoController',
            'EnhancedCouplingController', 'CONTROLLERS', 'make_controller', 'swing_term',
            'swing_term_rate', 'desired_rotation']
@@ -110,6 +111,11 @@ def inner_loop_torque(inertia: np.ndarray, gains: ControllerGains, rotation: np.
             - inertia @ (sk(omega) @ rt_rd @ omega_d - rt_rd @ omega_d_dot))
 
 
+def hover_thrust_estimate(vehicle: VehicleParams, force_disturbance_hat_n: np.ndarray) -> float:
+    """(M+m)(g - a_dis_hat_z) [N]: the thrust that holds the vehicle with the estimated loss."""
+    return vehicle.hover_thrust_n - float(force_disturbance_hat_n[2])
+
+
 def level_hold(vehicle: VehicleParams, gains: ControllerGains, rotation: np.ndarray,
                angular_velocity: np.ndarray, thrust_n: float, tau_dis_hat: np.ndarray
                ) -> tuple[float, np.ndarray, np.ndarray]:
@@ -117,9 +123,7 @@ def level_hold(vehicle: VehicleParams, gains: ControllerGains, rotation: np.ndar
 
     Returns (thrust [N], torque (37) towards R_d = Rz(yaw) with Omega_d = 0 [N m], R_d).
     """
-    yaw = math.atan2(rotation[1, 0], rotation[0, 0])
-    c, s_ = math.cos(yaw), math.sin(yaw)
-    r_d = np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]])
+    r_d = rot_z(yaw_of(rotation))
     torque = inner_loop_torque(vehicle.inertia, gains, rotation, angular_velocity, r_d,
                                np.zeros(3), np.zeros(3), tau_dis_hat)
     f, tau = Mixer(vehicle).nominal_feasible(max(thrust_n, 0.0), torque)

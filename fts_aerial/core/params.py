@@ -12,7 +12,7 @@ value raises :class:`ParamsError` naming the file and the key.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -391,14 +391,3 @@ def load_gains(path: str | Path, node: str | None = None) -> ControllerGains:
     if 'gains' not in params:
         raise ParamsError(str(path), 'gains', 'missing')
     return gains_from_mapping(params['gains'], str(path))
-
-
-def dataclass_to_dict(obj: Any) -> dict[str, Any]:
-    """Frozen parameter dataclass -> plain nested dict (for JSON and bag metadata)."""
-    out: dict[str, Any] = {}
-    for field in fields(obj):
-        value = getattr(obj, field.name)
-        if hasattr(value, '__dataclass_fields__'):
-            value = dataclass_to_dict(value)
-        out[field.name] = value
-    return out

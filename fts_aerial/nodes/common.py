@@ -10,7 +10,6 @@ import math
 import os
 import sys
 import time
-from dataclasses import fields
 from typing import Any, Callable, Sequence
 
 import rclpy
@@ -21,7 +20,7 @@ from rclpy.executors import (ExternalShutdownException, MultiThreadedExecutor,
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from fts_aerial.core.params import (ControllerGains, ParamsError, VehicleParams,
+from fts_aerial.core.params import (ControllerGains, ParamsError, VehicleParams, flatten,
                                     gains_from_mapping, vehicle_from_mapping)
 from fts_aerial.topics import TOPICS, QosSpec
 from msg_adapters.ros import diagnostics_msg
@@ -97,22 +96,12 @@ def declare_tree(node: Node, prefix: str, template: dict[str, Any], docs: dict[s
     The template gives types (its values are placeholders); a parameter the files do not set
     keeps the placeholder and the core loader then reports it with its name.
     """
-    flat_template = _flat(template)
+    flat_template = flatten(template)
     values: dict[str, Any] = {}
     for key, default in flat_template.items():
         full = f'{prefix}.{key}'
         values[key] = declare(node, full, default, docs.get(key, full), dynamic_typing=True)
     return unflatten(values)
-
-
-def _flat(mapping: dict[str, Any], prefix: str = '') -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for k, v in mapping.items():
-        if isinstance(v, dict):
-            out.update(_flat(v, f'{prefix}{k}.'))
-        else:
-            out[f'{prefix}{k}'] = v
-    return out
 
 
 _VEHICLE_TEMPLATE: dict[str, Any] = {
@@ -246,8 +235,3 @@ def run(node_factory: Callable[[Sequence[str]], Node], argv: Sequence[str] | Non
             node.destroy_node()
         rclpy.try_shutdown()
     return code
-
-
-def dataclass_summary(obj: Any) -> str:
-    """key=value of a frozen dataclass, for a start-up log line."""
-    return ', '.join(f'{f.name}={getattr(obj, f.name)}' for f in fields(obj))

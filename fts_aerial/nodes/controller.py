@@ -32,8 +32,8 @@ from rclpy.node import Node
 from sensor_msgs.msg import Imu, JointState, MultiDOFJointState
 from std_msgs.msg import Bool
 
-from fts_aerial.core.controllers import (CONTROLLERS, ControlOutput, level_hold,
-                                         make_controller)
+from fts_aerial.core.controllers import (CONTROLLERS, ControlOutput, hover_thrust_estimate,
+                                         level_hold, make_controller)
 from fts_aerial.core.params import ParamsError
 from fts_aerial.core.so3 import quat_to_rot
 from fts_aerial.nodes.common import (Diagnostics, RateMeter, declare, gains_parameters,
@@ -258,13 +258,11 @@ class ControllerNode(Node):
             self.get_logger().error(f'no state for {1e3 * (now - self._last_state_rx):.0f} ms:'
                                     ' failsafe (level attitude, descending)')
         self.mode = Mode.FAILSAFE
-        veh = self.vehicle
         last = self._last_out
-        a_dis_z = 0.0 if last is None else last.force_disturbance_hat_n[2] / veh.total_mass_kg
+        force_hat = np.zeros(3) if last is None else last.force_disturbance_hat_n
         tau_hat = np.zeros(3) if last is None else last.torque_disturbance_hat_nm
-        hover = veh.total_mass_kg * (veh.gravity_m_s2 - a_dis_z)
-        rot = quat_to_rot(imu[2])
-        thrust, torque, r_d = level_hold(veh, self.gains, rot, imu[1],
+        hover = hover_thrust_estimate(self.vehicle, force_hat)
+        thrust, torque, r_d = level_hold(self.vehicle, self.gains, quat_to_rot(imu[2]), imu[1],
                                          hover * (1.0 - self.descent_fraction), tau_hat)
         position = self.hold_position if last is None else last.virtual_goal_m
         out = ControlOutput(thrust_n=thrust, torque_nm=torque, rotation_desired=r_d,

@@ -49,7 +49,7 @@ from std_srvs.srv import SetBool  # noqa: E402
 
 from fts_aerial.core.command import AttitudeThrustCommand  # noqa: E402
 from fts_aerial.core.params import ParamsError  # noqa: E402
-from fts_aerial.core.so3 import rot_to_quat, rot_z  # noqa: E402
+from fts_aerial.core.so3 import rot_to_quat, rot_z, yaw_of  # noqa: E402
 from fts_aerial.nodes.common import (Diagnostics, RateMeter, declare, now_ns, run,  # noqa
                                      topic_qos, vehicle_parameters)
 from msg_adapters import mavlink as mav_adapter  # noqa: E402
@@ -293,7 +293,7 @@ class MavlinkBridgeNode(Node):
                 got = mav_adapter.attitude_from_quaternion_msg(msg)
                 if got is not None:
                     r, w = got
-                    self._yaw = math.atan2(r[1, 0], r[0, 0])
+                    self._yaw = yaw_of(r)
                     self._imu_pub.publish(ros.imu_msg(now_ns(self), w, rot_to_quat(r)))
             elif kind == 'COMMAND_ACK':
                 entry = self._acks.get(int(msg.command))

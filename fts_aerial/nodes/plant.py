@@ -30,7 +30,7 @@ from std_msgs.msg import Float64MultiArray
 from fts_aerial.core.damage import Mixer
 from fts_aerial.core.params import ParamsError
 from fts_aerial.core.plant import Plant, PlantState
-from fts_aerial.core.so3 import exp_so3, rot_to_quat, rot_z
+from fts_aerial.core.so3 import exp_so3, rot_to_quat, rot_z, yaw_of
 from fts_aerial.nodes.common import (Diagnostics, RateMeter, declare, now_ns, run, topic_qos,
                                      vehicle_parameters)
 from msg_adapters import ros
@@ -192,8 +192,7 @@ class PlantNode(Node):
         st = self.plant.state
         sp = self.px4.setpoint()
         if self.px4.check_loss() or sp is None:
-            yaw = math.atan2(st.rotation[1, 0], st.rotation[0, 0])
-            r_sp, w_ff = rot_z(yaw), np.zeros(3)
+            r_sp, w_ff = rot_z(yaw_of(st.rotation)), np.zeros(3)
             thrust = self.vehicle.hover_thrust_n * (1.0 - self.failsafe_descent)
         else:
             r_sp = sp.rotation if sp.use_attitude else st.rotation

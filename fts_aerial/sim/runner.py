@@ -225,8 +225,3 @@ def _record(log: SimLog, t_ns: int, truth: PlantState, plant: Plant, est_out: Es
     log.torque_true_nm.append(rotor.torque_nm - rotor.nominal_torque_nm)
     log.motor_speeds_rad_s.append(rotor.motor_speeds_rad_s)
     log.zeta_f.append(mixer.zeta_f.copy())
-
-
-def is_finite_log(log: SimLog) -> bool:
-    """Whether every logged number is finite."""
-    return all(np.all(np.isfinite(v)) for v in log.arrays().values())
