@@ -57,6 +57,8 @@ TOPICS: dict[str, Topic] = {t.name: t for t in [
     Topic('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray', RELIABLE),
     # internal: the MAVLink bridge says whether the vehicle is armed and in OFFBOARD
     Topic('/fts/vehicle/offboard_active', 'std_msgs/msg/Bool', RELIABLE),
+    # internal: the flight controller's attitude estimate (ATTITUDE_QUATERNION), ENU/FLU
+    Topic('/fts/vehicle/attitude', 'geometry_msgs/msg/QuaternionStamped', SENSOR_DATA),
 ]}
 
 

@@ -13,8 +13,8 @@ from typing import Any, Sequence
 import numpy as np
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import (PointStamped, PoseStamped, Transform, Twist, Vector3,
-                               Vector3Stamped, Wrench)
+from geometry_msgs.msg import (PointStamped, PoseStamped, QuaternionStamped, Transform, Twist,
+                               Vector3, Vector3Stamped, Wrench)
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import Imu, JointState, MultiDOFJointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
@@ -33,7 +33,8 @@ __all__ = ['WORLD_FRAME', 'BODY_FRAME', 'SWING_JOINTS', 'ns_to_time', 'time_to_n
            'pose_msg', 'pose_from_msg', 'goal_msg', 'goal_from_msg', 'odom_msg',
            'odom_from_msg', 'swing_msg', 'swing_from_msg', 'cmd_msg', 'cmd_from_msg',
            'vector3_msg', 'vector3_from_msg', 'imu_msg', 'imu_from_msg', 'float_array_msg',
-           'float_array_from_msg', 'diagnostics_msg', 'AdapterError']
+           'float_array_from_msg', 'diagnostics_msg', 'attitude_msg', 'attitude_from_msg',
+           'AdapterError']
 
 NS = 1_000_000_000
 
@@ -192,6 +193,21 @@ def cmd_from_msg(msg: Any) -> AttitudeThrustCommand:
 
 
 # vectors, imu, arrays ---------------------------------------------------------------------
+def attitude_msg(stamp_ns: int, quaternion_wxyz: Sequence[float],
+                 frame_id: str = WORLD_FRAME) -> QuaternionStamped:
+    """A body (FLU) -> ``frame_id`` (ENU) attitude as QuaternionStamped (x, y, z, w)."""
+    msg = QuaternionStamped()
+    msg.header.stamp = ns_to_time(stamp_ns)
+    msg.header.frame_id = frame_id
+    msg.quaternion = _quat_msg_from_wxyz(quaternion_wxyz)
+    return msg
+
+
+def attitude_from_msg(msg: Any) -> tuple[int, np.ndarray]:
+    """QuaternionStamped -> (stamp_ns, quaternion (w, x, y, z))."""
+    return time_to_ns(msg.header.stamp), _wxyz(msg.quaternion)
+
+
 def vector3_msg(stamp_ns: int, frame_id: str, vec: Sequence[float]) -> Vector3Stamped:
     """A stamped 3-vector in ``frame_id``."""
     msg = Vector3Stamped()

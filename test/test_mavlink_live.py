@@ -269,6 +269,15 @@ def test_sitl_flight_end_to_end_and_the_failsafes(tmp_path):
     k = int(np.searchsorted(s.t_s, t_kill)) - 5
     assert np.linalg.norm(s.position_m[k] - np.array([1.0, 1.2, 1.8])) < 0.03
     assert np.degrees(np.abs(s.swing_rad[:k]).max()) < 12.0
+    # the flight controller's attitude came back through the bridge, converted to ENU/FLU
+    from fts_aerial.bag.reader import BagReader
+    from fts_aerial.core.so3 import quat_to_rot
+    with BagReader(tmp_path / 'sitl' / 'run.mcap') as bag:
+        att = [ros.attitude_from_msg(m.message)[1] for m in bag.messages(
+            ['/fts/vehicle/attitude'])]
+    assert len(att) > 1000
+    # hovering at the goal: thrust axis up in ENU (z component of R e3 near +1)
+    assert quat_to_rot(att[len(att) // 2])[2, 2] > 0.95
     assert datetime.fromtimestamp(kill_time).year >= 2024
 
 

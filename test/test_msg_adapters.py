@@ -77,6 +77,8 @@ def test_goal_vector_imu_array_round_trips():
     assert (s, f) == (9, 'world') and list(g) == [1, 2, 3]
     s, v, f = ros.vector3_from_msg(_cdr(ros.vector3_msg(3, 'base_link', [0.1, 0.2, 0.3])))
     assert f == 'base_link' and list(v) == [0.1, 0.2, 0.3]
+    s, q = ros.attitude_from_msg(_cdr(ros.attitude_msg(6, [0.5, 0.5, -0.5, 0.5])))
+    assert s == 6 and list(q) == [0.5, 0.5, -0.5, 0.5]
     s, w, q = ros.imu_from_msg(_cdr(ros.imu_msg(4, [1, 2, 3])))
     assert q is None and list(w) == [1, 2, 3]
     s, w, q = ros.imu_from_msg(_cdr(ros.imu_msg(4, [1, 2, 3], [1, 0, 0, 0])))

@@ -13,7 +13,8 @@ command that cannot be made so is dropped and counted. HEARTBEAT at 1 Hz as an o
 controller.
 
 In: HEARTBEAT (armed, mode; published on /fts/vehicle/offboard_active), ATTITUDE_QUATERNION
-(-> /fts/imu), COMMAND_ACK, STATUSTEXT (-> the ROS log). /diagnostics carries the link's health.
+(-> /fts/imu and /fts/vehicle/attitude, ENU/FLU), COMMAND_ACK, STATUSTEXT (-> the ROS log).
+/diagnostics carries the link's health.
 
 Services (std_srvs/SetBool): /fts/mavlink/arm and /fts/mavlink/offboard, refused until the
 setpoint stream has run for ``stream_before_mode_s`` (1 s, as PX4 requires); the reply says what
@@ -42,6 +43,7 @@ from typing import Any, Sequence
 os.environ.setdefault('MAVLINK20', '1')  # MAVLink 2, needed for signing; before pymavlink
 
 import numpy as np  # noqa: E402
+from geometry_msgs.msg import QuaternionStamped  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from sensor_msgs.msg import Imu, MultiDOFJointState  # noqa: E402
 from std_msgs.msg import Bool  # noqa: E402
@@ -182,6 +184,8 @@ class MavlinkBridgeNode(Node):
         self._yaw = 0.0
         self._latency_ms = float('nan')
         self._imu_pub = self.create_publisher(Imu, '/fts/imu', topic_qos('/fts/imu'))
+        self._att_pub = self.create_publisher(QuaternionStamped, '/fts/vehicle/attitude',
+                                              topic_qos('/fts/vehicle/attitude'))
         self._status_pub = self.create_publisher(Bool, '/fts/vehicle/offboard_active',
                                                  topic_qos('/fts/vehicle/offboard_active'))
         self.create_subscription(MultiDOFJointState, '/fts/cmd', self._on_cmd,
@@ -294,7 +298,9 @@ class MavlinkBridgeNode(Node):
                 if got is not None:
                     r, w = got
                     self._yaw = yaw_of(r)
-                    self._imu_pub.publish(ros.imu_msg(now_ns(self), w, rot_to_quat(r)))
+                    stamp, q = now_ns(self), rot_to_quat(r)
+                    self._imu_pub.publish(ros.imu_msg(stamp, w, q))
+                    self._att_pub.publish(ros.attitude_msg(stamp, q))
             elif kind == 'COMMAND_ACK':
                 entry = self._acks.get(int(msg.command))
                 if entry is not None:
