@@ -192,8 +192,8 @@ class Diagnostics:
 def make_executor() -> Any:
     """Choose the executor: single-threaded, or with FTS_EXECUTOR=events the experimental one.
 
-    rclpy's C++ events executor has less overhead per callback, but is not the default: timers
-    did not fire with it in the Jazzy wheels.
+    rclpy's C++ events executor has less overhead per callback, but is not the default: with the
+    Jazzy wheels its ROS-clock timers never fire and the graph passed no messages under it.
     """
     if os.environ.get('FTS_EXECUTOR', 'single') == 'events':
         try:
