@@ -145,6 +145,10 @@ class PlantNode(Node):
             self._setup_mavlink(source)
         else:
             raise ParamsError(source, 'input', f"must be 'ros' or 'mavlink', got {self.input!r}")
+        # from the moment shutdown starts no more frames: a frame the timer delivers late during
+        # shutdown would carry a state integrated through a stale command into the bag
+        self._closing = False
+        self.context.on_shutdown(self._on_shutdown)
         self._frame_ns = int(round(NS / self.mocap_rate_hz))
         self._frame_timer = self.create_timer(1.0 / self.mocap_rate_hz, self._on_frame)
         Diagnostics(self, self._diagnostics)
@@ -303,7 +307,12 @@ class PlantNode(Node):
     def _lost(self, windows: list[tuple[int, int]]) -> bool:
         return any(a <= self._sim_ns < b for a, b in windows)
 
+    def _on_shutdown(self) -> None:
+        self._closing = True
+
     def _on_frame(self) -> None:
+        if self._closing:
+            return
         if self.px4 is not None and self._start_ns is None and self.px4.flying:
             self._take_off('armed and in OFFBOARD: flying')
         # frames on an exact grid, as a mocap system's frame clock gives them: the timer fires a
