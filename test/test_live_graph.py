@@ -107,6 +107,11 @@ def test_bad_input_never_crashes_nor_leaks_non_finite_values(tmp_path):
         probe.subscribe(MultiDOFJointState, '/fts/cmd', topic_qos('/fts/cmd'),
                         lambda m: cmds.append(ros.cmd_from_msg(m)))
         wait_for(lambda: len(cmds) > 50, 20, 'commands')
+        # our publishers must be matched (estimator + recorder, controller + recorder) before
+        # the bad samples go out, or best-effort ones vanish unseen
+        wait_for(lambda: quad_pub.get_subscription_count() >= 2
+                 and goal_pub.get_subscription_count() >= 2, 20, 'the probe to be matched')
+        time.sleep(0.3)
         now = time.time_ns()
         bad = ros.pose_msg(now, [float('nan'), 0.0, 1.5], [1.0, 0.0, 0.0, 0.0])
         skewed = ros.pose_msg(now + 1, [0.0, 0.0, 1.5], [0.8, 0.1, 0.0, 0.0])
