@@ -88,3 +88,19 @@ def test_virtual_signal_rate_is_its_derivative(vehicle):
     num = (virtual_signal(vehicle, p + h * v, th + h * w)
            - virtual_signal(vehicle, p - h * v, th - h * w)) / (2 * h)
     np.testing.assert_allclose(chi_rate(vehicle, v, th, w), num, atol=1e-7)
+
+
+def test_resync_keeps_the_estimate_across_a_gap():
+    """After a gap in the samples the integrators restart but the estimated disturbance stays:
+    no second transient."""
+    obs = _observer()
+    d = np.array([0.0, 0.0, -2.0])
+    est = _simulate(obs, lambda t: d, steps=200)
+    np.testing.assert_allclose(est[-1], d, rtol=1e-6)
+    obs.resync()
+    v = np.array([0.3, -0.1, 0.5])  # the rate after the gap, unrelated to the last sample
+    first = obs.update(v, 0.01)
+    np.testing.assert_allclose(first, d, rtol=1e-6)
+    obs.set_input(np.zeros(3))
+    after = obs.update(v + 0.01 * d, 0.01)
+    np.testing.assert_allclose(after, d, rtol=1e-3)

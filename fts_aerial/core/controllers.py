@@ -151,6 +151,16 @@ class GeometricController:
         self.observer = Ftdo(vehicle, gains.observer)
         self.reset()
 
+    def resync(self) -> None:
+        """After a gap in the state stream: keep the disturbance estimates.
+
+        The observer's integrators and the R_d differentiator restart.
+        """
+        self.observer.resync()
+        self._rd_prev = None
+        self._omega_d = np.zeros(3)
+        self._omega_d_dot = np.zeros(3)
+
     def reset(self) -> None:
         """Forget the observer and the R_d differentiator."""
         self.observer.reset()

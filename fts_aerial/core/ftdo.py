@@ -99,6 +99,15 @@ class FiniteTimeObserver:
         self.sliding = np.zeros(3)
         self.initialised = False
 
+    def resync(self) -> None:
+        """Restart the measurement side after a gap, keeping the estimate xi.
+
+        delta and e only make sense along an unbroken stream of samples; the disturbance
+        they have estimated does not go away with a missing sample.
+        """
+        self.initialised = False
+        self._input = np.zeros(3)
+
     def correction(self, e: np.ndarray) -> np.ndarray:
         """c_alpha e^[alpha] + c_beta e^[beta]."""
         return self.c_alpha * sig_power(e, self.alpha) + self.c_beta * sig_power(e, self.beta)
@@ -218,6 +227,12 @@ class Ftdo:
         self._a_chi_prev = None
         self.translational.reset()
         self.rotational.reset()
+
+    def resync(self) -> None:
+        """After a gap in the state stream: restart both loops' integrators, keep the estimates."""
+        self._a_chi_prev = None
+        self.translational.resync()
+        self.rotational.resync()
 
     def update(self, velocity: np.ndarray, swing: np.ndarray, swing_rate: np.ndarray,
                angular_velocity: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:

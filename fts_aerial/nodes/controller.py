@@ -198,12 +198,15 @@ class ControllerNode(Node):
         else:
             self.swing_missing += 1
         state = state.replace(swing=swing, swing_rate=swing_rate)
-        if self._last_state_stamp is None or \
-                stamp - self._last_state_stamp > self.stale_timeout_s * NS or \
+        if self._last_state_stamp is None:
+            self.core.reset()  # taking over
+            dt = self.period_ns * 1e-9
+        elif stamp - self._last_state_stamp > self.stale_timeout_s * NS or \
                 self.mode in (Mode.FAILSAFE, Mode.SILENT):
             if self.mode in (Mode.FAILSAFE, Mode.SILENT):
-                self.get_logger().info('state is back: observer restarted, control resumes')
-            self.core.reset()
+                self.get_logger().info('state is back: control resumes (disturbance estimates '
+                                       'kept)')
+            self.core.resync()  # the blade damage did not go away with the gap
             dt = self.period_ns * 1e-9
         else:
             dt = (stamp - self._last_state_stamp) * 1e-9
