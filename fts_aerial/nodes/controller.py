@@ -15,7 +15,8 @@ level attitude at the current yaw (from the IMU orientation) with the last hover
 (M+m)(g - a_dis_hat_z) with the blade-damage compensation, reduced by
 ``failsafe.descent_fraction`` so that the vehicle sinks slowly. Without a recent IMU
 orientation it publishes nothing, leaving the plant or the flight controller's own failsafe in
-charge. When states return the observer restarts and normal control resumes.
+charge. When states return, normal control resumes with the disturbance estimates kept (only
+the observer's integrators restart).
 """
 
 from __future__ import annotations
