@@ -158,8 +158,9 @@ def test_bad_input_never_crashes_nor_leaks_non_finite_values(tmp_path):
 
 
 def test_estimator_killed_in_flight(tmp_path):
-    """The controller goes to its failsafe within the stale timeout (50 ms) plus one watchdog
-    period of the last state; bringup reports the dead node and exits non-zero."""
+    """The controller goes to its failsafe once the state is 50 ms stale (the stale timeout;
+    allowed: 20 ms more for its 5 ms watchdog and the hops to the probe); bringup reports the
+    dead node and exits non-zero."""
     domain = fresh_domain()
     run = Bringup(['--scenario', 'flight_blade_damage', '--duration', '0'], domain,
                   tmp_path / 'kill')
@@ -186,7 +187,7 @@ def test_estimator_killed_in_flight(tmp_path):
     failsafe = [(rx, m) for rx, stamp, m in cmds if rx > last_rx and stamp not in state_stamps]
     assert failsafe, 'no failsafe command after the estimator died'
     first_rx, first = failsafe[0]
-    assert first_rx - last_rx < 0.050 + 0.010, f'{(first_rx - last_rx) * 1e3:.1f} ms'
+    assert first_rx - last_rx < 0.050 + 0.020, f'{(first_rx - last_rx) * 1e3:.1f} ms'
     # level attitude at a thrust just below hover
     cmd = ros.cmd_from_msg(first)
     assert abs(cmd.rotation_desired[2, 2] - 1.0) < 1e-9

@@ -307,12 +307,16 @@ def test_plant_offboard_loss_failsafe():
             time.sleep(0.01)
         assert ack(400, 1.0) == 0
         assert ack(176, 1.0, 6.0) == 0
-        for i in range(100):
-            gcs.mav.set_attitude_target_send(i, 1, 1, 7, [0.7071, 0, 0, 0.7071], 0, 0, 0, 0.5)
-            time.sleep(0.01)
+        before = []
+        t_start = time.monotonic()
+        while time.monotonic() - t_start < 2.2:  # stream 2.2 s: at least two heartbeats
+            gcs.mav.set_attitude_target_send(0, 1, 1, 7, [0.7071, 0, 0, 0.7071], 0, 0, 0, 0.5)
+            m = gcs.recv_match(type='HEARTBEAT', blocking=True, timeout=0.01)
+            if m is not None:
+                before.append(((m.custom_mode >> 16) & 0xFF, m.base_mode & 128))
         stopped = time.monotonic()
         modes = []
-        end = stopped + 2.5
+        end = stopped + 2.6
         while time.monotonic() < end:
             m = gcs.recv_match(type='HEARTBEAT', blocking=True, timeout=0.2)
             if m is not None:
@@ -321,6 +325,7 @@ def test_plant_offboard_loss_failsafe():
     finally:
         plant.send_signal(signal.SIGINT)
         out = plant.communicate(timeout=20)[0].decode()
-    assert any(main == 6 and armed for t, main, armed in modes if t < 0.9), modes
-    assert all(main == 4 for t, main, _ in modes if t > 1.3), (modes, out)
+    assert before and all(main == 6 and armed for main, armed in before), before
+    late = [main for t, main, _ in modes if t > 1.3]
+    assert late and all(main == 4 for main in late), (modes, out)
     assert 'failsafe, holding level and descending' in out
