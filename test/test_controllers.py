@@ -31,6 +31,7 @@ def test_contract_on_random_states(controller, vehicle):
             assert arr.shape == shape and np.all(np.isfinite(arr))
         np.testing.assert_allclose(out.rotation_desired.T @ out.rotation_desired, np.eye(3),
                                    atol=1e-12)
+        assert out.is_finite()
         # the wrench is one the nominal rotors can produce
         speeds, saturated = controller.mixer.speeds_for(out.thrust_n, out.torque_nm)
         assert not saturated or np.all(speeds <= vehicle.motor_speed_max_rad_s + 1e-9)
@@ -94,3 +95,15 @@ def test_autopilot_holds_attitude_with_a_damaged_rotor(flight_scenario):
         plant.step(out.thrust_n, out.torque_nm, 0.002)
     err = np.degrees(np.linalg.norm(log_so3(plant.state.rotation.T @ target)))
     assert err < 0.1
+
+
+def test_control_output_finiteness_names_every_wire_field():
+    import dataclasses
+    good = ControlOutput(7.0, np.zeros(3), np.eye(3), np.zeros(3), np.zeros(3), np.zeros(3),
+                         np.zeros(3), np.zeros(3))
+    assert good.is_finite()
+    for name in ('thrust_n', 'torque_nm', 'rotation_desired', 'angular_velocity_desired',
+                 'virtual_goal_m', 'force_disturbance_hat_n', 'torque_disturbance_hat_nm'):
+        value = getattr(good, name)
+        bad = float('nan') if name == 'thrust_n' else np.full_like(value, np.nan)
+        assert not dataclasses.replace(good, **{name: bad}).is_finite(), name

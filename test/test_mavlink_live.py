@@ -104,21 +104,28 @@ def _command(thrust: float, rotation: np.ndarray) -> ControlOutput:
                          np.zeros(3), np.zeros(3), np.zeros(3))
 
 
-def test_setpoints_on_the_wire_and_stale_stop():
+def _run_bridge(params: list[str], seconds: float, out: ControlOutput, linger: float
+                ) -> tuple[UdpListener, list[float]]:
+    """Bridge to a UDP listener, /fts/cmd streamed for ``seconds``, then ``linger`` s more."""
     port, domain = _free_port(), fresh_domain()
     listener = UdpListener(port)
-    bridge = _bridge(domain, port, '-p', 'setpoint:=attitude_rates_thrust', '-p',
-                     'hover_throttle:=0.6')
+    bridge = _bridge(domain, port, *params)
     probe = Probe(domain)
-    rd = rot_z(0.4) @ rot_x(0.1)
     try:
-        sent = _stream(probe, 3.0, _command(15.0, rd))
-        time.sleep(0.5)
+        sent = _stream(probe, seconds, out)
+        time.sleep(linger)
     finally:
         probe.close()
         bridge.send_signal(signal.SIGINT)
         bridge.wait(timeout=20)
         listener.close()
+    return listener, sent
+
+
+def test_setpoints_on_the_wire_and_stale_stop():
+    rd = rot_z(0.4) @ rot_x(0.1)
+    listener, sent = _run_bridge(['-p', 'setpoint:=attitude_rates_thrust', '-p',
+                                  'hover_throttle:=0.6'], 3.0, _command(15.0, rd), 0.5)
     targets = listener.of('SET_ATTITUDE_TARGET')
     # rate: at least 99 per second over the middle of the stream
     t_mid = [t for t, _ in targets if sent[0] + 0.5 <= t < sent[0] + 2.5]
@@ -145,18 +152,8 @@ def test_setpoints_on_the_wire_and_stale_stop():
 
 
 def test_hover_failsafe_streams_for_a_bounded_time():
-    port, domain = _free_port(), fresh_domain()
-    listener = UdpListener(port)
-    bridge = _bridge(domain, port, '-p', 'stale_behaviour:=hover', '-p', 'hover_failsafe_s:=0.5')
-    probe = Probe(domain)
-    try:
-        sent = _stream(probe, 1.5, _command(15.0, rot_x(0.3)))
-        time.sleep(1.5)
-    finally:
-        probe.close()
-        bridge.send_signal(signal.SIGINT)
-        bridge.wait(timeout=20)
-        listener.close()
+    listener, sent = _run_bridge(['-p', 'stale_behaviour:=hover', '-p', 'hover_failsafe_s:=0.5'],
+                                 1.5, _command(15.0, rot_x(0.3)), 1.5)
     after = [(t, m) for t, m in listener.of('SET_ATTITUDE_TARGET') if t > sent[-1] + 0.06]
     assert after, 'no failsafe setpoints'
     assert after[-1][0] - sent[-1] < 0.5 + 0.15

@@ -62,6 +62,15 @@ class ControlOutput:
     torque_disturbance_hat_nm: np.ndarray
     f_gamma_n: np.ndarray
 
+    def is_finite(self) -> bool:
+        """Whether every number that goes on the wire is finite."""
+        return bool(math.isfinite(self.thrust_n) and np.all(np.isfinite(self.torque_nm))
+                    and np.all(np.isfinite(self.rotation_desired))
+                    and np.all(np.isfinite(self.angular_velocity_desired))
+                    and np.all(np.isfinite(self.virtual_goal_m))
+                    and np.all(np.isfinite(self.force_disturbance_hat_n))
+                    and np.all(np.isfinite(self.torque_disturbance_hat_nm)))
+
 
 def swing_term(vartheta: float, swing: np.ndarray) -> np.ndarray:
     """mu = vartheta [Sx Cy, Sy, 1 - Cx Cy] of (24) [m]."""

@@ -25,10 +25,23 @@ from fts_aerial.core.params import (ControllerGains, ParamsError, VehicleParams,
 from fts_aerial.topics import TOPICS, QosSpec
 from msg_adapters.ros import diagnostics_msg
 
-__all__ = ['qos_profile', 'topic_qos', 'declare', 'declare_tree', 'vehicle_parameters',
+__all__ = ['message_type', 'qos_profile',
+           'topic_qos', 'declare', 'declare_tree', 'vehicle_parameters',
            'gains_parameters', 'Diagnostics', 'run', 'unflatten', 'now_ns', 'RateMeter']
 
 NS = 1_000_000_000
+
+
+def message_type(type_name: str) -> Any:
+    """Resolve 'geometry_msgs/msg/PoseStamped' to its Python message class.
+
+    ImportError, AttributeError or ValueError when there is none.
+    """
+    import importlib
+    pkg, kind, name = type_name.split('/')
+    if kind != 'msg':
+        raise ValueError(f'{type_name} is not a message type')
+    return getattr(importlib.import_module(f'{pkg}.msg'), name)
 
 
 def qos_profile(spec: QosSpec, depth: int | None = None) -> QoSProfile:

@@ -21,7 +21,6 @@ the observer's integrators restart).
 
 from __future__ import annotations
 
-import math
 import time
 from enum import Enum
 from typing import Any, Sequence
@@ -222,7 +221,7 @@ class ControllerNode(Node):
             # running on them would wind up
             self.core.reset()
         out = self.core.update(state, goal, dt)
-        if not _finite_output(out):
+        if not out.is_finite():
             self.non_finite_outputs += 1
             self.get_logger().error('controller produced a non-finite command: not sent; '
                                     'observer restarted')
@@ -274,7 +273,7 @@ class ControllerNode(Node):
                             force_disturbance_hat_n=np.zeros(3) if last is None
                             else last.force_disturbance_hat_n,
                             torque_disturbance_hat_nm=tau_hat, f_gamma_n=np.zeros(3))
-        if _finite_output(out):
+        if out.is_finite():
             self._publish(now_ns(self), out)
 
     def _diagnostics(self) -> tuple[int, str, dict[str, Any]]:
@@ -288,15 +287,6 @@ class ControllerNode(Node):
             'goals_accepted': self.goals_accepted, 'goals_rejected': self.goals_rejected,
             'states_skipped': self.states_skipped, 'swing_missing': self.swing_missing,
             'non_finite_outputs': self.non_finite_outputs}
-
-
-def _finite_output(out: ControlOutput) -> bool:
-    return bool(math.isfinite(out.thrust_n) and np.all(np.isfinite(out.torque_nm))
-                and np.all(np.isfinite(out.rotation_desired))
-                and np.all(np.isfinite(out.angular_velocity_desired))
-                and np.all(np.isfinite(out.virtual_goal_m))
-                and np.all(np.isfinite(out.force_disturbance_hat_n))
-                and np.all(np.isfinite(out.torque_disturbance_hat_nm)))
 
 
 def main(argv: Sequence[str] | None = None) -> int:

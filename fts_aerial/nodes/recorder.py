@@ -27,7 +27,8 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 from fts_aerial.bag.errors import BagError
 from fts_aerial.bag.writer import BagWriter
-from fts_aerial.nodes.common import Diagnostics, declare, now_ns, qos_profile, run
+from fts_aerial.nodes.common import (Diagnostics, declare, message_type, now_ns, qos_profile,
+                                     run)
 from fts_aerial.topics import TOPICS, QosSpec
 
 __all__ = ['RecorderNode', 'main']
@@ -112,7 +113,7 @@ class RecorderNode(Node):
 
     def _subscribe(self, topic: str, type_name: str, qos: QoSProfile, offered: QosSpec) -> None:
         try:
-            msg_type = _import_type(type_name)
+            msg_type = message_type(type_name)
             self.bag.add_topic(topic, type_name, offered)
         except (BagError, ImportError, AttributeError, ValueError) as exc:
             self._skipped.add(topic)
@@ -206,15 +207,6 @@ class RecorderNode(Node):
               f'{total_w} written, {lost} lost, {self.write_errors} write errors\n'
               + '\n'.join(lines), flush=True)
         self._data.destroy_node()
-
-
-def _import_type(type_name: str) -> Any:
-    """'geometry_msgs/msg/PoseStamped' -> the Python message class."""
-    import importlib
-    pkg, kind, name = type_name.split('/')
-    if kind != 'msg':
-        raise ValueError(f'{type_name} is not a message type')
-    return getattr(importlib.import_module(f'{pkg}.msg'), name)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

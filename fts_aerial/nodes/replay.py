@@ -18,8 +18,7 @@ from rclpy.node import Node
 from fts_aerial.bag.errors import BagError
 from fts_aerial.bag.reader import BagMessage, BagReader
 from fts_aerial.core.params import ParamsError
-from fts_aerial.nodes.common import declare, qos_profile, run
-from fts_aerial.nodes.recorder import _import_type
+from fts_aerial.nodes.common import declare, message_type, qos_profile, run
 from fts_aerial.topics import QosSpec
 
 __all__ = ['ReplayNode', 'main', 'qos_from_offered']
@@ -72,7 +71,7 @@ class ReplayNode(Node):
             if wanted and topic not in wanted:
                 continue
             spec = qos_from_offered(metadata.get(topic, {}).get('offered_qos_profiles', ''))
-            self.pubs[topic] = self.create_publisher(_import_type(type_name), topic,
+            self.pubs[topic] = self.create_publisher(message_type(type_name), topic,
                                                      qos_profile(spec))
         self._iter: Iterator[BagMessage] = self.reader.messages(list(self.pubs), decode=False)
         self._next: BagMessage | None = None
