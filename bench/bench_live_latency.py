@@ -1,17 +1,26 @@
 """Benchmark: latency and jitter of the live graph, and CPU per node, all nodes running.
 
 Starts ``fts-bringup --profile sim`` (plant, estimator, controller, recorder) on a domain of its
-own and listens with a probe node:
+own, once as it is by default and once with ``--realtime`` (SCHED_FIFO for the control path, DDS
+over UDP, see fts_aerial/realtime.py), in one run so that the two can be compared on this shared
+machine. A probe node subscribes as the plant does and measures:
 
 - latency from a mocap frame's stamp to the /fts/cmd computed from it, as a subscriber of
-  /fts/cmd sees it (p50 / p99 / max);
-- controller period error: interval between consecutive commands minus the control period
-  (p50 / p99 / max of its absolute value);
-- where the time goes: stamp -> /fts/state/odom at a subscriber, and the controller's compute
-  time (from its /diagnostics);
+  /fts/cmd receives it (p50 / p99 / max);
+- every stage of the path, exact, from the nodes' stage traces (``FTS_TRACE_DIR``, see
+  fts_aerial/nodes/trace.py): frame released by the plant, IMU / payload / quad pose taken by
+  the estimator, state published, swing and odometry taken by the controller, /fts/cmd
+  published, taken by the plant, taken by the probe; and the controller's compute time (from its
+  /diagnostics, medians of the 1 s windows). The probe subscribes to nothing but /fts/cmd and
+  /diagnostics: each extra subscriber of a control-path topic would slow its publisher;
+- controller period error: interval between consecutive commands minus the control period,
+  by their stamps and by their arrival at the subscriber (p50 / p99 / max of its magnitude);
 - CPU per node over the run (user + system time from /proc).
 
-    python bench/bench_live_latency.py [--duration S] [--scenario NAME]
+    python bench/bench_live_latency.py [--duration S] [--scenario NAME] [--only default|realtime]
+
+The probe runs under rclpy with fts_aerial's executor, in its own thread-free loop, at the
+controller's priority in the real-time run (as the plant or the MAVLink bridge would).
 """
 
 from __future__ import annotations
@@ -23,22 +32,23 @@ import signal
 import subprocess
 import sys
 import tempfile
-import threading
 import time
 from pathlib import Path
 
 import numpy as np
-import rclpy
-from diagnostic_msgs.msg import DiagnosticArray
-from nav_msgs.msg import Odometry
-from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
-from sensor_msgs.msg import MultiDOFJointState
-
-from fts_aerial.nodes.common import topic_qos
-from msg_adapters.ros import time_to_ns
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+import rclpy  # noqa: E402
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
+from rclpy.context import Context  # noqa: E402
+from sensor_msgs.msg import MultiDOFJointState  # noqa: E402
+
+from fts_aerial.nodes.common import topic_qos  # noqa: E402
+from fts_aerial.nodes.executor import LeanExecutor  # noqa: E402
+from fts_aerial.nodes.trace import load_trace  # noqa: E402
+from msg_adapters.ros import time_to_ns  # noqa: E402
 
 
 def _cpu_seconds(pid: int) -> float:
@@ -49,10 +59,161 @@ def _cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
 
 
-def _pct(values: list[float]) -> str:
-    a = np.asarray(values)
+def _pct(values: list[float] | np.ndarray) -> str:
+    a = np.asarray(values, dtype=float)
+    if a.size == 0:
+        return 'no samples'
     return (f'p50 {np.percentile(a, 50):6.2f}  p99 {np.percentile(a, 99):6.2f}  '
             f'max {a.max():6.2f} ms  (n={a.size})')
+
+
+def _windows(d: dict[str, list[float]], prefix: str) -> str:
+    p50, p99, mx = (d.get(f'{prefix}_{k}', []) for k in ('p50', 'p99', 'max'))
+    if not p50:
+        return 'no samples'
+    return (f'p50 {np.median(p50):6.2f}  p99 {np.median(p99):6.2f}  max {max(mx):6.2f} ms  '
+            f'(medians of {len(p50)} 1 s windows)')
+
+
+def measure(args: argparse.Namespace, realtime: bool) -> None:
+    """One bringup, measured for ``args.duration`` seconds; prints the figures."""
+    domain = 215 + (os.getpid() + int(realtime)) % 18  # 215-232: safe on Linux
+    run_dir = Path(tempfile.mkdtemp(prefix='fts_bench_'))
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
+               ROS_DOMAIN_ID=str(domain), FTS_TRACE_DIR=str(run_dir / 'trace'))
+    cmd = [sys.executable, '-m', 'fts_aerial.bringup', '--scenario', args.scenario,
+           '--duration', '0', '--quiet', '--domain-id', str(domain)]
+    if realtime:
+        cmd.append('--realtime')
+    if not args.no_record:
+        cmd += ['--record', str(run_dir)]
+    out_path = run_dir / 'bringup.out'
+    out = open(out_path, 'wb')
+    bringup = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=out, stderr=subprocess.STDOUT)
+    deadline = time.monotonic() + 60
+    while 'goal' not in out_path.read_text():
+        if time.monotonic() > deadline or bringup.poll() is not None:
+            sys.exit('bringup did not come up:\n' + out_path.read_text())
+        time.sleep(0.1)
+    text = out_path.read_text()
+    pids = {m.group(1): int(m.group(2)) for m in re.finditer(r'(\w+)\s+up \(pid (\d+)\)', text)}
+    rt_line = next((line.strip() for line in text.splitlines() if 'real-time' in line), '')
+
+    transports = os.environ.get('FASTDDS_BUILTIN_TRANSPORTS')
+    if realtime:
+        os.environ['FASTDDS_BUILTIN_TRANSPORTS'] = 'UDPv4'  # as the nodes under --realtime
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(50))
+        except OSError:
+            pass
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    node = rclpy.create_node('bench_probe', context=ctx)
+    cmd_rx: list[tuple[int, int]] = []
+    diag: dict[str, list[float]] = {}
+    sched: dict[str, str] = {}
+
+    def on_diag(msg: DiagnosticArray) -> None:
+        for st in msg.status:
+            values = {kv.key: kv.value for kv in st.values}
+            sched[st.name.rsplit('/', 1)[-1]] = values.get('scheduling', '?')
+            if st.name not in ('/fts/controller', '/fts/estimator', '/fts/plant'):
+                continue
+            for key, value in values.items():
+                if key.startswith(('latency_ms_', 'compute_ms_', 'period_error_ms_',
+                                   'frame_release_late_ms_')):
+                    key = st.name.rsplit('/', 1)[-1] + '.' + key
+                    try:
+                        v = float(value)
+                    except ValueError:
+                        continue
+                    if np.isfinite(v):
+                        diag.setdefault(key, []).append(v)
+
+    def stamp_rx(store: list[tuple[int, int]]):
+        return lambda msg: store.append((time.time_ns(), time_to_ns(msg.header.stamp)))
+
+    node.create_subscription(MultiDOFJointState, '/fts/cmd', stamp_rx(cmd_rx),
+                             topic_qos('/fts/cmd'))
+    node.create_subscription(DiagnosticArray, '/diagnostics', on_diag,
+                             topic_qos('/diagnostics'))
+    executor = LeanExecutor(context=ctx)
+    executor.add_node(node)
+
+    def spin_for(seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            executor.spin_once(max(0.0, end - time.monotonic()))
+
+    # until the probe is matched and commands flow (Fast DDS discovery takes a second or two),
+    # then a little more, past take-off
+    deadline = time.monotonic() + 30
+    while not cmd_rx and time.monotonic() < deadline:
+        spin_for(0.1)
+    spin_for(1.0)
+    for store in (cmd_rx,):
+        store.clear()
+    diag.clear()
+    cpu0 = {n: _cpu_seconds(pid) for n, pid in pids.items()}
+    t0 = time.monotonic()
+    wall0 = time.time_ns()
+    spin_for(args.duration)
+    wall1 = time.time_ns()
+    wall = time.monotonic() - t0
+    cpu1 = {n: _cpu_seconds(pid) for n, pid in pids.items()}
+    executor.shutdown(timeout_sec=1.0)
+    node.destroy_node()
+    rclpy.try_shutdown(context=ctx)
+    os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    if transports is None:
+        os.environ.pop('FASTDDS_BUILTIN_TRANSPORTS', None)
+    else:
+        os.environ['FASTDDS_BUILTIN_TRANSPORTS'] = transports
+    bringup.send_signal(signal.SIGINT)
+    bringup.wait(timeout=60)
+    out.close()
+
+    def lat(store: list[tuple[int, int]]) -> np.ndarray:
+        return np.array([(rx - stamp) * 1e-6 for rx, stamp in store])
+
+    # the stages of every measured frame, from the nodes' traces
+    window = {stamp for _, stamp in cmd_rx}
+    marks: dict[str, dict[int, int]] = {}
+    published = 0
+    for f in sorted((run_dir / 'trace').glob('*.npz')):
+        for stage, values in load_trace(f).items():
+            marks[f'{f.stem}.{stage}'] = {k: v for k, v in values.items() if k in window}
+            if f'{f.stem}.{stage}' == 'controller.cmd_published':
+                published = sum(wall0 <= v < wall1 for v in values.values())
+    marks['probe.cmd_rx'] = {stamp: rx for rx, stamp in cmd_rx}
+    chain = ['plant.frame_released', 'estimator.imu_rx', 'estimator.payload_rx',
+             'estimator.quad_rx', 'estimator.state_published', 'controller.swing_rx',
+             'controller.odom_rx', 'controller.cmd_published', 'plant.cmd_rx', 'probe.cmd_rx']
+
+    stamps = np.array([s for _, s in cmd_rx], dtype=np.int64)
+    arrivals = np.array([rx for rx, _ in cmd_rx], dtype=np.int64)
+    print(f'\n{"--realtime" if realtime else "default"}: live graph, {args.scenario}, '
+          f'{wall:.0f} s measured, recorder {"off" if args.no_record else "on"}, '
+          f'on {os.cpu_count()} cores')
+    if rt_line:
+        print(f'  {rt_line}')
+    print('  scheduling: ' + ', '.join(f'{k} {v}' for k, v in sorted(sched.items())))
+    print(f'  mocap stamp -> /fts/cmd at a subscriber    {_pct(lat(cmd_rx))}')
+    print('  stage by stage, stamp -> (exact, from the nodes\' traces):')
+    for stage in chain:
+        got = marks.get(stage, {})
+        print(f'    {stage:<27} {_pct([(t - k) * 1e-6 for k, t in got.items()])}')
+    print(f'    controller compute per state  {_windows(diag, "controller.compute_ms")}')
+    print(f'  command period error, stamps               '
+          f'{_pct(np.abs(np.diff(stamps) * 1e-6 - 10.0))}')
+    print(f'  command period error, arrival              '
+          f'{_pct(np.abs(np.diff(arrivals) * 1e-6 - 10.0))}')
+    print(f'  command period error, publication          '
+          f'{_windows(diag, "controller.period_error_ms")}')
+    print(f'  commands per second                        {published / wall:6.1f} published, '
+          f'{len(cmd_rx) / wall:6.1f} received')
+    for name in pids:
+        print(f'  CPU {name:<11} {100 * (cpu1[name] - cpu0[name]) / wall:5.1f} % of one core')
 
 
 def main() -> None:
@@ -60,90 +221,12 @@ def main() -> None:
     p.add_argument('--duration', type=float, default=20.0)
     p.add_argument('--scenario', default='flight_blade_damage')
     p.add_argument('--no-record', action='store_true', help='without the recorder')
+    p.add_argument('--only', choices=['default', 'realtime'])
     args = p.parse_args()
-    domain = 223 + os.getpid() % 8  # 215-232: safe on Linux
-    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
-               ROS_DOMAIN_ID=str(domain))
-    run_dir = Path(tempfile.mkdtemp(prefix='fts_bench_'))
-    cmd = [sys.executable, '-m', 'fts_aerial.bringup', '--scenario', args.scenario,
-           '--duration', '0', '--quiet', '--domain-id', str(domain)]
-    if not args.no_record:
-        cmd += ['--record', str(run_dir)]
-    out_path = run_dir / 'bringup.out'
-    out = open(out_path, 'wb')
-    bringup = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=out, stderr=subprocess.STDOUT)
-    deadline = time.monotonic() + 60
-    while 'controller  up' not in out_path.read_text():
-        if time.monotonic() > deadline or bringup.poll() is not None:
-            sys.exit('bringup did not come up:\n' + out_path.read_text())
-        time.sleep(0.1)
-    pids = {m.group(1): int(m.group(2)) for m in
-            re.finditer(r'(\w+)\s+up \(pid (\d+)\)', out_path.read_text())}
-
-    ctx = Context()
-    rclpy.init(context=ctx, domain_id=domain)
-    node = rclpy.create_node('bench_probe', context=ctx)
-    cmd_rx: list[tuple[int, int]] = []
-    state_rx: list[tuple[int, int]] = []
-    compute_ms: list[float] = []
-
-    def on_cmd(msg: MultiDOFJointState) -> None:
-        cmd_rx.append((time.time_ns(), time_to_ns(msg.header.stamp)))
-
-    def on_state(msg: Odometry) -> None:
-        state_rx.append((time.time_ns(), time_to_ns(msg.header.stamp)))
-
-    def on_diag(msg: DiagnosticArray) -> None:
-        for st in msg.status:
-            if st.name == '/fts/controller':
-                for kv in st.values:
-                    if kv.key == 'compute_ms':
-                        try:
-                            compute_ms.append(float(kv.value))
-                        except ValueError:
-                            pass
-
-    node.create_subscription(MultiDOFJointState, '/fts/cmd', on_cmd, topic_qos('/fts/cmd'))
-    node.create_subscription(Odometry, '/fts/state/odom', on_state,
-                             topic_qos('/fts/state/odom'))
-    node.create_subscription(DiagnosticArray, '/diagnostics', on_diag,
-                             topic_qos('/diagnostics'))
-    executor = SingleThreadedExecutor(context=ctx)
-    executor.add_node(node)
-    thread = threading.Thread(target=executor.spin, daemon=True)
-    thread.start()
-    time.sleep(2.0)  # past start-up
-    cmd_rx.clear()
-    state_rx.clear()
-    cpu0 = {n: _cpu_seconds(pid) for n, pid in pids.items()}
-    t0 = time.monotonic()
-    time.sleep(args.duration)
-    wall = time.monotonic() - t0
-    cpu1 = {n: _cpu_seconds(pid) for n, pid in pids.items()}
-    cmds, states = list(cmd_rx), list(state_rx)
-    executor.shutdown(timeout_sec=1.0)
-    node.destroy_node()
-    rclpy.try_shutdown(context=ctx)
-    bringup.send_signal(signal.SIGINT)
-    bringup.wait(timeout=60)
-    out.close()
-
-    lat = [(rx - stamp) * 1e-6 for rx, stamp in cmds]
-    est_lat = [(rx - stamp) * 1e-6 for rx, stamp in states]
-    stamps = np.array([s for _, s in cmds], dtype=np.int64)
-    period_err = np.abs(np.diff(stamps) * 1e-6 - 10.0)
-    rx_err = np.abs(np.diff([rx for rx, _ in cmds]) * 1e-6 - 10.0)
-    print(f'live graph, {args.scenario}, {wall:.0f} s measured, recorder '
-          f'{"off" if args.no_record else "on"}, on {os.cpu_count()} cores')
-    print(f'  mocap stamp -> /fts/cmd at a subscriber   {_pct(lat)}')
-    print(f'  mocap stamp -> /fts/state/odom            {_pct(est_lat)}')
-    if compute_ms:
-        print(f'  controller compute (from diagnostics)     {_pct(compute_ms)}')
-    print(f'  command period error (stamps)             {_pct(list(period_err))}')
-    print(f'  command period error (arrival times)      {_pct(list(rx_err))}')
-    print(f'  commands per second                       {len(cmds) / wall:6.1f}')
-    for name in pids:
-        print(f'  CPU {name:<11} {100 * (cpu1[name] - cpu0[name]) / wall:5.1f} % of one core')
+    if args.only != 'realtime':
+        measure(args, realtime=False)
+    if args.only != 'default':
+        measure(args, realtime=True)
 
 
 if __name__ == '__main__':

@@ -2,6 +2,7 @@
 
     fts-bringup [--profile sim|field] [--scenario NAME] [--controller TYPE] [--duration S]
                 [--record DIR] [--goal X Y Z] [--params FILE ...] [--only NODE,...]
+                [--realtime]
 
 Profiles:
 
@@ -13,6 +14,13 @@ Profiles:
   follows the environment: set ``ROS_DOMAIN_ID`` to the lab's domain and
   ``ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET`` (or ``ROS_STATIC_PEERS`` with the onboard computer's
   address) on both the ground station and the onboard computer; bringup does not change them.
+
+``--realtime`` (see :mod:`fts_aerial.realtime`) runs the nodes of the control path (plant,
+estimator, controller, MAVLink bridge) under SCHED_FIFO; the recorder stays under the normal
+scheduler. All nodes then use Fast DDS's UDP transport only: its shared-memory transport takes
+process-shared locks, and a SCHED_FIFO node waiting on one held by a normal-priority process
+stalled the graph for up to 290 ms (``bench/bench_live_latency.py``). Without the privileges
+for SCHED_FIFO the node says so in its log and runs on without.
 
 Nodes start in the order recorder, plant, estimator, controller (so the bag holds everything)
 and stop on Ctrl-C or when ``--duration`` is over in the order plant, estimator, controller,
@@ -44,6 +52,8 @@ PROFILES = {'sim': ['recorder', 'plant', 'estimator', 'controller'],
             'field': ['recorder', 'estimator', 'controller'],
             'sitl': ['recorder', 'plant', 'estimator', 'controller', 'mavlink_bridge']}
 # the sources stop first, so the bag ends with the flight; the recorder stops last
+# SCHED_FIFO priorities under --realtime: the simulated vehicle (mocap hardware) first
+RT_PRIORITY = {'plant': 60, 'estimator': 50, 'controller': 50, 'mavlink_bridge': 50}
 STOP_ORDER = ['plant', 'replay', 'estimator', 'controller', 'mavlink_bridge', 'recorder']
 
 
@@ -134,14 +144,17 @@ def plan_nodes(profile: str, scenario: Any, controller: str, bag: Path | None,
 
 
 class Status:
-    """Live status from the graph (position error, swing, damage, loop rate)."""
+    """Live status from the graph's /diagnostics (position error, swing, damage, loop rate).
+
+    It subscribes to nothing else: every subscriber of a 100 Hz control-path topic costs that
+    topic's publisher time on each message, so the status line takes what the nodes report once
+    a second (the estimator reports the largest swing between two reports, so the maximum is
+    exact).
+    """
 
     def __init__(self, goal: Sequence[float]) -> None:
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
-        from nav_msgs.msg import Odometry
-        from sensor_msgs.msg import JointState
-        from std_msgs.msg import Float64MultiArray
 
         from fts_aerial.nodes.common import topic_qos
         self.rclpy = rclpy
@@ -155,44 +168,44 @@ class Status:
         self.cmd_rate = float('nan')
         self.controller_mode = ''
         self.truth = False
-        n = self.node
-        n.create_subscription(Odometry, '/sim/truth/odom', self._truth, topic_qos(
-            '/sim/truth/odom'))
-        n.create_subscription(Odometry, '/fts/state/odom', self._est, topic_qos(
-            '/fts/state/odom'))
-        n.create_subscription(JointState, '/fts/state/swing', self._swing,
-                              topic_qos('/fts/state/swing'))
-        n.create_subscription(Float64MultiArray, '/sim/rotor_health', self._health,
-                              topic_qos('/sim/rotor_health'))
-        n.create_subscription(DiagnosticArray, '/diagnostics', self._diag,
-                              topic_qos('/diagnostics'))
+        self.node.create_subscription(DiagnosticArray, '/diagnostics', self._diag,
+                                      topic_qos('/diagnostics'))
 
-    def _truth(self, msg: Any) -> None:
-        self.truth = True
-        p = msg.pose.pose.position
-        self.position = [p.x, p.y, p.z]
-
-    def _est(self, msg: Any) -> None:
-        if not self.truth:
-            p = msg.pose.pose.position
-            self.position = [p.x, p.y, p.z]
-
-    def _swing(self, msg: Any) -> None:
-        self.swing_deg = [math.degrees(v) for v in msg.position[:2]]
-        self.max_swing_deg = max(self.max_swing_deg, *map(abs, self.swing_deg))
-
-    def _health(self, msg: Any) -> None:
-        self.damage = [1.0 - max(z, 0.0) ** (1.0 / 3.0) for z in msg.data]
+    @staticmethod
+    def _floats(text: str | None) -> list[float] | None:
+        try:
+            values = json.loads(text) if text else None
+            return [float(v) for v in values] if isinstance(values, list) else None
+        except (ValueError, TypeError):
+            return None
 
     def _diag(self, msg: Any) -> None:
         for st in msg.status:
+            values = {kv.key: kv.value for kv in st.values}
             if st.name == '/fts/controller':
-                values = {kv.key: kv.value for kv in st.values}
                 try:
                     self.cmd_rate = float(values.get('cmd_rate_hz', 'nan'))
                 except ValueError:
                     pass
                 self.controller_mode = st.message
+            elif st.name == '/fts/plant':
+                position = self._floats(values.get('position_m'))
+                if position is not None and values.get('sim_time_s', '0') != '0':
+                    self.truth = True
+                    self.position = position
+                damage = self._floats(values.get('rotor_damage'))
+                if damage is not None and len(damage) == 4:
+                    self.damage = damage
+            elif st.name == '/fts/estimator':
+                position = self._floats(values.get('position_m'))
+                if position is not None and not self.truth:
+                    self.position = position
+                swing = self._floats(values.get('swing_deg'))
+                if swing is not None and len(swing) == 2:
+                    self.swing_deg = swing
+                top = self._floats(values.get('swing_max_deg'))
+                if top is not None and len(top) == 2 and all(map(math.isfinite, top)):
+                    self.max_swing_deg = max(self.max_swing_deg, *top)
 
     def spin(self, seconds: float) -> None:
         """Process callbacks for about ``seconds``."""
@@ -336,6 +349,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument('--domain-id', type=int, help='ROS_DOMAIN_ID (sim and sitl profiles)')
     p.add_argument('--mavlink-url', help='add the MAVLink bridge to the profile, talking to '
                    'this URL (e.g. udpout:127.0.0.1:14540 for PX4 SITL)')
+    p.add_argument('--realtime', action='store_true',
+                   help='SCHED_FIFO for the control path and a CPU wake-up latency request '
+                   '(needs root or CAP_SYS_NICE)')
     p.add_argument('--quiet', action='store_true', help='no live status line')
     args = p.parse_args(argv)
 
@@ -377,6 +393,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(f'fts-bringup: profile {args.profile}, scenario {scenario.name}, controller '
           f'{args.controller}, ROS_DOMAIN_ID={os.environ.get("ROS_DOMAIN_ID", "0")}, '
           f'logs in {run_dir / "logs"}', flush=True)
+    if args.realtime:
+        print(f'  real-time: SCHED_FIFO for '
+              f'{", ".join(s.name for s in specs if s.name in RT_PRIORITY)}; DDS over UDP '
+              'only', flush=True)
+        os.environ['FASTDDS_BUILTIN_TRANSPORTS'] = 'UDPv4'  # bringup's own node too
     status = Status(goal)
     children: list[Child] = []
     interrupted = False
@@ -392,8 +413,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         for spec in specs:
             log_path = run_dir / 'logs' / f'{spec.name}.log'
             log = open(log_path, 'wb')
+            env = dict(os.environ)
+            env.pop('FTS_RT_PRIORITY', None)
+            if args.realtime:
+                env['FASTDDS_BUILTIN_TRANSPORTS'] = 'UDPv4'
+                if spec.name in RT_PRIORITY:
+                    env['FTS_RT_PRIORITY'] = str(RT_PRIORITY[spec.name])
             proc = subprocess.Popen(spec.command(), stdout=log, stderr=subprocess.STDOUT,
-                                    env=dict(os.environ), start_new_session=True)
+                                    env=env, start_new_session=True)
             child = Child(spec, proc, log_path, log)
             children.append(child)
             deadline = time.monotonic() + 20.0

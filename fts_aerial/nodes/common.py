@@ -20,6 +20,7 @@ from rclpy.executors import (ExternalShutdownException, MultiThreadedExecutor,
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from fts_aerial import realtime
 from fts_aerial.core.params import (ControllerGains, ParamsError, VehicleParams, flatten,
                                     gains_from_mapping, vehicle_from_mapping)
 from fts_aerial.topics import TOPICS, QosSpec
@@ -27,7 +28,8 @@ from msg_adapters.ros import diagnostics_msg
 
 __all__ = ['message_type', 'qos_profile',
            'topic_qos', 'declare', 'declare_tree', 'vehicle_parameters',
-           'gains_parameters', 'Diagnostics', 'run', 'unflatten', 'now_ns', 'RateMeter']
+           'gains_parameters', 'Diagnostics', 'run', 'unflatten', 'now_ns', 'RateMeter',
+           'WindowStats', 'make_executor']
 
 NS = 1_000_000_000
 
@@ -179,6 +181,33 @@ class RateMeter:
         return rate
 
 
+class WindowStats:
+    """Samples collected between two diagnostics reports, summarised as p50 / p99 / max."""
+
+    def __init__(self, limit: int = 10_000) -> None:
+        self._values: list[float] = []
+        self._limit = limit
+
+    def add(self, value: float) -> None:
+        """One sample (beyond ``limit`` samples in a window the oldest are dropped)."""
+        self._values.append(value)
+        if len(self._values) > self._limit:
+            del self._values[:len(self._values) - self._limit]
+
+    def summary(self, prefix: str) -> dict[str, float]:
+        """``{prefix}_p50``, ``_p99`` and ``_max`` of the window (NaN if empty); then reset."""
+        values = sorted(self._values)
+        self._values = []
+        if not values:
+            nan = float('nan')
+            return {f'{prefix}_p50': nan, f'{prefix}_p99': nan, f'{prefix}_max': nan}
+
+        def pct(q: float) -> float:
+            return values[min(len(values) - 1, int(round(q * (len(values) - 1))))]
+        return {f'{prefix}_p50': pct(0.5), f'{prefix}_p99': pct(0.99),
+                f'{prefix}_max': values[-1]}
+
+
 class Diagnostics:
     """Publishes one DiagnosticStatus per node on /diagnostics once a second.
 
@@ -198,17 +227,24 @@ class Diagnostics:
         level, text, values = self._provider()
         clean = {k: (f'{v:.6g}' if isinstance(v, float) and math.isfinite(v) else v)
                  for k, v in values.items()}
+        clean.setdefault('scheduling', realtime.scheduling())
         self._pub.publish(diagnostics_msg(now_ns(self.node), [
             (self.node.get_fully_qualified_name(), level, text, clean)]))
 
 
 def make_executor() -> Any:
-    """Choose the executor: single-threaded, or with FTS_EXECUTOR=events the experimental one.
+    """Choose the executor: ``FTS_EXECUTOR`` = lean (default), single or events.
 
-    rclpy's C++ events executor has less overhead per callback, but is not the default: with the
-    Jazzy wheels its ROS-clock timers never fire and the graph passed no messages under it.
+    lean is :class:`fts_aerial.nodes.executor.LeanExecutor`; single is rclpy's
+    SingleThreadedExecutor; events is rclpy's experimental C++ events executor, which has less
+    overhead still but is not usable with the Jazzy wheels (its ROS-clock timers never fire and
+    the graph passed no messages under it).
     """
-    if os.environ.get('FTS_EXECUTOR', 'single') == 'events':
+    kind = os.environ.get('FTS_EXECUTOR', 'lean')
+    if kind == 'lean':
+        from fts_aerial.nodes.executor import LeanExecutor
+        return LeanExecutor()
+    if kind == 'events':
         try:
             from rclpy.experimental import EventsExecutor
             return EventsExecutor()
@@ -222,9 +258,12 @@ def run(node_factory: Callable[[Sequence[str]], Node], argv: Sequence[str] | Non
     """Entry point for a node (ros2/demos talker.py pattern).
 
     Spins until SIGINT/SIGTERM; a bad parameter set is reported in one line and gives exit code
-    2. ``node_factory`` may define ``close()`` on its node for work at shutdown.
+    2. ``node_factory`` may define ``close()`` on its node for work at shutdown; a ``trace``
+    attribute (:class:`fts_aerial.nodes.trace.StageTrace`) is written out at shutdown.
     """
     args = list(sys.argv if argv is None else argv)
+    # before rclpy.init: the DDS threads it starts inherit the policy
+    rt_message = realtime.apply_priority_from_env()
     # rclpy's own handlers turn SIGINT and SIGTERM into a shutdown of the context, which ends
     # spin() with ExternalShutdownException
     rclpy.init(args=args, signal_handler_options=rclpy.signals.SignalHandlerOptions.ALL)
@@ -232,6 +271,9 @@ def run(node_factory: Callable[[Sequence[str]], Node], argv: Sequence[str] | Non
     code = 0
     try:
         node = node_factory(rclpy.utilities.remove_ros_args(args))
+        if rt_message is not None:
+            log = node.get_logger()
+            (log.info if rt_message.startswith('real-time') else log.warning)(rt_message)
         executor = MultiThreadedExecutor(num_threads=3) if multithreaded else make_executor()
         executor.add_node(node)
         executor.spin()
@@ -245,6 +287,9 @@ def run(node_factory: Callable[[Sequence[str]], Node], argv: Sequence[str] | Non
             close = getattr(node, 'close', None)
             if close is not None:
                 close()
+            trace = getattr(node, 'trace', None)
+            if trace is not None:
+                trace.close()
             node.destroy_node()
         rclpy.try_shutdown()
     return code

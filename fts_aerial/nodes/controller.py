@@ -36,8 +36,10 @@ from fts_aerial.core.controllers import (CONTROLLERS, ControlOutput, hover_thrus
                                          level_hold, make_controller)
 from fts_aerial.core.params import ParamsError
 from fts_aerial.core.so3 import quat_to_rot
-from fts_aerial.nodes.common import (Diagnostics, RateMeter, declare, gains_parameters,
-                                     now_ns, run, topic_qos, vehicle_parameters)
+from fts_aerial.nodes.common import (Diagnostics, RateMeter, WindowStats, declare,
+                                     gains_parameters, now_ns, run, topic_qos,
+                                     vehicle_parameters)
+from fts_aerial.nodes.trace import StageTrace
 from msg_adapters import ros
 
 __all__ = ['ControllerNode', 'Mode', 'main']
@@ -103,6 +105,7 @@ class ControllerNode(Node):
         self.create_subscription(Bool, '/fts/vehicle/offboard_active', self._on_offboard,
                                  topic_qos('/fts/vehicle/offboard_active'))
         self.core = make_controller(ctype, self.vehicle, self.gains)
+        self.trace = StageTrace('controller')
         self.period_ns = int(round(NS / self.gains.rate_hz))
         self._cmd_pub = self.create_publisher(MultiDOFJointState, '/fts/cmd',
                                               topic_qos('/fts/cmd'))
@@ -110,10 +113,12 @@ class ControllerNode(Node):
                                                 topic_qos('/fts/disturbance/force'))
         self._torque_pub = self.create_publisher(Vector3Stamped, '/fts/disturbance/torque',
                                                  topic_qos('/fts/disturbance/torque'))
-        self.create_subscription(Odometry, '/fts/state/odom', self._on_odom,
-                                 topic_qos('/fts/state/odom'))
+        # swing before odom: when both of a frame are ready together, the executor takes them
+        # in creation order, and the odometry that triggers the update must find its swing
         self.create_subscription(JointState, '/fts/state/swing', self._on_swing,
                                  topic_qos('/fts/state/swing'))
+        self.create_subscription(Odometry, '/fts/state/odom', self._on_odom,
+                                 topic_qos('/fts/state/odom'))
         self.create_subscription(PointStamped, '/fts/goal', self._on_goal, topic_qos('/fts/goal'))
         self.create_subscription(Imu, '/fts/imu', self._on_imu, topic_qos('/fts/imu'))
         self.create_timer(self.period_ns * 1e-9 / 2.0, self._watchdog)
@@ -130,8 +135,10 @@ class ControllerNode(Node):
         self._last_state_rx = 0.0
         self._last_out: ControlOutput | None = None
         self._rate = RateMeter()
-        self._latency_ms = float('nan')
-        self._compute_ms = float('nan')
+        self._latency_ms = WindowStats()
+        self._compute_ms = WindowStats()
+        self._period_error_ms = WindowStats()
+        self._last_publish_ns: int | None = None
         self.swing_missing = 0
         Diagnostics(self, self._diagnostics)
         self.get_logger().info(f'{ctype} controller at {self.gains.rate_hz:.0f} Hz, '
@@ -164,6 +171,7 @@ class ControllerNode(Node):
     def _on_swing(self, msg: Any) -> None:
         try:
             self._swing = ros.swing_from_msg(msg)
+            self.trace.mark('swing_rx', self._swing[0])
         except ros.AdapterError as exc:
             self.get_logger().warning(f'swing message ignored: {exc}')
 
@@ -175,6 +183,7 @@ class ControllerNode(Node):
     def _on_odom(self, msg: Any) -> None:
         t_rx = time.monotonic()
         stamp, state = ros.odom_from_msg(msg)
+        self.trace.mark('odom_rx', stamp)
         if self._first_state_rx is None:
             self._first_state_rx = t_rx
         if self.goal is None and t_rx - self._first_state_rx < self.goal_wait_s:
@@ -228,17 +237,24 @@ class ControllerNode(Node):
             self.core.reset()
             return
         self._last_out = out
-        self._publish(stamp, out)
-        self._compute_ms = (time.monotonic() - t_rx) * 1e3
-        self._latency_ms = (now_ns(self) - stamp) * 1e-6
+        t_pub = self._publish(stamp, out)
+        self._compute_ms.add((time.monotonic() - t_rx) * 1e3)
+        self._latency_ms.add((t_pub - stamp) * 1e-6)
+        if self._last_publish_ns is not None and dt <= 1.5 * self.period_ns * 1e-9:
+            self._period_error_ms.add(abs((t_pub - self._last_publish_ns) * 1e-6 - dt * 1e3))
+        self._last_publish_ns = t_pub
 
-    def _publish(self, stamp: int, out: ControlOutput) -> None:
+    def _publish(self, stamp: int, out: ControlOutput) -> int:
+        """Publish the command, then the estimates; the time the command left [ns]."""
         self._cmd_pub.publish(ros.cmd_msg(stamp, out))
+        t_cmd = now_ns(self)
+        self.trace.mark('cmd_published', stamp)
         self._force_pub.publish(ros.vector3_msg(stamp, ros.WORLD_FRAME,
                                                 out.force_disturbance_hat_n))
         self._torque_pub.publish(ros.vector3_msg(stamp, ros.BODY_FRAME,
                                                  out.torque_disturbance_hat_nm))
         self._rate.tick()
+        return t_cmd
 
     # safety -------------------------------------------------------------------------------------
     def _watchdog(self) -> None:
@@ -282,8 +298,9 @@ class ControllerNode(Node):
         goal = self.goal.tolist() if self.goal is not None else None
         return level, self.mode.value, {
             'controller_type': self.core.name, 'cmd_rate_hz': self._rate.rate_hz(),
-            'commands_published': self._rate.total, 'latency_ms': self._latency_ms,
-            'compute_ms': self._compute_ms, 'goal_m': goal,
+            'commands_published': self._rate.total,
+            **self._latency_ms.summary('latency_ms'), **self._compute_ms.summary('compute_ms'),
+            **self._period_error_ms.summary('period_error_ms'), 'goal_m': goal,
             'goals_accepted': self.goals_accepted, 'goals_rejected': self.goals_rejected,
             'states_skipped': self.states_skipped, 'swing_missing': self.swing_missing,
             'non_finite_outputs': self.non_finite_outputs}

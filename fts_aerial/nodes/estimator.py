@@ -8,6 +8,7 @@ through a short occlusion and withheld once it is lost.
 
 from __future__ import annotations
 
+import math
 from typing import Any, Sequence
 
 from geometry_msgs.msg import PoseStamped
@@ -16,7 +17,9 @@ from rclpy.node import Node
 from sensor_msgs.msg import Imu, JointState
 
 from fts_aerial.core.estimator import Estimator, EstimatorParams, Rejection, SwingStatus
-from fts_aerial.nodes.common import Diagnostics, RateMeter, declare, now_ns, run, topic_qos
+from fts_aerial.nodes.common import (Diagnostics, RateMeter, WindowStats, declare, now_ns, run,
+                                     topic_qos)
+from fts_aerial.nodes.trace import StageTrace
 from msg_adapters import ros
 
 __all__ = ['EstimatorNode', 'main']
@@ -65,6 +68,7 @@ class EstimatorNode(Node):
                                         'payload and quad stamps of one frame differ by at '
                                         'most this [s]', minimum=0.0, maximum=0.1))
         self.core = Estimator(params)
+        self.trace = StageTrace('estimator')
         self._odom_pub = self.create_publisher(Odometry, '/fts/state/odom',
                                                topic_qos('/fts/state/odom'))
         self._swing_pub = self.create_publisher(JointState, '/fts/state/swing',
@@ -81,21 +85,27 @@ class EstimatorNode(Node):
         self._status = SwingStatus.LOST
         self._slack = False
         self._slack_reported = False
-        self._last_latency_ms = float('nan')
+        self._latency_ms = WindowStats()
+        self._position = [float('nan')] * 3
+        self._swing_deg = [float('nan')] * 2
+        self._swing_max_deg = [0.0, 0.0]
         self._lost_reported = False
         Diagnostics(self, self._diagnostics)
 
     def _on_payload(self, msg: Any) -> None:
         stamp, position, _ = ros.pose_from_msg(msg)
+        self.trace.mark('payload_rx', stamp)
         self.core.add_payload(stamp, position)
 
     def _on_imu(self, msg: Any) -> None:
         stamp, omega, _ = ros.imu_from_msg(msg)
+        self.trace.mark('imu_rx', stamp)
         self.core.add_gyro(stamp, omega)
 
     def _on_quad(self, msg: Any) -> None:
         self._in.tick()
         stamp, position, quat = ros.pose_from_msg(msg)
+        self.trace.mark('quad_rx', stamp)
         out = self.core.add_quad_pose(stamp, position, quat)
         if out is None:
             return
@@ -103,13 +113,18 @@ class EstimatorNode(Node):
         if out.swing_status is not SwingStatus.LOST:
             self._swing_pub.publish(ros.swing_msg(stamp, out.state.swing, out.state.swing_rate))
             self._lost_reported = False
+            self._swing_deg = [math.degrees(a) for a in out.state.swing]
+            self._swing_max_deg = [max(m, abs(a)) for m, a in
+                                   zip(self._swing_max_deg, self._swing_deg)]
         elif not self._lost_reported:
             self.get_logger().warning('payload not seen for longer than the occlusion timeout:'
                                       ' swing reported lost')
             self._lost_reported = True
         self._odom_pub.publish(ros.odom_msg(stamp, out.state))
+        self.trace.mark('state_published', stamp)
+        self._latency_ms.add((now_ns(self) - stamp) * 1e-6)
         self._out.tick()
-        self._last_latency_ms = (now_ns(self) - stamp) * 1e-6
+        self._position = out.state.position.tolist()
         if out.slack_cable and not self._slack_reported:
             self.get_logger().warning(
                 f'slack cable: payload {out.cable_length_measured_m:.3f} m from the quad, '
@@ -126,10 +141,14 @@ class EstimatorNode(Node):
             level, text = 1, 'slack cable'
         if self.core.is_stale(now_ns(self)):
             level, text = 2, 'quad pose stale: no state published'
+        swing_max, self._swing_max_deg = self._swing_max_deg, [0.0, 0.0]
         return level, text, {
+            'position_m': [round(v, 4) for v in self._position],
+            'swing_deg': [round(v, 3) for v in self._swing_deg],
+            'swing_max_deg': [round(v, 3) for v in swing_max],
             'quad_pose_rate_hz': self._in.rate_hz(), 'state_rate_hz': self._out.rate_hz(),
             'states_published': self._out.total, 'swing_status': self._status.value,
-            'slack_cable': self._slack, 'latency_ms': self._last_latency_ms,
+            'slack_cable': self._slack, **self._latency_ms.summary('latency_ms'),
             'rejected_non_finite': rej[Rejection.NON_FINITE],
             'rejected_non_unit_quaternion': rej[Rejection.NON_UNIT_QUATERNION],
             'rejected_stamp_not_increasing': rej[Rejection.STAMP_NOT_INCREASING],

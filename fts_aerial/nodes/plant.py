@@ -7,6 +7,12 @@ is due, and publishes what a mocap system would (/mocap/quad/pose, /mocap/payloa
 rate and attitude, as a flight controller reports them) and ground truth on /sim/truth/...,
 /sim/rotor_health and /sim/motor_speeds.
 
+A real mocap system stamps a frame when it is captured and delivers it ``latency_s`` later. So
+that a latency of 0 means 0, the plant computes each frame ``frame_lead_s`` ahead of its instant
+(integrating to the instant with the command then held) and releases it at the instant; without
+the lead the frame would leave as late as the timer wakes up plus the integration takes
+(0.7 ms p50 here).
+
 The vehicle waits, frozen at its initial state, until the first command arrives: that instant is
 t = 0 of the scenario (damage event times count from it). Blade damage comes from the scenario's
 events and can be set at runtime: ``rotor_damage`` = four fractions Delta H / H, e.g.
@@ -16,6 +22,7 @@ events and can be set at runtime: ``rotor_damage`` = four fractions Delta H / H,
 from __future__ import annotations
 
 import math
+import time
 from collections import deque
 from typing import Any, Sequence
 
@@ -31,8 +38,9 @@ from fts_aerial.core.damage import Mixer
 from fts_aerial.core.params import ParamsError
 from fts_aerial.core.plant import Plant, PlantState
 from fts_aerial.core.so3 import exp_so3, rot_to_quat, rot_z, yaw_of
-from fts_aerial.nodes.common import (Diagnostics, RateMeter, declare, now_ns, run, topic_qos,
-                                     vehicle_parameters)
+from fts_aerial.nodes.common import (Diagnostics, RateMeter, WindowStats, declare, now_ns, run,
+                                     topic_qos, vehicle_parameters)
+from fts_aerial.nodes.trace import StageTrace
 from msg_adapters import ros
 
 __all__ = ['PlantNode', 'main', 'windows_from_flat']
@@ -82,6 +90,10 @@ class PlantNode(Node):
                                                  minimum=0.0, maximum=1.0,
                                                  dynamic_typing=True)))
         seed = declare(self, m + 'seed', 0, 'noise seed', dynamic_typing=True)
+        self.lead_ns = int(NS * float(declare(self, 'frame_lead_s', 0.0015,
+                                              'a frame is computed this long before its '
+                                              'instant and released at it [s]', minimum=0.0,
+                                              maximum=0.005)))
         self.drop_p = declare(self, m + 'dropout_probability', 0.0,
                               'chance that a mocap frame is lost', minimum=0.0, maximum=1.0)
         drop_flat = declare(self, m + 'dropouts_s', [0.0],
@@ -103,6 +115,7 @@ class PlantNode(Node):
             self.events.append((int(float(t) * NS), int(rotor), float(frac)))
         self.events.sort()
         self.mixer = Mixer(self.vehicle)
+        self.trace = StageTrace('plant')
         self.plant = Plant(self.vehicle, PlantState(position=np.array(initial, dtype=float),
                                                     rotation=rot_z(float(yaw))))
         declare(self, 'rotor_damage', [0.0, 0.0, 0.0, 0.0],
@@ -150,7 +163,11 @@ class PlantNode(Node):
         self._closing = False
         self.context.on_shutdown(self._on_shutdown)
         self._frame_ns = int(round(NS / self.mocap_rate_hz))
+        if self.lead_ns >= self._frame_ns // 2:
+            raise ParamsError(source, 'frame_lead_s', 'must be below half the mocap period')
         self._frame_timer = self.create_timer(1.0 / self.mocap_rate_hz, self._on_frame)
+        self._phase_timer: Any = None
+        self._release_late_ms = WindowStats()  # release time - frame instant
         Diagnostics(self, self._diagnostics)
         self.get_logger().info(
             f'plant at {np.round(initial, 3).tolist()} m, mocap {self.mocap_rate_hz:.0f} Hz, '
@@ -289,6 +306,7 @@ class PlantNode(Node):
             self.rejected_cmds += 1
             self.get_logger().warning('/fts/cmd with a non-finite field rejected')
             return
+        self.trace.mark('cmd_rx', cmd.stamp_ns)
         if self._start_ns is None:
             self._take_off('first command: flying')
         self._advance_to_now()
@@ -298,11 +316,29 @@ class PlantNode(Node):
 
     def _take_off(self, why: str) -> None:
         self._start_ns = now_ns(self)
-        self._frame_timer.reset()  # frames at take-off + k periods
+        # frames at take-off + k periods, each computed frame_lead_s ahead: a one-shot timer
+        # phases the frame timer to that lead
+        self._frame_timer.cancel()
+        self._phase_timer = self.create_timer(
+            (self._frame_ns - self.lead_ns) * 1e-9, self._phase_frames)
         self.get_logger().info(why)
         while self.events and self.events[0][0] <= 0:
             _, rotor, frac = self.events.pop(0)
             self._apply_damage(rotor, frac)
+
+    def _phase_frames(self) -> None:
+        if self._phase_timer is not None:
+            self.destroy_timer(self._phase_timer)
+            self._phase_timer = None
+        self._frame_timer.reset()
+        self._on_frame()
+
+    def _release_at(self, t_ns: int) -> None:
+        """Sleep until the wall-clock instant ``t_ns`` (at most the frame lead)."""
+        wait = t_ns - now_ns(self)
+        if wait > 0:
+            time.sleep(min(wait, self.lead_ns) * 1e-9)
+        self._release_late_ms.add((now_ns(self) - t_ns) * 1e-6)
 
     def _lost(self, windows: list[tuple[int, int]]) -> bool:
         return any(a <= self._sim_ns < b for a, b in windows)
@@ -315,14 +351,15 @@ class PlantNode(Node):
             return
         if self.px4 is not None and self._start_ns is None and self.px4.flying:
             self._take_off('armed and in OFFBOARD: flying')
-        # frames on an exact grid, as a mocap system's frame clock gives them: the timer fires a
-        # little late, so integrate only up to the grid instant (commands, arriving between
-        # frames, move the simulation on to the wall clock)
+            return  # the first frame comes phased to take-off
+        # frames on an exact grid, as a mocap system's frame clock gives them: the timer fires
+        # frame_lead_s before the grid instant (plus its jitter), the plant integrates up to the
+        # instant (commands, arriving between frames, move the simulation on to the wall clock)
+        # and the frame leaves at the instant
         grid = None
         if self._start_ns is not None:
-            # the frame timer is phased to take-off: the nearest grid instant is at most a
-            # timer jitter away (integrating up to 1 ms ahead of the wall clock is harmless)
-            grid = round((now_ns(self) - self._start_ns) / self._frame_ns) * self._frame_ns
+            grid = round((now_ns(self) + self.lead_ns - self._start_ns) / self._frame_ns) * \
+                self._frame_ns
             grid = max(grid, self._sim_ns)
         now = self._advance_to_now(grid)
         stamp = now if self._start_ns is None else self._start_ns + self._sim_ns
@@ -334,20 +371,24 @@ class PlantNode(Node):
             else (lambda: 0.0)
         quad = ros.pose_msg(stamp, st.position + noise(), rot_to_quat(rot))
         payload = ros.pose_msg(stamp, self.plant.payload_position + noise(), (1.0, 0.0, 0.0, 0.0))
-        self._imu_pub.publish(ros.imu_msg(stamp, st.angular_velocity, rot_to_quat(st.rotation)))
-        if self.px4 is not None:
-            self.px4.send_attitude(st.rotation, st.angular_velocity)
+        imu = ros.imu_msg(stamp, st.angular_velocity, rot_to_quat(st.rotation))
         dropped = self._lost(self.dropouts) or (self.drop_p > 0 and self.rng.random() <
                                                 self.drop_p)
         if not dropped:
             self._pending.append((stamp + self.latency_ns,
                                   None if self._lost(self.occlusions) else payload, quad))
-        while self._pending and self._pending[0][0] <= now:
+        if self._start_ns is not None:
+            self._release_at(stamp)
+        self._imu_pub.publish(imu)
+        while self._pending and self._pending[0][0] <= stamp:
             _, payload_msg, quad_msg = self._pending.popleft()
             if payload_msg is not None:
                 self._payload_pub.publish(payload_msg)
             self._quad_pub.publish(quad_msg)
+            self.trace.mark('frame_released', ros.time_to_ns(quad_msg.header.stamp))
             self.frames.tick()
+        if self.px4 is not None:
+            self.px4.send_attitude(st.rotation, st.angular_velocity)
         if self._start_ns is None:
             return  # ground truth only from take-off on: t = 0 of a bag is the flight's start
         self._odom_pub.publish(ros.odom_msg(stamp, st))
@@ -366,6 +407,7 @@ class PlantNode(Node):
         values = {
             'sim_time_s': self._sim_ns * 1e-9, 'mocap_rate_hz': self.frames.rate_hz(),
             'cmd_rate_hz': self.cmds.rate_hz(), 'commands_rejected': self.rejected_cmds,
+            **self._release_late_ms.summary('frame_release_late_ms'),
             'position_m': np.round(st.position, 4).tolist(),
             'swing_deg': np.round(np.degrees(st.swing), 3).tolist(),
             'rotor_damage': self.mixer.damage_fraction.tolist(), **extra}
