@@ -6,6 +6,7 @@ wrapper (spin, clean shutdown on SIGINT/SIGTERM).
 
 from __future__ import annotations
 
+import gc
 import math
 import os
 import sys
@@ -274,6 +275,11 @@ def run(node_factory: Callable[[Sequence[str]], Node], argv: Sequence[str] | Non
         if rt_message is not None:
             log = node.get_logger()
             (log.info if rt_message.startswith('real-time') else log.warning)(rt_message)
+        # everything built so far lives as long as the node: out of the collector's way, so that
+        # a full collection in flight walks only what the loop allocates (not the ~100 000
+        # objects of rclpy, numpy and the messages' modules)
+        gc.collect()
+        gc.freeze()
         executor = MultiThreadedExecutor(num_threads=3) if multithreaded else make_executor()
         executor.add_node(node)
         executor.spin()
