@@ -37,6 +37,7 @@ bench: venv
 	$(PY) bench/bench_closed_loop.py
 	$(PY) bench/bench_live_latency.py
 	$(PY) bench/bench_mavlink.py
+	$(PY) bench/bench_executor.py
 
 lint: venv
 	$(PY) -m flake8 fts_aerial msg_adapters test bench

@@ -1,9 +1,9 @@
 """Benchmark: latency and jitter of the live graph, and CPU per node, all nodes running.
 
 Starts ``fts-bringup --profile sim`` (plant, estimator, controller, recorder) on a domain of its
-own, once as it is by default and once with ``--realtime`` (SCHED_FIFO for the control path, DDS
-over UDP, see fts_aerial/realtime.py), in one run so that the two can be compared on this shared
-machine. A probe node subscribes as the plant does and measures:
+own, once with ``--no-realtime`` and once as by default (``--realtime``: SCHED_FIFO for the
+control path, DDS over UDP, see fts_aerial/realtime.py), in one run so that the two can be
+compared on this shared machine. A probe node subscribes as the plant does and measures:
 
 - latency from a mocap frame's stamp to the /fts/cmd computed from it, as a subscriber of
   /fts/cmd receives it (p50 / p99 / max);
@@ -17,7 +17,8 @@ machine. A probe node subscribes as the plant does and measures:
   by their stamps and by their arrival at the subscriber (p50 / p99 / max of its magnitude);
 - CPU per node over the run (user + system time from /proc).
 
-    python bench/bench_live_latency.py [--duration S] [--scenario NAME] [--only default|realtime]
+    python bench/bench_live_latency.py [--duration S] [--scenario NAME]
+                                       [--only realtime|no-realtime]
 
 The probe runs under rclpy with fts_aerial's executor, in its own thread-free loop, at the
 controller's priority in the real-time run (as the plant or the MAVLink bridge would).
@@ -83,8 +84,7 @@ def measure(args: argparse.Namespace, realtime: bool) -> None:
                ROS_DOMAIN_ID=str(domain), FTS_TRACE_DIR=str(run_dir / 'trace'))
     cmd = [sys.executable, '-m', 'fts_aerial.bringup', '--scenario', args.scenario,
            '--duration', '0', '--quiet', '--domain-id', str(domain)]
-    if realtime:
-        cmd.append('--realtime')
+    cmd.append('--realtime' if realtime else '--no-realtime')
     if not args.no_record:
         cmd += ['--record', str(run_dir)]
     out_path = run_dir / 'bringup.out'
@@ -192,7 +192,8 @@ def measure(args: argparse.Namespace, realtime: bool) -> None:
 
     stamps = np.array([s for _, s in cmd_rx], dtype=np.int64)
     arrivals = np.array([rx for rx, _ in cmd_rx], dtype=np.int64)
-    print(f'\n{"--realtime" if realtime else "default"}: live graph, {args.scenario}, '
+    print(f'\n{"--realtime (default)" if realtime else "--no-realtime"}: live graph, '
+          f'{args.scenario}, '
           f'{wall:.0f} s measured, recorder {"off" if args.no_record else "on"}, '
           f'on {os.cpu_count()} cores')
     if rt_line:
@@ -221,11 +222,11 @@ def main() -> None:
     p.add_argument('--duration', type=float, default=20.0)
     p.add_argument('--scenario', default='flight_blade_damage')
     p.add_argument('--no-record', action='store_true', help='without the recorder')
-    p.add_argument('--only', choices=['default', 'realtime'])
+    p.add_argument('--only', choices=['realtime', 'no-realtime'])
     args = p.parse_args()
     if args.only != 'realtime':
         measure(args, realtime=False)
-    if args.only != 'default':
+    if args.only != 'no-realtime':
         measure(args, realtime=True)
 
 

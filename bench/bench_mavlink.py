@@ -1,11 +1,19 @@
 """Benchmark: latency from /fts/cmd to the SET_ATTITUDE_TARGET datagram, and sustained rate.
 
 Starts the ``mavlink_bridge`` node pointed at a UDP socket on 127.0.0.1, publishes /fts/cmd at
-the given rate from a probe node, and timestamps (wall clock) each publish and each datagram
-that arrives; the setpoint carries the command's stamp in ``time_boot_ms`` order, so datagram k
-answers command k.
+the given rate from a probe node (each command stamped with the wall clock just before it is
+published) and measures:
 
-    python bench/bench_mavlink.py [--rate HZ] [--duration S]
+- /fts/cmd published -> SET_ATTITUDE_TARGET handed to the socket by the bridge, from the
+  bridge's stage trace (``FTS_TRACE_DIR``, fts_aerial/nodes/trace.py): the datagram leaving the
+  bridge, exact per command;
+- the same to the datagram's arrival at the listening socket (one loopback hop more);
+- the sustained rate.
+
+Once as under ``fts-bringup --no-realtime``, once as under its default ``--realtime``
+(SCHED_FIFO, DDS over UDP), in one run:
+
+    python bench/bench_mavlink.py [--rate HZ] [--duration S] [--only realtime|no-realtime]
 """
 
 from __future__ import annotations
@@ -16,6 +24,7 @@ import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from pathlib import Path
@@ -27,22 +36,34 @@ from sensor_msgs.msg import MultiDOFJointState
 
 from fts_aerial.core.controllers import ControlOutput
 from fts_aerial.nodes.common import topic_qos
+from fts_aerial.nodes.trace import load_trace
 from msg_adapters import ros
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument('--rate', type=float, default=100.0)
-    p.add_argument('--duration', type=float, default=10.0)
-    args = p.parse_args()
-    domain = 215 + os.getpid() % 8  # 215-232: safe on Linux
+def _pct(values: list[float]) -> str:
+    a = np.asarray(values, dtype=float)
+    if a.size == 0:
+        return 'no samples'
+    return (f'p50 {np.percentile(a, 50):.3f}  p99 {np.percentile(a, 99):.3f}  '
+            f'max {a.max():.3f} ms  (n={a.size})')
+
+
+def measure(args: argparse.Namespace, realtime: bool) -> None:
+    """One bridge, measured; prints the figures."""
+    domain = 215 + (os.getpid() + int(realtime)) % 18  # 215-232: safe on Linux
+    trace_dir = Path(tempfile.mkdtemp(prefix='fts_bench_mavlink_'))
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(('127.0.0.1', 0))
     port = sock.getsockname()[1]
     sock.settimeout(0.1)
-    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', ROS_DOMAIN_ID=str(domain))
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', ROS_DOMAIN_ID=str(domain),
+               FTS_TRACE_DIR=str(trace_dir))
+    transports = os.environ.get('FASTDDS_BUILTIN_TRANSPORTS')
+    if realtime:
+        env.update(FTS_RT_PRIORITY='50', FASTDDS_BUILTIN_TRANSPORTS='UDPv4')
+        os.environ['FASTDDS_BUILTIN_TRANSPORTS'] = 'UDPv4'  # the probe as well
     bridge = subprocess.Popen(
         [sys.executable, '-m', 'fts_aerial.nodes.mavlink_bridge', '--ros-args', '--params-file',
          str(ROOT / 'params' / 'vehicle_f450.yaml'), '-p', f'url:=udpout:127.0.0.1:{port}'],
@@ -79,9 +100,9 @@ def main() -> None:
         due = t0 + k / args.rate
         while time.monotonic() < due:
             time.sleep(0.0001)
-        msg = ros.cmd_msg(time.time_ns(), out)
-        sent.append(time.time_ns())
-        pub.publish(msg)
+        stamp = time.time_ns()
+        pub.publish(ros.cmd_msg(stamp, out))
+        sent.append(stamp)
         k += 1
     time.sleep(0.3)
     stop.set()
@@ -90,22 +111,43 @@ def main() -> None:
     rclpy.try_shutdown(context=ctx)
     bridge.send_signal(signal.SIGINT)
     bridge.wait(timeout=20)
+    if transports is None:
+        os.environ.pop('FASTDDS_BUILTIN_TRANSPORTS', None)
+    else:
+        os.environ['FASTDDS_BUILTIN_TRANSPORTS'] = transports
     setpoints = [t for t, mid in arrivals if mid == 82]
     # pair each command with the first setpoint that arrived after it
-    lat = []
+    rx_lat = []
     j = 0
     for t_pub in sent:
         while j < len(setpoints) and setpoints[j] < t_pub:
             j += 1
         if j < len(setpoints):
-            lat.append((setpoints[j] - t_pub) * 1e-6)
+            rx_lat.append((setpoints[j] - t_pub) * 1e-6)
             j += 1
-    a = np.array(lat)
-    print(f'mavlink bridge, {args.rate:.0f} Hz for {args.duration:.0f} s on loopback UDP')
-    print(f'  /fts/cmd publish -> datagram received   p50 {np.percentile(a, 50):.3f}  '
-          f'p99 {np.percentile(a, 99):.3f}  max {a.max():.3f} ms  (n={a.size})')
+    trace = load_trace(trace_dir / 'mavlink_bridge.npz')
+    stamps = set(sent)
+    out_lat = [(t - k) * 1e-6 for k, t in trace.get('setpoint_sent', {}).items() if k in stamps]
+    in_lat = [(t - k) * 1e-6 for k, t in trace.get('cmd_rx', {}).items() if k in stamps]
+    print(f'\n{"--realtime (default)" if realtime else "--no-realtime"}: mavlink bridge, '
+          f'{args.rate:.0f} Hz for {args.duration:.0f} s on loopback UDP')
+    print(f'  /fts/cmd published -> taken by the bridge      {_pct(in_lat)}')
+    print(f'  /fts/cmd published -> datagram leaves bridge   {_pct(out_lat)}')
+    print(f'  /fts/cmd published -> datagram received        {_pct(rx_lat)}')
     print(f'  sustained rate {len(setpoints) / args.duration:.1f} setpoints/s '
           f'({len(setpoints)} of {len(sent)} commands)')
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument('--rate', type=float, default=100.0)
+    p.add_argument('--duration', type=float, default=10.0)
+    p.add_argument('--only', choices=['realtime', 'no-realtime'])
+    args = p.parse_args()
+    if args.only != 'realtime':
+        measure(args, realtime=False)
+    if args.only != 'no-realtime':
+        measure(args, realtime=True)
 
 
 if __name__ == '__main__':

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 
@@ -17,14 +18,18 @@ PROBE = ('from fts_aerial import realtime; import json; '
          'print(json.dumps([realtime.apply_priority_from_env(), realtime.scheduling()]))')
 
 
-def _in_child(value: str | None) -> tuple[str | None, str]:
+# runs a command without the capability SCHED_FIFO needs, as an unprivileged user would
+NO_SYS_NICE = ['setpriv', '--bounding-set=-sys_nice', '--inh-caps=-sys_nice']
+
+
+def _in_child(value: str | None, prefix: list[str] | None = None) -> tuple[str | None, str]:
     """apply_priority_from_env() in a child process (never in the test process itself)."""
     env = dict(os.environ)
     env.pop('FTS_RT_PRIORITY', None)
     if value is not None:
         env['FTS_RT_PRIORITY'] = value
-    out = subprocess.run([sys.executable, '-c', PROBE], env=env, capture_output=True,
-                         text=True, timeout=30, check=True).stdout
+    out = subprocess.run([*(prefix or []), sys.executable, '-c', PROBE], env=env,
+                         capture_output=True, text=True, timeout=30, check=True).stdout
     message, policy = json.loads(out)
     return message, policy
 
@@ -62,6 +67,32 @@ def test_priority_applied_or_refusal_explained():
         assert message == 'real-time scheduling: SCHED_FIFO priority 20'
     else:
         assert policy == 'SCHED_OTHER' and 'refused' in message
+
+
+@pytest.mark.skipif(not shutil.which('setpriv') or not _fifo_allowed(),
+                    reason='needs setpriv and the right to SCHED_FIFO to take it away')
+def test_refused_without_the_capability():
+    message, policy = _in_child('20', NO_SYS_NICE)
+    assert policy == 'SCHED_OTHER'
+    assert message.startswith('SCHED_FIFO 20 refused') and 'CAP_SYS_NICE' in message
+
+
+@pytest.mark.live
+@pytest.mark.skipif(not shutil.which('setpriv') or not _fifo_allowed(),
+                    reason='needs setpriv and the right to SCHED_FIFO to take it away')
+def test_bringup_flies_on_when_real_time_is_refused(tmp_path):
+    """Without CAP_SYS_NICE the nodes run under the normal scheduler, bringup says so, the
+    flight goes on."""
+    from live_helpers import ROOT, fresh_domain, live_env
+    out = subprocess.run([*NO_SYS_NICE, sys.executable, '-m', 'fts_aerial.bringup',
+                          '--scenario', 'hover_blade_damage', '--duration', '4', '--quiet',
+                          '--record', str(tmp_path)], env=live_env(fresh_domain()), cwd=ROOT,
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert 'real-time refused for plant, estimator, controller' in out.stdout, out.stdout
+    assert 'SCHED_FIFO 50 refused' in (tmp_path / 'logs' / 'controller.log').read_text()
+    record = json.loads((tmp_path / 'metrics.json').read_text())
+    assert record['duration_s'] > 3.0
 
 
 def test_stage_trace_round_trip(tmp_path, monkeypatch):

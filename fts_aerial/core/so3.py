@@ -95,8 +95,18 @@ def rot_to_quat(r: np.ndarray) -> np.ndarray:
     return q / np.linalg.norm(q)
 
 
+_I3 = np.eye(3)
+
+
 def project_to_so3(r: np.ndarray) -> np.ndarray:
-    """Nearest rotation to ``r`` in the Frobenius norm (polar decomposition by SVD)."""
+    """Nearest rotation to ``r`` in the Frobenius norm (polar decomposition by SVD).
+
+    A matrix that already is a rotation to 1e-12 is returned as it is (the SVD is the dearest
+    step of a command's way to the wire, and a command decoded from a quaternion is one).
+    """
+    r = np.asarray(r, dtype=float)
+    if np.abs(r.T @ r - _I3).max() <= 1e-12 and np.linalg.det(r) > 0.0:
+        return r
     u, _, vt = np.linalg.svd(r)
     d = np.sign(np.linalg.det(u @ vt))
     return u @ np.diag([1.0, 1.0, d]) @ vt

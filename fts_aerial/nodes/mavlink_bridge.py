@@ -52,8 +52,9 @@ from std_srvs.srv import SetBool  # noqa: E402
 from fts_aerial.core.command import AttitudeThrustCommand  # noqa: E402
 from fts_aerial.core.params import ParamsError  # noqa: E402
 from fts_aerial.core.so3 import rot_to_quat, rot_z, yaw_of  # noqa: E402
-from fts_aerial.nodes.common import (Diagnostics, RateMeter, declare, now_ns, run,  # noqa
-                                     topic_qos, vehicle_parameters)
+from fts_aerial.nodes.common import (Diagnostics, RateMeter, WindowStats, declare,  # noqa
+                                     now_ns, run, topic_qos, vehicle_parameters)
+from fts_aerial.nodes.trace import StageTrace  # noqa: E402
 from msg_adapters import mavlink as mav_adapter  # noqa: E402
 from msg_adapters import ros  # noqa: E402
 
@@ -182,7 +183,8 @@ class MavlinkBridgeNode(Node):
         self.custom_mode = 0
         self._acks: dict[int, tuple[threading.Event, list[int]]] = {}
         self._yaw = 0.0
-        self._latency_ms = float('nan')
+        self._latency_ms = WindowStats()
+        self.trace = StageTrace('mavlink_bridge')
         self._imu_pub = self.create_publisher(Imu, '/fts/imu', topic_qos('/fts/imu'))
         self._att_pub = self.create_publisher(QuaternionStamped, '/fts/vehicle/attitude',
                                               topic_qos('/fts/vehicle/attitude'))
@@ -206,11 +208,12 @@ class MavlinkBridgeNode(Node):
     def _time_boot_ms(self) -> int:
         return int((time.monotonic() - self._boot) * 1000) & 0xFFFFFFFF
 
-    def _send_target(self, target: mav_adapter.AttitudeTarget) -> None:
+    def _send_target(self, target: mav_adapter.AttitudeTarget, stamp_ns: int) -> None:
         with self._lock:
             self.conn.mav.set_attitude_target_send(
                 self._time_boot_ms(), self.target_sys, self.target_comp, target.type_mask,
                 list(target.q_wxyz), *target.body_rates_frd, target.thrust)
+        self.trace.mark('setpoint_sent', stamp_ns)
         self.sent.tick()
         self._last_send = time.monotonic()
 
@@ -220,6 +223,7 @@ class MavlinkBridgeNode(Node):
         except ros.AdapterError:
             self.dropped += 1
             return
+        self.trace.mark('cmd_rx', cmd.stamp_ns)
         target = mav_adapter.encode_attitude_target(
             cmd, self.model, type_mask=self.type_mask, tilt_max_rad=self.tilt_max,
             max_rate_rad_s=self.rate_max, max_thrust_n=self.thrust_max)
@@ -231,8 +235,8 @@ class MavlinkBridgeNode(Node):
             self._stream_start = now
         self._last_cmd_rx = now
         self._stale_since = None
-        self._send_target(target)
-        self._latency_ms = (now_ns(self) - cmd.stamp_ns) * 1e-6
+        self._send_target(target, cmd.stamp_ns)
+        self._latency_ms.add((now_ns(self) - cmd.stamp_ns) * 1e-6)
 
     def _watchdog(self) -> None:
         now = time.monotonic()
@@ -253,7 +257,7 @@ class MavlinkBridgeNode(Node):
                 tilt_max_rad=self.tilt_max, max_rate_rad_s=self.rate_max,
                 max_thrust_n=self.thrust_max)
             if target is not None:
-                self._send_target(target)
+                self._send_target(target, cmd.stamp_ns)
 
     def _heartbeat(self) -> None:
         with self._lock:
@@ -354,7 +358,7 @@ class MavlinkBridgeNode(Node):
             else now - self._last_heard, 'setpoint_rate_hz': self.sent.rate_hz(),
             'setpoints_sent': self.sent.total, 'commands_dropped': self.dropped,
             'rx_rate_hz': self.heard.rate_hz(), 'armed': self.armed,
-            'offboard_active': self.offboard_active, 'latency_ms': self._latency_ms,
+            'offboard_active': self.offboard_active, **self._latency_ms.summary('latency_ms'),
             'signing': self.signing, 'rejected_unsigned': sig.reject_count,
             'bad_signatures': sig.badsig_count}
 
