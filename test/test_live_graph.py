@@ -73,11 +73,12 @@ def test_flight_with_mocap_noise_end_to_end(tmp_path):
 
 
 def test_live_graph_agrees_with_the_offline_simulator(tmp_path):
-    """Same scenario, noise off: final positions within 1 cm, max swing close.
+    """Same scenario, noise off: final positions within 1 cm, max swing within 1.5 deg.
 
-    The issue asks for 1.5 deg; most runs here give 0.3-0.8 deg, but the start-up transient of
-    the live graph varies with the machine's load (one fresh-clone run gave 1.86 deg), so the
-    test allows 2.5 deg and issue 3 stays open on this point.
+    Under bringup's default real-time scheduling the live runs here end within 0.1 deg of the
+    offline one. Where SCHED_FIFO is refused (an unprivileged machine) the start-up transient
+    varies with the machine's load (up to 1.2 deg here, once 1.86 deg), so the test then allows
+    2.5 deg.
     """
     from fts_aerial.sim.cli import simulate
     run = Bringup(['--scenario', 'flight_blade_damage', '--duration', '22'], fresh_domain(),
@@ -87,7 +88,9 @@ def test_live_graph_agrees_with_the_offline_simulator(tmp_path):
     live = json.loads((tmp_path / 'live' / 'metrics.json').read_text())
     off = offline[0]
     assert np.linalg.norm(np.subtract(live['final_position_m'], off['final_position_m'])) < 0.01
-    assert abs(max(live['max_swing_deg']) - max(off['max_swing_deg'])) < 2.5, (live, off)
+    controller_log = (tmp_path / 'live' / 'logs' / 'controller.log').read_text()
+    tolerance = 1.5 if 'SCHED_FIFO priority' in controller_log else 2.5
+    assert abs(max(live['max_swing_deg']) - max(off['max_swing_deg'])) < tolerance, (live, off)
 
 
 def test_bad_input_never_crashes_nor_leaks_non_finite_values(tmp_path):

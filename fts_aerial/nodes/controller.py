@@ -182,6 +182,7 @@ class ControllerNode(Node):
 
     def _on_odom(self, msg: Any) -> None:
         t_rx = time.monotonic()
+        t_rx_ns = now_ns(self)
         stamp, state = ros.odom_from_msg(msg)
         self.trace.mark('odom_rx', stamp)
         if self._first_state_rx is None:
@@ -238,7 +239,7 @@ class ControllerNode(Node):
             return
         self._last_out = out
         t_pub = self._publish(stamp, out)
-        self._compute_ms.add((time.monotonic() - t_rx) * 1e3)
+        self._compute_ms.add((t_pub - t_rx_ns) * 1e-6)  # state taken -> command sent
         self._latency_ms.add((t_pub - stamp) * 1e-6)
         if self._last_publish_ns is not None and dt <= 1.5 * self.period_ns * 1e-9:
             self._period_error_ms.add(abs((t_pub - self._last_publish_ns) * 1e-6 - dt * 1e3))
