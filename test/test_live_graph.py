@@ -91,6 +91,14 @@ def test_live_graph_agrees_with_the_offline_simulator(tmp_path):
     controller_log = (tmp_path / 'live' / 'logs' / 'controller.log').read_text()
     tolerance = 1.5 if 'SCHED_FIFO priority' in controller_log else 2.5
     assert abs(max(live['max_swing_deg']) - max(off['max_swing_deg'])) < tolerance, (live, off)
+    # the observer settles as fast live as offline after each cut (the bag's damage marks sit
+    # on the frame that shows the damage)
+    for ev_live, ev_off in zip(live['observer_convergence_s'], off['observer_convergence_s'],
+                               strict=True):
+        assert ev_live['rotor'] == ev_off['rotor']
+        for a, b in zip([ev_live['thrust_s'], *ev_live['torque_s']],
+                        [ev_off['thrust_s'], *ev_off['torque_s']]):
+            assert a is not None and b is not None and abs(a - b) < 0.1, (ev_live, ev_off)
 
 
 def test_bad_input_never_crashes_nor_leaks_non_finite_values(tmp_path):

@@ -104,6 +104,7 @@ def series_from_bag(path: str | Path) -> RunSeries:
               '/sim/truth/disturbance/force', '/sim/truth/disturbance/torque',
               '/sim/rotor_health', '/sim/motor_speeds']
     data: dict[str, list[tuple[int, Any]]] = {name: [] for name in wanted}
+    frame_stamp: int | None = None  # stamp of the plant's latest frame, in log order
     with BagReader(path) as bag:
         meta = bag.metadata('fts_aerial') or {}
         present = set(bag.topics())
@@ -112,6 +113,8 @@ def series_from_bag(path: str | Path) -> RunSeries:
             if m.topic.endswith('/odom'):
                 stamp, state = odom_from_msg(msg)
                 data[m.topic].append((stamp, state.position))
+                if m.topic == '/sim/truth/odom':
+                    frame_stamp = stamp
             elif m.topic.endswith('/swing'):
                 stamp, swing, _ = swing_from_msg(msg)
                 data[m.topic].append((stamp, swing))
@@ -127,8 +130,12 @@ def series_from_bag(path: str | Path) -> RunSeries:
                 stamp, vec, _ = vector3_from_msg(msg)
                 data[m.topic].append((stamp, vec))
             else:
-                # Float64MultiArray carries no stamp: the log time stands in
-                data[m.topic].append((int(m.log_time_ns), float_array_from_msg(msg)))
+                # Float64MultiArray carries no stamp. The plant publishes it right after the
+                # frame's /sim/truth/odom, so it takes that frame's stamp (its receive time
+                # would put a damage event a few ms late, after the frame that shows it);
+                # without truth odometry the log time stands in
+                stamp = frame_stamp if frame_stamp is not None else int(m.log_time_ns)
+                data[m.topic].append((stamp, float_array_from_msg(msg)))
     truth = bool(data['/sim/truth/odom'])
     odom = data['/sim/truth/odom' if truth else '/fts/state/odom']
     swing = data['/sim/truth/swing' if data['/sim/truth/swing'] else '/fts/state/swing']
