@@ -170,7 +170,7 @@ def test_bad_input_never_crashes_nor_leaks_non_finite_values(tmp_path):
 
 def test_estimator_killed_in_flight(tmp_path):
     """The controller goes to its failsafe once the state is 50 ms stale (the stale timeout;
-    allowed: 20 ms more for its 5 ms watchdog and the hops to the probe); bringup reports the
+    allowed: 20 ms more for its deadline timer and the hops to the probe); bringup reports the
     dead node and exits non-zero."""
     domain = fresh_domain()
     run = Bringup(['--scenario', 'flight_blade_damage', '--duration', '0'], domain,

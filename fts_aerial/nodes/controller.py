@@ -121,7 +121,10 @@ class ControllerNode(Node):
                                  topic_qos('/fts/state/odom'))
         self.create_subscription(PointStamped, '/fts/goal', self._on_goal, topic_qos('/fts/goal'))
         self.create_subscription(Imu, '/fts/imu', self._on_imu, topic_qos('/fts/imu'))
-        self.create_timer(self.period_ns * 1e-9 / 2.0, self._watchdog)
+        # a deadline, restarted by every state: it fires only once the state is stale (no
+        # wake-ups while all is well), then every half period for the failsafe commands
+        self._stale_ns = int(self.stale_timeout_s * NS)
+        self._watchdog_timer = self.create_timer(self.stale_timeout_s, self._watchdog)
         self.mode = Mode.WAITING
         self.goal: np.ndarray | None = None
         self.hold_position: np.ndarray | None = None
@@ -222,6 +225,9 @@ class ControllerNode(Node):
             dt = (stamp - self._last_state_stamp) * 1e-9
         self._last_state_stamp = stamp
         self._last_state_rx = t_rx
+        if self._watchdog_timer.timer_period_ns != self._stale_ns:
+            self._watchdog_timer.timer_period_ns = self._stale_ns
+        self._watchdog_timer.reset()
         if self.hold_position is None:
             self.hold_position = state.position.copy()
         goal = self.goal if self.goal is not None else self.hold_position
@@ -261,6 +267,9 @@ class ControllerNode(Node):
     def _watchdog(self) -> None:
         if self._last_state_stamp is None:
             return
+        # from the deadline on, look every half control period until a state comes
+        if self._watchdog_timer.timer_period_ns != self.period_ns // 2:
+            self._watchdog_timer.timer_period_ns = self.period_ns // 2
         now = time.monotonic()
         if now - self._last_state_rx <= self.stale_timeout_s:
             return

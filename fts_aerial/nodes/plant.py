@@ -127,6 +127,7 @@ class PlantNode(Node):
         self._start_ns: int | None = None
         self._sim_ns = 0
         self._pending: deque[tuple[int, Any, Any]] = deque()
+        self._truth_out: list[tuple[Any, Any]] = []  # (publisher, message) of the last frame
         self.frames = RateMeter()
         self.cmds = RateMeter()
         self.rejected_cmds = 0
@@ -313,6 +314,7 @@ class PlantNode(Node):
         self._last_cmd = (cmd.thrust_n, cmd.torque_nm)
         self._set_wrench(cmd.thrust_n, cmd.torque_nm)
         self.cmds.tick()
+        self._flush_truth()
 
     def _take_off(self, why: str) -> None:
         self._start_ns = now_ns(self)
@@ -345,6 +347,7 @@ class PlantNode(Node):
 
     def _on_shutdown(self) -> None:
         self._closing = True
+        self._truth_out = []  # a frame integrated through a stale command: not for the bag
 
     def _on_frame(self) -> None:
         if self._closing:
@@ -389,14 +392,25 @@ class PlantNode(Node):
             self.frames.tick()
         if self.px4 is not None:
             self.px4.send_attitude(st.rotation, st.angular_velocity)
+        self._flush_truth()  # the previous frame's, if no command came in between
         if self._start_ns is None:
             return  # ground truth only from take-off on: t = 0 of a bag is the flight's start
-        self._odom_pub.publish(ros.odom_msg(stamp, st))
-        self._swing_pub.publish(ros.swing_msg(stamp, st.swing, st.swing_rate))
-        self._force_pub.publish(ros.vector3_msg(stamp, ros.WORLD_FRAME, self._truth_dis[0]))
-        self._torque_pub.publish(ros.vector3_msg(stamp, ros.BODY_FRAME, self._truth_dis[1]))
-        self._health_pub.publish(ros.float_array_msg(self.mixer.zeta_f, 'zeta_f'))
-        self._speed_pub.publish(ros.float_array_msg(self._speeds, 'motor_speed_rad_s'))
+        # ground truth of this frame (stamped with it) leaves once the frame's command has come
+        # back: its six messages would otherwise take the CPU and the recorder's attention
+        # while the estimator and the controller work on the frame
+        self._truth_out = [
+            (self._odom_pub, ros.odom_msg(stamp, st)),
+            (self._swing_pub, ros.swing_msg(stamp, st.swing, st.swing_rate)),
+            (self._force_pub, ros.vector3_msg(stamp, ros.WORLD_FRAME, self._truth_dis[0])),
+            (self._torque_pub, ros.vector3_msg(stamp, ros.BODY_FRAME, self._truth_dis[1])),
+            (self._health_pub, ros.float_array_msg(self.mixer.zeta_f, 'zeta_f')),
+            (self._speed_pub, ros.float_array_msg(self._speeds, 'motor_speed_rad_s'))]
+
+    def _flush_truth(self) -> None:
+        """Publish the held ground truth (odometry first: the arrays take its stamp)."""
+        out, self._truth_out = self._truth_out, []
+        for pub, msg in out:
+            pub.publish(msg)
 
     def _diagnostics(self) -> tuple[int, str, dict[str, Any]]:
         flying = self._start_ns is not None
