@@ -326,3 +326,59 @@ def test_plant_offboard_loss_failsafe():
     late = [main for t, main, _ in modes if t > 1.3]
     assert late and all(main == 4 for main in late), (modes, out)
     assert 'failsafe, holding level and descending' in out
+
+
+@pytest.mark.parametrize('ack_after_s', [0.3, None])
+def test_setpoints_keep_flowing_while_a_service_waits_for_its_ack(ack_after_s):
+    """An arm call waits for COMMAND_ACK (0.3 s late, or never: the 0.5 s timeout) while the
+    setpoint stream goes on: no gap over 30 ms, and the reply says what happened."""
+    from std_srvs.srv import SetBool
+    port, domain = _free_port(), fresh_domain()
+    listener = UdpListener(port)
+    vehicle = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+    acked = threading.Event()
+
+    def answer() -> None:  # the vehicle: a late COMMAND_ACK to the first COMMAND_LONG
+        while not acked.is_set():
+            longs = listener.of('COMMAND_LONG')
+            if longs and listener.peer is not None:
+                time.sleep(ack_after_s)
+                ack = vehicle.command_ack_encode(longs[0][1].command, 0)  # MAV_RESULT_ACCEPTED
+                listener.sock.sendto(ack.pack(vehicle), listener.peer)
+                acked.set()
+            time.sleep(0.005)
+
+    if ack_after_s is not None:
+        threading.Thread(target=answer, daemon=True).start()
+    bridge = _bridge(domain, port)
+    probe = Probe(domain)
+    reply: list = []
+    try:
+        streamer = threading.Thread(target=_stream, args=(probe, 4.0, _command(15.0, np.eye(3))))
+        streamer.start()
+        client = probe.node.create_client(SetBool, '/fts/mavlink/arm')
+        assert client.wait_for_service(timeout_sec=10.0)
+        time.sleep(1.5)  # past the 1 s of stream PX4 wants first
+        t_call = time.monotonic()
+        future = client.call_async(SetBool.Request(data=True))
+        deadline = time.monotonic() + 5.0
+        while not future.done() and time.monotonic() < deadline:
+            time.sleep(0.01)
+        t_reply = time.monotonic()
+        reply.append(future.result())
+        streamer.join()
+    finally:
+        probe.close()
+        bridge.send_signal(signal.SIGINT)
+        bridge.wait(timeout=20)
+        listener.close()
+    assert reply[0] is not None
+    if ack_after_s is None:
+        assert not reply[0].success and 'no COMMAND_ACK' in reply[0].message
+        assert 0.45 < t_reply - t_call < 1.0
+    else:
+        assert reply[0].success and 'accepted' in reply[0].message, reply[0].message
+        assert ack_after_s - 0.05 < t_reply - t_call < ack_after_s + 0.3
+    during = [t for t, _ in listener.of('SET_ATTITUDE_TARGET') if t_call - 0.1 <= t <= t_reply]
+    gaps = np.diff(during)
+    assert len(during) > 20 and gaps.max() < 0.030, f'largest gap {gaps.max() * 1e3:.1f} ms'

@@ -18,10 +18,10 @@ In: HEARTBEAT (armed, mode; published on /fts/vehicle/offboard_active), ATTITUDE
 
 Services (std_srvs/SetBool): /fts/mavlink/arm and /fts/mavlink/offboard, refused until the
 setpoint stream has run for ``stream_before_mode_s`` (1 s, as PX4 requires); the reply says what
-the vehicle acknowledged. The node is single-threaded (rclpy's multi-threaded executor delayed
-/fts/cmd by more than the stale timeout here), so a call pauses the stream until the
-COMMAND_ACK, at most ``ack_timeout_s`` (0.5 s): call the services before take-off, as PX4's
-offboard start-up wants anyway.
+the vehicle acknowledged, or that no COMMAND_ACK came within ``ack_timeout_s`` (0.5 s). The node
+is single-threaded (rclpy's multi-threaded executor delayed /fts/cmd by more than the stale
+timeout here); the services are coroutines that wait for the COMMAND_ACK between two executor
+wake-ups, so the setpoint stream goes on while a call waits.
 
 Stale /fts/cmd (``stale_timeout_s``, 50 ms): with ``stale_behaviour: stop`` (default) the stream
 stops, so PX4's offboard-loss failsafe takes over; with ``hover`` it streams a level attitude at
@@ -102,6 +102,16 @@ def open_connection(url: str, *, system_id: int, component_id: int, baud: int = 
                                           source_component=component_id, autoreconnect=True)
     except Exception as exc:  # noqa: BLE001 -- pymavlink raises OSError, ValueError, ...
         raise ParamsError(source, 'url', f'cannot open {url!r}: {exc}') from exc
+
+
+class _NextWakeUp:
+    """Awaitable: gives the executor back until its next wake-up (at least the 100 Hz watchdog).
+
+    rclpy runs a pending coroutine task again on every wake-up of its executor.
+    """
+
+    def __await__(self) -> Any:
+        yield
 
 
 class MavlinkBridgeNode(Node):
@@ -313,7 +323,8 @@ class MavlinkBridgeNode(Node):
             elif kind == 'STATUSTEXT':
                 self.get_logger().info(f'vehicle: {msg.text}')
 
-    def _command(self, command: int, params: Sequence[float], what: str) -> tuple[bool, str]:
+    async def _command(self, command: int, params: Sequence[float], what: str
+                       ) -> tuple[bool, str]:
         streamed = 0.0 if self._stream_start is None else time.monotonic() - self._stream_start
         if streamed < self.stream_before_mode_s:
             return False, (f'refused: the setpoint stream has run {streamed:.2f} s, '
@@ -323,24 +334,27 @@ class MavlinkBridgeNode(Node):
         p = list(params) + [0.0] * (7 - len(params))
         with self._lock:
             self.conn.mav.command_long_send(self.target_sys, self.target_comp, command, 0, *p)
-        if not event.wait(timeout=self.ack_timeout_s):
-            return False, (f'{what}: no COMMAND_ACK from the vehicle within '
-                           f'{self.ack_timeout_s:.1f} s')
+        deadline = time.monotonic() + self.ack_timeout_s
+        while not event.is_set():
+            if time.monotonic() > deadline:
+                return False, (f'{what}: no COMMAND_ACK from the vehicle within '
+                               f'{self.ack_timeout_s:.1f} s')
+            await _NextWakeUp()  # the executor serves /fts/cmd meanwhile
         result = results[-1]
         return result == 0, f'{what}: vehicle answered {MAV_RESULT.get(result, result)}'
 
-    def _on_arm(self, request: Any, response: Any) -> Any:
-        response.success, response.message = self._command(
+    async def _on_arm(self, request: Any, response: Any) -> Any:
+        response.success, response.message = await self._command(
             MAV_CMD_COMPONENT_ARM_DISARM, [1.0 if request.data else 0.0],
             'arm' if request.data else 'disarm')
         return response
 
-    def _on_offboard(self, request: Any, response: Any) -> Any:
+    async def _on_offboard(self, request: Any, response: Any) -> Any:
         if request.data:
             params = [1.0, float(mav_adapter.PX4_MAIN_MODE_OFFBOARD)]  # custom mode enabled
         else:
             params = [1.0, 3.0]  # PX4 main mode POSCTL
-        response.success, response.message = self._command(
+        response.success, response.message = await self._command(
             MAV_CMD_DO_SET_MODE, params, 'offboard on' if request.data else 'offboard off')
         return response
 
