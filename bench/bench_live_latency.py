@@ -13,8 +13,10 @@ compared on this shared machine. A probe node subscribes as the plant does and m
   published, taken by the plant, taken by the probe; and the controller's compute time (from its
   /diagnostics, medians of the 1 s windows). The probe subscribes to nothing but /fts/cmd and
   /diagnostics: each extra subscriber of a control-path topic would slow its publisher;
-- controller period error: interval between consecutive commands minus the control period,
-  by their stamps and by their arrival at the subscriber (p50 / p99 / max of its magnitude);
+- controller period error: interval between consecutive commands minus the interval between
+  their stamps (the control period), by their stamps, at their publication (from the
+  controller's trace) and at their arrival at the subscriber (p50 / p99 / max of the
+  magnitude);
 - CPU per node over the run (user + system time from /proc).
 
     python bench/bench_live_latency.py [--duration S] [--scenario NAME]
@@ -209,8 +211,11 @@ def measure(args: argparse.Namespace, realtime: bool) -> None:
           f'{_pct(np.abs(np.diff(stamps) * 1e-6 - 10.0))}')
     print(f'  command period error, arrival              '
           f'{_pct(np.abs(np.diff(arrivals) * 1e-6 - 10.0))}')
-    print(f'  command period error, publication          '
-          f'{_windows(diag, "controller.period_error_ms")}')
+    pub = marks.get('controller.cmd_published', {})
+    keys = sorted(pub)
+    pub_err = [abs((pub[b] - pub[a]) - (b - a)) * 1e-6 for a, b in zip(keys, keys[1:])
+               if b - a < 15_000_000]  # consecutive frames
+    print(f'  command period error, publication          {_pct(pub_err)}')
     print(f'  commands per second                        {published / wall:6.1f} published, '
           f'{len(cmd_rx) / wall:6.1f} received')
     for name in pids:
