@@ -105,7 +105,7 @@ def open_connection(url: str, *, system_id: int, component_id: int, baud: int = 
 
 
 class _NextWakeUp:
-    """Awaitable: gives the executor back until its next wake-up (at least the 100 Hz watchdog).
+    """Awaitable: back to the executor until its next wake-up (a /fts/cmd, else 10 ms).
 
     rclpy runs a pending coroutine task again on every wake-up of its executor.
     """
@@ -202,7 +202,10 @@ class MavlinkBridgeNode(Node):
                                                  topic_qos('/fts/vehicle/offboard_active'))
         self.create_subscription(MultiDOFJointState, '/fts/cmd', self._on_cmd,
                                  topic_qos('/fts/cmd'))
-        self.create_timer(0.01, self._watchdog)
+        # a deadline restarted by every command: no wake-up of its own while /fts/cmd flows (it
+        # would delay a command it coincides with); once stale, every 10 ms
+        self._stale_ns = int(self.stale_timeout_s * 1e9)
+        self._watchdog_timer = self.create_timer(self.stale_timeout_s, self._watchdog)
         self.create_timer(1.0, self._heartbeat)
         self.create_service(SetBool, '/fts/mavlink/arm', self._on_arm)
         self.create_service(SetBool, '/fts/mavlink/offboard', self._on_offboard)
@@ -246,9 +249,14 @@ class MavlinkBridgeNode(Node):
         self._last_cmd_rx = now
         self._stale_since = None
         self._send_target(target, cmd.stamp_ns)
+        if self._watchdog_timer.timer_period_ns != self._stale_ns:
+            self._watchdog_timer.timer_period_ns = self._stale_ns
+        self._watchdog_timer.reset()
         self._latency_ms.add((now_ns(self) - cmd.stamp_ns) * 1e-6)
 
     def _watchdog(self) -> None:
+        if self._watchdog_timer.timer_period_ns != 10_000_000:
+            self._watchdog_timer.timer_period_ns = 10_000_000
         now = time.monotonic()
         if self._last_cmd_rx is None or now - self._last_cmd_rx <= self.stale_timeout_s:
             return
