@@ -53,6 +53,8 @@ from fts_aerial.nodes.executor import LeanExecutor  # noqa: E402
 from fts_aerial.nodes.trace import load_trace  # noqa: E402
 from msg_adapters.ros import time_to_ns  # noqa: E402
 
+from benchlib import add_realtime_choice, percentiles, run_both  # noqa: E402
+
 
 def _cpu_seconds(pid: int) -> float:
     try:
@@ -60,14 +62,6 @@ def _cpu_seconds(pid: int) -> float:
     except OSError:
         return float('nan')
     return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
-
-
-def _pct(values: list[float] | np.ndarray) -> str:
-    a = np.asarray(values, dtype=float)
-    if a.size == 0:
-        return 'no samples'
-    return (f'p50 {np.percentile(a, 50):6.2f}  p99 {np.percentile(a, 99):6.2f}  '
-            f'max {a.max():6.2f} ms  (n={a.size})')
 
 
 def _windows(d: dict[str, list[float]], prefix: str) -> str:
@@ -201,21 +195,21 @@ def measure(args: argparse.Namespace, realtime: bool) -> None:
     if rt_line:
         print(f'  {rt_line}')
     print('  scheduling: ' + ', '.join(f'{k} {v}' for k, v in sorted(sched.items())))
-    print(f'  mocap stamp -> /fts/cmd at a subscriber    {_pct(lat(cmd_rx))}')
+    print(f'  mocap stamp -> /fts/cmd at a subscriber    {percentiles(lat(cmd_rx))}')
     print('  stage by stage, stamp -> (exact, from the nodes\' traces):')
     for stage in chain:
         got = marks.get(stage, {})
-        print(f'    {stage:<27} {_pct([(t - k) * 1e-6 for k, t in got.items()])}')
+        print(f'    {stage:<27} {percentiles([(t - k) * 1e-6 for k, t in got.items()])}')
     print(f'    controller compute per state  {_windows(diag, "controller.compute_ms")}')
     print(f'  command period error, stamps               '
-          f'{_pct(np.abs(np.diff(stamps) * 1e-6 - 10.0))}')
+          f'{percentiles(np.abs(np.diff(stamps) * 1e-6 - 10.0))}')
     print(f'  command period error, arrival              '
-          f'{_pct(np.abs(np.diff(arrivals) * 1e-6 - 10.0))}')
+          f'{percentiles(np.abs(np.diff(arrivals) * 1e-6 - 10.0))}')
     pub = marks.get('controller.cmd_published', {})
     keys = sorted(pub)
     pub_err = [abs((pub[b] - pub[a]) - (b - a)) * 1e-6 for a, b in zip(keys, keys[1:])
                if b - a < 15_000_000]  # consecutive frames
-    print(f'  command period error, publication          {_pct(pub_err)}')
+    print(f'  command period error, publication          {percentiles(pub_err)}')
     print(f'  commands per second                        {published / wall:6.1f} published, '
           f'{len(cmd_rx) / wall:6.1f} received')
     for name in pids:
@@ -227,12 +221,8 @@ def main() -> None:
     p.add_argument('--duration', type=float, default=20.0)
     p.add_argument('--scenario', default='flight_blade_damage')
     p.add_argument('--no-record', action='store_true', help='without the recorder')
-    p.add_argument('--only', choices=['realtime', 'no-realtime'])
-    args = p.parse_args()
-    if args.only != 'realtime':
-        measure(args, realtime=False)
-    if args.only != 'no-realtime':
-        measure(args, realtime=True)
+    add_realtime_choice(p)
+    run_both(p.parse_args(), measure)
 
 
 if __name__ == '__main__':

@@ -39,15 +39,9 @@ from fts_aerial.nodes.common import topic_qos
 from fts_aerial.nodes.trace import load_trace
 from msg_adapters import ros
 
+from benchlib import add_realtime_choice, percentiles, run_both
+
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def _pct(values: list[float]) -> str:
-    a = np.asarray(values, dtype=float)
-    if a.size == 0:
-        return 'no samples'
-    return (f'p50 {np.percentile(a, 50):.3f}  p99 {np.percentile(a, 99):.3f}  '
-            f'max {a.max():.3f} ms  (n={a.size})')
 
 
 def measure(args: argparse.Namespace, realtime: bool) -> None:
@@ -131,9 +125,9 @@ def measure(args: argparse.Namespace, realtime: bool) -> None:
     in_lat = [(t - k) * 1e-6 for k, t in trace.get('cmd_rx', {}).items() if k in stamps]
     print(f'\n{"--realtime (default)" if realtime else "--no-realtime"}: mavlink bridge, '
           f'{args.rate:.0f} Hz for {args.duration:.0f} s on loopback UDP')
-    print(f'  /fts/cmd published -> taken by the bridge      {_pct(in_lat)}')
-    print(f'  /fts/cmd published -> datagram leaves bridge   {_pct(out_lat)}')
-    print(f'  /fts/cmd published -> datagram received        {_pct(rx_lat)}')
+    print(f'  /fts/cmd published -> taken by the bridge      {percentiles(in_lat, 3)}')
+    print(f'  /fts/cmd published -> datagram leaves bridge   {percentiles(out_lat, 3)}')
+    print(f'  /fts/cmd published -> datagram received        {percentiles(rx_lat, 3)}')
     print(f'  sustained rate {len(setpoints) / args.duration:.1f} setpoints/s '
           f'({len(setpoints)} of {len(sent)} commands)')
 
@@ -142,12 +136,8 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument('--rate', type=float, default=100.0)
     p.add_argument('--duration', type=float, default=10.0)
-    p.add_argument('--only', choices=['realtime', 'no-realtime'])
-    args = p.parse_args()
-    if args.only != 'realtime':
-        measure(args, realtime=False)
-    if args.only != 'no-realtime':
-        measure(args, realtime=True)
+    add_realtime_choice(p)
+    run_both(p.parse_args(), measure)
 
 
 if __name__ == '__main__':
