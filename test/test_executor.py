@@ -156,3 +156,31 @@ def test_shutdown_of_the_context_ends_spin(graph):
     thread.join(timeout=2.0)
     assert not thread.is_alive()
     assert time.monotonic() - t0 < 1.0
+
+
+@pytest.mark.parametrize('kind', ['lean', 'single'])
+def test_polled_subscription_is_read_not_waited_on(graph, kind):
+    from rclpy.executors import SingleThreadedExecutor
+
+    from fts_aerial.nodes.common import PolledSubscription
+    ctx, node, executor = graph
+    if kind == 'single':
+        executor = SingleThreadedExecutor(context=ctx)
+        executor.add_node(node)
+    qos = QoSProfile(depth=5)
+    pub = node.create_publisher(Float64, '/lean/polled', qos)
+    polled = PolledSubscription(node, Float64, '/lean/polled', qos)
+    woken: list[float] = []
+    node.create_timer(0.01, lambda: woken.append(time.monotonic()))
+    assert matched(executor, pub)
+    assert polled.take_all() == []
+    for i in range(8):
+        pub.publish(Float64(data=float(i)))
+    time.sleep(0.1)
+    # spinning does not consume them (the timer shows the executor ran meanwhile)
+    spin_until(executor, lambda: len(woken) >= 5)
+    got = polled.take_all()
+    assert [m.data for m in got] == [3.0, 4.0, 5.0, 6.0, 7.0]  # the last depth=5, in order
+    assert polled.take_all() == []
+    if kind == 'single':
+        executor.shutdown(timeout_sec=1.0)

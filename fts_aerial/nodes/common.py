@@ -24,13 +24,14 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from fts_aerial import realtime
 from fts_aerial.core.params import (ControllerGains, ParamsError, VehicleParams, flatten,
                                     gains_from_mapping, vehicle_from_mapping)
+from fts_aerial.nodes.executor import NeverExecutes
 from fts_aerial.topics import TOPICS, QosSpec
 from msg_adapters.ros import diagnostics_msg
 
 __all__ = ['message_type', 'qos_profile',
            'topic_qos', 'declare', 'declare_tree', 'vehicle_parameters',
            'gains_parameters', 'Diagnostics', 'run', 'unflatten', 'now_ns', 'RateMeter',
-           'WindowStats', 'make_executor']
+           'WindowStats', 'make_executor', 'PolledSubscription']
 
 NS = 1_000_000_000
 
@@ -231,6 +232,32 @@ class Diagnostics:
         clean.setdefault('scheduling', realtime.scheduling())
         self._pub.publish(diagnostics_msg(now_ns(self.node), [
             (self.node.get_fully_qualified_name(), level, text, clean)]))
+
+
+class PolledSubscription:
+    """A subscription that never wakes the node: it is read when the node wants it.
+
+    For a stream a node only needs at the moment another message arrives (the estimator's gyro
+    when the quad pose comes) or in a rare case (the controller's IMU attitude for its failsafe):
+    each wake-up of a Python node for a message costs about 0.1 ms here, at the moment the
+    control path is busiest. The middleware keeps the last ``depth`` messages (the topic's QoS)
+    until :meth:`take_all`.
+    """
+
+    def __init__(self, node: Node, msg_type: Any, topic: str, qos: QoSProfile) -> None:
+        self._type = msg_type
+        self._sub = node.create_subscription(msg_type, topic, lambda _msg: None, qos,
+                                             callback_group=NeverExecutes())
+
+    def take_all(self) -> list[Any]:
+        """The messages that came since the last call, oldest first."""
+        out = []
+        with self._sub.handle:
+            while True:
+                taken = self._sub.handle.take_message(self._type, False)
+                if taken is None:
+                    return out
+                out.append(taken[0])
 
 
 def make_executor() -> Any:

@@ -36,8 +36,8 @@ from fts_aerial.core.controllers import (CONTROLLERS, ControlOutput, hover_thrus
                                          level_hold, make_controller)
 from fts_aerial.core.params import ParamsError
 from fts_aerial.core.so3 import quat_to_rot
-from fts_aerial.nodes.common import (Diagnostics, RateMeter, WindowStats, declare,
-                                     gains_parameters, now_ns, run, topic_qos,
+from fts_aerial.nodes.common import (Diagnostics, PolledSubscription, RateMeter, WindowStats,
+                                     declare, gains_parameters, now_ns, run, topic_qos,
                                      vehicle_parameters)
 from fts_aerial.nodes.trace import StageTrace
 from msg_adapters import ros
@@ -120,7 +120,8 @@ class ControllerNode(Node):
         self.create_subscription(Odometry, '/fts/state/odom', self._on_odom,
                                  topic_qos('/fts/state/odom'))
         self.create_subscription(PointStamped, '/fts/goal', self._on_goal, topic_qos('/fts/goal'))
-        self.create_subscription(Imu, '/fts/imu', self._on_imu, topic_qos('/fts/imu'))
+        # the IMU attitude is only needed by the failsafe: read then, it never wakes the node
+        self._imu_sub = PolledSubscription(self, Imu, '/fts/imu', topic_qos('/fts/imu'))
         # a deadline, restarted by every state: it fires only once the state is stale (no
         # wake-ups while all is well), then every half period for the failsafe commands
         self._stale_ns = int(self.stale_timeout_s * NS)
@@ -178,10 +179,13 @@ class ControllerNode(Node):
         except ros.AdapterError as exc:
             self.get_logger().warning(f'swing message ignored: {exc}')
 
-    def _on_imu(self, msg: Any) -> None:
-        stamp, omega, quat = ros.imu_from_msg(msg)
-        if np.all(np.isfinite(omega)) and (quat is None or np.all(np.isfinite(quat))):
-            self._imu = (time.monotonic(), omega, quat)
+    def _read_imu(self) -> None:
+        """Keep the newest finite IMU sample that came (its age from its stamp)."""
+        for msg in self._imu_sub.take_all():
+            stamp, omega, quat = ros.imu_from_msg(msg)
+            if np.all(np.isfinite(omega)) and (quat is None or np.all(np.isfinite(quat))):
+                age_s = max(0.0, (now_ns(self) - stamp) * 1e-9)
+                self._imu = (time.monotonic() - age_s, omega, quat)
 
     def _on_odom(self, msg: Any) -> None:
         t_rx = time.monotonic()
@@ -277,6 +281,7 @@ class ControllerNode(Node):
         if now - getattr(self, '_last_failsafe', 0.0) < self.period_ns * 1e-9 * 0.95:
             return
         self._last_failsafe = now
+        self._read_imu()
         imu = self._imu
         if imu is None or imu[2] is None or now - imu[0] > self.imu_timeout_s:
             if self.mode is not Mode.SILENT:

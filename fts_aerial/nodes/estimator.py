@@ -17,8 +17,8 @@ from rclpy.node import Node
 from sensor_msgs.msg import Imu, JointState
 
 from fts_aerial.core.estimator import Estimator, EstimatorParams, Rejection, SwingStatus
-from fts_aerial.nodes.common import (Diagnostics, RateMeter, WindowStats, declare, now_ns, run,
-                                     topic_qos)
+from fts_aerial.nodes.common import (Diagnostics, PolledSubscription, RateMeter, WindowStats,
+                                     declare, now_ns, run, topic_qos)
 from fts_aerial.nodes.trace import StageTrace
 from msg_adapters import ros
 
@@ -73,9 +73,11 @@ class EstimatorNode(Node):
                                                topic_qos('/fts/state/odom'))
         self._swing_pub = self.create_publisher(JointState, '/fts/state/swing',
                                                 topic_qos('/fts/state/swing'))
-        # created in this order so that, when a frame's three messages are ready together, the
-        # executor takes the gyro and the payload before the quad pose that triggers the output
-        self.create_subscription(Imu, '/fts/imu', self._on_imu, topic_qos('/fts/imu'))
+        # the gyro is read when a quad pose comes (it only matters then), so it does not wake
+        # the node; created in this order so that, when a frame's payload and quad pose are
+        # ready together, the executor takes the payload before the quad pose that triggers
+        # the output
+        self._imu = PolledSubscription(self, Imu, '/fts/imu', topic_qos('/fts/imu'))
         self.create_subscription(PoseStamped, '/mocap/payload/pose', self._on_payload,
                                  topic_qos('/mocap/payload/pose'))
         self.create_subscription(PoseStamped, '/mocap/quad/pose', self._on_quad,
@@ -103,6 +105,8 @@ class EstimatorNode(Node):
         self.core.add_gyro(stamp, omega)
 
     def _on_quad(self, msg: Any) -> None:
+        for imu in self._imu.take_all():
+            self._on_imu(imu)
         self._in.tick()
         stamp, position, quat = ros.pose_from_msg(msg)
         self.trace.mark('quad_rx', stamp)

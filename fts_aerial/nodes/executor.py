@@ -28,13 +28,29 @@ import inspect
 import time
 from typing import Any, Callable, Optional
 
+from rclpy.callback_groups import CallbackGroup
 from rclpy.exceptions import InvalidHandle
 from rclpy.executors import Executor, ExternalShutdownException, ShutdownException
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 
-__all__ = ['LeanExecutor']
+__all__ = ['LeanExecutor', 'NeverExecutes']
 
 NS = 1_000_000_000
+
+
+class NeverExecutes(CallbackGroup):
+    """A callback group no executor runs (for subscriptions their node reads when it wants)."""
+
+    def can_execute(self, entity: Any) -> bool:
+        """Never: rclpy's executors then leave the entity out of their wait sets."""
+        return False
+
+    def beginning_execution(self, entity: Any) -> bool:
+        """Never."""
+        return False
+
+    def ending_execution(self, entity: Any) -> None:
+        """Nothing to end."""
 
 
 class LeanExecutor(Executor):
@@ -67,7 +83,10 @@ class LeanExecutor(Executor):
             guards: list[Any] = []
             waitables: list[Any] = []
             for node in nodes:
-                subs.extend(node._subscriptions)
+                # a subscription its node reads itself is not waited on (rclpy's executors
+                # leave it out as well: it can never execute)
+                subs.extend(s for s in node._subscriptions
+                            if not isinstance(s.callback_group, NeverExecutes))
                 timers.extend(node._timers)
                 clients.extend(node._clients)
                 services.extend(node._services)
