@@ -157,7 +157,7 @@ class LeanExecutor(Executor):
             guard_idx = [wait_set.add_guard_condition(g.handle) for g in guards]
             for w in waitables:
                 w.add_to_wait_set(wait_set)
-            wait_set.wait(0 if waitables else timeout_ns)
+            wait_set.wait(timeout_ns)
             if self._is_shutdown:
                 raise ShutdownException()
             if not self._context.ok():
@@ -170,15 +170,6 @@ class LeanExecutor(Executor):
             ready_services = [s for s, i in zip(services, service_idx) if ready('service', i)]
             ready_waitables = [w for w in waitables if w.is_ready(wait_set)]
             del wait_set
-            if waitables and not (ready_timers or ready_subs or ready_guards or ready_clients
-                                  or ready_services or ready_waitables):
-                # the events' look was without waiting: now wait for work
-                for h in reversed(entered):
-                    h.__exit__(None, None, None)
-                entered.clear()
-                self._next_events = time.monotonic() + self.events_period_s
-                self.spin_once(None if timeout_ns < 0 else timeout_ns * 1e-9)
-                return
 
             for tmr in ready_timers:
                 # is_timer_ready: rclpy's workaround for a cancelled timer reported ready
