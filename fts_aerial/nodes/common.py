@@ -31,7 +31,7 @@ from msg_adapters.ros import diagnostics_msg
 __all__ = ['message_type', 'qos_profile',
            'topic_qos', 'declare', 'declare_tree', 'vehicle_parameters',
            'gains_parameters', 'Diagnostics', 'run', 'unflatten', 'now_ns', 'RateMeter',
-           'WindowStats', 'make_executor', 'PolledSubscription']
+           'WindowStats', 'make_executor', 'PolledSubscription', 'Deadline']
 
 NS = 1_000_000_000
 
@@ -232,6 +232,33 @@ class Diagnostics:
         clean.setdefault('scheduling', realtime.scheduling())
         self._pub.publish(diagnostics_msg(now_ns(self.node), [
             (self.node.get_fully_qualified_name(), level, text, clean)]))
+
+
+class Deadline:
+    """A watchdog timer: ``callback`` runs ``timeout_s`` after the last :meth:`restart`.
+
+    From then on it runs every ``repeat_s`` until the next restart. No wake-up of its own
+    while the stream it watches flows (a periodic check would delay the message it coincides
+    with), and none before the first restart.
+    """
+
+    def __init__(self, node: Node, timeout_s: float, repeat_s: float,
+                 callback: Callable[[], None]) -> None:
+        self._timeout_ns = int(round(timeout_s * NS))
+        self._repeat_ns = int(round(repeat_s * NS))
+        self._callback = callback
+        self._timer = node.create_timer(timeout_s, self._fire, autostart=False)
+
+    def restart(self) -> None:
+        """The watched stream is alive now: the deadline is ``timeout_s`` from here."""
+        if self._timer.timer_period_ns != self._timeout_ns:
+            self._timer.timer_period_ns = self._timeout_ns
+        self._timer.reset()
+
+    def _fire(self) -> None:
+        if self._timer.timer_period_ns != self._repeat_ns:
+            self._timer.timer_period_ns = self._repeat_ns
+        self._callback()
 
 
 class PolledSubscription:

@@ -36,9 +36,9 @@ from fts_aerial.core.controllers import (CONTROLLERS, ControlOutput, hover_thrus
                                          level_hold, make_controller)
 from fts_aerial.core.params import ParamsError
 from fts_aerial.core.so3 import quat_to_rot
-from fts_aerial.nodes.common import (Diagnostics, PolledSubscription, RateMeter, WindowStats,
-                                     declare, gains_parameters, now_ns, run, topic_qos,
-                                     vehicle_parameters)
+from fts_aerial.nodes.common import (Deadline, Diagnostics, PolledSubscription, RateMeter,
+                                     WindowStats, declare, gains_parameters, now_ns, run,
+                                     topic_qos, vehicle_parameters)
 from fts_aerial.nodes.trace import StageTrace
 from msg_adapters import ros
 
@@ -122,10 +122,10 @@ class ControllerNode(Node):
         self.create_subscription(PointStamped, '/fts/goal', self._on_goal, topic_qos('/fts/goal'))
         # the IMU attitude is only needed by the failsafe: read then, it never wakes the node
         self._imu_sub = PolledSubscription(self, Imu, '/fts/imu', topic_qos('/fts/imu'))
-        # a deadline, restarted by every state: it fires only once the state is stale (no
-        # wake-ups while all is well), then every half period for the failsafe commands
-        self._stale_ns = int(self.stale_timeout_s * NS)
-        self._watchdog_timer = self.create_timer(self.stale_timeout_s, self._watchdog)
+        # restarted by every state: fires once the state is stale, then every half period for
+        # the failsafe commands
+        self._watchdog = Deadline(self, self.stale_timeout_s, self.period_ns * 1e-9 / 2.0,
+                                  self._on_stale)
         self.mode = Mode.WAITING
         self.goal: np.ndarray | None = None
         self.hold_position: np.ndarray | None = None
@@ -229,9 +229,7 @@ class ControllerNode(Node):
             dt = (stamp - self._last_state_stamp) * 1e-9
         self._last_state_stamp = stamp
         self._last_state_rx = t_rx
-        if self._watchdog_timer.timer_period_ns != self._stale_ns:
-            self._watchdog_timer.timer_period_ns = self._stale_ns
-        self._watchdog_timer.reset()
+        self._watchdog.restart()
         if self.hold_position is None:
             self.hold_position = state.position.copy()
         goal = self.goal if self.goal is not None else self.hold_position
@@ -268,12 +266,9 @@ class ControllerNode(Node):
         return t_cmd
 
     # safety -------------------------------------------------------------------------------------
-    def _watchdog(self) -> None:
+    def _on_stale(self) -> None:
         if self._last_state_stamp is None:
             return
-        # from the deadline on, look every half control period until a state comes
-        if self._watchdog_timer.timer_period_ns != self.period_ns // 2:
-            self._watchdog_timer.timer_period_ns = self.period_ns // 2
         now = time.monotonic()
         if now - self._last_state_rx <= self.stale_timeout_s:
             return

@@ -52,8 +52,8 @@ from std_srvs.srv import SetBool  # noqa: E402
 from fts_aerial.core.command import AttitudeThrustCommand  # noqa: E402
 from fts_aerial.core.params import ParamsError  # noqa: E402
 from fts_aerial.core.so3 import rot_to_quat, rot_z, yaw_of  # noqa: E402
-from fts_aerial.nodes.common import (Diagnostics, RateMeter, WindowStats, declare,  # noqa
-                                     now_ns, run, topic_qos, vehicle_parameters)
+from fts_aerial.nodes.common import (Deadline, Diagnostics, RateMeter, WindowStats,  # noqa
+                                     declare, now_ns, run, topic_qos, vehicle_parameters)
 from fts_aerial.nodes.trace import StageTrace  # noqa: E402
 from msg_adapters import mavlink as mav_adapter  # noqa: E402
 from msg_adapters import ros  # noqa: E402
@@ -202,10 +202,8 @@ class MavlinkBridgeNode(Node):
                                                  topic_qos('/fts/vehicle/offboard_active'))
         self.create_subscription(MultiDOFJointState, '/fts/cmd', self._on_cmd,
                                  topic_qos('/fts/cmd'))
-        # a deadline restarted by every command: no wake-up of its own while /fts/cmd flows (it
-        # would delay a command it coincides with); once stale, every 10 ms
-        self._stale_ns = int(self.stale_timeout_s * 1e9)
-        self._watchdog_timer = self.create_timer(self.stale_timeout_s, self._watchdog)
+        # restarted by every command; once /fts/cmd is stale, every 10 ms
+        self._watchdog = Deadline(self, self.stale_timeout_s, 0.01, self._on_stale)
         self.create_timer(1.0, self._heartbeat)
         self.create_service(SetBool, '/fts/mavlink/arm', self._on_arm)
         self.create_service(SetBool, '/fts/mavlink/offboard', self._on_offboard)
@@ -249,14 +247,10 @@ class MavlinkBridgeNode(Node):
         self._last_cmd_rx = now
         self._stale_since = None
         self._send_target(target, cmd.stamp_ns)
-        if self._watchdog_timer.timer_period_ns != self._stale_ns:
-            self._watchdog_timer.timer_period_ns = self._stale_ns
-        self._watchdog_timer.reset()
+        self._watchdog.restart()
         self._latency_ms.add((now_ns(self) - cmd.stamp_ns) * 1e-6)
 
-    def _watchdog(self) -> None:
-        if self._watchdog_timer.timer_period_ns != 10_000_000:
-            self._watchdog_timer.timer_period_ns = 10_000_000
+    def _on_stale(self) -> None:
         now = time.monotonic()
         if self._last_cmd_rx is None or now - self._last_cmd_rx <= self.stale_timeout_s:
             return
