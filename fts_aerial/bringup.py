@@ -49,7 +49,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any, Sequence
 
-__all__ = ['main', 'NodeSpec', 'plan_nodes']
+__all__ = ['main', 'NodeSpec', 'plan_nodes', 'StatusBoard']
 
 PROFILES = {'sim': ['recorder', 'plant', 'estimator', 'controller'],
             'field': ['recorder', 'estimator', 'controller'],
@@ -146,23 +146,13 @@ def plan_nodes(profile: str, scenario: Any, controller: str, bag: Path | None,
     return [specs[n] for n in names]
 
 
-class Status:
-    """Live status from the graph's /diagnostics (position error, swing, damage, loop rate).
+class StatusBoard:
+    """What the status line shows, from the nodes' /diagnostics reports (no graph of its own).
 
-    It subscribes to nothing else: every subscriber of a 100 Hz control-path topic costs that
-    topic's publisher time on each message, so the status line takes what the nodes report once
-    a second (the estimator reports the largest swing between two reports, so the maximum is
-    exact).
+    The estimator reports the largest swing between two reports, so the maximum is exact.
     """
 
     def __init__(self, goal: Sequence[float]) -> None:
-        import rclpy
-        from diagnostic_msgs.msg import DiagnosticArray
-
-        from fts_aerial.nodes.common import topic_qos
-        self.rclpy = rclpy
-        rclpy.init()
-        self.node = rclpy.create_node('bringup', namespace='/fts')
         self.goal = list(goal)
         self.position: list[float] | None = None
         self.swing_deg = [float('nan')] * 2
@@ -172,8 +162,6 @@ class Status:
         self.controller_mode = ''
         self.truth = False
         self.scheduling: dict[str, str] = {}  # node -> its scheduling policy, as it reports
-        self.node.create_subscription(DiagnosticArray, '/diagnostics', self._diag,
-                                      topic_qos('/diagnostics'))
 
     @staticmethod
     def _floats(text: str | None) -> list[float] | None:
@@ -183,7 +171,8 @@ class Status:
         except (ValueError, TypeError):
             return None
 
-    def _diag(self, msg: Any) -> None:
+    def update(self, msg: Any) -> None:
+        """Take one DiagnosticArray."""
         for st in msg.status:
             values = {kv.key: kv.value for kv in st.values}
             if 'scheduling' in values:
@@ -212,6 +201,38 @@ class Status:
                 top = self._floats(values.get('swing_max_deg'))
                 if top is not None and len(top) == 2 and all(map(math.isfinite, top)):
                     self.max_swing_deg = max(self.max_swing_deg, *top)
+
+    def line(self, elapsed: float) -> str:
+        """One status line."""
+        err = float('nan')
+        if self.position is not None:
+            err = math.dist(self.position, self.goal)
+        damaged = ', '.join(f'r{i + 1} {d * 100:.0f}%' for i, d in enumerate(self.damage)
+                            if d > 1e-6) or 'none'
+        return (f't {elapsed:6.1f} s | cmd {self.cmd_rate:5.1f} Hz | error {err:6.3f} m | '
+                f'swing {self.swing_deg[0]:5.1f} {self.swing_deg[1]:5.1f} deg '
+                f'(max {self.max_swing_deg:4.1f}) | damage {damaged}')
+
+
+class Status:
+    """The bringup's own node: the status board fed from /diagnostics, discovery, goal, services.
+
+    It subscribes to nothing else: every subscriber of a 100 Hz control-path topic costs that
+    topic's publisher time on each message, so the status line takes what the nodes report once
+    a second.
+    """
+
+    def __init__(self, goal: Sequence[float]) -> None:
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        from fts_aerial.nodes.common import topic_qos
+        self.rclpy = rclpy
+        rclpy.init()
+        self.node = rclpy.create_node('bringup', namespace='/fts')
+        self.board = StatusBoard(goal)
+        self.node.create_subscription(DiagnosticArray, '/diagnostics', self.board.update,
+                                      topic_qos('/diagnostics'))
 
     def spin(self, seconds: float) -> None:
         """Process callbacks for about ``seconds``."""
@@ -288,19 +309,8 @@ class Status:
         from msg_adapters.ros import goal_msg
         pub = self.node.create_publisher(PointStamped, '/fts/goal', topic_qos('/fts/goal'))
         pub.publish(goal_msg(now_ns(self.node), goal))
-        self.goal = list(goal)
+        self.board.goal = list(goal)
         return pub
-
-    def line(self, elapsed: float) -> str:
-        """One status line."""
-        err = float('nan')
-        if self.position is not None:
-            err = math.dist(self.position, self.goal)
-        damaged = ', '.join(f'r{i + 1} {d * 100:.0f}%' for i, d in enumerate(self.damage)
-                            if d > 1e-6) or 'none'
-        return (f't {elapsed:6.1f} s | cmd {self.cmd_rate:5.1f} Hz | error {err:6.3f} m | '
-                f'swing {self.swing_deg[0]:5.1f} {self.swing_deg[1]:5.1f} deg '
-                f'(max {self.max_swing_deg:4.1f}) | damage {damaged}')
 
     def close(self) -> None:
         """Leave the graph."""
@@ -468,14 +478,14 @@ def main(argv: Sequence[str] | None = None) -> int:
                     failed = dead
                     break
                 if not args.quiet and (tty or elapsed - last_line >= 5.0):
-                    line = status.line(elapsed)
+                    line = status.board.line(elapsed)
                     print(('\r' + line + '   ') if tty else line, end='' if tty else '\n',
                           flush=True)
                     last_line = elapsed
                 if not rt_checked and elapsed >= 2.5:
                     rt_checked = True
                     normal = [s.name for s in specs if s.name in RT_PRIORITY and
-                              status.scheduling.get(s.name, 'SCHED_FIFO').startswith(
+                              status.board.scheduling.get(s.name, 'SCHED_FIFO').startswith(
                                   'SCHED_OTHER')]
                     if normal:
                         print(f'{chr(10) if tty else ""}  real-time refused for '

@@ -4,27 +4,13 @@ from __future__ import annotations
 
 import math
 
-from fts_aerial.bringup import Status
+from fts_aerial.bringup import StatusBoard
 from msg_adapters.ros import diagnostics_msg
 
 
-def _status(goal):
-    # the parsing only: no graph needed
-    status = Status.__new__(Status)
-    status.goal = list(goal)
-    status.position = None
-    status.swing_deg = [float('nan')] * 2
-    status.max_swing_deg = 0.0
-    status.damage = [0.0] * 4
-    status.cmd_rate = float('nan')
-    status.controller_mode = ''
-    status.truth = False
-    return status
-
-
 def test_status_line_from_diagnostics():
-    status = _status([1.0, 1.0, 1.0])
-    status._diag(diagnostics_msg(0, [
+    status = StatusBoard([1.0, 1.0, 1.0])
+    status.update(diagnostics_msg(0, [
         ('/fts/estimator', 0, 'ok', {'position_m': [1.0, 1.0, 1.3],
                                      'swing_deg': [1.5, -2.0], 'swing_max_deg': [4.0, 6.5]}),
         ('/fts/controller', 0, 'flying to the goal', {'cmd_rate_hz': '100.0'})]))
@@ -33,7 +19,7 @@ def test_status_line_from_diagnostics():
     line = status.line(3.0)
     assert 'error  0.300 m' in line and 'cmd 100.0 Hz' in line and '(max  6.5)' in line
     # the plant's truth wins over the estimate once flying, and gives the damage
-    status._diag(diagnostics_msg(0, [
+    status.update(diagnostics_msg(0, [
         ('/fts/plant', 0, 'flying', {'sim_time_s': 4.0, 'position_m': [1.0, 1.0, 1.0],
                                      'rotor_damage': [0.3, 0.0, 0.0, 0.0]}),
         ('/fts/estimator', 0, 'ok', {'position_m': [9.0, 9.0, 9.0], 'swing_deg': [0.0, 0.0],
@@ -44,8 +30,8 @@ def test_status_line_from_diagnostics():
 
 
 def test_unparsable_values_are_ignored():
-    status = _status([0.0, 0.0, 1.0])
-    status._diag(diagnostics_msg(0, [
+    status = StatusBoard([0.0, 0.0, 1.0])
+    status.update(diagnostics_msg(0, [
         ('/fts/estimator', 1, 'swing lost', {'position_m': 'n/a', 'swing_deg': [math.nan] * 2,
                                              'swing_max_deg': 'x'}),
         ('/fts/controller', 0, 'x', {'cmd_rate_hz': 'fast'})]))
