@@ -53,7 +53,8 @@ from fts_aerial.nodes.executor import LeanExecutor  # noqa: E402
 from fts_aerial.nodes.trace import load_trace  # noqa: E402
 from msg_adapters.ros import time_to_ns  # noqa: E402
 
-from benchlib import add_realtime_choice, percentiles, run_both  # noqa: E402
+from benchlib import (add_realtime_choice, percentiles, probe_as_under_realtime,  # noqa: E402
+                      run_both)
 
 
 def _cpu_seconds(pid: int) -> float:
@@ -95,13 +96,7 @@ def measure(args: argparse.Namespace, realtime: bool) -> None:
     pids = {m.group(1): int(m.group(2)) for m in re.finditer(r'(\w+)\s+up \(pid (\d+)\)', text)}
     rt_line = next((line.strip() for line in text.splitlines() if 'real-time' in line), '')
 
-    transports = os.environ.get('FASTDDS_BUILTIN_TRANSPORTS')
-    if realtime:
-        os.environ['FASTDDS_BUILTIN_TRANSPORTS'] = 'UDPv4'  # as the nodes under --realtime
-        try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(50))
-        except OSError:
-            pass
+    undo = probe_as_under_realtime(realtime, priority=50)  # as the plant or bridge would
     ctx = Context()
     rclpy.init(context=ctx, domain_id=domain)
     node = rclpy.create_node('bench_probe', context=ctx)
@@ -160,11 +155,7 @@ def measure(args: argparse.Namespace, realtime: bool) -> None:
     executor.shutdown(timeout_sec=1.0)
     node.destroy_node()
     rclpy.try_shutdown(context=ctx)
-    os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
-    if transports is None:
-        os.environ.pop('FASTDDS_BUILTIN_TRANSPORTS', None)
-    else:
-        os.environ['FASTDDS_BUILTIN_TRANSPORTS'] = transports
+    undo()
     bringup.send_signal(signal.SIGINT)
     bringup.wait(timeout=60)
     out.close()

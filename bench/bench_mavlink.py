@@ -37,9 +37,10 @@ from sensor_msgs.msg import MultiDOFJointState
 from fts_aerial.core.controllers import ControlOutput
 from fts_aerial.nodes.common import topic_qos
 from fts_aerial.nodes.trace import load_trace
+from fts_aerial.realtime import DDS_TRANSPORTS, DDS_TRANSPORTS_ENV, ENV_PRIORITY
 from msg_adapters import ros
 
-from benchlib import add_realtime_choice, percentiles, run_both
+from benchlib import add_realtime_choice, percentiles, probe_as_under_realtime, run_both
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -54,10 +55,9 @@ def measure(args: argparse.Namespace, realtime: bool) -> None:
     sock.settimeout(0.1)
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', ROS_DOMAIN_ID=str(domain),
                FTS_TRACE_DIR=str(trace_dir))
-    transports = os.environ.get('FASTDDS_BUILTIN_TRANSPORTS')
     if realtime:
-        env.update(FTS_RT_PRIORITY='50', FASTDDS_BUILTIN_TRANSPORTS='UDPv4')
-        os.environ['FASTDDS_BUILTIN_TRANSPORTS'] = 'UDPv4'  # the probe as well
+        env.update({ENV_PRIORITY: '50', DDS_TRANSPORTS_ENV: DDS_TRANSPORTS})
+    undo = probe_as_under_realtime(realtime)  # the probe's DDS as well
     bridge = subprocess.Popen(
         [sys.executable, '-m', 'fts_aerial.nodes.mavlink_bridge', '--ros-args', '--params-file',
          str(ROOT / 'params' / 'vehicle_f450.yaml'), '-p', f'url:=udpout:127.0.0.1:{port}'],
@@ -105,10 +105,7 @@ def measure(args: argparse.Namespace, realtime: bool) -> None:
     rclpy.try_shutdown(context=ctx)
     bridge.send_signal(signal.SIGINT)
     bridge.wait(timeout=20)
-    if transports is None:
-        os.environ.pop('FASTDDS_BUILTIN_TRANSPORTS', None)
-    else:
-        os.environ['FASTDDS_BUILTIN_TRANSPORTS'] = transports
+    undo()
     setpoints = [t for t, mid in arrivals if mid == 82]
     # pair each command with the first setpoint that arrived after it
     rx_lat = []

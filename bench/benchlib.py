@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 import argparse
+import os
 from typing import Callable, Sequence
 
 import numpy as np
+
+from fts_aerial import realtime
 
 
 def percentiles(values: Sequence[float] | np.ndarray, digits: int = 2) -> str:
@@ -22,6 +25,30 @@ def add_realtime_choice(parser: argparse.ArgumentParser) -> None:
     """``--only realtime|no-realtime`` (default: both, in one run, no real time first)."""
     parser.add_argument('--only', choices=['realtime', 'no-realtime'],
                         help='one of the two configurations only')
+
+
+def probe_as_under_realtime(on: bool, priority: int | None = None) -> Callable[[], None]:
+    """Set this process up as ``fts-bringup --realtime`` sets its nodes, if ``on``.
+
+    Before the probe's rclpy context is made: DDS over UDP only, and with ``priority``
+    SCHED_FIFO (left out where it is refused). Returns the function that undoes it.
+    """
+    before = os.environ.get(realtime.DDS_TRANSPORTS_ENV)
+    if on:
+        os.environ[realtime.DDS_TRANSPORTS_ENV] = realtime.DDS_TRANSPORTS
+        if priority is not None:
+            try:
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+            except OSError:
+                pass
+
+    def undo() -> None:
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        if before is None:
+            os.environ.pop(realtime.DDS_TRANSPORTS_ENV, None)
+        else:
+            os.environ[realtime.DDS_TRANSPORTS_ENV] = before
+    return undo
 
 
 def run_both(args: argparse.Namespace, measure: Callable[[argparse.Namespace, bool], None]

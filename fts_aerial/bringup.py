@@ -49,6 +49,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any, Sequence
 
+from fts_aerial import realtime
+
 __all__ = ['main', 'NodeSpec', 'plan_nodes', 'StatusBoard']
 
 PROFILES = {'sim': ['recorder', 'plant', 'estimator', 'controller'],
@@ -413,7 +415,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f'  real-time: SCHED_FIFO for '
               f'{", ".join(s.name for s in specs if s.name in RT_PRIORITY)}; DDS over UDP '
               'only', flush=True)
-        os.environ['FASTDDS_BUILTIN_TRANSPORTS'] = 'UDPv4'  # bringup's own node too
+        os.environ[realtime.DDS_TRANSPORTS_ENV] = realtime.DDS_TRANSPORTS  # its own node too
     status = Status(goal)
     children: list[Child] = []
     interrupted = False
@@ -430,11 +432,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             log_path = run_dir / 'logs' / f'{spec.name}.log'
             log = open(log_path, 'wb')
             env = dict(os.environ)
-            env.pop('FTS_RT_PRIORITY', None)
+            env.pop(realtime.ENV_PRIORITY, None)
             if args.realtime:
-                env['FASTDDS_BUILTIN_TRANSPORTS'] = 'UDPv4'
+                env[realtime.DDS_TRANSPORTS_ENV] = realtime.DDS_TRANSPORTS
                 if spec.name in RT_PRIORITY:
-                    env['FTS_RT_PRIORITY'] = str(RT_PRIORITY[spec.name])
+                    env[realtime.ENV_PRIORITY] = str(RT_PRIORITY[spec.name])
             proc = subprocess.Popen(spec.command(), stdout=log, stderr=subprocess.STDOUT,
                                     env=env, start_new_session=True)
             child = Child(spec, proc, log_path, log)

@@ -29,9 +29,13 @@ from __future__ import annotations
 import os
 from typing import Optional
 
-__all__ = ['ENV_PRIORITY', 'apply_priority_from_env', 'scheduling']
+__all__ = ['ENV_PRIORITY', 'DDS_TRANSPORTS_ENV', 'DDS_TRANSPORTS', 'apply_priority_from_env',
+           'scheduling']
 
 ENV_PRIORITY = 'FTS_RT_PRIORITY'
+#: Fast DDS's built-in transports under real time (set in the environment of every process)
+DDS_TRANSPORTS_ENV = 'FASTDDS_BUILTIN_TRANSPORTS'
+DDS_TRANSPORTS = 'UDPv4'
 
 
 def apply_priority_from_env() -> Optional[str]:
