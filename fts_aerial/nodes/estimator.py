@@ -77,7 +77,7 @@ class EstimatorNode(Node):
         # the node; created in this order so that, when a frame's payload and quad pose are
         # ready together, the executor takes the payload before the quad pose that triggers
         # the output
-        self._imu = PolledSubscription(self, Imu, '/fts/imu', topic_qos('/fts/imu'))
+        self._imu_sub = PolledSubscription(self, Imu, '/fts/imu', topic_qos('/fts/imu'))
         self.create_subscription(PoseStamped, '/mocap/payload/pose', self._on_payload,
                                  topic_qos('/mocap/payload/pose'))
         self.create_subscription(PoseStamped, '/mocap/quad/pose', self._on_quad,
@@ -105,7 +105,7 @@ class EstimatorNode(Node):
         self.core.add_gyro(stamp, omega)
 
     def _on_quad(self, msg: Any) -> None:
-        for imu in self._imu.take_all():
+        for imu in self._imu_sub.take_all():
             self._on_imu(imu)
         self._in.tick()
         stamp, position, quat = ros.pose_from_msg(msg)
