@@ -384,11 +384,11 @@ class PlantNode(Node):
             self._release_at(stamp)
         self._imu_pub.publish(imu)
         while self._pending and self._pending[0][0] <= stamp:
-            _, payload_msg, quad_msg = self._pending.popleft()
+            release_ns, payload_msg, quad_msg = self._pending.popleft()
             if payload_msg is not None:
                 self._payload_pub.publish(payload_msg)
             self._quad_pub.publish(quad_msg)
-            self.trace.mark('frame_released', ros.time_to_ns(quad_msg.header.stamp))
+            self.trace.mark('frame_released', release_ns - self.latency_ns)  # its stamp
             self.frames.tick()
         if self.px4 is not None:
             self.px4.send_attitude(st.rotation, st.angular_velocity)
