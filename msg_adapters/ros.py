@@ -31,7 +31,8 @@ CMD_JOINT = 'base_link'
 
 __all__ = ['WORLD_FRAME', 'BODY_FRAME', 'SWING_JOINTS', 'ns_to_time', 'time_to_ns',
            'pose_msg', 'pose_from_msg', 'goal_msg', 'goal_from_msg', 'odom_msg',
-           'odom_from_msg', 'swing_msg', 'swing_from_msg', 'cmd_msg', 'cmd_from_msg',
+           'odom_from_msg', 'odom_fields', 'odom_state', 'swing_msg', 'swing_from_msg',
+           'swing_from_fields', 'cmd_msg', 'cmd_from_msg', 'cmd_fields', 'cmd_from_fields',
            'vector3_msg', 'vector3_from_msg', 'imu_msg', 'imu_from_msg', 'float_array_msg',
            'float_array_from_msg', 'diagnostics_msg', 'attitude_msg', 'attitude_from_msg',
            'AdapterError']
@@ -105,29 +106,48 @@ def goal_from_msg(msg: Any) -> tuple[int, np.ndarray, str]:
 
 
 # state ------------------------------------------------------------------------------------------
+def odom_fields(state: PlantState) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """What an Odometry carries of ``state``.
+
+    Position [m] (world), quaternion (w, x, y, z), linear velocity R^T gamma' [m/s] and angular
+    velocity Omega [rad/s] (both base_link).
+    """
+    return (state.position, rot_to_quat(state.rotation), state.rotation.T @ state.velocity,
+            state.angular_velocity)
+
+
+def odom_state(position: Sequence[float], quaternion_wxyz: Sequence[float],
+               linear_body: Sequence[float], angular_body: Sequence[float]) -> PlantState:
+    """The PlantState (zero swing) an Odometry's numbers describe; inverse of odom_fields."""
+    rot = quat_to_rot(np.asarray(quaternion_wxyz, dtype=float))
+    return PlantState(position=np.array(position, dtype=float),
+                      velocity=rot @ np.asarray(linear_body, dtype=float), rotation=rot,
+                      angular_velocity=np.array(angular_body, dtype=float))
+
+
 def odom_msg(stamp_ns: int, state: PlantState) -> Odometry:
     """Odometry: pose in ``world``, twist in ``base_link`` (REP-105).
 
     twist.linear = R^T gamma', twist.angular = Omega.
     """
+    position, quat, linear_body, angular = odom_fields(state)
     msg = Odometry()
     msg.header.stamp = ns_to_time(stamp_ns)
     msg.header.frame_id = WORLD_FRAME
     msg.child_frame_id = BODY_FRAME
     p = msg.pose.pose
-    p.position.x, p.position.y, p.position.z = map(float, state.position)
-    p.orientation = _quat_msg_from_wxyz(rot_to_quat(state.rotation))
-    msg.twist.twist.linear = _vector3(state.rotation.T @ state.velocity)
-    msg.twist.twist.angular = _vector3(state.angular_velocity)
+    p.position.x, p.position.y, p.position.z = map(float, position)
+    p.orientation = _quat_msg_from_wxyz(quat)
+    msg.twist.twist.linear = _vector3(linear_body)
+    msg.twist.twist.angular = _vector3(angular)
     return msg
 
 
 def odom_from_msg(msg: Any) -> tuple[int, PlantState]:
     """Odometry -> (stamp_ns, PlantState with zero swing)."""
-    rot = quat_to_rot(_wxyz(msg.pose.pose.orientation))
-    return time_to_ns(msg.header.stamp), PlantState(
-        position=_xyz(msg.pose.pose.position), velocity=rot @ _xyz(msg.twist.twist.linear),
-        rotation=rot, angular_velocity=_xyz(msg.twist.twist.angular))
+    return time_to_ns(msg.header.stamp), odom_state(
+        _xyz(msg.pose.pose.position), _wxyz(msg.pose.pose.orientation),
+        _xyz(msg.twist.twist.linear), _xyz(msg.twist.twist.angular))
 
 
 def swing_msg(stamp_ns: int, swing_rad: Sequence[float], swing_rate_rad_s: Sequence[float]
@@ -141,36 +161,68 @@ def swing_msg(stamp_ns: int, swing_rad: Sequence[float], swing_rate_rad_s: Seque
     return msg
 
 
-def swing_from_msg(msg: Any) -> tuple[int, np.ndarray, np.ndarray]:
-    """JointState -> (stamp_ns, (theta_x, theta_y) [rad], rates [rad/s])."""
-    names = list(msg.name)
+def swing_from_fields(stamp_ns: int, names: Sequence[str], position: Sequence[float],
+                      velocity: Sequence[float]) -> tuple[int, np.ndarray, np.ndarray]:
+    """A swing JointState's fields -> (stamp_ns, (theta_x, theta_y) [rad], rates [rad/s])."""
+    names = list(names)
     try:
         ix, iy = names.index('theta_x'), names.index('theta_y')
     except ValueError:
         raise AdapterError(f'swing JointState must name theta_x and theta_y, got {names}') \
             from None
-    pos, vel = list(msg.position), list(msg.velocity)
-    if len(pos) < len(names) or len(vel) < len(names):
+    if len(position) < len(names) or len(velocity) < len(names):
         raise AdapterError('swing JointState needs a position and a velocity per joint')
-    return (time_to_ns(msg.header.stamp), np.array([pos[ix], pos[iy]], dtype=float),
-            np.array([vel[ix], vel[iy]], dtype=float))
+    return (stamp_ns, np.array([position[ix], position[iy]], dtype=float),
+            np.array([velocity[ix], velocity[iy]], dtype=float))
+
+
+def swing_from_msg(msg: Any) -> tuple[int, np.ndarray, np.ndarray]:
+    """JointState -> (stamp_ns, (theta_x, theta_y) [rad], rates [rad/s])."""
+    return swing_from_fields(time_to_ns(msg.header.stamp), msg.name, list(msg.position),
+                             list(msg.velocity))
 
 
 # command ----------------------------------------------------------------------------------------
+def cmd_fields(out: ControlOutput
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, np.ndarray]:
+    """What /fts/cmd carries of ``out``.
+
+    Gamma_d [m] (world), q_d (w, x, y, z), Omega_d [rad/s] (body), thrust f [N] along body z,
+    tau [N m] (body).
+    """
+    return (out.virtual_goal_m, rot_to_quat(out.rotation_desired), out.angular_velocity_desired,
+            float(out.thrust_n), out.torque_nm)
+
+
+def cmd_from_fields(stamp_ns: int, translation: Sequence[float], quaternion_wxyz: Sequence[float],
+                    angular: Sequence[float], thrust_n: float, torque_nm: Sequence[float]
+                    ) -> AttitudeThrustCommand:
+    """/fts/cmd's numbers -> :class:`AttitudeThrustCommand`; inverse of cmd_fields."""
+    q = np.array(quaternion_wxyz, dtype=float)
+    norm = float(np.linalg.norm(q))
+    if not np.isfinite(norm) or norm < 1e-6:
+        raise AdapterError('/fts/cmd rotation is not a quaternion')
+    return AttitudeThrustCommand(
+        stamp_ns=stamp_ns, thrust_n=float(thrust_n), torque_nm=np.array(torque_nm, dtype=float),
+        rotation_desired=quat_to_rot(q), angular_velocity_desired=np.array(angular, dtype=float),
+        virtual_goal_m=np.array(translation, dtype=float))
+
+
 def cmd_msg(stamp_ns: int, out: ControlOutput) -> MultiDOFJointState:
     """One control step (DESIGN.md section 4, ``/fts/cmd``)."""
+    translation, quat, angular, thrust, torque = cmd_fields(out)
     msg = MultiDOFJointState()
     msg.header.stamp = ns_to_time(stamp_ns)
     msg.header.frame_id = WORLD_FRAME
     msg.joint_names = [CMD_JOINT]
     tf = Transform()
-    tf.translation = _vector3(out.virtual_goal_m)
-    tf.rotation = _quat_msg_from_wxyz(rot_to_quat(out.rotation_desired))
+    tf.translation = _vector3(translation)
+    tf.rotation = _quat_msg_from_wxyz(quat)
     tw = Twist()
-    tw.angular = _vector3(out.angular_velocity_desired)
+    tw.angular = _vector3(angular)
     wr = Wrench()
-    wr.force = _vector3((0.0, 0.0, out.thrust_n))
-    wr.torque = _vector3(out.torque_nm)
+    wr.force = _vector3((0.0, 0.0, thrust))
+    wr.torque = _vector3(torque)
     msg.transforms = [tf]
     msg.twist = [tw]
     msg.wrench = [wr]
@@ -182,14 +234,8 @@ def cmd_from_msg(msg: Any) -> AttitudeThrustCommand:
     if len(msg.transforms) < 1 or len(msg.twist) < 1 or len(msg.wrench) < 1:
         raise AdapterError('/fts/cmd needs one transform, one twist and one wrench')
     tf, tw, wr = msg.transforms[0], msg.twist[0], msg.wrench[0]
-    q = _wxyz(tf.rotation)
-    norm = float(np.linalg.norm(q))
-    if not np.isfinite(norm) or norm < 1e-6:
-        raise AdapterError('/fts/cmd rotation is not a quaternion')
-    return AttitudeThrustCommand(
-        stamp_ns=time_to_ns(msg.header.stamp), thrust_n=float(wr.force.z),
-        torque_nm=_xyz(wr.torque), rotation_desired=quat_to_rot(q),
-        angular_velocity_desired=_xyz(tw.angular), virtual_goal_m=_xyz(tf.translation))
+    return cmd_from_fields(time_to_ns(msg.header.stamp), _xyz(tf.translation), _wxyz(tf.rotation),
+                           _xyz(tw.angular), wr.force.z, _xyz(wr.torque))
 
 
 # vectors, imu, arrays ---------------------------------------------------------------------

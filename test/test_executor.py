@@ -169,7 +169,12 @@ def test_polled_subscription_is_read_not_waited_on(graph, kind):
         executor.add_node(node)
     qos = QoSProfile(depth=5)
     pub = node.create_publisher(Float64, '/lean/polled', qos)
-    polled = PolledSubscription(node, Float64, '/lean/polled', qos)
+    from rclpy.serialization import deserialize_message
+
+    def decode(data):  # taken raw; a decoder's None drops the message
+        value = deserialize_message(data, Float64).data
+        return None if value == 5.0 else value
+    polled = PolledSubscription(node, Float64, '/lean/polled', qos, decode)
     woken: list[float] = []
     node.create_timer(0.01, lambda: woken.append(time.monotonic()))
     assert matched(executor, pub)
@@ -180,7 +185,7 @@ def test_polled_subscription_is_read_not_waited_on(graph, kind):
     # spinning does not consume them (the timer shows the executor ran meanwhile)
     spin_until(executor, lambda: len(woken) >= 5)
     got = polled.take_all()
-    assert [m.data for m in got] == [3.0, 4.0, 5.0, 6.0, 7.0]  # the last depth=5, in order
+    assert got == [3.0, 4.0, 6.0, 7.0]  # the last depth=5, in order, 5.0 dropped
     assert polled.take_all() == []
     if kind == 'single':
         executor.shutdown(timeout_sec=1.0)

@@ -36,11 +36,11 @@ from fts_aerial.core.controllers import (CONTROLLERS, ControlOutput, hover_thrus
                                          level_hold, make_controller)
 from fts_aerial.core.params import ParamsError
 from fts_aerial.core.so3 import quat_to_rot
-from fts_aerial.nodes.common import (Deadline, Diagnostics, PolledSubscription, RateMeter,
-                                     WindowStats, declare, gains_parameters, now_ns, run,
-                                     topic_qos, vehicle_parameters)
+from fts_aerial.nodes.common import (CdrInputs, Deadline, Diagnostics, RateMeter, WindowStats,
+                                     declare, gains_parameters, now_ns, run, topic_qos,
+                                     vehicle_parameters)
 from fts_aerial.nodes.trace import StageTrace
-from msg_adapters import ros
+from msg_adapters import cdr, ros
 
 __all__ = ['ControllerNode', 'Mode', 'main']
 
@@ -115,13 +115,16 @@ class ControllerNode(Node):
                                                  topic_qos('/fts/disturbance/torque'))
         # swing before odom: when both of a frame are ready together, the executor takes them
         # in creation order, and the odometry that triggers the update must find its swing
-        self.create_subscription(JointState, '/fts/state/swing', self._on_swing,
-                                 topic_qos('/fts/state/swing'))
-        self.create_subscription(Odometry, '/fts/state/odom', self._on_odom,
-                                 topic_qos('/fts/state/odom'))
+        # the control path is taken and published as CDR (msg_adapters.cdr)
+        self._inputs = CdrInputs(self)
+        self._inputs.subscribe(JointState, '/fts/state/swing', cdr.swing_from_cdr, self._on_swing,
+                               topic_qos('/fts/state/swing'))
+        self._inputs.subscribe(Odometry, '/fts/state/odom', cdr.odom_from_cdr, self._on_odom,
+                               topic_qos('/fts/state/odom'))
         self.create_subscription(PointStamped, '/fts/goal', self._on_goal, topic_qos('/fts/goal'))
         # the IMU attitude is only needed by the failsafe: read then, it never wakes the node
-        self._imu_sub = PolledSubscription(self, Imu, '/fts/imu', topic_qos('/fts/imu'))
+        self._imu_sub = self._inputs.polled(Imu, '/fts/imu', cdr.imu_from_cdr,
+                                            topic_qos('/fts/imu'))
         # restarted by every state: fires once the state is stale, then every half period for
         # the failsafe commands
         self._watchdog = Deadline(self, self.stale_timeout_s, self.period_ns * 1e-9 / 2.0,
@@ -172,25 +175,21 @@ class ControllerNode(Node):
             self.get_logger().info(f'vehicle offboard active: {bool(msg.data)}')
         self.offboard_active = bool(msg.data)
 
-    def _on_swing(self, msg: Any) -> None:
-        try:
-            self._swing = ros.swing_from_msg(msg)
-            self.trace.mark('swing_rx', self._swing[0])
-        except ros.AdapterError as exc:
-            self.get_logger().warning(f'swing message ignored: {exc}')
+    def _on_swing(self, swing: tuple[int, np.ndarray, np.ndarray]) -> None:
+        self._swing = swing
+        self.trace.mark('swing_rx', swing[0])
 
     def _read_imu(self) -> None:
         """Keep the newest finite IMU sample that came (its age from its stamp)."""
-        for msg in self._imu_sub.take_all():
-            stamp, omega, quat = ros.imu_from_msg(msg)
+        for stamp, omega, quat in self._imu_sub.take_all():
             if np.all(np.isfinite(omega)) and (quat is None or np.all(np.isfinite(quat))):
                 age_s = max(0.0, (now_ns(self) - stamp) * 1e-9)
                 self._imu = (time.monotonic() - age_s, omega, quat)
 
-    def _on_odom(self, msg: Any) -> None:
+    def _on_odom(self, odom: tuple[int, Any]) -> None:
         t_rx = time.monotonic()
         t_rx_ns = now_ns(self)
-        stamp, state = ros.odom_from_msg(msg)
+        stamp, state = odom
         self.trace.mark('odom_rx', stamp)
         if self._first_state_rx is None:
             self._first_state_rx = t_rx
@@ -255,12 +254,12 @@ class ControllerNode(Node):
 
     def _publish(self, stamp: int, out: ControlOutput) -> int:
         """Publish the command, then the estimates; the time the command left [ns]."""
-        self._cmd_pub.publish(ros.cmd_msg(stamp, out))
+        self._cmd_pub.publish(cdr.cmd_cdr(stamp, out))
         t_cmd = now_ns(self)
         self.trace.mark('cmd_published', stamp)
-        self._force_pub.publish(ros.vector3_msg(stamp, ros.WORLD_FRAME,
+        self._force_pub.publish(cdr.vector3_cdr(stamp, ros.WORLD_FRAME,
                                                 out.force_disturbance_hat_n))
-        self._torque_pub.publish(ros.vector3_msg(stamp, ros.BODY_FRAME,
+        self._torque_pub.publish(cdr.vector3_cdr(stamp, ros.BODY_FRAME,
                                                  out.torque_disturbance_hat_nm))
         self._rate.tick()
         return t_cmd
@@ -313,6 +312,7 @@ class ControllerNode(Node):
             **self._period_error_ms.summary('period_error_ms'), 'goal_m': goal,
             'goals_accepted': self.goals_accepted, 'goals_rejected': self.goals_rejected,
             'states_skipped': self.states_skipped, 'swing_missing': self.swing_missing,
+            'rejected_malformed': self._inputs.total_rejected,
             'non_finite_outputs': self.non_finite_outputs}
 
 

@@ -1,9 +1,10 @@
 """``estimator`` node: mocap (quad pose, payload marker) and gyro -> /fts/state/odom, swing.
 
-Thin: messages in through ``msg_adapters``, :class:`fts_aerial.core.estimator.Estimator`,
-messages out. It publishes on each accepted quad pose, with that pose's stamp, so it stops by
-itself when the quad pose goes stale; the swing is published while it is measured or bridged
-through a short occlusion and withheld once it is lost.
+Thin: messages in through ``msg_adapters`` (taken and published as CDR, ``msg_adapters.cdr``),
+:class:`fts_aerial.core.estimator.Estimator`, messages out. It publishes on each accepted quad
+pose, with that pose's stamp, so it stops by itself when the quad pose goes stale; the swing is
+published while it is measured or bridged through a short occlusion and withheld once it is
+lost.
 """
 
 from __future__ import annotations
@@ -17,10 +18,10 @@ from rclpy.node import Node
 from sensor_msgs.msg import Imu, JointState
 
 from fts_aerial.core.estimator import Estimator, EstimatorParams, Rejection, SwingStatus
-from fts_aerial.nodes.common import (Diagnostics, PolledSubscription, RateMeter, WindowStats,
-                                     declare, now_ns, run, topic_qos)
+from fts_aerial.nodes.common import (CdrInputs, Diagnostics, RateMeter, WindowStats, declare,
+                                     now_ns, run, topic_qos)
 from fts_aerial.nodes.trace import StageTrace
-from msg_adapters import ros
+from msg_adapters import cdr
 
 __all__ = ['EstimatorNode', 'main']
 
@@ -77,11 +78,13 @@ class EstimatorNode(Node):
         # the node; created in this order so that, when a frame's payload and quad pose are
         # ready together, the executor takes the payload before the quad pose that triggers
         # the output
-        self._imu_sub = PolledSubscription(self, Imu, '/fts/imu', topic_qos('/fts/imu'))
-        self.create_subscription(PoseStamped, '/mocap/payload/pose', self._on_payload,
-                                 topic_qos('/mocap/payload/pose'))
-        self.create_subscription(PoseStamped, '/mocap/quad/pose', self._on_quad,
-                                 topic_qos('/mocap/quad/pose'))
+        self._inputs = CdrInputs(self)
+        self._imu_sub = self._inputs.polled(Imu, '/fts/imu', cdr.imu_from_cdr,
+                                            topic_qos('/fts/imu'))
+        self._inputs.subscribe(PoseStamped, '/mocap/payload/pose', cdr.pose_from_cdr,
+                               self._on_payload, topic_qos('/mocap/payload/pose'))
+        self._inputs.subscribe(PoseStamped, '/mocap/quad/pose', cdr.pose_from_cdr,
+                               self._on_quad, topic_qos('/mocap/quad/pose'))
         self._in = RateMeter()
         self._out = RateMeter()
         self._status = SwingStatus.LOST
@@ -94,28 +97,24 @@ class EstimatorNode(Node):
         self._lost_reported = False
         Diagnostics(self, self._diagnostics)
 
-    def _on_payload(self, msg: Any) -> None:
-        stamp, position, _ = ros.pose_from_msg(msg)
+    def _on_payload(self, pose: tuple[int, Any, Any]) -> None:
+        stamp, position, _ = pose
         self.trace.mark('payload_rx', stamp)
         self.core.add_payload(stamp, position)
 
-    def _on_imu(self, msg: Any) -> None:
-        stamp, omega, _ = ros.imu_from_msg(msg)
-        self.trace.mark('imu_rx', stamp)
-        self.core.add_gyro(stamp, omega)
-
-    def _on_quad(self, msg: Any) -> None:
-        for imu in self._imu_sub.take_all():
-            self._on_imu(imu)
+    def _on_quad(self, pose: tuple[int, Any, Any]) -> None:
+        for stamp, omega, _ in self._imu_sub.take_all():
+            self.trace.mark('imu_rx', stamp)
+            self.core.add_gyro(stamp, omega)
         self._in.tick()
-        stamp, position, quat = ros.pose_from_msg(msg)
+        stamp, position, quat = pose
         self.trace.mark('quad_rx', stamp)
         out = self.core.add_quad_pose(stamp, position, quat)
         if out is None:
             return
         self._status = out.swing_status
         if out.swing_status is not SwingStatus.LOST:
-            self._swing_pub.publish(ros.swing_msg(stamp, out.state.swing, out.state.swing_rate))
+            self._swing_pub.publish(cdr.swing_cdr(stamp, out.state.swing, out.state.swing_rate))
             self._lost_reported = False
             self._swing_deg = [math.degrees(a) for a in out.state.swing]
             self._swing_max_deg = [max(m, abs(a)) for m, a in
@@ -124,7 +123,7 @@ class EstimatorNode(Node):
             self.get_logger().warning('payload not seen for longer than the occlusion timeout:'
                                       ' swing reported lost')
             self._lost_reported = True
-        self._odom_pub.publish(ros.odom_msg(stamp, out.state))
+        self._odom_pub.publish(cdr.odom_cdr(stamp, out.state))
         self.trace.mark('state_published', stamp)
         self._latency_ms.add((now_ns(self) - stamp) * 1e-6)
         self._out.tick()
@@ -156,6 +155,7 @@ class EstimatorNode(Node):
             'rejected_non_finite': rej[Rejection.NON_FINITE],
             'rejected_non_unit_quaternion': rej[Rejection.NON_UNIT_QUATERNION],
             'rejected_stamp_not_increasing': rej[Rejection.STAMP_NOT_INCREASING],
+            'rejected_malformed': self._inputs.total_rejected,
             'restarts_after_dropout': self.core.restarts}
 
 

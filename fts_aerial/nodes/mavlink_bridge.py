@@ -56,7 +56,7 @@ from fts_aerial.nodes.common import (Deadline, Diagnostics, RateMeter, WindowSta
                                      declare, now_ns, run, topic_qos, vehicle_parameters)
 from fts_aerial.nodes.trace import StageTrace  # noqa: E402
 from msg_adapters import mavlink as mav_adapter  # noqa: E402
-from msg_adapters import ros  # noqa: E402
+from msg_adapters import cdr, ros  # noqa: E402
 
 __all__ = ['MavlinkBridgeNode', 'main', 'open_connection', 'load_signing_key']
 
@@ -201,7 +201,7 @@ class MavlinkBridgeNode(Node):
         self._status_pub = self.create_publisher(Bool, '/fts/vehicle/offboard_active',
                                                  topic_qos('/fts/vehicle/offboard_active'))
         self.create_subscription(MultiDOFJointState, '/fts/cmd', self._on_cmd,
-                                 topic_qos('/fts/cmd'))
+                                 topic_qos('/fts/cmd'), raw=True)
         # restarted by every command; once /fts/cmd is stale, every 10 ms
         self._watchdog = Deadline(self, self.stale_timeout_s, 0.01, self._on_stale)
         self.create_timer(1.0, self._heartbeat)
@@ -228,9 +228,9 @@ class MavlinkBridgeNode(Node):
         self.sent.tick()
         self._last_send = time.monotonic()
 
-    def _on_cmd(self, msg: Any) -> None:
+    def _on_cmd(self, data: bytes) -> None:
         try:
-            cmd = ros.cmd_from_msg(msg)
+            cmd = cdr.cmd_from_cdr(data)
         except ros.AdapterError:
             self.dropped += 1
             return
@@ -315,7 +315,7 @@ class MavlinkBridgeNode(Node):
                     r, w = got
                     self._yaw = yaw_of(r)
                     stamp, q = now_ns(self), rot_to_quat(r)
-                    self._imu_pub.publish(ros.imu_msg(stamp, w, q))
+                    self._imu_pub.publish(cdr.imu_cdr(stamp, w, q))
                     self._att_pub.publish(ros.attitude_msg(stamp, q))
             elif kind == 'COMMAND_ACK':
                 entry = self._acks.get(int(msg.command))

@@ -41,7 +41,7 @@ from fts_aerial.core.so3 import exp_so3, rot_to_quat, rot_z, yaw_of
 from fts_aerial.nodes.common import (Diagnostics, RateMeter, WindowStats, declare, now_ns, run,
                                      topic_qos, vehicle_parameters)
 from fts_aerial.nodes.trace import StageTrace
-from msg_adapters import ros
+from msg_adapters import cdr, ros
 
 __all__ = ['PlantNode', 'main', 'windows_from_flat']
 
@@ -154,7 +154,7 @@ class PlantNode(Node):
         self.px4 = None
         if self.input == 'ros':
             self.create_subscription(MultiDOFJointState, '/fts/cmd', self._on_cmd,
-                                     q('/fts/cmd'))
+                                     q('/fts/cmd'), raw=True)
         elif self.input == 'mavlink':
             self._setup_mavlink(source)
         else:
@@ -296,9 +296,9 @@ class PlantNode(Node):
         return SetParametersResult(successful=True)
 
     # inputs and outputs -------------------------------------------------------------------------
-    def _on_cmd(self, msg: Any) -> None:
+    def _on_cmd(self, data: bytes) -> None:
         try:
-            cmd = ros.cmd_from_msg(msg)
+            cmd = cdr.cmd_from_cdr(data)
         except ros.AdapterError as exc:
             self.rejected_cmds += 1
             self.get_logger().warning(f'/fts/cmd rejected: {exc}')
@@ -372,9 +372,9 @@ class PlantNode(Node):
             rot = rot @ exp_so3(self.rng.normal(0.0, self.rot_std, 3))
         noise = (lambda: self.rng.normal(0.0, self.pos_std, 3)) if self.pos_std > 0 \
             else (lambda: 0.0)
-        quad = ros.pose_msg(stamp, st.position + noise(), rot_to_quat(rot))
-        payload = ros.pose_msg(stamp, self.plant.payload_position + noise(), (1.0, 0.0, 0.0, 0.0))
-        imu = ros.imu_msg(stamp, st.angular_velocity, rot_to_quat(st.rotation))
+        quad = cdr.pose_cdr(stamp, st.position + noise(), rot_to_quat(rot))
+        payload = cdr.pose_cdr(stamp, self.plant.payload_position + noise(), (1.0, 0.0, 0.0, 0.0))
+        imu = cdr.imu_cdr(stamp, st.angular_velocity, rot_to_quat(st.rotation))
         dropped = self._lost(self.dropouts) or (self.drop_p > 0 and self.rng.random() <
                                                 self.drop_p)
         if not dropped:
@@ -399,12 +399,12 @@ class PlantNode(Node):
         # back: its six messages would otherwise take the CPU and the recorder's attention
         # while the estimator and the controller work on the frame
         self._truth_out = [
-            (self._odom_pub, ros.odom_msg(stamp, st)),
-            (self._swing_pub, ros.swing_msg(stamp, st.swing, st.swing_rate)),
-            (self._force_pub, ros.vector3_msg(stamp, ros.WORLD_FRAME, self._truth_dis[0])),
-            (self._torque_pub, ros.vector3_msg(stamp, ros.BODY_FRAME, self._truth_dis[1])),
-            (self._health_pub, ros.float_array_msg(self.mixer.zeta_f, 'zeta_f')),
-            (self._speed_pub, ros.float_array_msg(self._speeds, 'motor_speed_rad_s'))]
+            (self._odom_pub, cdr.odom_cdr(stamp, st)),
+            (self._swing_pub, cdr.swing_cdr(stamp, st.swing, st.swing_rate)),
+            (self._force_pub, cdr.vector3_cdr(stamp, ros.WORLD_FRAME, self._truth_dis[0])),
+            (self._torque_pub, cdr.vector3_cdr(stamp, ros.BODY_FRAME, self._truth_dis[1])),
+            (self._health_pub, cdr.float_array_cdr(self.mixer.zeta_f, 'zeta_f')),
+            (self._speed_pub, cdr.float_array_cdr(self._speeds, 'motor_speed_rad_s'))]
 
     def _flush_truth(self) -> None:
         """Publish the held ground truth (odometry first: the arrays take its stamp)."""

@@ -1,0 +1,356 @@
+"""Core objects <-> serialized CDR of the control-path messages, without rclpy message objects.
+
+The same conversions as :mod:`msg_adapters.ros`, on the bytes the middleware carries: nodes
+publish these bytes and take raw subscriptions. Building an rclpy message and having it
+converted costs 10-70 us a message here (an Odometry is built, converted, taken and read in
+about 140 us); packing its CDR with one precompiled :class:`struct.Struct` costs 2-3 us. On the
+mocap -> state -> command path that is ten conversions a frame.
+
+Wire format: what rmw_fastrtps writes for ROS 2 types, plain CDR (XCDR1) little-endian,
+encapsulation ``00 01 00 00``. After the four encapsulation bytes, each primitive starts at a
+multiple of its size (8 for float64); a string is a uint32 length counting its NUL, the bytes,
+the NUL; a sequence is a uint32 count, then its elements. Payloads are padded to a multiple of
+four bytes, as Fast DDS pads them. A payload in any other encapsulation (big-endian, XCDR2) is
+decoded through rclpy (:func:`rclpy.serialization.deserialize_message`) and the ``ros``
+adapters, so every publisher is understood; the result is the same.
+
+The ``*_from_cdr`` functions return exactly what their ``ros.*_from_msg`` counterparts return
+and raise :class:`~msg_adapters.ros.AdapterError` for a payload that does not parse.
+"""
+
+from __future__ import annotations
+
+import struct
+from functools import lru_cache
+from typing import Any, Callable, Sequence
+
+import numpy as np
+from geometry_msgs.msg import PoseStamped, Vector3Stamped
+from nav_msgs.msg import Odometry
+from rclpy.serialization import deserialize_message
+from sensor_msgs.msg import Imu, JointState, MultiDOFJointState
+
+from fts_aerial.core.command import AttitudeThrustCommand
+from fts_aerial.core.controllers import ControlOutput
+from fts_aerial.core.plant import PlantState
+from msg_adapters import ros
+from msg_adapters.ros import AdapterError
+
+__all__ = ['CDR_LE', 'pose_cdr', 'pose_from_cdr', 'imu_cdr', 'imu_from_cdr', 'odom_cdr',
+           'odom_from_cdr', 'swing_cdr', 'swing_from_cdr', 'cmd_cdr', 'cmd_from_cdr',
+           'vector3_cdr', 'vector3_from_cdr', 'float_array_cdr']
+
+CDR_LE = b'\x00\x01\x00\x00'  # encapsulation: plain CDR, little-endian, no options
+NS = 1_000_000_000
+_UNKNOWN_COV = (-1.0,) + (0.0,) * 8  # sensor_msgs/Imu: covariance[0] = -1 -> field unknown
+_ZERO_COV9 = (0.0,) * 9
+_ZERO_COV36 = (0.0,) * 36
+
+
+# layout ---------------------------------------------------------------------------------------
+class _Layout:
+    """The struct format of one CDR payload, laid out field by field with its alignment.
+
+    Offsets count from the end of the encapsulation, which the format starts with (``4s``).
+    Constant parts (strings, counts) are arguments like the numbers; :meth:`build` returns the
+    Struct that packs them all in the order they were laid out.
+    """
+
+    _SIZES = {'i': 4, 'I': 4, 'd': 8}
+
+    def __init__(self) -> None:
+        self._fmt = ['<4s']
+        self._at = 0
+
+    def num(self, code: str, count: int = 1) -> '_Layout':
+        """``count`` primitives (``i`` int32, ``I`` uint32, ``d`` float64)."""
+        size = self._SIZES[code]
+        pad = -self._at % size
+        if pad:
+            self._fmt.append(f'{pad}x')
+        self._fmt.append(f'{count}{code}')
+        self._at += pad + size * count
+        return self
+
+    def text(self, value: str) -> '_Layout':
+        """A string: its length (with the NUL) then its bytes and NUL, one ``s`` argument."""
+        n = len(value.encode()) + 1
+        self.num('I')
+        self._fmt.append(f'{n}s')
+        self._at += n
+        return self
+
+    def build(self) -> struct.Struct:
+        """The Struct, padded at the end to a multiple of eight bytes (as Fast CDR pads)."""
+        pad = -self._at % 8
+        return struct.Struct(''.join(self._fmt) + (f'{pad}x' if pad else ''))
+
+
+def _text_args(value: str) -> tuple[int, bytes]:
+    raw = value.encode() + b'\0'
+    return len(raw), raw
+
+
+def _stamp_args(stamp_ns: int) -> tuple[int, int]:
+    stamp_ns = int(stamp_ns)
+    return stamp_ns // NS, stamp_ns % NS
+
+
+class _Reader:
+    """Reads a plain-CDR little-endian payload in order (offsets as in :class:`_Layout`)."""
+
+    __slots__ = ('_buf', '_at')
+
+    def __init__(self, data: bytes) -> None:
+        self._buf = data
+        self._at = 0
+
+    def _align(self, size: int) -> int:
+        self._at += -self._at % size
+        return self._at + 4
+
+    def u32(self) -> int:
+        at = self._align(4)
+        self._at += 4
+        return _U32.unpack_from(self._buf, at)[0]
+
+    def stamp_ns(self) -> int:
+        at = self._align(4)
+        self._at += 8
+        sec, nsec = _STAMP.unpack_from(self._buf, at)
+        return sec * NS + nsec
+
+    def text(self) -> str:
+        n = self.u32()
+        at = self._at + 4
+        if n < 1 or at + n > len(self._buf):
+            raise AdapterError(f'string of {n} bytes does not fit the payload')
+        self._at += n
+        return self._buf[at:at + n - 1].decode(errors='replace')
+
+    def texts(self) -> list[str]:
+        n = self.u32()
+        if n > len(self._buf):
+            raise AdapterError(f'sequence of {n} strings does not fit the payload')
+        return [self.text() for _ in range(n)]
+
+    def f64(self, count: int) -> tuple[float, ...]:
+        if count == 0:
+            return ()
+        at = self._align(8)
+        if at + 8 * count > len(self._buf):
+            raise AdapterError(f'{count} float64 do not fit the payload')
+        self._at += 8 * count
+        return _doubles(count).unpack_from(self._buf, at)
+
+    def f64_seq(self) -> tuple[float, ...]:
+        return self.f64(self.u32())
+
+
+_U32 = struct.Struct('<I')
+_STAMP = struct.Struct('<iI')
+
+
+@lru_cache(maxsize=64)
+def _doubles(count: int) -> struct.Struct:
+    return struct.Struct(f'<{count}d')
+
+
+def _decode(data: bytes, msg_type: Any, read: Callable[[_Reader], Any],
+            from_msg: Callable[[Any], Any]) -> Any:
+    """``read`` a plain-CDR LE payload; other encapsulations through rclpy and ``from_msg``."""
+    data = bytes(data)
+    if data[:2] != CDR_LE[:2]:
+        if len(data) < 4:
+            raise AdapterError(f'a {msg_type.__name__} payload of {len(data)} bytes')
+        try:
+            msg = deserialize_message(data, msg_type)
+        except Exception as exc:  # the rmw names the failure; any is a bad payload to us
+            raise AdapterError(f'{msg_type.__name__} payload does not deserialize: {exc}') \
+                from None
+        return from_msg(msg)
+    try:
+        return read(_Reader(data))
+    except (struct.error, UnicodeError) as exc:
+        raise AdapterError(f'{msg_type.__name__} payload of {len(data)} bytes is truncated '
+                           f'or malformed: {exc}') from None
+
+
+# mocap ------------------------------------------------------------------------------------------
+@lru_cache(maxsize=16)
+def _pose_struct(frame_id: str) -> struct.Struct:
+    return _Layout().num('i').num('I').text(frame_id).num('d', 7).build()
+
+
+def pose_cdr(stamp_ns: int, position: Sequence[float], quaternion_wxyz: Sequence[float],
+             frame_id: str = ros.WORLD_FRAME) -> bytes:
+    """:func:`ros.pose_msg` as a PoseStamped payload."""
+    w, x, y, z = quaternion_wxyz
+    return _pose_struct(frame_id).pack(CDR_LE, *_stamp_args(stamp_ns), *_text_args(frame_id),
+                                       *position, x, y, z, w)
+
+
+def _read_pose(r: _Reader) -> tuple[int, np.ndarray, np.ndarray]:
+    stamp = r.stamp_ns()
+    r.text()
+    px, py, pz, x, y, z, w = r.f64(7)
+    return stamp, np.array((px, py, pz)), np.array((w, x, y, z))
+
+
+def pose_from_cdr(data: bytes) -> tuple[int, np.ndarray, np.ndarray]:
+    """PoseStamped payload -> :func:`ros.pose_from_msg`'s (stamp_ns, position, quat wxyz)."""
+    return _decode(data, PoseStamped, _read_pose, ros.pose_from_msg)
+
+
+# imu --------------------------------------------------------------------------------------------
+_IMU = _Layout().num('i').num('I').text(ros.BODY_FRAME).num('d', 4 + 9 + 3 + 9 + 3 + 9).build()
+
+
+def imu_cdr(stamp_ns: int, angular_velocity_rad_s: Sequence[float],
+            quaternion_wxyz: Sequence[float] | None = None) -> bytes:
+    """:func:`ros.imu_msg` as an Imu payload (unknown parts: covariance[0] = -1)."""
+    if quaternion_wxyz is None:
+        quat_xyzw: Sequence[float] = (0.0, 0.0, 0.0, 1.0)
+        orientation_cov = _UNKNOWN_COV
+    else:
+        w, x, y, z = quaternion_wxyz
+        quat_xyzw, orientation_cov = (x, y, z, w), _ZERO_COV9
+    return _IMU.pack(CDR_LE, *_stamp_args(stamp_ns), *_text_args(ros.BODY_FRAME), *quat_xyzw,
+                     *orientation_cov, *angular_velocity_rad_s, *_ZERO_COV9, 0.0, 0.0, 0.0,
+                     *_UNKNOWN_COV)
+
+
+def _read_imu(r: _Reader) -> tuple[int, np.ndarray, np.ndarray | None]:
+    stamp = r.stamp_ns()
+    r.text()
+    v = r.f64(4 + 9 + 3)
+    quat = None if v[4] == -1.0 else np.array((v[3], v[0], v[1], v[2]))
+    return stamp, np.array(v[13:16]), quat
+
+
+def imu_from_cdr(data: bytes) -> tuple[int, np.ndarray, np.ndarray | None]:
+    """Imu payload -> :func:`ros.imu_from_msg`'s (stamp_ns, omega [rad/s], quat wxyz or None)."""
+    return _decode(data, Imu, _read_imu, ros.imu_from_msg)
+
+
+# state ------------------------------------------------------------------------------------------
+_ODOM = _Layout().num('i').num('I').text(ros.WORLD_FRAME).text(ros.BODY_FRAME) \
+    .num('d', 7 + 36 + 6 + 36).build()
+
+
+def odom_cdr(stamp_ns: int, state: PlantState) -> bytes:
+    """:func:`ros.odom_msg` as an Odometry payload (pose in world, twist in base_link)."""
+    position, (w, x, y, z), linear_body, angular = ros.odom_fields(state)
+    return _ODOM.pack(CDR_LE, *_stamp_args(stamp_ns), *_text_args(ros.WORLD_FRAME),
+                      *_text_args(ros.BODY_FRAME), *position, x, y, z, w, *_ZERO_COV36,
+                      *linear_body, *angular, *_ZERO_COV36)
+
+
+def _read_odom(r: _Reader) -> tuple[int, PlantState]:
+    stamp = r.stamp_ns()
+    r.text()
+    r.text()
+    pose = r.f64(7)
+    r.f64(36)
+    twist = r.f64(6)
+    x, y, z, w = pose[3:7]
+    return stamp, ros.odom_state(pose[0:3], (w, x, y, z), twist[0:3], twist[3:6])
+
+
+def odom_from_cdr(data: bytes) -> tuple[int, PlantState]:
+    """Odometry payload -> :func:`ros.odom_from_msg`'s (stamp_ns, PlantState, zero swing)."""
+    return _decode(data, Odometry, _read_odom, ros.odom_from_msg)
+
+
+_SWING = _Layout().num('i').num('I').text('').num('I').text(ros.SWING_JOINTS[0]) \
+    .text(ros.SWING_JOINTS[1]).num('I').num('d', 2).num('I').num('d', 2).num('I').build()
+
+
+def swing_cdr(stamp_ns: int, swing_rad: Sequence[float], swing_rate_rad_s: Sequence[float]
+              ) -> bytes:
+    """:func:`ros.swing_msg` as a JointState payload (theta_x, theta_y; no effort)."""
+    return _SWING.pack(CDR_LE, *_stamp_args(stamp_ns), *_text_args(''), 2,
+                       *_text_args(ros.SWING_JOINTS[0]), *_text_args(ros.SWING_JOINTS[1]),
+                       2, *swing_rad, 2, *swing_rate_rad_s, 0)
+
+
+def _read_swing(r: _Reader) -> tuple[int, np.ndarray, np.ndarray]:
+    stamp = r.stamp_ns()
+    r.text()
+    names = r.texts()
+    position = r.f64_seq()
+    velocity = r.f64_seq()
+    return ros.swing_from_fields(stamp, names, position, velocity)
+
+
+def swing_from_cdr(data: bytes) -> tuple[int, np.ndarray, np.ndarray]:
+    """JointState payload -> :func:`ros.swing_from_msg`'s (stamp_ns, swing [rad], rates)."""
+    return _decode(data, JointState, _read_swing, ros.swing_from_msg)
+
+
+# command ----------------------------------------------------------------------------------------
+_CMD = _Layout().num('i').num('I').text(ros.WORLD_FRAME).num('I').text(ros.CMD_JOINT) \
+    .num('I').num('d', 7).num('I').num('d', 6).num('I').num('d', 6).build()
+
+
+def cmd_cdr(stamp_ns: int, out: ControlOutput) -> bytes:
+    """:func:`ros.cmd_msg` as a MultiDOFJointState payload (DESIGN.md section 4)."""
+    translation, (w, x, y, z), angular, thrust, torque = ros.cmd_fields(out)
+    return _CMD.pack(CDR_LE, *_stamp_args(stamp_ns), *_text_args(ros.WORLD_FRAME), 1,
+                     *_text_args(ros.CMD_JOINT), 1, *translation, x, y, z, w, 1, 0.0, 0.0, 0.0,
+                     *angular, 1, 0.0, 0.0, thrust, *torque)
+
+
+def _read_cmd(r: _Reader) -> AttitudeThrustCommand:
+    stamp = r.stamp_ns()
+    r.text()
+    r.texts()
+    parts = []
+    for size in (7, 6, 6):  # transforms, twist, wrench: the first of each
+        count = r.u32()
+        if count < 1:
+            raise AdapterError('/fts/cmd needs one transform, one twist and one wrench')
+        parts.append(r.f64(size * count)[:size])
+    tf, tw, wr = parts
+    x, y, z, w = tf[3:7]
+    return ros.cmd_from_fields(stamp, tf[0:3], (w, x, y, z), tw[3:6], wr[2], wr[3:6])
+
+
+def cmd_from_cdr(data: bytes) -> AttitudeThrustCommand:
+    """MultiDOFJointState payload -> :func:`ros.cmd_from_msg`'s command (layout checked)."""
+    return _decode(data, MultiDOFJointState, _read_cmd, ros.cmd_from_msg)
+
+
+# estimates and ground truth ---------------------------------------------------------------------
+@lru_cache(maxsize=16)
+def _vector3_struct(frame_id: str) -> struct.Struct:
+    return _Layout().num('i').num('I').text(frame_id).num('d', 3).build()
+
+
+def vector3_cdr(stamp_ns: int, frame_id: str, vec: Sequence[float]) -> bytes:
+    """:func:`ros.vector3_msg` as a Vector3Stamped payload."""
+    return _vector3_struct(frame_id).pack(CDR_LE, *_stamp_args(stamp_ns), *_text_args(frame_id),
+                                          *vec)
+
+
+def _read_vector3(r: _Reader) -> tuple[int, np.ndarray, str]:
+    stamp = r.stamp_ns()
+    frame = r.text()
+    return stamp, np.array(r.f64(3)), frame
+
+
+def vector3_from_cdr(data: bytes) -> tuple[int, np.ndarray, str]:
+    """Vector3Stamped payload -> :func:`ros.vector3_from_msg`'s (stamp_ns, vector, frame_id)."""
+    return _decode(data, Vector3Stamped, _read_vector3, ros.vector3_from_msg)
+
+
+@lru_cache(maxsize=16)
+def _float_array_struct(label: str, count: int) -> struct.Struct:
+    return _Layout().num('I').text(label).num('I', 2).num('I').num('I').num('d', count).build()
+
+
+def float_array_cdr(values: Sequence[float], label: str = '') -> bytes:
+    """:func:`ros.float_array_msg` as a Float64MultiArray payload (one dimension)."""
+    n = len(values)
+    return _float_array_struct(label, n).pack(CDR_LE, 1, *_text_args(label), n, n, 0, n,
+                                              *values)
