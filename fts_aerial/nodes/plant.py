@@ -11,7 +11,8 @@ A real mocap system stamps a frame when it is captured and delivers it ``latency
 that a latency of 0 means 0, the plant computes each frame ``frame_lead_s`` ahead of its instant
 (integrating to the instant with the command then held) and releases it at the instant; without
 the lead the frame would leave as late as the timer wakes up plus the integration takes
-(0.7 ms p50 here).
+(0.7 ms p50 here). The last ``frame_spin_s`` (0.3 ms) of that wait polls the clock: a sleep
+alone ends 0.1-0.5 ms late on a virtual machine.
 
 The vehicle waits, frozen at its initial state, until the first command arrives: that instant is
 t = 0 of the scenario (damage event times count from it). Blade damage comes from the scenario's
@@ -94,6 +95,11 @@ class PlantNode(Node):
                                               'a frame is computed this long before its '
                                               'instant and released at it [s]', minimum=0.0,
                                               maximum=0.005)))
+        self.spin_ns = int(NS * float(declare(self, 'frame_spin_s', 0.0003,
+                                              'the last part of the wait for a frame\'s instant '
+                                              'is spent polling the clock, as a sleep wakes '
+                                              'up 0.1-0.5 ms late here [s]', minimum=0.0,
+                                              maximum=0.002)))
         self.drop_p = declare(self, m + 'dropout_probability', 0.0,
                               'chance that a mocap frame is lost', minimum=0.0, maximum=1.0)
         drop_flat = declare(self, m + 'dropouts_s', [0.0],
@@ -336,10 +342,17 @@ class PlantNode(Node):
         self._on_frame()
 
     def _release_at(self, t_ns: int) -> None:
-        """Sleep until the wall-clock instant ``t_ns`` (at most the frame lead)."""
-        wait = t_ns - now_ns(self)
-        if wait > 0:
-            time.sleep(min(wait, self.lead_ns) * 1e-9)
+        """Wait until the wall-clock instant ``t_ns`` (at most the frame lead).
+
+        Sleeps until ``frame_spin_s`` before it, then polls the clock (node clock = system
+        clock, as ``time.time_ns``).
+        """
+        wait = min(t_ns - now_ns(self), self.lead_ns)
+        if wait > self.spin_ns:
+            time.sleep((wait - self.spin_ns) * 1e-9)
+        deadline = time.time_ns() + min(t_ns - now_ns(self), self.lead_ns)
+        while time.time_ns() < deadline:
+            pass
         self._release_late_ms.add((now_ns(self) - t_ns) * 1e-6)
 
     def _lost(self, windows: list[tuple[int, int]]) -> bool:
