@@ -113,8 +113,16 @@ class EstimatorNode(Node):
         if out is None:
             return
         self._status = out.swing_status
-        if out.swing_status is not SwingStatus.LOST:
-            self._swing_pub.publish(cdr.swing_cdr(stamp, out.state.swing, out.state.swing_rate))
+        # both payloads first, then the two publications back to back: the controller, woken
+        # by the swing, finds the odometry that triggers its update already there
+        measured = out.swing_status is not SwingStatus.LOST
+        swing = cdr.swing_cdr(stamp, out.state.swing, out.state.swing_rate) if measured else None
+        odom = cdr.odom_cdr(stamp, out.state)
+        if swing is not None:
+            self._swing_pub.publish(swing)
+        self._odom_pub.publish(odom)
+        self.trace.mark('state_published', stamp)
+        if measured:
             self._lost_reported = False
             self._swing_deg = [math.degrees(a) for a in out.state.swing]
             self._swing_max_deg = [max(m, abs(a)) for m, a in
@@ -123,8 +131,6 @@ class EstimatorNode(Node):
             self.get_logger().warning('payload not seen for longer than the occlusion timeout:'
                                       ' swing reported lost')
             self._lost_reported = True
-        self._odom_pub.publish(cdr.odom_cdr(stamp, out.state))
-        self.trace.mark('state_published', stamp)
         self._latency_ms.add((now_ns(self) - stamp) * 1e-6)
         self._out.tick()
         self._position = out.state.position.tolist()
