@@ -5,6 +5,11 @@ whole run per controller, the peak resident memory, and where the time goes (pla
 one controller update, one estimator update), all measured in this one run so the ratios can be
 compared even when the shared machine's absolute speed drifts.
 
+It also prints what a live node pays: the controller step of the live graph (decode the
+Odometry CDR, update, encode the /fts/cmd CDR) back to back, and after sleeping one control
+period first, as a node does between two states. On a virtual machine the second is several
+times the first: while the node sleeps, its code and data leave the CPU caches.
+
     python bench/bench_closed_loop.py [--scenario NAME] [--repeat N]
 """
 
@@ -21,6 +26,7 @@ from fts_aerial.core.estimator import Estimator, EstimatorParams
 from fts_aerial.core.plant import Plant
 from fts_aerial.sim.runner import initial_state, run_closed_loop
 from fts_aerial.sim.scenario import load_scenario
+from msg_adapters import cdr
 
 
 def _per_call(fn, n: int) -> float:
@@ -68,6 +74,24 @@ def main() -> None:
     print(f'  estimator update         {t_est * 1e6:7.1f} us  '
           f'({100 * sc.gains.rate_hz * t_est / per_second:4.1f}%)')
     print(f'  bound from these parts: {1.0 / per_second:5.1f}x real time')
+    # what a live node pays: its step warm (back to back) and after sleeping one period
+    payload = cdr.odom_cdr(0, st)
+
+    def live_step() -> None:
+        stamp, state = cdr.odom_from_cdr(payload)
+        cdr.cmd_cdr(stamp, ctrl.update(state, goal, 0.01))
+    period = 1.0 / sc.gains.rate_hz
+    for label, pause in (('back to back', 0.0), (f'after sleeping {period * 1e3:.0f} ms', period)):
+        times = []
+        for _ in range(300):
+            if pause:
+                time.sleep(pause)
+            t0 = time.perf_counter()
+            live_step()
+            times.append(time.perf_counter() - t0)
+        us = np.array(times[20:]) * 1e6
+        print(f'  live controller step {label:<20} p50 {np.percentile(us, 50):6.0f}  '
+              f'p99 {np.percentile(us, 99):6.0f} us')
     peak_mib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     print(f'  peak resident memory {peak_mib:.0f} MiB')
 
