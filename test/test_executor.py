@@ -140,13 +140,16 @@ def test_incompatible_qos_event_is_reported(graph):
 
 def test_shutdown_of_the_context_ends_spin(graph):
     ctx, node, executor = graph
-    ended: list[BaseException] = []
+    ended: list[str] = []
 
     def spin():
         try:
             executor.spin()
-        except ExternalShutdownException as exc:
-            ended.append(exc)
+            ended.append('returned')
+        except ExternalShutdownException:
+            ended.append('external shutdown')  # what rclpy's own executors raise
+        except BaseException as exc:  # anything else is a failure of the executor
+            ended.append(repr(exc))
 
     thread = threading.Thread(target=spin)
     thread.start()
@@ -156,6 +159,7 @@ def test_shutdown_of_the_context_ends_spin(graph):
     thread.join(timeout=2.0)
     assert not thread.is_alive()
     assert time.monotonic() - t0 < 1.0
+    assert ended in (['returned'], ['external shutdown']), ended
 
 
 @pytest.mark.parametrize('kind', ['lean', 'single'])
