@@ -10,12 +10,13 @@ import time
 
 import numpy as np
 import pytest
-from geometry_msgs.msg import PointStamped, PoseStamped
+from geometry_msgs.msg import PointStamped, PoseStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import MultiDOFJointState
 
 from fts_aerial.analysis.cli import analyze_bag
 from fts_aerial.bag.reader import BagReader
+from fts_aerial.core.plant import PlantState
 from fts_aerial.nodes.common import topic_qos
 from msg_adapters import ros
 
@@ -205,3 +206,53 @@ def test_estimator_killed_in_flight(tmp_path):
     assert 0.9 * 16.07 < cmd.thrust_n < 16.07 * 1.1
     for _, m in failsafe:
         assert ros.cmd_from_msg(m).is_finite()
+
+
+def test_controller_waits_for_a_subscriber_that_applies_the_commands(tmp_path):
+    """Recorders only watch /fts/cmd: with only them subscribed the controller must not run
+    its observer on commands nobody applies (it would wind up and hit the vehicle when the
+    plant matches late, as DDS discovery under load can). Once a consumer matches, control
+    starts with the observer from zero."""
+    overlay = tmp_path / 'monitors.yaml'
+    overlay.write_text("/fts/controller:\n  ros__parameters:\n"
+                       "    cmd_monitors: ['/fts/recorder_data', '/watch']\n")
+    domain = fresh_domain()
+    run = Bringup(['--only', 'controller,recorder', '--duration', '0', '--params', str(overlay)],
+                  domain, tmp_path / 'monitors')
+    run.wait_up('controller')
+    watch = Probe(domain, name='watch')
+    consumer = None
+    try:
+        odom_pub = watch.node.create_publisher(Odometry, '/fts/state/odom',
+                                               topic_qos('/fts/state/odom'))
+        cmds, force = [], []
+        watch.subscribe(MultiDOFJointState, '/fts/cmd', topic_qos('/fts/cmd'),
+                        lambda m: cmds.append(m))
+        watch.subscribe(Vector3Stamped, '/fts/disturbance/force',
+                        topic_qos('/fts/disturbance/force'),
+                        lambda m: force.append(ros.vector3_from_msg(m)[1]))
+        hover = PlantState(position=np.array([0.0, 0.0, 1.5]), velocity=np.zeros(3),
+                           rotation=np.eye(3), angular_velocity=np.zeros(3))
+        wait_for(lambda: odom_pub.get_subscription_count() >= 1, 20, 'the controller')
+
+        def states(seconds):
+            end = time.monotonic() + seconds
+            while time.monotonic() < end:
+                odom_pub.publish(ros.odom_msg(time.time_ns(), hover))
+                time.sleep(0.01)
+        states(2.0)
+        assert cmds == [], 'commands while only monitors subscribe'
+        consumer = Probe(domain, name='consumer')
+        consumer.subscribe(MultiDOFJointState, '/fts/cmd', topic_qos('/fts/cmd'),
+                           lambda m: None)
+        states(2.0)
+        assert len(cmds) > 50, run.output()
+        # the observer started when the consumer came: its first estimate is its reset value
+        np.testing.assert_array_equal(force[0], np.zeros(3))
+    finally:
+        if consumer is not None:
+            consumer.close()
+        watch.close()
+    run.stop()
+    log = (tmp_path / 'monitors' / 'logs' / 'controller.log').read_text()
+    assert 'nothing that applies /fts/cmd has subscribed yet' in log

@@ -5,9 +5,12 @@ state it was computed from), /fts/disturbance/force (world), /fts/disturbance/to
 
 Goals: a goal with a non-finite coordinate or outside the geofence box is rejected, logged and
 counted; until a valid goal arrives the vehicle holds the position where the controller took
-over. It takes over only once something subscribes to /fts/cmd. With ``goal_wait_s`` > 0
-(simulations whose plant waits frozen for the first command) it takes over only once a goal is
-there or that time has passed.
+over. It takes over only once something that applies the commands subscribes to /fts/cmd (the
+plant or the MAVLink bridge): an observer fed with commands nobody applies winds up. Subscribers
+named in ``cmd_monitors`` (the recorder's data node, /fts/recorder_data) only watch; to re-run
+the controller open loop on a replayed bag, with only the recorder listening, set it to
+``['']``. With ``goal_wait_s`` > 0 (simulations whose plant waits frozen for the first
+command) it takes over only once a goal is there or that time has passed.
 
 Safe behaviour when the state goes stale (no state for ``stale_timeout_s``, 50 ms by default):
 the controller stops computing from the old state and instead, at the control rate, commands a
@@ -98,6 +101,12 @@ class ControllerNode(Node):
                                    minimum=0.0, maximum=60.0)
         self._first_state_rx: float | None = None
         self._no_consumer_logged = False
+        self.cmd_monitors = set(declare(
+            self, 'cmd_monitors', ['/fts/recorder_data'],
+            'nodes (fully qualified) whose /fts/cmd subscription does not apply the commands',
+            read_only=True))
+        self._cmd_matched = -1  # /fts/cmd subscriptions when the consumers were last counted
+        self._cmd_consumers = 0
         self.require_offboard = declare(self, 'require_offboard_active', False,
                                         'observer runs only while /fts/vehicle/offboard_active '
                                         'is true (commands stream regardless)')
@@ -195,11 +204,12 @@ class ControllerNode(Node):
             self._first_state_rx = t_rx
         if self.goal is None and t_rx - self._first_state_rx < self.goal_wait_s:
             return  # not taken over yet: waiting for a goal
-        if self._cmd_pub.get_subscription_count() == 0:
-            # nobody takes the commands yet (plant or bridge not matched): running the observer
-            # on inputs that are never applied would wind its estimate up
+        if self._count_cmd_consumers() == 0:
+            # nobody applies the commands yet (plant or bridge not matched): running the
+            # observer on inputs that are never applied would wind its estimate up
             if not self._no_consumer_logged:
-                self.get_logger().warning('no subscriber on /fts/cmd yet: not controlling')
+                self.get_logger().warning('nothing that applies /fts/cmd has subscribed yet: '
+                                          'not controlling')
                 self._no_consumer_logged = True
             self._last_state_stamp = None
             return
@@ -251,6 +261,16 @@ class ControllerNode(Node):
         if self._last_publish_ns is not None and dt <= 1.5 * self.period_ns * 1e-9:
             self._period_error_ms.add(abs((t_pub - self._last_publish_ns) * 1e-6 - dt * 1e3))
         self._last_publish_ns = t_pub
+
+    def _count_cmd_consumers(self) -> int:
+        """Subscribers of /fts/cmd that are not ``cmd_monitors`` (graph read on changes only)."""
+        matched = self._cmd_pub.get_subscription_count()
+        if matched != self._cmd_matched:
+            self._cmd_matched = matched
+            self._cmd_consumers = sum(
+                1 for info in self.get_subscriptions_info_by_topic('/fts/cmd')
+                if f'{info.node_namespace.rstrip("/")}/{info.node_name}' not in self.cmd_monitors)
+        return self._cmd_consumers
 
     def _publish(self, stamp: int, out: ControlOutput) -> int:
         """Publish the command, then the estimates; the time the command left [ns]."""
