@@ -26,7 +26,6 @@ from fts_aerial.core.estimator import Estimator, EstimatorParams
 from fts_aerial.core.plant import Plant
 from fts_aerial.sim.runner import initial_state, run_closed_loop
 from fts_aerial.sim.scenario import load_scenario
-from msg_adapters import cdr
 
 
 def _per_call(fn, n: int) -> float:
@@ -74,7 +73,10 @@ def main() -> None:
     print(f'  estimator update         {t_est * 1e6:7.1f} us  '
           f'({100 * sc.gains.rate_hz * t_est / per_second:4.1f}%)')
     print(f'  bound from these parts: {1.0 / per_second:5.1f}x real time')
+    # the offline run's memory, before rclpy is loaded for the CDR codec below
+    peak_mib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     # what a live node pays: its step warm (back to back) and after sleeping one period
+    from msg_adapters import cdr
     payload = cdr.odom_cdr(0, st)
 
     def live_step() -> None:
@@ -92,8 +94,7 @@ def main() -> None:
         us = np.array(times[20:]) * 1e6
         print(f'  live controller step {label:<20} p50 {np.percentile(us, 50):6.0f}  '
               f'p99 {np.percentile(us, 99):6.0f} us')
-    peak_mib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
-    print(f'  peak resident memory {peak_mib:.0f} MiB')
+    print(f'  peak resident memory of the offline run {peak_mib:.0f} MiB')
 
 
 if __name__ == '__main__':
