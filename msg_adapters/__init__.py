@@ -1,5 +1,6 @@
 """The only place that knows message layouts.
 
-Core objects <-> ROS 2 messages (``ros``) and MAVLink frames. Frames are converted here once, at
+Core objects <-> ROS 2 messages (``ros``), their serialized CDR on the control path (``cdr``)
+and MAVLink frames (``mavlink``). Frames are converted here once, at
 the edge.
 """
