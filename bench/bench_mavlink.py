@@ -1,8 +1,8 @@
 """Benchmark: latency from /fts/cmd to the SET_ATTITUDE_TARGET datagram, and sustained rate.
 
 Starts the ``mavlink_bridge`` node pointed at a UDP socket on 127.0.0.1, publishes /fts/cmd at
-the given rate from a probe node (each command stamped with the wall clock just before it is
-published) and measures:
+the given rate from a probe node, as the controller publishes it (its CDR payload built first,
+msg_adapters.cdr), and measures from the moment the payload is handed to ``publish``:
 
 - /fts/cmd published -> SET_ATTITUDE_TARGET handed to the socket by the bridge, from the
   bridge's stage trace (``FTS_TRACE_DIR``, fts_aerial/nodes/trace.py): the datagram leaving the
@@ -38,7 +38,7 @@ from fts_aerial.core.controllers import ControlOutput
 from fts_aerial.nodes.common import topic_qos
 from fts_aerial.nodes.trace import load_trace
 from fts_aerial.realtime import DDS_TRANSPORTS, DDS_TRANSPORTS_ENV, ENV_PRIORITY
-from msg_adapters import ros
+from msg_adapters import cdr
 
 from benchlib import add_realtime_choice, percentiles, probe_as_under_realtime, run_both
 
@@ -88,6 +88,7 @@ def measure(args: argparse.Namespace, realtime: bool) -> None:
     out = ControlOutput(16.0, np.zeros(3), np.eye(3), np.zeros(3), np.zeros(3), np.zeros(3),
                         np.zeros(3), np.zeros(3))
     sent: list[int] = []
+    handed: dict[int, int] = {}  # stamp -> wall clock when its payload went to publish [ns]
     t0 = time.monotonic()
     k = 0
     while time.monotonic() - t0 < args.duration:
@@ -95,7 +96,9 @@ def measure(args: argparse.Namespace, realtime: bool) -> None:
         while time.monotonic() < due:
             time.sleep(0.0001)
         stamp = time.time_ns()
-        pub.publish(ros.cmd_msg(stamp, out))
+        payload = cdr.cmd_cdr(stamp, out)
+        handed[stamp] = time.time_ns()
+        pub.publish(payload)
         sent.append(stamp)
         k += 1
     time.sleep(0.3)
@@ -110,16 +113,16 @@ def measure(args: argparse.Namespace, realtime: bool) -> None:
     # pair each command with the first setpoint that arrived after it
     rx_lat = []
     j = 0
-    for t_pub in sent:
+    for t_pub in (handed[k] for k in sent):
         while j < len(setpoints) and setpoints[j] < t_pub:
             j += 1
         if j < len(setpoints):
             rx_lat.append((setpoints[j] - t_pub) * 1e-6)
             j += 1
     trace = load_trace(trace_dir / 'mavlink_bridge.npz')
-    stamps = set(sent)
-    out_lat = [(t - k) * 1e-6 for k, t in trace.get('setpoint_sent', {}).items() if k in stamps]
-    in_lat = [(t - k) * 1e-6 for k, t in trace.get('cmd_rx', {}).items() if k in stamps]
+    out_lat = [(t - handed[k]) * 1e-6 for k, t in trace.get('setpoint_sent', {}).items()
+               if k in handed]
+    in_lat = [(t - handed[k]) * 1e-6 for k, t in trace.get('cmd_rx', {}).items() if k in handed]
     print(f'\n{"--realtime (default)" if realtime else "--no-realtime"}: mavlink bridge, '
           f'{args.rate:.0f} Hz for {args.duration:.0f} s on loopback UDP')
     print(f'  /fts/cmd published -> taken by the bridge      {percentiles(in_lat, 3)}')
