@@ -20,7 +20,7 @@ compared on this shared machine. A probe node subscribes as the plant does and m
 - CPU per node over the run (user + system time from /proc).
 
     python bench/bench_live_latency.py [--duration S] [--scenario NAME]
-                                       [--only realtime|no-realtime]
+                                       [--only realtime|no-realtime] [--rounds N]
 
 The probe runs under rclpy with fts_aerial's executor, in its own thread-free loop, at the
 controller's priority in the real-time run (as the plant or the MAVLink bridge would).
@@ -37,6 +37,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Sequence
 
 import numpy as np
 
@@ -73,8 +74,15 @@ def _windows(d: dict[str, list[float]], prefix: str) -> str:
             f'(medians of {len(p50)} 1 s windows)')
 
 
-def measure(args: argparse.Namespace, realtime: bool) -> None:
-    """One bringup, measured for ``args.duration`` seconds; prints the figures."""
+def _p(values: Sequence[float] | np.ndarray, q: float) -> float:
+    return float(np.percentile(values, q)) if len(values) else float('nan')
+
+
+def measure(args: argparse.Namespace, realtime: bool) -> dict[str, float]:
+    """One bringup, measured for ``args.duration`` seconds; prints the figures.
+
+    Returns the headline figures [ms] for a summary over rounds.
+    """
     domain = 215 + (os.getpid() + int(realtime)) % 18  # 215-232: safe on Linux
     run_dir = Path(tempfile.mkdtemp(prefix='fts_bench_'))
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
@@ -205,6 +213,12 @@ def measure(args: argparse.Namespace, realtime: bool) -> None:
           f'{len(cmd_rx) / wall:6.1f} received')
     for name in pids:
         print(f'  CPU {name:<11} {100 * (cpu1[name] - cpu0[name]) / wall:5.1f} % of one core')
+    sent = [(t - k) * 1e-6 for k, t in pub.items()]
+    return {'stamp -> /fts/cmd at a subscriber, p50': _p(lat(cmd_rx), 50),
+            'stamp -> /fts/cmd at a subscriber, p99': _p(lat(cmd_rx), 99),
+            'stamp -> /fts/cmd leaving the controller, p50': _p(sent, 50),
+            'stamp -> /fts/cmd leaving the controller, p99': _p(sent, 99),
+            'command period error at publication, p99': _p(pub_err, 99)}
 
 
 def main() -> None:

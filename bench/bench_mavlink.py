@@ -14,6 +14,7 @@ Once as under ``fts-bringup --no-realtime``, once as under its default ``--realt
 (SCHED_FIFO, DDS over UDP), in one run:
 
     python bench/bench_mavlink.py [--rate HZ] [--duration S] [--only realtime|no-realtime]
+                                [--rounds N]
 """
 
 from __future__ import annotations
@@ -45,8 +46,8 @@ from benchlib import add_realtime_choice, percentiles, probe_as_under_realtime, 
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def measure(args: argparse.Namespace, realtime: bool) -> None:
-    """One bridge, measured; prints the figures."""
+def measure(args: argparse.Namespace, realtime: bool) -> dict[str, float]:
+    """One bridge, measured; prints the figures and returns the headline ones [ms]."""
     domain = 215 + (os.getpid() + int(realtime)) % 18  # 215-232: safe on Linux
     trace_dir = Path(tempfile.mkdtemp(prefix='fts_bench_mavlink_'))
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -130,6 +131,11 @@ def measure(args: argparse.Namespace, realtime: bool) -> None:
     print(f'  /fts/cmd published -> datagram received        {percentiles(rx_lat, 3)}')
     print(f'  sustained rate {len(setpoints) / args.duration:.1f} setpoints/s '
           f'({len(setpoints)} of {len(sent)} commands)')
+    nan = float('nan')
+    return {'/fts/cmd -> datagram leaves bridge, p50':
+            float(np.percentile(out_lat, 50)) if out_lat else nan,
+            '/fts/cmd -> datagram leaves bridge, p99':
+            float(np.percentile(out_lat, 99)) if out_lat else nan}
 
 
 def main() -> None:

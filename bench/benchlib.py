@@ -1,4 +1,4 @@
-"""What the benchmarks share: percentile lines and the two runs (no real time, real time)."""
+"""What the benchmarks share: percentile lines, the two configurations, rounds of them."""
 
 from __future__ import annotations
 
@@ -22,9 +22,16 @@ def percentiles(values: Sequence[float] | np.ndarray, digits: int = 2) -> str:
 
 
 def add_realtime_choice(parser: argparse.ArgumentParser) -> None:
-    """``--only realtime|no-realtime`` (default: both, in one run, no real time first)."""
+    """``--only`` and ``--rounds``.
+
+    ``--only realtime|no-realtime``: one configuration (default: both, in one run, no real time
+    first); ``--rounds N``: each configuration N times, interleaved.
+    """
     parser.add_argument('--only', choices=['realtime', 'no-realtime'],
                         help='one of the two configurations only')
+    parser.add_argument('--rounds', type=int, default=1,
+                        help='measure each configuration this many times, interleaved, and '
+                        'summarise (the host\'s load moves single runs by 20 %% and more)')
 
 
 def probe_as_under_realtime(on: bool, priority: int | None = None) -> Callable[[], None]:
@@ -51,10 +58,29 @@ def probe_as_under_realtime(on: bool, priority: int | None = None) -> Callable[[
     return undo
 
 
-def run_both(args: argparse.Namespace, measure: Callable[[argparse.Namespace, bool], None]
-             ) -> None:
-    """``measure(args, realtime)`` for the configurations ``args.only`` leaves."""
-    if args.only != 'realtime':
-        measure(args, False)
-    if args.only != 'no-realtime':
-        measure(args, True)
+def run_both(args: argparse.Namespace,
+             measure: Callable[[argparse.Namespace, bool], dict[str, float]]) -> None:
+    """``measure(args, realtime)`` for the configurations ``args.only`` leaves.
+
+    ``args.rounds`` times each, the configurations interleaved so that the host's load of the
+    moment falls on both; with more than one round, each headline figure ``measure`` returns
+    is summarised as the median and the range over the rounds.
+    """
+    configs = [rt for rt in (False, True)
+               if args.only != ('no-realtime' if rt else 'realtime')]
+    rounds = max(1, int(getattr(args, 'rounds', 1)))
+    results: dict[bool, list[dict[str, float]]] = {rt: [] for rt in configs}
+    for k in range(rounds):
+        for rt in configs:
+            if rounds > 1:
+                print(f'\nround {k + 1} of {rounds}')
+            results[rt].append(measure(args, rt))
+    if rounds == 1:
+        return
+    print(f'\nover {rounds} rounds (median, min-max):')
+    for rt in configs:
+        print(f'  {"--realtime (default)" if rt else "--no-realtime"}')
+        for key in results[rt][0]:
+            values = np.array([r[key] for r in results[rt] if key in r], dtype=float)
+            print(f'    {key:<46} {np.median(values):7.2f}  ({values.min():.2f}-'
+                  f'{values.max():.2f}) ms')
