@@ -10,7 +10,7 @@ Wire format: what rmw_fastrtps writes for ROS 2 types, plain CDR (XCDR1) little-
 encapsulation ``00 01 00 00``. After the four encapsulation bytes, each primitive starts at a
 multiple of its size (8 for float64); a string is a uint32 length counting its NUL, the bytes,
 the NUL; a sequence is a uint32 count, then its elements. Payloads are padded to a multiple of
-four bytes, as Fast DDS pads them. A payload in any other encapsulation (big-endian, XCDR2) is
+eight bytes, as Fast CDR pads them. A payload in any other encapsulation (big-endian, XCDR2) is
 decoded through rclpy (:func:`rclpy.serialization.deserialize_message`) and the ``ros``
 adapters, so every publisher is understood; the result is the same.
 
