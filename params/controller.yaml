@@ -5,7 +5,8 @@
       min_m: [-5.0, -5.0, 0.0]     # goals outside this box (world, m) are rejected
       max_m: [5.0, 5.0, 4.0]
     stale_timeout_s: 0.05          # no state for this long: failsafe
-    cmd_monitors: ['/fts/recorder_data']   # /fts/cmd subscribers that do not apply it
+    # /fts/cmd subscribers that only watch (the controller waits for one that applies it)
+    cmd_monitors: ['/fts/recorder_data', '/rosbag2_recorder', '/foxglove_bridge']
     swing_timeout_s: 0.25          # swing older than this is taken as zero
     failsafe:
       descent_fraction: 0.05       # failsafe thrust = (1 - this) x last hover thrust

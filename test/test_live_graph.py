@@ -186,7 +186,9 @@ def test_estimator_killed_in_flight(tmp_path):
         probe.subscribe(MultiDOFJointState, '/fts/cmd', topic_qos('/fts/cmd'),
                         lambda m: cmds.append((time.monotonic(), ros.time_to_ns(
                             m.header.stamp), m)))
-        wait_for(lambda: len(states) > 200, 20, 'states')
+        # 4 s of control: the observer has converged on the blade damage (about 2.5 s), so
+        # the failsafe's hover thrust is the damaged vehicle's
+        wait_for(lambda: len(cmds) > 400, 30, 'commands')
         os.kill(run.pid_of('estimator'), signal.SIGKILL)
         time.sleep(1.0)
     finally:

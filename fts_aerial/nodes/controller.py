@@ -7,10 +7,11 @@ Goals: a goal with a non-finite coordinate or outside the geofence box is reject
 counted; until a valid goal arrives the vehicle holds the position where the controller took
 over. It takes over only once something that applies the commands subscribes to /fts/cmd (the
 plant or the MAVLink bridge): an observer fed with commands nobody applies winds up. Subscribers
-named in ``cmd_monitors`` (the recorder's data node, /fts/recorder_data) only watch; to re-run
-the controller open loop on a replayed bag, with only the recorder listening, set it to
-``['']``. With ``goal_wait_s`` > 0 (simulations whose plant waits frozen for the first
-command) it takes over only once a goal is there or that time has passed.
+named in ``cmd_monitors`` (our recorder's data node /fts/recorder_data, ``ros2 bag record``'s
+/rosbag2_recorder, /foxglove_bridge) only watch; to re-run the controller open loop on a
+replayed bag, with only a recorder listening, set it to ``['']``. With ``goal_wait_s`` > 0
+(simulations whose plant waits frozen for the first command) it takes over only once a goal is
+there or that time has passed.
 
 Safe behaviour when the state goes stale (no state for ``stale_timeout_s``, 50 ms by default):
 the controller stops computing from the old state and instead, at the control rate, commands a
@@ -102,7 +103,7 @@ class ControllerNode(Node):
         self._first_state_rx: float | None = None
         self._no_consumer_logged = False
         self.cmd_monitors = set(declare(
-            self, 'cmd_monitors', ['/fts/recorder_data'],
+            self, 'cmd_monitors', ['/fts/recorder_data', '/rosbag2_recorder', '/foxglove_bridge'],
             'nodes (fully qualified) whose /fts/cmd subscription does not apply the commands',
             read_only=True))
         self._cmd_matched = -1  # /fts/cmd subscriptions when the consumers were last counted
