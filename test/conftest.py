@@ -14,6 +14,14 @@ os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 os.environ.setdefault('ROS_DOMAIN_ID', '62')
 
 
+@pytest.fixture(autouse=True)
+def _no_graph_outlives_its_test():
+    """A live test that fails midway must not leave its nodes running into the next ones."""
+    yield
+    from live_helpers import Bringup
+    Bringup.stop_leftovers()
+
+
 @pytest.fixture(scope='session')
 def hover_scenario():
     from fts_aerial.sim.scenario import load_scenario

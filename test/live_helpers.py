@@ -38,6 +38,8 @@ def live_env(domain: int) -> dict[str, str]:
 class Bringup:
     """``fts-bringup`` as a child process (stopped with SIGINT like a user's Ctrl-C)."""
 
+    started: list['Bringup'] = []  # for :meth:`stop_leftovers`
+
     def __init__(self, args: list[str], domain: int, run_dir: Path) -> None:
         self.run_dir = run_dir
         self.out_path = run_dir / 'bringup.out'
@@ -47,6 +49,26 @@ class Bringup:
             [sys.executable, '-m', 'fts_aerial.bringup', '--record', str(run_dir),
              '--domain-id', str(domain), '--quiet', *args],
             cwd=ROOT, env=live_env(domain), stdout=self._out, stderr=subprocess.STDOUT)
+        Bringup.started.append(self)
+
+    @classmethod
+    def stop_leftovers(cls) -> None:
+        """Stop every bringup a test left running (an assertion failed before it stopped it).
+
+        A graph left running would go on publishing on its domain, transient-local goal
+        included, into whichever later test is given that domain.
+        """
+        for run in cls.started:
+            if run.proc.poll() is None:
+                run.proc.send_signal(signal.SIGINT)
+                try:
+                    run.proc.wait(timeout=30)
+                except subprocess.TimeoutExpired:
+                    run.proc.kill()
+                    run.proc.wait()
+            if not run._out.closed:
+                run._out.close()
+        cls.started.clear()
 
     def output(self) -> str:
         """What bringup printed so far."""
