@@ -237,9 +237,9 @@ def test_controller_waits_for_a_subscriber_that_applies_the_commands(tmp_path):
                            rotation=np.eye(3), angular_velocity=np.zeros(3))
         wait_for(lambda: odom_pub.get_subscription_count() >= 1, 20, 'the controller')
 
-        def states(seconds):
+        def states(seconds, until=lambda: False):
             end = time.monotonic() + seconds
-            while time.monotonic() < end:
+            while time.monotonic() < end and not until():
                 odom_pub.publish(ros.odom_msg(time.time_ns(), hover))
                 time.sleep(0.01)
         states(2.0)
@@ -247,7 +247,7 @@ def test_controller_waits_for_a_subscriber_that_applies_the_commands(tmp_path):
         consumer = Probe(domain, name='consumer')
         consumer.subscribe(MultiDOFJointState, '/fts/cmd', topic_qos('/fts/cmd'),
                            lambda m: None)
-        states(2.0)
+        states(10.0, until=lambda: len(cmds) > 50)  # once the consumer's name is known
         assert len(cmds) > 50, run.output()
         # the observer started when the consumer came: its first estimate is its reset value
         np.testing.assert_array_equal(force[0], np.zeros(3))

@@ -267,9 +267,14 @@ class ControllerNode(Node):
         """Subscribers of /fts/cmd that are not ``cmd_monitors`` (graph read on changes only)."""
         matched = self._cmd_pub.get_subscription_count()
         if matched != self._cmd_matched:
-            self._cmd_matched = matched
+            infos = self.get_subscriptions_info_by_topic('/fts/cmd')
+            # an endpoint is discovered before its node's name: until the name is known it
+            # counts as nothing, and the graph is read again at the next state
+            known = [i for i in infos if not i.node_name.startswith('_NODE_NAME_UNKNOWN')]
+            if len(known) == len(infos):
+                self._cmd_matched = matched
             self._cmd_consumers = sum(
-                1 for info in self.get_subscriptions_info_by_topic('/fts/cmd')
+                1 for info in known
                 if f'{info.node_namespace.rstrip("/")}/{info.node_name}' not in self.cmd_monitors)
         return self._cmd_consumers
 
