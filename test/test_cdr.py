@@ -43,6 +43,12 @@ def _same_as_rclpy(payload, msg):
     assert len(payload) == len(serialize_message(msg))
 
 
+def _both_ways(payload, msg):
+    """After :func:`_same_as_rclpy`: our payload and the rmw's for ``msg``, to decode alike."""
+    _same_as_rclpy(payload, msg)
+    return payload, serialize_message(msg)
+
+
 def _assert_tuples_equal(a, b):
     assert len(a) == len(b)
     for x, y in zip(a, b):
@@ -67,20 +73,15 @@ def test_pose_both_ways(frame):
 def test_imu_both_ways(with_orientation):
     q = rot_to_quat(_rotation()) if with_orientation else None
     w = RNG.normal(size=3)
-    payload = cdr.imu_cdr(STAMP, w, q)
     msg = ros.imu_msg(STAMP, w, q)
-    _same_as_rclpy(payload, msg)
-    _assert_tuples_equal(cdr.imu_from_cdr(payload), ros.imu_from_msg(msg))
-    _assert_tuples_equal(cdr.imu_from_cdr(serialize_message(msg)), ros.imu_from_msg(msg))
-    assert (cdr.imu_from_cdr(payload)[2] is None) == (q is None)
+    for data in _both_ways(cdr.imu_cdr(STAMP, w, q), msg):
+        _assert_tuples_equal(cdr.imu_from_cdr(data), ros.imu_from_msg(msg))
+        assert (cdr.imu_from_cdr(data)[2] is None) == (q is None)
 
 
 def test_odom_both_ways():
     st = _state()
-    payload = cdr.odom_cdr(STAMP, st)
-    msg = ros.odom_msg(STAMP, st)
-    _same_as_rclpy(payload, msg)
-    for data in (payload, serialize_message(msg)):
+    for data in _both_ways(cdr.odom_cdr(STAMP, st), ros.odom_msg(STAMP, st)):
         stamp, back = cdr.odom_from_cdr(data)
         assert stamp == STAMP
         np.testing.assert_allclose(back.position, st.position, rtol=0, atol=0)
@@ -107,10 +108,8 @@ def test_swing_both_ways_and_any_joint_order():
 
 def test_cmd_both_ways_and_layout_check():
     out = _output()
-    payload = cdr.cmd_cdr(STAMP, out)
     msg = ros.cmd_msg(STAMP, out)
-    _same_as_rclpy(payload, msg)
-    for data in (payload, serialize_message(msg)):
+    for data in _both_ways(cdr.cmd_cdr(STAMP, out), msg):
         a, b = cdr.cmd_from_cdr(data), ros.cmd_from_msg(msg)
         assert a.stamp_ns == b.stamp_ns == STAMP and a.thrust_n == b.thrust_n
         for field in ('torque_nm', 'rotation_desired', 'angular_velocity_desired',

@@ -123,10 +123,10 @@ class ControllerNode(Node):
                                                 topic_qos('/fts/disturbance/force'))
         self._torque_pub = self.create_publisher(Vector3Stamped, '/fts/disturbance/torque',
                                                  topic_qos('/fts/disturbance/torque'))
-        # swing before odom: when both of a frame are ready together, the executor takes them
-        # in creation order, and the odometry that triggers the update must find its swing
         # the control path is taken and published as CDR (msg_adapters.cdr)
         self._inputs = CdrInputs(self)
+        # swing before odom: when both of a frame are ready together, the executor takes them
+        # in creation order, and the odometry that triggers the update must find its swing
         self._inputs.subscribe(JointState, '/fts/state/swing', cdr.swing_from_cdr, self._on_swing,
                                topic_qos('/fts/state/swing'))
         self._inputs.subscribe(Odometry, '/fts/state/odom', cdr.odom_from_cdr, self._on_odom,
