@@ -79,9 +79,13 @@ def main() -> None:
     from msg_adapters import cdr
     payload = cdr.odom_cdr(0, st)
 
-    def live_step() -> None:
-        stamp, state = cdr.odom_from_cdr(payload)
-        cdr.cmd_cdr(stamp, ctrl.update(state, goal, 0.01))
+    goal3 = tuple(goal.tolist())
+    swing = (0.0, 0.0)
+
+    def live_step() -> None:  # as nodes/controller.py does it
+        stamp, s = cdr.odom_parts_from_cdr(payload)
+        cdr.cmd_cdr(stamp, ctrl.step(s.position, s.velocity, s.rotation, s.angular_velocity,
+                                     swing, swing, goal3, 0.01))
     period = 1.0 / sc.gains.rate_hz
     for label, pause in (('back to back', 0.0), (f'after sleeping {period * 1e3:.0f} ms', period)):
         times = []

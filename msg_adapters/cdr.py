@@ -31,13 +31,14 @@ from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import Imu, JointState, MultiDOFJointState
 
 from fts_aerial.core.command import AttitudeThrustCommand
-from fts_aerial.core.controllers import ControlOutput
+from fts_aerial.core.controllers import ControlOutput, ControlStep
 from fts_aerial.core.plant import PlantState
 from msg_adapters import ros
 from msg_adapters.ros import AdapterError
 
 __all__ = ['CDR_LE', 'pose_cdr', 'pose_from_cdr', 'imu_cdr', 'imu_from_cdr', 'odom_cdr',
-           'odom_from_cdr', 'swing_cdr', 'swing_from_cdr', 'cmd_cdr', 'cmd_from_cdr',
+           'odom_from_cdr', 'odom_parts_from_cdr', 'swing_cdr', 'swing_from_cdr', 'cmd_cdr',
+           'cmd_from_cdr',
            'vector3_cdr', 'vector3_from_cdr', 'float_array_cdr']
 
 CDR_LE = b'\x00\x01\x00\x00'  # encapsulation: plain CDR, little-endian, no options
@@ -246,7 +247,7 @@ def odom_cdr(stamp_ns: int, state: PlantState) -> bytes:
                       *linear_body, *angular, *_ZERO_COV36)
 
 
-def _read_odom(r: _Reader) -> tuple[int, PlantState]:
+def _read_odom_parts(r: _Reader) -> tuple[int, ros.StateParts]:
     stamp = r.stamp_ns()
     r.text()
     r.text()
@@ -254,12 +255,25 @@ def _read_odom(r: _Reader) -> tuple[int, PlantState]:
     r.f64(36)
     twist = r.f64(6)
     x, y, z, w = pose[3:7]
-    return stamp, ros.odom_state(pose[0:3], (w, x, y, z), twist[0:3], twist[3:6])
+    return stamp, ros.odom_parts(pose[0:3], (w, x, y, z), twist[0:3], twist[3:6])
+
+
+def _read_odom(r: _Reader) -> tuple[int, PlantState]:
+    stamp, parts = _read_odom_parts(r)
+    return stamp, PlantState(position=np.array(parts.position),
+                             velocity=np.array(parts.velocity),
+                             rotation=np.array(parts.rotation).reshape(3, 3),
+                             angular_velocity=np.array(parts.angular_velocity))
 
 
 def odom_from_cdr(data: bytes) -> tuple[int, PlantState]:
     """Odometry payload -> :func:`ros.odom_from_msg`'s (stamp_ns, PlantState, zero swing)."""
     return _decode(data, Odometry, _read_odom, ros.odom_from_msg)
+
+
+def odom_parts_from_cdr(data: bytes) -> tuple[int, ros.StateParts]:
+    """Odometry payload -> :func:`ros.odom_parts_from_msg`'s (stamp_ns, StateParts)."""
+    return _decode(data, Odometry, _read_odom_parts, ros.odom_parts_from_msg)
 
 
 _SWING = _Layout().num('i').num('I').text('').num('I').text(ros.SWING_JOINTS[0]) \
@@ -274,7 +288,7 @@ def swing_cdr(stamp_ns: int, swing_rad: Sequence[float], swing_rate_rad_s: Seque
                        2, *swing_rad, 2, *swing_rate_rad_s, 0)
 
 
-def _read_swing(r: _Reader) -> tuple[int, np.ndarray, np.ndarray]:
+def _read_swing(r: _Reader) -> tuple[int, tuple[float, float], tuple[float, float]]:
     stamp = r.stamp_ns()
     r.text()
     names = r.texts()
@@ -283,7 +297,7 @@ def _read_swing(r: _Reader) -> tuple[int, np.ndarray, np.ndarray]:
     return ros.swing_from_fields(stamp, names, position, velocity)
 
 
-def swing_from_cdr(data: bytes) -> tuple[int, np.ndarray, np.ndarray]:
+def swing_from_cdr(data: bytes) -> tuple[int, tuple[float, float], tuple[float, float]]:
     """JointState payload -> :func:`ros.swing_from_msg`'s (stamp_ns, swing [rad], rates)."""
     return _decode(data, JointState, _read_swing, ros.swing_from_msg)
 
@@ -293,7 +307,7 @@ _CMD = _Layout().num('i').num('I').text(ros.WORLD_FRAME).num('I').text(ros.CMD_J
     .num('I').num('d', 7).num('I').num('d', 6).num('I').num('d', 6).build()
 
 
-def cmd_cdr(stamp_ns: int, out: ControlOutput) -> bytes:
+def cmd_cdr(stamp_ns: int, out: ControlOutput | ControlStep) -> bytes:
     """:func:`ros.cmd_msg` as a MultiDOFJointState payload (DESIGN.md section 4)."""
     translation, (w, x, y, z), angular, thrust, torque = ros.cmd_fields(out)
     return _CMD.pack(CDR_LE, *_stamp_args(stamp_ns), *_text_args(ros.WORLD_FRAME), 1,

@@ -8,7 +8,7 @@ MCAP ROS 2 decoder returns alike.
 
 from __future__ import annotations
 
-from typing import Any, Sequence
+from typing import Any, NamedTuple, Sequence
 
 import numpy as np
 from builtin_interfaces.msg import Time
@@ -20,9 +20,11 @@ from sensor_msgs.msg import Imu, JointState, MultiDOFJointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from fts_aerial.core.command import AttitudeThrustCommand
-from fts_aerial.core.controllers import ControlOutput
+from fts_aerial.core import vec3
+from fts_aerial.core.controllers import ControlOutput, ControlStep
 from fts_aerial.core.plant import PlantState
 from fts_aerial.core.so3 import quat_to_rot, rot_to_quat
+from fts_aerial.core.vec3 import Mat3, Vec3
 
 WORLD_FRAME = 'world'
 BODY_FRAME = 'base_link'
@@ -31,7 +33,8 @@ CMD_JOINT = 'base_link'
 
 __all__ = ['WORLD_FRAME', 'BODY_FRAME', 'SWING_JOINTS', 'ns_to_time', 'time_to_ns',
            'pose_msg', 'pose_from_msg', 'goal_msg', 'goal_from_msg', 'odom_msg',
-           'odom_from_msg', 'odom_fields', 'odom_state', 'swing_msg', 'swing_from_msg',
+           'odom_from_msg', 'odom_fields', 'odom_state', 'StateParts', 'odom_parts',
+           'odom_parts_from_msg', 'swing_msg', 'swing_from_msg',
            'swing_from_fields', 'cmd_msg', 'cmd_from_msg', 'cmd_fields', 'cmd_from_fields',
            'vector3_msg', 'vector3_from_msg', 'imu_msg', 'imu_from_msg', 'float_array_msg',
            'float_array_from_msg', 'diagnostics_msg', 'attitude_msg', 'attitude_from_msg',
@@ -116,13 +119,37 @@ def odom_fields(state: PlantState) -> tuple[np.ndarray, np.ndarray, np.ndarray, 
             state.angular_velocity)
 
 
+class StateParts(NamedTuple):
+    """An Odometry's state as floats (:mod:`fts_aerial.core.vec3`), for the 100 Hz path.
+
+    Attributes:
+        position: gamma [m], world.
+        velocity: gamma' [m/s], world (R times the message's base_link twist).
+        rotation: R, body (FLU) -> world (ENU), a :data:`vec3.Mat3`.
+        angular_velocity: Omega [rad/s], body.
+    """
+
+    position: Vec3
+    velocity: Vec3
+    rotation: Mat3
+    angular_velocity: Vec3
+
+
+def odom_parts(position: Sequence[float], quaternion_wxyz: Sequence[float],
+               linear_body: Sequence[float], angular_body: Sequence[float]) -> StateParts:
+    """The state an Odometry's numbers describe, as floats; inverse of odom_fields."""
+    rot = vec3.quat_to_rot(quaternion_wxyz)
+    return StateParts(vec3.vec(position), vec3.mul(rot, vec3.vec(linear_body)), rot,
+                      vec3.vec(angular_body))
+
+
 def odom_state(position: Sequence[float], quaternion_wxyz: Sequence[float],
                linear_body: Sequence[float], angular_body: Sequence[float]) -> PlantState:
     """The PlantState (zero swing) an Odometry's numbers describe; inverse of odom_fields."""
-    rot = quat_to_rot(np.asarray(quaternion_wxyz, dtype=float))
-    return PlantState(position=np.array(position, dtype=float),
-                      velocity=rot @ np.asarray(linear_body, dtype=float), rotation=rot,
-                      angular_velocity=np.array(angular_body, dtype=float))
+    parts = odom_parts(position, quaternion_wxyz, linear_body, angular_body)
+    return PlantState(position=vec3.array(parts.position),
+                      velocity=vec3.array(parts.velocity), rotation=vec3.matrix(parts.rotation),
+                      angular_velocity=vec3.array(parts.angular_velocity))
 
 
 def odom_msg(stamp_ns: int, state: PlantState) -> Odometry:
@@ -150,6 +177,13 @@ def odom_from_msg(msg: Any) -> tuple[int, PlantState]:
         _xyz(msg.twist.twist.linear), _xyz(msg.twist.twist.angular))
 
 
+def odom_parts_from_msg(msg: Any) -> tuple[int, StateParts]:
+    """Odometry -> (stamp_ns, :class:`StateParts`)."""
+    return time_to_ns(msg.header.stamp), odom_parts(
+        _xyz(msg.pose.pose.position), _wxyz(msg.pose.pose.orientation),
+        _xyz(msg.twist.twist.linear), _xyz(msg.twist.twist.angular))
+
+
 def swing_msg(stamp_ns: int, swing_rad: Sequence[float], swing_rate_rad_s: Sequence[float]
               ) -> JointState:
     """Swing angles as JointState ``theta_x``, ``theta_y``: position [rad], velocity [rad/s]."""
@@ -162,7 +196,8 @@ def swing_msg(stamp_ns: int, swing_rad: Sequence[float], swing_rate_rad_s: Seque
 
 
 def swing_from_fields(stamp_ns: int, names: Sequence[str], position: Sequence[float],
-                      velocity: Sequence[float]) -> tuple[int, np.ndarray, np.ndarray]:
+                      velocity: Sequence[float]
+                      ) -> tuple[int, tuple[float, float], tuple[float, float]]:
     """A swing JointState's fields -> (stamp_ns, (theta_x, theta_y) [rad], rates [rad/s])."""
     names = list(names)
     try:
@@ -172,26 +207,26 @@ def swing_from_fields(stamp_ns: int, names: Sequence[str], position: Sequence[fl
             from None
     if len(position) < len(names) or len(velocity) < len(names):
         raise AdapterError('swing JointState needs a position and a velocity per joint')
-    return (stamp_ns, np.array([position[ix], position[iy]], dtype=float),
-            np.array([velocity[ix], velocity[iy]], dtype=float))
+    return (stamp_ns, (float(position[ix]), float(position[iy])),
+            (float(velocity[ix]), float(velocity[iy])))
 
 
-def swing_from_msg(msg: Any) -> tuple[int, np.ndarray, np.ndarray]:
+def swing_from_msg(msg: Any) -> tuple[int, tuple[float, float], tuple[float, float]]:
     """JointState -> (stamp_ns, (theta_x, theta_y) [rad], rates [rad/s])."""
     return swing_from_fields(time_to_ns(msg.header.stamp), msg.name, list(msg.position),
                              list(msg.velocity))
 
 
 # command ----------------------------------------------------------------------------------------
-def cmd_fields(out: ControlOutput
-               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, np.ndarray]:
-    """What /fts/cmd carries of ``out``.
+def cmd_fields(out: ControlOutput | ControlStep
+               ) -> tuple[Vec3, tuple[float, float, float, float], Vec3, float, Vec3]:
+    """What /fts/cmd carries of ``out`` (numpy or float fields alike), as floats.
 
     Gamma_d [m] (world), q_d (w, x, y, z), Omega_d [rad/s] (body), thrust f [N] along body z,
     tau [N m] (body).
     """
-    return (out.virtual_goal_m, rot_to_quat(out.rotation_desired), out.angular_velocity_desired,
-            float(out.thrust_n), out.torque_nm)
+    return (vec3.vec(out.virtual_goal_m), vec3.rot_to_quat(vec3.mat(out.rotation_desired)),
+            vec3.vec(out.angular_velocity_desired), float(out.thrust_n), vec3.vec(out.torque_nm))
 
 
 def cmd_from_fields(stamp_ns: int, translation: Sequence[float], quaternion_wxyz: Sequence[float],

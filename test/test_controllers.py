@@ -107,3 +107,62 @@ def test_control_output_finiteness_names_every_wire_field():
         value = getattr(good, name)
         bad = float('nan') if name == 'thrust_n' else np.full_like(value, np.nan)
         assert not dataclasses.replace(good, **{name: bad}).is_finite(), name
+
+
+def test_float_step_is_the_matrix_form_of_24_35_36_37(hover_scenario):
+    """The first step of ``proposed`` (xi = 0, Omega_d = 0) recomputed with numpy matrices."""
+    veh, gains = hover_scenario.vehicle, hover_scenario.gains
+    rng = np.random.default_rng(11)
+    mass, j = veh.total_mass_kg, veh.inertia
+    for _ in range(20):
+        ctrl = make_controller('proposed', veh, gains)
+        st = PlantState(position=rng.normal(size=3), velocity=rng.normal(size=3),
+                        swing=rng.uniform(-0.4, 0.4, 2), swing_rate=rng.normal(size=2),
+                        rotation=exp_so3(rng.uniform(-0.3, 0.3, 3)),
+                        angular_velocity=rng.normal(size=3))
+        goal = rng.normal(size=3)
+        out = ctrl.update(st, goal, 0.01)
+        (tx, ty), (dx, dy) = st.swing, st.swing_rate
+        mu = gains.vartheta * np.array([np.sin(tx) * np.cos(ty), np.sin(ty),
+                                        1.0 - np.cos(tx) * np.cos(ty)])
+        mu_dot = gains.vartheta * np.array([
+            dx * np.cos(tx) * np.cos(ty) - dy * np.sin(tx) * np.sin(ty), dy * np.cos(ty),
+            dx * np.sin(tx) * np.cos(ty) + dy * np.cos(tx) * np.sin(ty)])
+        f_gamma = (-np.asarray(gains.kp) * np.tanh(st.position - goal - mu)
+                   - np.asarray(gains.kd) * np.tanh(st.velocity - mu_dot)
+                   + mass * veh.gravity_m_s2 * np.array([0.0, 0.0, 1.0]))  # (35), xi = 0
+        np.testing.assert_allclose(out.f_gamma_n, f_gamma, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(out.virtual_goal_m, goal + mu, atol=1e-14)
+        r_d = desired_rotation(f_gamma, gains.yaw_desired_rad)
+        np.testing.assert_allclose(out.rotation_desired, r_d, atol=1e-14)
+        r, omega = st.rotation, st.angular_velocity
+        e_r = 0.5 * np.array([1.0, 1.0, 1.0]) * _vee(r_d.T @ r - r.T @ r_d)
+        tau = -gains.k_r * e_r - gains.k_omega * omega + np.cross(omega, j @ omega)  # (37)
+        thrust, tau = ctrl.mixer.nominal_feasible(max(f_gamma @ r[:, 2], 0.0), tau)  # (36)
+        assert out.thrust_n == pytest.approx(thrust, rel=1e-12)
+        np.testing.assert_allclose(out.torque_nm, tau, rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(out.angular_velocity_desired, 0.0)
+
+
+def _vee(s):
+    return np.array([s[2, 1], s[0, 2], s[1, 0]])
+
+
+def test_step_on_floats_equals_update_on_arrays(controller):
+    """The live nodes' float interface and the arrays' one are the same controller."""
+    twin = make_controller(controller.name, controller.vehicle, controller.gains)
+    rng = np.random.default_rng(5)
+    for _ in range(50):
+        st = PlantState(position=rng.normal(size=3), velocity=rng.normal(size=3),
+                        swing=rng.uniform(-0.5, 0.5, 2), swing_rate=rng.normal(size=2),
+                        rotation=exp_so3(rng.uniform(-0.4, 0.4, 3)),
+                        angular_velocity=rng.normal(size=3))
+        goal = rng.normal(size=3)
+        out = controller.update(st, goal, 0.01)
+        step = twin.step(tuple(st.position), tuple(st.velocity),
+                         tuple(st.rotation.ravel()), tuple(st.angular_velocity),
+                         tuple(st.swing), tuple(st.swing_rate), tuple(goal), 0.01)
+        assert step.is_finite()
+        back = step.output()
+        for name in ControlOutput.__dataclass_fields__:
+            np.testing.assert_array_equal(getattr(back, name), getattr(out, name), err_msg=name)

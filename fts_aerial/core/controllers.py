@@ -19,23 +19,22 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Callable
+from typing import Callable, NamedTuple, Sequence
 
 import numpy as np
 
+from fts_aerial.core import vec3
 from fts_aerial.core.damage import Mixer
 from fts_aerial.core.ftdo import Ftdo
 from fts_aerial.core.params import ControllerGains, VehicleParams
 from fts_aerial.core.plant import PlantState
-from fts_aerial.core.so3 import attitude_error, cross, log_so3, rot_z, sk, yaw_of
+from fts_aerial.core.so3 import rot_z, yaw_of
+from fts_aerial.core.vec3 import Mat3, Vec3
 
-__all__ = ['ControlOutput', 'GeometricController', 'inner_loop_torque', 'level_hold',
-           'hover_thrust_estimate',
-           'ProposedController', 'PdFtdoController',
+__all__ = ['ControlOutput', 'ControlStep', 'GeometricController', 'inner_loop_torque',
+           'level_hold', 'hover_thrust_estimate', 'ProposedController', 'PdFtdoController',
            'EnhancedCouplingController', 'CONTROLLERS', 'make_controller', 'swing_term',
            'swing_term_rate', 'desired_rotation']
-
-E3 = np.array([0.0, 0.0, 1.0])
 
 
 @dataclass(frozen=True)
@@ -64,42 +63,88 @@ class ControlOutput:
 
     def is_finite(self) -> bool:
         """Whether every number that goes on the wire is finite."""
-        return bool(math.isfinite(self.thrust_n) and np.all(np.isfinite(self.torque_nm))
-                    and np.all(np.isfinite(self.rotation_desired))
-                    and np.all(np.isfinite(self.angular_velocity_desired))
-                    and np.all(np.isfinite(self.virtual_goal_m))
-                    and np.all(np.isfinite(self.force_disturbance_hat_n))
-                    and np.all(np.isfinite(self.torque_disturbance_hat_nm)))
+        return math.isfinite(self.thrust_n) and vec3.all_finite(
+            self.torque_nm.tolist(), self.rotation_desired.ravel().tolist(),
+            self.angular_velocity_desired.tolist(), self.virtual_goal_m.tolist(),
+            self.force_disturbance_hat_n.tolist(), self.torque_disturbance_hat_nm.tolist())
+
+
+class ControlStep(NamedTuple):
+    """One control step on floats: :class:`ControlOutput`'s fields, frames and units as tuples.
+
+    Vectors are :data:`vec3.Vec3`, ``rotation_desired`` a :data:`vec3.Mat3` (row by row). This is
+    what :meth:`GeometricController.step` returns for the live nodes, which pack it straight into
+    CDR; :meth:`output` gives the numpy :class:`ControlOutput`.
+    """
+
+    thrust_n: float
+    torque_nm: Vec3
+    rotation_desired: Mat3
+    angular_velocity_desired: Vec3
+    virtual_goal_m: Vec3
+    force_disturbance_hat_n: Vec3
+    torque_disturbance_hat_nm: Vec3
+    f_gamma_n: Vec3
+
+    def is_finite(self) -> bool:
+        """Whether every number that goes on the wire is finite."""
+        return vec3.all_finite(self.thrust_n, self.torque_nm, self.rotation_desired,
+                               self.angular_velocity_desired, self.virtual_goal_m,
+                               self.force_disturbance_hat_n, self.torque_disturbance_hat_nm)
+
+    def output(self) -> ControlOutput:
+        """The same step as a :class:`ControlOutput` (numpy arrays)."""
+        return ControlOutput(
+            thrust_n=self.thrust_n, torque_nm=vec3.array(self.torque_nm),
+            rotation_desired=vec3.matrix(self.rotation_desired),
+            angular_velocity_desired=vec3.array(self.angular_velocity_desired),
+            virtual_goal_m=vec3.array(self.virtual_goal_m),
+            force_disturbance_hat_n=vec3.array(self.force_disturbance_hat_n),
+            torque_disturbance_hat_nm=vec3.array(self.torque_disturbance_hat_nm),
+            f_gamma_n=vec3.array(self.f_gamma_n))
 
 
 def swing_term(vartheta: float, swing: np.ndarray) -> np.ndarray:
     """mu = vartheta [Sx Cy, Sy, 1 - Cx Cy] of (24) [m]."""
+    return vec3.array(_swing_term(vartheta, swing))
+
+
+def _swing_term(vartheta: float, swing: Sequence[float]) -> Vec3:
     sx, cx = math.sin(swing[0]), math.cos(swing[0])
     sy, cy = math.sin(swing[1]), math.cos(swing[1])
-    return vartheta * np.array([sx * cy, sy, 1.0 - cx * cy])
+    return (vartheta * (sx * cy), vartheta * sy, vartheta * (1.0 - cx * cy))
 
 
 def swing_term_rate(vartheta: float, swing: np.ndarray, swing_rate: np.ndarray) -> np.ndarray:
     """mu' of (25) [m/s]."""
+    return vec3.array(_swing_term_rate(vartheta, swing, swing_rate))
+
+
+def _swing_term_rate(vartheta: float, swing: Sequence[float], swing_rate: Sequence[float]
+                     ) -> Vec3:
     sx, cx = math.sin(swing[0]), math.cos(swing[0])
     sy, cy = math.sin(swing[1]), math.cos(swing[1])
     dtx, dty = float(swing_rate[0]), float(swing_rate[1])
-    return vartheta * np.array([dtx * cx * cy - dty * sx * sy, dty * cy,
-                                dtx * sx * cy + dty * cx * sy])
+    return (vartheta * (dtx * cx * cy - dty * sx * sy), vartheta * (dty * cy),
+            vartheta * (dtx * sx * cy + dty * cx * sy))
 
 
 def desired_rotation(f_gamma: np.ndarray, yaw_rad: float) -> np.ndarray:
     """R_d = [r_2d x r_3d, r_2d, r_3d] (columns) with r_3d = f_gamma/|f_gamma|, r_1a at yaw."""
-    norm = float(np.linalg.norm(f_gamma))
-    r3 = f_gamma / norm if norm > 1e-9 else E3.copy()
-    r1a = np.array([math.cos(yaw_rad), math.sin(yaw_rad), 0.0])
-    r2 = cross(r3, r1a)
-    n2 = float(np.linalg.norm(r2))
+    return vec3.matrix(_desired_rotation(vec3.vec(f_gamma), yaw_rad))
+
+
+def _desired_rotation(f_gamma: Vec3, yaw_rad: float) -> Mat3:
+    norm = vec3.norm(f_gamma)
+    r3 = vec3.scale(1.0 / norm, f_gamma) if norm > 1e-9 else (0.0, 0.0, 1.0)
+    r2 = vec3.cross(r3, (math.cos(yaw_rad), math.sin(yaw_rad), 0.0))
+    n2 = vec3.norm(r2)
     if n2 < 1e-6:  # r_3d along r_1a (thrust horizontal): use the perpendicular heading
-        r2 = cross(r3, np.array([-math.sin(yaw_rad), math.cos(yaw_rad), 0.0]))
-        n2 = float(np.linalg.norm(r2))
-    r2 = r2 / n2
-    return np.column_stack([cross(r2, r3), r2, r3])
+        r2 = vec3.cross(r3, (-math.sin(yaw_rad), math.cos(yaw_rad), 0.0))
+        n2 = vec3.norm(r2)
+    r2 = vec3.scale(1.0 / n2, r2)
+    r1 = vec3.cross(r2, r3)
+    return (r1[0], r2[0], r3[0], r1[1], r2[1], r3[1], r1[2], r2[2], r3[2])
 
 
 def inner_loop_torque(inertia: np.ndarray, gains: ControllerGains, rotation: np.ndarray,
@@ -111,13 +156,31 @@ def inner_loop_torque(inertia: np.ndarray, gains: ControllerGains, rotation: np.
     tau = -k_R e_R - k_Omega e_Omega - tau_dis_hat + Omega x J Omega
     - J (sk(Omega) R^T R_d Omega_d - R^T R_d Omega_d').
     """
-    omega = angular_velocity
-    rt_rd = rotation.T @ rotation_desired
-    e_r = attitude_error(rotation, rotation_desired)
-    e_omega = omega - rt_rd @ omega_d
-    return (-gains.k_r * e_r - gains.k_omega * e_omega - tau_dis_hat
-            + cross(omega, inertia @ omega)
-            - inertia @ (sk(omega) @ rt_rd @ omega_d - rt_rd @ omega_d_dot))
+    return vec3.array(_inner_loop_torque(
+        vec3.mat(inertia), gains, vec3.mat(rotation), vec3.vec(angular_velocity),
+        vec3.mat(rotation_desired), vec3.vec(omega_d), vec3.vec(omega_d_dot),
+        vec3.vec(tau_dis_hat)))
+
+
+def _inner_loop_torque(inertia: Mat3, gains: ControllerGains, rotation: Mat3, omega: Vec3,
+                       rotation_desired: Mat3, omega_d: Vec3, omega_d_dot: Vec3,
+                       tau_dis_hat: Vec3) -> Vec3:
+    rt_rd = vec3.matmul_t(rotation, rotation_desired)
+    e_r = _attitude_error(rotation, rotation_desired)
+    rt_rd_omega_d = vec3.mul(rt_rd, omega_d)
+    e_omega = vec3.sub(omega, rt_rd_omega_d)
+    gyro = vec3.cross(omega, vec3.mul(inertia, omega))
+    ff = vec3.mul(inertia, vec3.sub(vec3.cross(omega, rt_rd_omega_d),
+                                    vec3.mul(rt_rd, omega_d_dot)))
+    k_r, k_w = gains.k_r, gains.k_omega
+    return tuple(-k_r * e_r[i] - k_w * e_omega[i] - tau_dis_hat[i]  # type: ignore[return-value]
+                 + gyro[i] - ff[i] for i in range(3))
+
+
+def _attitude_error(r: Mat3, r_d: Mat3) -> Vec3:
+    """e_R = 1/2 vex(R_d^T R - R^T R_d) (paper Sec. II-B), on :data:`vec3.Mat3`."""
+    m = vec3.matmul_t(r_d, r)
+    return (0.5 * (m[7] - m[5]), 0.5 * (m[2] - m[6]), 0.5 * (m[3] - m[1]))
 
 
 def hover_thrust_estimate(vehicle: VehicleParams, force_disturbance_hat_n: np.ndarray) -> float:
@@ -144,7 +207,8 @@ class GeometricController:
 
     ``update(state, goal_m, dt)`` is the whole interface: ``state`` is the estimated
     :class:`PlantState`, ``goal_m`` the desired position gamma_d (world, m), ``dt`` the time
-    since the previous call (s). ``reset()`` starts over (observer, filters).
+    since the previous call (s). ``reset()`` starts over (observer, filters). The step runs on
+    floats (:mod:`fts_aerial.core.vec3`); its output is numpy arrays.
     """
 
     name = 'base'
@@ -153,9 +217,10 @@ class GeometricController:
     def __init__(self, vehicle: VehicleParams, gains: ControllerGains) -> None:
         self.vehicle = vehicle
         self.gains = gains
-        self.kp = np.asarray(gains.kp)
-        self.kd = np.asarray(gains.kd)
-        self._j = vehicle.inertia
+        self.kp = vec3.vec(gains.kp)
+        self.kd = vec3.vec(gains.kd)
+        self._j = vec3.mat(vehicle.inertia)
+        self._hover_force = (0.0, 0.0, vehicle.total_mass_kg * vehicle.gravity_m_s2)
         self.mixer = Mixer(vehicle)
         self.observer = Ftdo(vehicle, gains.observer)
         self.reset()
@@ -166,83 +231,101 @@ class GeometricController:
         The observer's integrators and the R_d differentiator restart.
         """
         self.observer.resync()
-        self._rd_prev = None
-        self._omega_d = np.zeros(3)
-        self._omega_d_dot = np.zeros(3)
+        self._rd_prev: Mat3 | None = None
+        self._omega_d: Vec3 = vec3.ZERO
+        self._omega_d_dot: Vec3 = vec3.ZERO
 
     def reset(self) -> None:
         """Forget the observer and the R_d differentiator."""
         self.observer.reset()
-        self._rd_prev: np.ndarray | None = None
-        self._omega_d = np.zeros(3)
-        self._omega_d_dot = np.zeros(3)
+        self._rd_prev = None
+        self._omega_d = vec3.ZERO
+        self._omega_d_dot = vec3.ZERO
 
     # subclasses ------------------------------------------------------------------------------
-    def outer_force(self, state: PlantState, goal_m: np.ndarray, a_dis_hat: np.ndarray
-                    ) -> tuple[np.ndarray, np.ndarray]:
-        """(f_gamma [N] world, Gamma_d [m] world)."""
+    def outer_force(self, position: Vec3, velocity: Vec3, swing: Sequence[float],
+                    swing_rate: Sequence[float], goal_m: Vec3, a_dis_hat: Vec3
+                    ) -> tuple[Vec3, Vec3]:
+        """(f_gamma [N] world, Gamma_d [m] world) from the state's parts (world, m, m/s, rad)."""
         raise NotImplementedError
 
     # shared ----------------------------------------------------------------------------------
     def update(self, state: PlantState, goal_m: np.ndarray, dt: float) -> ControlOutput:
         """One control step on the estimated ``state`` towards ``goal_m``."""
+        return self.step(vec3.vec(state.position), vec3.vec(state.velocity),
+                         vec3.mat(state.rotation), vec3.vec(state.angular_velocity),
+                         state.swing.tolist(), state.swing_rate.tolist(), vec3.vec(goal_m),
+                         dt).output()
+
+    def step(self, position: Vec3, velocity: Vec3, rotation: Mat3, angular_velocity: Vec3,
+             swing: Sequence[float], swing_rate: Sequence[float], goal_m: Vec3, dt: float
+             ) -> ControlStep:
+        """:meth:`update` on floats (:mod:`fts_aerial.core.vec3`).
+
+        The state comes in parts: gamma [m] and gamma' [m/s] world, R body -> world (a
+        :data:`vec3.Mat3`), Omega [rad/s] body, Theta [rad], Theta' [rad/s]; gamma_d [m] world.
+        """
         if not dt > 0.0:
             raise ValueError(f'control period must be positive, got {dt}')
-        veh = self.vehicle
-        rot = state.rotation
-        omega = state.angular_velocity
         if self.uses_observer:
-            a_dis_hat, tau_dis_hat = self.observer.update(state.velocity, state.swing,
-                                                          state.swing_rate, omega, dt)
+            a_dis_hat, tau_dis_hat = self.observer.step(velocity, swing, swing_rate,
+                                                        angular_velocity, dt)
         else:
-            a_dis_hat, tau_dis_hat = np.zeros(3), np.zeros(3)
-        f_gamma, gamma_d = self.outer_force(state, np.asarray(goal_m, dtype=float), a_dis_hat)
-        r_d = desired_rotation(f_gamma, self.gains.yaw_desired_rad)
-        thrust = float(f_gamma @ rot[:, 2])  # (36)
+            a_dis_hat, tau_dis_hat = vec3.ZERO, vec3.ZERO
+        f_gamma, gamma_d = self.outer_force(position, velocity, swing, swing_rate, goal_m,
+                                            a_dis_hat)
+        r_d = _desired_rotation(f_gamma, self.gains.yaw_desired_rad)
+        thrust = vec3.dot(f_gamma, vec3.column(rotation, 2))  # (36)
         omega_d, omega_d_dot = self._desired_rates(r_d, dt)
-        torque = inner_loop_torque(self._j, self.gains, rot, omega, r_d, omega_d, omega_d_dot,
-                                   tau_dis_hat)
-        thrust, torque = self.mixer.nominal_feasible(max(thrust, 0.0), torque)
+        torque = _inner_loop_torque(self._j, self.gains, rotation, angular_velocity, r_d,
+                                    omega_d, omega_d_dot, tau_dis_hat)
+        thrust, torque = self.mixer.nominal_feasible_vec3(max(thrust, 0.0), torque)
         if self.uses_observer:
-            self.observer.set_input(thrust, torque, rot, omega)
-        return ControlOutput(
-            thrust_n=thrust, torque_nm=torque, rotation_desired=r_d,
-            angular_velocity_desired=omega_d, virtual_goal_m=gamma_d,
-            force_disturbance_hat_n=veh.total_mass_kg * a_dis_hat,
-            torque_disturbance_hat_nm=np.asarray(tau_dis_hat, dtype=float), f_gamma_n=f_gamma)
+            self.observer.set_input(thrust, torque, rotation, angular_velocity)
+        return ControlStep(thrust, torque, r_d, omega_d, gamma_d,
+                           vec3.scale(self.vehicle.total_mass_kg, a_dis_hat), tau_dis_hat,
+                           f_gamma)
 
-    def _desired_rates(self, r_d: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    def _desired_rates(self, r_d: Mat3, dt: float) -> tuple[Vec3, Vec3]:
         """Omega_d = vex(R_d^T R_d') and Omega_d' by filtered backward differences."""
         if self._rd_prev is None:
             self._rd_prev = r_d
-            return self._omega_d.copy(), self._omega_d_dot.copy()
+            return self._omega_d, self._omega_d_dot
         k = dt / (self.gains.omega_d_filter_s + dt)
-        raw = log_so3(self._rd_prev.T @ r_d) / dt
-        omega_prev = self._omega_d
-        self._omega_d = omega_prev + k * (raw - omega_prev)
-        self._omega_d_dot = self._omega_d_dot + k * ((self._omega_d - omega_prev) / dt
-                                                     - self._omega_d_dot)
+        raw = vec3.scale(1.0 / dt, vec3.log_so3(vec3.matmul_t(self._rd_prev, r_d)))
+        prev, prev_dot = self._omega_d, self._omega_d_dot
+        omega_d = tuple(prev[i] + k * (raw[i] - prev[i]) for i in range(3))
+        self._omega_d_dot = tuple(prev_dot[i] + k * ((omega_d[i] - prev[i]) / dt - prev_dot[i])
+                                  for i in range(3))  # type: ignore[assignment]
+        self._omega_d = omega_d  # type: ignore[assignment]
         self._rd_prev = r_d
-        return self._omega_d.copy(), self._omega_d_dot.copy()
+        return self._omega_d, self._omega_d_dot
 
-    def _hover_force(self) -> np.ndarray:
-        return self.vehicle.total_mass_kg * self.vehicle.gravity_m_s2 * E3
+    def _saturated_pd(self, error: Vec3, error_rate: Vec3, a_dis_hat: Vec3) -> Vec3:
+        """-K_p Tanh(error) - K_d Tanh(error_rate) + (M+m) g e3 - (M+m) a_dis_hat [N] world."""
+        mass, kp, kd, hover = self.vehicle.total_mass_kg, self.kp, self.kd, self._hover_force
+        tanh = math.tanh
+        return tuple(-kp[i] * tanh(error[i]) - kd[i] * tanh(error_rate[i])  # type: ignore
+                     - mass * a_dis_hat[i] + hover[i] for i in range(3))
 
 
-class ProposedController(GeometricController):
+class _EnhancedCoupling(GeometricController):
+    """The enhanced-coupling outer loop (24), (25), (35); a_dis_hat is zero without the FTDO."""
+
+    def outer_force(self, position: Vec3, velocity: Vec3, swing: Sequence[float],
+                    swing_rate: Sequence[float], goal_m: Vec3, a_dis_hat: Vec3
+                    ) -> tuple[Vec3, Vec3]:
+        mu = _swing_term(self.gains.vartheta, swing)
+        varsigma = vec3.sub(vec3.sub(position, goal_m), mu)  # (24)
+        varsigma_dot = vec3.sub(velocity, _swing_term_rate(self.gains.vartheta, swing,
+                                                           swing_rate))  # (25)
+        return self._saturated_pd(varsigma, varsigma_dot, a_dis_hat), vec3.add(goal_m, mu)  # (35)
+
+
+class ProposedController(_EnhancedCoupling):
     """(24), (35)-(37) with the FTDO."""
 
     name = 'proposed'
-
-    def outer_force(self, state: PlantState, goal_m: np.ndarray, a_dis_hat: np.ndarray
-                    ) -> tuple[np.ndarray, np.ndarray]:
-        mu = swing_term(self.gains.vartheta, state.swing)
-        varsigma = state.position - goal_m - mu  # (24)
-        varsigma_dot = state.velocity - swing_term_rate(self.gains.vartheta, state.swing,
-                                                        state.swing_rate)  # (25)
-        f_gamma = (-self.kp * np.tanh(varsigma) - self.kd * np.tanh(varsigma_dot)
-                   - self.vehicle.total_mass_kg * a_dis_hat + self._hover_force())  # (35)
-        return f_gamma, goal_m + mu
 
 
 class PdFtdoController(GeometricController):
@@ -250,29 +333,17 @@ class PdFtdoController(GeometricController):
 
     name = 'pd_ftdo'
 
-    def outer_force(self, state: PlantState, goal_m: np.ndarray, a_dis_hat: np.ndarray
-                    ) -> tuple[np.ndarray, np.ndarray]:
-        e_gamma = state.position - goal_m
-        f_gamma = (-self.kp * np.tanh(e_gamma) - self.kd * np.tanh(state.velocity)
-                   + self._hover_force() - self.vehicle.total_mass_kg * a_dis_hat)
-        return f_gamma, goal_m.copy()
+    def outer_force(self, position: Vec3, velocity: Vec3, swing: Sequence[float],
+                    swing_rate: Sequence[float], goal_m: Vec3, a_dis_hat: Vec3
+                    ) -> tuple[Vec3, Vec3]:
+        return self._saturated_pd(vec3.sub(position, goal_m), velocity, a_dis_hat), goal_m
 
 
-class EnhancedCouplingController(GeometricController):
+class EnhancedCouplingController(_EnhancedCoupling):
     """Enhanced coupling f_c2 without the FTDO (Sec. IV-A1)."""
 
     name = 'ec'
     uses_observer = False
-
-    def outer_force(self, state: PlantState, goal_m: np.ndarray, a_dis_hat: np.ndarray
-                    ) -> tuple[np.ndarray, np.ndarray]:
-        mu = swing_term(self.gains.vartheta, state.swing)
-        varsigma = state.position - goal_m - mu
-        varsigma_dot = state.velocity - swing_term_rate(self.gains.vartheta, state.swing,
-                                                        state.swing_rate)
-        f_gamma = -self.kp * np.tanh(varsigma) - self.kd * np.tanh(varsigma_dot) \
-            + self._hover_force()
-        return f_gamma, goal_m + mu
 
 
 CONTROLLERS: dict[str, Callable[[VehicleParams, ControllerGains], GeometricController]] = {

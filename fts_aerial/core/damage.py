@@ -82,6 +82,8 @@ class Mixer:
         self.vehicle = vehicle
         self._nominal = mixer_matrix(vehicle)
         self._nominal_inv = np.linalg.inv(self._nominal)
+        self._nominal_rows = tuple(tuple(row) for row in self._nominal.tolist())
+        self._nominal_inv_rows = tuple(tuple(row) for row in self._nominal_inv.tolist())
         self._sq_min = vehicle.motor_speed_min_rad_s ** 2
         self._sq_max = vehicle.motor_speed_max_rad_s ** 2
         self.damage_fraction = np.zeros(4)
@@ -133,6 +135,23 @@ class Mixer:
 
     def nominal_feasible(self, thrust: float, torque: np.ndarray) -> tuple[float, np.ndarray]:
         """The nominal wrench at the clipped speeds for a command: what healthy rotors give."""
-        speeds, _ = self.speeds_for(thrust, torque)
-        nominal = self._nominal @ (speeds * speeds)
-        return float(nominal[0]), nominal[1:].copy()
+        f, tau = self.nominal_feasible_vec3(thrust, (float(torque[0]), float(torque[1]),
+                                                     float(torque[2])))
+        return f, np.array(tau)
+
+    def nominal_feasible_vec3(self, thrust: float, torque: tuple[float, float, float]
+                              ) -> tuple[float, tuple[float, float, float]]:
+        """:meth:`nominal_feasible` on floats (f [N], tau [N m] body), as the 100 Hz loop calls it.
+
+        The same steps as :meth:`speeds_for` then the nominal matrix, on four numbers.
+        """
+        wrench = (thrust, torque[0], torque[1], torque[2])
+        lo, hi = self._sq_min, self._sq_max
+        squares = []
+        for row in self._nominal_inv_rows:
+            sq = row[0] * wrench[0] + row[1] * wrench[1] + row[2] * wrench[2] + row[3] * wrench[3]
+            speed = math.sqrt(min(max(sq, lo), hi))
+            squares.append(speed * speed)
+        f, t0, t1, t2 = (row[0] * squares[0] + row[1] * squares[1] + row[2] * squares[2]
+                         + row[3] * squares[3] for row in self._nominal_rows)
+        return f, (t0, t1, t2)

@@ -18,12 +18,13 @@ over the period; e' is a backward difference of e, DESIGN.md section 5).
 from __future__ import annotations
 
 import math
-from typing import Callable
+from typing import Callable, Sequence
 
 import numpy as np
 
+from fts_aerial.core import vec3
 from fts_aerial.core.params import ObserverGains, VehicleParams
-from fts_aerial.core.so3 import cross
+from fts_aerial.core.vec3 import Vec3
 
 __all__ = ['FiniteTimeObserver', 'Ftdo', 'sig_power', 'chi_rate', 'virtual_signal']
 
@@ -76,6 +77,9 @@ class FiniteTimeObserver:
       projection Delta = clip(s_k, -dt (eta + kappa), dt (eta + kappa)); for tanh a monotone
       scalar equation. An explicit step chatters once dt (eta + kappa) k > 2, which the
       paper's rotational gains reach at 100 Hz (0.01 * 40 * 10 = 4).
+
+    The arithmetic is per axis on floats (:mod:`fts_aerial.core.vec3`); :meth:`update` and the
+    attributes ``xi``, ``delta``, ``e`` and ``sliding`` give numpy arrays.
     """
 
     def __init__(self, *, c_alpha: tuple[float, float, float], c_beta: tuple[float, float, float],
@@ -83,23 +87,23 @@ class FiniteTimeObserver:
                  switching: str = 'tanh', switching_gain: float = 10.0) -> None:
         if switching not in ('sgn', 'tanh'):
             raise ValueError(f"switching must be 'sgn' or 'tanh', got {switching!r}")
-        self.c_alpha = np.asarray(c_alpha, dtype=float)
-        self.c_beta = np.asarray(c_beta, dtype=float)
+        self.c_alpha = vec3.vec(c_alpha)
+        self.c_beta = vec3.vec(c_beta)
         self.alpha = float(alpha)
         self.beta = float(beta)
-        self.eta_kappa = np.asarray(eta_kappa, dtype=float)
+        self.eta_kappa = vec3.vec(eta_kappa)
         self.switching = switching
         self.switching_gain = float(switching_gain)
         self.reset()
 
     def reset(self) -> None:
         """Forget everything; xi(0) = 0."""
-        self.xi = np.zeros(3)
-        self.delta = np.zeros(3)
-        self.e = np.zeros(3)
-        self._input = np.zeros(3)
-        self.sliding = np.zeros(3)
-        self._step = np.zeros(3)
+        self._xi: Vec3 = vec3.ZERO
+        self._delta: Vec3 = vec3.ZERO
+        self._e: Vec3 = vec3.ZERO
+        self._input: Vec3 = vec3.ZERO
+        self._sliding: Vec3 = vec3.ZERO
+        self._step: Vec3 = vec3.ZERO
         self.initialised = False
 
     def resync(self) -> None:
@@ -109,52 +113,67 @@ class FiniteTimeObserver:
         they have estimated does not go away with a missing sample.
         """
         self.initialised = False
-        self._input = np.zeros(3)
+        self._input = vec3.ZERO
+
+    @property
+    def xi(self) -> np.ndarray:
+        """The disturbance estimate xi (acceleration units)."""
+        return vec3.array(self._xi)
+
+    @property
+    def delta(self) -> np.ndarray:
+        """delta of (9)/(10), the rate predicted from the inputs."""
+        return vec3.array(self._delta)
+
+    @property
+    def e(self) -> np.ndarray:
+        """e = v - delta."""
+        return vec3.array(self._e)
+
+    @property
+    def sliding(self) -> np.ndarray:
+        """The sliding variable s of (11)/(12) at the last update."""
+        return vec3.array(self._sliding)
 
     def correction(self, e: np.ndarray) -> np.ndarray:
         """c_alpha e^[alpha] + c_beta e^[beta]."""
-        return self.c_alpha * sig_power(e, self.alpha) + self.c_beta * sig_power(e, self.beta)
+        return vec3.array(self._correction(vec3.vec(e)))
+
+    def _correction(self, e: Vec3) -> Vec3:
+        a, b, ca, cb = self.alpha, self.beta, self.c_alpha, self.c_beta
+        return tuple(ca[i] * _sig(e[i], a) + cb[i] * _sig(e[i], b)  # type: ignore[return-value]
+                     for i in range(3))
 
     def switch(self, s: np.ndarray) -> np.ndarray:
         """sgn(s) or tanh(k s)."""
         if self.switching == 'sgn':
             return np.sign(s)
-        return np.tanh(self.switching_gain * s)
+        return np.tanh(self.switching_gain * np.asarray(s, dtype=float))
 
-    def _solve_e(self, r: np.ndarray, dt: float) -> np.ndarray:
-        """e with e + dt c(e) = r, per axis."""
+    def _solve_e(self, i: int, r: float, dt: float) -> float:
+        """e with e + dt c(e) = r on axis i."""
+        if r == 0.0:
+            return 0.0
         a, b = self.alpha, self.beta
-        out = np.empty(3)
-        for i in range(3):
-            ca, cb, mag = dt * self.c_alpha[i], dt * self.c_beta[i], abs(float(r[i]))
-            if mag == 0.0:
-                out[i] = 0.0
-                continue
-            u = _solve_increasing(
-                lambda u: u + ca * u ** a + cb * u ** b - mag,
-                lambda u: 1.0 + (ca * a * u ** (a - 1.0) if u > 0.0 else math.inf)
-                + cb * b * u ** (b - 1.0), mag, abs(float(self.e[i])))
-            out[i] = math.copysign(u, r[i])
-        return out
+        ca, cb, mag = dt * self.c_alpha[i], dt * self.c_beta[i], abs(r)
+        u = _solve_increasing(
+            lambda u: u + ca * u ** a + cb * u ** b - mag,
+            lambda u: 1.0 + (ca * a * u ** (a - 1.0) if u > 0.0 else math.inf)
+            + cb * b * u ** (b - 1.0), mag, abs(self._e[i]))
+        return math.copysign(u, r)
 
-    def _solve_step(self, s: np.ndarray, dt: float) -> np.ndarray:
-        """Delta with Delta = dt (eta + kappa) sw(s - Delta), per axis."""
-        limit = dt * self.eta_kappa
+    def _solve_step(self, i: int, s: float, dt: float) -> float:
+        """Delta with Delta = dt (eta + kappa) sw(s - Delta) on axis i."""
+        lim = dt * self.eta_kappa[i]
         if self.switching == 'sgn':
-            return np.clip(s, -limit, limit)
-        k = self.switching_gain
-        out = np.empty(3)
-        for i in range(3):
-            lim, mag = float(limit[i]), abs(float(s[i]))
-            if mag == 0.0:
-                out[i] = 0.0
-                continue
-            u = _solve_increasing(lambda u: u - lim * math.tanh(k * (mag - u)),
-                                  lambda u: 1.0 + lim * k * (1.0 - math.tanh(k * (mag - u)) ** 2),
-                                  min(mag, lim), abs(float(self._step[i])))
-            out[i] = math.copysign(u, s[i])
-        self._step = out
-        return out
+            return max(-lim, min(lim, s))
+        if s == 0.0:
+            return 0.0
+        k, mag = self.switching_gain, abs(s)
+        u = _solve_increasing(lambda u: u - lim * math.tanh(k * (mag - u)),
+                              lambda u: 1.0 + lim * k * (1.0 - math.tanh(k * (mag - u)) ** 2),
+                              min(mag, lim), abs(self._step[i]))
+        return math.copysign(u, s)
 
     def update(self, measured_rate: np.ndarray, dt: float) -> np.ndarray:
         """Take the rate measured now, return the disturbance estimate xi (acceleration units).
@@ -162,45 +181,69 @@ class FiniteTimeObserver:
         The nominal acceleration that acted since the previous call is the one given to
         :meth:`set_input` after that call.
         """
-        v = np.asarray(measured_rate, dtype=float)
+        return vec3.array(self.step(vec3.vec(measured_rate), dt))
+
+    def step(self, v: Vec3, dt: float) -> Vec3:
+        """:meth:`update` on a tuple, axis by axis."""
         if not self.initialised:
-            self.delta = v.copy()
-            self.e = np.zeros(3)
+            self._delta = v
+            self._e = vec3.ZERO
             self.initialised = True
-            return self.xi.copy()
+            return self._xi
         if not dt > 0.0:
             raise ValueError(f'observer step must be positive, got {dt}')
-        r = v - self.delta - dt * (self._input + self.xi)
-        e = self._solve_e(r, dt)
-        self.delta = v - e  # (9)/(10)
-        s = (e - self.e) / dt + self.correction(e)  # (11)/(12)
-        self.xi = self.xi + self._solve_step(s, dt)  # (14)/(16)
-        self.sliding = s
-        self.e = e
-        return self.xi.copy()
+        a, b, ca, cb = self.alpha, self.beta, self.c_alpha, self.c_beta
+        xi, e, delta, s, step = [0.0] * 3, [0.0] * 3, [0.0] * 3, [0.0] * 3, [0.0] * 3
+        for i in range(3):
+            e_i = self._solve_e(i, v[i] - self._delta[i] - dt * (self._input[i] + self._xi[i]),
+                                dt)
+            delta[i] = v[i] - e_i  # (9)/(10)
+            s_i = (e_i - self._e[i]) / dt + ca[i] * _sig(e_i, a) + cb[i] * _sig(e_i, b)  # (11)
+            step[i] = self._solve_step(i, s_i, dt)
+            xi[i] = self._xi[i] + step[i]  # (14)/(16)
+            e[i], s[i] = e_i, s_i
+        self._xi, self._delta, self._e = tuple(xi), tuple(delta), tuple(e)  # type: ignore
+        self._sliding = tuple(s)  # type: ignore[assignment]
+        if self.switching != 'sgn':
+            self._step = tuple(step)  # type: ignore[assignment]
+        return self._xi
 
-    def set_input(self, nominal_acceleration: np.ndarray) -> None:
+    def set_input(self, nominal_acceleration: np.ndarray | Vec3) -> None:
         """The nominal acceleration held from now until the next :meth:`update`."""
-        self._input = np.asarray(nominal_acceleration, dtype=float).copy()
+        self._input = vec3.vec(nominal_acceleration)
+
+
+def _sig(h: float, p: float) -> float:
+    """h^[p] for one number."""
+    return math.copysign(abs(h) ** p, h) if h != 0.0 else 0.0
+
+
+def _swing_offset(vehicle: VehicleParams, swing: Sequence[float]) -> tuple[float, float, float,
+                                                                           float, float]:
+    """(m/(M+m) l, sin, cos of theta_x, sin, cos of theta_y)."""
+    k = vehicle.mass_payload_kg / vehicle.total_mass_kg * vehicle.cable_length_m
+    tx, ty = float(swing[0]), float(swing[1])
+    return k, math.sin(tx), math.cos(tx), math.sin(ty), math.cos(ty)
 
 
 def virtual_signal(vehicle: VehicleParams, position: np.ndarray, swing: np.ndarray) -> np.ndarray:
     """chi = gamma + m/(M+m) l [Sx Cy, Sy, 1 - Cx Cy] (Sec. III-A) [m]."""
-    sx, cx = math.sin(swing[0]), math.cos(swing[0])
-    sy, cy = math.sin(swing[1]), math.cos(swing[1])
-    k = vehicle.mass_payload_kg / vehicle.total_mass_kg * vehicle.cable_length_m
-    return np.asarray(position) + k * np.array([sx * cy, sy, 1.0 - cx * cy])
+    k, sx, cx, sy, cy = _swing_offset(vehicle, swing)
+    return vec3.array(vec3.axpy(k, (sx * cy, sy, 1.0 - cx * cy), vec3.vec(position)))
 
 
 def chi_rate(vehicle: VehicleParams, velocity: np.ndarray, swing: np.ndarray,
              swing_rate: np.ndarray) -> np.ndarray:
     """chi' [m/s], the time derivative of :func:`virtual_signal`."""
-    sx, cx = math.sin(swing[0]), math.cos(swing[0])
-    sy, cy = math.sin(swing[1]), math.cos(swing[1])
+    return vec3.array(_chi_rate(vehicle, vec3.vec(velocity), swing, swing_rate))
+
+
+def _chi_rate(vehicle: VehicleParams, velocity: Vec3, swing: Sequence[float],
+              swing_rate: Sequence[float]) -> Vec3:
+    k, sx, cx, sy, cy = _swing_offset(vehicle, swing)
     dtx, dty = float(swing_rate[0]), float(swing_rate[1])
-    k = vehicle.mass_payload_kg / vehicle.total_mass_kg * vehicle.cable_length_m
-    return np.asarray(velocity) + k * np.array([dtx * cx * cy - dty * sx * sy, dty * cy,
-                                                dtx * sx * cy + dty * cx * sy])
+    return vec3.axpy(k, (dtx * cx * cy - dty * sx * sy, dty * cy, dtx * sx * cy + dty * cx * sy),
+                     velocity)
 
 
 class Ftdo:
@@ -208,15 +251,16 @@ class Ftdo:
 
     ``update`` takes the estimated state and returns (a_dis_hat [m/s^2, world],
     tau_dis_hat [N m, body]); ``set_input`` records the nominal wrench the controller applies.
+    ``step`` and ``set_input`` also take and give tuples (:mod:`fts_aerial.core.vec3`).
     """
 
     def __init__(self, vehicle: VehicleParams, gains: ObserverGains, *,
                  velocity_is_interval_mean: bool = True) -> None:
         self.vehicle = vehicle
         self.velocity_is_interval_mean = velocity_is_interval_mean
-        self._a_chi_prev: np.ndarray | None = None
-        self._j = vehicle.inertia
-        self._jinv = np.linalg.inv(self._j)
+        self._a_chi_prev: Vec3 | None = None
+        self._j = vec3.mat(vehicle.inertia)
+        self._jinv = vec3.mat(np.linalg.inv(vehicle.inertia))
         self.translational = FiniteTimeObserver(
             c_alpha=gains.c_alpha_chi, c_beta=gains.c_beta_chi, alpha=gains.alpha_chi,
             beta=gains.beta_chi, eta_kappa=gains.eta_kappa_chi, switching=gains.switching,
@@ -241,14 +285,22 @@ class Ftdo:
     def update(self, velocity: np.ndarray, swing: np.ndarray, swing_rate: np.ndarray,
                angular_velocity: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
         """Feed the current state; return (a_dis_hat (13), tau_dis_hat (15))."""
-        xi_chi = self.translational.update(chi_rate(self.vehicle, velocity, swing, swing_rate),
-                                           dt)
-        xi_omega = self.rotational.update(angular_velocity, dt)
-        return xi_chi, self._j @ xi_omega
+        a_dis, tau_dis = self.step(vec3.vec(velocity), swing, swing_rate,
+                                   vec3.vec(angular_velocity), dt)
+        return vec3.array(a_dis), vec3.array(tau_dis)
 
-    def set_input(self, thrust: float, torque: np.ndarray, rotation: np.ndarray,
-                  angular_velocity: np.ndarray) -> None:
+    def step(self, velocity: Vec3, swing: Sequence[float], swing_rate: Sequence[float],
+             angular_velocity: Vec3, dt: float) -> tuple[Vec3, Vec3]:
+        """:meth:`update` on tuples."""
+        xi_chi = self.translational.step(_chi_rate(self.vehicle, velocity, swing, swing_rate), dt)
+        xi_omega = self.rotational.step(angular_velocity, dt)
+        return xi_chi, vec3.mul(self._j, xi_omega)
+
+    def set_input(self, thrust: float, torque: np.ndarray | Vec3,
+                  rotation: np.ndarray | vec3.Mat3, angular_velocity: np.ndarray | Vec3) -> None:
         """Record the nominal wrench (f [N], tau [N m]) applied from now on.
+
+        ``rotation`` is R (body -> world), as a (3, 3) array or a :data:`vec3.Mat3`.
 
         With ``velocity_is_interval_mean`` (velocities from backward differences of mocap
         positions, as the estimator makes them) the measured velocity change between two samples
@@ -256,14 +308,18 @@ class Ftdo:
         then takes the mean of the last two nominal accelerations, so that a change of input is
         not mistaken for a disturbance.
         """
-        veh = self.vehicle
-        gravity = np.array([0.0, 0.0, veh.gravity_m_s2])
-        a_chi = thrust * rotation[:, 2] / veh.total_mass_kg - gravity
-        omega = np.asarray(angular_velocity, dtype=float)
-        a_omega = self._jinv @ (np.asarray(torque) - cross(omega, self._j @ omega))
+        mass = self.vehicle.total_mass_kg
+        rot = rotation if isinstance(rotation, tuple) else vec3.mat(rotation)
+        g = self.vehicle.gravity_m_s2
+        a_chi = (thrust * rot[2] / mass, thrust * rot[5] / mass, thrust * rot[8] / mass - g)
+        omega = vec3.vec(angular_velocity)
+        a_omega = vec3.mul(self._jinv, vec3.sub(vec3.vec(torque),
+                                                vec3.cross(omega, vec3.mul(self._j, omega))))
         held = a_chi
         if self.velocity_is_interval_mean and self._a_chi_prev is not None:
-            held = 0.5 * (a_chi + self._a_chi_prev)
+            prev = self._a_chi_prev
+            held = (0.5 * (a_chi[0] + prev[0]), 0.5 * (a_chi[1] + prev[1]),
+                    0.5 * (a_chi[2] + prev[2]))
         self._a_chi_prev = a_chi
         self.translational.set_input(held)
         self.rotational.set_input(a_omega)

@@ -10,15 +10,15 @@ import math
 
 import numpy as np
 
+from fts_aerial.core import vec3
+
 __all__ = ['cross', 'sk', 'vex', 'exp_so3', 'log_so3', 'quat_to_rot', 'rot_to_quat',
-           'project_to_so3',           'yaw_of', 'rot_z', 'rot_x', 'rot_y', 'attitude_error']
+           'project_to_so3', 'yaw_of', 'rot_z', 'rot_x', 'rot_y', 'attitude_error']
 
 
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """a x b for 3-vectors (np.cross is slow on this size)."""
-    a0, a1, a2 = float(a[0]), float(a[1]), float(a[2])
-    b0, b1, b2 = float(b[0]), float(b[1]), float(b[2])
-    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+    return np.array(vec3.cross(vec3.vec(a), vec3.vec(b)))
 
 
 def sk(x: np.ndarray) -> np.ndarray:
@@ -44,55 +44,18 @@ def exp_so3(w: np.ndarray) -> np.ndarray:
 
 
 def log_so3(r: np.ndarray) -> np.ndarray:
-    """Rotation vector w with exp_so3(w) = r, |w| <= pi."""
-    cos_theta = max(-1.0, min(1.0, (float(np.trace(r)) - 1.0) * 0.5))
-    theta = math.acos(cos_theta)
-    # vex() takes the skew part: vex(R) = sin(theta) axis
-    if theta < 1e-7:
-        return vex(r)
-    if math.pi - theta < 1e-4:
-        # near pi: sym(R) = (1 + cos) I + (1 - cos) k k^T; take its strongest column
-        sym = 0.5 * (r + r.T) - (1.0 + cos_theta) * np.eye(3)
-        i = int(np.argmax(np.diag(sym)))
-        axis = sym[:, i] / np.linalg.norm(sym[:, i])
-        if axis @ vex(r) < 0.0:  # vex(R) = sin(theta) k fixes the sign
-            axis = -axis
-        return axis * theta
-    return vex(r) * (theta / math.sin(theta))
+    """Rotation vector w with exp_so3(w) = r, |w| <= pi (:func:`vec3.log_so3`)."""
+    return np.array(vec3.log_so3(vec3.mat(r)))
 
 
 def quat_to_rot(q: np.ndarray) -> np.ndarray:
     """(w, x, y, z) -> R. The quaternion is normalised first."""
-    w, x, y, z = np.asarray(q, dtype=float) / float(np.linalg.norm(q))
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])
+    return vec3.matrix(vec3.quat_to_rot(np.asarray(q, dtype=float).tolist()))
 
 
 def rot_to_quat(r: np.ndarray) -> np.ndarray:
-    """R -> (w, x, y, z) with w >= 0 (Shepperd's method)."""
-    t = float(np.trace(r))
-    if t > 0.0:
-        s = math.sqrt(t + 1.0) * 2.0
-        q = np.array([0.25 * s, (r[2, 1] - r[1, 2]) / s, (r[0, 2] - r[2, 0]) / s,
-                      (r[1, 0] - r[0, 1]) / s])
-    elif r[0, 0] > r[1, 1] and r[0, 0] > r[2, 2]:
-        s = math.sqrt(1.0 + r[0, 0] - r[1, 1] - r[2, 2]) * 2.0
-        q = np.array([(r[2, 1] - r[1, 2]) / s, 0.25 * s, (r[0, 1] + r[1, 0]) / s,
-                      (r[0, 2] + r[2, 0]) / s])
-    elif r[1, 1] > r[2, 2]:
-        s = math.sqrt(1.0 + r[1, 1] - r[0, 0] - r[2, 2]) * 2.0
-        q = np.array([(r[0, 2] - r[2, 0]) / s, (r[0, 1] + r[1, 0]) / s, 0.25 * s,
-                      (r[1, 2] + r[2, 1]) / s])
-    else:
-        s = math.sqrt(1.0 + r[2, 2] - r[0, 0] - r[1, 1]) * 2.0
-        q = np.array([(r[1, 0] - r[0, 1]) / s, (r[0, 2] + r[2, 0]) / s,
-                      (r[1, 2] + r[2, 1]) / s, 0.25 * s])
-    if q[0] < 0.0:
-        q = -q
-    return q / np.linalg.norm(q)
+    """R -> (w, x, y, z) with w >= 0 (Shepperd's method, :func:`vec3.rot_to_quat`)."""
+    return np.array(vec3.rot_to_quat(vec3.mat(r)))
 
 
 _I3 = np.eye(3)

@@ -36,10 +36,12 @@ from rclpy.node import Node
 from sensor_msgs.msg import Imu, JointState, MultiDOFJointState
 from std_msgs.msg import Bool
 
-from fts_aerial.core.controllers import (CONTROLLERS, ControlOutput, hover_thrust_estimate,
+from fts_aerial.core import vec3
+from fts_aerial.core.controllers import (CONTROLLERS, ControlStep, hover_thrust_estimate,
                                          level_hold, make_controller)
 from fts_aerial.core.params import ParamsError
 from fts_aerial.core.so3 import quat_to_rot
+from fts_aerial.core.vec3 import Vec3
 from fts_aerial.nodes.common import (CdrInputs, Deadline, Diagnostics, RateMeter, WindowStats,
                                      declare, gains_parameters, now_ns, run, topic_qos,
                                      vehicle_parameters)
@@ -129,8 +131,8 @@ class ControllerNode(Node):
         # in creation order, and the odometry that triggers the update must find its swing
         self._inputs.subscribe(JointState, '/fts/state/swing', cdr.swing_from_cdr, self._on_swing,
                                topic_qos('/fts/state/swing'))
-        self._inputs.subscribe(Odometry, '/fts/state/odom', cdr.odom_from_cdr, self._on_odom,
-                               topic_qos('/fts/state/odom'))
+        self._inputs.subscribe(Odometry, '/fts/state/odom', cdr.odom_parts_from_cdr,
+                               self._on_odom, topic_qos('/fts/state/odom'))
         self.create_subscription(PointStamped, '/fts/goal', self._on_goal, topic_qos('/fts/goal'))
         # the IMU attitude is only needed by the failsafe: read then, it never wakes the node
         self._imu_sub = self._inputs.polled(Imu, '/fts/imu', cdr.imu_from_cdr,
@@ -140,17 +142,17 @@ class ControllerNode(Node):
         self._watchdog = Deadline(self, self.stale_timeout_s, self.period_ns * 1e-9 / 2.0,
                                   self._on_stale)
         self.mode = Mode.WAITING
-        self.goal: np.ndarray | None = None
-        self.hold_position: np.ndarray | None = None
+        self.goal: Vec3 | None = None  # [m] world
+        self.hold_position: Vec3 | None = None
         self.goals_accepted = 0
         self.goals_rejected = 0
         self.non_finite_outputs = 0
         self.states_skipped = 0
-        self._swing: tuple[int, np.ndarray, np.ndarray] | None = None
+        self._swing: tuple[int, tuple[float, float], tuple[float, float]] | None = None
         self._imu: tuple[float, np.ndarray, np.ndarray | None] | None = None
         self._last_state_stamp: int | None = None
         self._last_state_rx = 0.0
-        self._last_out: ControlOutput | None = None
+        self._last_out: ControlStep | None = None
         self._rate = RateMeter()
         self._latency_ms = WindowStats()
         self._compute_ms = WindowStats()
@@ -176,7 +178,7 @@ class ControllerNode(Node):
             self.goals_rejected += 1
             self.get_logger().warning(f'goal {goal.tolist()} rejected: {why}')
             return
-        self.goal = goal
+        self.goal = vec3.vec(goal)
         self.goals_accepted += 1
         self.get_logger().info(f'goal {goal.tolist()} accepted')
 
@@ -185,7 +187,7 @@ class ControllerNode(Node):
             self.get_logger().info(f'vehicle offboard active: {bool(msg.data)}')
         self.offboard_active = bool(msg.data)
 
-    def _on_swing(self, swing: tuple[int, np.ndarray, np.ndarray]) -> None:
+    def _on_swing(self, swing: tuple[int, tuple[float, float], tuple[float, float]]) -> None:
         self._swing = swing
         self.trace.mark('swing_rx', swing[0])
 
@@ -196,7 +198,7 @@ class ControllerNode(Node):
                 age_s = max(0.0, (now_ns(self) - stamp) * 1e-9)
                 self._imu = (time.monotonic() - age_s, omega, quat)
 
-    def _on_odom(self, odom: tuple[int, Any]) -> None:
+    def _on_odom(self, odom: tuple[int, ros.StateParts]) -> None:
         t_rx = time.monotonic()
         t_rx_ns = now_ns(self)
         stamp, state = odom
@@ -218,13 +220,12 @@ class ControllerNode(Node):
             if stamp - self._last_state_stamp < self.period_ns // 2:
                 self.states_skipped += 1  # faster than the control rate: decimate
                 return
-        swing, swing_rate = np.zeros(2), np.zeros(2)
+        swing, swing_rate = (0.0, 0.0), (0.0, 0.0)
         if self._swing is not None and \
                 abs(stamp - self._swing[0]) <= self.swing_timeout_s * NS:
             swing, swing_rate = self._swing[1], self._swing[2]
         else:
             self.swing_missing += 1
-        state = state.replace(swing=swing, swing_rate=swing_rate)
         if self._last_state_stamp is None:
             self.core.reset()  # taking over
             dt = self.period_ns * 1e-9
@@ -241,14 +242,15 @@ class ControllerNode(Node):
         self._last_state_rx = t_rx
         self._watchdog.restart()
         if self.hold_position is None:
-            self.hold_position = state.position.copy()
+            self.hold_position = state.position
         goal = self.goal if self.goal is not None else self.hold_position
         self.mode = Mode.GOAL if self.goal is not None else Mode.HOLD
         if self.require_offboard and not self.offboard_active:
             # the commands do not reach the rotors yet (disarmed, not in OFFBOARD): an observer
             # running on them would wind up
             self.core.reset()
-        out = self.core.update(state, goal, dt)
+        out = self.core.step(state.position, state.velocity, state.rotation,
+                             state.angular_velocity, swing, swing_rate, goal, dt)
         if not out.is_finite():
             self.non_finite_outputs += 1
             self.get_logger().error('controller produced a non-finite command: not sent; '
@@ -278,7 +280,7 @@ class ControllerNode(Node):
                 if f'{info.node_namespace.rstrip("/")}/{info.node_name}' not in self.cmd_monitors)
         return self._cmd_consumers
 
-    def _publish(self, stamp: int, out: ControlOutput) -> int:
+    def _publish(self, stamp: int, out: ControlStep) -> int:
         """Publish the command, then the estimates; the time the command left [ns]."""
         self._cmd_pub.publish(cdr.cmd_cdr(stamp, out))
         t_cmd = now_ns(self)
@@ -313,24 +315,24 @@ class ControllerNode(Node):
                                     ' failsafe (level attitude, descending)')
         self.mode = Mode.FAILSAFE
         last = self._last_out
-        force_hat = np.zeros(3) if last is None else last.force_disturbance_hat_n
-        tau_hat = np.zeros(3) if last is None else last.torque_disturbance_hat_nm
-        hover = hover_thrust_estimate(self.vehicle, force_hat)
+        force_hat = vec3.ZERO if last is None else last.force_disturbance_hat_n
+        tau_hat = vec3.ZERO if last is None else last.torque_disturbance_hat_nm
+        hover = hover_thrust_estimate(self.vehicle, np.array(force_hat))
         thrust, torque, r_d = level_hold(self.vehicle, self.gains, quat_to_rot(imu[2]), imu[1],
-                                         hover * (1.0 - self.descent_fraction), tau_hat)
+                                         hover * (1.0 - self.descent_fraction),
+                                         np.array(tau_hat))
         position = self.hold_position if last is None else last.virtual_goal_m
-        out = ControlOutput(thrust_n=thrust, torque_nm=torque, rotation_desired=r_d,
-                            angular_velocity_desired=np.zeros(3), virtual_goal_m=position,
-                            force_disturbance_hat_n=np.zeros(3) if last is None
-                            else last.force_disturbance_hat_n,
-                            torque_disturbance_hat_nm=tau_hat, f_gamma_n=np.zeros(3))
+        out = ControlStep(thrust_n=thrust, torque_nm=vec3.vec(torque),
+                          rotation_desired=vec3.mat(r_d), angular_velocity_desired=vec3.ZERO,
+                          virtual_goal_m=vec3.vec(position), force_disturbance_hat_n=force_hat,
+                          torque_disturbance_hat_nm=tau_hat, f_gamma_n=vec3.ZERO)
         if out.is_finite():
             self._publish(now_ns(self), out)
 
     def _diagnostics(self) -> tuple[int, str, dict[str, Any]]:
         level = {Mode.WAITING: 1, Mode.HOLD: 0, Mode.GOAL: 0, Mode.FAILSAFE: 2,
                  Mode.SILENT: 2}[self.mode]
-        goal = self.goal.tolist() if self.goal is not None else None
+        goal = list(self.goal) if self.goal is not None else None
         return level, self.mode.value, {
             'controller_type': self.core.name, 'cmd_rate_hz': self._rate.rate_hz(),
             'commands_published': self._rate.total,

@@ -1,0 +1,204 @@
+"""3-vectors and 3x3 matrices as tuples of floats, for the per-step maths of the 100 Hz loop.
+
+numpy pays a fixed cost per call (dispatch, a new array) that dwarfs the arithmetic on three
+numbers: ``bench/bench_closed_loop.py`` shows the controller step about 10x cheaper with these,
+and much more so in a live node, whose code and data leave the CPU caches while it sleeps between
+states. The public interfaces of ``fts_aerial.core`` keep taking and returning numpy arrays; the
+arithmetic behind them runs on these tuples.
+
+A :data:`Vec3` is ``(x, y, z)``; a :data:`Mat3` is the nine entries row by row,
+``(m00, m01, m02, m10, ..., m22)``. Frames and units are those of the caller's names.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Sequence
+
+import numpy as np
+
+__all__ = ['Vec3', 'Mat3', 'ZERO', 'IDENTITY', 'vec', 'mat', 'array', 'matrix', 'add', 'sub',
+           'scale', 'axpy', 'dot', 'cross', 'norm', 'mul', 'mul_t', 'matmul', 'matmul_t',
+           'column', 'log_so3', 'rot_to_quat', 'quat_to_rot', 'all_finite']
+
+Vec3 = tuple[float, float, float]
+Mat3 = tuple[float, float, float, float, float, float, float, float, float]
+
+ZERO: Vec3 = (0.0, 0.0, 0.0)
+IDENTITY: Mat3 = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+
+
+def vec(a: Sequence[float] | np.ndarray) -> Vec3:
+    """A 3-vector (array, list or tuple) as a tuple of floats."""
+    if type(a) is tuple and len(a) == 3:
+        return a  # type: ignore[return-value]
+    if isinstance(a, np.ndarray):
+        a = a.tolist()
+    return (float(a[0]), float(a[1]), float(a[2]))
+
+
+def mat(m: np.ndarray | Mat3) -> Mat3:
+    """A (3, 3) array (or a :data:`Mat3` already) as a :data:`Mat3`."""
+    if type(m) is tuple and len(m) == 9:
+        return m  # type: ignore[return-value]
+    return tuple(np.asarray(m, dtype=float).ravel().tolist())  # type: ignore[return-value]
+
+
+def array(a: Sequence[float]) -> np.ndarray:
+    """Back to a numpy array (for the public interfaces)."""
+    return np.array(a, dtype=float)
+
+
+def matrix(m: Mat3) -> np.ndarray:
+    """A :data:`Mat3` as a (3, 3) array."""
+    return np.array(m, dtype=float).reshape(3, 3)
+
+
+def add(a: Vec3, b: Vec3) -> Vec3:
+    """a + b."""
+    return (a[0] + b[0], a[1] + b[1], a[2] + b[2])
+
+
+def sub(a: Vec3, b: Vec3) -> Vec3:
+    """a - b."""
+    return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
+
+
+def scale(k: float, a: Vec3) -> Vec3:
+    """k a."""
+    return (k * a[0], k * a[1], k * a[2])
+
+
+def axpy(k: float, a: Vec3, b: Vec3) -> Vec3:
+    """k a + b."""
+    return (k * a[0] + b[0], k * a[1] + b[1], k * a[2] + b[2])
+
+
+def dot(a: Vec3, b: Vec3) -> float:
+    """a . b."""
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def cross(a: Vec3, b: Vec3) -> Vec3:
+    """a x b."""
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+def norm(a: Vec3) -> float:
+    """|a|."""
+    return math.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
+
+
+def mul(m: Mat3, v: Vec3) -> Vec3:
+    """M v."""
+    x, y, z = v
+    return (m[0] * x + m[1] * y + m[2] * z, m[3] * x + m[4] * y + m[5] * z,
+            m[6] * x + m[7] * y + m[8] * z)
+
+
+def mul_t(m: Mat3, v: Vec3) -> Vec3:
+    """M^T v."""
+    x, y, z = v
+    return (m[0] * x + m[3] * y + m[6] * z, m[1] * x + m[4] * y + m[7] * z,
+            m[2] * x + m[5] * y + m[8] * z)
+
+
+def matmul(a: Mat3, b: Mat3) -> Mat3:
+    """A B."""
+    return (a[0] * b[0] + a[1] * b[3] + a[2] * b[6], a[0] * b[1] + a[1] * b[4] + a[2] * b[7],
+            a[0] * b[2] + a[1] * b[5] + a[2] * b[8],
+            a[3] * b[0] + a[4] * b[3] + a[5] * b[6], a[3] * b[1] + a[4] * b[4] + a[5] * b[7],
+            a[3] * b[2] + a[4] * b[5] + a[5] * b[8],
+            a[6] * b[0] + a[7] * b[3] + a[8] * b[6], a[6] * b[1] + a[7] * b[4] + a[8] * b[7],
+            a[6] * b[2] + a[7] * b[5] + a[8] * b[8])
+
+
+def matmul_t(a: Mat3, b: Mat3) -> Mat3:
+    """A^T B."""
+    return (a[0] * b[0] + a[3] * b[3] + a[6] * b[6], a[0] * b[1] + a[3] * b[4] + a[6] * b[7],
+            a[0] * b[2] + a[3] * b[5] + a[6] * b[8],
+            a[1] * b[0] + a[4] * b[3] + a[7] * b[6], a[1] * b[1] + a[4] * b[4] + a[7] * b[7],
+            a[1] * b[2] + a[4] * b[5] + a[7] * b[8],
+            a[2] * b[0] + a[5] * b[3] + a[8] * b[6], a[2] * b[1] + a[5] * b[4] + a[8] * b[7],
+            a[2] * b[2] + a[5] * b[5] + a[8] * b[8])
+
+
+def column(m: Mat3, j: int) -> Vec3:
+    """The j-th column of M (for a rotation, body axis j in the world frame)."""
+    return (m[j], m[3 + j], m[6 + j])
+
+
+def _vex(m: Mat3) -> Vec3:
+    """vex of the skew part of M, (M - M^T)/2."""
+    return (0.5 * (m[7] - m[5]), 0.5 * (m[2] - m[6]), 0.5 * (m[3] - m[1]))
+
+
+def log_so3(r: Mat3) -> Vec3:
+    """Rotation vector w [rad] with exp(sk(w)) = R, |w| <= pi (as :func:`so3.log_so3`)."""
+    cos_theta = max(-1.0, min(1.0, (r[0] + r[4] + r[8] - 1.0) * 0.5))
+    theta = math.acos(cos_theta)
+    v = _vex(r)  # sin(theta) axis
+    if theta < 1e-7:
+        return v
+    if math.pi - theta < 1e-4:
+        # near pi, sin(theta) -> 0 loses the axis: sym(R) - cos I = (1 - cos) k k^T instead
+        # (Rodrigues); take its strongest column
+        sym = [0.5 * (r[3 * i + j] + r[3 * j + i]) - (cos_theta if i == j else 0.0)
+               for i in range(3) for j in range(3)]
+        i = max(range(3), key=lambda k: sym[4 * k])
+        col = (sym[i], sym[3 + i], sym[6 + i])
+        n = norm(col)
+        k = theta / n if n > 0.0 else math.nan  # not a rotation
+        if dot(col, v) < 0.0:  # vex(R) = sin(theta) k fixes the sign
+            k = -k
+        return scale(k, col)
+    return scale(theta / math.sin(theta), v)
+
+
+def quat_to_rot(q: Sequence[float]) -> Mat3:
+    """(w, x, y, z) -> R, the quaternion normalised first (as :func:`so3.quat_to_rot`)."""
+    n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    if not n > 0.0:
+        n = math.nan  # the zero quaternion: a matrix of NaN, as numpy would give
+    w, x, y, z = q[0] / n, q[1] / n, q[2] / n, q[3] / n
+    return (1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
+            2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
+            2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y))
+
+
+def rot_to_quat(r: Mat3) -> tuple[float, float, float, float]:
+    """R -> (w, x, y, z) with w >= 0, Shepperd's method (as :func:`so3.rot_to_quat`).
+
+    Each branch takes the square root of a sum that its condition keeps at 1 or more, so only
+    NaN entries give NaN.
+    """
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = r
+    t = r00 + r11 + r22
+    if t > 0.0:
+        s = math.sqrt(t + 1.0) * 2.0
+        q = (0.25 * s, (r21 - r12) / s, (r02 - r20) / s, (r10 - r01) / s)
+    elif r00 > r11 and r00 > r22:
+        s = math.sqrt(1.0 + r00 - r11 - r22) * 2.0
+        q = ((r21 - r12) / s, 0.25 * s, (r01 + r10) / s, (r02 + r20) / s)
+    elif r11 > r22:
+        s = math.sqrt(1.0 + r11 - r00 - r22) * 2.0
+        q = ((r02 - r20) / s, (r01 + r10) / s, 0.25 * s, (r12 + r21) / s)
+    else:
+        s = math.sqrt(1.0 + r22 - r00 - r11) * 2.0
+        q = ((r10 - r01) / s, (r02 + r20) / s, (r12 + r21) / s, 0.25 * s)
+    n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    if q[0] < 0.0:
+        n = -n
+    return (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
+
+
+def all_finite(*values: Sequence[float] | float) -> bool:
+    """Whether every number in the given floats and sequences of floats is finite."""
+    isfinite = math.isfinite
+    for v in values:
+        if isinstance(v, float):
+            if not isfinite(v):
+                return False
+        elif not all(isfinite(x) for x in v):
+            return False
+    return True
