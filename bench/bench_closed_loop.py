@@ -6,9 +6,11 @@ one controller update, one estimator update), all measured in this one run so th
 compared even when the shared machine's absolute speed drifts.
 
 It also prints what a live node pays: the controller step of the live graph (decode the
-Odometry CDR, update, encode the /fts/cmd CDR) back to back, and after sleeping one control
-period first, as a node does between two states. On a virtual machine the second is several
-times the first: while the node sleeps, its code and data leave the CPU caches.
+Odometry CDR, update, encode the /fts/cmd CDR) and the estimator's (the two mocap poses'
+CDR in, update, odometry and swing CDR out, including the plant's encoding of the poses),
+back to back, and after sleeping one control period first, as a node does between frames. On
+a virtual machine the second is several times the first: while the node sleeps, its code and
+data leave the CPU caches.
 
     python bench/bench_closed_loop.py [--scenario NAME] [--repeat N]
 """
@@ -78,26 +80,40 @@ def main() -> None:
     # what a live node pays: its step warm (back to back) and after sleeping one period
     from msg_adapters import cdr
     payload = cdr.odom_cdr(0, st)
-
     goal3 = tuple(goal.tolist())
     swing = (0.0, 0.0)
 
-    def live_step() -> None:  # as nodes/controller.py does it
+    def controller_step() -> None:  # as nodes/controller.py does it
         stamp, s = cdr.odom_parts_from_cdr(payload)
         cdr.cmd_cdr(stamp, ctrl.step(s.position, s.velocity, s.rotation, s.angular_velocity,
                                      swing, swing, goal3, 0.01))
+    live_est = Estimator(EstimatorParams(cable_length_m=sc.vehicle.cable_length_m))
+    frame = [0]
+
+    def estimator_step() -> None:  # as nodes/estimator.py does it, for one mocap frame
+        frame[0] += 10_000_000
+        _, p, _ = cdr.pose_from_cdr(cdr.pose_cdr(frame[0], (0.0, 0.1, 0.5), (1.0, 0, 0, 0)))
+        live_est.add_payload(frame[0], p)
+        stamp, p, q = cdr.pose_from_cdr(cdr.pose_cdr(frame[0], (0.0, 0.0, 1.5), q_level))
+        out = live_est.add_quad_pose(stamp, p, q)
+        if out is not None:
+            cdr.swing_cdr(stamp, out.floats.swing, out.floats.swing_rate)
+            cdr.odom_cdr(stamp, out.floats)
+    q_level = (1.0, 0.0, 0.0, 0.0)
     period = 1.0 / sc.gains.rate_hz
-    for label, pause in (('back to back', 0.0), (f'after sleeping {period * 1e3:.0f} ms', period)):
-        times = []
-        for _ in range(300):
-            if pause:
-                time.sleep(pause)
-            t0 = time.perf_counter()
-            live_step()
-            times.append(time.perf_counter() - t0)
-        us = np.array(times[20:]) * 1e6
-        print(f'  live controller step {label:<20} p50 {np.percentile(us, 50):6.0f}  '
-              f'p99 {np.percentile(us, 99):6.0f} us')
+    for name, step in (('controller', controller_step), ('estimator', estimator_step)):
+        for label, pause in (('back to back', 0.0),
+                             (f'after sleeping {period * 1e3:.0f} ms', period)):
+            times = []
+            for _ in range(300):
+                if pause:
+                    time.sleep(pause)
+                t0 = time.perf_counter()
+                step()
+                times.append(time.perf_counter() - t0)
+            us = np.array(times[20:]) * 1e6
+            print(f'  live {name:<10} step {label:<20} p50 {np.percentile(us, 50):6.0f}  '
+                  f'p99 {np.percentile(us, 99):6.0f} us')
     print(f'  peak resident memory of the offline run {peak_mib:.0f} MiB')
 
 

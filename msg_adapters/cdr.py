@@ -32,7 +32,8 @@ from sensor_msgs.msg import Imu, JointState, MultiDOFJointState
 
 from fts_aerial.core.command import AttitudeThrustCommand
 from fts_aerial.core.controllers import ControlOutput, ControlStep
-from fts_aerial.core.plant import PlantState
+from fts_aerial.core.plant import PlantState, StateFloats
+from fts_aerial.core.vec3 import Vec3
 from msg_adapters import ros
 from msg_adapters.ros import AdapterError
 
@@ -191,14 +192,14 @@ def pose_cdr(stamp_ns: int, position: Sequence[float], quaternion_wxyz: Sequence
                                        *position, x, y, z, w)
 
 
-def _read_pose(r: _Reader) -> tuple[int, np.ndarray, np.ndarray]:
+def _read_pose(r: _Reader) -> tuple[int, Vec3, tuple[float, float, float, float]]:
     stamp = r.stamp_ns()
     r.text()
     px, py, pz, x, y, z, w = r.f64(7)
-    return stamp, np.array((px, py, pz)), np.array((w, x, y, z))
+    return stamp, (px, py, pz), (w, x, y, z)
 
 
-def pose_from_cdr(data: bytes) -> tuple[int, np.ndarray, np.ndarray]:
+def pose_from_cdr(data: bytes) -> tuple[int, Vec3, tuple[float, float, float, float]]:
     """PoseStamped payload -> :func:`ros.pose_from_msg`'s (stamp_ns, position, quat wxyz)."""
     return _decode(data, PoseStamped, _read_pose, ros.pose_from_msg)
 
@@ -221,15 +222,15 @@ def imu_cdr(stamp_ns: int, angular_velocity_rad_s: Sequence[float],
                      *_UNKNOWN_COV)
 
 
-def _read_imu(r: _Reader) -> tuple[int, np.ndarray, np.ndarray | None]:
+def _read_imu(r: _Reader) -> tuple[int, Vec3, tuple[float, float, float, float] | None]:
     stamp = r.stamp_ns()
     r.text()
     v = r.f64(4 + 9 + 3)
-    quat = None if v[4] == -1.0 else np.array((v[3], v[0], v[1], v[2]))
-    return stamp, np.array(v[13:16]), quat
+    quat = None if v[4] == -1.0 else (v[3], v[0], v[1], v[2])
+    return stamp, (v[13], v[14], v[15]), quat
 
 
-def imu_from_cdr(data: bytes) -> tuple[int, np.ndarray, np.ndarray | None]:
+def imu_from_cdr(data: bytes) -> tuple[int, Vec3, tuple[float, float, float, float] | None]:
     """Imu payload -> :func:`ros.imu_from_msg`'s (stamp_ns, omega [rad/s], quat wxyz or None)."""
     return _decode(data, Imu, _read_imu, ros.imu_from_msg)
 
@@ -239,7 +240,7 @@ _ODOM = _Layout().num('i').num('I').text(ros.WORLD_FRAME).text(ros.BODY_FRAME) \
     .num('d', 7 + 36 + 6 + 36).build()
 
 
-def odom_cdr(stamp_ns: int, state: PlantState) -> bytes:
+def odom_cdr(stamp_ns: int, state: PlantState | StateFloats) -> bytes:
     """:func:`ros.odom_msg` as an Odometry payload (pose in world, twist in base_link)."""
     position, (w, x, y, z), linear_body, angular = ros.odom_fields(state)
     return _ODOM.pack(CDR_LE, *_stamp_args(stamp_ns), *_text_args(ros.WORLD_FRAME),
@@ -247,7 +248,7 @@ def odom_cdr(stamp_ns: int, state: PlantState) -> bytes:
                       *linear_body, *angular, *_ZERO_COV36)
 
 
-def _read_odom_parts(r: _Reader) -> tuple[int, ros.StateParts]:
+def _read_odom_parts(r: _Reader) -> tuple[int, StateFloats]:
     stamp = r.stamp_ns()
     r.text()
     r.text()
@@ -260,10 +261,7 @@ def _read_odom_parts(r: _Reader) -> tuple[int, ros.StateParts]:
 
 def _read_odom(r: _Reader) -> tuple[int, PlantState]:
     stamp, parts = _read_odom_parts(r)
-    return stamp, PlantState(position=np.array(parts.position),
-                             velocity=np.array(parts.velocity),
-                             rotation=np.array(parts.rotation).reshape(3, 3),
-                             angular_velocity=np.array(parts.angular_velocity))
+    return stamp, parts.to_state()
 
 
 def odom_from_cdr(data: bytes) -> tuple[int, PlantState]:
@@ -271,8 +269,8 @@ def odom_from_cdr(data: bytes) -> tuple[int, PlantState]:
     return _decode(data, Odometry, _read_odom, ros.odom_from_msg)
 
 
-def odom_parts_from_cdr(data: bytes) -> tuple[int, ros.StateParts]:
-    """Odometry payload -> :func:`ros.odom_parts_from_msg`'s (stamp_ns, StateParts)."""
+def odom_parts_from_cdr(data: bytes) -> tuple[int, StateFloats]:
+    """Odometry payload -> :func:`ros.odom_parts_from_msg`'s (stamp_ns, StateFloats)."""
     return _decode(data, Odometry, _read_odom_parts, ros.odom_parts_from_msg)
 
 

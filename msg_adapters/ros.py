@@ -8,7 +8,7 @@ MCAP ROS 2 decoder returns alike.
 
 from __future__ import annotations
 
-from typing import Any, NamedTuple, Sequence
+from typing import Any, Sequence
 
 import numpy as np
 from builtin_interfaces.msg import Time
@@ -22,9 +22,9 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from fts_aerial.core.command import AttitudeThrustCommand
 from fts_aerial.core import vec3
 from fts_aerial.core.controllers import ControlOutput, ControlStep
-from fts_aerial.core.plant import PlantState
-from fts_aerial.core.so3 import quat_to_rot, rot_to_quat
-from fts_aerial.core.vec3 import Mat3, Vec3
+from fts_aerial.core.plant import PlantState, StateFloats
+from fts_aerial.core.so3 import quat_to_rot
+from fts_aerial.core.vec3 import Vec3
 
 WORLD_FRAME = 'world'
 BODY_FRAME = 'base_link'
@@ -33,7 +33,7 @@ CMD_JOINT = 'base_link'
 
 __all__ = ['WORLD_FRAME', 'BODY_FRAME', 'SWING_JOINTS', 'ns_to_time', 'time_to_ns',
            'pose_msg', 'pose_from_msg', 'goal_msg', 'goal_from_msg', 'odom_msg',
-           'odom_from_msg', 'odom_fields', 'odom_state', 'StateParts', 'odom_parts',
+           'odom_from_msg', 'odom_fields', 'odom_state', 'odom_parts',
            'odom_parts_from_msg', 'swing_msg', 'swing_from_msg',
            'swing_from_fields', 'cmd_msg', 'cmd_from_msg', 'cmd_fields', 'cmd_from_fields',
            'vector3_msg', 'vector3_from_msg', 'imu_msg', 'imu_from_msg', 'float_array_msg',
@@ -88,9 +88,11 @@ def pose_msg(stamp_ns: int, position: Sequence[float], quaternion_wxyz: Sequence
     return msg
 
 
-def pose_from_msg(msg: Any) -> tuple[int, np.ndarray, np.ndarray]:
-    """PoseStamped -> (stamp_ns, position [m], quaternion (w, x, y, z))."""
-    return (time_to_ns(msg.header.stamp), _xyz(msg.pose.position), _wxyz(msg.pose.orientation))
+def pose_from_msg(msg: Any) -> tuple[int, Vec3, tuple[float, float, float, float]]:
+    """PoseStamped -> (stamp_ns, position [m], quaternion (w, x, y, z)), as floats."""
+    p, q = msg.pose.position, msg.pose.orientation
+    return (time_to_ns(msg.header.stamp), (float(p.x), float(p.y), float(p.z)),
+            (float(q.w), float(q.x), float(q.y), float(q.z)))
 
 
 # goal -------------------------------------------------------------------------------------------
@@ -109,47 +111,33 @@ def goal_from_msg(msg: Any) -> tuple[int, np.ndarray, str]:
 
 
 # state ------------------------------------------------------------------------------------------
-def odom_fields(state: PlantState) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """What an Odometry carries of ``state``.
+def odom_fields(state: PlantState | StateFloats
+                ) -> tuple[Vec3, tuple[float, float, float, float], Vec3, Vec3]:
+    """What an Odometry carries of ``state`` (numpy or float fields alike), as floats.
 
     Position [m] (world), quaternion (w, x, y, z), linear velocity R^T gamma' [m/s] and angular
     velocity Omega [rad/s] (both base_link).
     """
-    return (state.position, rot_to_quat(state.rotation), state.rotation.T @ state.velocity,
-            state.angular_velocity)
-
-
-class StateParts(NamedTuple):
-    """An Odometry's state as floats (:mod:`fts_aerial.core.vec3`), for the 100 Hz path.
-
-    Attributes:
-        position: gamma [m], world.
-        velocity: gamma' [m/s], world (R times the message's base_link twist).
-        rotation: R, body (FLU) -> world (ENU), a :data:`vec3.Mat3`.
-        angular_velocity: Omega [rad/s], body.
-    """
-
-    position: Vec3
-    velocity: Vec3
-    rotation: Mat3
-    angular_velocity: Vec3
+    rot = vec3.mat(state.rotation)
+    return (vec3.vec(state.position), vec3.rot_to_quat(rot),
+            vec3.mul_t(rot, vec3.vec(state.velocity)), vec3.vec(state.angular_velocity))
 
 
 def odom_parts(position: Sequence[float], quaternion_wxyz: Sequence[float],
-               linear_body: Sequence[float], angular_body: Sequence[float]) -> StateParts:
-    """The state an Odometry's numbers describe, as floats; inverse of odom_fields."""
+               linear_body: Sequence[float], angular_body: Sequence[float]) -> StateFloats:
+    """The state (zero swing) an Odometry's numbers describe, as floats; inverse of odom_fields.
+
+    The velocity is R times the message's base_link twist (world frame).
+    """
     rot = vec3.quat_to_rot(quaternion_wxyz)
-    return StateParts(vec3.vec(position), vec3.mul(rot, vec3.vec(linear_body)), rot,
-                      vec3.vec(angular_body))
+    return StateFloats(vec3.vec(position), vec3.mul(rot, vec3.vec(linear_body)), (0.0, 0.0),
+                       (0.0, 0.0), rot, vec3.vec(angular_body))
 
 
 def odom_state(position: Sequence[float], quaternion_wxyz: Sequence[float],
                linear_body: Sequence[float], angular_body: Sequence[float]) -> PlantState:
     """The PlantState (zero swing) an Odometry's numbers describe; inverse of odom_fields."""
-    parts = odom_parts(position, quaternion_wxyz, linear_body, angular_body)
-    return PlantState(position=vec3.array(parts.position),
-                      velocity=vec3.array(parts.velocity), rotation=vec3.matrix(parts.rotation),
-                      angular_velocity=vec3.array(parts.angular_velocity))
+    return odom_parts(position, quaternion_wxyz, linear_body, angular_body).to_state()
 
 
 def odom_msg(stamp_ns: int, state: PlantState) -> Odometry:
@@ -177,8 +165,8 @@ def odom_from_msg(msg: Any) -> tuple[int, PlantState]:
         _xyz(msg.twist.twist.linear), _xyz(msg.twist.twist.angular))
 
 
-def odom_parts_from_msg(msg: Any) -> tuple[int, StateParts]:
-    """Odometry -> (stamp_ns, :class:`StateParts`)."""
+def odom_parts_from_msg(msg: Any) -> tuple[int, StateFloats]:
+    """Odometry -> (stamp_ns, :class:`StateFloats` with zero swing)."""
     return time_to_ns(msg.header.stamp), odom_parts(
         _xyz(msg.pose.pose.position), _wxyz(msg.pose.pose.orientation),
         _xyz(msg.twist.twist.linear), _xyz(msg.twist.twist.angular))
@@ -325,10 +313,13 @@ def imu_msg(stamp_ns: int, angular_velocity_rad_s: Sequence[float],
     return msg
 
 
-def imu_from_msg(msg: Any) -> tuple[int, np.ndarray, np.ndarray | None]:
-    """Imu -> (stamp_ns, angular velocity [rad/s], quaternion (w, x, y, z) or None)."""
-    q = None if msg.orientation_covariance[0] == -1.0 else _wxyz(msg.orientation)
-    return time_to_ns(msg.header.stamp), _xyz(msg.angular_velocity), q
+def imu_from_msg(msg: Any
+                 ) -> tuple[int, Vec3, tuple[float, float, float, float] | None]:
+    """Imu -> (stamp_ns, angular velocity [rad/s], quaternion (w, x, y, z) or None), floats."""
+    o, w = msg.orientation, msg.angular_velocity
+    q = None if msg.orientation_covariance[0] == -1.0 else \
+        (float(o.w), float(o.x), float(o.y), float(o.z))
+    return time_to_ns(msg.header.stamp), (float(w.x), float(w.y), float(w.z)), q
 
 
 def float_array_msg(values: Sequence[float], label: str = '') -> Float64MultiArray:

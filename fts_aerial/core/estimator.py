@@ -14,11 +14,14 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from enum import Enum
+from functools import cached_property
+from typing import Sequence
 
 import numpy as np
 
-from fts_aerial.core.plant import PlantState
-from fts_aerial.core.so3 import log_so3, quat_to_rot
+from fts_aerial.core import vec3
+from fts_aerial.core.plant import PlantState, StateFloats
+from fts_aerial.core.vec3 import Mat3, Vec3
 
 __all__ = ['estimator_params_from_mapping', 'swing_from_positions', 'AlphaBetaTracker',
            'EstimatorParams', 'Estimator',
@@ -28,18 +31,27 @@ __all__ = ['estimator_params_from_mapping', 'swing_from_positions', 'AlphaBetaTr
 def swing_from_positions(quad_position: np.ndarray, payload_position: np.ndarray
                          ) -> tuple[np.ndarray, float]:
     """(Theta = (theta_x, theta_y) [rad], measured cable length |gamma_p - gamma| [m])."""
-    d = np.asarray(payload_position, dtype=float) - np.asarray(quad_position, dtype=float)
-    length = float(np.linalg.norm(d))
+    theta, length = _swing_from_positions(vec3.vec(quad_position), vec3.vec(payload_position))
+    return np.array(theta), length
+
+
+def _swing_from_positions(quad_position: Vec3, payload_position: Vec3
+                          ) -> tuple[tuple[float, float], float]:
+    d = vec3.sub(payload_position, quad_position)
+    length = vec3.norm(d)
     if length < 1e-9:
         raise ValueError('payload and multirotor positions coincide')
-    u = d / length
-    theta_y = math.asin(max(-1.0, min(1.0, float(u[1]))))
-    theta_x = math.atan2(float(u[0]), float(-u[2]))
-    return np.array([theta_x, theta_y]), length
+    theta_y = math.asin(max(-1.0, min(1.0, d[1] / length)))
+    theta_x = math.atan2(d[0] / length, -d[2] / length)
+    return (theta_x, theta_y), length
 
 
 class AlphaBetaTracker:
-    """Alpha-beta filter per component: predict x += v dt, then correct with gains alpha, beta."""
+    """Alpha-beta filter per component: predict x += v dt, then correct with gains alpha, beta.
+
+    The state is kept as floats (``x``, ``v`` give arrays); :meth:`update_floats` is the
+    per-sample step on a tuple.
+    """
 
     def __init__(self, size: int, alpha: float, beta: float) -> None:
         if not 0.0 < alpha <= 1.0 or not 0.0 < beta < 4.0 - 2.0 * alpha:
@@ -47,31 +59,48 @@ class AlphaBetaTracker:
                              f'beta={beta}')
         self.alpha = alpha
         self.beta = beta
-        self.x = np.zeros(size)
-        self.v = np.zeros(size)
+        self._x: tuple[float, ...] = (0.0,) * size
+        self._v: tuple[float, ...] = (0.0,) * size
         self.initialised = False
 
-    def reset(self, x: np.ndarray) -> None:
+    @property
+    def x(self) -> np.ndarray:
+        """The filtered value."""
+        return np.array(self._x)
+
+    @property
+    def v(self) -> np.ndarray:
+        """The filtered rate (per second)."""
+        return np.array(self._v)
+
+    def reset(self, x: np.ndarray | Sequence[float]) -> None:
         """Start at ``x`` with zero rate."""
-        self.x = np.asarray(x, dtype=float).copy()
-        self.v = np.zeros_like(self.x)
+        self._x = tuple(float(c) for c in x)
+        self._v = (0.0,) * len(self._x)
         self.initialised = True
 
     def predict(self, dt: float) -> np.ndarray:
         """Advance by ``dt`` without a measurement; returns the predicted value."""
-        self.x = self.x + self.v * dt
-        return self.x.copy()
+        self._x = tuple(x + v * dt for x, v in zip(self._x, self._v))
+        return self.x
 
     def update(self, z: np.ndarray, dt: float) -> None:
         """Predict by ``dt`` then correct with the measurement ``z``."""
-        z = np.asarray(z, dtype=float)
+        self.update_floats(tuple(float(c) for c in z), dt)
+
+    def update_floats(self, z: tuple[float, ...], dt: float) -> None:
+        """:meth:`update` on a tuple."""
         if not self.initialised:
             self.reset(z)
             return
-        self.predict(dt)
-        r = z - self.x
-        self.x = self.x + self.alpha * r
-        self.v = self.v + (self.beta / dt) * r
+        a, k = self.alpha, self.beta / dt
+        x_new, v_new = [], []
+        for zi, xi, vi in zip(z, self._x, self._v):
+            xp = xi + vi * dt
+            r = zi - xp
+            x_new.append(xp + a * r)
+            v_new.append(vi + k * r)
+        self._x, self._v = tuple(x_new), tuple(v_new)
 
 
 class SwingStatus(Enum):
@@ -150,13 +179,22 @@ def estimator_params_from_mapping(mapping: dict, cable_length_m: float,
 
 @dataclass(frozen=True)
 class EstimatorOutput:
-    """The estimated state at the stamp of the mocap sample it comes from."""
+    """The estimated state at the stamp of the mocap sample it comes from.
+
+    ``floats`` is the state as floats (what the live node encodes); ``state`` the same as a
+    :class:`PlantState` (numpy), built when first asked for.
+    """
 
     stamp_ns: int
-    state: PlantState
+    floats: StateFloats
     swing_status: SwingStatus
     slack_cable: bool
     cable_length_measured_m: float
+
+    @cached_property
+    def state(self) -> PlantState:
+        """The estimated state (numpy arrays)."""
+        return self.floats.to_state()
 
 
 class Estimator:
@@ -165,7 +203,9 @@ class Estimator:
     Call :meth:`add_payload` and :meth:`add_gyro` as samples arrive and :meth:`add_quad_pose`
     for each quad pose; the latter returns an :class:`EstimatorOutput`, or ``None`` for the
     first sample and the first one after a gap longer than the stale timeout (the rates are not
-    known yet). Rejected samples are counted in :attr:`rejections` and return ``None``.
+    known yet). Rejected samples are counted in :attr:`rejections` and return ``None``. Inputs
+    are sequences (arrays, lists, tuples); the arithmetic runs on floats
+    (:mod:`fts_aerial.core.vec3`).
     """
 
     def __init__(self, params: EstimatorParams) -> None:
@@ -175,11 +215,11 @@ class Estimator:
         self.rejections: dict[Rejection, int] = {r: 0 for r in Rejection}
         self._quad_stamp: int | None = None
         self._payload_stamp: int | None = None
-        self._payload_position: np.ndarray | None = None
+        self._payload_position: Vec3 | None = None
         self._payload_used_stamp: int | None = None
-        self._rotation: np.ndarray | None = None
-        self._rate_from_pose = np.zeros(3)
-        self._gyro: np.ndarray | None = None
+        self._rotation: Mat3 | None = None
+        self._rate_from_pose: Vec3 = vec3.ZERO
+        self._gyro: Vec3 | None = None
         self._gyro_stamp: int | None = None
         self._swing_stamp: int | None = None
         self.cable_length_measured_m = params.cable_length_m
@@ -188,23 +228,23 @@ class Estimator:
     def _reject(self, why: Rejection) -> None:
         self.rejections[why] += 1
 
-    def add_payload(self, stamp_ns: int, position: np.ndarray) -> bool:
+    def add_payload(self, stamp_ns: int, position: Sequence[float]) -> bool:
         """A payload marker position (world, m). Returns whether it was accepted."""
-        position = np.asarray(position, dtype=float)
-        if not np.all(np.isfinite(position)):
+        p = vec3.vec(position)
+        if not vec3.all_finite(p):
             self._reject(Rejection.NON_FINITE)
             return False
         if self._payload_stamp is not None and stamp_ns <= self._payload_stamp:
             self._reject(Rejection.STAMP_NOT_INCREASING)
             return False
         self._payload_stamp = stamp_ns
-        self._payload_position = position
+        self._payload_position = p
         return True
 
-    def add_gyro(self, stamp_ns: int, angular_velocity: np.ndarray) -> bool:
+    def add_gyro(self, stamp_ns: int, angular_velocity: Sequence[float]) -> bool:
         """A body angular velocity (FLU, rad/s) from a gyro. Returns whether it was accepted."""
-        w = np.asarray(angular_velocity, dtype=float)
-        if not np.all(np.isfinite(w)):
+        w = vec3.vec(angular_velocity)
+        if not vec3.all_finite(w):
             self._reject(Rejection.NON_FINITE)
             return False
         if self._gyro_stamp is not None and stamp_ns <= self._gyro_stamp:
@@ -214,65 +254,67 @@ class Estimator:
         self._gyro_stamp = stamp_ns
         return True
 
-    def add_quad_pose(self, stamp_ns: int, position: np.ndarray, quaternion_wxyz: np.ndarray
-                      ) -> EstimatorOutput | None:
+    def add_quad_pose(self, stamp_ns: int, position: Sequence[float],
+                      quaternion_wxyz: Sequence[float]) -> EstimatorOutput | None:
         """A quad pose (world ENU position [m], body->world quaternion (w, x, y, z))."""
-        position = np.asarray(position, dtype=float)
-        q = np.asarray(quaternion_wxyz, dtype=float)
-        if not (np.all(np.isfinite(position)) and np.all(np.isfinite(q))):
+        p = vec3.vec(position)
+        q = tuple(float(c) for c in quaternion_wxyz)
+        if not vec3.all_finite(p, q):
             self._reject(Rejection.NON_FINITE)
             return None
-        if abs(float(np.linalg.norm(q)) - 1.0) > self.params.quaternion_tolerance:
+        if abs(math.sqrt(sum(c * c for c in q)) - 1.0) > self.params.quaternion_tolerance:
             self._reject(Rejection.NON_UNIT_QUATERNION)
             return None
         if self._quad_stamp is not None and stamp_ns <= self._quad_stamp:
             self._reject(Rejection.STAMP_NOT_INCREASING)
             return None
-        rotation = quat_to_rot(q)
+        rotation = vec3.quat_to_rot(q)
         dt = 0.0 if self._quad_stamp is None else (stamp_ns - self._quad_stamp) * 1e-9
         self._quad_stamp = stamp_ns
         if dt > self.params.stale_timeout_s:
             # after a dropout the rates are unknown: start over, publish from the next sample
             self.position.initialised = False
             self._rotation = None
-            self._rate_from_pose = np.zeros(3)
+            self._rate_from_pose = vec3.ZERO
             self.restarts += 1
         fresh_start = not self.position.initialised
-        self.position.update(position, dt if dt > 0 else 1.0)
+        self.position.update_floats(p, dt if dt > 0 else 1.0)
         if self._rotation is not None and dt > 0.0:
-            raw = log_so3(self._rotation.T @ rotation) / dt
+            raw = vec3.scale(1.0 / dt, vec3.log_so3(vec3.matmul_t(self._rotation, rotation)))
             k = dt / (self.params.angular_velocity_filter_s + dt)
-            self._rate_from_pose = self._rate_from_pose + k * (raw - self._rate_from_pose)
+            prev = self._rate_from_pose
+            self._rate_from_pose = (prev[0] + k * (raw[0] - prev[0]),
+                                    prev[1] + k * (raw[1] - prev[1]),
+                                    prev[2] + k * (raw[2] - prev[2]))
         self._rotation = rotation
-        status = self._update_swing(stamp_ns, position)
+        status = self._update_swing(stamp_ns, p)
         if fresh_start:
             return None
         cable = self.cable_length_measured_m
         slack = status is SwingStatus.MEASURED and \
             cable < self.params.slack_ratio * self.params.cable_length_m
         if status is SwingStatus.LOST:
-            swing, swing_rate = np.zeros(2), np.zeros(2)
+            swing, swing_rate = (0.0, 0.0), (0.0, 0.0)
         else:
-            swing, swing_rate = self.predicted_swing(stamp_ns)
-        state = PlantState(position=self.position.x.copy(), velocity=self.position.v.copy(),
-                           swing=swing, swing_rate=swing_rate, rotation=rotation,
-                           angular_velocity=self._angular_velocity(stamp_ns))
-        return EstimatorOutput(stamp_ns=stamp_ns, state=state, swing_status=status,
+            swing, swing_rate = self._predicted_swing(stamp_ns)
+        floats = StateFloats(self.position._x, self.position._v,  # type: ignore[arg-type]
+                             swing, swing_rate, rotation, self._angular_velocity(stamp_ns))
+        return EstimatorOutput(stamp_ns=stamp_ns, floats=floats, swing_status=status,
                                slack_cable=slack, cable_length_measured_m=cable)
 
-    def _angular_velocity(self, stamp_ns: int) -> np.ndarray:
+    def _angular_velocity(self, stamp_ns: int) -> Vec3:
         if self._gyro is not None and self._gyro_stamp is not None and \
                 abs(stamp_ns - self._gyro_stamp) * 1e-9 <= self.params.gyro_timeout_s:
-            return self._gyro.copy()
-        return self._rate_from_pose.copy()
+            return self._gyro
+        return self._rate_from_pose
 
-    def _update_swing(self, stamp_ns: int, quad_position: np.ndarray) -> SwingStatus:
+    def _update_swing(self, stamp_ns: int, quad_position: Vec3) -> SwingStatus:
         fresh = self._payload_stamp is not None and \
             self._payload_stamp != self._payload_used_stamp and \
             abs(stamp_ns - self._payload_stamp) <= self.params.pairing_tolerance_s * 1e9
         if fresh and self._payload_position is not None:
             try:
-                theta, length = swing_from_positions(quad_position, self._payload_position)
+                theta, length = _swing_from_positions(quad_position, self._payload_position)
             except ValueError:
                 fresh = False
             else:
@@ -280,7 +322,7 @@ class Estimator:
                 dt = 0.0 if self._swing_stamp is None else (stamp_ns - self._swing_stamp) * 1e-9
                 if dt > self.params.occlusion_timeout_s:
                     self.swing.initialised = False  # the rate before the gap is meaningless
-                self.swing.update(theta, dt if dt > 0 else 1.0)
+                self.swing.update_floats(theta, dt if dt > 0 else 1.0)
                 self._swing_stamp = stamp_ns
                 self._payload_used_stamp = self._payload_stamp
                 return SwingStatus.MEASURED
@@ -294,10 +336,15 @@ class Estimator:
 
     def predicted_swing(self, stamp_ns: int) -> tuple[np.ndarray, np.ndarray]:
         """Swing angle and rate extrapolated to ``stamp_ns`` from the last measurement."""
+        swing, rate = self._predicted_swing(stamp_ns)
+        return np.array(swing), np.array(rate)
+
+    def _predicted_swing(self, stamp_ns: int) -> tuple[tuple[float, float], tuple[float, float]]:
         if self._swing_stamp is None:
-            return np.zeros(2), np.zeros(2)
+            return (0.0, 0.0), (0.0, 0.0)
         age = (stamp_ns - self._swing_stamp) * 1e-9
-        return self.swing.x + self.swing.v * age, self.swing.v.copy()
+        (x0, x1), (v0, v1) = self.swing._x, self.swing._v
+        return (x0 + v0 * age, x1 + v1 * age), (v0, v1)
 
     def is_stale(self, now_ns: int) -> bool:
         """Whether the last accepted quad pose is older than the stale timeout."""

@@ -18,14 +18,16 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
+from typing import NamedTuple
 
 import numpy as np
 
 from fts_aerial.core.params import VehicleParams
 from fts_aerial.core.so3 import quat_to_rot, rot_to_quat
+from fts_aerial.core.vec3 import Mat3, Vec3
 
-__all__ = ['PlantState', 'Plant', 'outer_loop_matrices', 'payload_offset', 'total_energy',
-           'MAX_SUBSTEP_S']
+__all__ = ['PlantState', 'StateFloats', 'Plant', 'outer_loop_matrices', 'payload_offset',
+           'total_energy', 'MAX_SUBSTEP_S']
 
 #: Longest RK4 substep the plant takes [s].
 MAX_SUBSTEP_S = 1e-3
@@ -58,6 +60,27 @@ class PlantState:
     def replace(self, **changes: np.ndarray) -> 'PlantState':
         """Copy with some fields changed."""
         return replace(self, **changes)
+
+
+class StateFloats(NamedTuple):
+    """:class:`PlantState` as floats (:mod:`fts_aerial.core.vec3`), for the 100 Hz path.
+
+    Same fields, frames and units; ``rotation`` is a :data:`vec3.Mat3` (row by row).
+    """
+
+    position: Vec3
+    velocity: Vec3
+    swing: tuple[float, float]
+    swing_rate: tuple[float, float]
+    rotation: Mat3
+    angular_velocity: Vec3
+
+    def to_state(self) -> PlantState:
+        """The same state as a :class:`PlantState` (numpy arrays)."""
+        return PlantState(position=np.array(self.position), velocity=np.array(self.velocity),
+                          swing=np.array(self.swing), swing_rate=np.array(self.swing_rate),
+                          rotation=np.array(self.rotation).reshape(3, 3),
+                          angular_velocity=np.array(self.angular_velocity))
 
 
 def payload_offset(swing: np.ndarray) -> np.ndarray:

@@ -40,6 +40,7 @@ from fts_aerial.core import vec3
 from fts_aerial.core.controllers import (CONTROLLERS, ControlStep, hover_thrust_estimate,
                                          level_hold, make_controller)
 from fts_aerial.core.params import ParamsError
+from fts_aerial.core.plant import StateFloats
 from fts_aerial.core.so3 import quat_to_rot
 from fts_aerial.core.vec3 import Vec3
 from fts_aerial.nodes.common import (CdrInputs, Deadline, Diagnostics, RateMeter, WindowStats,
@@ -198,7 +199,7 @@ class ControllerNode(Node):
                 age_s = max(0.0, (now_ns(self) - stamp) * 1e-9)
                 self._imu = (time.monotonic() - age_s, omega, quat)
 
-    def _on_odom(self, odom: tuple[int, ros.StateParts]) -> None:
+    def _on_odom(self, odom: tuple[int, StateFloats]) -> None:
         t_rx = time.monotonic()
         t_rx_ns = now_ns(self)
         stamp, state = odom

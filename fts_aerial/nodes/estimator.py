@@ -116,15 +116,16 @@ class EstimatorNode(Node):
         # both payloads first, then the two publications back to back: the controller, woken
         # by the swing, finds the odometry that triggers its update already there
         measured = out.swing_status is not SwingStatus.LOST
-        swing = cdr.swing_cdr(stamp, out.state.swing, out.state.swing_rate) if measured else None
-        odom = cdr.odom_cdr(stamp, out.state)
+        state = out.floats
+        swing = cdr.swing_cdr(stamp, state.swing, state.swing_rate) if measured else None
+        odom = cdr.odom_cdr(stamp, state)
         if swing is not None:
             self._swing_pub.publish(swing)
         self._odom_pub.publish(odom)
         self.trace.mark('state_published', stamp)
         if measured:
             self._lost_reported = False
-            self._swing_deg = [math.degrees(a) for a in out.state.swing]
+            self._swing_deg = [math.degrees(a) for a in state.swing]
             self._swing_max_deg = [max(m, abs(a)) for m, a in
                                    zip(self._swing_max_deg, self._swing_deg)]
         elif not self._lost_reported:
@@ -133,7 +134,7 @@ class EstimatorNode(Node):
             self._lost_reported = True
         self._latency_ms.add((now_ns(self) - stamp) * 1e-6)
         self._out.tick()
-        self._position = out.state.position.tolist()
+        self._position = list(state.position)
         if out.slack_cable and not self._slack_reported:
             self.get_logger().warning(
                 f'slack cable: payload {out.cable_length_measured_m:.3f} m from the quad, '
