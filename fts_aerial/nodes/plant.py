@@ -1,11 +1,11 @@
 """``plant`` node: the simulated vehicle in real time.
 
-It takes /fts/cmd (thrust and torque through the damaged mixer), integrates the plant (2)-(8)
-in RK4 substeps of at most 1 ms up to the wall clock whenever a command arrives or a mocap frame
-is due, and publishes what a mocap system would (/mocap/quad/pose, /mocap/payload/pose at
-``scenario.mocap.rate_hz`` with noise, latency, dropouts and payload occlusions), /fts/imu (body
-rate and attitude, as a flight controller reports them) and ground truth on /sim/truth/...,
-/sim/rotor_health and /sim/motor_speeds.
+It takes /fts/cmd (thrust and torque through the damaged mixer; each command acts from the
+instant it arrived), integrates the plant (2)-(8) in RK4 substeps of at most 1 ms up to each
+mocap frame's instant (and when the damage is changed), and publishes what a mocap system would
+(/mocap/quad/pose, /mocap/payload/pose at ``scenario.mocap.rate_hz`` with noise, latency,
+dropouts and payload occlusions), /fts/imu (body rate and attitude, as a flight controller
+reports them) and ground truth on /sim/truth/..., /sim/rotor_health and /sim/motor_speeds.
 
 A real mocap system stamps a frame when it is captured and delivers it ``latency_s`` later. So
 that a latency of 0 means 0, the plant computes each frame ``frame_lead_s`` ahead of its instant
@@ -133,6 +133,8 @@ class PlantNode(Node):
         self._start_ns: int | None = None
         self._sim_ns = 0
         self._pending: deque[tuple[int, Any, Any]] = deque()
+        # commands not yet applied: (sim time of arrival [ns], thrust [N], torque [N m])
+        self._cmds: deque[tuple[int, float, np.ndarray]] = deque()
         self._truth_out: list[tuple[Any, Any]] = []  # (publisher, message) of the last frame
         self.frames = RateMeter()
         self.cmds = RateMeter()
@@ -245,8 +247,18 @@ class PlantNode(Node):
         target = now - self._start_ns
         if grid_ns is not None:
             target = grid_ns
-        while self._sim_ns < target:
+        while True:
+            # a command takes effect at the sim time it arrived (at once if the simulation is
+            # already past it: a frame is integrated ahead of its instant)
+            while self._cmds and self._cmds[0][0] <= self._sim_ns:
+                _, thrust, torque = self._cmds.popleft()
+                self._last_cmd = (thrust, torque)
+                self._set_wrench(thrust, torque)
+            if self._sim_ns >= target:
+                break
             nxt = target
+            if self._cmds:
+                nxt = min(nxt, self._cmds[0][0])
             if self.events and self.events[0][0] <= nxt:
                 nxt = max(self.events[0][0], self._sim_ns)
             if nxt > self._sim_ns and self.px4 is not None:
@@ -316,11 +328,12 @@ class PlantNode(Node):
         self.trace.mark('cmd_rx', cmd.stamp_ns)
         if self._start_ns is None:
             self._take_off('first command: flying')
-        self._advance_to_now()
-        self._last_cmd = (cmd.thrust_n, cmd.torque_nm)
-        self._set_wrench(cmd.thrust_n, cmd.torque_nm)
+        # applied from its arrival on when the simulation next integrates (at the next frame,
+        # or a damage change): this callback runs at the plant's priority in the middle of the
+        # controller's publication, and integrating here delayed the command's other
+        # subscribers
+        self._cmds.append((now_ns(self) - self._start_ns, cmd.thrust_n, cmd.torque_nm))
         self.cmds.tick()
-        self._flush_truth()
 
     def _take_off(self, why: str) -> None:
         self._start_ns = now_ns(self)
@@ -368,6 +381,7 @@ class PlantNode(Node):
         if self.px4 is not None and self._start_ns is None and self.px4.flying:
             self._take_off('armed and in OFFBOARD: flying')
             return  # the first frame comes phased to take-off
+        self._flush_truth()  # the previous frame's, in the quiet time before this one
         # frames on an exact grid, as a mocap system's frame clock gives them: the timer fires
         # frame_lead_s before the grid instant (plus its jitter), the plant integrates up to the
         # instant (commands, arriving between frames, move the simulation on to the wall clock)
@@ -405,12 +419,11 @@ class PlantNode(Node):
             self.frames.tick()
         if self.px4 is not None:
             self.px4.send_attitude(st.rotation, st.angular_velocity)
-        self._flush_truth()  # the previous frame's, if no command came in between
         if self._start_ns is None:
             return  # ground truth only from take-off on: t = 0 of a bag is the flight's start
-        # ground truth of this frame (stamped with it) leaves once the frame's command has come
-        # back: its six messages would otherwise take the CPU and the recorder's attention
-        # while the estimator and the controller work on the frame
+        # ground truth of this frame (stamped with it) leaves at the start of the next one,
+        # frame_lead_s before its instant: its six messages would otherwise take the CPU and
+        # the recorder's attention while the estimator and the controller work on the frame
         self._truth_out = [
             (self._odom_pub, cdr.odom_cdr(stamp, st)),
             (self._swing_pub, cdr.swing_cdr(stamp, st.swing, st.swing_rate)),
