@@ -30,7 +30,7 @@ from nav_msgs.msg import Odometry
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import Imu, JointState, MultiDOFJointState
 
-from fts_aerial.core.command import AttitudeThrustCommand
+from fts_aerial.core.command import AttitudeThrustCommand, CommandFloats
 from fts_aerial.core.controllers import ControlOutput, ControlStep
 from fts_aerial.core.plant import PlantState, StateFloats
 from fts_aerial.core.vec3 import Vec3
@@ -39,7 +39,7 @@ from msg_adapters.ros import AdapterError
 
 __all__ = ['CDR_LE', 'pose_cdr', 'pose_from_cdr', 'imu_cdr', 'imu_from_cdr', 'odom_cdr',
            'odom_from_cdr', 'odom_parts_from_cdr', 'swing_cdr', 'swing_from_cdr', 'cmd_cdr',
-           'cmd_from_cdr',
+           'cmd_from_cdr', 'cmd_floats_from_cdr',
            'vector3_cdr', 'vector3_from_cdr', 'float_array_cdr']
 
 CDR_LE = b'\x00\x01\x00\x00'  # encapsulation: plain CDR, little-endian, no options
@@ -313,7 +313,7 @@ def cmd_cdr(stamp_ns: int, out: ControlOutput | ControlStep) -> bytes:
                      *angular, 1, 0.0, 0.0, thrust, *torque)
 
 
-def _read_cmd(r: _Reader) -> AttitudeThrustCommand:
+def _read_cmd_floats(r: _Reader) -> CommandFloats:
     stamp = r.stamp_ns()
     r.text()
     r.texts()
@@ -325,12 +325,18 @@ def _read_cmd(r: _Reader) -> AttitudeThrustCommand:
         parts.append(r.f64(size * count)[:size])
     tf, tw, wr = parts
     x, y, z, w = tf[3:7]
-    return ros.cmd_from_fields(stamp, tf[0:3], (w, x, y, z), tw[3:6], wr[2], wr[3:6])
+    return ros.cmd_floats_from_fields(stamp, tf[0:3], (w, x, y, z), tw[3:6], wr[2], wr[3:6])
 
 
 def cmd_from_cdr(data: bytes) -> AttitudeThrustCommand:
     """MultiDOFJointState payload -> :func:`ros.cmd_from_msg`'s command (layout checked)."""
-    return _decode(data, MultiDOFJointState, _read_cmd, ros.cmd_from_msg)
+    return _decode(data, MultiDOFJointState, lambda r: _read_cmd_floats(r).to_command(),
+                   ros.cmd_from_msg)
+
+
+def cmd_floats_from_cdr(data: bytes) -> CommandFloats:
+    """MultiDOFJointState payload -> :func:`ros.cmd_floats_from_msg`'s command."""
+    return _decode(data, MultiDOFJointState, _read_cmd_floats, ros.cmd_floats_from_msg)
 
 
 # estimates and ground truth ---------------------------------------------------------------------

@@ -20,16 +20,18 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Sequence
 
 import numpy as np
 
+from fts_aerial.core import vec3
 from fts_aerial.core.command import AttitudeThrustCommand
 from fts_aerial.core.so3 import project_to_so3, quat_to_rot, rot_to_quat
 
 __all__ = ['P_ENU_NED', 'F_FLU_FRD', 'rotation_enu_to_ned', 'rotation_ned_to_enu',
            'rates_flu_to_frd', 'rates_frd_to_flu', 'ThrustModel', 'AttitudeTarget',
-           'encode_attitude_target', 'decode_attitude_target', 'TYPE_MASKS',
+           'encode_attitude_target', 'encode_attitude_target_floats',
+           'decode_attitude_target', 'TYPE_MASKS',
            'PX4_MAIN_MODE_OFFBOARD', 'px4_custom_mode', 'attitude_from_quaternion_msg',
            'limit_tilt']
 
@@ -155,19 +157,50 @@ def encode_attitude_target(cmd: AttitudeThrustCommand, model: ThrustModel, *, ty
     """
     r = np.asarray(cmd.rotation_desired, dtype=float)
     rates = np.asarray(cmd.angular_velocity_desired, dtype=float)
-    thrust = float(cmd.thrust_n)
-    finite = bool(np.all(np.isfinite(r)) and np.all(np.isfinite(rates)) and math.isfinite(thrust))
-    if r.shape != (3, 3) or rates.shape != (3,) or not finite:
+    if r.shape != (3, 3) or rates.shape != (3,) or not np.all(np.isfinite(r)):
         return None
     # re-orthonormalise what came over the wire (a quaternion message always decodes to a
     # rotation, but a caller may hand a raw matrix)
-    r = limit_tilt(project_to_so3(r), tilt_max_rad)
-    q = rot_to_quat(rotation_enu_to_ned(r))
-    w = np.clip(rates_flu_to_frd(rates), -max_rate_rad_s, max_rate_rad_s)
-    t = model.normalise(min(max(thrust, 0.0), max_thrust_n))
-    return AttitudeTarget(q_wxyz=tuple(float(v) for v in q),  # type: ignore[arg-type]
-                          body_rates_frd=tuple(float(v) for v in w),  # type: ignore[arg-type]
-                          thrust=float(t), type_mask=int(type_mask))
+    q = vec3.rot_to_quat(vec3.mat(project_to_so3(r)))
+    return encode_attitude_target_floats(q, vec3.vec(rates), float(cmd.thrust_n), model,
+                                         type_mask=type_mask, tilt_max_rad=tilt_max_rad,
+                                         max_rate_rad_s=max_rate_rad_s,
+                                         max_thrust_n=max_thrust_n)
+
+
+def encode_attitude_target_floats(quaternion_wxyz: Sequence[float], rates_flu: Sequence[float],
+                                  thrust_n: float, model: ThrustModel, *, type_mask: int,
+                                  tilt_max_rad: float, max_rate_rad_s: float,
+                                  max_thrust_n: float) -> AttitudeTarget | None:
+    """:func:`encode_attitude_target` on the numbers /fts/cmd carries (the bridge's path).
+
+    ``quaternion_wxyz`` is R_d (FLU -> ENU), any non-zero norm; ``rates_flu`` Omega_d [rad/s];
+    ``thrust_n`` [N]. The frame change is the quaternion form of R_ned = P R_enu F: q_ned =
+    q_P q q_F with q_P = (0, 1, 1, 0)/sqrt(2) (P, half a turn about the ENU x = y axis) and q_F =
+    (0, 1, 0, 0) (F, half a turn about body x), which multiplies out to
+    (w + z, x + y, x - y, w - z)/sqrt(2).
+    """
+    if not (vec3.all_finite(quaternion_wxyz, rates_flu) and math.isfinite(thrust_n)):
+        return None
+    w, x, y, z = quaternion_wxyz
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    if not n > 0.0:
+        return None
+    w, x, y, z = w / n, x / n, y / n, z / n
+    # tilt of the thrust axis: R_22 = 1 - 2 (x^2 + y^2)
+    if 1.0 - 2.0 * (x * x + y * y) < math.cos(tilt_max_rad):
+        r = limit_tilt(vec3.matrix(vec3.quat_to_rot((w, x, y, z))), tilt_max_rad)
+        w, x, y, z = vec3.rot_to_quat(vec3.mat(r))
+    s = math.sqrt(0.5)
+    q = (s * (w + z), s * (x + y), s * (x - y), s * (w - z))
+    if q[0] < 0.0:
+        q = (-q[0], -q[1], -q[2], -q[3])
+    lim = max_rate_rad_s
+    rates = (min(lim, max(-lim, float(rates_flu[0]))), min(lim, max(-lim, -float(rates_flu[1]))),
+             min(lim, max(-lim, -float(rates_flu[2]))))  # FLU -> FRD
+    thrust = model.normalise(min(max(thrust_n, 0.0), max_thrust_n))
+    return AttitudeTarget(q_wxyz=q, body_rates_frd=rates, thrust=float(thrust),
+                          type_mask=int(type_mask))
 
 
 def decode_attitude_target(msg: Any, model: ThrustModel

@@ -8,6 +8,7 @@ MCAP ROS 2 decoder returns alike.
 
 from __future__ import annotations
 
+import math
 from typing import Any, Sequence
 
 import numpy as np
@@ -19,11 +20,10 @@ from nav_msgs.msg import Odometry
 from sensor_msgs.msg import Imu, JointState, MultiDOFJointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-from fts_aerial.core.command import AttitudeThrustCommand
+from fts_aerial.core.command import AttitudeThrustCommand, CommandFloats
 from fts_aerial.core import vec3
 from fts_aerial.core.controllers import ControlOutput, ControlStep
 from fts_aerial.core.plant import PlantState, StateFloats
-from fts_aerial.core.so3 import quat_to_rot
 from fts_aerial.core.vec3 import Vec3
 
 WORLD_FRAME = 'world'
@@ -36,6 +36,7 @@ __all__ = ['WORLD_FRAME', 'BODY_FRAME', 'SWING_JOINTS', 'ns_to_time', 'time_to_n
            'odom_from_msg', 'odom_fields', 'odom_state', 'odom_parts',
            'odom_parts_from_msg', 'swing_msg', 'swing_from_msg',
            'swing_from_fields', 'cmd_msg', 'cmd_from_msg', 'cmd_fields', 'cmd_from_fields',
+           'cmd_floats_from_fields', 'cmd_floats_from_msg',
            'vector3_msg', 'vector3_from_msg', 'imu_msg', 'imu_from_msg', 'float_array_msg',
            'float_array_from_msg', 'diagnostics_msg', 'attitude_msg', 'attitude_from_msg',
            'AdapterError']
@@ -217,18 +218,25 @@ def cmd_fields(out: ControlOutput | ControlStep
             vec3.vec(out.angular_velocity_desired), float(out.thrust_n), vec3.vec(out.torque_nm))
 
 
+def cmd_floats_from_fields(stamp_ns: int, translation: Sequence[float],
+                           quaternion_wxyz: Sequence[float], angular: Sequence[float],
+                           thrust_n: float, torque_nm: Sequence[float]) -> CommandFloats:
+    """/fts/cmd's numbers -> :class:`CommandFloats` (a degenerate quaternion refused)."""
+    q = (float(quaternion_wxyz[0]), float(quaternion_wxyz[1]), float(quaternion_wxyz[2]),
+         float(quaternion_wxyz[3]))
+    norm = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    if not math.isfinite(norm) or norm < 1e-6:
+        raise AdapterError('/fts/cmd rotation is not a quaternion')
+    return CommandFloats(stamp_ns, float(thrust_n), vec3.vec(torque_nm), q, vec3.vec(angular),
+                         vec3.vec(translation))
+
+
 def cmd_from_fields(stamp_ns: int, translation: Sequence[float], quaternion_wxyz: Sequence[float],
                     angular: Sequence[float], thrust_n: float, torque_nm: Sequence[float]
                     ) -> AttitudeThrustCommand:
     """/fts/cmd's numbers -> :class:`AttitudeThrustCommand`; inverse of cmd_fields."""
-    q = np.array(quaternion_wxyz, dtype=float)
-    norm = float(np.linalg.norm(q))
-    if not np.isfinite(norm) or norm < 1e-6:
-        raise AdapterError('/fts/cmd rotation is not a quaternion')
-    return AttitudeThrustCommand(
-        stamp_ns=stamp_ns, thrust_n=float(thrust_n), torque_nm=np.array(torque_nm, dtype=float),
-        rotation_desired=quat_to_rot(q), angular_velocity_desired=np.array(angular, dtype=float),
-        virtual_goal_m=np.array(translation, dtype=float))
+    return cmd_floats_from_fields(stamp_ns, translation, quaternion_wxyz, angular, thrust_n,
+                                  torque_nm).to_command()
 
 
 def cmd_msg(stamp_ns: int, out: ControlOutput) -> MultiDOFJointState:
@@ -252,13 +260,19 @@ def cmd_msg(stamp_ns: int, out: ControlOutput) -> MultiDOFJointState:
     return msg
 
 
-def cmd_from_msg(msg: Any) -> AttitudeThrustCommand:
-    """MultiDOFJointState -> :class:`AttitudeThrustCommand` (layout checked)."""
+def cmd_floats_from_msg(msg: Any) -> CommandFloats:
+    """MultiDOFJointState -> :class:`CommandFloats` (layout checked)."""
     if len(msg.transforms) < 1 or len(msg.twist) < 1 or len(msg.wrench) < 1:
         raise AdapterError('/fts/cmd needs one transform, one twist and one wrench')
     tf, tw, wr = msg.transforms[0], msg.twist[0], msg.wrench[0]
-    return cmd_from_fields(time_to_ns(msg.header.stamp), _xyz(tf.translation), _wxyz(tf.rotation),
-                           _xyz(tw.angular), wr.force.z, _xyz(wr.torque))
+    return cmd_floats_from_fields(time_to_ns(msg.header.stamp), _xyz(tf.translation),
+                                  _wxyz(tf.rotation), _xyz(tw.angular), wr.force.z,
+                                  _xyz(wr.torque))
+
+
+def cmd_from_msg(msg: Any) -> AttitudeThrustCommand:
+    """MultiDOFJointState -> :class:`AttitudeThrustCommand` (layout checked)."""
+    return cmd_floats_from_msg(msg).to_command()
 
 
 # vectors, imu, arrays ---------------------------------------------------------------------

@@ -115,3 +115,23 @@ def test_fuzzed_commands_never_put_a_bad_field_on_the_wire(q, rates, thrust, mod
     assert all(abs(v) <= 4.0 for v in t.body_rates_frd)
     r_enu = rotation_ned_to_enu(quat_to_rot(np.array(t.q_wxyz)))
     assert math.degrees(math.acos(min(1.0, r_enu[2, 2]))) <= 35.0 + 1e-6
+
+
+def test_quaternion_path_is_the_matrix_conversion_p_r_f():
+    """The bridge's float path (q_P q q_F) against R_ned = P R F on matrices, tilted beyond the
+    limit or not, with any quaternion norm and sign."""
+    from fts_aerial.core.so3 import rot_to_quat
+    from msg_adapters.mavlink import encode_attitude_target_floats
+    rng = np.random.default_rng(4)
+    tilt_max = math.radians(35)
+    for _ in range(300):
+        r = exp_so3(rng.normal(scale=0.8, size=3))
+        q_enu = rot_to_quat(r) * rng.choice([-1.0, 1.0]) * rng.uniform(0.5, 2.0)
+        rates = rng.normal(size=3) * 3.0
+        t = encode_attitude_target_floats(tuple(q_enu), tuple(rates), 20.0, HOVER, type_mask=0,
+                                          tilt_max_rad=tilt_max, max_rate_rad_s=2.0,
+                                          max_thrust_n=40.0)
+        expected = rot_to_quat(rotation_enu_to_ned(limit_tilt(r, tilt_max)))
+        np.testing.assert_allclose(t.q_wxyz, expected, atol=1e-12)
+        np.testing.assert_allclose(t.body_rates_frd, np.clip(rates_flu_to_frd(rates), -2, 2))
+        assert t.thrust == pytest.approx(HOVER.normalise(20.0))

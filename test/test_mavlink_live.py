@@ -184,7 +184,10 @@ def _diag(probe: Probe, name: str, seconds: float = 2.5) -> dict:
             if st.name == name:
                 got.update({kv.key: kv.value for kv in st.values})
     sub = probe.subscribe(DiagnosticArray, '/diagnostics', topic_qos('/diagnostics'), on)
-    time.sleep(seconds)
+    time.sleep(seconds)  # at least one report made after what the caller did
+    deadline = time.monotonic() + 10.0
+    while not got and time.monotonic() < deadline:  # discovery can be slow on a busy machine
+        time.sleep(0.1)
     probe.node.destroy_subscription(sub)
     return got
 

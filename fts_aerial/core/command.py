@@ -2,11 +2,16 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
-__all__ = ['AttitudeThrustCommand']
+from fts_aerial.core import vec3
+from fts_aerial.core.vec3 import Vec3
+
+__all__ = ['AttitudeThrustCommand', 'CommandFloats']
 
 
 @dataclass(frozen=True)
@@ -35,3 +40,34 @@ class AttitudeThrustCommand:
                     and np.all(np.isfinite(self.rotation_desired))
                     and np.all(np.isfinite(self.angular_velocity_desired))
                     and np.all(np.isfinite(self.virtual_goal_m)))
+
+
+class CommandFloats(NamedTuple):
+    """:class:`AttitudeThrustCommand` as floats, the attitude as the wire carries it.
+
+    ``quaternion_wxyz`` is R_d (body -> world ENU) as (w, x, y, z), not necessarily of unit
+    norm (the adapters refuse a degenerate one); the other fields as in the class above, as
+    :data:`vec3.Vec3`. For the nodes that only pass a command on (the MAVLink bridge, the plant).
+    """
+
+    stamp_ns: int
+    thrust_n: float
+    torque_nm: Vec3
+    quaternion_wxyz: tuple[float, float, float, float]
+    angular_velocity_desired: Vec3
+    virtual_goal_m: Vec3
+
+    def is_finite(self) -> bool:
+        """Whether every number in the command is finite."""
+        return math.isfinite(self.thrust_n) and vec3.all_finite(
+            self.torque_nm, self.quaternion_wxyz, self.angular_velocity_desired,
+            self.virtual_goal_m)
+
+    def to_command(self) -> AttitudeThrustCommand:
+        """The same command with R_d as a matrix (numpy)."""
+        return AttitudeThrustCommand(
+            stamp_ns=self.stamp_ns, thrust_n=float(self.thrust_n),
+            torque_nm=np.array(self.torque_nm, dtype=float),
+            rotation_desired=vec3.matrix(vec3.quat_to_rot(self.quaternion_wxyz)),
+            angular_velocity_desired=np.array(self.angular_velocity_desired, dtype=float),
+            virtual_goal_m=np.array(self.virtual_goal_m, dtype=float))

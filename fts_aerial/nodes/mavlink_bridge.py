@@ -230,14 +230,15 @@ class MavlinkBridgeNode(Node):
 
     def _on_cmd(self, data: bytes) -> None:
         try:
-            cmd = cdr.cmd_from_cdr(data)
+            cmd = cdr.cmd_floats_from_cdr(data)
         except ros.AdapterError:
             self.dropped += 1
             return
         self.trace.mark('cmd_rx', cmd.stamp_ns)
-        target = mav_adapter.encode_attitude_target(
-            cmd, self.model, type_mask=self.type_mask, tilt_max_rad=self.tilt_max,
-            max_rate_rad_s=self.rate_max, max_thrust_n=self.thrust_max)
+        target = mav_adapter.encode_attitude_target_floats(
+            cmd.quaternion_wxyz, cmd.angular_velocity_desired, cmd.thrust_n, self.model,
+            type_mask=self.type_mask, tilt_max_rad=self.tilt_max, max_rate_rad_s=self.rate_max,
+            max_thrust_n=self.thrust_max)
         if target is None:
             self.dropped += 1
             return

@@ -134,7 +134,7 @@ class PlantNode(Node):
         self._sim_ns = 0
         self._pending: deque[tuple[int, Any, Any]] = deque()
         # commands not yet applied: (sim time of arrival [ns], thrust [N], torque [N m])
-        self._cmds: deque[tuple[int, float, np.ndarray]] = deque()
+        self._cmds: deque[tuple[int, float, tuple[float, float, float]]] = deque()
         self._truth_out: list[tuple[Any, Any]] = []  # (publisher, message) of the last frame
         self.frames = RateMeter()
         self.cmds = RateMeter()
@@ -288,9 +288,9 @@ class PlantNode(Node):
         if self._last_cmd is not None:
             self._set_wrench(*self._last_cmd)
 
-    _last_cmd: tuple[float, np.ndarray] | None = None
+    _last_cmd: tuple[float, Sequence[float]] | None = None
 
-    def _set_wrench(self, thrust: float, torque: np.ndarray) -> None:
+    def _set_wrench(self, thrust: float, torque: Sequence[float]) -> None:
         out = self.mixer.apply(thrust, torque)
         self._wrench = (out.thrust_n, out.torque_nm)
         r = self.plant.state.rotation
@@ -316,7 +316,7 @@ class PlantNode(Node):
     # inputs and outputs -------------------------------------------------------------------------
     def _on_cmd(self, data: bytes) -> None:
         try:
-            cmd = cdr.cmd_from_cdr(data)
+            cmd = cdr.cmd_floats_from_cdr(data)
         except ros.AdapterError as exc:
             self.rejected_cmds += 1
             self.get_logger().warning(f'/fts/cmd rejected: {exc}')
