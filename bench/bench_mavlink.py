@@ -8,6 +8,8 @@ msg_adapters.cdr), and measures from the moment the payload is handed to ``publi
   bridge's stage trace (``FTS_TRACE_DIR``, fts_aerial/nodes/trace.py): the datagram leaving the
   bridge, exact per command;
 - the same to the datagram's arrival at the listening socket (one loopback hop more);
+- the probe's publish call itself, and from its return to the datagram leaving the bridge (the
+  live graph's traces mark a command published when that call returns);
 - the sustained rate.
 
 Once as under ``fts-bringup --no-realtime``, once as under its default ``--realtime``
@@ -58,7 +60,7 @@ def measure(args: argparse.Namespace, realtime: bool) -> dict[str, float]:
                FTS_TRACE_DIR=str(trace_dir))
     if realtime:
         env.update({ENV_PRIORITY: '50', DDS_TRANSPORTS_ENV: DDS_TRANSPORTS})
-    undo = probe_as_under_realtime(realtime)  # the probe's DDS as well
+    undo = probe_as_under_realtime(realtime, priority=50)  # DDS, and SCHED_FIFO as the controller
     bridge = subprocess.Popen(
         [sys.executable, '-m', 'fts_aerial.nodes.mavlink_bridge', '--ros-args', '--params-file',
          str(ROOT / 'params' / 'vehicle_f450.yaml'), '-p', f'url:=udpout:127.0.0.1:{port}'],
@@ -90,6 +92,7 @@ def measure(args: argparse.Namespace, realtime: bool) -> dict[str, float]:
                         np.zeros(3), np.zeros(3))
     sent: list[int] = []
     handed: dict[int, int] = {}  # stamp -> wall clock when its payload went to publish [ns]
+    returned: dict[int, int] = {}  # stamp -> wall clock when publish returned [ns]
     t0 = time.monotonic()
     k = 0
     while time.monotonic() - t0 < args.duration:
@@ -100,6 +103,7 @@ def measure(args: argparse.Namespace, realtime: bool) -> dict[str, float]:
         payload = cdr.cmd_cdr(stamp, out)
         handed[stamp] = time.time_ns()
         pub.publish(payload)
+        returned[stamp] = time.time_ns()
         sent.append(stamp)
         k += 1
     time.sleep(0.3)
@@ -124,11 +128,16 @@ def measure(args: argparse.Namespace, realtime: bool) -> dict[str, float]:
     out_lat = [(t - handed[k]) * 1e-6 for k, t in trace.get('setpoint_sent', {}).items()
                if k in handed]
     in_lat = [(t - handed[k]) * 1e-6 for k, t in trace.get('cmd_rx', {}).items() if k in handed]
+    after_lat = [(t - returned[k]) * 1e-6 for k, t in trace.get('setpoint_sent', {}).items()
+                 if k in returned]
+    pub_cost = [(returned[k] - handed[k]) * 1e-6 for k in sent]
     print(f'\n{"--realtime (default)" if realtime else "--no-realtime"}: mavlink bridge, '
           f'{args.rate:.0f} Hz for {args.duration:.0f} s on loopback UDP')
     print(f'  /fts/cmd published -> taken by the bridge      {percentiles(in_lat, 3)}')
     print(f'  /fts/cmd published -> datagram leaves bridge   {percentiles(out_lat, 3)}')
     print(f'  /fts/cmd published -> datagram received        {percentiles(rx_lat, 3)}')
+    print(f'  the probe\'s publish call                      {percentiles(pub_cost, 3)}')
+    print(f'  publish returned -> datagram leaves bridge     {percentiles(after_lat, 3)}')
     print(f'  sustained rate {len(setpoints) / args.duration:.1f} setpoints/s '
           f'({len(setpoints)} of {len(sent)} commands)')
     nan = float('nan')
