@@ -13,7 +13,7 @@ msg_adapters.cdr), and measures from the moment the payload is handed to ``publi
 - the sustained rate.
 
 Once as under ``fts-bringup --no-realtime``, once as under its default ``--realtime``
-(SCHED_FIFO, DDS over UDP), in one run:
+(SCHED_FIFO, DDS over UDP; the probe then runs at the controller's priority, 50), in one run:
 
     python bench/bench_mavlink.py [--rate HZ] [--duration S] [--only realtime|no-realtime]
                                 [--rounds N]

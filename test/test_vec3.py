@@ -57,4 +57,4 @@ def test_what_is_not_a_rotation_gives_nan_not_an_exception():
     assert all(math.isnan(v) for v in vec3.rot_to_quat((math.nan,) * 9))
     assert not vec3.all_finite(1.0, (0.0, math.inf, 0.0))
     assert not vec3.all_finite(math.nan)
-    assert vec3.all_finite(1.0, (0.0, 1.0, 2.0), vec3.IDENTITY)
+    assert vec3.all_finite(1.0, 2, (0.0, 1.0, 2.0), vec3.IDENTITY)

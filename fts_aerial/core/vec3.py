@@ -1,10 +1,11 @@
 """3-vectors and 3x3 matrices as tuples of floats, for the per-step maths of the 100 Hz loop.
 
 numpy pays a fixed cost per call (dispatch, a new array) that dwarfs the arithmetic on three
-numbers: ``bench/bench_closed_loop.py`` shows the controller step about 10x cheaper with these,
-and much more so in a live node, whose code and data leave the CPU caches while it sleeps between
-states. The public interfaces of ``fts_aerial.core`` keep taking and returning numpy arrays; the
-arithmetic behind them runs on these tuples.
+numbers, and a live node pays it again on cold caches after each sleep between states. On these
+tuples the controller update is 2.6x cheaper than it was with numpy arrays (135 -> 51 us), the
+estimator update 3.3x (45 -> 13.5 us), and the live controller step after a 10 ms sleep about
+half (``bench/bench_closed_loop.py``). The public interfaces of ``fts_aerial.core`` keep taking
+and returning numpy arrays; the arithmetic behind them runs on these tuples.
 
 A :data:`Vec3` is ``(x, y, z)``; a :data:`Mat3` is the nine entries row by row,
 ``(m00, m01, m02, m10, ..., m22)``. Frames and units are those of the caller's names.
@@ -196,7 +197,7 @@ def all_finite(*values: Sequence[float] | float) -> bool:
     """Whether every number in the given floats and sequences of floats is finite."""
     isfinite = math.isfinite
     for v in values:
-        if isinstance(v, float):
+        if isinstance(v, (float, int)):
             if not isfinite(v):
                 return False
         elif not all(isfinite(x) for x in v):

@@ -255,6 +255,10 @@ class Deadline:
             self._timer.timer_period_ns = self._timeout_ns
         self._timer.reset()
 
+    def cancel(self) -> None:
+        """No more calls until the next :meth:`restart`."""
+        self._timer.cancel()
+
     def _fire(self) -> None:
         if self._timer.timer_period_ns != self._repeat_ns:
             self._timer.timer_period_ns = self._repeat_ns

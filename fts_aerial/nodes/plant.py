@@ -39,14 +39,16 @@ from fts_aerial.core.damage import Mixer
 from fts_aerial.core.params import ParamsError
 from fts_aerial.core.plant import Plant, PlantState
 from fts_aerial.core.so3 import exp_so3, rot_to_quat, rot_z, yaw_of
-from fts_aerial.nodes.common import (Diagnostics, RateMeter, WindowStats, declare, now_ns, run,
-                                     topic_qos, vehicle_parameters)
+from fts_aerial.nodes.common import (Deadline, Diagnostics, RateMeter, WindowStats, declare,
+                                     now_ns, run, topic_qos, vehicle_parameters)
 from fts_aerial.nodes.trace import StageTrace
 from msg_adapters import cdr, ros
 
 __all__ = ['PlantNode', 'main', 'windows_from_flat']
 
 NS = 1_000_000_000
+#: a frame's ground truth is published this long after its command arrived [s]
+TRUTH_DELAY_S = 0.001
 
 
 def windows_from_flat(values: Sequence[float], source: str, key: str) -> list[tuple[int, int]]:
@@ -177,6 +179,9 @@ class PlantNode(Node):
         self._frame_timer = self.create_timer(1.0 / self.mocap_rate_hz, self._on_frame)
         self._phase_timer: Any = None
         self._release_late_ms = WindowStats()  # release time - frame instant
+        # a frame's ground truth leaves this long after its command came (the controller has
+        # finished publishing by then), or at the next frame if no command comes
+        self._truth_due = Deadline(self, TRUTH_DELAY_S, 1.0, self._on_truth_due)
         Diagnostics(self, self._diagnostics)
         self.get_logger().info(
             f'plant at {np.round(initial, 3).tolist()} m, mocap {self.mocap_rate_hz:.0f} Hz, '
@@ -334,6 +339,7 @@ class PlantNode(Node):
         # subscribers
         self._cmds.append((now_ns(self) - self._start_ns, cmd.thrust_n, cmd.torque_nm))
         self.cmds.tick()
+        self._truth_due.restart()
 
     def _take_off(self, why: str) -> None:
         self._start_ns = now_ns(self)
@@ -381,7 +387,7 @@ class PlantNode(Node):
         if self.px4 is not None and self._start_ns is None and self.px4.flying:
             self._take_off('armed and in OFFBOARD: flying')
             return  # the first frame comes phased to take-off
-        self._flush_truth()  # the previous frame's, in the quiet time before this one
+        self._flush_truth()  # the previous frame's, if no command brought it out
         # frames on an exact grid, as a mocap system's frame clock gives them: the timer fires
         # frame_lead_s before the grid instant (plus its jitter), the plant integrates up to the
         # instant (commands, arriving between frames, move the simulation on to the wall clock)
@@ -421,9 +427,10 @@ class PlantNode(Node):
             self.px4.send_attitude(st.rotation, st.angular_velocity)
         if self._start_ns is None:
             return  # ground truth only from take-off on: t = 0 of a bag is the flight's start
-        # ground truth of this frame (stamped with it) leaves at the start of the next one,
-        # frame_lead_s before its instant: its six messages would otherwise take the CPU and
-        # the recorder's attention while the estimator and the controller work on the frame
+        # ground truth of this frame (stamped with it) leaves TRUTH_DELAY_S after the frame's
+        # command has come back: its six messages would otherwise take the CPU and the
+        # recorder's attention while the estimator and the controller work on the frame, and
+        # sent from the command's callback they delayed the controller's publication
         self._truth_out = [
             (self._odom_pub, cdr.odom_cdr(stamp, st)),
             (self._swing_pub, cdr.swing_cdr(stamp, st.swing, st.swing_rate)),
@@ -431,6 +438,10 @@ class PlantNode(Node):
             (self._torque_pub, cdr.vector3_cdr(stamp, ros.BODY_FRAME, self._truth_dis[1])),
             (self._health_pub, cdr.float_array_cdr(self.mixer.zeta_f, 'zeta_f')),
             (self._speed_pub, cdr.float_array_cdr(self._speeds, 'motor_speed_rad_s'))]
+
+    def _on_truth_due(self) -> None:
+        self._truth_due.cancel()
+        self._flush_truth()
 
     def _flush_truth(self) -> None:
         """Publish the held ground truth (odometry first: the arrays take its stamp)."""
