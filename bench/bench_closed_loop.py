@@ -89,17 +89,17 @@ def main() -> None:
                                      swing, swing, goal3, 0.01))
     live_est = Estimator(EstimatorParams(cable_length_m=sc.vehicle.cable_length_m))
     frame = [0]
+    q_level = (1.0, 0.0, 0.0, 0.0)
 
     def estimator_step() -> None:  # as nodes/estimator.py does it, for one mocap frame
         frame[0] += 10_000_000
-        _, p, _ = cdr.pose_from_cdr(cdr.pose_cdr(frame[0], (0.0, 0.1, 0.5), (1.0, 0, 0, 0)))
+        _, p, _ = cdr.pose_from_cdr(cdr.pose_cdr(frame[0], (0.0, 0.1, 0.5), q_level))
         live_est.add_payload(frame[0], p)
         stamp, p, q = cdr.pose_from_cdr(cdr.pose_cdr(frame[0], (0.0, 0.0, 1.5), q_level))
         out = live_est.add_quad_pose(stamp, p, q)
         if out is not None:
             cdr.swing_cdr(stamp, out.floats.swing, out.floats.swing_rate)
             cdr.odom_cdr(stamp, out.floats)
-    q_level = (1.0, 0.0, 0.0, 0.0)
     period = 1.0 / sc.gains.rate_hz
     for name, step in (('controller', controller_step), ('estimator', estimator_step)):
         for label, pause in (('back to back', 0.0),

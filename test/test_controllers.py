@@ -9,6 +9,15 @@ from fts_aerial.core.plant import PlantState
 from fts_aerial.core.so3 import exp_so3
 
 
+def _random_state(rng, swing_max_rad, tilt_max_rad):
+    """A PlantState of normal-distributed position, velocities and rates, bounded swing/tilt."""
+    return PlantState(position=rng.normal(size=3), velocity=rng.normal(size=3),
+                      swing=rng.uniform(-swing_max_rad, swing_max_rad, 2),
+                      swing_rate=rng.normal(size=2),
+                      rotation=exp_so3(rng.uniform(-tilt_max_rad, tilt_max_rad, 3)),
+                      angular_velocity=rng.normal(size=3))
+
+
 @pytest.fixture(params=sorted(CONTROLLERS))
 def controller(request, hover_scenario):
     return make_controller(request.param, hover_scenario.vehicle, hover_scenario.gains)
@@ -17,10 +26,7 @@ def controller(request, hover_scenario):
 def test_contract_on_random_states(controller, vehicle):
     rng = np.random.default_rng(7)
     for _ in range(100):
-        st = PlantState(position=rng.normal(size=3), velocity=rng.normal(size=3),
-                        swing=rng.uniform(-0.5, 0.5, 2), swing_rate=rng.normal(size=2),
-                        rotation=exp_so3(rng.uniform(-0.4, 0.4, 3)),
-                        angular_velocity=rng.normal(size=3))
+        st = _random_state(rng, swing_max_rad=0.5, tilt_max_rad=0.4)
         out = controller.update(st, rng.normal(size=3), 0.01)
         assert isinstance(out, ControlOutput)
         assert np.isfinite(out.thrust_n) and out.thrust_n >= 0.0
@@ -116,10 +122,7 @@ def test_float_step_is_the_matrix_form_of_24_35_36_37(hover_scenario):
     mass, j = veh.total_mass_kg, veh.inertia
     for _ in range(20):
         ctrl = make_controller('proposed', veh, gains)
-        st = PlantState(position=rng.normal(size=3), velocity=rng.normal(size=3),
-                        swing=rng.uniform(-0.4, 0.4, 2), swing_rate=rng.normal(size=2),
-                        rotation=exp_so3(rng.uniform(-0.3, 0.3, 3)),
-                        angular_velocity=rng.normal(size=3))
+        st = _random_state(rng, swing_max_rad=0.4, tilt_max_rad=0.3)
         goal = rng.normal(size=3)
         out = ctrl.update(st, goal, 0.01)
         (tx, ty), (dx, dy) = st.swing, st.swing_rate
@@ -153,10 +156,7 @@ def test_step_on_floats_equals_update_on_arrays(controller):
     twin = make_controller(controller.name, controller.vehicle, controller.gains)
     rng = np.random.default_rng(5)
     for _ in range(50):
-        st = PlantState(position=rng.normal(size=3), velocity=rng.normal(size=3),
-                        swing=rng.uniform(-0.5, 0.5, 2), swing_rate=rng.normal(size=2),
-                        rotation=exp_so3(rng.uniform(-0.4, 0.4, 3)),
-                        angular_velocity=rng.normal(size=3))
+        st = _random_state(rng, swing_max_rad=0.5, tilt_max_rad=0.4)
         goal = rng.normal(size=3)
         out = controller.update(st, goal, 0.01)
         step = twin.step(tuple(st.position), tuple(st.velocity),

@@ -135,21 +135,6 @@ class FiniteTimeObserver:
         """The sliding variable s of (11)/(12) at the last update."""
         return vec3.array(self._sliding)
 
-    def correction(self, e: np.ndarray) -> np.ndarray:
-        """c_alpha e^[alpha] + c_beta e^[beta]."""
-        return vec3.array(self._correction(vec3.vec(e)))
-
-    def _correction(self, e: Vec3) -> Vec3:
-        a, b, ca, cb = self.alpha, self.beta, self.c_alpha, self.c_beta
-        return tuple(ca[i] * _sig(e[i], a) + cb[i] * _sig(e[i], b)  # type: ignore[return-value]
-                     for i in range(3))
-
-    def switch(self, s: np.ndarray) -> np.ndarray:
-        """sgn(s) or tanh(k s)."""
-        if self.switching == 'sgn':
-            return np.sign(s)
-        return np.tanh(self.switching_gain * np.asarray(s, dtype=float))
-
     def _solve_e(self, i: int, r: float, dt: float) -> float:
         """e with e + dt c(e) = r on axis i."""
         if r == 0.0:
@@ -198,7 +183,8 @@ class FiniteTimeObserver:
             e_i = self._solve_e(i, v[i] - self._delta[i] - dt * (self._input[i] + self._xi[i]),
                                 dt)
             delta[i] = v[i] - e_i  # (9)/(10)
-            s_i = (e_i - self._e[i]) / dt + ca[i] * _sig(e_i, a) + cb[i] * _sig(e_i, b)  # (11)
+            # (11)/(12): s = e' + c_alpha e^[alpha] + c_beta e^[beta]
+            s_i = (e_i - self._e[i]) / dt + ca[i] * _sig(e_i, a) + cb[i] * _sig(e_i, b)
             step[i] = self._solve_step(i, s_i, dt)
             xi[i] = self._xi[i] + step[i]  # (14)/(16)
             e[i], s[i] = e_i, s_i
