@@ -2,7 +2,7 @@
 
 Starts ``fts-bringup --profile sim`` (plant, estimator, controller, recorder) on a domain of its
 own, once with ``--no-realtime`` and once as by default (``--realtime``: SCHED_FIFO for the
-control path, DDS over UDP, see fts_aerial/realtime.py), in one run so that the two can be
+control path, see fts_aerial/realtime.py), in one run so that the two can be
 compared on this shared machine. A probe node subscribes as the plant does and measures:
 
 - latency from a mocap frame's stamp to the /fts/cmd computed from it, as a subscriber of

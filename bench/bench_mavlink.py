@@ -13,7 +13,7 @@ msg_adapters.cdr), and measures from the moment the payload is handed to ``publi
 - the sustained rate.
 
 Once as under ``fts-bringup --no-realtime``, once as under its default ``--realtime``
-(SCHED_FIFO, DDS over UDP; the probe then runs at the controller's priority, 50), in one run:
+(SCHED_FIFO; the probe then runs at the controller's priority, 50), in one run:
 
     python bench/bench_mavlink.py [--rate HZ] [--duration S] [--only realtime|no-realtime]
                                 [--rounds N]
@@ -40,7 +40,7 @@ from sensor_msgs.msg import MultiDOFJointState
 from fts_aerial.core.controllers import ControlOutput
 from fts_aerial.nodes.common import topic_qos
 from fts_aerial.nodes.trace import load_trace
-from fts_aerial.realtime import DDS_TRANSPORTS, DDS_TRANSPORTS_ENV, ENV_PRIORITY
+from fts_aerial.realtime import ENV_PRIORITY
 from msg_adapters import cdr
 
 from benchlib import add_realtime_choice, percentiles, probe_as_under_realtime, run_both
@@ -59,8 +59,8 @@ def measure(args: argparse.Namespace, realtime: bool) -> dict[str, float]:
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', ROS_DOMAIN_ID=str(domain),
                FTS_TRACE_DIR=str(trace_dir))
     if realtime:
-        env.update({ENV_PRIORITY: '50', DDS_TRANSPORTS_ENV: DDS_TRANSPORTS})
-    undo = probe_as_under_realtime(realtime, priority=50)  # DDS, and SCHED_FIFO as the controller
+        env[ENV_PRIORITY] = '50'
+    undo = probe_as_under_realtime(realtime, priority=50)  # SCHED_FIFO as the controller
     bridge = subprocess.Popen(
         [sys.executable, '-m', 'fts_aerial.nodes.mavlink_bridge', '--ros-args', '--params-file',
          str(ROOT / 'params' / 'vehicle_f450.yaml'), '-p', f'url:=udpout:127.0.0.1:{port}'],

@@ -8,8 +8,6 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from fts_aerial import realtime
-
 
 def percentiles(values: Sequence[float] | np.ndarray, digits: int = 2) -> str:
     """'p50 .. p99 .. max .. ms (n=..)' of ``values`` [ms], or 'no samples'."""
@@ -37,24 +35,17 @@ def add_realtime_choice(parser: argparse.ArgumentParser) -> None:
 def probe_as_under_realtime(on: bool, priority: int | None = None) -> Callable[[], None]:
     """Set this process up as ``fts-bringup --realtime`` sets its nodes, if ``on``.
 
-    Before the probe's rclpy context is made: DDS over UDP only, and with ``priority``
-    SCHED_FIFO (left out where it is refused). Returns the function that undoes it.
+    Before the probe's rclpy context is made: with ``priority``, SCHED_FIFO (left out where it
+    is refused). Returns the function that undoes it.
     """
-    before = os.environ.get(realtime.DDS_TRANSPORTS_ENV)
-    if on:
-        os.environ[realtime.DDS_TRANSPORTS_ENV] = realtime.DDS_TRANSPORTS
-        if priority is not None:
-            try:
-                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
-            except OSError:
-                pass
+    if on and priority is not None:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        except OSError:
+            pass
 
     def undo() -> None:
         os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
-        if before is None:
-            os.environ.pop(realtime.DDS_TRANSPORTS_ENV, None)
-        else:
-            os.environ[realtime.DDS_TRANSPORTS_ENV] = before
     return undo
 
 

@@ -19,11 +19,8 @@ Real time (see :mod:`fts_aerial.realtime`; ``--no-realtime`` turns it off): the 
 control path (plant, estimator, controller, MAVLink bridge) run under SCHED_FIFO, the recorder
 under the normal scheduler. So the recorder, the status line or anything else on the machine
 cannot delay a frame: with it, four live flights here all ended within 0.08 deg of the offline
-run's max swing; without it, a busy start-up moved it by up to 1.2 deg. All nodes then use
-Fast DDS's UDP transport only: its shared-memory transport takes process-shared locks, and a
-SCHED_FIFO node waiting on one held by a normal-priority process stalled the graph for up to
-290 ms (``bench/bench_live_latency.py``). Without the privileges for SCHED_FIFO a node says so
-in its log and runs on under the normal scheduler.
+run's max swing; without it, a busy start-up moved it by up to 1.2 deg. Without the privileges
+for SCHED_FIFO a node says so in its log and runs on under the normal scheduler.
 
 Nodes start in the order recorder, plant, estimator, controller (so the bag holds everything)
 and stop on Ctrl-C or when ``--duration`` is over in the order plant, estimator, controller,
@@ -368,7 +365,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument('--mavlink-url', help='add the MAVLink bridge to the profile, talking to '
                    'this URL (e.g. udpout:127.0.0.1:14540 for PX4 SITL)')
     p.add_argument('--realtime', action=argparse.BooleanOptionalAction, default=True,
-                   help='SCHED_FIFO for the control path, DDS over UDP (default; needs root, '
+                   help='SCHED_FIFO for the control path (default; needs root, '
                    'CAP_SYS_NICE or an rtprio limit, else the nodes run on without)')
     p.add_argument('--quiet', action='store_true', help='no live status line')
     args = p.parse_args(argv)
@@ -413,9 +410,7 @@ def main(argv: Sequence[str] | None = None) -> int:
           f'logs in {run_dir / "logs"}', flush=True)
     if args.realtime:
         print(f'  real-time: SCHED_FIFO for '
-              f'{", ".join(s.name for s in specs if s.name in RT_PRIORITY)}; DDS over UDP '
-              'only', flush=True)
-        os.environ[realtime.DDS_TRANSPORTS_ENV] = realtime.DDS_TRANSPORTS  # its own node too
+              f'{", ".join(s.name for s in specs if s.name in RT_PRIORITY)}', flush=True)
     status = Status(goal)
     children: list[Child] = []
     interrupted = False
@@ -433,10 +428,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             log = open(log_path, 'wb')
             env = dict(os.environ)
             env.pop(realtime.ENV_PRIORITY, None)
-            if args.realtime:
-                env[realtime.DDS_TRANSPORTS_ENV] = realtime.DDS_TRANSPORTS
-                if spec.name in RT_PRIORITY:
-                    env[realtime.ENV_PRIORITY] = str(RT_PRIORITY[spec.name])
+            if args.realtime and spec.name in RT_PRIORITY:
+                env[realtime.ENV_PRIORITY] = str(RT_PRIORITY[spec.name])
             proc = subprocess.Popen(spec.command(), stdout=log, stderr=subprocess.STDOUT,
                                     env=env, start_new_session=True)
             child = Child(spec, proc, log_path, log)

@@ -15,10 +15,12 @@ starts):
   here that made the host throttle the whole machine for about 100 ms at a time. Set it
   outside fts_aerial (e.g. ``tuned-adm profile latency-performance``) where it helps.
 
-Under SCHED_FIFO, use Fast DDS's UDP transport (``FASTDDS_BUILTIN_TRANSPORTS=UDPv4``, which
-``--realtime`` sets): its shared-memory transport takes process-shared locks, and a real-time
-node waiting on one that a normal-priority process holds stalled the graph here for up to
-290 ms.
+Transport: between the nodes on one machine Fast DDS uses its shared-memory transport, under
+real time as without. ``FASTDDS_BUILTIN_TRANSPORTS=UDPv4`` would be the way to make it use UDP,
+but with the Jazzy PyPI wheels (Fast DDS 2.14.5, rmw_fastrtps 8.4.3) under
+``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` it has no effect: every node still maps its
+shared-memory ports and the data sends no datagram (``bench/bench_floor.py`` prints which
+transport a hop used). The figures in the README are all measured over shared memory.
 
 Linux's real-time throttling (``/proc/sys/kernel/sched_rt_runtime_us``, 95 % by default) leaves
 the rest of the machine some time even if a real-time process were to spin.
@@ -29,13 +31,9 @@ from __future__ import annotations
 import os
 from typing import Optional
 
-__all__ = ['ENV_PRIORITY', 'DDS_TRANSPORTS_ENV', 'DDS_TRANSPORTS', 'apply_priority_from_env',
-           'scheduling']
+__all__ = ['ENV_PRIORITY', 'apply_priority_from_env', 'scheduling']
 
 ENV_PRIORITY = 'FTS_RT_PRIORITY'
-#: Fast DDS's built-in transports under real time (set in the environment of every process)
-DDS_TRANSPORTS_ENV = 'FASTDDS_BUILTIN_TRANSPORTS'
-DDS_TRANSPORTS = 'UDPv4'
 
 
 def apply_priority_from_env() -> Optional[str]:
