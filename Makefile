@@ -38,6 +38,7 @@ bench: venv
 	$(PY) bench/bench_live_latency.py
 	$(PY) bench/bench_mavlink.py
 	$(PY) bench/bench_executor.py
+	$(PY) bench/bench_floor.py
 
 lint: venv
 	$(PY) -m flake8 fts_aerial msg_adapters test bench
