@@ -92,6 +92,8 @@ def measure(args: argparse.Namespace, realtime: bool) -> dict[str, float]:
     cmd.append('--realtime' if realtime else '--no-realtime')
     if not args.no_record:
         cmd += ['--record', str(run_dir)]
+    if args.params:
+        cmd += ['--params', *[str(Path(f).resolve()) for f in args.params]]
     out_path = run_dir / 'bringup.out'
     out = open(out_path, 'wb')
     bringup = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=out, stderr=subprocess.STDOUT)
@@ -226,6 +228,8 @@ def main() -> None:
     p.add_argument('--duration', type=float, default=20.0)
     p.add_argument('--scenario', default='flight_blade_damage')
     p.add_argument('--no-record', action='store_true', help='without the recorder')
+    p.add_argument('--params', nargs='+', metavar='FILE',
+                   help='parameter files passed on to fts-bringup (e.g. to compare settings)')
     add_realtime_choice(p)
     run_both(p.parse_args(), measure)
 

@@ -11,3 +11,6 @@
     failsafe:
       descent_fraction: 0.05       # failsafe thrust = (1 - this) x last hover thrust
       imu_timeout_s: 0.1
+    cmd_release:
+      percentile: 95.0             # commands leave at stamp + this percentile of readiness (0: at once)
+      max_hold_s: 0.0015           # longest a computed command is held

@@ -21,6 +21,15 @@ level attitude at the current yaw (from the IMU orientation) with the last hover
 orientation it publishes nothing, leaving the plant or the flight controller's own failsafe in
 charge. When states return, normal control resumes with the disturbance estimates kept (only
 the observer's integrators restart).
+
+Release phase (``cmd_release.percentile``, 95 by default; 0 publishes each command the moment
+it is computed): each command leaves at its state's stamp plus the 95th percentile of how long
+the last 200 commands took to be ready (:class:`fts_aerial.core.timing.ReleaseClock`), held at
+most ``cmd_release.max_hold_s`` (1.5 ms). So the commands keep the mocap frames' period instead
+of passing on the variation of everything before them; the few ready later leave at once. The
+hold polls the clock instead of sleeping (a sleep ends 0.1-0.5 ms late here and leaves the node
+cold for the publication), for 0.3 ms of CPU a frame on average. The diagnostics report the
+phase (``release_phase_ms``).
 """
 
 from __future__ import annotations
@@ -42,6 +51,7 @@ from fts_aerial.core.controllers import (CONTROLLERS, ControlStep, hover_thrust_
 from fts_aerial.core.params import ParamsError
 from fts_aerial.core.plant import StateFloats
 from fts_aerial.core.so3 import quat_to_rot
+from fts_aerial.core.timing import ReleaseClock
 from fts_aerial.core.vec3 import Vec3
 from fts_aerial.nodes.common import (CdrInputs, Deadline, Diagnostics, RateMeter, WindowStats,
                                      declare, gains_parameters, now_ns, run, topic_qos,
@@ -115,6 +125,14 @@ class ControllerNode(Node):
                                         'observer runs only while /fts/vehicle/offboard_active '
                                         'is true (commands stream regardless)')
         self.offboard_active = False
+        self._release = ReleaseClock(
+            declare(self, 'cmd_release.percentile', 95.0,
+                    'each command leaves at its stamp + this percentile of recent readiness '
+                    '(0: as soon as computed)', minimum=0.0, maximum=100.0, read_only=True),
+            window=200,
+            max_hold_ns=int(NS * declare(self, 'cmd_release.max_hold_s', 0.0015,
+                                         'longest a computed command is held [s]',
+                                         minimum=0.0, maximum=0.005, read_only=True)))
         self.create_subscription(Bool, '/fts/vehicle/offboard_active', self._on_offboard,
                                  topic_qos('/fts/vehicle/offboard_active'))
         self.core = make_controller(ctype, self.vehicle, self.gains)
@@ -259,8 +277,14 @@ class ControllerNode(Node):
             self.core.reset()
             return
         self._last_out = out
+        t_ready = now_ns(self)
+        hold_ns = self._release.release_ns(stamp, t_ready) - t_ready
+        if hold_ns > 0:  # polled, relative to the system clock (the node clock may be sim time)
+            deadline = time.time_ns() + hold_ns
+            while time.time_ns() < deadline:
+                pass
         t_pub = self._publish(stamp, out)
-        self._compute_ms.add((t_pub - t_rx_ns) * 1e-6)  # state taken -> command sent
+        self._compute_ms.add((t_ready - t_rx_ns) * 1e-6)  # state taken -> command ready
         self._latency_ms.add((t_pub - stamp) * 1e-6)
         if self._last_publish_ns is not None and dt <= 1.5 * self.period_ns * 1e-9:
             self._period_error_ms.add(abs((t_pub - self._last_publish_ns) * 1e-6 - dt * 1e3))
@@ -342,7 +366,9 @@ class ControllerNode(Node):
             'goals_accepted': self.goals_accepted, 'goals_rejected': self.goals_rejected,
             'states_skipped': self.states_skipped, 'swing_missing': self.swing_missing,
             'rejected_malformed': self._inputs.total_rejected,
-            'non_finite_outputs': self.non_finite_outputs}
+            'non_finite_outputs': self.non_finite_outputs,
+            'release_phase_ms': None if (phase := self._release.phase_ns()) is None
+            else phase * 1e-6}
 
 
 def main(argv: Sequence[str] | None = None) -> int:
