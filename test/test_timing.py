@@ -53,6 +53,16 @@ def test_early_outputs_keep_the_period_and_late_ones_leave_at_once():
     assert late.any()
 
 
+def test_stalls_do_not_move_the_phase():
+    rng = np.random.default_rng(11)
+    normal = rng.integers(400_000, 900_000, size=180)
+    stalls = rng.integers(20 * MS, 200 * MS, size=20)  # 10 % of the window, e.g. start-up
+    clock = ReleaseClock(95.0, window=200, warmup=1, max_hold_ns=MS + MS // 2)
+    _feed(clock, np.concatenate([stalls, normal]))
+    s = np.sort(normal)
+    assert clock.phase_ns() == s[int(round(0.95 * (len(s) - 1)))]
+
+
 def test_hold_is_bounded():
     clock = ReleaseClock(100.0, window=50, warmup=1, max_hold_ns=MS // 2)
     _feed(clock, [5 * MS])  # one slow frame sets the phase to 5 ms

@@ -10,7 +10,9 @@ the vehicle sees becomes nearly constant, at the cost of the median latency risi
 percentile. The phase follows the machine: it is re-estimated over a sliding window, so a
 busier machine moves it later and a quieter one earlier, and a constant offset between the
 stamps' clock and the local clock is absorbed in it. ``max_hold_ns`` bounds how long any
-output is held.
+output is held. Frames more than ``max_hold_ns`` later than the window's median (a stall, the
+start-up) do not count towards the percentile: released at once anyway, they would otherwise
+hold every output by up to ``max_hold_ns`` for as long as they stay in the window.
 
 Pure timing logic on integers [ns], no ROS: the node feeds it stamps and instants.
 """
@@ -54,10 +56,12 @@ class ReleaseClock:
 
     def phase_ns(self) -> int | None:
         """The current release phase after the stamp [ns]; None while warming up or off."""
-        if not self.enabled or len(self._sorted) < self.warmup:
+        n = len(self._sorted)
+        if not self.enabled or n < self.warmup:
             return None
-        k = int(round(self.percentile / 100.0 * (len(self._sorted) - 1)))
-        return self._sorted[k]
+        median = self._sorted[(n - 1) // 2]
+        counted = bisect.bisect_right(self._sorted, median + self.max_hold_ns)
+        return self._sorted[int(round(self.percentile / 100.0 * (counted - 1)))]
 
     def release_ns(self, stamp_ns: int, ready_ns: int) -> int:
         """The instant to release the output of the frame ``stamp_ns``, ready at ``ready_ns``.
