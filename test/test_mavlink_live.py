@@ -185,11 +185,17 @@ def _diag(probe: Probe, name: str, seconds: float = 2.5) -> dict:
                 got.update({kv.key: kv.value for kv in st.values})
     sub = probe.subscribe(DiagnosticArray, '/diagnostics', topic_qos('/diagnostics'), on)
     time.sleep(seconds)  # at least one report made after what the caller did
-    deadline = time.monotonic() + 10.0
+    deadline = time.monotonic() + 20.0
     while not got and time.monotonic() < deadline:  # discovery can be slow on a busy machine
         time.sleep(0.1)
     probe.node.destroy_subscription(sub)
     return got
+
+
+def _stopped_output(proc: subprocess.Popen) -> str:
+    """Exit code and the last lines of a stopped child's output, for a failure message."""
+    out = proc.stdout.read().decode(errors='replace') if proc.stdout else ''
+    return f'exit {proc.returncode}; last output:\n' + '\n'.join(out.splitlines()[-20:])
 
 
 def test_signing_rejects_unsigned_wrong_and_replayed_setpoints(tmp_path):
@@ -228,6 +234,7 @@ def test_signing_rejects_unsigned_wrong_and_replayed_setpoints(tmp_path):
         probe.close()
         plant.send_signal(signal.SIGINT)
         plant.wait(timeout=20)
+    assert counts, f'no diagnostics from the plant within 22.5 s; {_stopped_output(plant)}'
     assert int(counts['setpoints_accepted']) == 21, counts  # 20 signed + the first copy
     assert int(counts['rejected_unsigned']) >= 20, counts
     assert int(counts['bad_signatures']) >= 21, counts  # 20 wrong keys + the replay
