@@ -39,22 +39,13 @@ from pathlib import Path
 
 import numpy as np
 
+from fts_aerial.realtime import scheduling
+
+from benchlib import percentiles, probe_as_under_realtime
+
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
-from benchlib import percentiles  # noqa: E402
-
 PERIOD_NS = 10_000_000  # 100 Hz, the control loop's rate
 PRIORITY = 50  # the controller's under fts-bringup --realtime
-
-
-def _realtime() -> str:
-    """SCHED_FIFO at the control path's priority if the machine grants it; which one it got."""
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(PRIORITY))
-        return f'SCHED_FIFO {PRIORITY}'
-    except OSError:
-        return 'SCHED_OTHER (SCHED_FIFO refused)'
 
 
 def _sleep_until(due_ns: int) -> None:
@@ -109,6 +100,7 @@ def role_udp_tx(port: int, count: int) -> None:
 
 
 def _rclpy_node(name: str):
+    """A node of its own and the nodes' executor, as the live graph's nodes have."""
     import rclpy
 
     from fts_aerial.nodes.common import make_executor
@@ -116,7 +108,7 @@ def _rclpy_node(name: str):
     node = rclpy.create_node(name)
     executor = make_executor()
     executor.add_node(node)
-    return rclpy, node, executor
+    return node, executor
 
 
 def _qos():
@@ -129,7 +121,7 @@ def role_dds_pub(count: int, topic: str, waits_for: int) -> None:
     from geometry_msgs.msg import PoseStamped
 
     from msg_adapters import cdr
-    _, node, executor = _rclpy_node('floor_pub')
+    node, executor = _rclpy_node('floor_pub')
     pub = node.create_publisher(PoseStamped, topic, _qos())
     deadline = time.monotonic() + 30
     while pub.get_subscription_count() < waits_for and time.monotonic() < deadline:
@@ -154,7 +146,7 @@ def role_dds_sub(count: int, topic: str, relay_to: str, udp_port: int) -> None:
     from rclpy.executors import ExternalShutdownException
 
     from msg_adapters import cdr
-    _, node, executor = _rclpy_node('floor_sub' if not relay_to else 'floor_relay')
+    node, executor = _rclpy_node('floor_sub' if not relay_to else 'floor_relay')
     stamps, taken, sent = [], [], []
     relay = node.create_publisher(PoseStamped, relay_to, _qos()) if relay_to else None
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM) if udp_port else None
@@ -289,12 +281,13 @@ def main() -> None:
     p.add_argument('--role', choices=sorted(ROLES), help=argparse.SUPPRESS)
     args, rest = p.parse_known_args()
     if args.role:
-        _realtime()
+        probe_as_under_realtime(True, PRIORITY)
         ROLES[args.role](*[int(a) if a.lstrip('-').isdigit() else a for a in rest])
         return
     count = int(args.duration * 1e9 / PERIOD_NS)
+    probe_as_under_realtime(True, PRIORITY)  # the children inherit it
     print(f'bare floor at 100 Hz, {count} samples a layer, {os.cpu_count()} cores, '
-          f'children under {_realtime()}')
+          f'children under {scheduling()}')
     rounds = []
     for k in range(max(1, args.rounds)):
         print(f'\nround {k + 1} of {args.rounds}')

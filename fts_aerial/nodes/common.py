@@ -68,6 +68,17 @@ def now_ns(node: Node) -> int:
     return node.get_clock().now().nanoseconds
 
 
+def poll_for(wait_ns: int) -> None:
+    """Busy-wait ``wait_ns`` [ns] on the system clock (nothing if <= 0).
+
+    For waits below a millisecond: a sleep ends 0.1-0.5 ms late here and leaves the process's
+    caches cold for what follows. Relative, so it holds when the node clock is sim time.
+    """
+    deadline = time.time_ns() + wait_ns
+    while time.time_ns() < deadline:
+        pass
+
+
 def declare(node: Node, name: str, default: Any, description: str, *,
             minimum: float | None = None, maximum: float | None = None,
             read_only: bool = False, dynamic_typing: bool = False) -> Any:

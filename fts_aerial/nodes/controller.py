@@ -28,7 +28,7 @@ the last 200 commands took to be ready (:class:`fts_aerial.core.timing.ReleaseCl
 most ``cmd_release.max_hold_s`` (1.5 ms). So the commands keep the mocap frames' period instead
 of passing on the variation of everything before them; the few ready later leave at once. The
 hold polls the clock instead of sleeping (a sleep ends 0.1-0.5 ms late here and leaves the node
-cold for the publication), for 0.3 ms of CPU a frame on average. The diagnostics report the
+cold for the publication), for 0.15-0.3 ms of CPU a frame on average. The diagnostics report the
 phase (``release_phase_ms``).
 """
 
@@ -54,7 +54,7 @@ from fts_aerial.core.so3 import quat_to_rot
 from fts_aerial.core.timing import ReleaseClock
 from fts_aerial.core.vec3 import Vec3
 from fts_aerial.nodes.common import (CdrInputs, Deadline, Diagnostics, RateMeter, WindowStats,
-                                     declare, gains_parameters, now_ns, run, topic_qos,
+                                     declare, gains_parameters, now_ns, poll_for, run, topic_qos,
                                      vehicle_parameters)
 from fts_aerial.nodes.trace import StageTrace
 from msg_adapters import cdr, ros
@@ -278,11 +278,7 @@ class ControllerNode(Node):
             return
         self._last_out = out
         t_ready = now_ns(self)
-        hold_ns = self._release.release_ns(stamp, t_ready) - t_ready
-        if hold_ns > 0:  # polled, relative to the system clock (the node clock may be sim time)
-            deadline = time.time_ns() + hold_ns
-            while time.time_ns() < deadline:
-                pass
+        poll_for(self._release.release_ns(stamp, t_ready) - t_ready)
         t_pub = self._publish(stamp, out)
         self._compute_ms.add((t_ready - t_rx_ns) * 1e-6)  # state taken -> command ready
         self._latency_ms.add((t_pub - stamp) * 1e-6)

@@ -40,7 +40,7 @@ from fts_aerial.core.params import ParamsError
 from fts_aerial.core.plant import Plant, PlantState
 from fts_aerial.core.so3 import exp_so3, rot_to_quat, rot_z, yaw_of
 from fts_aerial.nodes.common import (Deadline, Diagnostics, RateMeter, WindowStats, declare,
-                                     now_ns, run, topic_qos, vehicle_parameters)
+                                     now_ns, poll_for, run, topic_qos, vehicle_parameters)
 from fts_aerial.nodes.trace import StageTrace
 from msg_adapters import cdr, ros
 
@@ -369,9 +369,7 @@ class PlantNode(Node):
         wait = min(t_ns - now_ns(self), self.lead_ns)
         if wait > self.spin_ns:
             time.sleep((wait - self.spin_ns) * 1e-9)
-        deadline = time.time_ns() + min(t_ns - now_ns(self), self.lead_ns)
-        while time.time_ns() < deadline:
-            pass
+        poll_for(min(t_ns - now_ns(self), self.lead_ns))
         self._release_late_ms.add((now_ns(self) - t_ns) * 1e-6)
 
     def _lost(self, windows: list[tuple[int, int]]) -> bool:
