@@ -29,7 +29,7 @@ def _node(role: str, executor: str, count: int) -> None:
     from geometry_msgs.msg import PoseStamped
     from std_msgs.msg import Float64MultiArray
 
-    from fts_aerial.nodes.common import make_executor
+    from fts_aerial.nodes.executor import make_executor
     from fts_aerial.topics import QosSpec
     from fts_aerial.nodes.common import qos_profile
 

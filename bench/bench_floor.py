@@ -103,7 +103,7 @@ def _rclpy_node(name: str):
     """A node of its own and the nodes' executor, as the live graph's nodes have."""
     import rclpy
 
-    from fts_aerial.nodes.common import make_executor
+    from fts_aerial.nodes.executor import make_executor
     rclpy.init()
     node = rclpy.create_node(name)
     executor = make_executor()

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import gc
 import math
-import os
 import sys
 import time
 from typing import Any, Callable, Sequence
@@ -16,15 +15,14 @@ from typing import Any, Callable, Sequence
 import rclpy
 import rclpy.signals
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
-from rclpy.executors import (ExternalShutdownException, MultiThreadedExecutor,
-                             SingleThreadedExecutor)
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from fts_aerial import realtime
 from fts_aerial.core.params import (ControllerGains, ParamsError, VehicleParams, flatten,
                                     gains_from_mapping, vehicle_from_mapping)
-from fts_aerial.nodes.executor import NeverExecutes
+from fts_aerial.nodes.executor import NeverExecutes, make_executor
 from fts_aerial.topics import TOPICS, QosSpec
 from msg_adapters.ros import AdapterError, diagnostics_msg
 
@@ -351,27 +349,6 @@ class PolledSubscription:
                 value = self._decode(taken[0])
                 if value is not None:
                     out.append(value)
-
-
-def make_executor() -> Any:
-    """Choose the executor: ``FTS_EXECUTOR`` = lean (default), single or events.
-
-    lean is :class:`fts_aerial.nodes.executor.LeanExecutor`; single is rclpy's
-    SingleThreadedExecutor; events is rclpy's experimental C++ events executor, which has less
-    overhead still but is not usable with the Jazzy wheels (its ROS-clock timers never fire and
-    the graph passed no messages under it).
-    """
-    kind = os.environ.get('FTS_EXECUTOR', 'lean')
-    if kind == 'lean':
-        from fts_aerial.nodes.executor import LeanExecutor
-        return LeanExecutor()
-    if kind == 'events':
-        try:
-            from rclpy.experimental import EventsExecutor
-            return EventsExecutor()
-        except (ImportError, AttributeError):
-            pass
-    return SingleThreadedExecutor()
 
 
 def run(node_factory: Callable[[Sequence[str]], Node], argv: Sequence[str] | None = None, *,

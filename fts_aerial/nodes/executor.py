@@ -18,13 +18,14 @@ side). :class:`LeanExecutor` keeps rclpy's semantics where the nodes rely on the
 
 Everything runs on the calling thread, so callback groups have nothing to exclude. The
 executor uses rclpy's own bindings (``rclpy.impl.implementation_singleton``) as rclpy's executor
-does; :func:`fts_aerial.nodes.common.make_executor` falls back to rclpy's executor
+does; :func:`make_executor` falls back to rclpy's executor
 (``FTS_EXECUTOR=single``) should a future rclpy change them.
 """
 
 from __future__ import annotations
 
 import inspect
+import os
 import time
 from typing import Any, Callable, Optional
 
@@ -33,7 +34,7 @@ from rclpy.exceptions import InvalidHandle
 from rclpy.executors import Executor, ExternalShutdownException, ShutdownException
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 
-__all__ = ['LeanExecutor', 'NeverExecutes']
+__all__ = ['LeanExecutor', 'NeverExecutes', 'make_executor']
 
 NS = 1_000_000_000
 
@@ -240,3 +241,24 @@ class LeanExecutor(Executor):
                 task()
         with self._tasks_lock:
             self._tasks = [t for t in self._tasks if not t[0].done() and not t[0].cancelled()]
+
+
+def make_executor() -> Any:
+    """Choose the executor: ``FTS_EXECUTOR`` = lean (default), single or events.
+
+    lean is :class:`fts_aerial.nodes.executor.LeanExecutor`; single is rclpy's
+    SingleThreadedExecutor; events is rclpy's experimental C++ events executor, which has less
+    overhead still but is not usable with the Jazzy wheels (its ROS-clock timers never fire and
+    the graph passed no messages under it).
+    """
+    kind = os.environ.get('FTS_EXECUTOR', 'lean')
+    if kind == 'lean':
+        return LeanExecutor()
+    if kind == 'events':
+        try:
+            from rclpy.experimental import EventsExecutor
+            return EventsExecutor()
+        except (ImportError, AttributeError):
+            pass
+    from rclpy.executors import SingleThreadedExecutor
+    return SingleThreadedExecutor()
