@@ -22,7 +22,9 @@ from __future__ import annotations
 import bisect
 from collections import deque
 
-__all__ = ['ReleaseClock']
+__all__ = ['NS', 'ReleaseClock']
+
+NS = 1_000_000_000  #: nanoseconds per second
 
 
 class ReleaseClock:
