@@ -1,34 +1,46 @@
 """``fts-bringup``: start the graph as child processes, watch it, stop it, summarise the run.
 
-    fts-bringup [--profile sim|field] [--scenario NAME] [--controller TYPE] [--duration S]
-                [--record DIR] [--goal X Y Z] [--params FILE ...] [--only NODE,...]
-                [--no-realtime]
+Also ``python -m fts_aerial.bringup``. ``fts-bringup --help`` prints the usage and the options,
+then this text from "Profiles" on.
 
-Profiles:
+Profiles (``--profile``, default ``sim``):
 
-- ``sim``: plant (simulated vehicle), estimator, controller, recorder, all on this machine.
-  DDS is kept on loopback (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``) and on a domain of its
-  own (``ROS_DOMAIN_ID`` from the environment, else one derived from the process id).
+- ``sim``: recorder, plant (the simulated vehicle), estimator, controller, all on this machine.
+- ``sitl``: the field chain on this machine: recorder, the plant in MAVLink mode (an emulated
+  PX4 on ``udpin:127.0.0.1:PORT``, PORT = 15000 + 2 (ROS_DOMAIN_ID mod 200)), estimator,
+  controller and the MAVLink bridge sending to it.
 - ``field``: estimator, controller, recorder on the ground station, for a vehicle whose mocap
   driver (e.g. vrpn_mocap) publishes /mocap/quad/pose and /mocap/payload/pose. Discovery then
   follows the environment: set ``ROS_DOMAIN_ID`` to the lab's domain and
   ``ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET`` (or ``ROS_STATIC_PEERS`` with the onboard computer's
   address) on both the ground station and the onboard computer; bringup does not change them.
 
+In ``sim`` and ``sitl`` DDS is kept on loopback (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``)
+and on the domain ``--domain-id N``, else ``ROS_DOMAIN_ID`` from the environment, else one
+derived from the process id; ``field`` ignores ``--domain-id``.
+
+With the MAVLink bridge in the graph (``sitl``, or ``--mavlink-url`` in any profile) the
+controller waits until /fts/vehicle/offboard_active says armed and in OFFBOARD, and bringup arms
+and switches to OFFBOARD through the bridge's services once the goal is out.
+
 Real time (see :mod:`fts_aerial.realtime`; ``--no-realtime`` turns it off): the nodes of the
 control path (plant, estimator, controller, MAVLink bridge) run under SCHED_FIFO, the recorder
 under the normal scheduler. So the recorder, the status line or anything else on the machine
 cannot delay a frame: with it, four live flights here all ended within 0.08 deg of the offline
 run's max swing; without it, a busy start-up moved it by up to 1.2 deg. Without the privileges
-for SCHED_FIFO a node says so in its log and runs on under the normal scheduler.
+for SCHED_FIFO a node says so in its log and runs on under the normal scheduler, and bringup
+prints ``real-time refused for ...``.
 
-Nodes start in the order recorder, plant, estimator, controller (so the bag holds everything)
-and stop on Ctrl-C or when ``--duration`` is over in the order plant, estimator, controller,
-recorder: the data sources first, so that the bag ends with the flight, the recorder last.
-Each node's output goes to ``DIR/logs/<node>.log``. A node that dies is reported with its exit
-code and last log lines, and bringup then stops the rest and exits 1. At the end it prints the
-run's metrics from the bag (the same as ``fts-analyze``) and writes ``DIR/metrics.json`` and
-``DIR/run.png``.
+Nodes start in the order recorder, plant, estimator, controller, MAVLink bridge (so the bag
+holds everything), each within 20 s, and stop on Ctrl-C or when ``--duration`` is over in the
+order plant, estimator, controller, bridge, recorder: the data sources first, so that the bag
+ends with the flight, the recorder last. The status line (command rate, position error, swing,
+damage) comes from the nodes' /diagnostics: in place on a terminal, else every 5 s. A node that
+dies or does not come up is reported with its exit code and last log lines, and bringup then
+stops the rest and exits 1 (as when the vehicle refuses arming or OFFBOARD). A bad scenario or
+parameter file or goal is reported in one line naming the file and the key, exit code 2. At the
+end it prints the run's metrics from the bag (the same as ``fts-analyze``) and writes
+``DIR/metrics.json`` and ``DIR/run.png``.
 """
 
 from __future__ import annotations
@@ -348,22 +360,33 @@ def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog='fts-bringup', description=__doc__.splitlines()[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter,
                                 epilog='\n'.join(__doc__.splitlines()[4:]))
-    p.add_argument('--profile', choices=sorted(PROFILES), default='sim')
-    p.add_argument('--scenario', default='hover_blade_damage',
-                   help='scenario name or file (vehicle, gains, start, goal, damage)')
-    p.add_argument('--controller', choices=sorted(CONTROLLERS), default='proposed')
+    p.add_argument('--profile', choices=sorted(PROFILES), default='sim',
+                   help='which nodes run where (below; default sim)')
+    p.add_argument('--scenario', default='hover_blade_damage', metavar='NAME',
+                   help='scenario file, or a name looked up in $FTS_PARAMS_PATH, params/ and '
+                   'share/fts_aerial/params (default hover_blade_damage): vehicle and gains '
+                   'files, start, goal, damage events, mocap model')
+    p.add_argument('--controller', choices=sorted(CONTROLLERS), default='proposed',
+                   help='control law (default proposed)')
     p.add_argument('--duration', type=float, metavar='S',
                    help='flight time, then stop (default: the scenario duration; 0 = until '
                    'Ctrl-C)')
-    p.add_argument('--record', metavar='DIR', help='record every topic to DIR/run.mcap')
+    p.add_argument('--record', metavar='DIR', help='record every topic to DIR/run.mcap, the '
+                   'logs to DIR/logs/, the summary to DIR/metrics.json and DIR/run.png '
+                   '(without: no recorder, logs in a temporary directory)')
     p.add_argument('--goal', type=float, nargs=3, metavar=('X', 'Y', 'Z'),
                    help='goal (world, m); default: the scenario goal')
     p.add_argument('--params', type=Path, nargs='+', default=[], metavar='FILE',
-                   help='extra ROS 2 parameter files given to every node')
-    p.add_argument('--only', help='comma-separated subset of the profile nodes')
-    p.add_argument('--domain-id', type=int, help='ROS_DOMAIN_ID (sim and sitl profiles)')
-    p.add_argument('--mavlink-url', help='add the MAVLink bridge to the profile, talking to '
-                   'this URL (e.g. udpout:127.0.0.1:14540 for PX4 SITL)')
+                   help='further ROS 2 parameter files, given to every node after its own')
+    p.add_argument('--only', metavar='NODE,...',
+                   help='start only these nodes of the profile (comma-separated)')
+    p.add_argument('--domain-id', type=int, metavar='N',
+                   help='ROS_DOMAIN_ID in the sim and sitl profiles (default: the '
+                   "environment's, else one derived from the process id)")
+    p.add_argument('--mavlink-url', metavar='URL',
+                   help='add the MAVLink bridge to the profile, talking to URL (udpout:HOST:PORT, '
+                   'udpin:HOST:PORT, tcp:HOST:PORT or a serial device; e.g. '
+                   'udpout:127.0.0.1:14540 for PX4 SITL); in sitl, instead of the emulated PX4')
     p.add_argument('--realtime', action=argparse.BooleanOptionalAction, default=True,
                    help='SCHED_FIFO for the control path (default; needs root, '
                    'CAP_SYS_NICE or an rtprio limit, else the nodes run on without)')
