@@ -9,10 +9,14 @@ mocap -> state -> command path that is ten conversions a frame.
 Wire format: what rmw_fastrtps writes for ROS 2 types, plain CDR (XCDR1) little-endian,
 encapsulation ``00 01 00 00``. After the four encapsulation bytes, each primitive starts at a
 multiple of its size (8 for float64); a string is a uint32 length counting its NUL, the bytes,
-the NUL; a sequence is a uint32 count, then its elements. Payloads are padded to a multiple of
-eight bytes, as Fast CDR pads them. A payload in any other encapsulation (big-endian, XCDR2) is
-decoded through rclpy (:func:`rclpy.serialization.deserialize_message`) and the ``ros``
-adapters, so every publisher is understood; the result is the same.
+the NUL; a sequence is a uint32 count, then its elements. A payload ends where its data ends.
+Fast CDR (and so rclpy's serializer) does not: after an empty trailing float64 sequence (the
+``effort`` of a JointState, the ``data`` of an empty Float64MultiArray) it aligns for the next
+float64 and adds 4 bytes, while XCDR readers such as rosbags allow at most 3 bytes after the
+data (the padding to the next multiple of 4) and refuse the message. The rmw reads payloads
+without that padding alike. A payload in any other encapsulation (big-endian, XCDR2) is decoded
+through rclpy (:func:`rclpy.serialization.deserialize_message`) and the ``ros`` adapters, so
+every publisher is understood; the result is the same.
 
 The ``*_from_cdr`` functions return exactly what their ``ros.*_from_msg`` counterparts return
 and raise :class:`~msg_adapters.ros.AdapterError` for a payload that does not parse.
@@ -33,6 +37,7 @@ from sensor_msgs.msg import Imu, JointState, MultiDOFJointState
 from fts_aerial.core.command import AttitudeThrustCommand, CommandFloats
 from fts_aerial.core.controllers import ControlOutput, ControlStep
 from fts_aerial.core.plant import PlantState, StateFloats
+from fts_aerial.core.timing import NS
 from fts_aerial.core.vec3 import Vec3
 from msg_adapters import ros
 from msg_adapters.ros import AdapterError
@@ -43,7 +48,6 @@ __all__ = ['CDR_LE', 'pose_cdr', 'pose_from_cdr', 'imu_cdr', 'imu_from_cdr', 'od
            'vector3_cdr', 'vector3_from_cdr', 'float_array_cdr']
 
 CDR_LE = b'\x00\x01\x00\x00'  # encapsulation: plain CDR, little-endian, no options
-NS = 1_000_000_000
 _UNKNOWN_COV = (-1.0,) + (0.0,) * 8  # sensor_msgs/Imu: covariance[0] = -1 -> field unknown
 _ZERO_COV9 = (0.0,) * 9
 _ZERO_COV36 = (0.0,) * 36
@@ -55,7 +59,7 @@ class _Layout:
 
     Offsets count from the end of the encapsulation, which the format starts with (``4s``).
     Constant parts (strings, counts) are arguments like the numbers; :meth:`build` returns the
-    Struct that packs them all in the order they were laid out.
+    Struct that packs them all in the order they were laid out, and nothing after the last.
     """
 
     _SIZES = {'i': 4, 'I': 4, 'd': 8}
@@ -65,7 +69,9 @@ class _Layout:
         self._at = 0
 
     def num(self, code: str, count: int = 1) -> '_Layout':
-        """``count`` primitives (``i`` int32, ``I`` uint32, ``d`` float64)."""
+        """``count`` primitives (``i`` int32, ``I`` uint32, ``d`` float64) at their alignment."""
+        if count == 0:  # an empty sequence's elements take no bytes, not even alignment
+            return self
         size = self._SIZES[code]
         pad = -self._at % size
         if pad:
@@ -83,9 +89,8 @@ class _Layout:
         return self
 
     def build(self) -> struct.Struct:
-        """The Struct, padded at the end to a multiple of eight bytes (as Fast CDR pads)."""
-        pad = -self._at % 8
-        return struct.Struct(''.join(self._fmt) + (f'{pad}x' if pad else ''))
+        """The Struct; it ends with the last field (no trailing padding, see the module doc)."""
+        return struct.Struct(''.join(self._fmt))
 
 
 def _text_args(value: str) -> tuple[int, bytes]:
@@ -306,7 +311,7 @@ _CMD = _Layout().num('i').num('I').text(ros.WORLD_FRAME).num('I').text(ros.CMD_J
 
 
 def cmd_cdr(stamp_ns: int, out: ControlOutput | ControlStep) -> bytes:
-    """:func:`ros.cmd_msg` as a MultiDOFJointState payload (DESIGN.md section 4)."""
+    """:func:`ros.cmd_msg` as a MultiDOFJointState payload (docs/design.md section 4)."""
     translation, (w, x, y, z), angular, thrust, torque = ros.cmd_fields(out)
     return _CMD.pack(CDR_LE, *_stamp_args(stamp_ns), *_text_args(ros.WORLD_FRAME), 1,
                      *_text_args(ros.CMD_JOINT), 1, *translation, x, y, z, w, 1, 0.0, 0.0, 0.0,

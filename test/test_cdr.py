@@ -1,8 +1,10 @@
 """The raw-CDR codec of the control-path messages against rclpy's own serialisation.
 
 Each payload msg_adapters.cdr writes must deserialize, through the rmw, into the very message
-msg_adapters.ros builds from the same numbers, with the length Fast CDR gives it; each payload
-the rmw writes must decode to what the ros adapters read from the message.
+msg_adapters.ros builds from the same numbers, and end where its data ends: byte for byte what
+rosbags (an independent XCDR implementation) serializes for the message it decodes, so with no
+trailing padding. Each payload the rmw writes must decode to what the ros adapters read from the
+message.
 """
 
 import struct
@@ -10,6 +12,7 @@ import struct
 import numpy as np
 import pytest
 from rclpy.serialization import deserialize_message, serialize_message
+from rosbags.typesys import Stores, get_typestore
 
 from fts_aerial.core.controllers import ControlOutput
 from fts_aerial.core.plant import PlantState
@@ -18,6 +21,7 @@ from msg_adapters import cdr, ros
 
 STAMP = 1_733_000_000_123_456_789
 RNG = np.random.default_rng(7)
+TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 
 
 def _rotation():
@@ -36,11 +40,20 @@ def _output():
                          torque_disturbance_hat_nm=np.zeros(3), f_gamma_n=np.zeros(3))
 
 
+def _type_name(msg):
+    """``sensor_msgs/msg/JointState`` for a JointState."""
+    return f'{type(msg).__module__.split(".")[0]}/msg/{type(msg).__name__}'
+
+
 def _same_as_rclpy(payload, msg):
-    """``payload`` is what the rmw itself would carry for ``msg``."""
+    """``payload`` carries ``msg`` for the rmw, and for rosbags with no byte to spare."""
     assert payload[:4] == cdr.CDR_LE
     assert deserialize_message(payload, type(msg)) == msg
-    assert len(payload) == len(serialize_message(msg))
+    name = _type_name(msg)
+    assert bytes(TYPESTORE.serialize_cdr(TYPESTORE.deserialize_cdr(payload, name), name)) \
+        == payload
+    # the rmw's own payload is as long, or 4 bytes longer where it pads after an empty float64[]
+    assert len(serialize_message(msg)) - len(payload) in (0, 4)
 
 
 def _both_ways(payload, msg):
@@ -126,8 +139,22 @@ def test_vector3_and_float_array():
     _same_as_rclpy(payload, ros.vector3_msg(STAMP, ros.BODY_FRAME, v))
     _assert_tuples_equal(cdr.vector3_from_cdr(payload), (STAMP, v, ros.BODY_FRAME))
     for values in ([], [0.5], [1.0, 0.7, 1.0, 1.0]):
-        _same_as_rclpy(cdr.float_array_cdr(values, 'zeta_f'),
-                       ros.float_array_msg(values, 'zeta_f'))
+        for label in ('', 'zeta_f', 'motor_speed_rad_s'):
+            _same_as_rclpy(cdr.float_array_cdr(values, label),
+                           ros.float_array_msg(values, label))
+
+
+@pytest.mark.parametrize('label, length', [('', 32), ('abc', 32), ('abcd', 36)])
+def test_payload_ends_with_its_data(label, length):
+    """Closed-form lengths: encapsulation, then each field at its alignment, then nothing.
+
+    JointState (theta_x, theta_y; no effort): 4 + header (8 + 4 + 1 -> 16) + names (4 + 12 + 12
+    -> 44) + position (4 -> 48, 16 -> 64) + velocity (4 -> 68, pad to 72, 16 -> 88) + effort
+    count (4 -> 92) = 96 bytes. An empty Float64MultiArray with one dimension: 4 + 4 + label
+    (4 + len + NUL, to a multiple of 4) + size, stride, data_offset, data count (16).
+    """
+    assert len(cdr.swing_cdr(STAMP, [0.1, -0.2], [0.3, 0.4])) == 96
+    assert len(cdr.float_array_cdr([], label)) == length
 
 
 def test_non_finite_numbers_pass_unchanged():
