@@ -41,11 +41,12 @@ def write_sim_bag(path: str | Path, log: SimLog, scenario: Scenario,
         for k, t_ns in enumerate(log.stamp_ns):
             while pending is not None and pending.stamp_ns + latency_ns <= t_ns:
                 at = pending.stamp_ns + latency_ns
-                put('/mocap/quad/pose', ros.pose_msg(pending.stamp_ns, pending.quad_position,
+                put('/mocap/quad/pose', ros.pose_msg(pending.stamp_ns, pending.quad_position_m,
                                                      pending.quad_quaternion_wxyz), at)
-                put('/mocap/payload/pose', ros.pose_msg(pending.stamp_ns,
-                                                        pending.payload_position,
-                                                        (1.0, 0.0, 0.0, 0.0)), at)
+                if pending.payload_position_m is not None:  # not occluded
+                    put('/mocap/payload/pose', ros.pose_msg(pending.stamp_ns,
+                                                            pending.payload_position_m,
+                                                            (1.0, 0.0, 0.0, 0.0)), at)
                 pending = next(mocap, None)
             est_ns = int(a['est_stamp_ns'][k])
             truth = PlantState(position=a['position_m'][k], velocity=a['velocity_m_s'][k],

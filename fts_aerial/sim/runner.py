@@ -1,7 +1,10 @@
 """Offline closed loop.
 
-Plant at 1 kHz (RK4 substeps of 1 ms), simulated mocap, the estimator maths the live node uses,
-the controller at its rate with zero-order hold, the damaged mixer.
+Plant at 1 kHz (RK4 substeps of 1 ms), the world model of :mod:`fts_aerial.core.world` (mocap
+with noise, latency, dropouts, occlusions and frame loss; the IMU; the damage events), the
+estimator the live node uses, the controller behind the live node's
+:class:`~fts_aerial.core.supervisor.Supervisor` (take-over, decimation, resync, the stale-state
+failsafe) on each delivered state, zero-order hold, the damaged mixer.
 
 All times are int nanoseconds on one grid so that logs, bags and metrics line up exactly.
 """
@@ -15,11 +18,13 @@ from typing import Callable
 
 import numpy as np
 
-from fts_aerial.core.controllers import ControlOutput, GeometricController, make_controller
+from fts_aerial.core.controllers import ControlStep, GeometricController, make_controller
 from fts_aerial.core.damage import Mixer, MixerOutput
-from fts_aerial.core.estimator import Estimator, EstimatorOutput
+from fts_aerial.core.estimator import Estimator, EstimatorOutput, SwingStatus
 from fts_aerial.core.plant import Plant, PlantState
-from fts_aerial.core.so3 import exp_so3, rot_to_quat, rot_z
+from fts_aerial.core.so3 import rot_to_quat, rot_z
+from fts_aerial.core.supervisor import Supervisor, SupervisorParams
+from fts_aerial.core.world import DamageSchedule, MocapFrame, MocapSimulator, true_disturbance
 from fts_aerial.sim.scenario import Scenario
 
 __all__ = ['SimLog', 'run_closed_loop', 'initial_state', 'MocapSample']
@@ -27,14 +32,8 @@ __all__ = ['SimLog', 'run_closed_loop', 'initial_state', 'MocapSample']
 NS = 1_000_000_000
 
 
-@dataclass
-class MocapSample:
-    """One simulated mocap frame (world ENU, m; quaternion w, x, y, z)."""
-
-    stamp_ns: int
-    quad_position: np.ndarray
-    quad_quaternion_wxyz: np.ndarray
-    payload_position: np.ndarray
+#: one simulated mocap frame (world ENU, m; quaternion w, x, y, z; payload None: occluded)
+MocapSample = MocapFrame
 
 
 @dataclass
@@ -43,7 +42,9 @@ class SimLog:
 
     Truth fields are the plant's; ``est_*`` the estimator's; command fields what the controller
     sent; ``force_true_n``/``torque_true_nm`` the lumped disturbance the damage causes (actual
-    minus nominal rotor wrench; force in world, torque in body).
+    minus nominal rotor wrench; force in world, torque in body); ``failsafe`` whether a row's
+    command is the stale-state failsafe's. ``events`` are the supervisor's log lines (stamp
+    [ns], level, text); ``mocap`` the frames delivered (with ``keep_mocap``).
     """
 
     scenario: str
@@ -73,14 +74,17 @@ class SimLog:
     torque_true_nm: list[np.ndarray] = field(default_factory=list)
     motor_speeds_rad_s: list[np.ndarray] = field(default_factory=list)
     zeta_f: list[np.ndarray] = field(default_factory=list)
+    failsafe: list[bool] = field(default_factory=list)
     wall_time_s: float = 0.0
-    mocap: list[MocapSample] = field(default_factory=list)
+    mocap: list[MocapFrame] = field(default_factory=list)
+    events: list[tuple[int, str, str]] = field(default_factory=list)
+    frames_lost: int = 0
 
     def arrays(self) -> dict[str, np.ndarray]:
         """Every series as a stacked numpy array (time in s as ``t_s``)."""
         out: dict[str, np.ndarray] = {}
         for name, value in self.__dict__.items():
-            if isinstance(value, list) and name != 'mocap':
+            if isinstance(value, list) and name not in ('mocap', 'events'):
                 out[name] = np.asarray(value)
         out['t_s'] = np.asarray(self.stamp_ns, dtype=np.int64) * 1e-9
         out['stamp_ns'] = np.asarray(self.stamp_ns, dtype=np.int64)
@@ -93,6 +97,12 @@ def initial_state(scenario: Scenario) -> PlantState:
                       rotation=rot_z(scenario.initial_yaw_rad))
 
 
+#: supervision of a scenario that names no controller file (the shipped controller.yaml's)
+DEFAULT_SUPERVISION = SupervisorParams(fence_min_m=(-5.0, -5.0, 0.0), fence_max_m=(5.0, 5.0, 4.0),
+                                       stale_timeout_s=0.05, swing_timeout_s=0.25,
+                                       descent_fraction=0.05, imu_timeout_s=0.1)
+
+
 def run_closed_loop(scenario: Scenario, controller: str | GeometricController, *,
                     duration_s: float | None = None, keep_mocap: bool = False,
                     command_latency_s: float = 0.0,
@@ -103,7 +113,7 @@ def run_closed_loop(scenario: Scenario, controller: str | GeometricController, *
         scenario: the loaded scenario.
         controller: a name (``proposed``, ``pd_ftdo``, ``ec``) or a controller object.
         duration_s: overrides the scenario's duration.
-        keep_mocap: also keep every simulated mocap frame (for bag writing).
+        keep_mocap: also keep every delivered mocap frame (for bag writing).
         command_latency_s: the command reaches the rotors this long after the state sample it
             was computed from (the live graph's transport and compute time).
         progress: called now and then with the fraction done.
@@ -111,81 +121,95 @@ def run_closed_loop(scenario: Scenario, controller: str | GeometricController, *
     veh = scenario.vehicle
     ctrl = controller if isinstance(controller, GeometricController) else \
         make_controller(controller, veh, scenario.gains)
-    ctrl.reset()
+    log = SimLog(scenario=scenario.name, controller=ctrl.name)
+    t_ns = 0
+    sup = Supervisor(ctrl, scenario.supervisor or DEFAULT_SUPERVISION,
+                     on_event=lambda level, text: log.events.append((t_ns, level, text)))
     duration_ns = int(round((duration_s if duration_s is not None else scenario.duration_s) * NS))
-    control_ns = int(round(NS / scenario.gains.rate_hz))
-    mocap_ns = int(round(NS / scenario.mocap.rate_hz))
-    latency_ns = int(round(scenario.mocap.latency_s * NS))
+    half_period_ns = sup.period_ns // 2
     plant = Plant(veh, initial_state(scenario))
     mixer = Mixer(veh)
     estimator = Estimator(scenario.estimator)
-    rng = np.random.default_rng(scenario.mocap.seed)
-    pos_std = scenario.mocap.position_noise_std_m
-    rot_std = scenario.mocap.orientation_noise_std_rad
+    mocap = MocapSimulator(scenario.mocap)
+    frame_ns, latency_ns = scenario.mocap.period_ns, scenario.mocap.latency_ns
+    damage = DamageSchedule(scenario.damage)
     goal = np.array(scenario.goal_m, dtype=float)
-    events = [(int(round(e.time_s * NS)), e) for e in scenario.damage]
-    log = SimLog(scenario=scenario.name, controller=ctrl.name)
-    pending: deque[MocapSample] = deque()
-
-    def capture(stamp_ns: int) -> MocapSample:
-        st = plant.state
-        quad_p = st.position + (rng.normal(0.0, pos_std, 3) if pos_std > 0 else 0.0)
-        payload_p = plant.payload_position + (rng.normal(0.0, pos_std, 3) if pos_std > 0
-                                              else 0.0)
-        rot = st.rotation @ exp_so3(rng.normal(0.0, rot_std, 3)) if rot_std > 0 else st.rotation
-        return MocapSample(stamp_ns, quad_p, rot_to_quat(rot), payload_p)
-
-    # the wrench held by the zero-order hold
-    applied_thrust, applied_torque = 0.0, np.zeros(3)
+    sup.set_goal(goal)
+    pending: deque[MocapFrame] = deque()  # captured, not yet delivered
+    queued: deque[tuple[int, ControlStep]] = deque()  # sent, not yet at the rotors
     cmd_latency_ns = int(round(command_latency_s * NS))
-    queued: deque[tuple[int, float, np.ndarray]] = deque()
-    est_out = None
-    t_ns = 0
-    next_control = 0
-    next_mocap = 0
+    applied_thrust, applied_torque = 0.0, np.zeros(3)  # the wrench held by the zero-order hold
+    est_out: EstimatorOutput | None = None
+    last_state_ns: int | None = None
+    next_frame = 0
+    next_tick = 0
     wall0 = time.perf_counter()
     report_every = max(1, duration_ns // 20)
     next_report = report_every
+
+    def send(cmd: ControlStep, failsafe: bool) -> None:
+        nonlocal applied_thrust, applied_torque
+        rotor = mixer.apply(cmd.thrust_n, cmd.torque_nm)
+        if cmd_latency_ns > 0:
+            queued.append((t_ns + cmd_latency_ns, cmd))
+        else:
+            applied_thrust, applied_torque = rotor.thrust_n, rotor.torque_nm
+        if est_out is not None:
+            _record(log, t_ns, plant, est_out, sup.goal or sup.hold_position, cmd, rotor, mixer,
+                    failsafe)
+
     while t_ns <= duration_ns:
-        while events and events[0][0] <= t_ns:
-            mixer.set_damage(events[0][1].rotor, events[0][1].fraction)
-            events.pop(0)
-        if t_ns >= next_mocap:
-            sample = capture(t_ns)
-            pending.append(sample)
-            if keep_mocap:
-                log.mocap.append(sample)
-            next_mocap += mocap_ns
+        for event in damage.due(t_ns):
+            mixer.set_damage(event.rotor, event.fraction)
+        if t_ns >= next_frame:
+            st = plant.state
+            # the flight controller's report (never lost), then the mocap frame
+            omega = st.angular_velocity
+            sup.on_imu(t_ns * 1e-9, omega, rot_to_quat(st.rotation))
+            estimator.add_gyro(t_ns, omega)
+            frame = mocap.capture(t_ns, t_ns, st.position, st.rotation, plant.payload_position)
+            if frame is not None:
+                pending.append(frame)
+            next_frame += frame_ns
         while pending and pending[0].stamp_ns + latency_ns <= t_ns:
-            s = pending.popleft()
-            estimator.add_payload(s.stamp_ns, s.payload_position)
-            estimator.add_gyro(s.stamp_ns, plant.state.angular_velocity)
-            out = estimator.add_quad_pose(s.stamp_ns, s.quad_position, s.quad_quaternion_wxyz)
-            if out is not None:
-                est_out = out
-        if t_ns >= next_control:
-            truth = plant.state
-            if est_out is not None:
-                cmd = ctrl.update(est_out.state, goal, control_ns * 1e-9)
-                rotor = mixer.apply(cmd.thrust_n, cmd.torque_nm)
-                if cmd_latency_ns > 0:
-                    queued.append((t_ns + cmd_latency_ns, cmd.thrust_n, cmd.torque_nm))
-                else:
-                    applied_thrust, applied_torque = rotor.thrust_n, rotor.torque_nm
-                _record(log, t_ns, truth, plant, est_out, goal, cmd, rotor, mixer)
-            next_control += control_ns
+            frame = pending.popleft()
+            if keep_mocap:
+                log.mocap.append(frame)
+            if frame.payload_position_m is not None:
+                estimator.add_payload(frame.stamp_ns, frame.payload_position_m)
+            out = estimator.add_quad_pose(frame.stamp_ns, frame.quad_position_m,
+                                          frame.quad_quaternion_wxyz)
+            if out is None:
+                continue
+            est_out = out
+            if out.swing_status is not SwingStatus.LOST:
+                sup.on_swing(out.stamp_ns, out.floats.swing, out.floats.swing_rate)
+            cmd = sup.on_state(t_ns * 1e-9, out.stamp_ns, out.floats)
+            if cmd is not None:
+                last_state_ns = t_ns
+                send(cmd, False)
+        if last_state_ns is not None and t_ns >= next_tick:
+            if t_ns - last_state_ns > sup.params.stale_timeout_s * NS:
+                cmd = sup.on_tick(t_ns * 1e-9)
+                if cmd is not None:
+                    send(cmd, True)
+            next_tick = t_ns + half_period_ns
         while queued and queued[0][0] <= t_ns:
-            _, f_cmd, tau_cmd = queued.popleft()
-            late = mixer.apply(f_cmd, tau_cmd)
+            _, late_cmd = queued.popleft()
+            late = mixer.apply(late_cmd.thrust_n, late_cmd.torque_nm)
             applied_thrust, applied_torque = late.thrust_n, late.torque_nm
         if t_ns >= duration_ns:
             break
-        t_next = min(next_control, next_mocap, duration_ns,
-                     min((e[0] for e in events), default=duration_ns))
+        t_next = min(next_frame, duration_ns)
+        if (t_event := damage.next_ns()) is not None:
+            t_next = min(t_next, t_event)
         if pending:
             t_next = min(t_next, pending[0].stamp_ns + latency_ns)
         if queued:
             t_next = min(t_next, queued[0][0])
+        if last_state_ns is not None:
+            t_next = min(t_next, max(next_tick, last_state_ns + int(
+                sup.params.stale_timeout_s * NS) + 1))
         t_next = max(t_next, t_ns + 1)
         plant.step(applied_thrust, applied_torque, (t_next - t_ns) * 1e-9)
         t_ns = t_next
@@ -193,11 +217,13 @@ def run_closed_loop(scenario: Scenario, controller: str | GeometricController, *
             progress(t_ns / duration_ns)
             next_report += report_every
     log.wall_time_s = time.perf_counter() - wall0
+    log.frames_lost = mocap.frames_lost
     return log
 
 
-def _record(log: SimLog, t_ns: int, truth: PlantState, plant: Plant, est_out: EstimatorOutput,
-            goal: np.ndarray, cmd: ControlOutput, rotor: MixerOutput, mixer: Mixer) -> None:
+def _record(log: SimLog, t_ns: int, plant: Plant, est_out: EstimatorOutput, goal: object,
+            cmd: ControlStep, rotor: MixerOutput, mixer: Mixer, failsafe: bool) -> None:
+    truth = plant.state
     rot = truth.rotation
     est = est_out.state
     log.stamp_ns.append(t_ns)
@@ -213,15 +239,17 @@ def _record(log: SimLog, t_ns: int, truth: PlantState, plant: Plant, est_out: Es
     log.est_velocity_m_s.append(est.velocity)
     log.est_swing_rad.append(est.swing)
     log.est_swing_rate_rad_s.append(est.swing_rate)
-    log.goal_m.append(goal.copy())
+    log.goal_m.append(np.array(goal, dtype=float))
     log.thrust_n.append(cmd.thrust_n)
-    log.torque_nm.append(cmd.torque_nm)
-    log.rotation_desired.append(cmd.rotation_desired)
-    log.angular_velocity_desired_rad_s.append(cmd.angular_velocity_desired)
-    log.virtual_goal_m.append(cmd.virtual_goal_m)
-    log.force_hat_n.append(cmd.force_disturbance_hat_n)
-    log.torque_hat_nm.append(cmd.torque_disturbance_hat_nm)
-    log.force_true_n.append((rotor.thrust_n - rotor.nominal_thrust_n) * rot[:, 2])
-    log.torque_true_nm.append(rotor.torque_nm - rotor.nominal_torque_nm)
+    log.torque_nm.append(np.array(cmd.torque_nm))
+    log.rotation_desired.append(np.array(cmd.rotation_desired))
+    log.angular_velocity_desired_rad_s.append(np.array(cmd.angular_velocity_desired))
+    log.virtual_goal_m.append(np.array(cmd.virtual_goal_m))
+    log.force_hat_n.append(np.array(cmd.force_disturbance_hat_n))
+    log.torque_hat_nm.append(np.array(cmd.torque_disturbance_hat_nm))
+    force_true, torque_true = true_disturbance(rotor, rot)
+    log.force_true_n.append(force_true)
+    log.torque_true_nm.append(torque_true)
     log.motor_speeds_rad_s.append(rotor.motor_speeds_rad_s)
     log.zeta_f.append(mixer.zeta_f.copy())
+    log.failsafe.append(failsafe)

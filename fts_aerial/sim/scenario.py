@@ -1,7 +1,10 @@
 """Scenarios, loaded from ROS 2 parameter files (see ``params/*.yaml``).
 
-A scenario names the vehicle and gains files, the initial state, the goal, the duration,
-blade-damage events and optional mocap noise.
+A scenario names the vehicle, gains, estimator and controller files, the initial state, the
+goal, the duration, blade-damage events and the mocap model (noise, latency, dropouts,
+occlusions, random frame loss). The world part (initial state, damage, mocap) is read by
+:func:`world_from_fields` for ``fts-sim`` and for the live plant node alike, so a scenario file
+means the same thing to both.
 """
 
 from __future__ import annotations
@@ -16,33 +19,13 @@ from fts_aerial.core.estimator import EstimatorParams, estimator_params_from_map
 from fts_aerial.core.params import (ControllerGains, ParamsError, VehicleParams, _deep_merge,
                                     _Fields, gains_from_mapping, load_ros_parameters,
                                     vehicle_from_mapping)
+from fts_aerial.core.supervisor import (ControllerSettings, SupervisorParams,
+                                        controller_settings_from_mapping)
+from fts_aerial.core.world import (DamageEvent, MocapModel, damage_events_from_fields,
+                                   mocap_model_from_fields)
 
-__all__ = ['DamageEvent', 'MocapModel', 'Scenario', 'load_scenario', 'find_params_file',
-           'params_dirs']
-
-
-@dataclass(frozen=True)
-class DamageEvent:
-    """At ``time_s`` the blades of rotor ``rotor`` (1..4) are cut by ``fraction`` = Delta H/H."""
-
-    time_s: float
-    rotor: int
-    fraction: float
-
-
-@dataclass(frozen=True)
-class MocapModel:
-    """Simulated motion capture.
-
-    Rate [Hz], white noise on positions [m] and on the orientation (rotation-vector std, rad),
-    capture-to-delivery latency [s], RNG seed.
-    """
-
-    rate_hz: float = 100.0
-    position_noise_std_m: float = 0.0
-    orientation_noise_std_rad: float = 0.0
-    latency_s: float = 0.0
-    seed: int = 0
+__all__ = ['DamageEvent', 'MocapModel', 'Scenario', 'WorldSpec', 'load_scenario',
+           'find_params_file', 'params_dirs', 'world_from_fields', 'controller_settings']
 
 
 @dataclass(frozen=True)
@@ -63,11 +46,67 @@ class Scenario:
     gains_file: str
     estimator: EstimatorParams
     estimator_file: str | None = None
+    supervisor: SupervisorParams | None = None
+    controller_file: str | None = None
+
+    @property
+    def world(self) -> 'WorldSpec':
+        """The world part: what the plant flies through."""
+        return WorldSpec(self.initial_position_m, self.initial_yaw_rad, self.damage, self.mocap)
 
     def with_duration(self, duration_s: float) -> 'Scenario':
         """Same scenario, another duration."""
         from dataclasses import replace
         return replace(self, duration_s=float(duration_s))
+
+
+@dataclass(frozen=True)
+class WorldSpec:
+    """The scenario's world: initial position (world, m) and yaw [rad], damage, mocap."""
+
+    initial_position_m: tuple[float, float, float]
+    initial_yaw_rad: float
+    damage: tuple[DamageEvent, ...]
+    mocap: MocapModel
+
+
+#: keys of the ``scenario`` mapping that name the flight rather than the world
+FLIGHT_KEYS = ('name', 'vehicle_file', 'gains_file', 'estimator_file', 'controller_file',
+               'duration_s', 'goal_m')
+
+
+def world_from_fields(f: _Fields) -> WorldSpec:
+    """The world keys of a ``scenario`` mapping (strict): initial state, damage, mocap.
+
+    ``mocap`` may be left out (a perfect 100 Hz mocap, seed 0); the plant node and
+    ``fts-sim`` both read a scenario through this.
+    """
+    mocap = mocap_model_from_fields(f.sub('mocap')) if f.has('mocap') else MocapModel()
+    return WorldSpec(
+        initial_position_m=f.vector('initial_position_m', 3),  # type: ignore[arg-type]
+        initial_yaw_rad=f.number('initial_yaw_rad'),
+        damage=damage_events_from_fields(f.sub('damage')), mocap=mocap)
+
+
+def _controller_mapping(path: Path, overlays: Sequence[str | Path]) -> dict[str, Any]:
+    """The controller node's parameters in ``path`` with the overlays' controller sections."""
+    out = load_ros_parameters(path, '/fts/controller')
+    for file in overlays:
+        try:
+            _deep_merge(out, load_ros_parameters(file, '/fts/controller'))
+        except ParamsError as exc:
+            if exc.key != '<file>' or 'no section applies' not in exc.why:
+                raise
+    return out
+
+
+def controller_settings(path: str | Path, overlays: Sequence[str | Path] = ()
+                        ) -> 'ControllerSettings':
+    """The controller node's settings from ``path`` (and overlays), as the node reads them."""
+    from fts_aerial.core.controllers import CONTROLLERS
+    source = ' + '.join(map(str, [path, *overlays]))
+    return controller_settings_from_mapping(_controller_mapping(Path(path), overlays), source,
+                                            controllers=tuple(CONTROLLERS))
 
 
 def _section(path: Path, key: str) -> dict[str, Any]:
@@ -150,47 +189,18 @@ def load_scenario(name_or_path: str | Path, overlays: Sequence[str | Path] = ())
                                               vehicle.cable_length_m,
                                               str(estimator_file or 'estimator defaults'))
     duration = f.number('duration_s', positive=True)
-    d = f.sub('damage')
-    times = d.vector('time_s', None)
-    rotors = d.raw('rotor')
-    fractions = d.vector('fraction', None)
-    if not isinstance(rotors, list) or not len(rotors) == len(times) == len(fractions):
-        raise ParamsError(source, 'scenario.damage', 'time_s, rotor and fraction must be lists '
-                          'of the same length')
-    events = []
-    for i, (t, rotor, frac) in enumerate(zip(times, rotors, fractions)):
-        if t < 0.0:
-            raise ParamsError(source, f'scenario.damage.time_s[{i}]',
-                              f'must be >= 0, got {t}')
-        if isinstance(rotor, bool) or not isinstance(rotor, int) or rotor not in (1, 2, 3, 4):
-            raise ParamsError(source, f'scenario.damage.rotor[{i}]',
-                              f'must be a rotor number 1..4, got {rotor!r}')
-        if not 0.0 <= frac < 1.0:
-            raise ParamsError(source, f'scenario.damage.fraction[{i}]',
-                              f'must lie in [0, 1), got {frac}')
-        events.append(DamageEvent(time_s=t, rotor=rotor, fraction=frac))
-    d.finish()
-    mocap = MocapModel()
-    if f.has('mocap'):
-        mc = f.sub('mocap')
-        seed = mc.raw('seed')
-        if isinstance(seed, bool) or not isinstance(seed, int):
-            raise ParamsError(source, 'scenario.mocap.seed', f'expected an integer, got {seed!r}')
-        mocap = MocapModel(rate_hz=mc.number('rate_hz', positive=True, maximum=1000.0),
-                           position_noise_std_m=mc.number('position_noise_std_m', minimum=0.0),
-                           orientation_noise_std_rad=mc.number('orientation_noise_std_rad',
-                                                               minimum=0.0),
-                           latency_s=mc.number('latency_s', minimum=0.0, maximum=1.0),
-                           seed=seed)
-        mc.finish()
+    world = world_from_fields(f)
+    controller_file = path.parent / f.string('controller_file') if f.has('controller_file') \
+        else find_params_file('controller.yaml')
+    settings = controller_settings(controller_file, overlays)
     scenario = Scenario(
         name=f.string('name'), source=source, vehicle=vehicle, gains=gains, duration_s=duration,
-        initial_position_m=f.vector('initial_position_m', 3),  # type: ignore[arg-type]
-        initial_yaw_rad=f.number('initial_yaw_rad'),
+        initial_position_m=world.initial_position_m, initial_yaw_rad=world.initial_yaw_rad,
         goal_m=f.vector('goal_m', 3),  # type: ignore[arg-type]
-        damage=tuple(sorted(events, key=lambda e: e.time_s)), mocap=mocap,
+        damage=world.damage, mocap=world.mocap,
         vehicle_file=str(vehicle_file), gains_file=str(gains_file), estimator=estimator,
-        estimator_file=None if estimator_file is None else str(estimator_file))
+        estimator_file=None if estimator_file is None else str(estimator_file),
+        supervisor=settings.supervisor, controller_file=str(controller_file))
     f.finish()
     root.finish()
     return scenario
