@@ -1,14 +1,16 @@
 """A single-threaded executor with a short path from a wake-up to the callback.
 
-rclpy's ``SingleThreadedExecutor`` rebuilds its entity lists through generators, wraps every
-callback in a coroutine ``Task`` and checks every QoS-event waitable of every publisher and
-subscription after every wake-up. On this 2-core machine that is about 0.6 ms per callback, the
-largest part of a hop in the live graph (``bench/bench_executor.py`` measures the two side by
-side). :class:`LeanExecutor` keeps rclpy's semantics where the nodes rely on them:
+rclpy's ``SingleThreadedExecutor`` rebuilds its entity lists through generators on every
+wake-up, wraps every callback in a coroutine ``Task``, runs one callback per wait, and checks
+every QoS-event waitable of every publisher and subscription after every wake-up
+(``bench/bench_executor.py`` measures the two side by side, ``bench/bench_live_latency.py
+--executors lean,single`` the whole graph under each). :class:`LeanExecutor` keeps rclpy's
+semantics where the nodes rely on them:
 
-- one wait set per ``spin_once``; a ready subscription gives one message per wake-up, and ready
-  entities run in the order rclpy runs them: timers, then subscriptions in creation order (the
-  estimator relies on this), guard conditions, clients, services, waitables;
+- one wait set per ``spin_once``, after which everything that is ready runs; a ready
+  subscription gives one message per wake-up; within a node, ready entities run in rclpy's
+  order: timers, subscriptions in creation order (the estimator relies on this), guard
+  conditions, clients, services; QoS-event waitables (which rclpy runs first) come last;
 - timers, subscriptions (also ``raw``), services, clients with their futures, guard conditions,
   and waitables (QoS events, looked at ten times a second) are all served; coroutine callbacks
   and ``create_task`` run as rclpy tasks;
@@ -16,27 +18,63 @@ side). :class:`LeanExecutor` keeps rclpy's semantics where the nodes rely on the
 - SIGINT/SIGTERM and ``shutdown()`` wake the wait, ``spin()`` then ends as rclpy's does
   (``ExternalShutdownException`` when the context was shut down).
 
-Everything runs on the calling thread, so callback groups have nothing to exclude. The
-executor uses rclpy's own bindings (``rclpy.impl.implementation_singleton``) as rclpy's executor
-does; :func:`make_executor` falls back to rclpy's executor
-(``FTS_EXECUTOR=single``) should a future rclpy change them.
+Everything runs on the calling thread, so callback groups have nothing to exclude.
+
+To do this it reads rclpy's private internals: the node's entity lists (``_subscriptions``,
+``_timers``, ``_clients``, ``_services``, ``_guards``, ``_Node__waitables``), the executor's
+``_guard``, ``_sigint_gc``, ``_tasks`` and ``_tasks_lock``, a subscription's
+``_callback_type``, ``Future._set_executor`` and the C bindings
+(``rclpy.impl.implementation_singleton``: ``WaitSet``, the handles' take calls). A release of
+rclpy may change any of them. :func:`make_executor` therefore checks them once per process
+(:func:`check_internals`: each one present and of the kind expected, then one spin round of a
+probe node) and, should one differ, runs rclpy's ``SingleThreadedExecutor`` instead, with one
+warning that names the internal. ``FTS_EXECUTOR=single`` chooses rclpy's executor outright.
 """
 
 from __future__ import annotations
 
 import inspect
 import os
+import threading
 import time
-from typing import Any, Callable, Optional
+from enum import Enum
+from typing import Any, Callable, NamedTuple, Optional
 
+import rclpy.logging
 from rclpy.callback_groups import CallbackGroup
+from rclpy.client import Client
+from rclpy.context import Context
 from rclpy.exceptions import InvalidHandle
-from rclpy.executors import Executor, ExternalShutdownException, ShutdownException
-from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.executors import (Executor, ExternalShutdownException, ShutdownException,
+                             SingleThreadedExecutor)
+from rclpy.guard_condition import GuardCondition
+from rclpy.node import Node
+from rclpy.service import Service
+from rclpy.subscription import Subscription
+from rclpy.task import Future, Task
+from rclpy.utilities import get_default_context
+from rclpy.waitable import NumberOfEntities
 
-__all__ = ['LeanExecutor', 'NeverExecutes', 'make_executor']
+from fts_aerial.core.timing import NS
 
-NS = 1_000_000_000
+try:  # private: the C bindings rclpy's own executor waits with
+    from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+except ImportError as _exc:  # pragma: no cover - only on an rclpy that moved it
+    _rclpy = None
+    _IMPORT_PROBLEM: Optional[str] = (
+        f'rclpy.impl.implementation_singleton.rclpy_implementation cannot be imported ({_exc})')
+else:
+    _IMPORT_PROBLEM = None
+
+__all__ = ['ExecutorKind', 'LeanExecutor', 'NeverExecutes', 'check_internals', 'executor_kind',
+           'make_executor']
+
+
+class ExecutorKind(str, Enum):
+    """What ``FTS_EXECUTOR`` may say."""
+
+    LEAN = 'lean'  #: :class:`LeanExecutor` after :func:`check_internals` (the default)
+    SINGLE = 'single'  #: rclpy's ``SingleThreadedExecutor``
 
 
 class NeverExecutes(CallbackGroup):
@@ -243,22 +281,240 @@ class LeanExecutor(Executor):
             self._tasks = [t for t in self._tasks if not t[0].done() and not t[0].cancelled()]
 
 
-def make_executor() -> Any:
-    """Choose the executor: ``FTS_EXECUTOR`` = lean (default), single or events.
+# --------------------------------------------------------------------------------------------
+# the start-up check of the internals LeanExecutor reads
 
-    lean is :class:`fts_aerial.nodes.executor.LeanExecutor`; single is rclpy's
-    SingleThreadedExecutor; events is rclpy's experimental C++ events executor, which has less
-    overhead still but is not usable with the Jazzy wheels (its ROS-clock timers never fire and
-    the graph passed no messages under it).
+
+class _Kind(NamedTuple):
+    test: Callable[[Any], bool]
+    text: str
+
+
+_CALLABLE = _Kind(callable, 'callable')
+_LIST = _Kind(lambda v: isinstance(v, list), 'a list')
+_BOOL = _Kind(lambda v: isinstance(v, bool), 'a bool')
+_INT = _Kind(lambda v: isinstance(v, int), 'an int')
+_CLASS = _Kind(inspect.isclass, 'a class')
+_PROPERTY = _Kind(lambda v: isinstance(v, property), 'a property')
+_LOCK = _Kind(lambda v: all(callable(getattr(v, m, None))
+                            for m in ('acquire', 'release', '__enter__', '__exit__')), 'a lock')
+_HANDLE = _Kind(lambda v: all(callable(getattr(v, m, None)) for m in ('__enter__', '__exit__')),
+                'a handle (a context manager)')
+_ENUM_MEMBER = _Kind(lambda v: isinstance(v, Enum), 'an Enum member')
+_CONTEXT = _Kind(lambda v: isinstance(v, Context), 'an rclpy Context')
+_GUARD = _Kind(lambda v: isinstance(v, GuardCondition), 'a GuardCondition')
+
+
+def _kind_of(value: Any) -> str:
+    return f'a {type(value).__name__}'
+
+
+def _problem(label: str, get: Callable[[], Any], kind: _Kind) -> Optional[str]:
+    """What is wrong with ``get()`` (named ``label``), or None when it is of ``kind``."""
+    try:
+        value = get()
+    except (AttributeError, KeyError, IndexError, TypeError) as exc:
+        return f'{label} is missing ({type(exc).__name__}: {exc})'
+    if not kind.test(value):
+        return f'{label} is {_kind_of(value)}, not {kind.text}'
+    return None
+
+
+def _first(checks: Any) -> Optional[str]:
+    for label, get, kind in checks:
+        problem = _problem(label, get, kind)
+        if problem is not None:
+            return problem
+    return None
+
+
+def _static_checks() -> Any:
+    """The classes' side: what LeanExecutor calls or reads on rclpy's classes and bindings."""
+    b = _rclpy
+    yield 'rclpy_implementation.WaitSet', lambda: b.WaitSet, _CLASS
+    for name in ('add_subscription', 'add_timer', 'add_client', 'add_service',
+                 'add_guard_condition', 'wait', 'is_ready'):
+        yield f'rclpy_implementation.WaitSet.{name}', lambda n=name: getattr(b.WaitSet, n), \
+            _CALLABLE
+    for cls, name in (('Timer', 'is_timer_ready'), ('Timer', 'call_timer'),
+                      ('Subscription', 'take_message'), ('Client', 'take_response'),
+                      ('Service', 'service_take_request')):
+        yield f'rclpy_implementation.{cls}.{name}', \
+            lambda c=cls, n=name: getattr(getattr(b, c), n), _CALLABLE
+    yield 'Subscription.CallbackType.MessageOnly', \
+        lambda: Subscription.CallbackType.MessageOnly, _ENUM_MEMBER
+    yield 'Node.waitables', lambda: inspect.getattr_static(Node, 'waitables'), _PROPERTY
+    yield 'Future._set_executor', lambda: Future._set_executor, _CALLABLE
+    yield 'Future.set_result', lambda: Future.set_result, _CALLABLE
+    for name in ('executing', 'done', 'cancelled'):
+        yield f'Task.{name}', lambda n=name: getattr(Task, n), _CALLABLE
+    yield 'Client.get_pending_request', lambda: Client.get_pending_request, _CALLABLE
+    yield 'Service.send_response', lambda: Service.send_response, _CALLABLE
+    for name in ('create_task', 'get_nodes', 'add_node', 'remove_node', 'shutdown'):
+        yield f'Executor.{name}', lambda n=name: getattr(Executor, n), _CALLABLE
+    for name in ('num_subscriptions', 'num_guard_conditions', 'num_timers', 'num_clients',
+                 'num_services', 'num_events'):
+        yield f'NumberOfEntities().{name}', lambda n=name: getattr(NumberOfEntities(), n), _INT
+
+
+def _executor_checks(ex: LeanExecutor) -> Any:
+    """The executor instance's side (set by rclpy's ``Executor.__init__``)."""
+    yield 'Executor._context', lambda: ex._context, _CONTEXT
+    yield 'Executor._context.handle', lambda: ex._context.handle, _HANDLE
+    yield 'Executor._guard', lambda: ex._guard, _GUARD
+    yield 'Executor._sigint_gc', lambda: ex._sigint_gc, _GUARD
+    yield 'Executor._tasks', lambda: ex._tasks, _LIST
+    yield 'Executor._tasks_lock', lambda: ex._tasks_lock, _LOCK
+    yield 'Executor._is_shutdown', lambda: ex._is_shutdown, _BOOL
+
+
+def _node_checks(node: Node, sub: Subscription, timer: Any, guard: GuardCondition) -> Any:
+    """The probe node's side: its entity lists and what is read of its entities."""
+    for name in ('_subscriptions', '_timers', '_clients', '_services', '_guards',
+                 '_Node__waitables'):
+        yield f'Node.{name}', lambda n=name: getattr(node, n), _LIST
+    yield 'Node._subscriptions holding the subscription', \
+        lambda: node._subscriptions[-1] is sub or None, _Kind(bool, 'it')
+    yield 'Subscription._callback_type', lambda: sub._callback_type, \
+        _Kind(lambda v: isinstance(v, Subscription.CallbackType), 'a Subscription.CallbackType')
+    yield 'Subscription.raw', lambda: sub.raw, _BOOL
+    for label, get in (('Subscription.msg_type', lambda: sub.msg_type),
+                       ('Subscription.callback', lambda: sub.callback),
+                       ('Timer.callback', lambda: timer.callback),
+                       ('GuardCondition.callback', lambda: guard.callback)):
+        yield label, get, _CALLABLE
+    for label, get in (('Subscription.handle', lambda: sub.handle),
+                       ('Timer.handle', lambda: timer.handle),
+                       ('GuardCondition.handle', lambda: guard.handle)):
+        yield label, get, _HANDLE
+    yield 'Subscription.callback_group', lambda: sub.callback_group, \
+        _Kind(lambda v: isinstance(v, CallbackGroup), 'a CallbackGroup')
+    for i, w in enumerate(node.waitables):
+        for name in ('get_num_entities', 'add_to_wait_set', 'is_ready', 'take_data', 'execute',
+                     '__enter__', '__exit__'):
+            yield f'waitable {type(w).__name__}.{name}', lambda n=name, w=w: getattr(w, n), \
+                _CALLABLE
+        yield f'waitable {type(w).__name__}.get_num_entities()', w.get_num_entities, \
+            _Kind(lambda v: isinstance(v, NumberOfEntities), 'a NumberOfEntities')
+
+
+def _round_problem(context: Context) -> Optional[str]:
+    """Probe node (no parameter services, no rosout), its entities checked, one spin round.
+
+    The round serves a timer, a coroutine guard-condition callback (a task) and a subscription
+    with its QoS-event waitables in the wait set.
     """
-    kind = os.environ.get('FTS_EXECUTOR', 'lean')
-    if kind == 'lean':
-        return LeanExecutor()
-    if kind == 'events':
+    from std_msgs.msg import Empty
+
+    try:
+        ex = LeanExecutor(context=context)
+    except Exception as exc:
+        return f'LeanExecutor() failed ({type(exc).__name__}: {exc})'
+    node = None
+    try:
+        problem = _first(_executor_checks(ex))
+        if problem is not None:
+            return problem
+        node = Node('_fts_executor_check', context=context, start_parameter_services=False,
+                    enable_rosout=False)
+        ran: list[str] = []
+
+        async def on_guard() -> None:
+            ran.append('guard')
+        sub = node.create_subscription(Empty, '/_fts_executor_check', lambda _: None, 1)
+        timer = node.create_timer(0.001, lambda: ran.append('timer'))
+        guard = node.create_guard_condition(on_guard)
+        problem = _first(_node_checks(node, sub, timer, guard))
+        if problem is not None:
+            return problem
+        ex.add_node(node)
+        guard.trigger()
+        deadline = time.monotonic() + 5.0
+        while len(set(ran)) < 2 and time.monotonic() < deadline:
+            ex.spin_once(0.1)
+        if len(set(ran)) < 2:
+            return (f'a spin round of a probe node ran {sorted(set(ran)) or "nothing"} in 5 s, '
+                    'not its timer and its guard condition')
+        return None
+    except Exception as exc:  # whatever a changed internal raises
+        return f'a spin round of a probe node failed ({type(exc).__name__}: {exc})'
+    finally:
         try:
-            from rclpy.experimental import EventsExecutor
-            return EventsExecutor()
-        except (ImportError, AttributeError):
+            if node is not None:
+                ex.remove_node(node)
+                node.destroy_node()
+            ex.shutdown(timeout_sec=0)
+        except Exception:  # a half-made executor: nothing more to undo
             pass
-    from rclpy.executors import SingleThreadedExecutor
-    return SingleThreadedExecutor()
+
+
+def check_internals(*, context: Optional[Context] = None) -> Optional[str]:
+    """What of rclpy's internals differs from what :class:`LeanExecutor` reads, or None.
+
+    Each internal is looked up and its kind checked (a class, a list, a lock, a handle, a
+    callable ...); then, when the ``context`` (default: rclpy's) is initialised, a probe node
+    goes through one spin round (:func:`_round_problem`). Returns the first difference, named
+    (e.g. ``'Subscription._callback_type is missing (AttributeError: ...)'``).
+    """
+    if _IMPORT_PROBLEM is not None:
+        return _IMPORT_PROBLEM
+    problem = _first(_static_checks())
+    if problem is not None:
+        return problem
+    context = get_default_context() if context is None else context
+    if not context.ok():
+        return None  # structure only: no node can be made before rclpy.init
+    return _round_problem(context)
+
+
+def executor_kind(value: Optional[str] = None) -> ExecutorKind:
+    """``value`` (default: ``FTS_EXECUTOR``, unset: lean) as an :class:`ExecutorKind`.
+
+    :raises ValueError: naming the variable, its value and the ones allowed.
+    """
+    text = os.environ.get('FTS_EXECUTOR', ExecutorKind.LEAN.value) if value is None else value
+    try:
+        return ExecutorKind(text.strip().lower())
+    except ValueError:
+        allowed = ' or '.join(k.value for k in ExecutorKind)
+        raise ValueError(f'FTS_EXECUTOR={text!r}: not an executor (use {allowed})') from None
+
+
+_checked: dict[str, Optional[str]] = {}  # 'problem': the first check's result, once a process
+_check_lock = threading.Lock()
+
+
+def make_executor(*, context: Optional[Context] = None, logger: Any = None) -> Executor:
+    """The executor ``FTS_EXECUTOR`` asks for (lean, the default, or single), for ``context``.
+
+    lean is :class:`LeanExecutor` if :func:`check_internals` finds rclpy's internals as they
+    were written against (checked on the first call of a process, after ``rclpy.init``);
+    otherwise rclpy's ``SingleThreadedExecutor``, and one warning per process through
+    ``logger`` (default: the ROS logger ``fts_aerial.executor``) names the internal. single is
+    rclpy's ``SingleThreadedExecutor`` with no check.
+
+    :raises ValueError: ``FTS_EXECUTOR`` is neither (the message names it).
+    :raises RuntimeError: the context is not initialised (``rclpy.init`` first).
+    """
+    kind = executor_kind()
+    context = get_default_context() if context is None else context
+    if not context.ok():
+        raise RuntimeError('make_executor: the rclpy context is not initialised '
+                           '(call rclpy.init first)')
+    if kind is ExecutorKind.SINGLE:
+        return SingleThreadedExecutor(context=context)
+    with _check_lock:
+        first = 'problem' not in _checked
+        if first:
+            _checked['problem'] = check_internals(context=context)
+        problem = _checked['problem']
+    if problem is None:
+        return LeanExecutor(context=context)
+    if first:
+        log = logger if logger is not None else rclpy.logging.get_logger('fts_aerial.executor')
+        log.warning(
+            f'rclpy differs from what LeanExecutor was written against: {problem}. Using '
+            "rclpy's SingleThreadedExecutor instead, which costs latency on every callback "
+            '(bench/bench_executor.py, bench/bench_live_latency.py --executors lean,single); '
+            'FTS_EXECUTOR=single chooses it without this check.')
+    return SingleThreadedExecutor(context=context)
