@@ -1,10 +1,22 @@
 """ament_python package fts_aerial (also installable with pip into a virtual environment)."""
 
-from glob import glob
+import os
 
 from setuptools import find_packages, setup
 
 package_name = 'fts_aerial'
+
+
+def share_tree(folder, suffix):
+    """data_files for every ``*suffix`` file under ``folder``, subfolders kept, into share/."""
+    entries = []
+    for root, dirs, files in os.walk(folder):
+        dirs.sort()
+        wanted = sorted(os.path.join(root, f) for f in files if f.endswith(suffix))
+        if wanted:
+            entries.append((os.path.join('share', package_name, root), wanted))
+    return entries
+
 
 setup(
     name=package_name,
@@ -14,8 +26,8 @@ setup(
     package_data={'fts_aerial': ['py.typed']},
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
-        ('share/' + package_name, ['package.xml']),
-        ('share/' + package_name + '/params', glob('params/*.yaml')),
+        ('share/' + package_name, ['package.xml', 'LICENSE']),
+        *share_tree('params', '.yaml'),
     ],
     install_requires=['setuptools'],
     zip_safe=True,
