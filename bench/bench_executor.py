@@ -7,7 +7,9 @@ run, so that the ratio does not depend on this shared machine's speed of the mom
     python bench/bench_executor.py [--count N]
 
 Prints the round-trip time (two hops, two callbacks) p50 / p99 / max for each executor and the
-ratio of their medians.
+ratio of their medians. The executors are chosen as the nodes choose theirs
+(``make_executor``, ``FTS_EXECUTOR``=single or lean); should lean's check of rclpy's internals
+fail, the run says so, since both would then be rclpy's executor.
 """
 
 from __future__ import annotations
@@ -72,16 +74,16 @@ def _node(role: str, executor: str, count: int) -> None:
     for i in range(count):
         msg = PoseStamped()
         msg.header.frame_id = str(i)
-        sent[msg.header.frame_id] = time.perf_counter_ns()
+        t_sent = sent[msg.header.frame_id] = time.perf_counter_ns()
         out.publish(msg)
         t_end = time.monotonic() + 0.2
         while msg.header.frame_id in sent and time.monotonic() < t_end:
             ex.spin_once(0.2)
         # 100 Hz, as the control loop
-        time.sleep(max(0.0, 0.01 - (time.perf_counter_ns() - sent.get('x', 0)) * 0))
+        time.sleep(max(0.0, 0.01 - (time.perf_counter_ns() - t_sent) * 1e-9))
     a = np.asarray(rtt[10:])
     print(f'{executor} {np.percentile(a, 50):.3f} {np.percentile(a, 99):.3f} {a.max():.3f} '
-          f'{a.size}', flush=True)
+          f'{a.size} {type(ex).__name__}', flush=True)
 
 
 def main() -> None:
@@ -106,6 +108,8 @@ def main() -> None:
             pong.terminate()
             pong.wait(timeout=10)
         results.setdefault(executor, []).append([float(v) for v in line[1:4]])
+        if executor == 'lean' and line[5] != 'LeanExecutor':
+            print(f'lean: the check of rclpy\'s internals failed, {line[5]} ran instead')
     print(f'DDS ping-pong round trip (2 hops, 2 callbacks), {args.count} per run, '
           f'2 runs each, on {os.cpu_count()} cores')
     for executor, runs in results.items():

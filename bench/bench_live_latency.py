@@ -3,7 +3,9 @@
 Starts ``fts-bringup --profile sim`` (plant, estimator, controller, recorder) on a domain of its
 own, once with ``--no-realtime`` and once as by default (``--realtime``: SCHED_FIFO for the
 control path, see fts_aerial/realtime.py), in one run so that the two can be
-compared on this shared machine. A probe node subscribes as the plant does and measures:
+compared on this shared machine; with ``--executors lean,single`` each of those once per
+executor of the graph's nodes (``FTS_EXECUTOR``, fts_aerial/nodes/executor.py), interleaved
+the same way. A probe node subscribes as the plant does and measures:
 
 - latency from a mocap frame's stamp to the /fts/cmd computed from it, as a subscriber of
   /fts/cmd receives it (p50 / p99 / max);
@@ -21,8 +23,10 @@ compared on this shared machine. A probe node subscribes as the plant does and m
 
     python bench/bench_live_latency.py [--duration S] [--scenario NAME]
                                        [--only realtime|no-realtime] [--rounds N]
+                                       [--executors lean,single] [--domain-id N]
 
-The probe runs under rclpy with fts_aerial's executor, in its own thread-free loop, at the
+The probe runs under rclpy with fts_aerial's executor (``make_executor`` of this process's
+environment, the same in every configuration), in its own thread-free loop, at the
 controller's priority in the real-time run (as the plant or the MAVLink bridge would).
 """
 
@@ -50,12 +54,12 @@ from rclpy.context import Context  # noqa: E402
 from sensor_msgs.msg import MultiDOFJointState  # noqa: E402
 
 from fts_aerial.nodes.common import topic_qos  # noqa: E402
-from fts_aerial.nodes.executor import LeanExecutor  # noqa: E402
+from fts_aerial.nodes.executor import make_executor  # noqa: E402
 from fts_aerial.nodes.trace import load_trace  # noqa: E402
 from msg_adapters.ros import time_to_ns  # noqa: E402
 
-from benchlib import (add_realtime_choice, percentiles, probe_as_under_realtime,  # noqa: E402
-                      run_both)
+from benchlib import (Config, add_executor_choice, add_realtime_choice,  # noqa: E402
+                      percentiles, probe_as_under_realtime, run_configs)
 
 
 def _cpu_seconds(pid: int) -> float:
@@ -78,15 +82,17 @@ def _p(values: Sequence[float] | np.ndarray, q: float) -> float:
     return float(np.percentile(values, q)) if len(values) else float('nan')
 
 
-def measure(args: argparse.Namespace, realtime: bool) -> dict[str, float]:
+def measure(args: argparse.Namespace, config: Config) -> dict[str, float]:
     """One bringup, measured for ``args.duration`` seconds; prints the figures.
 
-    Returns the headline figures [ms] for a summary over rounds.
+    Returns the headline figures (ms unless the key names its unit) for a summary over rounds.
     """
-    domain = 215 + (os.getpid() + int(realtime)) % 18  # 215-232: safe on Linux
+    realtime = config.realtime
+    domain = args.domain_id if args.domain_id is not None else \
+        215 + (os.getpid() + int(realtime)) % 18  # 215-232: safe on Linux
     run_dir = Path(tempfile.mkdtemp(prefix='fts_bench_'))
-    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
-               ROS_DOMAIN_ID=str(domain), FTS_TRACE_DIR=str(run_dir / 'trace'))
+    env = config.env(dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
+                          ROS_DOMAIN_ID=str(domain), FTS_TRACE_DIR=str(run_dir / 'trace')))
     cmd = [sys.executable, '-m', 'fts_aerial.bringup', '--scenario', args.scenario,
            '--duration', '0', '--quiet', '--domain-id', str(domain)]
     cmd.append('--realtime' if realtime else '--no-realtime')
@@ -138,7 +144,7 @@ def measure(args: argparse.Namespace, realtime: bool) -> dict[str, float]:
                              topic_qos('/fts/cmd'))
     node.create_subscription(DiagnosticArray, '/diagnostics', on_diag,
                              topic_qos('/diagnostics'))
-    executor = LeanExecutor(context=ctx)
+    executor = make_executor(context=ctx)
     executor.add_node(node)
 
     def spin_for(seconds: float) -> None:
@@ -189,12 +195,14 @@ def measure(args: argparse.Namespace, realtime: bool) -> dict[str, float]:
 
     stamps = np.array([s for _, s in cmd_rx], dtype=np.int64)
     arrivals = np.array([rx for rx, _ in cmd_rx], dtype=np.int64)
-    print(f'\n{"--realtime (default)" if realtime else "--no-realtime"}: live graph, '
-          f'{args.scenario}, '
+    print(f'\n{config.label}: live graph, {args.scenario}, '
           f'{wall:.0f} s measured, recorder {"off" if args.no_record else "on"}, '
           f'on {os.cpu_count()} cores')
     if rt_line:
         print(f'  {rt_line}')
+    for line in out_path.read_text().splitlines():
+        if 'differs from what LeanExecutor was written against' in line:
+            print(f'  {line.strip()}')  # a node fell back to rclpy's executor
     print('  scheduling: ' + ', '.join(f'{k} {v}' for k, v in sorted(sched.items())))
     print(f'  mocap stamp -> /fts/cmd at a subscriber    {percentiles(lat(cmd_rx))}')
     print('  stage by stage, stamp -> (exact, from the nodes\' traces):')
@@ -204,8 +212,8 @@ def measure(args: argparse.Namespace, realtime: bool) -> dict[str, float]:
     print(f'    controller compute per state  {_windows(diag, "controller.compute_ms")}')
     print(f'  command period error, stamps               '
           f'{percentiles(np.abs(np.diff(stamps) * 1e-6 - 10.0))}')
-    print(f'  command period error, arrival              '
-          f'{percentiles(np.abs(np.diff(arrivals) * 1e-6 - 10.0))}')
+    arrival_err = np.abs(np.diff(arrivals) * 1e-6 - 10.0)
+    print(f'  command period error, arrival              {percentiles(arrival_err)}')
     pub = marks.get('controller.cmd_published', {})
     keys = sorted(pub)
     pub_err = [abs((pub[b] - pub[a]) - (b - a)) * 1e-6 for a, b in zip(keys, keys[1:])
@@ -220,7 +228,12 @@ def measure(args: argparse.Namespace, realtime: bool) -> dict[str, float]:
             'stamp -> /fts/cmd at a subscriber, p99': _p(lat(cmd_rx), 99),
             'stamp -> /fts/cmd leaving the controller, p50': _p(sent, 50),
             'stamp -> /fts/cmd leaving the controller, p99': _p(sent, 99),
-            'command period error at publication, p99': _p(pub_err, 99)}
+            'command period error at publication, p50': _p(pub_err, 50),
+            'command period error at publication, p99': _p(pub_err, 99),
+            'command period error at arrival, p50': _p(arrival_err, 50),
+            'command period error at arrival, p99': _p(arrival_err, 99),
+            **{f'CPU {name} [% of one core]': 100 * (cpu1[name] - cpu0[name]) / wall
+               for name in pids}}
 
 
 def main() -> None:
@@ -230,8 +243,11 @@ def main() -> None:
     p.add_argument('--no-record', action='store_true', help='without the recorder')
     p.add_argument('--params', nargs='+', metavar='FILE',
                    help='parameter files passed on to fts-bringup (e.g. to compare settings)')
+    p.add_argument('--domain-id', type=int, metavar='N',
+                   help='ROS_DOMAIN_ID of every run (default: one of 215-232 from the pid)')
     add_realtime_choice(p)
-    run_both(p.parse_args(), measure)
+    add_executor_choice(p)
+    run_configs(p.parse_args(), measure)
 
 
 if __name__ == '__main__':

@@ -1,10 +1,11 @@
-"""What the benchmarks share: percentile lines, the two configurations, rounds of them."""
+"""What the benchmarks share: percentile lines, the configurations, rounds of them."""
 
 from __future__ import annotations
 
 import argparse
 import os
-from typing import Callable, Sequence
+from dataclasses import dataclass
+from typing import Callable, Optional, Sequence
 
 import numpy as np
 
@@ -19,6 +20,29 @@ def percentiles(values: Sequence[float] | np.ndarray, digits: int = 2) -> str:
             f'  max {a.max():{w}.{digits}f} ms  (n={a.size})')
 
 
+@dataclass(frozen=True)
+class Config:
+    """One configuration of a run: real time or not, and the nodes' executor."""
+
+    realtime: bool
+    #: ``FTS_EXECUTOR`` for the nodes under test (fts_aerial/nodes/executor.py); None: left as
+    #: the environment has it
+    executor: Optional[str] = None
+
+    @property
+    def label(self) -> str:
+        """'--no-realtime', '--realtime (default)', each with ', FTS_EXECUTOR=..' if set."""
+        rt = '--realtime (default)' if self.realtime else '--no-realtime'
+        return rt if self.executor is None else f'{rt}, FTS_EXECUTOR={self.executor}'
+
+    def env(self, base: dict[str, str]) -> dict[str, str]:
+        """``base`` with this configuration's ``FTS_EXECUTOR``."""
+        env = dict(base)
+        if self.executor is not None:
+            env['FTS_EXECUTOR'] = self.executor
+        return env
+
+
 def add_realtime_choice(parser: argparse.ArgumentParser) -> None:
     """``--only`` and ``--rounds``.
 
@@ -30,6 +54,36 @@ def add_realtime_choice(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--rounds', type=int, default=1,
                         help='measure each configuration this many times, interleaved, and '
                         'summarise (the host\'s load moves single runs by 20 %% and more)')
+
+
+def _executor_list(text: str) -> list[str]:
+    from fts_aerial.nodes.executor import executor_kind
+    try:
+        kinds = [executor_kind(item).value for item in text.split(',') if item.strip()]
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    if not kinds or len(set(kinds)) != len(kinds):
+        raise argparse.ArgumentTypeError(f'{text!r}: executors, comma-separated, each once')
+    return kinds
+
+
+def add_executor_choice(parser: argparse.ArgumentParser) -> None:
+    """``--executors lean,single``: each real-time configuration once per executor, in a round.
+
+    The executors are set as ``FTS_EXECUTOR`` for the nodes under test; without the option the
+    environment's (default: lean) serves them all.
+    """
+    parser.add_argument('--executors', type=_executor_list, metavar='LIST',
+                        help="FTS_EXECUTOR values to compare, e.g. lean,single (the nodes' "
+                        'executor), interleaved with the other configurations')
+
+
+def configurations(args: argparse.Namespace) -> list[Config]:
+    """The configurations ``args`` asks for, in the order of a round."""
+    executors: list[Optional[str]] = list(getattr(args, 'executors', None) or [None])
+    return [Config(rt, ex) for rt in (False, True)
+            if getattr(args, 'only', None) != ('no-realtime' if rt else 'realtime')
+            for ex in executors]
 
 
 def probe_as_under_realtime(on: bool, priority: int | None = None) -> Callable[[], None]:
@@ -49,29 +103,55 @@ def probe_as_under_realtime(on: bool, priority: int | None = None) -> Callable[[
     return undo
 
 
-def run_both(args: argparse.Namespace,
-             measure: Callable[[argparse.Namespace, bool], dict[str, float]]) -> None:
-    """``measure(args, realtime)`` for the configurations ``args.only`` leaves.
+def _name_and_unit(key: str) -> tuple[str, str]:
+    """A headline key without its trailing '[unit]', and that unit (none: ms)."""
+    if key.endswith(']') and '[' in key:
+        return key[:key.rindex('[')].rstrip(), key[key.rindex('[') + 1:-1]
+    return key, 'ms'
+
+
+def run_configs(args: argparse.Namespace,
+                measure: Callable[[argparse.Namespace, Config], dict[str, float]]) -> None:
+    """``measure(args, config)`` for every configuration of :func:`configurations`.
 
     ``args.rounds`` times each, the configurations interleaved so that the host's load of the
-    moment falls on both; with more than one round, each headline figure ``measure`` returns
-    is summarised as the median and the range over the rounds.
+    moment falls on all of them; with more than one round or configuration, each headline
+    figure ``measure`` returns (in ms, or in the unit its key ends with, '... [%]') is
+    summarised as the median and the range over the rounds, and, for every configuration
+    after the first, as the ratio of its median to the first one's.
     """
-    configs = [rt for rt in (False, True)
-               if args.only != ('no-realtime' if rt else 'realtime')]
+    configs = configurations(args)
     rounds = max(1, int(getattr(args, 'rounds', 1)))
-    results: dict[bool, list[dict[str, float]]] = {rt: [] for rt in configs}
+    results: dict[Config, list[dict[str, float]]] = {c: [] for c in configs}
     for k in range(rounds):
-        for rt in configs:
+        for config in configs:
             if rounds > 1:
-                print(f'\nround {k + 1} of {rounds}')
-            results[rt].append(measure(args, rt))
-    if rounds == 1:
+                print(f'\nround {k + 1} of {rounds}: {config.label}')
+            results[config].append(measure(args, config))
+    if rounds == 1 and len(configs) == 1:
         return
-    print(f'\nover {rounds} rounds (median, min-max):')
-    for rt in configs:
-        print(f'  {"--realtime (default)" if rt else "--no-realtime"}')
-        for key in results[rt][0]:
-            values = np.array([r[key] for r in results[rt] if key in r], dtype=float)
-            print(f'    {key:<46} {np.median(values):7.2f}  ({values.min():.2f}-'
-                  f'{values.max():.2f}) ms')
+    medians: dict[Config, dict[str, float]] = {}
+    print(f'\nover {rounds} round{"s" if rounds > 1 else ""} (median, min-max'
+          f'{", x the first configuration" if len(configs) > 1 else ""}):')
+    for config in configs:
+        print(f'  {config.label}')
+        medians[config] = {}
+        for key in results[config][0]:
+            values = np.array([r[key] for r in results[config] if key in r], dtype=float)
+            med = medians[config][key] = float(np.median(values))
+            ratio = ''
+            if config != configs[0]:
+                ref = medians[configs[0]].get(key, float('nan'))
+                ratio = f'  x{med / ref:.2f}' if ref else ''
+            name, unit = _name_and_unit(key)
+            print(f'    {name:<46} {med:7.2f}  ({values.min():.2f}-{values.max():.2f}) '
+                  f'{unit}{ratio}')
+
+
+def run_both(args: argparse.Namespace,
+             measure: Callable[[argparse.Namespace, bool], dict[str, float]]) -> None:
+    """``measure(args, realtime)`` for the real-time configurations ``args.only`` leaves.
+
+    As :func:`run_configs`, for benchmarks whose configurations are real time or not only.
+    """
+    run_configs(args, lambda a, config: measure(a, config.realtime))
