@@ -9,7 +9,7 @@
     SO(3) inner loop, simulated plant, MAVLink bridge, MCAP recording and analysis.
   </description>
   <maintainer email="maintainers@fts-aerial.invalid">fts_aerial maintainers</maintainer>
-  <license>Apache-2.0</license>
+  <license file="LICENSE">Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>

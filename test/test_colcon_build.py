@@ -16,6 +16,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+from catkin_pkg.package import parse_package
+
 from conftest import ROOT
 
 PACKAGE = 'fts_aerial'
@@ -107,6 +109,9 @@ def test_colcon_build_installs_nodes_params_and_index(tmp_path):
         if rel.parts[0] != 'sub':
             assert (share / 'params' / rel).read_bytes() == (ROOT / 'params' / rel).read_bytes()
     assert (share / 'package.xml').read_bytes() == (ROOT / 'package.xml').read_bytes()
+    manifest = parse_package(str(share / 'package.xml'))
+    manifest.validate()
+    assert manifest.name == PACKAGE and [lic.file for lic in manifest.licenses] == ['LICENSE']
     assert (share / 'LICENSE').read_bytes() == (ROOT / 'LICENSE').read_bytes()
     marker = prefix / 'share' / 'ament_index' / 'resource_index' / 'packages' / PACKAGE
     assert marker.is_file()
