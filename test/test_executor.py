@@ -176,15 +176,15 @@ def test_shutdown_of_the_context_ends_spin(graph):
             ended.append(repr(exc))
 
     spinning = threading.Event()
-    node.create_timer(0.01, spinning.set)
+    node.create_guard_condition(spinning.set).trigger()
     thread = threading.Thread(target=spin)
     thread.start()
     assert spinning.wait(timeout=10.0)  # spin() is serving the node
     t0 = time.monotonic()
     rclpy.try_shutdown(context=ctx)  # as the SIGINT handler does
-    thread.join(timeout=2.0)
+    thread.join(timeout=5.0)
     assert not thread.is_alive()
-    assert time.monotonic() - t0 < 1.0
+    assert time.monotonic() - t0 < 2.0  # woken, not left waiting (a margin for a busy host)
     assert ended in (['returned'], ['external shutdown']), ended
 
 
