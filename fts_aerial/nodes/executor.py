@@ -38,7 +38,7 @@ import os
 import threading
 import time
 from enum import Enum
-from typing import Any, Callable, NamedTuple, Optional
+from typing import Any, Callable, Iterable, Iterator, NamedTuple, Optional
 
 import rclpy.logging
 from rclpy.callback_groups import CallbackGroup
@@ -290,6 +290,9 @@ class _Kind(NamedTuple):
     text: str
 
 
+_Check = tuple[str, Callable[[], Any], _Kind]  # what is looked up, how, and what it should be
+
+
 _CALLABLE = _Kind(callable, 'callable')
 _LIST = _Kind(lambda v: isinstance(v, list), 'a list')
 _BOOL = _Kind(lambda v: isinstance(v, bool), 'a bool')
@@ -320,7 +323,7 @@ def _problem(label: str, get: Callable[[], Any], kind: _Kind) -> Optional[str]:
     return None
 
 
-def _first(checks: Any) -> Optional[str]:
+def _first(checks: Iterable[_Check]) -> Optional[str]:
     for label, get, kind in checks:
         problem = _problem(label, get, kind)
         if problem is not None:
@@ -328,7 +331,7 @@ def _first(checks: Any) -> Optional[str]:
     return None
 
 
-def _static_checks() -> Any:
+def _static_checks() -> Iterator[_Check]:
     """The classes' side: what LeanExecutor calls or reads on rclpy's classes and bindings."""
     b = _rclpy
     yield 'rclpy_implementation.WaitSet', lambda: b.WaitSet, _CLASS
@@ -357,7 +360,7 @@ def _static_checks() -> Any:
         yield f'NumberOfEntities().{name}', lambda n=name: getattr(NumberOfEntities(), n), _INT
 
 
-def _executor_checks(ex: LeanExecutor) -> Any:
+def _executor_checks(ex: LeanExecutor) -> Iterator[_Check]:
     """The executor instance's side (set by rclpy's ``Executor.__init__``)."""
     yield 'Executor._context', lambda: ex._context, _CONTEXT
     yield 'Executor._context.handle', lambda: ex._context.handle, _HANDLE
@@ -368,13 +371,14 @@ def _executor_checks(ex: LeanExecutor) -> Any:
     yield 'Executor._is_shutdown', lambda: ex._is_shutdown, _BOOL
 
 
-def _node_checks(node: Node, sub: Subscription, timer: Any, guard: GuardCondition) -> Any:
+def _node_checks(node: Node, sub: Subscription, timer: Any,
+                 guard: GuardCondition) -> Iterator[_Check]:
     """The probe node's side: its entity lists and what is read of its entities."""
     for name in ('_subscriptions', '_timers', '_clients', '_services', '_guards',
                  '_Node__waitables'):
         yield f'Node.{name}', lambda n=name: getattr(node, n), _LIST
-    yield 'Node._subscriptions holding the subscription', \
-        lambda: node._subscriptions[-1] is sub or None, _Kind(bool, 'it')
+    yield 'Node._subscriptions[-1]', lambda: node._subscriptions[-1], \
+        _Kind(lambda v: v is sub, 'the subscription just created')
     yield 'Subscription._callback_type', lambda: sub._callback_type, \
         _Kind(lambda v: isinstance(v, Subscription.CallbackType), 'a Subscription.CallbackType')
     yield 'Subscription.raw', lambda: sub.raw, _BOOL
@@ -389,7 +393,7 @@ def _node_checks(node: Node, sub: Subscription, timer: Any, guard: GuardConditio
         yield label, get, _HANDLE
     yield 'Subscription.callback_group', lambda: sub.callback_group, \
         _Kind(lambda v: isinstance(v, CallbackGroup), 'a CallbackGroup')
-    for i, w in enumerate(node.waitables):
+    for w in node.waitables:
         for name in ('get_num_entities', 'add_to_wait_set', 'is_ready', 'take_data', 'execute',
                      '__enter__', '__exit__'):
             yield f'waitable {type(w).__name__}.{name}', lambda n=name, w=w: getattr(w, n), \
