@@ -60,7 +60,7 @@ from typing import IO, Any, Sequence
 
 from fts_aerial import realtime
 
-__all__ = ['main', 'NodeSpec', 'plan_nodes', 'StatusBoard']
+__all__ = ['main', 'NodeSpec', 'plan_nodes', 'check_node_parameters', 'StatusBoard']
 
 PROFILES = {'sim': ['recorder', 'plant', 'estimator', 'controller'],
             'field': ['recorder', 'estimator', 'controller'],
@@ -155,6 +155,26 @@ def plan_nodes(profile: str, scenario: Any, controller: str, bag: Path | None,
                              f'(known: {", ".join(specs)})')
         names = [n for n in names if n in only]
     return [specs[n] for n in names]
+
+
+def check_node_parameters(specs: Sequence[NodeSpec]) -> None:
+    """Build each node's configuration from its files and overrides as the node will.
+
+    The same strict loaders as the nodes' own start-up (and ``fts-sim``): a missing, unknown,
+    mistyped or out-of-range key raises :class:`ParamsError` naming the files and the key,
+    before any process starts.
+    """
+    from fts_aerial.core.node_params import NodeParameters
+    from fts_aerial.nodes.controller import controller_config
+    from fts_aerial.nodes.estimator import estimator_config
+    from fts_aerial.nodes.plant import plant_config
+    builders = {'plant': plant_config, 'estimator': estimator_config,
+                'controller': controller_config}
+    for spec in specs:
+        build = builders.get(spec.name)
+        if build is not None:
+            build(NodeParameters.from_files(f'/fts/{spec.name}', spec.params_files,
+                                            spec.overrides))
 
 
 class StatusBoard:
@@ -428,6 +448,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         mavlink_url = mavlink_url or f'udpout:127.0.0.1:{port}'
     specs = plan_nodes(args.profile, scenario, args.controller, bag, args.params, only, meta,
                        mavlink_url, plant_url)
+    try:
+        check_node_parameters(specs)
+    except ParamsError as exc:
+        print(f'fts-bringup: {exc}', file=sys.stderr)
+        return 2
     print(f'fts-bringup: profile {args.profile}, scenario {scenario.name}, controller '
           f'{args.controller}, ROS_DOMAIN_ID={os.environ.get("ROS_DOMAIN_ID", "0")}, '
           f'logs in {run_dir / "logs"}', flush=True)

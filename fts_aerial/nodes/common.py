@@ -16,10 +16,12 @@ import rclpy
 import rclpy.signals
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from fts_aerial import realtime
+from fts_aerial.core.node_params import NodeParameters
 from fts_aerial.core.params import (ControllerGains, ParamsError, VehicleParams, flatten,
                                     gains_from_mapping, vehicle_from_mapping)
 from fts_aerial.nodes.executor import NeverExecutes, make_executor
@@ -27,7 +29,7 @@ from fts_aerial.topics import TOPICS, QosSpec
 from msg_adapters.ros import AdapterError, diagnostics_msg
 
 __all__ = ['message_type', 'qos_profile',
-           'topic_qos', 'declare', 'declare_tree', 'vehicle_parameters',
+           'topic_qos', 'declare', 'node_parameters', 'declare_tree', 'vehicle_parameters',
            'gains_parameters', 'Diagnostics', 'run', 'unflatten', 'now_ns', 'RateMeter',
            'WindowStats', 'make_executor', 'CdrInputs', 'PolledSubscription', 'Deadline']
 
@@ -100,6 +102,12 @@ def declare(node: Node, name: str, default: Any, description: str, *,
                 from_value=float(minimum if minimum is not None else -1e300),
                 to_value=float(maximum if maximum is not None else 1e300), step=0.0)]
     return node.declare_parameter(name, default, desc).value
+
+
+def node_parameters(node: Node, args: Sequence[str]) -> NodeParameters:
+    """Everything ``args`` (``--ros-args --params-file ... -p ...``) give ``node``, for the
+    strict loaders (:class:`fts_aerial.core.node_params.NodeParameters`)."""
+    return NodeParameters.from_ros_args(node.get_fully_qualified_name(), args)
 
 
 def unflatten(flat: dict[str, Any]) -> dict[str, Any]:
@@ -355,9 +363,11 @@ def run(node_factory: Callable[[Sequence[str]], Node], argv: Sequence[str] | Non
         multithreaded: bool = False) -> int:
     """Entry point for a node (ros2/demos talker.py pattern).
 
-    Spins until SIGINT/SIGTERM; a bad parameter set is reported in one line and gives exit code
-    2. ``node_factory`` may define ``close()`` on its node for work at shutdown; a ``trace``
-    attribute (:class:`fts_aerial.nodes.trace.StageTrace`) is written out at shutdown.
+    Spins until SIGINT/SIGTERM. ``node_factory`` is given the whole command line (its
+    ``--ros-args`` name the parameter files: :func:`node_parameters`). A bad parameter set is
+    reported in one line naming the files and the key and gives exit code 2. The node may
+    define ``close()`` for work at shutdown; a ``trace`` attribute
+    (:class:`fts_aerial.nodes.trace.StageTrace`) is written out at shutdown.
     """
     args = list(sys.argv if argv is None else argv)
     # before rclpy.init: the DDS threads it starts inherit the policy
@@ -368,7 +378,7 @@ def run(node_factory: Callable[[Sequence[str]], Node], argv: Sequence[str] | Non
     node = None
     code = 0
     try:
-        node = node_factory(rclpy.utilities.remove_ros_args(args))
+        node = node_factory(args)
         if rt_message is not None:
             log = node.get_logger()
             (log.info if rt_message.startswith('real-time') else log.warning)(rt_message)
@@ -384,6 +394,9 @@ def run(node_factory: Callable[[Sequence[str]], Node], argv: Sequence[str] | Non
         pass
     except ParamsError as exc:
         print(f'{args[0]}: {exc}', file=sys.stderr)
+        code = 2
+    except (InvalidParameterTypeException, InvalidParameterValueException) as exc:
+        print(f'{args[0]}: {exc}', file=sys.stderr)  # a knob declared through rclpy
         code = 2
     finally:
         if node is not None:

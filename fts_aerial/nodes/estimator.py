@@ -17,57 +17,37 @@ from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from sensor_msgs.msg import Imu, JointState
 
-from fts_aerial.core.estimator import Estimator, EstimatorParams, Rejection, SwingStatus
-from fts_aerial.nodes.common import (CdrInputs, Diagnostics, RateMeter, WindowStats, declare,
-                                     now_ns, run, topic_qos)
+from fts_aerial.core.estimator import (Estimator, EstimatorParams, Rejection, SwingStatus,
+                                       estimator_params_from_mapping)
+from fts_aerial.core.node_params import NodeParameters
+from fts_aerial.core.params import vehicle_from_mapping
+from fts_aerial.nodes.common import (CdrInputs, Diagnostics, RateMeter, WindowStats,
+                                     node_parameters, now_ns, run, topic_qos)
 from fts_aerial.nodes.trace import StageTrace
 from msg_adapters import cdr
 
-__all__ = ['EstimatorNode', 'main']
+__all__ = ['EstimatorNode', 'estimator_config', 'main']
+
+
+def estimator_config(params: NodeParameters) -> EstimatorParams:
+    """The estimator's settings: ``vehicle.*`` (the cable length l is what it uses; the whole
+    section is checked) and ``estimator.*`` (filters and timeouts, each with a documented
+    default, :class:`fts_aerial.core.estimator.EstimatorParams`). Strict."""
+    vehicle = vehicle_from_mapping(params.section('vehicle'), params.source)
+    mapping = params.section('estimator') if params.has('estimator') else {}
+    out = estimator_params_from_mapping(mapping, vehicle.cable_length_m, params.source)
+    params.finish()
+    return out
 
 
 class EstimatorNode(Node):
     """Mocap-to-state estimator."""
 
-    def __init__(self) -> None:
+    def __init__(self, args: Sequence[str] = ()) -> None:
         # no parameter services: parameters come from the files at start, and six fewer
         # entities in the wait set take a millisecond off the p99 latency of this hop
         super().__init__('estimator', namespace='/fts', start_parameter_services=False)
-        cable = declare(self, 'vehicle.cable_length_m', 1.0, 'l, nominal cable length [m]',
-                        dynamic_typing=True)
-        p = 'estimator.'
-        params = EstimatorParams(
-            cable_length_m=float(cable),
-            position_alpha=declare(self, p + 'position_alpha', 1.0,
-                                   'alpha of the position tracker (1 = raw)', minimum=0.01,
-                                   maximum=1.0),
-            position_beta=declare(self, p + 'position_beta', 1.0,
-                                  'beta of the position tracker (1 with alpha 1 = backward '
-                                  'difference)', minimum=0.001, maximum=2.0),
-            swing_alpha=declare(self, p + 'swing_alpha', 1.0, 'alpha of the swing tracker',
-                                minimum=0.01, maximum=1.0),
-            swing_beta=declare(self, p + 'swing_beta', 1.0, 'beta of the swing tracker',
-                               minimum=0.001, maximum=2.0),
-            occlusion_timeout_s=declare(self, p + 'occlusion_timeout_s', 0.2,
-                                        'payload occlusion bridged by prediction [s]',
-                                        minimum=0.0, maximum=5.0),
-            stale_timeout_s=declare(self, p + 'stale_timeout_s', 0.05,
-                                    'quad pose gap after which the rates restart [s]',
-                                    minimum=0.001, maximum=5.0),
-            slack_ratio=declare(self, p + 'slack_ratio', 0.9,
-                                'cable shorter than this fraction of l is slack', minimum=0.1,
-                                maximum=1.0),
-            quaternion_tolerance=declare(self, p + 'quaternion_tolerance', 1e-3,
-                                         'allowed | |q| - 1 |', minimum=1e-9, maximum=0.5),
-            gyro_timeout_s=declare(self, p + 'gyro_timeout_s', 0.05,
-                                   'gyro sample older than this is not used [s]', minimum=0.0,
-                                   maximum=1.0),
-            angular_velocity_filter_s=declare(self, p + 'angular_velocity_filter_s', 0.01,
-                                              'low-pass on the rate from orientation [s]',
-                                              minimum=1e-6, maximum=1.0),
-            pairing_tolerance_s=declare(self, p + 'pairing_tolerance_s', 0.004,
-                                        'payload and quad stamps of one frame differ by at '
-                                        'most this [s]', minimum=0.0, maximum=0.1))
+        params = estimator_config(node_parameters(self, args))
         self.core = Estimator(params)
         self.trace = StageTrace('estimator')
         self._odom_pub = self.create_publisher(Odometry, '/fts/state/odom',
@@ -168,7 +148,7 @@ class EstimatorNode(Node):
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``ros2 run fts_aerial estimator``."""
-    return run(lambda _args: EstimatorNode(), argv)
+    return run(EstimatorNode, argv)
 
 
 if __name__ == '__main__':

@@ -22,9 +22,10 @@ events and can be set at runtime: ``rotor_damage`` = four fractions Delta H / H,
 
 from __future__ import annotations
 
-import math
 import time
 from collections import deque
+from dataclasses import dataclass
+from enum import Enum
 from typing import Any, Sequence
 
 import numpy as np
@@ -36,96 +37,141 @@ from sensor_msgs.msg import Imu, JointState, MultiDOFJointState
 from std_msgs.msg import Float64MultiArray
 
 from fts_aerial.core.damage import Mixer
-from fts_aerial.core.params import ParamsError
+from fts_aerial.core.node_params import NodeParameters
+from fts_aerial.core.params import ParamsError, VehicleParams, vehicle_from_mapping
 from fts_aerial.core.plant import Plant, PlantState
-from fts_aerial.core.so3 import exp_so3, rot_to_quat, rot_z, yaw_of
+from fts_aerial.core.so3 import rot_to_quat, rot_z, yaw_of
+from fts_aerial.core.timing import NS
+from fts_aerial.core.world import DamageSchedule, MocapFrame, MocapSimulator, true_disturbance
 from fts_aerial.nodes.common import (Deadline, Diagnostics, RateMeter, WindowStats, declare,
-                                     now_ns, poll_for, run, topic_qos, vehicle_parameters)
+                                     node_parameters, now_ns, poll_for, run, topic_qos)
 from fts_aerial.nodes.trace import StageTrace
+from fts_aerial.sim.scenario import FLIGHT_KEYS, WorldSpec, world_from_fields
 from msg_adapters import cdr, ros
 
-__all__ = ['PlantNode', 'main', 'windows_from_flat']
+__all__ = ['PlantNode', 'PlantConfig', 'PlantInput', 'plant_config', 'main']
 
-NS = 1_000_000_000
 #: a frame's ground truth is published this long after its command arrived [s]
 TRUTH_DELAY_S = 0.001
 
 
-def windows_from_flat(values: Sequence[float], source: str, key: str) -> list[tuple[int, int]]:
-    """[start, end, start, end, ...] in s -> [(start_ns, end_ns), ...] (checked)."""
-    values = [float(v) for v in values]
-    if len(values) % 2:
-        raise ParamsError(source, key, 'needs pairs of start and end times [s]')
-    out = []
-    for i in range(0, len(values), 2):
-        start, end = values[i], values[i + 1]
-        if not (math.isfinite(start) and math.isfinite(end)) or end <= start or start < 0:
-            raise ParamsError(source, f'{key}[{i}]', f'window {start}..{end} s is not valid')
-        out.append((int(start * NS), int(end * NS)))
-    return out
+class PlantInput(str, Enum):
+    """Where the plant takes its commands from."""
+
+    ROS = 'ros'  # /fts/cmd
+    MAVLINK = 'mavlink'  # SET_ATTITUDE_TARGET through the emulated PX4
+
+
+@dataclass(frozen=True)
+class EmulatorSettings:
+    """The emulated PX4 of the ``mavlink`` input (``mavlink.*``; all have defaults)."""
+
+    url: str = 'udpin:127.0.0.1:14580'
+    system_id: int = 1
+    thrust_model: str = 'hover'
+    hover_throttle: float = 0.5
+    loss_timeout_s: float = 1.0
+    failsafe_descent_fraction: float = 0.1
+    autopilot_rate_hz: float = 500.0
+    signing_key_file: str = ''
+
+
+@dataclass(frozen=True)
+class PlantConfig:
+    """The plant node's parameters: the vehicle, the scenario's world, the knobs."""
+
+    vehicle: VehicleParams
+    world: WorldSpec
+    input: PlantInput = PlantInput.ROS
+    frame_lead_s: float = 0.0015
+    frame_spin_s: float = 0.0003
+    mavlink: EmulatorSettings = EmulatorSettings()
+    source: str = ''
+
+
+def plant_config(params: NodeParameters) -> PlantConfig:
+    """Build the plant's configuration (strict: ParamsError names the files and the key).
+
+    Required: ``vehicle.*`` and the scenario's world keys (``scenario.initial_position_m``,
+    ``initial_yaw_rad``, ``damage``, ``mocap``: :func:`fts_aerial.sim.scenario.world_from_fields`);
+    the knobs ``input`` (ros or mavlink), ``frame_lead_s``, ``frame_spin_s`` and ``mavlink.*``
+    have the defaults of :class:`PlantConfig` and :class:`EmulatorSettings`.
+    """
+    source = params.source
+    vehicle = vehicle_from_mapping(params.section('vehicle'), source)
+    from fts_aerial.core.params import _Fields
+    sf = _Fields(params.section('scenario'), source, 'scenario.')
+    for key in FLIGHT_KEYS:  # the flight's, not the world's: fts-sim reads them
+        if sf.has(key):
+            sf.raw(key)
+    world = world_from_fields(sf)
+    sf.finish()
+    f = params.fields(('input', 'frame_lead_s', 'frame_spin_s', 'mavlink', 'rotor_damage'))
+    kind = f.string('input', tuple(i.value for i in PlantInput)) if f.has('input') else 'ros'
+    lead = f.number('frame_lead_s', minimum=0.0, maximum=0.005) if f.has('frame_lead_s') \
+        else PlantConfig.frame_lead_s
+    spin = f.number('frame_spin_s', minimum=0.0, maximum=0.002) if f.has('frame_spin_s') \
+        else PlantConfig.frame_spin_s
+    if lead * world.mocap.rate_hz >= 0.5:
+        raise ParamsError(source, 'frame_lead_s', 'must be below half the mocap period')
+    mavlink = EmulatorSettings()
+    if f.has('mavlink'):
+        m = f.sub('mavlink')
+        d = EmulatorSettings()
+
+        def integer(name: str, lo: int, hi: int, default: int) -> int:
+            if not m.has(name):
+                return default
+            value = m.raw(name)
+            if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
+                raise ParamsError(source, m.key(name), f'expected an integer in {lo}..{hi}, '
+                                  f'got {value!r}')
+            return value
+        mavlink = EmulatorSettings(
+            url=m.string('url') if m.has('url') else d.url,
+            system_id=integer('system_id', 1, 255, d.system_id),
+            thrust_model=m.string('thrust_model', ('hover', 'quadratic'))
+            if m.has('thrust_model') else d.thrust_model,
+            hover_throttle=m.number('hover_throttle', minimum=0.05, maximum=0.95)
+            if m.has('hover_throttle') else d.hover_throttle,
+            loss_timeout_s=m.number('loss_timeout_s', minimum=0.05, maximum=10.0)
+            if m.has('loss_timeout_s') else d.loss_timeout_s,
+            failsafe_descent_fraction=m.number('failsafe_descent_fraction', minimum=0.0,
+                                               maximum=0.5)
+            if m.has('failsafe_descent_fraction') else d.failsafe_descent_fraction,
+            autopilot_rate_hz=m.number('autopilot_rate_hz', minimum=50.0, maximum=1000.0)
+            if m.has('autopilot_rate_hz') else d.autopilot_rate_hz,
+            signing_key_file=m.string('signing_key_file') if m.has('signing_key_file')
+            else d.signing_key_file)
+        m.finish()
+    if f.has('rotor_damage'):
+        f.raw('rotor_damage')  # a runtime parameter (checked when set)
+    f.finish()
+    params.finish()
+    return PlantConfig(vehicle=vehicle, world=world, input=PlantInput(kind), frame_lead_s=lead,
+                       frame_spin_s=spin, mavlink=mavlink, source=source)
 
 
 class PlantNode(Node):
     """Real-time simulated vehicle with blade damage."""
 
-    def __init__(self) -> None:
+    def __init__(self, args: Sequence[str] = ()) -> None:
         super().__init__('plant', namespace='/fts')
-        source = f'node {self.get_fully_qualified_name()} parameters'
-        self.vehicle = vehicle_parameters(self)
-        s = 'scenario.'
-        initial = declare(self, s + 'initial_position_m', [0.0, 0.0, 1.0],
-                          'initial multirotor position, world [m]')
-        yaw = declare(self, s + 'initial_yaw_rad', 0.0, 'initial yaw [rad]', dynamic_typing=True)
-        times = declare(self, s + 'damage.time_s', [0.0], 'damage event times [s]')
-        rotors = declare(self, s + 'damage.rotor', [0], 'damage event rotors (1..4; 0 = none)')
-        fractions = declare(self, s + 'damage.fraction', [0.0], 'damage fractions Delta H / H')
-        m = s + 'mocap.'
-        self.mocap_rate_hz = declare(self, m + 'rate_hz', 100.0, 'mocap frame rate [Hz]',
-                                     minimum=1.0, maximum=1000.0)
-        self.pos_std = declare(self, m + 'position_noise_std_m', 0.0,
-                               'white noise on mocap positions [m]', minimum=0.0, maximum=1.0,
-                               dynamic_typing=True)
-        self.rot_std = declare(self, m + 'orientation_noise_std_rad', 0.0,
-                               'white noise on the mocap orientation [rad]', minimum=0.0,
-                               maximum=1.0, dynamic_typing=True)
-        self.latency_ns = int(NS * float(declare(self, m + 'latency_s', 0.0,
-                                                 'capture-to-delivery latency [s]',
-                                                 minimum=0.0, maximum=1.0,
-                                                 dynamic_typing=True)))
-        seed = declare(self, m + 'seed', 0, 'noise seed', dynamic_typing=True)
-        self.lead_ns = int(NS * float(declare(self, 'frame_lead_s', 0.0015,
-                                              'a frame is computed this long before its '
-                                              'instant and released at it [s]', minimum=0.0,
-                                              maximum=0.005)))
-        self.spin_ns = int(NS * float(declare(self, 'frame_spin_s', 0.0003,
-                                              'the last part of the wait for a frame\'s instant '
-                                              'is spent polling the clock, as a sleep wakes '
-                                              'up 0.1-0.5 ms late here [s]', minimum=0.0,
-                                              maximum=0.002)))
-        self.drop_p = declare(self, m + 'dropout_probability', 0.0,
-                              'chance that a mocap frame is lost', minimum=0.0, maximum=1.0)
-        drop_flat = declare(self, m + 'dropouts_s', [0.0],
-                            'mocap dropout windows [start, end, ...] s from take-off ([0] none)')
-        occl_flat = declare(self, m + 'payload_occlusions_s', [0.0],
-                            'payload occlusion windows [start, end, ...] s ([0] none)')
-        self.dropouts = [] if list(drop_flat) == [0.0] else \
-            windows_from_flat(drop_flat, source, m + 'dropouts_s')
-        self.occlusions = [] if list(occl_flat) == [0.0] else \
-            windows_from_flat(occl_flat, source, m + 'payload_occlusions_s')
-        self.rng = np.random.default_rng(int(seed))
-        self.events = []
-        for i, (t, rotor, frac) in enumerate(zip(times, rotors, fractions)):
-            if int(rotor) == 0:
-                continue
-            if int(rotor) not in (1, 2, 3, 4) or not 0.0 <= float(frac) < 1.0 or float(t) < 0:
-                raise ParamsError(source, f'{s}damage[{i}]',
-                                  f'event (t={t}, rotor={rotor}, fraction={frac}) is not valid')
-            self.events.append((int(float(t) * NS), int(rotor), float(frac)))
-        self.events.sort()
+        cfg = plant_config(node_parameters(self, args))
+        self.config = cfg
+        self.vehicle = cfg.vehicle
+        world = cfg.world
+        self.mocap_model = world.mocap
+        self.mocap = MocapSimulator(world.mocap)
+        self.latency_ns = world.mocap.latency_ns
+        self.lead_ns = int(NS * cfg.frame_lead_s)
+        self.spin_ns = int(NS * cfg.frame_spin_s)
+        self.damage = DamageSchedule(world.damage)
+        initial = world.initial_position_m
         self.mixer = Mixer(self.vehicle)
         self.trace = StageTrace('plant')
         self.plant = Plant(self.vehicle, PlantState(position=np.array(initial, dtype=float),
-                                                    rotation=rot_z(float(yaw))))
+                                                    rotation=rot_z(world.initial_yaw_rad)))
         declare(self, 'rotor_damage', [0.0, 0.0, 0.0, 0.0],
                 'blade damage fraction Delta H / H of each rotor; set it to damage in flight')
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -159,67 +205,57 @@ class PlantNode(Node):
                                                  q('/sim/rotor_health'))
         self._speed_pub = self.create_publisher(Float64MultiArray, '/sim/motor_speeds',
                                                 q('/sim/motor_speeds'))
-        self.input = declare(self, 'input', 'ros', "'ros' (/fts/cmd) or 'mavlink' (SET_ATTITUDE_"
-                             "TARGET through an emulated PX4)", read_only=True)
-        self.px4 = None
-        if self.input == 'ros':
+        self.px4: Any = None
+        if cfg.input is PlantInput.ROS:
             self.create_subscription(MultiDOFJointState, '/fts/cmd', self._on_cmd,
                                      q('/fts/cmd'), raw=True)
-        elif self.input == 'mavlink':
-            self._setup_mavlink(source)
         else:
-            raise ParamsError(source, 'input', f"must be 'ros' or 'mavlink', got {self.input!r}")
+            self._setup_mavlink(cfg)
         # from the moment shutdown starts no more frames: a frame the timer delivers late during
         # shutdown would carry a state integrated through a stale command into the bag
         self._closing = False
         self.context.on_shutdown(self._on_shutdown)
-        self._frame_ns = int(round(NS / self.mocap_rate_hz))
-        if self.lead_ns >= self._frame_ns // 2:
-            raise ParamsError(source, 'frame_lead_s', 'must be below half the mocap period')
-        self._frame_timer = self.create_timer(1.0 / self.mocap_rate_hz, self._on_frame)
+        self._frame_ns = world.mocap.period_ns
+        self._frame_timer = self.create_timer(self._frame_ns * 1e-9, self._on_frame)
         self._phase_timer: Any = None
         self._release_late_ms = WindowStats()  # release time - frame instant
         # a frame's ground truth leaves this long after its command came (the controller has
         # finished publishing by then), or at the next frame if no command comes
         self._truth_due = Deadline(self, TRUTH_DELAY_S, 1.0, self._on_truth_due)
         Diagnostics(self, self._diagnostics)
+        mc = world.mocap
         self.get_logger().info(
-            f'plant at {np.round(initial, 3).tolist()} m, mocap {self.mocap_rate_hz:.0f} Hz, '
-            f'noise {self.pos_std * 1e3:.2f} mm / {math.degrees(self.rot_std):.3f} deg, '
-            f'{len(self.events)} damage events; waiting for the first /fts/cmd')
+            f'plant at {list(initial)} m, mocap {mc.rate_hz:.0f} Hz, noise '
+            f'{mc.position_noise_std_m * 1e3:.2f} mm / '
+            f'{np.degrees(mc.orientation_noise_std_rad):.3f} deg, latency '
+            f'{mc.latency_s * 1e3:.1f} ms, {len(mc.dropouts_s)} dropouts, '
+            f'{len(mc.payload_occlusions_s)} payload occlusions, frame loss '
+            f'{mc.dropout_probability:.1%}, {len(world.damage)} damage events; waiting for the '
+            'first /fts/cmd')
 
-    def _setup_mavlink(self, source: str) -> None:
+    def _setup_mavlink(self, cfg: PlantConfig) -> None:
         from fts_aerial.core.autopilot import AttitudeRateController
-        from fts_aerial.nodes.mavlink_bridge import load_signing_key, open_connection
-        from fts_aerial.nodes.px4_emulator import Px4Emulator
+        from fts_aerial.sim.px4_emulator import Px4Emulator
         from msg_adapters.mavlink import ThrustModel
-        m = 'mavlink.'
-        url = declare(self, m + 'url', 'udpin:127.0.0.1:14580', 'where the vehicle listens')
-        sysid = declare(self, m + 'system_id', 1, 'vehicle system id', minimum=1, maximum=255)
-        kind = declare(self, m + 'thrust_model', 'hover', 'hover or quadratic (as the bridge)')
-        hover_throttle = declare(self, m + 'hover_throttle', 0.5, 'normalised hover thrust',
-                                 minimum=0.05, maximum=0.95)
-        loss = declare(self, m + 'loss_timeout_s', 1.0, 'offboard-loss failsafe after [s]',
-                       minimum=0.05, maximum=10.0)
-        self.failsafe_descent = declare(self, m + 'failsafe_descent_fraction', 0.1,
-                                        'failsafe thrust below hover (fraction)', minimum=0.0,
-                                        maximum=0.5)
-        self.autopilot_dt = 1.0 / declare(self, m + 'autopilot_rate_hz', 500.0,
-                                          'attitude controller rate [Hz]', minimum=50.0,
-                                          maximum=1000.0)
-        key_file = declare(self, m + 'signing_key_file', '', 'signing key (empty: off)')
+        m = cfg.mavlink
         max_thrust = 4.0 * self.vehicle.thrust_coeff * self.vehicle.motor_speed_max_rad_s ** 2
         try:
-            model = ThrustModel(kind, self.vehicle.hover_thrust_n, hover_throttle, max_thrust)
+            model = ThrustModel(m.thrust_model, self.vehicle.hover_thrust_n, m.hover_throttle,
+                                max_thrust)
         except ValueError as exc:
-            raise ParamsError(source, m + 'thrust_model', str(exc)) from exc
-        conn = open_connection(url, system_id=sysid, component_id=1, source=source)
-        self.px4 = Px4Emulator(conn, model, loss_timeout_s=loss,
-                               signing_key=load_signing_key(key_file) if key_file else None,
-                               logger=self.get_logger())
+            raise ParamsError(cfg.source, 'mavlink.thrust_model', str(exc)) from exc
+        self.failsafe_descent = m.failsafe_descent_fraction
+        self.autopilot_dt = 1.0 / m.autopilot_rate_hz
+        self.px4 = Px4Emulator(m.url, model, system_id=m.system_id,
+                               loss_timeout_s=m.loss_timeout_s,
+                               signing_key_file=m.signing_key_file or None,
+                               logger=self.get_logger(), source=cfg.source,
+                               url_key='mavlink.url', key_file_key='mavlink.signing_key_file')
+        self.px4.open()  # the link's socket and receive thread (closed in close())
         self.autopilot = AttitudeRateController(self.vehicle.inertia)
         self.create_timer(1.0, self.px4.send_heartbeat)
-        self.get_logger().info(f'MAVLink input on {url} (system {sysid}), thrust model {kind}')
+        self.get_logger().info(f'MAVLink input on {m.url} (system {m.system_id}), thrust model '
+                               f'{m.thrust_model}')
 
     def _autopilot_step(self, dt: float) -> None:
         """One autopilot period: setpoint (or failsafe) -> torque -> damaged rotors -> plant."""
@@ -264,8 +300,9 @@ class PlantNode(Node):
             nxt = target
             if self._cmds:
                 nxt = min(nxt, self._cmds[0][0])
-            if self.events and self.events[0][0] <= nxt:
-                nxt = max(self.events[0][0], self._sim_ns)
+            t_event = self.damage.next_ns()
+            if t_event is not None and t_event <= nxt:
+                nxt = max(t_event, self._sim_ns)
             if nxt > self._sim_ns and self.px4 is not None:
                 # autopilot in the loop: step in its periods
                 step_ns = int(self.autopilot_dt * 1e9)
@@ -276,9 +313,8 @@ class PlantNode(Node):
                 f, tau = self._wrench
                 self.plant.step(f, tau, (nxt - self._sim_ns) * 1e-9)
                 self._sim_ns = nxt
-            while self.events and self.events[0][0] <= self._sim_ns:
-                _, rotor, frac = self.events.pop(0)
-                self._apply_damage(rotor, frac)
+            for event in self.damage.due(self._sim_ns):
+                self._apply_damage(event.rotor, event.fraction)
         return now
 
     def _apply_damage(self, rotor: int, fraction: float) -> None:
@@ -298,9 +334,7 @@ class PlantNode(Node):
     def _set_wrench(self, thrust: float, torque: Sequence[float]) -> None:
         out = self.mixer.apply(thrust, torque)
         self._wrench = (out.thrust_n, out.torque_nm)
-        r = self.plant.state.rotation
-        self._truth_dis = ((out.thrust_n - out.nominal_thrust_n) * r[:, 2],
-                           out.torque_nm - out.nominal_torque_nm)
+        self._truth_dis = true_disturbance(out, self.plant.state.rotation)
         self._speeds = out.motor_speeds_rad_s
 
     def _on_set_parameters(self, params: list[Any]) -> SetParametersResult:
@@ -349,9 +383,8 @@ class PlantNode(Node):
         self._phase_timer = self.create_timer(
             (self._frame_ns - self.lead_ns) * 1e-9, self._phase_frames)
         self.get_logger().info(why)
-        while self.events and self.events[0][0] <= 0:
-            _, rotor, frac = self.events.pop(0)
-            self._apply_damage(rotor, frac)
+        for event in self.damage.due(0):
+            self._apply_damage(event.rotor, event.fraction)
 
     def _phase_frames(self) -> None:
         if self._phase_timer is not None:
@@ -371,9 +404,6 @@ class PlantNode(Node):
             time.sleep((wait - self.spin_ns) * 1e-9)
         poll_for(min(t_ns - now_ns(self), self.lead_ns))
         self._release_late_ms.add((now_ns(self) - t_ns) * 1e-6)
-
-    def _lost(self, windows: list[tuple[int, int]]) -> bool:
-        return any(a <= self._sim_ns < b for a, b in windows)
 
     def _on_shutdown(self) -> None:
         self._closing = True
@@ -398,19 +428,21 @@ class PlantNode(Node):
         now = self._advance_to_now(grid)
         stamp = now if self._start_ns is None else self._start_ns + self._sim_ns
         st = self.plant.state
-        rot = st.rotation
-        if self.rot_std > 0:
-            rot = rot @ exp_so3(self.rng.normal(0.0, self.rot_std, 3))
-        noise = (lambda: self.rng.normal(0.0, self.pos_std, 3)) if self.pos_std > 0 \
-            else (lambda: 0.0)
-        quad = cdr.pose_cdr(stamp, st.position + noise(), rot_to_quat(rot))
-        payload = cdr.pose_cdr(stamp, self.plant.payload_position + noise(), (1.0, 0.0, 0.0, 0.0))
         imu = cdr.imu_cdr(stamp, st.angular_velocity, rot_to_quat(st.rotation))
-        dropped = self._lost(self.dropouts) or (self.drop_p > 0 and self.rng.random() <
-                                                self.drop_p)
-        if not dropped:
-            self._pending.append((stamp + self.latency_ns,
-                                  None if self._lost(self.occlusions) else payload, quad))
+        if self._start_ns is None:
+            # frozen before take-off: exact frames, so that the scenario's random stream
+            # (noise, losses) starts at t = 0 as it does offline
+            frame = MocapFrame(stamp, st.position, rot_to_quat(st.rotation),
+                               self.plant.payload_position)
+        else:
+            frame = self.mocap.capture(self._sim_ns, stamp, st.position, st.rotation,
+                                       self.plant.payload_position)
+        if frame is not None:
+            payload = None if frame.payload_position_m is None else \
+                cdr.pose_cdr(stamp, frame.payload_position_m, (1.0, 0.0, 0.0, 0.0))
+            self._pending.append((stamp + self.latency_ns, payload,
+                                  cdr.pose_cdr(stamp, frame.quad_position_m,
+                                               frame.quad_quaternion_wxyz)))
         if self._start_ns is not None:
             self._release_at(stamp)
         self._imu_pub.publish(imu)
@@ -455,6 +487,7 @@ class PlantNode(Node):
                                              'failsafe': self.px4.failsafe}
         values = {
             'sim_time_s': self._sim_ns * 1e-9, 'mocap_rate_hz': self.frames.rate_hz(),
+            'mocap_frames_lost': self.mocap.frames_lost,
             'cmd_rate_hz': self.cmds.rate_hz(), 'commands_rejected': self.rejected_cmds,
             **self._release_late_ms.summary('frame_release_late_ms'),
             'position_m': np.round(st.position, 4).tolist(),
@@ -470,7 +503,7 @@ class PlantNode(Node):
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``ros2 run fts_aerial plant``."""
-    return run(lambda _args: PlantNode(), argv)
+    return run(PlantNode, argv)
 
 
 if __name__ == '__main__':
