@@ -16,7 +16,7 @@ from fts_aerial.core.plant import PlantState
 from fts_aerial.sim.runner import SimLog
 from fts_aerial.sim.scenario import Scenario
 from fts_aerial.topics import TOPICS
-from msg_adapters import ros
+from msg_adapters import cdr, ros
 
 __all__ = ['write_sim_bag']
 
@@ -65,14 +65,16 @@ def write_sim_bag(path: str | Path, log: SimLog, scenario: Scenario,
                 torque_disturbance_hat_nm=a['torque_hat_nm'][k], f_gamma_n=a['force_hat_n'][k])
             put('/fts/imu', ros.imu_msg(t_ns, truth.angular_velocity), t_ns)
             put('/fts/state/odom', ros.odom_msg(est_ns, est), t_ns)
-            put('/fts/state/swing', ros.swing_msg(est_ns, est.swing, est.swing_rate), t_ns)
+            # JointState through cdr.py, as the nodes publish it: rclpy's serializer pads it
+            # with 4 bytes that rosbags refuses (msg_adapters/cdr.py's module doc)
+            bag.write('/fts/state/swing', cdr.swing_cdr(est_ns, est.swing, est.swing_rate), t_ns)
             put('/fts/cmd', ros.cmd_msg(est_ns, cmd), t_ns)
             put('/fts/disturbance/force', ros.vector3_msg(est_ns, ros.WORLD_FRAME,
                                                           cmd.force_disturbance_hat_n), t_ns)
             put('/fts/disturbance/torque', ros.vector3_msg(est_ns, ros.BODY_FRAME,
                                                            cmd.torque_disturbance_hat_nm), t_ns)
             put('/sim/truth/odom', ros.odom_msg(t_ns, truth), t_ns)
-            put('/sim/truth/swing', ros.swing_msg(t_ns, truth.swing, truth.swing_rate), t_ns)
+            bag.write('/sim/truth/swing', cdr.swing_cdr(t_ns, truth.swing, truth.swing_rate), t_ns)
             put('/sim/truth/disturbance/force', ros.vector3_msg(t_ns, ros.WORLD_FRAME,
                                                                 a['force_true_n'][k]), t_ns)
             put('/sim/truth/disturbance/torque', ros.vector3_msg(t_ns, ros.BODY_FRAME,

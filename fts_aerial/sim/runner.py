@@ -18,6 +18,7 @@ from typing import Callable
 
 import numpy as np
 
+from fts_aerial.core import vec3
 from fts_aerial.core.controllers import ControlStep, GeometricController, make_controller
 from fts_aerial.core.damage import Mixer, MixerOutput
 from fts_aerial.core.estimator import Estimator, EstimatorOutput, SwingStatus
@@ -242,7 +243,7 @@ def _record(log: SimLog, t_ns: int, plant: Plant, est_out: EstimatorOutput, goal
     log.goal_m.append(np.array(goal, dtype=float))
     log.thrust_n.append(cmd.thrust_n)
     log.torque_nm.append(np.array(cmd.torque_nm))
-    log.rotation_desired.append(np.array(cmd.rotation_desired))
+    log.rotation_desired.append(vec3.matrix(cmd.rotation_desired))
     log.angular_velocity_desired_rad_s.append(np.array(cmd.angular_velocity_desired))
     log.virtual_goal_m.append(np.array(cmd.virtual_goal_m))
     log.force_hat_n.append(np.array(cmd.force_disturbance_hat_n))
