@@ -100,8 +100,8 @@ def test_bad_mocap_keys_are_refused_by_name(key, value, named):
 
 
 def test_rotor_zero_is_refused_offline_as_live(tmp_path):
-    text = (PARAMS_DIR / 'flight_blade_damage.yaml').read_text().replace('rotor: [2]',
-                                                                            'rotor: [0]')
+    text = (PARAMS_DIR / 'flight_blade_damage.yaml').read_text()
+    text = text.replace('rotor: [2]', 'rotor: [0]')
     path = tmp_path / 'bad.yaml'
     path.write_text(text.replace('vehicle_file: ', f'vehicle_file: {PARAMS_DIR}/')
                     .replace('gains_file: ', f'gains_file: {PARAMS_DIR}/'))
