@@ -14,12 +14,15 @@ rates about z change sign likewise; roll rates keep theirs.
 Collective thrust: PX4 takes a normalised thrust in [0, 1]; :class:`ThrustModel` maps newtons to
 it and back, either linear through the hover point (``hover``: thrust = hover_throttle f /
 ((M + m) g)) or quadratic in the rotor speed (``quadratic``: thrust = sqrt(f / f_max)).
+
+The link itself (connection, signing, receive thread) is in :mod:`msg_adapters.mavlink_link`.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from enum import Enum
 from typing import Any, Sequence
 
 import numpy as np
@@ -29,7 +32,8 @@ from fts_aerial.core.command import AttitudeThrustCommand
 from fts_aerial.core.so3 import project_to_so3, quat_to_rot, rot_to_quat
 
 __all__ = ['P_ENU_NED', 'F_FLU_FRD', 'rotation_enu_to_ned', 'rotation_ned_to_enu',
-           'rates_flu_to_frd', 'rates_frd_to_flu', 'ThrustModel', 'AttitudeTarget',
+           'rates_flu_to_frd', 'rates_frd_to_flu', 'ThrustKind', 'ThrustModel', 'SetpointKind',
+           'AttitudeTarget',
            'encode_attitude_target', 'encode_attitude_target_floats',
            'decode_attitude_target', 'TYPE_MASKS',
            'PX4_MAIN_MODE_OFFBOARD', 'px4_custom_mode', 'attitude_from_quaternion_msg',
@@ -38,9 +42,27 @@ __all__ = ['P_ENU_NED', 'F_FLU_FRD', 'rotation_enu_to_ned', 'rotation_ned_to_enu
 P_ENU_NED = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
 F_FLU_FRD = np.diag([1.0, -1.0, -1.0])
 
-#: SET_ATTITUDE_TARGET type_mask values by name (bits: 1, 2, 4 ignore body rates, 64 ignore
-#: thrust, 128 ignore attitude).
-TYPE_MASKS = {'attitude_thrust': 1 | 2 | 4, 'rates_thrust': 128, 'attitude_rates_thrust': 0}
+
+class SetpointKind(str, Enum):
+    """What a SET_ATTITUDE_TARGET carries (the bridge's ``setpoint`` parameter)."""
+
+    ATTITUDE_THRUST = 'attitude_thrust'
+    RATES_THRUST = 'rates_thrust'
+    ATTITUDE_RATES_THRUST = 'attitude_rates_thrust'
+
+    def __str__(self) -> str:
+        return self.value
+
+    @property
+    def type_mask(self) -> int:
+        """SET_ATTITUDE_TARGET ``type_mask``: what PX4 is told to ignore."""
+        return TYPE_MASKS[self]
+
+
+#: SET_ATTITUDE_TARGET type_mask values by setpoint kind (bits: 1, 2, 4 ignore body rates, 64
+#: ignore thrust, 128 ignore attitude); the keys compare equal to their names as strings.
+TYPE_MASKS = {SetpointKind.ATTITUDE_THRUST: 1 | 2 | 4, SetpointKind.RATES_THRUST: 128,
+              SetpointKind.ATTITUDE_RATES_THRUST: 0}
 
 PX4_MAIN_MODE_OFFBOARD = 6
 
@@ -70,25 +92,39 @@ def rates_frd_to_flu(omega_frd: np.ndarray) -> np.ndarray:
     return F_FLU_FRD @ np.asarray(omega_frd, dtype=float)
 
 
+class ThrustKind(str, Enum):
+    """How newtons map to PX4's normalised thrust (the ``thrust_model`` parameter)."""
+
+    HOVER = 'hover'  #: u = hover_throttle f / ((M + m) g)
+    QUADRATIC = 'quadratic'  #: u = sqrt(f / f_max)
+
+    def __str__(self) -> str:
+        return self.value
+
+
 @dataclass(frozen=True)
 class ThrustModel:
     """Collective thrust [N] <-> PX4 normalised thrust [0, 1].
 
     Attributes:
-        kind: ``hover`` (linear through the hover point) or ``quadratic``.
+        kind: :class:`ThrustKind` (its string value is accepted and converted): ``hover``
+            (linear through the hover point) or ``quadratic``.
         hover_thrust_n: (M + m) g [N] (``hover``).
         hover_throttle: normalised thrust that holds (M + m) g (``hover``).
         max_thrust_n: thrust at normalised 1 (``quadratic``) [N].
     """
 
-    kind: str
+    kind: ThrustKind
     hover_thrust_n: float
     hover_throttle: float = 0.5
     max_thrust_n: float = 1.0
 
     def __post_init__(self) -> None:
-        if self.kind not in ('hover', 'quadratic'):
-            raise ValueError(f"thrust model must be 'hover' or 'quadratic', got {self.kind!r}")
+        try:
+            object.__setattr__(self, 'kind', ThrustKind(self.kind))
+        except ValueError:
+            raise ValueError(f"thrust model must be 'hover' or 'quadratic', got "
+                             f"{str(self.kind)!r}") from None
         for name in ('hover_thrust_n', 'hover_throttle', 'max_thrust_n'):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
@@ -100,7 +136,7 @@ class ThrustModel:
         """N -> [0, 1] (clamped; non-finite -> 0)."""
         if not math.isfinite(thrust_n) or thrust_n <= 0.0:
             return 0.0
-        if self.kind == 'hover':
+        if self.kind is ThrustKind.HOVER:
             u = self.hover_throttle * thrust_n / self.hover_thrust_n
         else:
             u = math.sqrt(thrust_n / self.max_thrust_n)
@@ -109,7 +145,7 @@ class ThrustModel:
     def newtons(self, normalised: float) -> float:
         """[0, 1] -> N (the input clamped first)."""
         u = min(1.0, max(0.0, normalised)) if math.isfinite(normalised) else 0.0
-        if self.kind == 'hover':
+        if self.kind is ThrustKind.HOVER:
             return u * self.hover_thrust_n / self.hover_throttle
         return u * u * self.max_thrust_n
 
