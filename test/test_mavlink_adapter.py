@@ -1,6 +1,15 @@
-"""ENU/FLU <-> NED/FRD and the thrust model: known cases, round trips, a fuzzed encoder."""
+"""ENU/FLU <-> NED/FRD, the thrust model, the MAVLink link and the emulated PX4.
 
+Frames and thrust: known cases, round trips, a fuzzed encoder. The link and the emulator over
+real UDP sockets on 127.0.0.1, without ROS.
+"""
+
+import errno
 import math
+import os
+import socket
+import threading
+import time
 
 import numpy as np
 import pytest
@@ -8,10 +17,14 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from fts_aerial.core.command import AttitudeThrustCommand
-from fts_aerial.core.so3 import exp_so3, quat_to_rot, rot_x, rot_y, rot_z
-from msg_adapters.mavlink import (TYPE_MASKS, ThrustModel, decode_attitude_target,
-                                  encode_attitude_target, limit_tilt, rates_flu_to_frd,
+from fts_aerial.core.params import ParamsError
+from fts_aerial.core.so3 import exp_so3, quat_to_rot, rot_to_quat, rot_x, rot_y, rot_z
+from fts_aerial.sim.px4_emulator import Px4Emulator
+from msg_adapters.mavlink import (PX4_MAIN_MODE_OFFBOARD, TYPE_MASKS, SetpointKind, ThrustKind,
+                                  ThrustModel, decode_attitude_target, encode_attitude_target,
+                                  encode_attitude_target_floats, limit_tilt, rates_flu_to_frd,
                                   rotation_enu_to_ned, rotation_ned_to_enu)
+from msg_adapters.mavlink_link import MavlinkLink, check_url, load_signing_key
 
 HOVER = ThrustModel('hover', hover_thrust_n=16.072, hover_throttle=0.55)
 QUAD = ThrustModel('quadratic', hover_thrust_n=16.072, max_thrust_n=48.04)
@@ -56,8 +69,17 @@ def test_thrust_model_round_trip_and_clamps(model):
         assert model.newtons(model.normalise(f)) == pytest.approx(f, abs=1e-9)
     assert model.normalise(1e9) == 1.0 and model.normalise(-5.0) == 0.0
     assert model.normalise(float('nan')) == 0.0
-    with pytest.raises(ValueError):
+
+
+def test_thrust_kind_is_an_enum_that_reads_as_the_parameter_string():
+    assert HOVER.kind is ThrustKind.HOVER and QUAD.kind is ThrustKind.QUADRATIC
+    assert HOVER.kind == 'hover' and f'{QUAD.kind}' == 'quadratic' and str(HOVER.kind) == 'hover'
+    assert ThrustModel(ThrustKind.HOVER, 16.072, 0.55) == HOVER
+    with pytest.raises(ValueError, match="'hover' or 'quadratic', got 'linear'"):
         ThrustModel('linear', 1.0)
+    # the setpoint kinds key the type masks by their parameter strings too
+    assert SetpointKind('rates_thrust').type_mask == TYPE_MASKS['rates_thrust'] == 128
+    assert [str(k) for k in SetpointKind] == list(TYPE_MASKS)
 
 
 class _Msg:
@@ -120,8 +142,6 @@ def test_fuzzed_commands_never_put_a_bad_field_on_the_wire(q, rates, thrust, mod
 def test_quaternion_path_is_the_matrix_conversion_p_r_f():
     """The bridge's float path (q_P q q_F) against R_ned = P R F on matrices, tilted beyond the
     limit or not, with any quaternion norm and sign."""
-    from fts_aerial.core.so3 import rot_to_quat
-    from msg_adapters.mavlink import encode_attitude_target_floats
     rng = np.random.default_rng(4)
     tilt_max = math.radians(35)
     for _ in range(300):
@@ -135,3 +155,256 @@ def test_quaternion_path_is_the_matrix_conversion_p_r_f():
         np.testing.assert_allclose(t.q_wxyz, expected, atol=1e-12)
         np.testing.assert_allclose(t.body_rates_frd, np.clip(rates_flu_to_frd(rates), -2, 2))
         assert t.thrust == pytest.approx(HOVER.normalise(20.0))
+
+
+# -- the link, over UDP on 127.0.0.1 ---------------------------------------------------------
+
+DEADLINE_S = 10.0  # generous: the machine may be busy
+
+
+def _free_port():
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(('127.0.0.1', 0))
+        return s.getsockname()[1]
+
+
+def _wait_for(predicate, what, timeout=DEADLINE_S):
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        assert time.monotonic() < deadline, f'{what}: not within {timeout} s'
+        time.sleep(0.005)
+
+
+class _Inbox:
+    """Collects what a link's receive thread hands over."""
+
+    def __init__(self):
+        self.messages = []
+        self.errors = []
+
+    def __call__(self, msg):
+        self.messages.append(msg)
+
+    def of(self, kind):
+        return [m for m in self.messages if m.get_type() == kind]
+
+
+def _heartbeat(m):
+    m.heartbeat_send(18, 8, 0, 0, 4)
+
+
+def _key_file(tmp_path, name, key):
+    path = tmp_path / name
+    path.write_bytes(key)
+    return path
+
+
+def _open_fds():
+    return len(os.listdir('/proc/self/fd'))
+
+
+@pytest.mark.parametrize('url', ['udpin:127.0.0.1:14540', 'udpout:localhost:14580',
+                                 'tcp:127.0.0.1:5760', 'tcpin:0.0.0.0:5760', '/dev/ttyACM0'])
+def test_good_urls_pass(url):
+    assert check_url(url) == url
+
+
+@pytest.mark.parametrize('url, why', [('', 'not a MAVLink URL'), ('http://x:1', 'not a MAVLink'),
+                                      ('udpin:14540', 'HOST:PORT'),
+                                      ('udpout:127.0.0.1:70000', '1..65535'),
+                                      ('udpout:127.0.0.1:port', 'HOST:PORT')])
+def test_bad_urls_name_the_parameter_and_the_url(url, why):
+    with pytest.raises(ParamsError, match=why) as info:
+        MavlinkLink(url, system_id=1, component_id=1, on_message=print, source='vehicle.yaml',
+                    url_key='mavlink.url')
+    assert info.value.source == 'vehicle.yaml' and info.value.key == 'mavlink.url'
+    assert repr(url) in str(info.value)
+
+
+def test_signing_key_raw_or_hex_else_refused_with_the_file_named(tmp_path):
+    key = bytes(range(32))
+    assert load_signing_key(_key_file(tmp_path, 'raw.bin', key)) == key
+    assert load_signing_key(_key_file(tmp_path, 'hex.txt', key.hex().encode() + b'\n')) == key
+    short = _key_file(tmp_path, 'short.bin', key[:31])
+    with pytest.raises(ParamsError, match='32 raw bytes or 64 hexadecimal') as info:
+        load_signing_key(short, source='node /fts/plant parameters',
+                         key='mavlink.signing_key_file')
+    assert info.value.key == 'mavlink.signing_key_file' and 'short.bin' in str(info.value)
+    with pytest.raises(ParamsError, match='cannot read'):
+        load_signing_key(tmp_path / 'missing.bin')
+
+
+def test_constructor_opens_nothing_open_binds_close_releases(tmp_path):
+    port = _free_port()
+    fds, threads = _open_fds(), threading.active_count()
+    link = MavlinkLink(f'udpin:127.0.0.1:{port}', system_id=1, component_id=1,
+                       on_message=_Inbox(), signing_key_file=tmp_path / 'not_read_yet.bin')
+    assert (_open_fds(), threading.active_count()) == (fds, threads) and not link.is_open
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(('127.0.0.1', port))  # the port is still free
+    with pytest.raises(RuntimeError, match='not open'):
+        link.send(_heartbeat)
+    with pytest.raises(ParamsError, match='not_read_yet.bin'):  # open() reads the key file
+        link.open()
+    assert not link.is_open and threading.active_count() == threads
+
+    link = MavlinkLink(f'udpin:127.0.0.1:{port}', system_id=1, component_id=1,
+                       on_message=_Inbox())
+    with link:
+        assert link.is_open and threading.active_count() == threads + 1
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            with pytest.raises(OSError) as info:
+                s.bind(('127.0.0.1', port))
+            assert info.value.errno == errno.EADDRINUSE
+        with pytest.raises(RuntimeError, match='already open'):
+            link.open()
+    assert not link.is_open and threading.active_count() == threads
+    assert _open_fds() == fds
+    link.close()  # again: nothing
+
+
+def test_a_port_in_use_is_a_params_error_at_open():
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(('127.0.0.1', 0))
+        url = f'udpin:127.0.0.1:{s.getsockname()[1]}'
+        link = MavlinkLink(url, system_id=1, component_id=1, on_message=_Inbox())
+        with pytest.raises(ParamsError, match='cannot open') as info:
+            link.open()
+    assert info.value.key == 'url' and url in str(info.value)
+
+
+def test_udpin_and_udpout_exchange_messages_both_ways():
+    port = _free_port()
+    vehicle, computer = _Inbox(), _Inbox()
+    with MavlinkLink(f'udpin:127.0.0.1:{port}', system_id=1, component_id=1,
+                     on_message=vehicle) as listening, \
+            MavlinkLink(f'udpout:127.0.0.1:{port}', system_id=7, component_id=191,
+                        on_message=computer) as sending:
+        assert listening.send(_heartbeat)  # nobody heard yet: nothing goes out
+        _wait_for(lambda: sending.send(_heartbeat) and vehicle.of('HEARTBEAT'), 'heartbeat in')
+        got = vehicle.of('HEARTBEAT')[0]
+        assert (got.get_srcSystem(), got.get_srcComponent(), got.type) == (7, 191, 18)
+        # the listening side now answers whoever it heard
+        listening.send(lambda m: m.statustext_send(6, b'hello'))
+        _wait_for(lambda: computer.of('STATUSTEXT'), 'reply out')
+        assert computer.of('STATUSTEXT')[0].text == 'hello'
+        assert 0 <= sending.time_boot_ms() < 1000 * DEADLINE_S
+
+
+def test_a_handler_that_raises_is_reported_and_the_thread_goes_on():
+    port = _free_port()
+    seen, errors = [], []
+
+    def handler(msg):
+        seen.append(msg)
+        if len(seen) == 1:
+            raise KeyError('first')
+
+    with MavlinkLink(f'udpin:127.0.0.1:{port}', system_id=1, component_id=1,
+                     on_message=handler, on_error=errors.append), \
+            MavlinkLink(f'udpout:127.0.0.1:{port}', system_id=2, component_id=1,
+                        on_message=_Inbox()) as sending:
+        _wait_for(lambda: sending.send(_heartbeat) and len(seen) >= 2, 'two heartbeats')
+    assert isinstance(errors[0], KeyError) and len(errors) == 1
+
+
+@pytest.mark.parametrize('accept_unsigned', [False, True])
+def test_signing_refuses_unsigned_and_wrong_keys_unless_told(tmp_path, accept_unsigned):
+    key, other = bytes(range(32)), bytes(range(1, 33))
+    port = _free_port()
+    inbox = _Inbox()
+    with MavlinkLink(f'udpin:127.0.0.1:{port}', system_id=1, component_id=1, on_message=inbox,
+                     signing_key_file=_key_file(tmp_path, 'key.bin', key),
+                     accept_unsigned=accept_unsigned) as vehicle:
+        def heard(sysid):
+            return any(m.get_srcSystem() == sysid for m in inbox.of('HEARTBEAT'))
+
+        def counter(name):
+            return vehicle.signing_counters()[name]
+
+        # each sender sends until the vehicle has taken or refused its heartbeat
+        for sysid, k, done in ((2, None, lambda: heard(2) or counter('rejected_unsigned')),
+                               (3, other, lambda: counter('bad_signatures')),
+                               (4, key, lambda: heard(4))):
+            key_file = None if k is None else _key_file(tmp_path, f'{sysid}.bin', k)
+            with MavlinkLink(f'udpout:127.0.0.1:{port}', system_id=sysid, component_id=191,
+                             on_message=_Inbox(), signing_key_file=key_file) as sender:
+                _wait_for(lambda: sender.send(_heartbeat) and done(), f'sender {sysid}')
+        counts = vehicle.signing_counters()
+    taken = {m.get_srcSystem() for m in inbox.of('HEARTBEAT')}
+    assert counts['bad_signatures'] >= 1  # the wrong key
+    if accept_unsigned:
+        assert taken == {2, 3, 4} and counts['rejected_unsigned'] == 0
+    else:
+        assert taken == {4} and counts['rejected_unsigned'] >= 2  # unsigned and wrong key
+
+
+# -- the emulated PX4, driven from a link as the bridge drives it -----------------------------
+
+class _Log:
+    def __init__(self):
+        self.lines = []
+
+    def info(self, message):
+        self.lines.append(message)
+
+    warning = info
+
+
+def _command(link, command, *params):
+    p = list(params) + [0.0] * (7 - len(params))
+    link.send(lambda m: m.command_long_send(1, 1, command, 0, *p))
+
+
+def _ack(inbox, command, n):
+    """The n-th COMMAND_ACK (from 1) for ``command``, waited for."""
+    _wait_for(lambda: len([a for a in inbox.of('COMMAND_ACK') if a.command == command]) >= n,
+              f'COMMAND_ACK {n} for {command}')
+    return [a for a in inbox.of('COMMAND_ACK') if a.command == command][n - 1].result
+
+
+def test_emulator_arms_refuses_offboard_without_a_stream_flies_it_and_fails_safe():
+    port = _free_port()
+    log, inbox = _Log(), _Inbox()
+    px4 = Px4Emulator(f'udpin:127.0.0.1:{port}', HOVER, system_id=1, loss_timeout_s=0.3,
+                      signing_key_file=None, logger=log)
+    assert not px4.link.is_open  # constructed, nothing open
+    rd = rot_z(0.4) @ rot_x(0.1)
+    target = encode_attitude_target_floats(tuple(rot_to_quat(rd)), (0.1, -0.2, 0.3), 12.0, HOVER,
+                                           type_mask=TYPE_MASKS['attitude_thrust'],
+                                           tilt_max_rad=1.0, max_rate_rad_s=4.0,
+                                           max_thrust_n=40.0)
+
+    def send_setpoint(m):
+        m.set_attitude_target_send(0, 1, 1, target.type_mask, list(target.q_wxyz),
+                                   *target.body_rates_frd, target.thrust)
+
+    with px4, MavlinkLink(f'udpout:127.0.0.1:{port}', system_id=1, component_id=191,
+                          on_message=inbox) as bridge:
+        _command(bridge, 400, 1.0)  # arm
+        assert _ack(inbox, 400, 1) == 0 and px4.armed
+        _command(bridge, 176, 1.0, float(PX4_MAIN_MODE_OFFBOARD))
+        assert _ack(inbox, 176, 1) == 1 and not px4.offboard  # no stream: temporarily rejected
+        _wait_for(lambda: bridge.send(send_setpoint) and px4.streaming(), 'setpoint stream')
+        sp = px4.setpoint()
+        np.testing.assert_allclose(sp.rotation, rd, atol=1e-6)  # float32 on the wire
+        assert sp.thrust_n == pytest.approx(12.0, rel=1e-6)
+        assert sp.use_attitude and not sp.use_rates
+        _command(bridge, 176, 1.0, float(PX4_MAIN_MODE_OFFBOARD))
+        assert _ack(inbox, 176, 2) == 0 and px4.offboard and px4.flying
+        px4.send_heartbeat()
+        _wait_for(lambda: inbox.of('HEARTBEAT'), 'heartbeat')
+        beat = inbox.of('HEARTBEAT')[-1]
+        assert beat.base_mode & 128 and (beat.custom_mode >> 16) & 0xFF == PX4_MAIN_MODE_OFFBOARD
+        # the stream stops: after the loss timeout the vehicle fails safe, reported as AUTO.LAND
+        _wait_for(px4.check_loss, 'offboard-loss failsafe')
+        assert not px4.streaming(window_s=px4.loss_timeout_s) and px4.flying
+        px4.send_heartbeat()
+        _wait_for(lambda: (inbox.of('HEARTBEAT')[-1].custom_mode >> 16) & 0xFF == 4, 'AUTO')
+        assert inbox.of('HEARTBEAT')[-1].custom_mode >> 24 == 6  # LAND
+        _command(bridge, 31000)
+        assert _ack(inbox, 31000, 1) == 3  # unsupported
+    assert not px4.link.is_open
+    assert px4.counters() == {'setpoints_accepted': px4.accepted, 'setpoints_invalid': 0,
+                              'rejected_unsigned': 0, 'bad_signatures': 0}
+    assert any('failsafe' in line for line in log.lines)

@@ -1,9 +1,9 @@
-"""The flight-controller side of the plant's MAVLink mode: behaves like a PX4 vehicle on a link.
+"""An emulated PX4 on a MAVLink link: the flight-controller side of the plant's MAVLink mode.
 
-It listens on UDP, decodes SET_ATTITUDE_TARGET (NED/FRD back to ENU/FLU through
+It listens (``udpin:HOST:PORT``), decodes SET_ATTITUDE_TARGET (NED/FRD back to ENU/FLU through
 ``msg_adapters.mavlink``), honours arm/disarm (MAV_CMD_COMPONENT_ARM_DISARM) and the OFFBOARD
 mode switch (MAV_CMD_DO_SET_MODE, custom main mode 6) with COMMAND_ACK, sends HEARTBEAT as a
-PX4 quadrotor with its armed state and mode, and ATTITUDE_QUATERNION when the plant asks. Like
+PX4 quadrotor with its armed state and mode, and ATTITUDE_QUATERNION when its owner asks. Like
 PX4 it refuses OFFBOARD unless setpoints are streaming, and after ``loss_timeout_s`` without
 setpoints in OFFBOARD it fails safe (level attitude, descending; reported as AUTO.LAND).
 
@@ -11,22 +11,23 @@ With a signing key every outgoing message is signed and unsigned, wrongly signed
 incoming messages are rejected (pymavlink's MAVLink 2 signing: signature and per-stream
 timestamp checks), and counted.
 
-The receive thread only records; the plant's executor thread reads :meth:`setpoint`.
+No ROS here: the plant node drives it (heartbeat timer, attitude at its mocap rate, the
+autopilot reading :meth:`Px4Emulator.setpoint`), and a test can drive it directly. The
+constructor opens nothing; :meth:`Px4Emulator.open` opens the link and starts its receive
+thread, which only records what arrives.
 """
 
 from __future__ import annotations
 
-import os
-import threading
 import time
 from dataclasses import dataclass
-from typing import Any
+from pathlib import Path
+from typing import Any, Protocol
 
-os.environ.setdefault('MAVLINK20', '1')
+import numpy as np
 
-import numpy as np  # noqa: E402
-
-from msg_adapters import mavlink as mav_adapter  # noqa: E402
+from msg_adapters import mavlink as mav_adapter
+from msg_adapters.mavlink_link import MavlinkLink
 
 __all__ = ['Px4Emulator', 'Setpoint']
 
@@ -34,9 +35,24 @@ MAV_TYPE_QUADROTOR = 2
 MAV_AUTOPILOT_PX4 = 12
 MAV_MODE_FLAG_SAFETY_ARMED = 128
 MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
+MAV_CMD_COMPONENT_ARM_DISARM = 400
+MAV_CMD_DO_SET_MODE = 176
+MAV_RESULT_ACCEPTED = 0
+MAV_RESULT_TEMPORARILY_REJECTED = 1
+MAV_RESULT_UNSUPPORTED = 3
 PX4_MAIN_MODE_POSCTL = 3
 PX4_MAIN_MODE_AUTO = 4
 PX4_SUB_MODE_AUTO_LAND = 6
+
+
+class Logger(Protocol):
+    """What the emulator logs through (an rclpy logger or a ``logging.Logger``)."""
+
+    def info(self, message: str) -> Any:
+        """Log ``message`` at info level."""
+
+    def warning(self, message: str) -> Any:
+        """Log ``message`` at warning level."""
 
 
 @dataclass(frozen=True)
@@ -52,29 +68,51 @@ class Setpoint:
 
 
 class Px4Emulator:
-    """MAVLink endpoint of the simulated vehicle."""
+    """MAVLink endpoint of the simulated vehicle.
 
-    def __init__(self, conn: Any, model: mav_adapter.ThrustModel, *, loss_timeout_s: float,
-                 signing_key: bytes | None, logger: Any) -> None:
-        self.conn = conn
+    Args:
+        url: where it listens, e.g. ``udpin:127.0.0.1:14580``.
+        model: newtons <-> normalised thrust, as the bridge's.
+        system_id: the vehicle's MAVLink system id (component 1, the autopilot).
+        loss_timeout_s: OFFBOARD without a setpoint this long enters the failsafe [s].
+        signing_key_file: the 32-byte key; with it unsigned messages are refused.
+        logger: where arming, mode changes and the failsafe are told.
+        source, url_key, key_file_key: how a bad URL or key file is named in the error.
+    """
+
+    def __init__(self, url: str, model: mav_adapter.ThrustModel, *, system_id: int,
+                 loss_timeout_s: float, signing_key_file: str | Path | None, logger: Logger,
+                 source: str = 'url', url_key: str = 'url',
+                 key_file_key: str = 'signing_key_file') -> None:
         self.model = model
         self.loss_timeout_s = loss_timeout_s
         self.log = logger
-        self.signing = signing_key is not None
-        if signing_key is not None:
-            conn.setup_signing(signing_key, sign_outgoing=True,
-                               allow_unsigned_callback=lambda _mav, _msg_id: False)
+        self.link = MavlinkLink(url, system_id=system_id, component_id=1,
+                                on_message=self._on_message, signing_key_file=signing_key_file,
+                                accept_unsigned=False, source=source, url_key=url_key,
+                                key_file_key=key_file_key, name='px4-rx')
+        self.signing = self.link.signing
         self.armed = False
         self.offboard = False
         self.failsafe = False
         self._setpoint: Setpoint | None = None
         self.accepted = 0
         self.invalid = 0
-        self._boot = time.monotonic()
-        self._lock = threading.Lock()
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._receive, name='px4-rx', daemon=True)
-        self._thread.start()
+
+    def open(self) -> Px4Emulator:
+        """Open the link and start listening; returns the emulator."""
+        self.link.open()
+        return self
+
+    def close(self) -> None:
+        """Stop listening and close the link."""
+        self.link.close()
+
+    def __enter__(self) -> Px4Emulator:
+        return self.open()
+
+    def __exit__(self, *_exc: object) -> None:
+        self.close()
 
     # state ------------------------------------------------------------------------------------
     def setpoint(self) -> Setpoint | None:
@@ -119,31 +157,20 @@ class Px4Emulator:
     def send_attitude(self, rotation_enu: np.ndarray, omega_flu: np.ndarray) -> None:
         """ATTITUDE_QUATERNION (NED/FRD)."""
         q, w = mav_adapter.attitude_quaternion_fields(rotation_enu, omega_flu)
-        t = int((time.monotonic() - self._boot) * 1000) & 0xFFFFFFFF
+        t = self.link.time_boot_ms()
         self._send(lambda m: m.attitude_quaternion_send(t, *q, *w))
 
-    def _send(self, fn: Any) -> None:
-        # udpin learns the peer from its first datagram; before that pymavlink drops the send
-        with self._lock:
-            try:
-                fn(self.conn.mav)
-            except OSError:
-                pass
+    def _send(self, write: Any) -> None:
+        # udpin learns the peer from its first datagram; until then pymavlink sends nothing
+        self.link.send(write)
 
-    # in ---------------------------------------------------------------------------------------
-    def _receive(self) -> None:
-        while not self._stop.is_set():
-            try:
-                msg = self.conn.recv_match(blocking=True, timeout=0.1)
-            except Exception:  # noqa: BLE001 -- keep listening whatever arrives
-                continue
-            if msg is None or msg.get_type() == 'BAD_DATA':
-                continue
-            kind = msg.get_type()
-            if kind == 'SET_ATTITUDE_TARGET':
-                self._on_target(msg)
-            elif kind == 'COMMAND_LONG':
-                self._on_command(msg)
+    # in (on the link's receive thread) --------------------------------------------------------
+    def _on_message(self, msg: Any) -> None:
+        kind = msg.get_type()
+        if kind == 'SET_ATTITUDE_TARGET':
+            self._on_target(msg)
+        elif kind == 'COMMAND_LONG':
+            self._on_command(msg)
 
     def _on_target(self, msg: Any) -> None:
         got = mav_adapter.decode_attitude_target(msg, self.model)
@@ -156,8 +183,8 @@ class Px4Emulator:
         self.accepted += 1
 
     def _on_command(self, msg: Any) -> None:
-        result = 0
-        if msg.command == 400:  # MAV_CMD_COMPONENT_ARM_DISARM
+        result = MAV_RESULT_ACCEPTED
+        if msg.command == MAV_CMD_COMPONENT_ARM_DISARM:
             if msg.param1 >= 0.5:
                 self.armed = True
                 self.log.info('armed')
@@ -166,7 +193,7 @@ class Px4Emulator:
                 self.offboard = False
                 self.failsafe = False
                 self.log.info('disarmed')
-        elif msg.command == 176:  # MAV_CMD_DO_SET_MODE
+        elif msg.command == MAV_CMD_DO_SET_MODE:
             main_mode = int(round(msg.param2))
             if main_mode == mav_adapter.PX4_MAIN_MODE_OFFBOARD:
                 if self.streaming():
@@ -174,23 +201,16 @@ class Px4Emulator:
                     self.failsafe = False
                     self.log.info('OFFBOARD')
                 else:
-                    result = 1  # temporarily rejected: no setpoint stream
+                    result = MAV_RESULT_TEMPORARILY_REJECTED  # no setpoint stream
                     self.log.warning('OFFBOARD refused: no setpoint stream')
             else:
                 self.offboard = False
                 self.log.info(f'mode {main_mode}')
         else:
-            result = 3  # unsupported
+            result = MAV_RESULT_UNSUPPORTED
         self._send(lambda m: m.command_ack_send(msg.command, result))
 
     def counters(self) -> dict[str, int]:
         """Accepted and rejected setpoints (signing rejections from pymavlink)."""
-        sig = self.conn.mav.signing
         return {'setpoints_accepted': self.accepted, 'setpoints_invalid': self.invalid,
-                'rejected_unsigned': sig.reject_count, 'bad_signatures': sig.badsig_count}
-
-    def close(self) -> None:
-        """Stop listening."""
-        self._stop.set()
-        self._thread.join(timeout=1.0)
-        self.conn.close()
+                **self.link.signing_counters()}
