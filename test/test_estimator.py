@@ -6,8 +6,8 @@ import pytest
 from fts_aerial.core.estimator import (AlphaBetaTracker, Estimator, EstimatorParams, Rejection,
                                        SwingStatus, swing_from_positions)
 from fts_aerial.core.plant import payload_offset
+from fts_aerial.core.timing import NS
 
-NS = 1_000_000_000
 Q_LEVEL = np.array([1.0, 0.0, 0.0, 0.0])
 
 
@@ -16,7 +16,8 @@ def test_swing_from_positions_inverts_the_payload_model():
     for _ in range(100):
         th = rng.uniform(-1.4, 1.4, 2)
         quad = rng.normal(size=3)
-        theta, length = swing_from_positions(quad, quad + 0.98 * payload_offset(th))
+        payload = quad + 0.98 * np.array(payload_offset(th))
+        theta, length = swing_from_positions(tuple(quad), tuple(payload))
         np.testing.assert_allclose(theta, th, atol=1e-12)
         assert length == pytest.approx(0.98)
 

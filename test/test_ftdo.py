@@ -3,7 +3,9 @@
 import numpy as np
 import pytest
 
-from fts_aerial.core.ftdo import FiniteTimeObserver, Ftdo, chi_rate, virtual_signal
+from fts_aerial.core import vec3
+from fts_aerial.core.ftdo import FiniteTimeObserver, Ftdo
+from fts_aerial.core.params import Switching
 from fts_aerial.core.plant import Plant, PlantState
 
 
@@ -20,13 +22,13 @@ def _simulate(observer, disturbance, dt=0.01, steps=300, input_accel=None):
     for k in range(steps):
         t = k * dt
         a = np.zeros(3) if input_accel is None else input_accel(t)
-        out.append(observer.update(v, dt))
+        out.append(observer.step(vec3.vec(v), dt))
         observer.set_input(a)
         v = v + dt * (a + disturbance(t))  # exact for piecewise-constant a + d
     return np.array(out)
 
 
-@pytest.mark.parametrize('switching', ['sgn', 'tanh'])
+@pytest.mark.parametrize('switching', [Switching.SGN, 'tanh'])
 def test_constant_disturbance_converges_in_finite_time(switching):
     d = np.array([2.0, -1.0, 0.5])
     est = _simulate(_observer(switching), lambda t: d,
@@ -58,9 +60,8 @@ def test_rotational_loop_estimates_torque_on_the_plant(vehicle, hover_scenario):
     f = vehicle.hover_thrust_n
     for _ in range(200):
         st = plant.state
-        a_hat, tau_hat = obs.update(st.velocity, st.swing, st.swing_rate, st.angular_velocity,
-                                    0.01)
-        tau_cmd = -tau_hat  # cancel what is estimated, so the body stays near level
+        a_hat, tau_hat = _observe(obs, st)
+        tau_cmd = -np.array(tau_hat)  # cancel what is estimated, so the body stays near level
         obs.set_input(f, tau_cmd, st.rotation, st.angular_velocity)
         plant.step(f, tau_cmd, 0.01, torque_disturbance_body=tau_dis)
     np.testing.assert_allclose(tau_hat, tau_dis, rtol=2e-3, atol=2e-5)
@@ -74,20 +75,23 @@ def test_translational_loop_estimates_a_force_with_swing(vehicle, hover_scenario
     f = vehicle.hover_thrust_n
     for _ in range(400):
         st = plant.state
-        a_hat, _ = obs.update(st.velocity, st.swing, st.swing_rate, st.angular_velocity, 0.01)
+        a_hat, _ = _observe(obs, st)
         obs.set_input(f, np.zeros(3), st.rotation, st.angular_velocity)
         plant.step(f, np.zeros(3), 0.01, force_disturbance_world=force)
-    np.testing.assert_allclose(vehicle.total_mass_kg * a_hat, force, atol=2e-3)
+    np.testing.assert_allclose(vehicle.total_mass_kg * np.array(a_hat), force, atol=2e-3)
 
 
-def test_virtual_signal_rate_is_its_derivative(vehicle):
-    rng = np.random.default_rng(0)
-    p, v = rng.normal(size=3), rng.normal(size=3)
-    th, w = rng.uniform(-1, 1, 2), rng.uniform(-2, 2, 2)
-    h = 1e-6
-    num = (virtual_signal(vehicle, p + h * v, th + h * w)
-           - virtual_signal(vehicle, p - h * v, th - h * w)) / (2 * h)
-    np.testing.assert_allclose(chi_rate(vehicle, v, th, w), num, atol=1e-7)
+def _observe(obs, state, dt=0.01):
+    return obs.step(vec3.vec(state.velocity), state.swing.tolist(), state.swing_rate.tolist(),
+                    vec3.vec(state.angular_velocity), dt)
+
+
+def test_switching_is_a_mode_named_as_in_the_parameter_files():
+    obs = _observer('sgn')
+    assert obs.switching is Switching.SGN
+    assert obs.switching == 'sgn' and f'{obs.switching}' == 'sgn'
+    with pytest.raises(ValueError, match='sign'):
+        _observer('sign')
 
 
 def test_resync_keeps_the_estimate_across_a_gap():
@@ -99,8 +103,8 @@ def test_resync_keeps_the_estimate_across_a_gap():
     np.testing.assert_allclose(est[-1], d, rtol=1e-6)
     obs.resync()
     v = np.array([0.3, -0.1, 0.5])  # the rate after the gap, unrelated to the last sample
-    first = obs.update(v, 0.01)
+    first = obs.step(vec3.vec(v), 0.01)
     np.testing.assert_allclose(first, d, rtol=1e-6)
     obs.set_input(np.zeros(3))
-    after = obs.update(v + 0.01 * d, 0.01)
+    after = obs.step(vec3.vec(v + 0.01 * d), 0.01)
     np.testing.assert_allclose(after, d, rtol=1e-3)

@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from fts_aerial.core.params import ParamsError, load_gains, load_vehicle
+from fts_aerial.core.params import ParamsError, Switching, load_gains, load_vehicle
 from fts_aerial.sim.scenario import load_scenario
 
 from conftest import PARAMS, ROOT
@@ -21,7 +21,9 @@ def test_shipped_files_load(hover_scenario, flight_scenario):
     assert flight_scenario.vehicle.cable_length_m == 0.98
     assert flight_scenario.gains.observer.eta_kappa_omega == (20.0, 20.0, 2.0)
     assert load_vehicle(PARAMS / 'vehicle_f450.yaml').inertia[2, 2] == 0.0184
-    assert load_gains(PARAMS / 'gains_hover.yaml').observer.switching_gain == 10.0
+    observer = load_gains(PARAMS / 'gains_hover.yaml').observer
+    assert observer.switching_gain == 10.0
+    assert observer.switching is Switching.TANH and str(observer.switching) == 'tanh'
 
 
 def _write(tmp_path: Path, name: str, doc) -> Path:
@@ -58,6 +60,16 @@ def test_bad_vehicle_names_file_and_key(tmp_path, changes, key, why):
     assert info.value.source == str(path)
     assert info.value.key == key
     assert why in str(info.value)
+
+
+def test_bad_switching_names_file_and_key(tmp_path):
+    doc = yaml.safe_load((PARAMS / 'gains_hover.yaml').read_text())
+    doc['/fts/controller']['ros__parameters']['gains']['ftdo']['switching'] = 'sign'
+    path = _write(tmp_path, 'g.yaml', doc)
+    with pytest.raises(ParamsError) as info:
+        load_gains(path)
+    assert info.value.key == 'gains.ftdo.switching'
+    assert 'must be one of sgn, tanh' in str(info.value)
 
 
 def test_not_yaml_and_missing_file(tmp_path):

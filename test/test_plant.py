@@ -5,7 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from fts_aerial.core.plant import Plant, PlantState, outer_loop_matrices, payload_offset
+from fts_aerial.core.plant import (Plant, PlantState, outer_loop_matrices, payload_offset,
+                                   payload_offset_rate, total_energy)
 from fts_aerial.core.so3 import exp_so3, rot_x
 
 
@@ -66,7 +67,7 @@ def test_energy_balance_with_large_swing(vehicle):
                     rotation=rot_x(0.2), angular_velocity=np.array([0.4, -0.3, 0.2]))
     plant = Plant(vehicle, st)
     f = 0.9 * vehicle.hover_thrust_n
-    e0 = plant.energy
+    e0 = total_energy(vehicle, plant.state)
     work = 0.0
     dt = 1e-3
     power_prev = f * plant.state.rotation[:, 2] @ plant.state.velocity
@@ -75,7 +76,7 @@ def test_energy_balance_with_large_swing(vehicle):
         power = f * s.rotation[:, 2] @ s.velocity
         work += 0.5 * (power + power_prev) * dt
         power_prev = power
-    assert abs(plant.energy - e0 - work) < 1e-5 * (abs(work) + 1.0)
+    assert abs(total_energy(vehicle, plant.state) - e0 - work) < 1e-5 * (abs(work) + 1.0)
     assert abs(work) > 1.0  # the check is not vacuous
 
 
@@ -105,9 +106,21 @@ def test_rotation_stays_on_so3(vehicle):
 
 def test_payload_position(vehicle):
     plant = Plant(vehicle, PlantState(position=np.array([1, 2, 3.0]), swing=np.array([0.3, -0.2])))
+    offset = np.array(payload_offset([0.3, -0.2]))
     np.testing.assert_allclose(plant.payload_position,
-                               [1, 2, 3.0] + vehicle.cable_length_m * payload_offset([0.3, -0.2]))
-    assert np.linalg.norm(payload_offset([0.3, -0.2])) == pytest.approx(1.0)
+                               [1, 2, 3.0] + vehicle.cable_length_m * offset)
+    assert np.linalg.norm(offset) == pytest.approx(1.0)
+
+
+def test_payload_offset_rate_is_its_derivative():
+    """p' = B(Theta) Theta', the term chi' of the FTDO and mu' of (25) are made of."""
+    rng = np.random.default_rng(0)
+    h = 1e-6
+    for _ in range(20):
+        swing, rate = rng.uniform(-1.4, 1.4, 2), rng.uniform(-2.0, 2.0, 2)
+        numeric = (np.array(payload_offset(swing + h * rate))
+                   - np.array(payload_offset(swing - h * rate))) / (2 * h)
+        np.testing.assert_allclose(payload_offset_rate(swing, rate), numeric, atol=1e-8)
 
 
 def test_bad_step_is_refused(vehicle):

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from fts_aerial.core import vec3
-from fts_aerial.core.so3 import exp_so3
+from fts_aerial.core.so3 import exp_so3, sk
 
 
 @pytest.fixture
@@ -24,10 +24,28 @@ def test_products_match_numpy(rng):
         assert vec3.norm(ta) == pytest.approx(np.linalg.norm(a), abs=1e-14)
         np.testing.assert_allclose(vec3.mul(tm, ta), m @ a, atol=1e-13)
         np.testing.assert_allclose(vec3.mul_t(tm, ta), m.T @ a, atol=1e-13)
-        np.testing.assert_allclose(vec3.matrix(vec3.matmul(tm, tn)), m @ n, atol=1e-13)
         np.testing.assert_allclose(vec3.matrix(vec3.matmul_t(tm, tn)), m.T @ n, atol=1e-13)
         np.testing.assert_allclose(vec3.column(tm, 2), m[:, 2])
         np.testing.assert_allclose(vec3.axpy(0.3, ta, tb), 0.3 * a + b, atol=1e-15)
+        # vex inverts sk(x) y = x cross y, and reads the skew part of any matrix
+        np.testing.assert_allclose(vec3.vex(vec3.mat(sk(a) + 0.5 * (m + m.T))), a, atol=1e-14)
+
+
+def test_rotation_rate_recovers_a_constant_body_rate(rng):
+    for _ in range(50):
+        r_prev = exp_so3(rng.normal(size=3))
+        omega, dt = rng.normal(size=3), 0.01
+        r = r_prev @ exp_so3(omega * dt)
+        np.testing.assert_allclose(vec3.rotation_rate(vec3.mat(r_prev), vec3.mat(r), dt), omega,
+                                   atol=1e-10)
+
+
+def test_low_pass_step_response():
+    """y_n = u (1 - (1 - k)^n) for a step u from y_0 = 0."""
+    k, u, y = 0.2, (1.0, -2.0, 0.5), vec3.ZERO
+    for n in range(1, 30):
+        y = vec3.low_pass(y, u, k)
+        np.testing.assert_allclose(y, np.array(u) * (1.0 - (1.0 - k) ** n), atol=1e-14)
 
 
 def test_rotation_conversions_round_trip(rng):

@@ -9,7 +9,7 @@
 
 All share :class:`GeometricController`: from the outer-loop force f_gamma it builds
 r_3d = f_gamma / |f_gamma|, r_2d = r_3d x r_1a / |r_3d x r_1a|, R_d = [r_2d x r_3d, r_2d, r_3d]
-(columns, DESIGN.md section 5), f = f_gamma^T R e3 (36), Omega_d and Omega_d' by a filtered
+(columns, docs/design.md section 5), f = f_gamma^T R e3 (36), Omega_d and Omega_d' by a filtered
 backward difference through the SO(3) log map, and tau by (37). The command is passed through the
 nominal mixer so that the wrench it reports is one the rotors can produce at their speed limits;
 that feasible wrench is what the FTDO takes as the nominal input.
@@ -27,14 +27,13 @@ from fts_aerial.core import vec3
 from fts_aerial.core.damage import Mixer
 from fts_aerial.core.ftdo import Ftdo
 from fts_aerial.core.params import ControllerGains, VehicleParams
-from fts_aerial.core.plant import PlantState
+from fts_aerial.core.plant import PlantState, payload_offset, payload_offset_rate
 from fts_aerial.core.so3 import rot_z, yaw_of
 from fts_aerial.core.vec3 import Mat3, Vec3
 
 __all__ = ['ControlOutput', 'ControlStep', 'GeometricController', 'inner_loop_torque',
            'level_hold', 'hover_thrust_estimate', 'ProposedController', 'PdFtdoController',
-           'EnhancedCouplingController', 'CONTROLLERS', 'make_controller', 'swing_term',
-           'swing_term_rate', 'desired_rotation']
+           'EnhancedCouplingController', 'CONTROLLERS', 'make_controller', 'desired_rotation']
 
 
 @dataclass(frozen=True)
@@ -104,31 +103,6 @@ class ControlStep(NamedTuple):
             f_gamma_n=vec3.array(self.f_gamma_n))
 
 
-def swing_term(vartheta: float, swing: np.ndarray) -> np.ndarray:
-    """mu = vartheta [Sx Cy, Sy, 1 - Cx Cy] of (24) [m]."""
-    return vec3.array(_swing_term(vartheta, swing))
-
-
-def _swing_term(vartheta: float, swing: Sequence[float]) -> Vec3:
-    sx, cx = math.sin(swing[0]), math.cos(swing[0])
-    sy, cy = math.sin(swing[1]), math.cos(swing[1])
-    return (vartheta * (sx * cy), vartheta * sy, vartheta * (1.0 - cx * cy))
-
-
-def swing_term_rate(vartheta: float, swing: np.ndarray, swing_rate: np.ndarray) -> np.ndarray:
-    """mu' of (25) [m/s]."""
-    return vec3.array(_swing_term_rate(vartheta, swing, swing_rate))
-
-
-def _swing_term_rate(vartheta: float, swing: Sequence[float], swing_rate: Sequence[float]
-                     ) -> Vec3:
-    sx, cx = math.sin(swing[0]), math.cos(swing[0])
-    sy, cy = math.sin(swing[1]), math.cos(swing[1])
-    dtx, dty = float(swing_rate[0]), float(swing_rate[1])
-    return (vartheta * (dtx * cx * cy - dty * sx * sy), vartheta * (dty * cy),
-            vartheta * (dtx * sx * cy + dty * cx * sy))
-
-
 def desired_rotation(f_gamma: np.ndarray, yaw_rad: float) -> np.ndarray:
     """R_d = [r_2d x r_3d, r_2d, r_3d] (columns) with r_3d = f_gamma/|f_gamma|, r_1a at yaw."""
     return vec3.matrix(_desired_rotation(vec3.vec(f_gamma), yaw_rad))
@@ -178,9 +152,8 @@ def _inner_loop_torque(inertia: Mat3, gains: ControllerGains, rotation: Mat3, om
 
 
 def _attitude_error(r: Mat3, r_d: Mat3) -> Vec3:
-    """e_R = 1/2 vex(R_d^T R - R^T R_d) (paper Sec. II-B), on :data:`vec3.Mat3`."""
-    m = vec3.matmul_t(r_d, r)
-    return (0.5 * (m[7] - m[5]), 0.5 * (m[2] - m[6]), 0.5 * (m[3] - m[1]))
+    """e_R = 1/2 vex(R_d^T R - R^T R_d) (paper Sec. II-B): the skew part of R_d^T R."""
+    return vec3.vex(vec3.matmul_t(r_d, r))
 
 
 def hover_thrust_estimate(vehicle: VehicleParams, force_disturbance_hat_n: np.ndarray) -> float:
@@ -292,12 +265,10 @@ class GeometricController:
             self._rd_prev = r_d
             return self._omega_d, self._omega_d_dot
         k = dt / (self.gains.omega_d_filter_s + dt)
-        raw = vec3.scale(1.0 / dt, vec3.log_so3(vec3.matmul_t(self._rd_prev, r_d)))
-        prev, prev_dot = self._omega_d, self._omega_d_dot
-        omega_d = tuple(prev[i] + k * (raw[i] - prev[i]) for i in range(3))
-        self._omega_d_dot = tuple(prev_dot[i] + k * ((omega_d[i] - prev[i]) / dt - prev_dot[i])
-                                  for i in range(3))  # type: ignore[assignment]
-        self._omega_d = omega_d  # type: ignore[assignment]
+        prev = self._omega_d
+        self._omega_d = vec3.low_pass(prev, vec3.rotation_rate(self._rd_prev, r_d, dt), k)
+        self._omega_d_dot = vec3.low_pass(
+            self._omega_d_dot, vec3.scale(1.0 / dt, vec3.sub(self._omega_d, prev)), k)
         self._rd_prev = r_d
         return self._omega_d, self._omega_d_dot
 
@@ -315,10 +286,12 @@ class _EnhancedCoupling(GeometricController):
     def outer_force(self, position: Vec3, velocity: Vec3, swing: Sequence[float],
                     swing_rate: Sequence[float], goal_m: Vec3, a_dis_hat: Vec3
                     ) -> tuple[Vec3, Vec3]:
-        mu = _swing_term(self.gains.vartheta, swing)
+        vartheta = self.gains.vartheta
+        p = payload_offset(swing)
+        mu = vec3.scale(vartheta, (p[0], p[1], p[2] + 1.0))  # vartheta [Sx Cy, Sy, 1 - Cx Cy]
         varsigma = vec3.sub(vec3.sub(position, goal_m), mu)  # (24)
-        varsigma_dot = vec3.sub(velocity, _swing_term_rate(self.gains.vartheta, swing,
-                                                           swing_rate))  # (25)
+        mu_dot = vec3.scale(vartheta, payload_offset_rate(swing, swing_rate))
+        varsigma_dot = vec3.sub(velocity, mu_dot)  # (25)
         return self._saturated_pd(varsigma, varsigma_dot, a_dis_hat), vec3.add(goal_m, mu)  # (35)
 
 

@@ -1,6 +1,6 @@
 """State estimation from motion capture: multirotor pose plus payload swing angles.
 
-Swing angles from the two positions (DESIGN.md section 3): u = (gamma_p - gamma)/|gamma_p -
+Swing angles from the two positions (docs/design.md section 3): u = (gamma_p - gamma)/|gamma_p -
 gamma|, theta_y = asin(u_y), theta_x = atan2(u_x, -u_z), the inverse of gamma_p = gamma +
 l [Sx Cy, Sy, -Cx Cy]. Velocities come from alpha-beta trackers (constant-velocity Kalman filter
 in steady state), which also predict through short payload occlusions. The angular velocity
@@ -17,10 +17,10 @@ from enum import Enum
 from functools import cached_property
 from typing import Sequence
 
-import numpy as np
-
 from fts_aerial.core import vec3
+from fts_aerial.core.params import ParamsError, _Fields
 from fts_aerial.core.plant import PlantState, StateFloats
+from fts_aerial.core.timing import NS
 from fts_aerial.core.vec3 import Mat3, Vec3
 
 __all__ = ['estimator_params_from_mapping', 'swing_from_positions', 'AlphaBetaTracker',
@@ -28,15 +28,12 @@ __all__ = ['estimator_params_from_mapping', 'swing_from_positions', 'AlphaBetaTr
            'SwingStatus', 'Rejection', 'EstimatorOutput']
 
 
-def swing_from_positions(quad_position: np.ndarray, payload_position: np.ndarray
-                         ) -> tuple[np.ndarray, float]:
-    """(Theta = (theta_x, theta_y) [rad], measured cable length |gamma_p - gamma| [m])."""
-    theta, length = _swing_from_positions(vec3.vec(quad_position), vec3.vec(payload_position))
-    return np.array(theta), length
+def swing_from_positions(quad_position: Vec3, payload_position: Vec3
+                         ) -> tuple[tuple[float, float], float]:
+    """(Theta = (theta_x, theta_y) [rad], measured cable length |gamma_p - gamma| [m]).
 
-
-def _swing_from_positions(quad_position: Vec3, payload_position: Vec3
-                          ) -> tuple[tuple[float, float], float]:
+    The inverse of gamma_p = gamma + l p(Theta) (:func:`~fts_aerial.core.plant.payload_offset`).
+    """
     d = vec3.sub(payload_position, quad_position)
     length = vec3.norm(d)
     if length < 1e-9:
@@ -49,8 +46,7 @@ def _swing_from_positions(quad_position: Vec3, payload_position: Vec3
 class AlphaBetaTracker:
     """Alpha-beta filter per component: predict x += v dt, then correct with gains alpha, beta.
 
-    The state is kept as floats (``x``, ``v`` give arrays); :meth:`update_floats` is the
-    per-sample step on a tuple.
+    ``x`` (the filtered value) and ``v`` (its rate, per second) are tuples of floats.
     """
 
     def __init__(self, size: int, alpha: float, beta: float) -> None:
@@ -59,48 +55,29 @@ class AlphaBetaTracker:
                              f'beta={beta}')
         self.alpha = alpha
         self.beta = beta
-        self._x: tuple[float, ...] = (0.0,) * size
-        self._v: tuple[float, ...] = (0.0,) * size
+        self.x: tuple[float, ...] = (0.0,) * size
+        self.v: tuple[float, ...] = (0.0,) * size
         self.initialised = False
 
-    @property
-    def x(self) -> np.ndarray:
-        """The filtered value."""
-        return np.array(self._x)
-
-    @property
-    def v(self) -> np.ndarray:
-        """The filtered rate (per second)."""
-        return np.array(self._v)
-
-    def reset(self, x: np.ndarray | Sequence[float]) -> None:
+    def reset(self, x: Sequence[float]) -> None:
         """Start at ``x`` with zero rate."""
-        self._x = tuple(float(c) for c in x)
-        self._v = (0.0,) * len(self._x)
+        self.x = tuple(float(c) for c in x)
+        self.v = (0.0,) * len(self.x)
         self.initialised = True
 
-    def predict(self, dt: float) -> np.ndarray:
-        """Advance by ``dt`` without a measurement; returns the predicted value."""
-        self._x = tuple(x + v * dt for x, v in zip(self._x, self._v))
-        return self.x
-
-    def update(self, z: np.ndarray, dt: float) -> None:
-        """Predict by ``dt`` then correct with the measurement ``z``."""
-        self.update_floats(tuple(float(c) for c in z), dt)
-
-    def update_floats(self, z: tuple[float, ...], dt: float) -> None:
-        """:meth:`update` on a tuple."""
+    def update(self, z: Sequence[float], dt: float) -> None:
+        """Predict by ``dt`` then correct with the measurement ``z`` (the first one: start)."""
         if not self.initialised:
             self.reset(z)
             return
         a, k = self.alpha, self.beta / dt
         x_new, v_new = [], []
-        for zi, xi, vi in zip(z, self._x, self._v):
+        for zi, xi, vi in zip(z, self.x, self.v):
             xp = xi + vi * dt
             r = zi - xp
             x_new.append(xp + a * r)
             v_new.append(vi + k * r)
-        self._x, self._v = tuple(x_new), tuple(v_new)
+        self.x, self.v = tuple(x_new), tuple(v_new)
 
 
 class SwingStatus(Enum):
@@ -158,7 +135,6 @@ def estimator_params_from_mapping(mapping: dict, cable_length_m: float,
 
     Keys are the field names; every key is optional, unknown keys are refused.
     """
-    from fts_aerial.core.params import _Fields
     f = _Fields(mapping, source, 'estimator.')
     values = {}
     for name in ('position_alpha', 'position_beta', 'swing_alpha', 'swing_beta',
@@ -172,7 +148,6 @@ def estimator_params_from_mapping(mapping: dict, cable_length_m: float,
         AlphaBetaTracker(1, params.position_alpha, params.position_beta)
         AlphaBetaTracker(1, params.swing_alpha, params.swing_beta)
     except ValueError as exc:
-        from fts_aerial.core.params import ParamsError
         raise ParamsError(source, 'estimator', str(exc)) from None
     return params
 
@@ -278,14 +253,11 @@ class Estimator:
             self._rate_from_pose = vec3.ZERO
             self.restarts += 1
         fresh_start = not self.position.initialised
-        self.position.update_floats(p, dt if dt > 0 else 1.0)
+        self.position.update(p, dt if dt > 0 else 1.0)
         if self._rotation is not None and dt > 0.0:
-            raw = vec3.scale(1.0 / dt, vec3.log_so3(vec3.matmul_t(self._rotation, rotation)))
             k = dt / (self.params.angular_velocity_filter_s + dt)
-            prev = self._rate_from_pose
-            self._rate_from_pose = (prev[0] + k * (raw[0] - prev[0]),
-                                    prev[1] + k * (raw[1] - prev[1]),
-                                    prev[2] + k * (raw[2] - prev[2]))
+            self._rate_from_pose = vec3.low_pass(
+                self._rate_from_pose, vec3.rotation_rate(self._rotation, rotation, dt), k)
         self._rotation = rotation
         status = self._update_swing(stamp_ns, p)
         if fresh_start:
@@ -297,7 +269,7 @@ class Estimator:
             swing, swing_rate = (0.0, 0.0), (0.0, 0.0)
         else:
             swing, swing_rate = self._predicted_swing(stamp_ns)
-        floats = StateFloats(self.position._x, self.position._v,  # type: ignore[arg-type]
+        floats = StateFloats(self.position.x, self.position.v,  # type: ignore[arg-type]
                              swing, swing_rate, rotation, self._angular_velocity(stamp_ns))
         return EstimatorOutput(stamp_ns=stamp_ns, floats=floats, swing_status=status,
                                slack_cable=slack, cable_length_measured_m=cable)
@@ -311,10 +283,10 @@ class Estimator:
     def _update_swing(self, stamp_ns: int, quad_position: Vec3) -> SwingStatus:
         fresh = self._payload_stamp is not None and \
             self._payload_stamp != self._payload_used_stamp and \
-            abs(stamp_ns - self._payload_stamp) <= self.params.pairing_tolerance_s * 1e9
+            abs(stamp_ns - self._payload_stamp) <= self.params.pairing_tolerance_s * NS
         if fresh and self._payload_position is not None:
             try:
-                theta, length = _swing_from_positions(quad_position, self._payload_position)
+                theta, length = swing_from_positions(quad_position, self._payload_position)
             except ValueError:
                 fresh = False
             else:
@@ -322,7 +294,7 @@ class Estimator:
                 dt = 0.0 if self._swing_stamp is None else (stamp_ns - self._swing_stamp) * 1e-9
                 if dt > self.params.occlusion_timeout_s:
                     self.swing.initialised = False  # the rate before the gap is meaningless
-                self.swing.update_floats(theta, dt if dt > 0 else 1.0)
+                self.swing.update(theta, dt if dt > 0 else 1.0)
                 self._swing_stamp = stamp_ns
                 self._payload_used_stamp = self._payload_stamp
                 return SwingStatus.MEASURED
@@ -334,16 +306,12 @@ class Estimator:
             return SwingStatus.PREDICTED
         return SwingStatus.LOST
 
-    def predicted_swing(self, stamp_ns: int) -> tuple[np.ndarray, np.ndarray]:
-        """Swing angle and rate extrapolated to ``stamp_ns`` from the last measurement."""
-        swing, rate = self._predicted_swing(stamp_ns)
-        return np.array(swing), np.array(rate)
-
     def _predicted_swing(self, stamp_ns: int) -> tuple[tuple[float, float], tuple[float, float]]:
+        """Swing angle and rate extrapolated to ``stamp_ns`` from the last measurement."""
         if self._swing_stamp is None:
             return (0.0, 0.0), (0.0, 0.0)
         age = (stamp_ns - self._swing_stamp) * 1e-9
-        (x0, x1), (v0, v1) = self.swing._x, self.swing._v
+        (x0, x1), (v0, v1) = self.swing.x, self.swing.v
         return (x0 + v0 * age, x1 + v1 * age), (v0, v1)
 
     def is_stale(self, now_ns: int) -> bool:

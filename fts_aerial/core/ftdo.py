@@ -12,7 +12,7 @@ and the estimate is xi: a_dis_hat = xi_chi (13), tau_dis_hat = J xi_omega (15). 
 tanh(k s) as in the experiments (Sec. IV-B, Remark 7).
 
 Discretisation at the controller period dt: see :class:`FiniteTimeObserver` (the input is held
-over the period; e' is a backward difference of e, DESIGN.md section 5).
+over the period; e' is a backward difference of e, docs/design.md section 5).
 """
 
 from __future__ import annotations
@@ -23,15 +23,11 @@ from typing import Callable, Sequence
 import numpy as np
 
 from fts_aerial.core import vec3
-from fts_aerial.core.params import ObserverGains, VehicleParams
-from fts_aerial.core.vec3 import Vec3
+from fts_aerial.core.params import ObserverGains, Switching, VehicleParams
+from fts_aerial.core.plant import payload_offset_rate
+from fts_aerial.core.vec3 import Mat3, Vec3
 
-__all__ = ['FiniteTimeObserver', 'Ftdo', 'sig_power', 'chi_rate', 'virtual_signal']
-
-
-def sig_power(h: np.ndarray, p: float) -> np.ndarray:
-    """h^[p] = sgn(h) |h|^p element-wise (paper Notation)."""
-    return np.sign(h) * np.abs(h) ** p
+__all__ = ['FiniteTimeObserver', 'Ftdo']
 
 
 def _solve_increasing(fun: Callable[[float], float], dfun: Callable[[float], float],
@@ -78,21 +74,18 @@ class FiniteTimeObserver:
       scalar equation. An explicit step chatters once dt (eta + kappa) k > 2, which the
       paper's rotational gains reach at 100 Hz (0.01 * 40 * 10 = 4).
 
-    The arithmetic is per axis on floats (:mod:`fts_aerial.core.vec3`); :meth:`update` and the
-    attributes ``xi``, ``delta``, ``e`` and ``sliding`` give numpy arrays.
+    The arithmetic is per axis on floats (:mod:`fts_aerial.core.vec3`).
     """
 
-    def __init__(self, *, c_alpha: tuple[float, float, float], c_beta: tuple[float, float, float],
-                 alpha: float, beta: float, eta_kappa: tuple[float, float, float],
-                 switching: str = 'tanh', switching_gain: float = 10.0) -> None:
-        if switching not in ('sgn', 'tanh'):
-            raise ValueError(f"switching must be 'sgn' or 'tanh', got {switching!r}")
+    def __init__(self, *, c_alpha: Vec3, c_beta: Vec3, alpha: float, beta: float,
+                 eta_kappa: Vec3, switching: Switching | str = Switching.TANH,
+                 switching_gain: float = 10.0) -> None:
+        self.switching = Switching(switching)
         self.c_alpha = vec3.vec(c_alpha)
         self.c_beta = vec3.vec(c_beta)
         self.alpha = float(alpha)
         self.beta = float(beta)
         self.eta_kappa = vec3.vec(eta_kappa)
-        self.switching = switching
         self.switching_gain = float(switching_gain)
         self.reset()
 
@@ -102,7 +95,6 @@ class FiniteTimeObserver:
         self._delta: Vec3 = vec3.ZERO
         self._e: Vec3 = vec3.ZERO
         self._input: Vec3 = vec3.ZERO
-        self._sliding: Vec3 = vec3.ZERO
         self._step: Vec3 = vec3.ZERO
         self.initialised = False
 
@@ -114,26 +106,6 @@ class FiniteTimeObserver:
         """
         self.initialised = False
         self._input = vec3.ZERO
-
-    @property
-    def xi(self) -> np.ndarray:
-        """The disturbance estimate xi (acceleration units)."""
-        return vec3.array(self._xi)
-
-    @property
-    def delta(self) -> np.ndarray:
-        """delta of (9)/(10), the rate predicted from the inputs."""
-        return vec3.array(self._delta)
-
-    @property
-    def e(self) -> np.ndarray:
-        """e = v - delta."""
-        return vec3.array(self._e)
-
-    @property
-    def sliding(self) -> np.ndarray:
-        """The sliding variable s of (11)/(12) at the last update."""
-        return vec3.array(self._sliding)
 
     def _solve_e(self, i: int, r: float, dt: float) -> float:
         """e with e + dt c(e) = r on axis i."""
@@ -150,7 +122,7 @@ class FiniteTimeObserver:
     def _solve_step(self, i: int, s: float, dt: float) -> float:
         """Delta with Delta = dt (eta + kappa) sw(s - Delta) on axis i."""
         lim = dt * self.eta_kappa[i]
-        if self.switching == 'sgn':
+        if self.switching is Switching.SGN:
             return max(-lim, min(lim, s))
         if s == 0.0:
             return 0.0
@@ -160,16 +132,12 @@ class FiniteTimeObserver:
                               min(mag, lim), abs(self._step[i]))
         return math.copysign(u, s)
 
-    def update(self, measured_rate: np.ndarray, dt: float) -> np.ndarray:
-        """Take the rate measured now, return the disturbance estimate xi (acceleration units).
+    def step(self, v: Vec3, dt: float) -> Vec3:
+        """Take the rate v measured now, return the disturbance estimate xi (acceleration units).
 
         The nominal acceleration that acted since the previous call is the one given to
         :meth:`set_input` after that call.
         """
-        return vec3.array(self.step(vec3.vec(measured_rate), dt))
-
-    def step(self, v: Vec3, dt: float) -> Vec3:
-        """:meth:`update` on a tuple, axis by axis."""
         if not self.initialised:
             self._delta = v
             self._e = vec3.ZERO
@@ -178,7 +146,7 @@ class FiniteTimeObserver:
         if not dt > 0.0:
             raise ValueError(f'observer step must be positive, got {dt}')
         a, b, ca, cb = self.alpha, self.beta, self.c_alpha, self.c_beta
-        xi, e, delta, s, step = [0.0] * 3, [0.0] * 3, [0.0] * 3, [0.0] * 3, [0.0] * 3
+        xi, e, delta, step = [0.0] * 3, [0.0] * 3, [0.0] * 3, [0.0] * 3
         for i in range(3):
             e_i = self._solve_e(i, v[i] - self._delta[i] - dt * (self._input[i] + self._xi[i]),
                                 dt)
@@ -187,15 +155,14 @@ class FiniteTimeObserver:
             s_i = (e_i - self._e[i]) / dt + ca[i] * _sig(e_i, a) + cb[i] * _sig(e_i, b)
             step[i] = self._solve_step(i, s_i, dt)
             xi[i] = self._xi[i] + step[i]  # (14)/(16)
-            e[i], s[i] = e_i, s_i
+            e[i] = e_i
         self._xi, self._delta, self._e = tuple(xi), tuple(delta), tuple(e)  # type: ignore
-        self._sliding = tuple(s)  # type: ignore[assignment]
-        if self.switching != 'sgn':
+        if self.switching is not Switching.SGN:
             self._step = tuple(step)  # type: ignore[assignment]
         return self._xi
 
     def set_input(self, nominal_acceleration: np.ndarray | Vec3) -> None:
-        """The nominal acceleration held from now until the next :meth:`update`."""
+        """The nominal acceleration held from now until the next :meth:`step`."""
         self._input = vec3.vec(nominal_acceleration)
 
 
@@ -204,40 +171,16 @@ def _sig(h: float, p: float) -> float:
     return math.copysign(abs(h) ** p, h) if h != 0.0 else 0.0
 
 
-def _swing_offset(vehicle: VehicleParams, swing: Sequence[float]) -> tuple[float, float, float,
-                                                                           float, float]:
-    """(m/(M+m) l, sin, cos of theta_x, sin, cos of theta_y)."""
-    k = vehicle.mass_payload_kg / vehicle.total_mass_kg * vehicle.cable_length_m
-    tx, ty = float(swing[0]), float(swing[1])
-    return k, math.sin(tx), math.cos(tx), math.sin(ty), math.cos(ty)
-
-
-def virtual_signal(vehicle: VehicleParams, position: np.ndarray, swing: np.ndarray) -> np.ndarray:
-    """chi = gamma + m/(M+m) l [Sx Cy, Sy, 1 - Cx Cy] (Sec. III-A) [m]."""
-    k, sx, cx, sy, cy = _swing_offset(vehicle, swing)
-    return vec3.array(vec3.axpy(k, (sx * cy, sy, 1.0 - cx * cy), vec3.vec(position)))
-
-
-def chi_rate(vehicle: VehicleParams, velocity: np.ndarray, swing: np.ndarray,
-             swing_rate: np.ndarray) -> np.ndarray:
-    """chi' [m/s], the time derivative of :func:`virtual_signal`."""
-    return vec3.array(_chi_rate(vehicle, vec3.vec(velocity), swing, swing_rate))
-
-
-def _chi_rate(vehicle: VehicleParams, velocity: Vec3, swing: Sequence[float],
-              swing_rate: Sequence[float]) -> Vec3:
-    k, sx, cx, sy, cy = _swing_offset(vehicle, swing)
-    dtx, dty = float(swing_rate[0]), float(swing_rate[1])
-    return vec3.axpy(k, (dtx * cx * cy - dty * sx * sy, dty * cy, dtx * sx * cy + dty * cx * sy),
-                     velocity)
-
-
 class Ftdo:
     """Both FTDO loops of Theorem 1 for one vehicle.
 
-    ``update`` takes the estimated state and returns (a_dis_hat [m/s^2, world],
-    tau_dis_hat [N m, body]); ``set_input`` records the nominal wrench the controller applies.
-    ``step`` and ``set_input`` also take and give tuples (:mod:`fts_aerial.core.vec3`).
+    :meth:`step` takes the estimated state and returns (a_dis_hat [m/s^2, world],
+    tau_dis_hat [N m, body]); :meth:`set_input` records the nominal wrench the controller
+    applies. Both work on floats (:mod:`fts_aerial.core.vec3`); ``set_input`` also takes arrays.
+
+    The translational loop observes the virtual signal of Sec. III-A,
+    chi = gamma + m/(M+m) l (p + e3) with the payload offset p of
+    :func:`~fts_aerial.core.plant.payload_offset`, through its rate chi' = gamma' + m/(M+m) l p'.
     """
 
     def __init__(self, vehicle: VehicleParams, gains: ObserverGains, *,
@@ -245,6 +188,7 @@ class Ftdo:
         self.vehicle = vehicle
         self.velocity_is_interval_mean = velocity_is_interval_mean
         self._a_chi_prev: Vec3 | None = None
+        self._chi_gain = vehicle.mass_payload_kg / vehicle.total_mass_kg * vehicle.cable_length_m
         self._j = vec3.mat(vehicle.inertia)
         self._jinv = vec3.mat(np.linalg.inv(vehicle.inertia))
         self.translational = FiniteTimeObserver(
@@ -268,22 +212,19 @@ class Ftdo:
         self.translational.resync()
         self.rotational.resync()
 
-    def update(self, velocity: np.ndarray, swing: np.ndarray, swing_rate: np.ndarray,
-               angular_velocity: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
-        """Feed the current state; return (a_dis_hat (13), tau_dis_hat (15))."""
-        a_dis, tau_dis = self.step(vec3.vec(velocity), swing, swing_rate,
-                                   vec3.vec(angular_velocity), dt)
-        return vec3.array(a_dis), vec3.array(tau_dis)
-
     def step(self, velocity: Vec3, swing: Sequence[float], swing_rate: Sequence[float],
              angular_velocity: Vec3, dt: float) -> tuple[Vec3, Vec3]:
-        """:meth:`update` on tuples."""
-        xi_chi = self.translational.step(_chi_rate(self.vehicle, velocity, swing, swing_rate), dt)
+        """Feed the current state; return (a_dis_hat (13), tau_dis_hat (15)).
+
+        gamma' [m/s] world, Theta [rad], Theta' [rad/s], Omega [rad/s] body; dt [s].
+        """
+        chi_rate = vec3.axpy(self._chi_gain, payload_offset_rate(swing, swing_rate), velocity)
+        xi_chi = self.translational.step(chi_rate, dt)
         xi_omega = self.rotational.step(angular_velocity, dt)
         return xi_chi, vec3.mul(self._j, xi_omega)
 
-    def set_input(self, thrust: float, torque: np.ndarray | Vec3,
-                  rotation: np.ndarray | vec3.Mat3, angular_velocity: np.ndarray | Vec3) -> None:
+    def set_input(self, thrust: float, torque: np.ndarray | Vec3, rotation: np.ndarray | Mat3,
+                  angular_velocity: np.ndarray | Vec3) -> None:
         """Record the nominal wrench (f [N], tau [N m]) applied from now on.
 
         ``rotation`` is R (body -> world), as a (3, 3) array or a :data:`vec3.Mat3`.
@@ -295,7 +236,7 @@ class Ftdo:
         not mistaken for a disturbance.
         """
         mass = self.vehicle.total_mass_kg
-        rot = rotation if isinstance(rotation, tuple) else vec3.mat(rotation)
+        rot = vec3.mat(rotation)
         g = self.vehicle.gravity_m_s2
         a_chi = (thrust * rot[2] / mass, thrust * rot[5] / mass, thrust * rot[8] / mass - g)
         omega = vec3.vec(angular_velocity)

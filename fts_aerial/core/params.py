@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from enum import StrEnum
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -24,6 +25,7 @@ __all__ = [
     'VehicleParams',
     'ControllerGains',
     'ObserverGains',
+    'Switching',
     'load_ros_parameters',
     'load_vehicle',
     'load_gains',
@@ -233,6 +235,11 @@ class VehicleParams:
         """(M + m) g [N], the thrust that holds the system still."""
         return self.total_mass_kg * self.gravity_m_s2
 
+    @property
+    def max_thrust_n(self) -> float:
+        """4 c_T w_max^2 [N], the thrust of four healthy rotors at full speed."""
+        return 4.0 * self.thrust_coeff * self.motor_speed_max_rad_s ** 2
+
 
 def vehicle_from_mapping(mapping: Mapping[str, Any], source: str = '<mapping>',
                          prefix: str = 'vehicle.') -> VehicleParams:
@@ -265,11 +272,10 @@ def vehicle_from_mapping(mapping: Mapping[str, Any], source: str = '<mapping>',
     if params.motor_speed_max_rad_s <= params.motor_speed_min_rad_s:
         raise ParamsError(source, prefix + 'motor_speed_max_rad_s',
                           'must be greater than motor_speed_min_rad_s')
-    max_thrust = 4.0 * params.thrust_coeff * params.motor_speed_max_rad_s ** 2
-    if max_thrust <= params.hover_thrust_n:
+    if params.max_thrust_n <= params.hover_thrust_n:
         raise ParamsError(source, prefix + 'motor_speed_max_rad_s',
-                          f'four rotors at full speed give {max_thrust:.2f} N, less than the '
-                          f'hover thrust {params.hover_thrust_n:.2f} N')
+                          f'four rotors at full speed give {params.max_thrust_n:.2f} N, less than '
+                          f'the hover thrust {params.hover_thrust_n:.2f} N')
     f.finish()
     return params
 
@@ -286,13 +292,24 @@ def load_vehicle(path: str | Path, node: str | None = None) -> VehicleParams:
 # gains
 
 
+class Switching(StrEnum):
+    """sw(s) in (14) and (16): the paper's sgn(s), or tanh(k s) as in its experiments (IV-B).
+
+    The values are what a parameter file says (``ftdo.switching: tanh``); a member compares
+    and prints as that string.
+    """
+
+    SGN = 'sgn'
+    TANH = 'tanh'
+
+
 @dataclass(frozen=True)
 class ObserverGains:
     """FTDO gains, (9)-(16).
 
     ``eta_kappa_*`` is the sum eta_d + kappa_d of (14) and (16) (only the sum enters the
     observer). ``switching`` selects sgn or tanh(k s) in (14) and (16); the experiments use tanh
-    with k = 10 (paper Sec. IV-B).
+    with k = 10 (paper Sec. IV-B). A string is taken as the :class:`Switching` of that value.
     """
 
     c_alpha_chi: Vec3
@@ -305,13 +322,11 @@ class ObserverGains:
     alpha_omega: float
     beta_omega: float
     eta_kappa_omega: Vec3
-    switching: str = 'tanh'
+    switching: Switching = Switching.TANH
     switching_gain: float = 10.0
 
-    def finite_time_bound_chi_s(self) -> float:
-        """Lemma 1 settling-time bound of e_chi once s_chi = 0 (slowest axis) [s]."""
-        return max(1.0 / (ca * (1.0 - self.alpha_chi)) + 1.0 / (cb * (self.beta_chi - 1.0))
-                   for ca, cb in zip(self.c_alpha_chi, self.c_beta_chi))
+    def __post_init__(self) -> None:
+        object.__setattr__(self, 'switching', Switching(self.switching))
 
 
 @dataclass(frozen=True)
@@ -357,7 +372,7 @@ def gains_from_mapping(mapping: Mapping[str, Any], source: str = '<mapping>',
         alpha_omega=_exponent(o, 'alpha_omega', below_one=True),
         beta_omega=_exponent(o, 'beta_omega', below_one=False),
         eta_kappa_omega=o.vector('eta_kappa_omega', 3, positive=True),  # type: ignore[arg-type]
-        switching=o.string('switching', ('sgn', 'tanh')),
+        switching=Switching(o.string('switching', tuple(Switching))),
         switching_gain=o.number('switching_gain', positive=True),
     )
     o.finish()

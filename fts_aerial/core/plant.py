@@ -5,7 +5,7 @@ gamma_p = gamma + l [Sx Cy, Sy, -Cx Cy] (paper Fig. 1). The outer loop is (1),
 
     M_c(q) q'' + V_c(q, q') q' + G(q) = u + F_qdis,   u = [f R e3, 0, 0],
 
-with the corrected (7)-(8) of DESIGN.md section 5. The inner loop is (2)-(3):
+with the corrected (7)-(8) of docs/design.md section 5. The inner loop is (2)-(3):
 R' = R sk(Omega), J Omega' + Omega x J Omega = tau + tau_dis.
 
 :func:`outer_loop_matrices` gives M_c, V_c and G explicitly (for the controller's model and the
@@ -17,17 +17,18 @@ makes a 1 kHz RK4 plant fast in pure Python.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
-from typing import NamedTuple
+from dataclasses import dataclass, field
+from typing import NamedTuple, Sequence
 
 import numpy as np
 
+from fts_aerial.core import vec3
 from fts_aerial.core.params import VehicleParams
 from fts_aerial.core.so3 import quat_to_rot, rot_to_quat
 from fts_aerial.core.vec3 import Mat3, Vec3
 
 __all__ = ['PlantState', 'StateFloats', 'Plant', 'outer_loop_matrices', 'payload_offset',
-           'total_energy', 'MAX_SUBSTEP_S']
+           'payload_offset_rate', 'total_energy', 'MAX_SUBSTEP_S']
 
 #: Longest RK4 substep the plant takes [s].
 MAX_SUBSTEP_S = 1e-3
@@ -57,10 +58,6 @@ class PlantState:
     rotation: np.ndarray = field(default_factory=lambda: np.eye(3))
     angular_velocity: np.ndarray = field(default_factory=lambda: _vec(3))
 
-    def replace(self, **changes: np.ndarray) -> 'PlantState':
-        """Copy with some fields changed."""
-        return replace(self, **changes)
-
 
 class StateFloats(NamedTuple):
     """:class:`PlantState` as floats (:mod:`fts_aerial.core.vec3`), for the 100 Hz path.
@@ -83,18 +80,36 @@ class StateFloats(NamedTuple):
                           angular_velocity=np.array(self.angular_velocity))
 
 
-def payload_offset(swing: np.ndarray) -> np.ndarray:
-    """Unit vector from the multirotor to the payload, [Sx Cy, Sy, -Cx Cy] (Fig. 1)."""
+def payload_offset(swing: Sequence[float]) -> Vec3:
+    """p(Theta) = [Sx Cy, Sy, -Cx Cy], the unit vector from the multirotor to the payload (Fig. 1).
+
+    The swing terms of the paper are this offset from hanging straight down, p + e3: the
+    virtual signal chi = gamma + m/(M+m) l (p + e3) (Sec. III-A) and mu = vartheta (p + e3)
+    of (24).
+    """
     sx, cx = math.sin(swing[0]), math.cos(swing[0])
     sy, cy = math.sin(swing[1]), math.cos(swing[1])
-    return np.array([sx * cy, sy, -cx * cy])
+    return (sx * cy, sy, -cx * cy)
+
+
+def payload_offset_rate(swing: Sequence[float], swing_rate: Sequence[float]) -> Vec3:
+    """p' = B(Theta) Theta' [1/s], the time derivative of :func:`payload_offset`.
+
+    B = dp/dTheta = [[Cx Cy, -Sx Sy], [0, Cy], [Sx Cy, Cx Sy]]; l p' is the payload's velocity
+    relative to the multirotor, and chi' and mu' of (25) are multiples of p'.
+    """
+    sx, cx = math.sin(swing[0]), math.cos(swing[0])
+    sy, cy = math.sin(swing[1]), math.cos(swing[1])
+    dtx, dty = float(swing_rate[0]), float(swing_rate[1])
+    return (dtx * cx * cy - dty * sx * sy, dty * cy, dtx * sx * cy + dty * cx * sy)
 
 
 def outer_loop_matrices(vehicle: VehicleParams, swing: np.ndarray, swing_rate: np.ndarray
                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """M_c(q), V_c(q, q') and G(q) of (1), expanded in (4)-(8).
 
-    M_c = [[(M+m) I3, m l B], [m l B^T, m l^2 diag(Cy^2, 1)]] with B = d(payload_offset)/dTheta.
+    M_c = [[(M+m) I3, m l B], [m l B^T, m l^2 diag(Cy^2, 1)]] with B of
+    :func:`payload_offset_rate`.
     V_c holds the Christoffel terms, chosen so that 1/2 dM_c/dt - V_c is skew (Property 1).
     G = [0, 0, (M+m) g, m g l Sx Cy, m g l Cx Sy].
     """
@@ -131,12 +146,8 @@ def total_energy(vehicle: VehicleParams, state: PlantState) -> float:
     """Kinetic + potential energy of multirotor and payload, plus rotational energy [J]."""
     big_m, m, l, g = (vehicle.mass_quad_kg, vehicle.mass_payload_kg, vehicle.cable_length_m,
                       vehicle.gravity_m_s2)
-    sx, cx = math.sin(state.swing[0]), math.cos(state.swing[0])
-    sy, cy = math.sin(state.swing[1]), math.cos(state.swing[1])
-    dtx, dty = state.swing_rate
-    v_p = state.velocity + l * np.array([cx * cy * dtx - sx * sy * dty, cy * dty,
-                                         sx * cy * dtx + cx * sy * dty])
-    z_p = state.position[2] - l * cx * cy
+    v_p = state.velocity + l * np.array(payload_offset_rate(state.swing, state.swing_rate))
+    z_p = state.position[2] + l * payload_offset(state.swing)[2]
     omega = state.angular_velocity
     return float(0.5 * big_m * state.velocity @ state.velocity + 0.5 * m * v_p @ v_p
                  + big_m * g * state.position[2] + m * g * z_p
@@ -183,12 +194,8 @@ class Plant:
     def payload_position(self) -> np.ndarray:
         """gamma_p = gamma + l [Sx Cy, Sy, -Cx Cy] in world [m]."""
         y = self._y
-        return np.array(y[0:3]) + self.vehicle.cable_length_m * payload_offset(np.array(y[6:8]))
-
-    @property
-    def energy(self) -> float:
-        """:func:`total_energy` of the current state [J]."""
-        return total_energy(self.vehicle, self.state)
+        return vec3.array(vec3.axpy(self.vehicle.cable_length_m, payload_offset(y[6:8]),
+                                    (y[0], y[1], y[2])))
 
     def accelerations(self, thrust: float, torque: np.ndarray,
                       force_disturbance_world: np.ndarray | None = None,

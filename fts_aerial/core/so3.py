@@ -12,8 +12,8 @@ import numpy as np
 
 from fts_aerial.core import vec3
 
-__all__ = ['cross', 'sk', 'vex', 'exp_so3', 'log_so3', 'quat_to_rot', 'rot_to_quat',
-           'project_to_so3', 'yaw_of', 'rot_z', 'rot_x', 'rot_y', 'attitude_error']
+__all__ = ['cross', 'sk', 'exp_so3', 'log_so3', 'quat_to_rot', 'rot_to_quat', 'project_to_so3',
+           'yaw_of', 'rot_z', 'rot_x', 'rot_y']
 
 
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -22,16 +22,8 @@ def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def sk(x: np.ndarray) -> np.ndarray:
-    """sk(x): R^3 -> so(3) with sk(x) y = x cross y (paper notation)."""
+    """sk(x): R^3 -> so(3) with sk(x) y = x cross y (paper notation); inverse :func:`vec3.vex`."""
     return np.array([[0.0, -x[2], x[1]], [x[2], 0.0, -x[0]], [-x[1], x[0], 0.0]])
-
-
-def vex(s: np.ndarray) -> np.ndarray:
-    """Inverse of :func:`sk`.
-
-    For any matrix it returns the vector of its skew part (s - s^T)/2.
-    """
-    return np.array([s[2, 1] - s[1, 2], s[0, 2] - s[2, 0], s[1, 0] - s[0, 1]]) * 0.5
 
 
 def exp_so3(w: np.ndarray) -> np.ndarray:
@@ -96,9 +88,3 @@ def rot_z(a: float) -> np.ndarray:
 def yaw_of(r: np.ndarray) -> float:
     """ZYX yaw of R [rad] (ENU: 0 = body x along world east)."""
     return math.atan2(r[1, 0], r[0, 0])
-
-
-def attitude_error(r: np.ndarray, r_d: np.ndarray) -> np.ndarray:
-    """e_R = 1/2 vex(R_d^T R - R^T R_d) (paper Sec. II-B)."""
-    # vex() takes the skew part, so vex(M) = 1/2 vex(M - M^T) for any M
-    return vex(r_d.T @ r)

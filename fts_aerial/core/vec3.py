@@ -19,8 +19,8 @@ from typing import Sequence
 import numpy as np
 
 __all__ = ['Vec3', 'Mat3', 'ZERO', 'IDENTITY', 'vec', 'mat', 'array', 'matrix', 'add', 'sub',
-           'scale', 'axpy', 'dot', 'cross', 'norm', 'mul', 'mul_t', 'matmul', 'matmul_t',
-           'column', 'log_so3', 'rot_to_quat', 'quat_to_rot', 'all_finite']
+           'scale', 'axpy', 'dot', 'cross', 'norm', 'mul', 'mul_t', 'matmul_t', 'column', 'vex',
+           'log_so3', 'rotation_rate', 'low_pass', 'rot_to_quat', 'quat_to_rot', 'all_finite']
 
 Vec3 = tuple[float, float, float]
 Mat3 = tuple[float, float, float, float, float, float, float, float, float]
@@ -104,16 +104,6 @@ def mul_t(m: Mat3, v: Vec3) -> Vec3:
             m[2] * x + m[5] * y + m[8] * z)
 
 
-def matmul(a: Mat3, b: Mat3) -> Mat3:
-    """A B."""
-    return (a[0] * b[0] + a[1] * b[3] + a[2] * b[6], a[0] * b[1] + a[1] * b[4] + a[2] * b[7],
-            a[0] * b[2] + a[1] * b[5] + a[2] * b[8],
-            a[3] * b[0] + a[4] * b[3] + a[5] * b[6], a[3] * b[1] + a[4] * b[4] + a[5] * b[7],
-            a[3] * b[2] + a[4] * b[5] + a[5] * b[8],
-            a[6] * b[0] + a[7] * b[3] + a[8] * b[6], a[6] * b[1] + a[7] * b[4] + a[8] * b[7],
-            a[6] * b[2] + a[7] * b[5] + a[8] * b[8])
-
-
 def matmul_t(a: Mat3, b: Mat3) -> Mat3:
     """A^T B."""
     return (a[0] * b[0] + a[3] * b[3] + a[6] * b[6], a[0] * b[1] + a[3] * b[4] + a[6] * b[7],
@@ -129,16 +119,16 @@ def column(m: Mat3, j: int) -> Vec3:
     return (m[j], m[3 + j], m[6 + j])
 
 
-def _vex(m: Mat3) -> Vec3:
-    """vex of the skew part of M, (M - M^T)/2."""
+def vex(m: Mat3) -> Vec3:
+    """vex((M - M^T)/2): the inverse of sk(x) y = x cross y on the skew part of any M."""
     return (0.5 * (m[7] - m[5]), 0.5 * (m[2] - m[6]), 0.5 * (m[3] - m[1]))
 
 
 def log_so3(r: Mat3) -> Vec3:
-    """Rotation vector w [rad] with exp(sk(w)) = R, |w| <= pi (as :func:`so3.log_so3`)."""
+    """Rotation vector w [rad] with exp(sk(w)) = R, |w| <= pi (:func:`so3.log_so3` on arrays)."""
     cos_theta = max(-1.0, min(1.0, (r[0] + r[4] + r[8] - 1.0) * 0.5))
     theta = math.acos(cos_theta)
-    v = _vex(r)  # sin(theta) axis
+    v = vex(r)  # sin(theta) axis
     if theta < 1e-7:
         return v
     if math.pi - theta < 1e-4:
@@ -156,8 +146,21 @@ def log_so3(r: Mat3) -> Vec3:
     return scale(theta / math.sin(theta), v)
 
 
+def rotation_rate(r_prev: Mat3, r: Mat3, dt: float) -> Vec3:
+    """Omega = log(R_prev^T R) / dt [rad/s]: the backward difference of R through the log map.
+
+    The body rate (frame of ``r_prev``) that turns ``r_prev`` into ``r`` in ``dt`` [s].
+    """
+    return scale(1.0 / dt, log_so3(matmul_t(r_prev, r)))
+
+
+def low_pass(y: Vec3, u: Vec3, k: float) -> Vec3:
+    """One step of the first-order low-pass y <- y + k (u - y), k = dt / (T_f + dt)."""
+    return (y[0] + k * (u[0] - y[0]), y[1] + k * (u[1] - y[1]), y[2] + k * (u[2] - y[2]))
+
+
 def quat_to_rot(q: Sequence[float]) -> Mat3:
-    """(w, x, y, z) -> R, the quaternion normalised first (as :func:`so3.quat_to_rot`)."""
+    """(w, x, y, z) -> R, the quaternion normalised first (:func:`so3.quat_to_rot` on arrays)."""
     n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
     if not n > 0.0:
         n = math.nan  # the zero quaternion: a matrix of NaN, as numpy would give
@@ -168,7 +171,7 @@ def quat_to_rot(q: Sequence[float]) -> Mat3:
 
 
 def rot_to_quat(r: Mat3) -> tuple[float, float, float, float]:
-    """R -> (w, x, y, z) with w >= 0, Shepperd's method (as :func:`so3.rot_to_quat`).
+    """R -> (w, x, y, z) with w >= 0, Shepperd's method (:func:`so3.rot_to_quat` on arrays).
 
     Each branch takes the square root of a sum that its condition keeps at 1 or more, so only
     NaN entries give NaN.
