@@ -73,8 +73,10 @@ class NodeParameters:
     def from_files(cls, node: str, files: Iterable[str | Path],
                    overrides: Mapping[str, Any] | Iterable[tuple[str, Any]] = ()
                    ) -> 'NodeParameters':
-        """The files' sections for ``node`` merged in order, then the overrides (values, or
-        the text of a ``-p`` value, read as YAML)."""
+        """The files' sections for ``node`` merged in order, then the overrides.
+
+        An override is a value, or the text of a ``-p`` value (read as YAML).
+        """
         values: dict[str, Any] = {}
         names = []
         for file in files:

@@ -1,5 +1,6 @@
-"""The controller's supervision: what the controller does with the states, goals and IMU
-samples it is given, between the estimator and the control law.
+"""The controller's supervision, between the estimator and the control law.
+
+What the controller does with the states, goals and IMU samples it is given.
 
 The live controller node and the offline runner drive the same :class:`Supervisor`, so the
 offline simulator flies the same take-over, hold, decimation, resync and failsafe through the
@@ -37,11 +38,11 @@ from fts_aerial.core.controllers import (ControlStep, GeometricController,
 from fts_aerial.core.params import ParamsError, _Fields
 from fts_aerial.core.plant import StateFloats
 from fts_aerial.core.so3 import quat_to_rot
+from fts_aerial.core.timing import NS
 from fts_aerial.core.vec3 import Vec3
 
 __all__ = ['Mode', 'SupervisorParams', 'Supervisor', 'supervisor_params_from_fields']
 
-_NS = 1_000_000_000
 WORLD_FRAME = 'world'
 
 
@@ -108,7 +109,7 @@ class Supervisor:
                  on_event: Callable[[str, str], None] = _no_event) -> None:
         self.core = controller
         self.params = params
-        self.period_ns = int(round(_NS / controller.gains.rate_hz))
+        self.period_ns = int(round(NS / controller.gains.rate_hz))
         self._event = on_event
         self.mode = Mode.WAITING
         self.goal: Vec3 | None = None
@@ -191,7 +192,7 @@ class Supervisor:
             return None
         swing, swing_rate = (0.0, 0.0), (0.0, 0.0)
         if self._swing is not None and \
-                abs(stamp_ns - self._swing[0]) <= self.params.swing_timeout_s * _NS:
+                abs(stamp_ns - self._swing[0]) <= self.params.swing_timeout_s * NS:
             swing, swing_rate = self._swing[1], self._swing[2]
         else:
             self.swing_missing += 1
@@ -199,7 +200,7 @@ class Supervisor:
         if self._last_stamp is None:
             self.core.reset()  # taking over
             dt = self.period_ns * 1e-9
-        elif stamp_ns - self._last_stamp > self.params.stale_timeout_s * _NS or stale:
+        elif stamp_ns - self._last_stamp > self.params.stale_timeout_s * NS or stale:
             if stale:
                 self._event('info', 'state is back: control resumes (disturbance estimates '
                             'kept)')

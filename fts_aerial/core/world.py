@@ -1,5 +1,7 @@
-"""The simulated world around the controller: blade-damage events, motion capture, the IMU and
-the true disturbance. One implementation for the offline runner and the live plant node.
+"""The simulated world around the controller, one implementation offline and live.
+
+Blade-damage events, motion capture, the IMU and the true disturbance, for the offline runner
+and the live plant node alike.
 
 Times are int nanoseconds of simulation time from take-off (t = 0 of the scenario); positions
 world ENU [m]; quaternions (w, x, y, z) body FLU to world.
@@ -23,12 +25,11 @@ import numpy as np
 from fts_aerial.core.damage import MixerOutput
 from fts_aerial.core.params import ParamsError, _Fields
 from fts_aerial.core.so3 import exp_so3, rot_to_quat
+from fts_aerial.core.timing import NS
 
 __all__ = ['DamageEvent', 'MocapModel', 'MocapFrame', 'ImuSample', 'MocapSimulator',
            'DamageSchedule', 'true_disturbance', 'damage_events_from_fields',
            'mocap_model_from_fields']
-
-_NS = 1_000_000_000
 
 
 @dataclass(frozen=True)
@@ -42,7 +43,7 @@ class DamageEvent:
     @property
     def time_ns(self) -> int:
         """The event's instant [ns from take-off]."""
-        return int(round(self.time_s * _NS))
+        return int(round(self.time_s * NS))
 
 
 @dataclass(frozen=True)
@@ -66,12 +67,12 @@ class MocapModel:
     @property
     def period_ns(self) -> int:
         """Frame period [ns]."""
-        return int(round(_NS / self.rate_hz))
+        return int(round(NS / self.rate_hz))
 
     @property
     def latency_ns(self) -> int:
         """Capture-to-delivery latency [ns]."""
-        return int(round(self.latency_s * _NS))
+        return int(round(self.latency_s * NS))
 
 
 class MocapFrame(NamedTuple):
@@ -104,8 +105,8 @@ class MocapSimulator:
     def __init__(self, model: MocapModel) -> None:
         self.model = model
         self._rng = np.random.default_rng(model.seed)
-        self._dropouts = [(int(round(a * _NS)), int(round(b * _NS))) for a, b in model.dropouts_s]
-        self._occlusions = [(int(round(a * _NS)), int(round(b * _NS)))
+        self._dropouts = [(int(round(a * NS)), int(round(b * NS))) for a, b in model.dropouts_s]
+        self._occlusions = [(int(round(a * NS)), int(round(b * NS)))
                             for a, b in model.payload_occlusions_s]
         self.frames_lost = 0
 

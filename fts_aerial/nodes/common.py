@@ -22,6 +22,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 from fts_aerial import realtime
 from fts_aerial.core.node_params import NodeParameters
+from fts_aerial.core.timing import NS
 from fts_aerial.core.params import (ControllerGains, ParamsError, VehicleParams, flatten,
                                     gains_from_mapping, vehicle_from_mapping)
 from fts_aerial.nodes.executor import NeverExecutes, make_executor
@@ -32,8 +33,6 @@ __all__ = ['message_type', 'qos_profile',
            'topic_qos', 'declare', 'node_parameters', 'declare_tree', 'vehicle_parameters',
            'gains_parameters', 'Diagnostics', 'run', 'unflatten', 'now_ns', 'RateMeter',
            'WindowStats', 'make_executor', 'CdrInputs', 'PolledSubscription', 'Deadline']
-
-NS = 1_000_000_000
 
 
 def message_type(type_name: str) -> Any:
@@ -105,8 +104,10 @@ def declare(node: Node, name: str, default: Any, description: str, *,
 
 
 def node_parameters(node: Node, args: Sequence[str]) -> NodeParameters:
-    """Everything ``args`` (``--ros-args --params-file ... -p ...``) give ``node``, for the
-    strict loaders (:class:`fts_aerial.core.node_params.NodeParameters`)."""
+    """Everything ``args`` (``--ros-args --params-file ... -p ...``) give ``node``.
+
+    For the strict loaders (:class:`fts_aerial.core.node_params.NodeParameters`).
+    """
     return NodeParameters.from_ros_args(node.get_fully_qualified_name(), args)
 
 

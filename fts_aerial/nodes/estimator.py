@@ -30,9 +30,12 @@ __all__ = ['EstimatorNode', 'estimator_config', 'main']
 
 
 def estimator_config(params: NodeParameters) -> EstimatorParams:
-    """The estimator's settings: ``vehicle.*`` (the cable length l is what it uses; the whole
-    section is checked) and ``estimator.*`` (filters and timeouts, each with a documented
-    default, :class:`fts_aerial.core.estimator.EstimatorParams`). Strict."""
+    """The estimator's settings from ``vehicle.*`` and ``estimator.*`` (strict).
+
+    Of the vehicle it uses the cable length l (the whole section is checked); the estimator's
+    filters and timeouts each have a documented default
+    (:class:`fts_aerial.core.estimator.EstimatorParams`).
+    """
     vehicle = vehicle_from_mapping(params.section('vehicle'), params.source)
     mapping = params.section('estimator') if params.has('estimator') else {}
     out = estimator_params_from_mapping(mapping, vehicle.cable_length_m, params.source)

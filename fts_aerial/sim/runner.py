@@ -25,12 +25,11 @@ from fts_aerial.core.estimator import Estimator, EstimatorOutput, SwingStatus
 from fts_aerial.core.plant import Plant, PlantState
 from fts_aerial.core.so3 import rot_to_quat, rot_z
 from fts_aerial.core.supervisor import Supervisor, SupervisorParams
+from fts_aerial.core.timing import NS
 from fts_aerial.core.world import DamageSchedule, MocapFrame, MocapSimulator, true_disturbance
 from fts_aerial.sim.scenario import Scenario
 
 __all__ = ['SimLog', 'run_closed_loop', 'initial_state', 'MocapSample']
-
-NS = 1_000_000_000
 
 
 #: one simulated mocap frame (world ENU, m; quaternion w, x, y, z; payload None: occluded)
