@@ -1,8 +1,13 @@
-"""Shared fixtures: the shipped parameter files and one offline run per scenario/controller."""
+"""Shared fixtures: the shipped parameter files and one offline run per scenario/controller.
+
+Nothing here imports rclpy: a test of the pure core runs without it (``pytest -m "not live"`` is
+the fast tier; the ``live`` marker, named in setup.cfg, marks every test over real DDS).
+"""
 
 from __future__ import annotations
 
 import os
+import sys
 from pathlib import Path
 
 import pytest
@@ -16,10 +21,15 @@ os.environ.setdefault('ROS_DOMAIN_ID', '62')
 
 @pytest.fixture(autouse=True)
 def _no_graph_outlives_its_test():
-    """A live test that fails midway must not leave its nodes running into the next ones."""
+    """A live test that fails midway must not leave its nodes running into the next ones.
+
+    Only a session that imported live_helpers can have started any: the others are left
+    without rclpy.
+    """
     yield
-    from live_helpers import Bringup
-    Bringup.stop_leftovers()
+    helpers = sys.modules.get('live_helpers')
+    if helpers is not None:
+        helpers.Bringup.stop_leftovers()
 
 
 @pytest.fixture(scope='session')
