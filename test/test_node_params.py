@@ -142,3 +142,22 @@ def test_bringup_refuses_an_overlay_with_a_misspelt_key_before_starting_a_node(t
     assert proc.returncode == 2, proc.stdout + proc.stderr
     assert 'stale_timout_s: unknown key' in proc.stderr and str(overlay) in proc.stderr
     assert ' up (pid' not in proc.stdout  # nothing was started
+
+
+@pytest.mark.live
+@pytest.mark.parametrize('node, override, named', [
+    ('recorder', 'flush_perod_s:=0.5', 'flush_perod_s: unknown key'),
+    ('recorder', 'flush_period_s:=fast', 'flush_period_s'),
+    ('recorder', 'flush_period_s:=7.0', 'flush_period_s'),
+    ('replay', 'bag_file:=x.mcap', 'bag_file: unknown key'),
+])
+def test_knob_nodes_refuse_unknown_mistyped_and_out_of_range_knobs(tmp_path, node, override,
+                                                                   named):
+    proc = subprocess.run([sys.executable, '-m', f'fts_aerial.nodes.{node}', '--ros-args',
+                           '-p', f'output:={tmp_path / "x.mcap"}' if node == 'recorder' else
+                           'rate:=1.0', '-p', override], env=_env(99), capture_output=True,
+                          text=True, timeout=120)
+    assert proc.returncode == 2, proc.stderr
+    lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and named in lines[0], proc.stderr
+    assert not (tmp_path / 'x.mcap').exists()  # refused before it opened anything

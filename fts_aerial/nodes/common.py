@@ -29,8 +29,8 @@ from fts_aerial.nodes.executor import NeverExecutes, make_executor
 from fts_aerial.topics import TOPICS, QosSpec
 from msg_adapters.ros import AdapterError, diagnostics_msg
 
-__all__ = ['message_type', 'qos_profile',
-           'topic_qos', 'declare', 'node_parameters', 'declare_tree', 'vehicle_parameters',
+__all__ = ['message_type', 'qos_profile', 'topic_qos', 'declare', 'node_parameters',
+           'refuse_unknown_parameters', 'opened', 'declare_tree', 'vehicle_parameters',
            'gains_parameters', 'Diagnostics', 'run', 'unflatten', 'now_ns', 'RateMeter',
            'WindowStats', 'make_executor', 'CdrInputs', 'PolledSubscription', 'Deadline']
 
@@ -109,6 +109,37 @@ def node_parameters(node: Node, args: Sequence[str]) -> NodeParameters:
     For the strict loaders (:class:`fts_aerial.core.node_params.NodeParameters`).
     """
     return NodeParameters.from_ros_args(node.get_fully_qualified_name(), args)
+
+
+def refuse_unknown_parameters(node: Node, args: Sequence[str]) -> None:
+    """Stop a node given a parameter it does not declare (a misspelt knob would be ignored).
+
+    For nodes whose parameters are all declared through :func:`declare`: every dotted name the
+    files and ``-p`` overrides of ``args`` give the node must be one of its parameters
+    (sections the shipped files share between nodes excepted). ParamsError names the key.
+    """
+    from fts_aerial.core.node_params import SHARED_SECTIONS
+    params = node_parameters(node, args)
+    for name in sorted(flatten(params.values)):
+        if name.split('.')[0] not in SHARED_SECTIONS and not node.has_parameter(name):
+            raise ParamsError(params.source, name,
+                              f'unknown key for {node.get_fully_qualified_name()}')
+
+
+def opened(node_type: Callable[[Sequence[str]], Any]) -> Callable[[Sequence[str]], Node]:
+    """A :func:`run` factory: construct the node from the command line, then ``open()`` it.
+
+    Constructors declare parameters and entities only; ``open()`` opens the node's files,
+    sockets and threads (and returns the node). A node whose ``open()`` fails is destroyed.
+    """
+    def factory(args: Sequence[str]) -> Node:
+        node = node_type(args)
+        try:
+            return node.open()
+        except BaseException:
+            node.destroy_node()
+            raise
+    return factory
 
 
 def unflatten(flat: dict[str, Any]) -> dict[str, Any]:

@@ -1,10 +1,10 @@
 """``recorder`` node: every named topic (or every topic it discovers) into one MCAP bag.
 
 Messages are taken raw (CDR bytes, never deserialised) with log_time = receive time and
-publish_time = the DDS source timestamp. The contract topics (DESIGN.md section 4) are subscribed
-at start with their contract QoS, so the first messages of a node are not missed; any other topic
-is picked up by discovery, with a QoS that follows what its publishers offer (best effort if any
-publisher is, transient local if all are). The bag is written in rosbag2's
+publish_time = the DDS source timestamp. The contract topics (docs/design.md section 4) are
+subscribed at start with their contract QoS, so the first messages of a node are not missed; any
+other topic is picked up by discovery, with a QoS that follows what its publishers offer (best
+effort if any publisher is, transient local if all are). The bag is written in rosbag2's
 layout by :class:`fts_aerial.bag.writer.BagWriter`, chunked and compressed, flushed to disk at
 least once a second (so a SIGKILL loses at most the last second) and finalised on SIGINT/SIGTERM.
 At the end it logs, per topic, what it received and wrote.
@@ -27,8 +27,8 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 from fts_aerial.bag.errors import BagError
 from fts_aerial.bag.writer import BagWriter
-from fts_aerial.nodes.common import (Diagnostics, declare, message_type, now_ns, qos_profile,
-                                     run)
+from fts_aerial.nodes.common import (Diagnostics, declare, message_type, now_ns, opened,
+                                     qos_profile, refuse_unknown_parameters, run)
 from fts_aerial.topics import TOPICS, QosSpec
 
 __all__ = ['RecorderNode', 'main']
@@ -39,7 +39,7 @@ _IGNORED = {'/rosout', '/parameter_events'}
 class RecorderNode(Node):
     """Raw MCAP recorder."""
 
-    def __init__(self) -> None:
+    def __init__(self, args: Sequence[str] = ()) -> None:
         super().__init__('recorder', namespace='/fts')
         self.wanted = [t for t in declare(self, 'topics', [''],
                                           'topics to record; empty = all discovered') if t]
@@ -48,13 +48,15 @@ class RecorderNode(Node):
         self.flush_period_s = declare(self, 'flush_period_s', 0.5,
                                       'flush to disk at least this often [s]', minimum=0.05,
                                       maximum=1.0)
-        discovery = declare(self, 'discovery_period_s', 0.2, 'topic discovery period [s]',
-                            minimum=0.05, maximum=10.0)
         self.depth = declare(self, 'queue_depth', 1000, 'subscription history depth',
                              minimum=10, maximum=100000)
         self.metadata_json = declare(self, 'metadata_json', '{}',
                                      'JSON object stored as the fts_aerial metadata record')
-        compression = declare(self, 'compression', 'zstd', 'zstd, lz4 or none')
+        self.compression = declare(self, 'compression', 'zstd', 'zstd, lz4 or none')
+        self.discovery_period_s = declare(self, 'discovery_period_s', 0.2,
+                                          'topic discovery period [s]', minimum=0.05,
+                                          maximum=10.0)
+        refuse_unknown_parameters(self, args)
         try:
             self.extra_metadata = json.loads(self.metadata_json)
             if not isinstance(self.extra_metadata, dict):
@@ -63,7 +65,7 @@ class RecorderNode(Node):
             from fts_aerial.core.params import ParamsError
             raise ParamsError(f'node {self.get_fully_qualified_name()} parameters',
                               'metadata_json', f'must be a JSON object: {exc}') from exc
-        self.bag = BagWriter(self.output, compression=compression).open()
+        self.bag: Any = None
         self.received: dict[str, int] = {}
         self.write_errors = 0
         self._subs: dict[str, Any] = {}
@@ -74,7 +76,11 @@ class RecorderNode(Node):
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._poll, name='recorder-poll', daemon=True)
-        self.create_timer(discovery, self._discover)
+
+    def open(self) -> 'RecorderNode':
+        """Open the bag, subscribe, start the polling thread and the timers."""
+        self.bag = BagWriter(self.output, compression=self.compression).open()
+        self.create_timer(self.discovery_period_s, self._discover)
         self.create_timer(self.flush_period_s, self._flush)
         Diagnostics(self, self._diagnostics)
         self.get_logger().info(f'recording {"all topics" if not self.wanted else self.wanted} '
@@ -82,6 +88,7 @@ class RecorderNode(Node):
         self._subscribe_contract()
         self._discover()
         self._thread.start()
+        return self
 
     def _qos_for(self, topic: str) -> tuple[QoSProfile, QosSpec]:
         infos = self.get_publishers_info_by_topic(topic)
@@ -188,8 +195,9 @@ class RecorderNode(Node):
     def close(self) -> None:
         """Finalise the bag and report what was recorded."""
         self._stop.set()
-        self._thread.join(timeout=5.0)
-        if not self.bag.is_open:
+        if self._thread.ident is not None:  # started
+            self._thread.join(timeout=5.0)
+        if self.bag is None or not self.bag.is_open:
             return
         meta = {'source': 'recorder', 'recorder_start_ns': self._start_ns,
                 **self.extra_metadata}
@@ -211,7 +219,7 @@ class RecorderNode(Node):
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``ros2 run fts_aerial recorder``."""
-    return run(lambda _args: RecorderNode(), argv)
+    return run(opened(RecorderNode), argv)
 
 
 if __name__ == '__main__':

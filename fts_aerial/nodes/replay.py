@@ -9,7 +9,7 @@ and the controller can be re-run on recorded mocap.
 from __future__ import annotations
 
 import time
-from typing import Iterator, Sequence
+from typing import Any, Iterator, Sequence
 
 import rclpy
 import yaml
@@ -18,7 +18,8 @@ from rclpy.node import Node
 from fts_aerial.bag.errors import BagError
 from fts_aerial.bag.reader import BagMessage, BagReader
 from fts_aerial.core.params import ParamsError
-from fts_aerial.nodes.common import declare, message_type, qos_profile, run
+from fts_aerial.nodes.common import (declare, message_type, opened, qos_profile,
+                                     refuse_unknown_parameters, run)
 from fts_aerial.topics import QosSpec
 
 __all__ = ['ReplayNode', 'main', 'qos_from_offered']
@@ -45,7 +46,7 @@ def qos_from_offered(text: str) -> QosSpec:
 class ReplayNode(Node):
     """Bag player."""
 
-    def __init__(self) -> None:
+    def __init__(self, args: Sequence[str] = ()) -> None:
         super().__init__('replay', namespace='/fts')
         source = f'node {self.get_fully_qualified_name()} parameters'
         path = declare(self, 'bag', '', 'bag to play')
@@ -55,8 +56,16 @@ class ReplayNode(Node):
         offset = declare(self, 'start_offset_s', 0.0, 'skip this much of the bag [s]',
                          minimum=0.0, maximum=1e6)
         self.exit_when_done = declare(self, 'exit_when_done', True, 'shut down at the end')
+        refuse_unknown_parameters(self, args)
         if not path:
             raise ParamsError(source, 'bag', 'give the bag to play (-p bag:=FILE.mcap)')
+        self._source, self._path, self._wanted = source, path, wanted
+        self._offset_ns = int(offset * 1e9)
+        self.reader: Any = None
+
+    def open(self) -> 'ReplayNode':
+        """Open the bag, create a publisher per topic played and start playing."""
+        source, path, wanted = self._source, self._path, self._wanted
         try:
             self.reader = BagReader(path).open()
             topics = self.reader.topics()
@@ -77,13 +86,13 @@ class ReplayNode(Node):
         self._next: BagMessage | None = None
         self._t0_log: int | None = None
         self._t0_wall = 0.0
-        self._offset_ns = int(offset * 1e9)
         self.published = 0
         self.done = False
         # give subscribers a moment to match before the first message
         self._start_at = time.monotonic() + 0.5
         self.create_timer(0.001, self._tick)
         self.get_logger().info(f'playing {len(self.pubs)} topics from {path} at x{self.rate}')
+        return self
 
     def _tick(self) -> None:
         if self.done or time.monotonic() < self._start_at:
@@ -118,12 +127,13 @@ class ReplayNode(Node):
 
     def close(self) -> None:
         """Close the bag."""
-        self.reader.close()
+        if self.reader is not None:
+            self.reader.close()
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``ros2 run fts_aerial replay --ros-args -p bag:=FILE.mcap``."""
-    return run(lambda _args: ReplayNode(), argv)
+    return run(opened(ReplayNode), argv)
 
 
 if __name__ == '__main__':
