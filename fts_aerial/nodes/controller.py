@@ -3,24 +3,20 @@
 In: /fts/state/odom, /fts/state/swing, /fts/goal, /fts/imu. Out: /fts/cmd (stamped with the
 state it was computed from), /fts/disturbance/force (world), /fts/disturbance/torque (body).
 
-Goals: a goal with a non-finite coordinate or outside the geofence box is rejected, logged and
-counted; until a valid goal arrives the vehicle holds the position where the controller took
-over. It takes over only once something that applies the commands subscribes to /fts/cmd (the
-plant or the MAVLink bridge): an observer fed with commands nobody applies winds up. Subscribers
-named in ``cmd_monitors`` (our recorder's data node /fts/recorder_data, ``ros2 bag record``'s
-/rosbag2_recorder, /foxglove_bridge) only watch; to re-run the controller open loop on a
-replayed bag, with only a recorder listening, set it to ``['']``. With ``goal_wait_s`` > 0
-(simulations whose plant waits frozen for the first command) it takes over only once a goal is
-there or that time has passed.
+Thin: what the controller does with states, goals and IMU samples (take-over, hold until a
+goal, geofence, decimation to the control rate, resync after a gap, the stale-state failsafe)
+is :class:`fts_aerial.core.supervisor.Supervisor`, which the offline runner drives too. The node
+adds what needs the graph: it tells the supervisor whether something that applies the commands
+subscribes to /fts/cmd (the plant or the MAVLink bridge; subscribers named in ``cmd_monitors``,
+e.g. our recorder's /fts/recorder_data, ``ros2 bag record``'s /rosbag2_recorder and
+/foxglove_bridge, only watch; to re-run the controller open loop on a replayed bag set it to
+``['']``) and, with ``require_offboard_active``, whether /fts/vehicle/offboard_active is true.
+A watchdog restarted by every state calls the failsafe once the state is stale
+(``stale_timeout_s``), then every half period.
 
-Safe behaviour when the state goes stale (no state for ``stale_timeout_s``, 50 ms by default):
-the controller stops computing from the old state and instead, at the control rate, commands a
-level attitude at the current yaw (from the IMU orientation) with the last hover thrust, i.e.
-(M+m)(g - a_dis_hat_z) with the blade-damage compensation, reduced by
-``failsafe.descent_fraction`` so that the vehicle sinks slowly. Without a recent IMU
-orientation it publishes nothing, leaving the plant or the flight controller's own failsafe in
-charge. When states return, normal control resumes with the disturbance estimates kept (only
-the observer's integrators restart).
+Parameters: ``vehicle.*``, ``gains.*`` and the settings of ``controller.yaml``, read strictly
+(:func:`controller_config`): a missing, unknown, mistyped or out-of-range key stops the node
+with one line naming the files and the key.
 
 Release phase (``cmd_release.percentile``, 95 by default; 0 publishes each command the moment
 it is computed): each command leaves at its state's stamp plus the 95th percentile of how long
