@@ -117,8 +117,9 @@ def run_configs(args: argparse.Namespace,
     ``args.rounds`` times each, the configurations interleaved so that the host's load of the
     moment falls on all of them; with more than one round or configuration, each headline
     figure ``measure`` returns (in ms, or in the unit its key ends with, '... [%]') is
-    summarised as the median and the range over the rounds, and, for every configuration
-    after the first, as the ratio of its median to the first one's.
+    summarised as the median and the range over the rounds, and as the ratio of its median to
+    that of the configuration it is compared with: with several executors, the first
+    executor's at the same real-time setting; otherwise the first configuration's.
     """
     configs = configurations(args)
     rounds = max(1, int(getattr(args, 'rounds', 1)))
@@ -130,9 +131,15 @@ def run_configs(args: argparse.Namespace,
             results[config].append(measure(args, config))
     if rounds == 1 and len(configs) == 1:
         return
+    by_executor = len({c.executor for c in configs}) > 1
+
+    def reference(config: Config) -> Config:
+        return next(c for c in configs if c.realtime == config.realtime) if by_executor \
+            else configs[0]
     medians: dict[Config, dict[str, float]] = {}
-    print(f'\nover {rounds} round{"s" if rounds > 1 else ""} (median, min-max'
-          f'{", x the first configuration" if len(configs) > 1 else ""}):')
+    compared = (', x the first executor\'s at the same real-time setting' if by_executor
+                else ', x the first configuration' if len(configs) > 1 else '')
+    print(f'\nover {rounds} round{"s" if rounds > 1 else ""} (median, min-max{compared}):')
     for config in configs:
         print(f'  {config.label}')
         medians[config] = {}
@@ -140,8 +147,8 @@ def run_configs(args: argparse.Namespace,
             values = np.array([r[key] for r in results[config] if key in r], dtype=float)
             med = medians[config][key] = float(np.median(values))
             ratio = ''
-            if config != configs[0]:
-                ref = medians[configs[0]].get(key, float('nan'))
+            if config != reference(config):
+                ref = medians[reference(config)].get(key, float('nan'))
                 ratio = f'  x{med / ref:.2f}' if ref else ''
             name, unit = _name_and_unit(key)
             print(f'    {name:<46} {med:7.2f}  ({values.min():.2f}-{values.max():.2f}) '
