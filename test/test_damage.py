@@ -40,6 +40,7 @@ def test_damage_removes_the_paper_share_of_a_rotor(vehicle):
     f = vehicle.hover_thrust_n
     healthy = mixer.apply(f, np.zeros(3))
     mixer.set_damage(1, 0.3)
+    assert (mixer.zeta_f[0], mixer.zeta_tau[0]) == blade_damage_coefficients(0.3)
     damaged = mixer.apply(f, np.zeros(3))
     # same speeds, rotor 1 keeps 34.3% of its lift: total loses 0.657/4 of the hover thrust
     np.testing.assert_allclose(damaged.motor_speeds_rad_s, healthy.motor_speeds_rad_s)
@@ -55,6 +56,8 @@ def test_clipping_reports_saturation_and_feasible_wrench(vehicle):
     assert out.saturated
     assert np.all(out.motor_speeds_rad_s <= vehicle.motor_speed_max_rad_s + 1e-9)
     f, tau = mixer.nominal_feasible(100.0 * vehicle.hover_thrust_n, np.zeros(3))
-    assert f == pytest.approx(4 * vehicle.thrust_coeff * vehicle.motor_speed_max_rad_s ** 2)
+    assert f == pytest.approx(vehicle.max_thrust_n)
+    assert vehicle.max_thrust_n == pytest.approx(
+        4 * vehicle.thrust_coeff * vehicle.motor_speed_max_rad_s ** 2)
     with pytest.raises(ValueError):
         mixer.set_damage(5, 0.1)

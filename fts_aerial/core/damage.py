@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Sequence
 
 import numpy as np
 
@@ -75,63 +76,69 @@ class Mixer:
     """X-quad mixer with per-rotor blade damage.
 
     Commanded (f, tau) -> motor speeds by the nominal inverse, clipped to the vehicle's motor
-    limits -> actual (f, tau) through the damaged coefficients of each rotor.
+    limits -> actual (f, tau) through the damaged coefficients of each rotor. The arithmetic
+    runs on floats (four numbers each way); :meth:`apply` and :meth:`speeds_for` give arrays.
     """
 
     def __init__(self, vehicle: VehicleParams) -> None:
         self.vehicle = vehicle
-        self._nominal = mixer_matrix(vehicle)
-        self._nominal_inv = np.linalg.inv(self._nominal)
-        self._nominal_rows = tuple(tuple(row) for row in self._nominal.tolist())
-        self._nominal_inv_rows = tuple(tuple(row) for row in self._nominal_inv.tolist())
+        nominal = mixer_matrix(vehicle)
+        self._nominal_rows = _rows(nominal)
+        self._nominal_inv_rows = _rows(np.linalg.inv(nominal))
+        self._actual_rows = self._nominal_rows
         self._sq_min = vehicle.motor_speed_min_rad_s ** 2
         self._sq_max = vehicle.motor_speed_max_rad_s ** 2
         self.damage_fraction = np.zeros(4)
-        self._actual = self._nominal.copy()
+        self._zeta_f = np.ones(4)
+        self._zeta_tau = np.ones(4)
 
     @property
     def zeta_f(self) -> np.ndarray:
         """Per-rotor lift coefficient zeta_f (1 = healthy)."""
-        return (1.0 - self.damage_fraction) ** 3
+        return self._zeta_f.copy()
 
     @property
     def zeta_tau(self) -> np.ndarray:
         """Per-rotor torque coefficient zeta_tau (1 = healthy)."""
-        return (1.0 - self.damage_fraction) ** 4
+        return self._zeta_tau.copy()
 
     def set_damage(self, rotor: int, fraction: float) -> None:
         """Rotor ``rotor`` (1..4) now has blades cut by ``fraction`` = Delta H / H."""
         if rotor not in (1, 2, 3, 4):
             raise ValueError(f'rotor must be 1..4, got {rotor}')
-        blade_damage_coefficients(fraction)  # validates
+        zeta_f, zeta_tau = blade_damage_coefficients(fraction)
         self.damage_fraction[rotor - 1] = fraction
-        self._actual = mixer_matrix(self.vehicle, self.zeta_f, self.zeta_tau)
+        self._zeta_f[rotor - 1] = zeta_f
+        self._zeta_tau[rotor - 1] = zeta_tau
+        self._actual_rows = _rows(mixer_matrix(self.vehicle, self._zeta_f, self._zeta_tau))
 
-    def set_all_damage(self, fractions: np.ndarray) -> None:
-        """Set the damage fraction of all four rotors at once."""
-        fractions = np.asarray(fractions, dtype=float)
-        if fractions.shape != (4,):
-            raise ValueError(f'expected four damage fractions, got shape {fractions.shape}')
-        for i, frac in enumerate(fractions):
-            blade_damage_coefficients(float(frac))
-        self.damage_fraction = fractions.copy()
-        self._actual = mixer_matrix(self.vehicle, self.zeta_f, self.zeta_tau)
+    def _speeds(self, thrust: float, torque: Sequence[float]) -> tuple[list[float], bool]:
+        """Nominal inverse of Remark 2, clipped: motor speeds [rad/s] and whether any clipped."""
+        wrench = (thrust, torque[0], torque[1], torque[2])
+        lo, hi = self._sq_min, self._sq_max
+        tolerance = 1e-9 * hi
+        speeds, saturated = [], False
+        for row in self._nominal_inv_rows:
+            sq = row[0] * wrench[0] + row[1] * wrench[1] + row[2] * wrench[2] + row[3] * wrench[3]
+            clipped = min(max(sq, lo), hi)
+            saturated = saturated or abs(clipped - sq) > tolerance
+            speeds.append(math.sqrt(clipped))
+        return speeds, saturated
 
-    def speeds_for(self, thrust: float, torque: np.ndarray) -> tuple[np.ndarray, bool]:
+    def speeds_for(self, thrust: float, torque: Sequence[float]) -> tuple[np.ndarray, bool]:
         """Nominal inverse of Remark 2, clipped: motor speeds [rad/s] and whether clipped."""
-        sq = self._nominal_inv @ np.array([thrust, torque[0], torque[1], torque[2]])
-        clipped = np.clip(sq, self._sq_min, self._sq_max)
-        return np.sqrt(clipped), bool(np.any(np.abs(clipped - sq) > 1e-9 * self._sq_max))
+        speeds, saturated = self._speeds(thrust, torque)
+        return np.array(speeds), saturated
 
-    def apply(self, thrust: float, torque: np.ndarray) -> MixerOutput:
+    def apply(self, thrust: float, torque: Sequence[float]) -> MixerOutput:
         """Run a wrench command through the rotors."""
-        speeds, saturated = self.speeds_for(thrust, torque)
-        sq = speeds * speeds
-        nominal = self._nominal @ sq
-        actual = self._actual @ sq
-        return MixerOutput(motor_speeds_rad_s=speeds, nominal_thrust_n=float(nominal[0]),
-                           nominal_torque_nm=nominal[1:].copy(), thrust_n=float(actual[0]),
-                           torque_nm=actual[1:].copy(), saturated=saturated)
+        speeds, saturated = self._speeds(thrust, torque)
+        squares = [w * w for w in speeds]
+        f, t1, t2, t3 = _wrench(self._nominal_rows, squares)
+        f_actual, a1, a2, a3 = _wrench(self._actual_rows, squares)
+        return MixerOutput(motor_speeds_rad_s=np.array(speeds), nominal_thrust_n=f,
+                           nominal_torque_nm=np.array((t1, t2, t3)), thrust_n=f_actual,
+                           torque_nm=np.array((a1, a2, a3)), saturated=saturated)
 
     def nominal_feasible(self, thrust: float, torque: np.ndarray) -> tuple[float, np.ndarray]:
         """The nominal wrench at the clipped speeds for a command: what healthy rotors give."""
@@ -141,17 +148,22 @@ class Mixer:
 
     def nominal_feasible_vec3(self, thrust: float, torque: tuple[float, float, float]
                               ) -> tuple[float, tuple[float, float, float]]:
-        """:meth:`nominal_feasible` on floats (f [N], tau [N m] body), as the 100 Hz loop calls it.
+        """:meth:`nominal_feasible` on floats (f [N], tau [N m] body), for the 100 Hz loop."""
+        speeds, _ = self._speeds(thrust, torque)
+        f, t1, t2, t3 = _wrench(self._nominal_rows, [w * w for w in speeds])
+        return f, (t1, t2, t3)
 
-        The same steps as :meth:`speeds_for` then the nominal matrix, on four numbers.
-        """
-        wrench = (thrust, torque[0], torque[1], torque[2])
-        lo, hi = self._sq_min, self._sq_max
-        squares = []
-        for row in self._nominal_inv_rows:
-            sq = row[0] * wrench[0] + row[1] * wrench[1] + row[2] * wrench[2] + row[3] * wrench[3]
-            speed = math.sqrt(min(max(sq, lo), hi))
-            squares.append(speed * speed)
-        f, t0, t1, t2 = (row[0] * squares[0] + row[1] * squares[1] + row[2] * squares[2]
-                         + row[3] * squares[3] for row in self._nominal_rows)
-        return f, (t0, t1, t2)
+
+def _rows(matrix: np.ndarray) -> tuple[tuple[float, ...], ...]:
+    return tuple(tuple(row) for row in matrix.tolist())
+
+
+def _wrench(rows: tuple[tuple[float, ...], ...], squares: Sequence[float]
+            ) -> tuple[float, float, float, float]:
+    """(f, tau_1, tau_2, tau_3) = the mixer matrix ``rows`` times the squared speeds."""
+    s0, s1, s2, s3 = squares
+    r0, r1, r2, r3 = rows
+    return (r0[0] * s0 + r0[1] * s1 + r0[2] * s2 + r0[3] * s3,
+            r1[0] * s0 + r1[1] * s1 + r1[2] * s2 + r1[3] * s3,
+            r2[0] * s0 + r2[1] * s1 + r2[2] * s2 + r2[3] * s3,
+            r3[0] * s0 + r3[1] * s1 + r3[2] * s2 + r3[3] * s3)
