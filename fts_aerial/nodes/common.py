@@ -419,7 +419,8 @@ def run(node_factory: Callable[[Sequence[str]], Node], argv: Sequence[str] | Non
         # objects of rclpy, numpy and the messages' modules)
         gc.collect()
         gc.freeze()
-        executor = MultiThreadedExecutor(num_threads=3) if multithreaded else make_executor()
+        executor = MultiThreadedExecutor(num_threads=3) if multithreaded else \
+            make_executor(logger=node.get_logger())
         executor.add_node(node)
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
