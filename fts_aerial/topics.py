@@ -1,31 +1,55 @@
-"""The topic contract of DESIGN.md section 4: names, message types and QoS, as plain data.
+"""The topic contract of docs/design.md section 4: names, message types and QoS, as plain data.
 
-Users, bags and tests rely on these names and meanings. Nodes build rclpy QoS profiles from
-:class:`QosSpec` in ``fts_aerial.nodes.qos``; the bag writer stores them as
-``offered_qos_profiles``.
+Users, bags and tests rely on these names and meanings. The nodes build their rclpy QoS
+profiles from a :class:`QosSpec` (``qos_profile`` of ``fts_aerial.nodes``); the bag writer
+stores it as ``offered_qos_profiles``.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from enum import StrEnum
 
-__all__ = ['QosSpec', 'SENSOR_DATA', 'RELIABLE', 'LATCHED', 'Topic', 'TOPICS', 'topic']
+__all__ = ['Reliability', 'Durability', 'QosSpec', 'SENSOR_DATA', 'RELIABLE', 'LATCHED', 'Topic',
+           'TOPICS']
+
+
+class Reliability(StrEnum):
+    """QoS reliability; the values are rosbag2's names (``offered_qos_profiles``)."""
+
+    RELIABLE = 'reliable'
+    BEST_EFFORT = 'best_effort'
+
+
+class Durability(StrEnum):
+    """QoS durability; the values are rosbag2's names (``offered_qos_profiles``)."""
+
+    VOLATILE = 'volatile'
+    TRANSIENT_LOCAL = 'transient_local'
 
 
 @dataclass(frozen=True)
 class QosSpec:
-    """reliability: 'reliable' | 'best_effort'; durability: 'volatile' | 'transient_local'."""
+    """Reliability, durability and the keep-last depth of one topic.
 
-    reliability: str
-    durability: str
+    Strings are taken as the members of that value (``QosSpec('reliable', 'volatile', 10)``);
+    a member compares and prints as its string.
+    """
+
+    reliability: Reliability
+    durability: Durability
     depth: int
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, 'reliability', Reliability(self.reliability))
+        object.__setattr__(self, 'durability', Durability(self.durability))
 
 
 #: Sensor-data QoS as vrpn_mocap offers it (best effort, volatile, keep last 5).
-SENSOR_DATA = QosSpec('best_effort', 'volatile', 5)
-RELIABLE = QosSpec('reliable', 'volatile', 10)
+SENSOR_DATA = QosSpec(Reliability.BEST_EFFORT, Durability.VOLATILE, 5)
+RELIABLE = QosSpec(Reliability.RELIABLE, Durability.VOLATILE, 10)
 #: Goals: reliable, transient local, depth 1 (a late subscriber gets the last goal).
-LATCHED = QosSpec('reliable', 'transient_local', 1)
+LATCHED = QosSpec(Reliability.RELIABLE, Durability.TRANSIENT_LOCAL, 1)
 
 
 @dataclass(frozen=True)
@@ -60,11 +84,3 @@ TOPICS: dict[str, Topic] = {t.name: t for t in [
     # internal: the flight controller's attitude estimate (ATTITUDE_QUATERNION), ENU/FLU
     Topic('/fts/vehicle/attitude', 'geometry_msgs/msg/QuaternionStamped', SENSOR_DATA),
 ]}
-
-
-def topic(name: str) -> Topic:
-    """The contract entry of ``name`` (KeyError names the topic)."""
-    try:
-        return TOPICS[name]
-    except KeyError:
-        raise KeyError(f'{name} is not in the topic contract') from None

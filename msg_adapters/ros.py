@@ -1,4 +1,4 @@
-"""Core objects <-> ROS 2 messages (DESIGN.md section 4).
+"""Core objects <-> ROS 2 messages (docs/design.md section 4).
 
 Conventions: world frame ``world`` (ENU), body frame ``base_link`` (FLU); core quaternions are
 (w, x, y, z), ROS quaternions (x, y, z, w); stamps are int nanoseconds in the core. The
@@ -14,16 +14,17 @@ from typing import Any, Sequence
 import numpy as np
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import (PointStamped, PoseStamped, QuaternionStamped, Transform, Twist,
-                               Vector3, Vector3Stamped, Wrench)
+from geometry_msgs.msg import (PointStamped, PoseStamped, Quaternion, QuaternionStamped,
+                               Transform, Twist, Vector3, Vector3Stamped, Wrench)
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import Imu, JointState, MultiDOFJointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-from fts_aerial.core.command import AttitudeThrustCommand, CommandFloats
 from fts_aerial.core import vec3
+from fts_aerial.core.command import AttitudeThrustCommand, CommandFloats
 from fts_aerial.core.controllers import ControlOutput, ControlStep
 from fts_aerial.core.plant import PlantState, StateFloats
+from fts_aerial.core.timing import NS
 from fts_aerial.core.vec3 import Vec3
 
 WORLD_FRAME = 'world'
@@ -35,13 +36,11 @@ __all__ = ['WORLD_FRAME', 'BODY_FRAME', 'SWING_JOINTS', 'ns_to_time', 'time_to_n
            'pose_msg', 'pose_from_msg', 'goal_msg', 'goal_from_msg', 'odom_msg',
            'odom_from_msg', 'odom_fields', 'odom_state', 'odom_parts',
            'odom_parts_from_msg', 'swing_msg', 'swing_from_msg',
-           'swing_from_fields', 'cmd_msg', 'cmd_from_msg', 'cmd_fields', 'cmd_from_fields',
+           'swing_from_fields', 'cmd_msg', 'cmd_from_msg', 'cmd_fields',
            'cmd_floats_from_fields', 'cmd_floats_from_msg',
            'vector3_msg', 'vector3_from_msg', 'imu_msg', 'imu_from_msg', 'float_array_msg',
            'float_array_from_msg', 'diagnostics_msg', 'attitude_msg', 'attitude_from_msg',
            'AdapterError']
-
-NS = 1_000_000_000
 
 
 class AdapterError(ValueError):
@@ -68,8 +67,7 @@ def _vector3(v: Sequence[float]) -> Vector3:
     return Vector3(x=float(v[0]), y=float(v[1]), z=float(v[2]))
 
 
-def _quat_msg_from_wxyz(q: Sequence[float]) -> Any:
-    from geometry_msgs.msg import Quaternion
+def _quat_msg_from_wxyz(q: Sequence[float]) -> Quaternion:
     return Quaternion(w=float(q[0]), x=float(q[1]), y=float(q[2]), z=float(q[3]))
 
 
@@ -221,7 +219,10 @@ def cmd_fields(out: ControlOutput | ControlStep
 def cmd_floats_from_fields(stamp_ns: int, translation: Sequence[float],
                            quaternion_wxyz: Sequence[float], angular: Sequence[float],
                            thrust_n: float, torque_nm: Sequence[float]) -> CommandFloats:
-    """/fts/cmd's numbers -> :class:`CommandFloats` (a degenerate quaternion refused)."""
+    """/fts/cmd's numbers -> :class:`CommandFloats` (a degenerate quaternion refused).
+
+    The inverse of :func:`cmd_fields`.
+    """
     q = (float(quaternion_wxyz[0]), float(quaternion_wxyz[1]), float(quaternion_wxyz[2]),
          float(quaternion_wxyz[3]))
     norm = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
@@ -231,16 +232,8 @@ def cmd_floats_from_fields(stamp_ns: int, translation: Sequence[float],
                          vec3.vec(translation))
 
 
-def cmd_from_fields(stamp_ns: int, translation: Sequence[float], quaternion_wxyz: Sequence[float],
-                    angular: Sequence[float], thrust_n: float, torque_nm: Sequence[float]
-                    ) -> AttitudeThrustCommand:
-    """/fts/cmd's numbers -> :class:`AttitudeThrustCommand`; inverse of cmd_fields."""
-    return cmd_floats_from_fields(stamp_ns, translation, quaternion_wxyz, angular, thrust_n,
-                                  torque_nm).to_command()
-
-
 def cmd_msg(stamp_ns: int, out: ControlOutput) -> MultiDOFJointState:
-    """One control step (DESIGN.md section 4, ``/fts/cmd``)."""
+    """One control step (docs/design.md section 4, ``/fts/cmd``)."""
     translation, quat, angular, thrust, torque = cmd_fields(out)
     msg = MultiDOFJointState()
     msg.header.stamp = ns_to_time(stamp_ns)

@@ -11,7 +11,6 @@ Timestamps are int nanoseconds: ``log_time`` = receive time, ``publish_time`` = 
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 from typing import IO, Any
 
@@ -23,7 +22,7 @@ from fts_aerial.bag.errors import BagError
 from fts_aerial.bag.schemas import message_definition
 from fts_aerial.topics import QosSpec
 
-__all__ = ['BagWriter', 'qos_yaml', 'open_bag_writer']
+__all__ = ['BagWriter', 'qos_yaml']
 
 _MAX_DURATION = {'sec': 9223372036, 'nsec': 854775807}
 
@@ -33,8 +32,8 @@ def qos_yaml(qos: QosSpec) -> str:
     profile = {
         'history': 'keep_last',
         'depth': int(qos.depth),
-        'reliability': qos.reliability,
-        'durability': qos.durability,
+        'reliability': qos.reliability.value,
+        'durability': qos.durability.value,
         'deadline': dict(_MAX_DURATION),
         'lifespan': dict(_MAX_DURATION),
         'liveliness': 'automatic',
@@ -45,7 +44,9 @@ def qos_yaml(qos: QosSpec) -> str:
 
 
 class BagWriter:
-    """Writes one MCAP bag. Use :func:`open_bag_writer` or ``with BagWriter(path) as bag``.
+    """Writes one MCAP bag: ``with BagWriter(path) as bag`` (or :meth:`open` ... :meth:`close`).
+
+    The constructor only checks the options; :meth:`open` creates the file.
 
     ``add_topic`` registers a topic (schema + channel) once; ``write`` appends raw CDR.
     ``flush`` closes the current chunk and pushes it to disk (a crash then loses at most what
@@ -128,10 +129,6 @@ class BagWriter:
         self._sequence[name] = 0
         return cid
 
-    def has_topic(self, name: str) -> bool:
-        """Whether ``name`` is registered."""
-        return name in self._channels
-
     def write(self, name: str, data: bytes, log_time_ns: int,
               publish_time_ns: int | None = None) -> None:
         """Append one raw CDR message of a registered topic."""
@@ -158,12 +155,6 @@ class BagWriter:
         """Finish the chunk in progress and push it to the operating system."""
         if self._writer is not None:
             self._writer.flush()
-
-    def fsync(self) -> None:
-        """:meth:`flush`, then make the OS write it to the disk."""
-        self.flush()
-        if self._stream is not None:
-            os.fsync(self._stream.fileno())
 
     def close(self) -> None:
         """Write the ``rosbag2`` metadata record and the summary; close the file."""
@@ -202,8 +193,3 @@ class BagWriter:
             'ros_distro': 'jazzy',
         }}
         return yaml.safe_dump(info, sort_keys=False)
-
-
-def open_bag_writer(path: str | Path, **options: Any) -> BagWriter:
-    """Create ``path`` and return an open :class:`BagWriter`."""
-    return BagWriter(path, **options).open()

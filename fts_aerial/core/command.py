@@ -1,4 +1,4 @@
-"""What one ``/fts/cmd`` message carries, as a core object (DESIGN.md section 4)."""
+"""What one ``/fts/cmd`` message carries, as a core object (docs/design.md section 4)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Flight metrics of DESIGN.md section 6 (paper Table II style).
+"""Flight metrics of docs/design.md section 6 (paper Table II style).
 
 They are computed one way everywhere: by ``fts-sim`` on its log and by ``fts-analyze`` on a bag.
 
