@@ -154,6 +154,14 @@ class MavlinkLink:
             accept = bool(self.accept_unsigned)
             conn.setup_signing(key, sign_outgoing=True,
                                allow_unsigned_callback=lambda _mav, _msg_id: accept)
+        # a udpin connection adds every new peer to the set its write() iterates: reads and
+        # writes take turns (a read never blocks: pymavlink waits in select(), outside it)
+        read = conn.recv
+
+        def locked_read(n: int | None = None) -> Any:
+            with self._lock:
+                return read(n)
+        conn.recv = locked_read
         self._boot = time.monotonic()
         self._stop.clear()
         self._conn = conn

@@ -26,6 +26,8 @@ from msg_adapters.mavlink import (PX4_MAIN_MODE_OFFBOARD, TYPE_MASKS, SetpointKi
                                   rotation_enu_to_ned, rotation_ned_to_enu)
 from msg_adapters.mavlink_link import MavlinkLink, check_url, load_signing_key
 
+from conftest import PARAMS
+
 HOVER = ThrustModel('hover', hover_thrust_n=16.072, hover_throttle=0.55)
 QUAD = ThrustModel('quadratic', hover_thrust_n=16.072, max_thrust_n=48.04)
 
@@ -291,6 +293,40 @@ def test_udpin_and_udpout_exchange_messages_both_ways():
         assert 0 <= sending.time_boot_ms() < 1000 * DEADLINE_S
 
 
+def test_answering_while_new_peers_arrive():
+    """A udpin link sends to every peer heard; peers heard meanwhile must not break a send."""
+    port = _free_port()
+    inbox, failures = _Inbox(), []
+    peers = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(200)]
+    with MavlinkLink(f'udpin:127.0.0.1:{port}', system_id=1, component_id=1,
+                     on_message=inbox) as listening, \
+            MavlinkLink(f'udpout:127.0.0.1:{port}', system_id=2, component_id=1,
+                        on_message=_Inbox()) as first:
+        _wait_for(lambda: first.send(_heartbeat) and inbox.of('HEARTBEAT'), 'first peer')
+        datagram = inbox.of('HEARTBEAT')[0].get_msgbuf()
+        stop = threading.Event()
+
+        def answer():
+            while not stop.is_set():
+                try:
+                    listening.send(_heartbeat)
+                except Exception as exc:  # noqa: BLE001 -- what the test looks for
+                    failures.append(exc)
+        thread = threading.Thread(target=answer)
+        thread.start()
+        try:
+            for k in range(0, len(peers), 20):  # each from its own port: a new peer
+                for peer in peers[k:k + 20]:
+                    peer.sendto(datagram, ('127.0.0.1', port))
+                _wait_for(lambda: len(inbox.of('HEARTBEAT')) >= 1 + k + 20, 'the peers heard')
+        finally:
+            stop.set()
+            thread.join()
+            for peer in peers:
+                peer.close()
+    assert failures == []
+
+
 def test_a_handler_that_raises_is_reported_and_the_thread_goes_on():
     port = _free_port()
     seen, errors = [], []
@@ -408,3 +444,62 @@ def test_emulator_arms_refuses_offboard_without_a_stream_flies_it_and_fails_safe
     assert px4.counters() == {'setpoints_accepted': px4.accepted, 'setpoints_invalid': 0,
                               'rejected_unsigned': 0, 'bad_signatures': 0}
     assert any('failsafe' in line for line in log.lines)
+
+
+# -- the bridge's parameters (strict; builds the configuration only, no DDS) ------------------
+
+def _bridge_config(files, **overrides):
+    from fts_aerial.core.node_params import NodeParameters
+    from fts_aerial.nodes.mavlink_bridge import bridge_config
+    return bridge_config(NodeParameters.from_files('/fts/mavlink_bridge', files,
+                                                   overrides.items()))
+
+
+def test_bridge_config_defaults_and_overrides():
+    from fts_aerial.nodes.mavlink_bridge import StaleBehaviour
+    vehicle = PARAMS / 'vehicle_f450.yaml'
+    cfg = _bridge_config([vehicle], url='udpout:127.0.0.1:14580')
+    assert cfg.url == 'udpout:127.0.0.1:14580' and cfg.component_id == 191
+    assert cfg.thrust.kind is ThrustKind.HOVER and cfg.stale_behaviour is StaleBehaviour.STOP
+    assert cfg.setpoint is SetpointKind.ATTITUDE_THRUST and cfg.setpoint.type_mask == 7
+    f_max = 4 * cfg.vehicle.thrust_coeff * cfg.vehicle.motor_speed_max_rad_s ** 2
+    assert cfg.thrust_max_n == pytest.approx(0.9 * f_max) and cfg.thrust.max_thrust_n == f_max
+    assert cfg.tilt_max_rad == pytest.approx(math.radians(35.0))
+    cfg = _bridge_config([vehicle], url='udpin:127.0.0.1:14540', stale_behaviour='hover',
+                         thrust_model='quadratic', setpoint='rates_thrust',
+                         accept_unsigned='false', system_id='7', tilt_max_deg='20')
+    assert cfg.stale_behaviour is StaleBehaviour.HOVER and f'{cfg.stale_behaviour}' == 'hover'
+    assert cfg.thrust.kind is ThrustKind.QUADRATIC and cfg.setpoint.type_mask == 128
+    assert cfg.accept_unsigned is False and cfg.system_id == 7
+    assert cfg.tilt_max_rad == pytest.approx(math.radians(20.0))
+
+
+@pytest.mark.parametrize('overrides, key, why', [
+    ({}, 'url', 'missing'),
+    ({'url': 'udpout:127.0.0.1'}, 'url', 'HOST:PORT'),
+    ({'stale_behaviour': 'land'}, 'stale_behaviour', 'one of stop, hover'),
+    ({'thrust_model': 'linear'}, 'thrust_model', 'one of hover, quadratic'),
+    ({'setpoint': 'rates'}, 'setpoint', 'attitude_thrust, rates_thrust'),
+    ({'system_id': '0'}, 'system_id', 'integer in 1..255'),
+    ({'accept_unsigned': 'maybe'}, 'accept_unsigned', 'true or false'),
+    ({'stale_behavior': 'hover'}, 'stale_behavior', 'unknown'),
+    ({'hover_throttle': '0.99'}, 'hover_throttle', '<= 0.95'),
+])
+def test_bridge_config_names_the_bad_key(overrides, key, why):
+    overrides = {'url': 'udpout:127.0.0.1:14580', **overrides}
+    if key == 'url' and why == 'missing':
+        overrides.pop('url')
+    with pytest.raises(ParamsError, match=why) as info:
+        _bridge_config([PARAMS / 'vehicle_f450.yaml'], **overrides)
+    assert info.value.key == key and 'vehicle_f450.yaml' in info.value.source
+
+
+def test_bridge_config_refuses_a_vehicle_file_without_a_required_key(tmp_path):
+    import yaml
+    data = yaml.safe_load((PARAMS / 'vehicle_f450.yaml').read_text())
+    del data['/**']['ros__parameters']['vehicle']['cable_length_m']
+    bad = tmp_path / 'vehicle.yaml'
+    bad.write_text(yaml.safe_dump(data))
+    with pytest.raises(ParamsError, match='missing') as info:
+        _bridge_config([bad], url='udpout:127.0.0.1:14580')
+    assert info.value.key == 'vehicle.cable_length_m' and str(bad) in str(info.value)
