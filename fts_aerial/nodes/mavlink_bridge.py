@@ -1,11 +1,16 @@
 """``mavlink_bridge`` node: /fts/cmd -> SET_ATTITUDE_TARGET to a PX4 flight controller.
 
-Connection (parameter ``url``, as pymavlink spells it; see ``msg_adapters.mavlink_link``):
-``udpin:HOST:PORT`` (we listen and answer whoever we heard: the default
-``udpin:127.0.0.1:14540`` is where PX4 SITL's onboard link sends, and nothing goes out before
-its first datagram), ``udpout:HOST:PORT`` (we send first: the plant's MAVLink mode, or PX4 SITL's
-onboard link at 14580), ``tcp:HOST:PORT``, or a serial device ``/dev/ttyACM0`` at ``baud``.
-Our ids (``system_id``, ``component_id`` = 191, an onboard computer) and the target's
+Parameters (:func:`bridge_config`, strict: a missing required key, an unknown, mistyped or
+out-of-range one stops the node at start-up with one line naming the files and the key, exit
+code 2): ``vehicle.*`` and ``url`` are required, every other key is a knob with the default of
+:class:`BridgeConfig`.
+
+Connection (``url``, as pymavlink spells it; see ``msg_adapters.mavlink_link``):
+``udpin:HOST:PORT`` (we listen and answer whoever we heard, so nothing goes out before the
+vehicle's first datagram: ``udpin:127.0.0.1:14540`` is where PX4 SITL's onboard link sends),
+``udpout:HOST:PORT`` (we send first: the plant's MAVLink mode, or PX4 SITL's onboard link, which
+listens on 14580), ``tcp:HOST:PORT``, or a serial device ``/dev/ttyACM0`` at ``baud``. Our ids
+(``system_id``, ``component_id`` = 191, an onboard computer) and the target's
 (``target_system``, ``target_component``); only messages from ``target_system`` are read.
 
 Out, per /fts/cmd: one SET_ATTITUDE_TARGET with the quaternion in NED/FRD written (w, x, y, z),
@@ -49,6 +54,7 @@ from __future__ import annotations
 import math
 import threading
 import time
+from dataclasses import dataclass
 from enum import Enum
 from typing import Any, Sequence
 
@@ -58,16 +64,17 @@ from sensor_msgs.msg import Imu, MultiDOFJointState
 from std_msgs.msg import Bool
 from std_srvs.srv import SetBool
 
-from fts_aerial.core.params import ParamsError
+from fts_aerial.core.node_params import NodeParameters
+from fts_aerial.core.params import ParamsError, VehicleParams, vehicle_from_mapping
 from fts_aerial.core.so3 import rot_to_quat, yaw_of
-from fts_aerial.nodes.common import (Deadline, Diagnostics, RateMeter, WindowStats, declare,
-                                     now_ns, run, topic_qos, vehicle_parameters)
+from fts_aerial.nodes.common import (Deadline, Diagnostics, RateMeter, WindowStats,
+                                     node_parameters, now_ns, run, topic_qos)
 from fts_aerial.nodes.trace import StageTrace
 from msg_adapters import mavlink as mav_adapter
 from msg_adapters import cdr, ros
-from msg_adapters.mavlink_link import MavlinkLink
+from msg_adapters.mavlink_link import MavlinkLink, check_url
 
-__all__ = ['MavlinkBridgeNode', 'StaleBehaviour', 'main']
+__all__ = ['BridgeConfig', 'MavlinkBridgeNode', 'StaleBehaviour', 'bridge_config', 'main']
 
 MAV_TYPE_ONBOARD_CONTROLLER = 18
 MAV_AUTOPILOT_INVALID = 8
@@ -91,12 +98,124 @@ class StaleBehaviour(str, Enum):
         return self.value
 
 
-def _choice(enum: type[Any], value: str, source: str, key: str) -> Any:
-    try:
-        return enum(value)
-    except ValueError:
-        names = ', '.join(str(member.value) for member in enum)
-        raise ParamsError(source, key, f'must be one of {names}, got {value!r}') from None
+@dataclass(frozen=True)
+class BridgeConfig:
+    """The bridge's settings, as :func:`bridge_config` builds them from the parameters.
+
+    Attributes:
+        vehicle: the vehicle (``vehicle.*``, required): (M + m) g and 4 c_T w_max^2.
+        url: the MAVLink URL (required: a default would fly a vehicle on the wrong link).
+        thrust: newtons <-> normalised thrust (``thrust_model``, ``hover_throttle``).
+        baud: serial baud rate.
+        system_id, component_id: our MAVLink ids (191: an onboard computer).
+        target_system, target_component: the flight controller's.
+        setpoint: what each SET_ATTITUDE_TARGET carries.
+        tilt_max_rad: tilt clamp (``tilt_max_deg`` in the file) [rad].
+        rate_max_rad_s: body-rate clamp [rad/s].
+        thrust_max_n: thrust clamp [N] (default: 0.9 of four rotors at full speed).
+        stale_timeout_s: /fts/cmd older than this is stale [s].
+        stale_behaviour: what a stale /fts/cmd leads to.
+        hover_failsafe_s: longest level hover stream after a stale command [s].
+        stream_before_mode_s: setpoints stream this long before arm and offboard are sent [s].
+        ack_timeout_s: a service waits this long for the COMMAND_ACK [s].
+        signing_key_file: the 32-byte key ('' : no signing).
+        accept_unsigned: with signing, still take what fails the signature check.
+        source: where the values came from (for error messages).
+    """
+
+    vehicle: VehicleParams
+    url: str
+    thrust: mav_adapter.ThrustModel
+    thrust_max_n: float
+    baud: int = 921600
+    system_id: int = 1
+    component_id: int = 191
+    target_system: int = 1
+    target_component: int = 1
+    setpoint: mav_adapter.SetpointKind = mav_adapter.SetpointKind.ATTITUDE_THRUST
+    tilt_max_rad: float = math.radians(35.0)
+    rate_max_rad_s: float = 4.0
+    stale_timeout_s: float = 0.05
+    stale_behaviour: StaleBehaviour = StaleBehaviour.STOP
+    hover_failsafe_s: float = 2.0
+    stream_before_mode_s: float = 1.0
+    ack_timeout_s: float = 0.5
+    signing_key_file: str = ''
+    accept_unsigned: bool = True
+    source: str = ''
+
+
+#: the knobs, each with its documented default (BridgeConfig)
+_KNOBS = ('baud', 'system_id', 'component_id', 'target_system', 'target_component', 'setpoint',
+          'thrust_model', 'hover_throttle', 'tilt_max_deg', 'rate_max_rad_s', 'thrust_max_n',
+          'stale_timeout_s', 'stale_behaviour', 'hover_failsafe_s', 'stream_before_mode_s',
+          'ack_timeout_s', 'signing_key_file', 'accept_unsigned')
+
+
+def bridge_config(params: NodeParameters) -> BridgeConfig:
+    """Build the bridge's configuration (strict: ParamsError names the files and the key).
+
+    Required: ``vehicle.*`` and ``url``; the knobs have the defaults of :class:`BridgeConfig`.
+    A key the bridge does not read is refused. Opens nothing (the key file is read by
+    :meth:`MavlinkBridgeNode.open`).
+    """
+    source = params.source
+    vehicle = vehicle_from_mapping(params.section('vehicle'), source)
+    f = params.fields(('url',) + _KNOBS)
+    d = BridgeConfig  # the defaults
+
+    def number(name: str, default: float, lo: float, hi: float) -> float:
+        return f.number(name, minimum=lo, maximum=hi) if f.has(name) else default
+
+    def integer(name: str, default: int, lo: int, hi: int) -> int:
+        if not f.has(name):
+            return default
+        value = f.raw(name)
+        if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
+            raise ParamsError(source, name, f'expected an integer in {lo}..{hi}, got {value!r}')
+        return value
+
+    def choice(name: str, enum: type[Enum], default: Any) -> Any:
+        if not f.has(name):
+            return default
+        return enum(f.string(name, tuple(member.value for member in enum)))
+
+    def flag(name: str, default: bool) -> bool:
+        if not f.has(name):
+            return default
+        value = f.raw(name)
+        if not isinstance(value, bool):
+            raise ParamsError(source, name, f'expected true or false, got {value!r}')
+        return value
+
+    url = check_url(f.string('url'), source=source, key='url')
+    kind = choice('thrust_model', mav_adapter.ThrustKind, mav_adapter.ThrustKind.HOVER)
+    hover_throttle = number('hover_throttle', 0.5, 0.05, 0.95)
+    max_thrust = 4.0 * vehicle.thrust_coeff * vehicle.motor_speed_max_rad_s ** 2
+    cfg = BridgeConfig(
+        vehicle=vehicle, url=url,
+        thrust=mav_adapter.ThrustModel(kind, vehicle.hover_thrust_n, hover_throttle, max_thrust),
+        baud=integer('baud', d.baud, 1200, 4000000),
+        system_id=integer('system_id', d.system_id, 1, 255),
+        component_id=integer('component_id', d.component_id, 1, 255),
+        target_system=integer('target_system', d.target_system, 1, 255),
+        target_component=integer('target_component', d.target_component, 0, 255),
+        setpoint=choice('setpoint', mav_adapter.SetpointKind, d.setpoint),
+        tilt_max_rad=math.radians(number('tilt_max_deg', math.degrees(d.tilt_max_rad), 1.0,
+                                         80.0)),
+        rate_max_rad_s=number('rate_max_rad_s', d.rate_max_rad_s, 0.1, 20.0),
+        thrust_max_n=number('thrust_max_n', 0.9 * max_thrust, 0.0, 1e4),
+        stale_timeout_s=number('stale_timeout_s', d.stale_timeout_s, 0.005, 5.0),
+        stale_behaviour=choice('stale_behaviour', StaleBehaviour, d.stale_behaviour),
+        hover_failsafe_s=number('hover_failsafe_s', d.hover_failsafe_s, 0.0, 30.0),
+        stream_before_mode_s=number('stream_before_mode_s', d.stream_before_mode_s, 0.0, 10.0),
+        ack_timeout_s=number('ack_timeout_s', d.ack_timeout_s, 0.05, 5.0),
+        signing_key_file=f.string('signing_key_file') if f.has('signing_key_file')
+        else d.signing_key_file,
+        accept_unsigned=flag('accept_unsigned', d.accept_unsigned), source=source)
+    f.finish()
+    params.finish()
+    return cfg
 
 
 class _NextWakeUp:
@@ -112,64 +231,27 @@ class _NextWakeUp:
 class MavlinkBridgeNode(Node):
     """ROS 2 <-> PX4 over MAVLink."""
 
-    def __init__(self) -> None:
-        super().__init__('mavlink_bridge', namespace='/fts')
-        source = f'node {self.get_fully_qualified_name()} parameters'
-        self.vehicle = vehicle_parameters(self)
-        url = declare(self, 'url', 'udpin:127.0.0.1:14540', 'MAVLink connection URL')
-        baud = declare(self, 'baud', 921600, 'serial baud rate', minimum=1200, maximum=4000000)
-        self.sysid = declare(self, 'system_id', 1, 'our MAVLink system id', minimum=1,
-                             maximum=255)
-        self.compid = declare(self, 'component_id', 191, 'our component id (onboard computer)',
-                              minimum=1, maximum=255)
-        self.target_sys = declare(self, 'target_system', 1, 'flight controller system id',
-                                  minimum=1, maximum=255)
-        self.target_comp = declare(self, 'target_component', 1,
-                                   'flight controller component id', minimum=0, maximum=255)
-        setpoint = _choice(mav_adapter.SetpointKind, declare(
-            self, 'setpoint', 'attitude_thrust',
-            f'type_mask: one of {", ".join(map(str, mav_adapter.SetpointKind))}'),
-            source, 'setpoint')
-        self.type_mask = setpoint.type_mask
-        kind = declare(self, 'thrust_model', 'hover', 'hover (linear through the hover point) or '
-                       'quadratic')
-        hover_throttle = declare(self, 'hover_throttle', 0.5,
-                                 'normalised thrust that holds (M+m) g', minimum=0.05,
-                                 maximum=0.95)
-        max_thrust = 4.0 * self.vehicle.thrust_coeff * self.vehicle.motor_speed_max_rad_s ** 2
-        try:
-            self.model = mav_adapter.ThrustModel(kind, self.vehicle.hover_thrust_n,
-                                                 hover_throttle, max_thrust)
-        except ValueError as exc:
-            raise ParamsError(source, 'thrust_model', str(exc)) from exc
-        self.tilt_max = math.radians(declare(self, 'tilt_max_deg', 35.0, 'tilt clamp [deg]',
-                                             minimum=1.0, maximum=80.0))
-        self.rate_max = declare(self, 'rate_max_rad_s', 4.0, 'body-rate clamp [rad/s]',
-                                minimum=0.1, maximum=20.0)
-        self.thrust_max = declare(self, 'thrust_max_n', 0.9 * max_thrust, 'thrust clamp [N]',
-                                  minimum=0.0, maximum=1e4)
-        self.stale_timeout_s = declare(self, 'stale_timeout_s', 0.05,
-                                       '/fts/cmd older than this is stale [s]',
-                                       minimum=0.005, maximum=5.0)
-        self.stale_behaviour = _choice(StaleBehaviour, declare(
-            self, 'stale_behaviour', 'stop', 'stop or hover'), source, 'stale_behaviour')
-        self.hover_failsafe_s = declare(self, 'hover_failsafe_s', 2.0,
-                                        'longest level hover stream after a stale command [s]',
-                                        minimum=0.0, maximum=30.0)
-        self.stream_before_mode_s = declare(self, 'stream_before_mode_s', 1.0,
-                                            'setpoints must stream this long before arm and '
-                                            'offboard [s]', minimum=0.0, maximum=10.0)
-        self.ack_timeout_s = declare(self, 'ack_timeout_s', 0.5,
-                                     'wait this long for COMMAND_ACK (the setpoint stream '
-                                     'goes on meanwhile) [s]', minimum=0.05, maximum=5.0)
-        key_file = declare(self, 'signing_key_file', '', '32-byte signing key (empty: off)')
-        self.accept_unsigned = declare(self, 'accept_unsigned', True,
-                                       'with signing on, still take incoming messages that '
-                                       'fail the signature check')
-        self.link = MavlinkLink(url, system_id=self.sysid, component_id=self.compid,
+    def __init__(self, args: Sequence[str] = ()) -> None:
+        # no parameter services: the parameters come from the files at start
+        super().__init__('mavlink_bridge', namespace='/fts', start_parameter_services=False)
+        cfg = bridge_config(node_parameters(self, args))
+        self.cfg = cfg
+        self.vehicle = cfg.vehicle
+        self.model = cfg.thrust
+        self.sysid, self.compid = cfg.system_id, cfg.component_id
+        self.target_sys, self.target_comp = cfg.target_system, cfg.target_component
+        self.type_mask = cfg.setpoint.type_mask
+        self.tilt_max, self.rate_max, self.thrust_max = (cfg.tilt_max_rad, cfg.rate_max_rad_s,
+                                                         cfg.thrust_max_n)
+        self.stale_timeout_s = cfg.stale_timeout_s
+        self.stale_behaviour = cfg.stale_behaviour
+        self.hover_failsafe_s = cfg.hover_failsafe_s
+        self.stream_before_mode_s = cfg.stream_before_mode_s
+        self.ack_timeout_s = cfg.ack_timeout_s
+        self.link = MavlinkLink(cfg.url, system_id=self.sysid, component_id=self.compid,
                                 on_message=self._on_message, on_error=self._on_link_error,
-                                baud=baud, signing_key_file=key_file or None,
-                                accept_unsigned=self.accept_unsigned, source=source)
+                                baud=cfg.baud, signing_key_file=cfg.signing_key_file or None,
+                                accept_unsigned=cfg.accept_unsigned, source=cfg.source)
         self.signing = self.link.signing
         self._stream_start: float | None = None
         self._last_cmd_rx: float | None = None
@@ -197,8 +279,8 @@ class MavlinkBridgeNode(Node):
         self.create_service(SetBool, '/fts/mavlink/arm', self._on_arm)
         self.create_service(SetBool, '/fts/mavlink/offboard', self._on_offboard)
         Diagnostics(self, self._diagnostics)
-        self._summary = (f'MAVLink {url} as {self.sysid}/{self.compid} -> '
-                         f'{self.target_sys}/{self.target_comp}, setpoint {setpoint}, '
+        self._summary = (f'MAVLink {cfg.url} as {self.sysid}/{self.compid} -> '
+                         f'{self.target_sys}/{self.target_comp}, setpoint {cfg.setpoint}, '
                          f'thrust model {self.model.kind}, '
                          f'signing {"on" if self.signing else "off"}')
 
@@ -364,8 +446,8 @@ class MavlinkBridgeNode(Node):
             **self.link.signing_counters()}
 
 
-def _open_bridge(_args: Sequence[str]) -> MavlinkBridgeNode:
-    node = MavlinkBridgeNode()
+def _open_bridge(args: Sequence[str]) -> MavlinkBridgeNode:
+    node = MavlinkBridgeNode(args)
     try:
         return node.open()
     except BaseException:
