@@ -34,7 +34,7 @@ CMD_JOINT = 'base_link'
 
 __all__ = ['WORLD_FRAME', 'BODY_FRAME', 'SWING_JOINTS', 'ns_to_time', 'time_to_ns',
            'pose_msg', 'pose_from_msg', 'goal_msg', 'goal_from_msg', 'odom_msg',
-           'odom_from_msg', 'odom_fields', 'odom_state', 'odom_parts',
+           'odom_from_msg', 'odom_fields', 'odom_parts',
            'odom_parts_from_msg', 'swing_msg', 'swing_from_msg',
            'swing_from_fields', 'cmd_msg', 'cmd_from_msg', 'cmd_fields',
            'cmd_floats_from_fields', 'cmd_floats_from_msg',
@@ -133,12 +133,6 @@ def odom_parts(position: Sequence[float], quaternion_wxyz: Sequence[float],
                        (0.0, 0.0), rot, vec3.vec(angular_body))
 
 
-def odom_state(position: Sequence[float], quaternion_wxyz: Sequence[float],
-               linear_body: Sequence[float], angular_body: Sequence[float]) -> PlantState:
-    """The PlantState (zero swing) an Odometry's numbers describe; inverse of odom_fields."""
-    return odom_parts(position, quaternion_wxyz, linear_body, angular_body).to_state()
-
-
 def odom_msg(stamp_ns: int, state: PlantState) -> Odometry:
     """Odometry: pose in ``world``, twist in ``base_link`` (REP-105).
 
@@ -159,9 +153,8 @@ def odom_msg(stamp_ns: int, state: PlantState) -> Odometry:
 
 def odom_from_msg(msg: Any) -> tuple[int, PlantState]:
     """Odometry -> (stamp_ns, PlantState with zero swing)."""
-    return time_to_ns(msg.header.stamp), odom_state(
-        _xyz(msg.pose.pose.position), _wxyz(msg.pose.pose.orientation),
-        _xyz(msg.twist.twist.linear), _xyz(msg.twist.twist.angular))
+    stamp_ns, parts = odom_parts_from_msg(msg)
+    return stamp_ns, parts.to_state()
 
 
 def odom_parts_from_msg(msg: Any) -> tuple[int, StateFloats]:

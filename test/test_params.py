@@ -7,10 +7,19 @@ from pathlib import Path
 import pytest
 import yaml
 
-from fts_aerial.core.params import ParamsError, Switching, load_gains, load_vehicle
+from fts_aerial.core.params import (ParamsError, Switching, gains_from_mapping,
+                                    load_ros_parameters, vehicle_from_mapping)
 from fts_aerial.sim.scenario import load_scenario
 
 from conftest import PARAMS, ROOT
+
+
+def _vehicle(path):
+    return vehicle_from_mapping(load_ros_parameters(path)['vehicle'], str(path))
+
+
+def _gains(path):
+    return gains_from_mapping(load_ros_parameters(path)['gains'], str(path))
 
 
 def test_shipped_files_load(hover_scenario, flight_scenario):
@@ -20,8 +29,8 @@ def test_shipped_files_load(hover_scenario, flight_scenario):
         [(10.0, 1, 0.3), (20.0, 2, 0.2)]
     assert flight_scenario.vehicle.cable_length_m == 0.98
     assert flight_scenario.gains.observer.eta_kappa_omega == (20.0, 20.0, 2.0)
-    assert load_vehicle(PARAMS / 'vehicle_f450.yaml').inertia[2, 2] == 0.0184
-    observer = load_gains(PARAMS / 'gains_hover.yaml').observer
+    assert _vehicle(PARAMS / 'vehicle_f450.yaml').inertia[2, 2] == 0.0184
+    observer = _gains(PARAMS / 'gains_hover.yaml').observer
     assert observer.switching_gain == 10.0
     assert observer.switching is Switching.TANH and str(observer.switching) == 'tanh'
 
@@ -56,7 +65,7 @@ def _vehicle_doc(**changes):
 def test_bad_vehicle_names_file_and_key(tmp_path, changes, key, why):
     path = _write(tmp_path, 'v.yaml', _vehicle_doc(**changes))
     with pytest.raises(ParamsError) as info:
-        load_vehicle(path)
+        _vehicle(path)
     assert info.value.source == str(path)
     assert info.value.key == key
     assert why in str(info.value)
@@ -67,16 +76,16 @@ def test_bad_switching_names_file_and_key(tmp_path):
     doc['/fts/controller']['ros__parameters']['gains']['ftdo']['switching'] = 'sign'
     path = _write(tmp_path, 'g.yaml', doc)
     with pytest.raises(ParamsError) as info:
-        load_gains(path)
+        _gains(path)
     assert info.value.key == 'gains.ftdo.switching'
     assert 'must be one of sgn, tanh' in str(info.value)
 
 
 def test_not_yaml_and_missing_file(tmp_path):
     with pytest.raises(ParamsError, match='not valid YAML'):
-        load_vehicle(_write(tmp_path, 'x.yaml', 'a: [b'))
+        _vehicle(_write(tmp_path, 'x.yaml', 'a: [b'))
     with pytest.raises(ParamsError, match='cannot read'):
-        load_vehicle(tmp_path / 'absent.yaml')
+        _vehicle(tmp_path / 'absent.yaml')
 
 
 def _scenario_with(tmp_path, **damage_or_keys):

@@ -27,8 +27,6 @@ __all__ = [
     'ObserverGains',
     'Switching',
     'load_ros_parameters',
-    'load_vehicle',
-    'load_gains',
     'vehicle_from_mapping',
     'gains_from_mapping',
 ]
@@ -280,14 +278,6 @@ def vehicle_from_mapping(mapping: Mapping[str, Any], source: str = '<mapping>',
     return params
 
 
-def load_vehicle(path: str | Path, node: str | None = None) -> VehicleParams:
-    """Load the ``vehicle`` parameters of a ROS 2 parameter file."""
-    params = load_ros_parameters(path, node)
-    if 'vehicle' not in params:
-        raise ParamsError(str(path), 'vehicle', 'missing')
-    return vehicle_from_mapping(params['vehicle'], str(path))
-
-
 # --------------------------------------------------------------------------------------------
 # gains
 
@@ -398,11 +388,3 @@ def _exponent(f: _Fields, name: str, *, below_one: bool) -> float:
     if not below_one and not value > 1.0:
         raise ParamsError(f.source, f.key(name), f'must be > 1, got {value}')
     return value
-
-
-def load_gains(path: str | Path, node: str | None = None) -> ControllerGains:
-    """Load the ``gains`` parameters of a ROS 2 parameter file."""
-    params = load_ros_parameters(path, node)
-    if 'gains' not in params:
-        raise ParamsError(str(path), 'gains', 'missing')
-    return gains_from_mapping(params['gains'], str(path))
