@@ -462,8 +462,9 @@ def test_bridge_config_defaults_and_overrides():
     assert cfg.url == 'udpout:127.0.0.1:14580' and cfg.component_id == 191
     assert cfg.thrust.kind is ThrustKind.HOVER and cfg.stale_behaviour is StaleBehaviour.STOP
     assert cfg.setpoint is SetpointKind.ATTITUDE_THRUST and cfg.setpoint.type_mask == 7
-    f_max = 4 * cfg.vehicle.thrust_coeff * cfg.vehicle.motor_speed_max_rad_s ** 2
-    assert cfg.thrust_max_n == pytest.approx(0.9 * f_max) and cfg.thrust.max_thrust_n == f_max
+    f_max = 4 * 1.201e-5 * 1000.0 ** 2  # 4 c_T w_max^2 of vehicle_f450.yaml
+    assert cfg.thrust_max_n == pytest.approx(0.9 * f_max)
+    assert cfg.thrust.max_thrust_n == pytest.approx(f_max)
     assert cfg.tilt_max_rad == pytest.approx(math.radians(35.0))
     cfg = _bridge_config([vehicle], url='udpin:127.0.0.1:14540', stale_behaviour='hover',
                          thrust_model='quadratic', setpoint='rates_thrust',

@@ -191,7 +191,7 @@ def bridge_config(params: NodeParameters) -> BridgeConfig:
     url = check_url(f.string('url'), source=source, key='url')
     kind = choice('thrust_model', mav_adapter.ThrustKind, mav_adapter.ThrustKind.HOVER)
     hover_throttle = number('hover_throttle', 0.5, 0.05, 0.95)
-    max_thrust = 4.0 * vehicle.thrust_coeff * vehicle.motor_speed_max_rad_s ** 2
+    max_thrust = vehicle.max_thrust_n
     cfg = BridgeConfig(
         vehicle=vehicle, url=url,
         thrust=mav_adapter.ThrustModel(kind, vehicle.hover_thrust_n, hover_throttle, max_thrust),
