@@ -11,6 +11,7 @@ import numpy as np
 
 from fts_aerial.bag.errors import BagError
 from fts_aerial.core.metrics import DamageMark, FlightSeries
+from fts_aerial.core.timing import NS
 
 __all__ = ['RunSeries', 'series_from_log', 'series_from_bag', 'damage_from_health']
 
@@ -49,19 +50,21 @@ class RunSeries:
 
 
 def series_from_log(log: Any, damage: list[DamageMark]) -> RunSeries:
-    """From a :class:`fts_aerial.sim.runner.SimLog`."""
+    """From a :class:`fts_aerial.sim.runner.SimLog` (its stamps count from the scenario's t = 0).
+
+    The damage times go through the same int nanoseconds as the samples' stamps, so an event
+    and the sample at its instant compare equal.
+    """
     a = log.arrays()
-    t0 = 0  # the scenario's t = 0
     return RunSeries(
         scenario=log.scenario, controller=log.controller,
-        t_s=(a['stamp_ns'] - t0) * 1e-9, position_m=a['position_m'], goal_m=a['goal_m'],
+        t_s=a['stamp_ns'] * 1e-9, position_m=a['position_m'], goal_m=a['goal_m'],
         swing_rad=a['swing_rad'], thrust_n=a['thrust_n'], torque_nm=a['torque_nm'],
         force_hat_n=a['force_hat_n'], force_true_n=a['force_true_n'],
         torque_hat_nm=a['torque_hat_nm'], torque_true_nm=a['torque_true_nm'],
         motor_speeds_rad_s=a['motor_speeds_rad_s'],
-        damage=[DamageMark((int(round(d.time_s * 1e9)) - t0) * 1e-9, d.rotor, d.fraction)
-                for d in damage],
-        wall_time_s=log.wall_time_s, start_ns=t0)
+        damage=[DamageMark(round(d.time_s * NS) * 1e-9, d.rotor, d.fraction) for d in damage],
+        wall_time_s=log.wall_time_s, start_ns=0)
 
 
 def damage_from_health(stamps_ns: np.ndarray, zeta_f: np.ndarray, t0_ns: int

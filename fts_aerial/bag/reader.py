@@ -7,7 +7,7 @@ bag can be read without the message packages it was written with.
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any, Iterable, Iterator
 
@@ -31,34 +31,40 @@ class BagMessage:
     message: Any
 
 
+@dataclass
 class _Scan:
     """Everything readable from an unfinalised bag (no summary: the writer was killed)."""
 
-    def __init__(self, path: Path) -> None:
+    profile: str = ''
+    schemas: dict[int, Any] = field(default_factory=dict)
+    channels: dict[int, Any] = field(default_factory=dict)
+    messages: list[Any] = field(default_factory=list)
+    metadata: list[Any] = field(default_factory=list)
+    truncated: bool = False
+
+    @classmethod
+    def read(cls, path: Path) -> '_Scan':
+        """Read ``path`` record by record, up to its last complete record."""
         from mcap.records import Channel, Header, Message, Metadata, Schema
         from mcap.stream_reader import StreamReader
-        self.profile = ''
-        self.schemas: dict[int, Any] = {}
-        self.channels: dict[int, Any] = {}
-        self.messages: list[Any] = []
-        self.metadata: list[Any] = []
-        self.truncated = False
+        scan = cls()
         with open(path, 'rb') as f:
             try:
                 for record in StreamReader(f, skip_magic=False).records:
                     if isinstance(record, Header):
-                        self.profile = record.profile
+                        scan.profile = record.profile
                     elif isinstance(record, Schema):
-                        self.schemas[record.id] = record
+                        scan.schemas[record.id] = record
                     elif isinstance(record, Channel):
-                        self.channels[record.id] = record
+                        scan.channels[record.id] = record
                     elif isinstance(record, Message):
-                        self.messages.append(record)
+                        scan.messages.append(record)
                     elif isinstance(record, Metadata):
-                        self.metadata.append(record)
+                        scan.metadata.append(record)
             except Exception:  # noqa: BLE001 -- a torn last record ends the readable part
-                self.truncated = True
-        self.messages.sort(key=lambda m: m.log_time)
+                scan.truncated = True
+        scan.messages.sort(key=lambda m: m.log_time)
+        return scan
 
 
 class BagReader:
@@ -100,7 +106,7 @@ class BagReader:
             summary = None
         if summary is None:
             self.finalised = False
-            self._scan = _Scan(self.path)
+            self._scan = _Scan.read(self.path)
             profile = self._scan.profile
         if profile != 'ros2':
             self.close()
