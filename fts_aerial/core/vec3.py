@@ -4,8 +4,10 @@ numpy pays a fixed cost per call (dispatch, a new array) that dwarfs the arithme
 numbers, and a live node pays it again on cold caches after each sleep between states. On these
 tuples the controller update is 2.6x cheaper than it was with numpy arrays (135 -> 51 us), the
 estimator update 3.3x (45 -> 13.5 us), and the live controller step after a 10 ms sleep about
-half (``bench/bench_closed_loop.py``). The public interfaces of ``fts_aerial.core`` keep taking
-and returning numpy arrays; the arithmetic behind them runs on these tuples.
+half (``bench/bench_closed_loop.py``). The per-step interfaces take and return these tuples
+(``GeometricController.step``, ``Ftdo``, ``Estimator``, ``Mixer.nominal_feasible_vec3``,
+``payload_offset``); the others (``GeometricController.update``, ``Plant``, ``so3``) take and
+return numpy arrays and convert at their edge.
 
 A :data:`Vec3` is ``(x, y, z)``; a :data:`Mat3` is the nine entries row by row,
 ``(m00, m01, m02, m10, ..., m22)``. Frames and units are those of the caller's names.
