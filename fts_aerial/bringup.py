@@ -167,9 +167,10 @@ def check_node_parameters(specs: Sequence[NodeSpec]) -> None:
     from fts_aerial.core.node_params import NodeParameters
     from fts_aerial.nodes.controller import controller_config
     from fts_aerial.nodes.estimator import estimator_config
+    from fts_aerial.nodes.mavlink_bridge import bridge_config
     from fts_aerial.nodes.plant import plant_config
     builders = {'plant': plant_config, 'estimator': estimator_config,
-                'controller': controller_config}
+                'controller': controller_config, 'mavlink_bridge': bridge_config}
     for spec in specs:
         build = builders.get(spec.name)
         if build is not None:
@@ -406,7 +407,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument('--mavlink-url', metavar='URL',
                    help='add the MAVLink bridge to the profile, talking to URL (udpout:HOST:PORT, '
                    'udpin:HOST:PORT, tcp:HOST:PORT or a serial device; e.g. '
-                   'udpout:127.0.0.1:14540 for PX4 SITL); in sitl, instead of the emulated PX4')
+                   'udpin:127.0.0.1:14540 for PX4 SITL, which sends to 14540); in sitl, '
+                   'instead of the emulated PX4')
     p.add_argument('--realtime', action=argparse.BooleanOptionalAction, default=True,
                    help='SCHED_FIFO for the control path (default; needs root, '
                    'CAP_SYS_NICE or an rtprio limit, else the nodes run on without)')

@@ -40,27 +40,34 @@ def _node_files(node: str, vehicle: Path, tmp: Path) -> list[Path]:
     return {'plant': [vehicle, PARAMS / 'flight_blade_damage.yaml'],
             'estimator': [vehicle, PARAMS / 'estimator.yaml'],
             'controller': [vehicle, PARAMS / 'gains_flight.yaml', PARAMS / 'controller.yaml'],
-            }[node]
+            'mavlink_bridge': [vehicle]}[node]
+
+
+#: what bringup gives a node on its command line besides the files
+OVERRIDES = {'mavlink_bridge': {'url': 'udpout:127.0.0.1:14999'}}
 
 
 def _builder(node: str):
     from fts_aerial.nodes.controller import controller_config
     from fts_aerial.nodes.estimator import estimator_config
+    from fts_aerial.nodes.mavlink_bridge import bridge_config
     from fts_aerial.nodes.plant import plant_config
     return {'plant': plant_config, 'estimator': estimator_config,
-            'controller': controller_config}[node]
+            'controller': controller_config, 'mavlink_bridge': bridge_config}[node]
 
 
-@pytest.mark.parametrize('node', ['plant', 'estimator', 'controller'])
+@pytest.mark.parametrize('node', ['plant', 'estimator', 'controller', 'mavlink_bridge'])
 @pytest.mark.parametrize('key', ['cable_length_m', 'mass_payload_kg', 'gravity_m_s2'])
 def test_each_node_refuses_a_vehicle_file_without_a_required_key(tmp_path, node, key):
     bad = _without(PARAMS / 'vehicle_f450.yaml', tmp_path / 'vehicle.yaml', f'vehicle.{key}')
     build = _builder(node)
+    over = OVERRIDES.get(node, {})
     good = NodeParameters.from_files(f'/fts/{node}', _node_files(node, PARAMS /
-                                                                 'vehicle_f450.yaml', tmp_path))
+                                                                 'vehicle_f450.yaml', tmp_path),
+                                     over)
     build(good)  # the shipped files are complete
     with pytest.raises(ParamsError) as err:
-        build(NodeParameters.from_files(f'/fts/{node}', _node_files(node, bad, tmp_path)))
+        build(NodeParameters.from_files(f'/fts/{node}', _node_files(node, bad, tmp_path), over))
     assert err.value.key == f'vehicle.{key}' and err.value.why.startswith('missing')
     assert str(bad) in str(err.value)
 
@@ -116,13 +123,15 @@ def _env(domain: int) -> dict[str, str]:
 
 
 @pytest.mark.live
-@pytest.mark.parametrize('node', ['plant', 'estimator', 'controller'])
+@pytest.mark.parametrize('node', ['plant', 'estimator', 'controller', 'mavlink_bridge'])
 def test_a_node_started_with_an_incomplete_file_exits_2_naming_file_and_key(tmp_path, node):
     bad = _without(PARAMS / 'vehicle_f450.yaml', tmp_path / 'vehicle.yaml',
                    'vehicle.cable_length_m')
     args = []
     for f in _node_files(node, bad, tmp_path):
         args += ['--params-file', str(f)]
+    for name, value in OVERRIDES.get(node, {}).items():
+        args += ['-p', f'{name}:={value}']
     proc = subprocess.run([sys.executable, '-m', f'fts_aerial.nodes.{node}', '--ros-args',
                            *args], env=_env(97), capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2, proc.stderr

@@ -68,7 +68,7 @@ from fts_aerial.core.node_params import NodeParameters
 from fts_aerial.core.params import ParamsError, VehicleParams, vehicle_from_mapping
 from fts_aerial.core.so3 import rot_to_quat, yaw_of
 from fts_aerial.nodes.common import (Deadline, Diagnostics, RateMeter, WindowStats,
-                                     node_parameters, now_ns, run, topic_qos)
+                                     node_parameters, now_ns, opened, run, topic_qos)
 from fts_aerial.nodes.trace import StageTrace
 from msg_adapters import mavlink as mav_adapter
 from msg_adapters import cdr, ros
@@ -446,18 +446,9 @@ class MavlinkBridgeNode(Node):
             **self.link.signing_counters()}
 
 
-def _open_bridge(args: Sequence[str]) -> MavlinkBridgeNode:
-    node = MavlinkBridgeNode(args)
-    try:
-        return node.open()
-    except BaseException:
-        node.destroy_node()
-        raise
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     """``ros2 run fts_aerial mavlink_bridge``."""
-    return run(_open_bridge, argv)
+    return run(opened(MavlinkBridgeNode), argv)
 
 
 if __name__ == '__main__':

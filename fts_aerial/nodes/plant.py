@@ -44,10 +44,12 @@ from fts_aerial.core.so3 import rot_to_quat, rot_z, yaw_of
 from fts_aerial.core.timing import NS
 from fts_aerial.core.world import DamageSchedule, MocapFrame, MocapSimulator, true_disturbance
 from fts_aerial.nodes.common import (Deadline, Diagnostics, RateMeter, WindowStats, declare,
-                                     node_parameters, now_ns, poll_for, run, topic_qos)
+                                     node_parameters, now_ns, opened, poll_for, run,
+                                     topic_qos)
 from fts_aerial.nodes.trace import StageTrace
 from fts_aerial.sim.scenario import FLIGHT_KEYS, WorldSpec, world_from_fields
 from msg_adapters import cdr, ros
+from msg_adapters.mavlink import ThrustKind
 
 __all__ = ['PlantNode', 'PlantConfig', 'PlantInput', 'plant_config', 'main']
 
@@ -130,7 +132,7 @@ def plant_config(params: NodeParameters) -> PlantConfig:
         mavlink = EmulatorSettings(
             url=m.string('url') if m.has('url') else d.url,
             system_id=integer('system_id', 1, 255, d.system_id),
-            thrust_model=m.string('thrust_model', ('hover', 'quadratic'))
+            thrust_model=m.string('thrust_model', tuple(k.value for k in ThrustKind))
             if m.has('thrust_model') else d.thrust_model,
             hover_throttle=m.number('hover_throttle', minimum=0.05, maximum=0.95)
             if m.has('hover_throttle') else d.hover_throttle,
@@ -238,10 +240,9 @@ class PlantNode(Node):
         from fts_aerial.sim.px4_emulator import Px4Emulator
         from msg_adapters.mavlink import ThrustModel
         m = cfg.mavlink
-        max_thrust = 4.0 * self.vehicle.thrust_coeff * self.vehicle.motor_speed_max_rad_s ** 2
         try:
             model = ThrustModel(m.thrust_model, self.vehicle.hover_thrust_n, m.hover_throttle,
-                                max_thrust)
+                                self.vehicle.max_thrust_n)
         except ValueError as exc:
             raise ParamsError(cfg.source, 'mavlink.thrust_model', str(exc)) from exc
         self.failsafe_descent = m.failsafe_descent_fraction
@@ -251,11 +252,17 @@ class PlantNode(Node):
                                signing_key_file=m.signing_key_file or None,
                                logger=self.get_logger(), source=cfg.source,
                                url_key='mavlink.url', key_file_key='mavlink.signing_key_file')
-        self.px4.open()  # the link's socket and receive thread (closed in close())
         self.autopilot = AttitudeRateController(self.vehicle.inertia)
-        self.create_timer(1.0, self.px4.send_heartbeat)
-        self.get_logger().info(f'MAVLink input on {m.url} (system {m.system_id}), thrust model '
-                               f'{m.thrust_model}')
+
+    def open(self) -> 'PlantNode':
+        """Open the emulated PX4's link (MAVLink input); returns the node."""
+        if self.px4 is not None:
+            self.px4.open()  # the link's socket and receive thread (closed in close())
+            self.create_timer(1.0, self.px4.send_heartbeat)
+            m = self.config.mavlink
+            self.get_logger().info(f'MAVLink input on {m.url} (system {m.system_id}), thrust '
+                                   f'model {m.thrust_model}')
+        return self
 
     def _autopilot_step(self, dt: float) -> None:
         """One autopilot period: setpoint (or failsafe) -> torque -> damaged rotors -> plant."""
@@ -503,7 +510,7 @@ class PlantNode(Node):
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``ros2 run fts_aerial plant``."""
-    return run(PlantNode, argv)
+    return run(opened(PlantNode), argv)
 
 
 if __name__ == '__main__':
