@@ -5,6 +5,7 @@ import pytest
 
 from fts_aerial.core.controllers import CONTROLLERS, ControlOutput, desired_rotation, \
     make_controller
+from fts_aerial.core.damage import mixer_matrix
 from fts_aerial.core.plant import PlantState
 from fts_aerial.core.so3 import exp_so3
 
@@ -38,9 +39,36 @@ def test_contract_on_random_states(controller, vehicle):
         np.testing.assert_allclose(out.rotation_desired.T @ out.rotation_desired, np.eye(3),
                                    atol=1e-12)
         assert out.is_finite()
-        # the wrench is one the nominal rotors can produce
+        # (36): the wrench is one the nominal rotors can produce, i.e. the speeds that give it
+        # lie within the motor limits and give it back exactly
         speeds, saturated = controller.mixer.speeds_for(out.thrust_n, out.torque_nm)
-        assert not saturated or np.all(speeds <= vehicle.motor_speed_max_rad_s + 1e-9)
+        assert not saturated, (out.thrust_n, out.torque_nm)
+        np.testing.assert_allclose(mixer_matrix(vehicle) @ speeds ** 2,
+                                   [out.thrust_n, *out.torque_nm], rtol=1e-9, atol=1e-12)
+
+
+def test_speeds_for_clips_exactly_the_wrenches_beyond_the_motor_limits(vehicle):
+    """Saturated is set exactly when the unclipped inverse of Remark 2 leaves the limits; the
+    speeds are the clipped ones, and reproduce the wrench only when nothing was clipped."""
+    from fts_aerial.core.damage import Mixer
+    mixer, m = Mixer(vehicle), mixer_matrix(vehicle)
+    lo, hi = vehicle.motor_speed_min_rad_s ** 2, vehicle.motor_speed_max_rad_s ** 2
+    rng = np.random.default_rng(3)
+    seen = {True: 0, False: 0}
+    for _ in range(400):
+        wrench = np.array([vehicle.hover_thrust_n * rng.uniform(0.0, 2.5),
+                           *rng.normal(scale=0.3, size=2), rng.normal(scale=0.05)])
+        squares = np.linalg.solve(m, wrench)  # unclipped (may be negative)
+        beyond = bool(np.any(squares > hi * (1 + 1e-6)) or np.any(squares < lo - 1e-6 * hi))
+        if not beyond and (np.any(squares > hi * (1 - 1e-6)) or np.any(squares < lo + 1e-6 * hi)):
+            continue  # too close to a limit to tell from rounding
+        speeds, saturated = mixer.speeds_for(wrench[0], wrench[1:])
+        assert saturated == beyond, (wrench, squares)
+        np.testing.assert_allclose(speeds ** 2, np.clip(squares, lo, hi), rtol=1e-9)
+        reproduced = np.allclose(m @ speeds ** 2, wrench, rtol=1e-9, atol=1e-9)
+        assert reproduced == (not saturated), (wrench, m @ speeds ** 2)
+        seen[saturated] += 1
+    assert seen[True] > 50 and seen[False] > 50, seen  # both kinds were tried
 
 
 def test_at_the_goal_it_hovers(controller, vehicle):
