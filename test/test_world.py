@@ -8,13 +8,13 @@ import numpy as np
 import pytest
 
 from fts_aerial.core.damage import Mixer
-from fts_aerial.core.params import ParamsError, _Fields
+from fts_aerial.core.params import Fields, ParamsError
+from fts_aerial.core.timing import NS
 from fts_aerial.core.world import (DamageEvent, DamageSchedule, MocapModel, MocapSimulator,
                                    mocap_model_from_fields, true_disturbance)
 from fts_aerial.sim.runner import run_closed_loop
 from fts_aerial.sim.scenario import load_scenario
 
-NS = 1_000_000_000
 EYE = np.eye(3)
 
 
@@ -95,7 +95,7 @@ def test_bad_mocap_keys_are_refused_by_name(key, value, named):
     mapping = {'rate_hz': 100.0, 'position_noise_std_m': 0.0, 'orientation_noise_std_rad': 0.0,
                'latency_s': 0.0, 'seed': 0, key: value}
     with pytest.raises(ParamsError) as err:
-        mocap_model_from_fields(_Fields(mapping, 'x.yaml', 'scenario.mocap.'))
+        mocap_model_from_fields(Fields(mapping, 'x.yaml', 'scenario.mocap.'))
     assert err.value.key == named and err.value.source == 'x.yaml'
 
 

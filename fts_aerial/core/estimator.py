@@ -18,7 +18,7 @@ from functools import cached_property
 from typing import Sequence
 
 from fts_aerial.core import vec3
-from fts_aerial.core.params import ParamsError, _Fields
+from fts_aerial.core.params import ParamsError, Fields
 from fts_aerial.core.plant import PlantState, StateFloats
 from fts_aerial.core.timing import NS
 from fts_aerial.core.vec3 import Mat3, Vec3
@@ -135,7 +135,7 @@ def estimator_params_from_mapping(mapping: dict, cable_length_m: float,
 
     Keys are the field names; every key is optional, unknown keys are refused.
     """
-    f = _Fields(mapping, source, 'estimator.')
+    f = Fields(mapping, source, 'estimator.')
     values = {}
     for name in ('position_alpha', 'position_beta', 'swing_alpha', 'swing_beta',
                  'occlusion_timeout_s', 'stale_timeout_s', 'slack_ratio', 'quaternion_tolerance',

@@ -18,7 +18,7 @@ from typing import Any, Iterable, Mapping, Sequence
 
 import yaml
 
-from fts_aerial.core.params import ParamsError, _deep_merge, _Fields, load_ros_parameters
+from fts_aerial.core.params import ParamsError, deep_merge, Fields, load_ros_parameters
 
 __all__ = ['NodeParameters', 'SHARED_SECTIONS']
 
@@ -81,7 +81,7 @@ class NodeParameters:
         names = []
         for file in files:
             try:
-                _deep_merge(values, load_ros_parameters(file, node))
+                deep_merge(values, load_ros_parameters(file, node))
             except ParamsError as exc:
                 if 'no section applies' not in exc.why:
                     raise
@@ -95,7 +95,7 @@ class NodeParameters:
                 except yaml.YAMLError as exc:
                     raise ParamsError(f'node {node} parameters', name,
                                       f'override is not valid YAML: {exc}') from exc
-            _deep_merge(values, _nest(name, value))
+            deep_merge(values, _nest(name, value))
             over.append(name)
         return cls(node, values, tuple(names), tuple(over))
 
@@ -127,11 +127,17 @@ class NodeParameters:
             raise ParamsError(self.source, name, 'must be a mapping')
         return value
 
-    def fields(self, names: Iterable[str]) -> _Fields:
+    def mapping(self, names: Iterable[str]) -> dict[str, Any]:
+        """The top-level keys ``names`` that were given, as a mapping (marked read)."""
+        names = set(names)
+        self._read.update(names)
+        return {k: v for k, v in self.values.items() if k in names}
+
+    def fields(self, names: Iterable[str]) -> Fields:
         """A strict accessor over the top-level keys ``names`` (those given)."""
         names = set(names)
         self._read.update(names)
-        return _Fields({k: v for k, v in self.values.items() if k in names}, self.source, '')
+        return Fields({k: v for k, v in self.values.items() if k in names}, self.source, '')
 
     def finish(self) -> None:
         """Refuse any top-level key the node did not read (shared sections excepted)."""

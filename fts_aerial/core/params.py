@@ -26,6 +26,9 @@ __all__ = [
     'ControllerGains',
     'ObserverGains',
     'Switching',
+    'Fields',
+    'deep_merge',
+    'flatten',
     'load_ros_parameters',
     'vehicle_from_mapping',
     'gains_from_mapping',
@@ -75,7 +78,7 @@ def load_ros_parameters(path: str | Path, node: str | None = None) -> dict[str, 
         if not isinstance(params, dict):
             raise ParamsError(source, f'{section}.ros__parameters', 'must be a mapping')
         if node is None or _section_applies(str(section), node):
-            _deep_merge(merged, params)
+            deep_merge(merged, params)
             matched = True
     if not matched:
         raise ParamsError(source, '<file>', f'no section applies to node {node!r}')
@@ -90,10 +93,11 @@ def _section_applies(section: str, node: str) -> bool:
     return section.lstrip('/') in (node.lstrip('/'), short) or section.endswith('/' + short)
 
 
-def _deep_merge(into: dict[str, Any], new: Mapping[str, Any]) -> None:
+def deep_merge(into: dict[str, Any], new: Mapping[str, Any]) -> None:
+    """Merge ``new`` into ``into`` in place; nested mappings are merged key by key."""
     for key, value in new.items():
         if isinstance(value, dict) and isinstance(into.get(key), dict):
-            _deep_merge(into[key], value)
+            deep_merge(into[key], value)
         else:
             into[key] = value
 
@@ -110,7 +114,7 @@ def flatten(mapping: Mapping[str, Any], prefix: str = '') -> dict[str, Any]:
     return out
 
 
-class _Fields:
+class Fields:
     """Strict accessor over one mapping: every key must be used exactly once."""
 
     def __init__(self, mapping: Mapping[str, Any], source: str, prefix: str) -> None:
@@ -177,8 +181,8 @@ class _Fields:
                               f'must be one of {", ".join(choices)}, got {value!r}')
         return value
 
-    def sub(self, name: str) -> '_Fields':
-        return _Fields(self.raw(name), self.source, self.key(name) + '.')
+    def sub(self, name: str) -> 'Fields':
+        return Fields(self.raw(name), self.source, self.key(name) + '.')
 
     def finish(self) -> None:
         unknown = sorted(set(self._map) - self._used)
@@ -242,7 +246,7 @@ class VehicleParams:
 def vehicle_from_mapping(mapping: Mapping[str, Any], source: str = '<mapping>',
                          prefix: str = 'vehicle.') -> VehicleParams:
     """Build :class:`VehicleParams` from the ``vehicle`` mapping of a parameter file."""
-    f = _Fields(mapping, source, prefix)
+    f = Fields(mapping, source, prefix)
     if f.has('inertia_diag_kg_m2') == f.has('inertia_kg_m2'):
         raise ParamsError(source, prefix + 'inertia_diag_kg_m2',
                           'give exactly one of inertia_diag_kg_m2 [3] or inertia_kg_m2 [9]')
@@ -349,7 +353,7 @@ class ControllerGains:
 def gains_from_mapping(mapping: Mapping[str, Any], source: str = '<mapping>',
                        prefix: str = 'gains.') -> ControllerGains:
     """Build :class:`ControllerGains` from the ``gains`` mapping of a parameter file."""
-    f = _Fields(mapping, source, prefix)
+    f = Fields(mapping, source, prefix)
     o = f.sub('ftdo')
     observer = ObserverGains(
         c_alpha_chi=o.vector('c_alpha_chi', 3, positive=True),  # type: ignore[arg-type]
@@ -381,7 +385,7 @@ def gains_from_mapping(mapping: Mapping[str, Any], source: str = '<mapping>',
     return gains
 
 
-def _exponent(f: _Fields, name: str, *, below_one: bool) -> float:
+def _exponent(f: Fields, name: str, *, below_one: bool) -> float:
     value = f.number(name, positive=True)
     if below_one and not value < 1.0:
         raise ParamsError(f.source, f.key(name), f'must lie in (0, 1), got {value}')

@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from enum import Enum
+from enum import StrEnum
 from typing import Callable, Sequence
 
 import numpy as np
@@ -35,7 +35,7 @@ import numpy as np
 from fts_aerial.core import vec3
 from fts_aerial.core.controllers import (ControlStep, GeometricController,
                                          hover_thrust_estimate, level_hold)
-from fts_aerial.core.params import ParamsError, _Fields
+from fts_aerial.core.params import ParamsError, Fields
 from fts_aerial.core.plant import StateFloats
 from fts_aerial.core.so3 import quat_to_rot
 from fts_aerial.core.timing import NS
@@ -46,7 +46,7 @@ __all__ = ['Mode', 'SupervisorParams', 'Supervisor', 'supervisor_params_from_fie
 WORLD_FRAME = 'world'
 
 
-class Mode(str, Enum):
+class Mode(StrEnum):
     """What the controller is doing."""
 
     WAITING = 'waiting for state'
@@ -69,7 +69,7 @@ class SupervisorParams:
     goal_wait_s: float = 0.0
 
 
-def supervisor_params_from_fields(f: _Fields) -> SupervisorParams:
+def supervisor_params_from_fields(f: Fields) -> SupervisorParams:
     """The supervision keys of the controller's parameters (strict, named in errors).
 
     Required: ``geofence.min_m``/``max_m``, ``stale_timeout_s``, ``swing_timeout_s``,
@@ -319,7 +319,7 @@ def controller_settings_from_mapping(mapping: dict, source: str, *,
     out.
     """
     values = {k: v for k, v in mapping.items() if k not in ('vehicle', 'gains')}
-    f = _Fields(values, source, '')
+    f = Fields(values, source, '')
     ctype = f.string('controller_type') if f.has('controller_type') else \
         CONTROLLER_KNOB_DEFAULTS['controller_type']
     if ctype not in controllers:

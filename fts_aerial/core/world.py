@@ -23,7 +23,7 @@ from typing import NamedTuple, Sequence
 import numpy as np
 
 from fts_aerial.core.damage import MixerOutput
-from fts_aerial.core.params import ParamsError, _Fields
+from fts_aerial.core.params import ParamsError, Fields
 from fts_aerial.core.so3 import exp_so3, rot_to_quat
 from fts_aerial.core.timing import NS
 
@@ -164,7 +164,7 @@ def true_disturbance(rotor: MixerOutput, rotation: np.ndarray) -> tuple[np.ndarr
 # strict loaders of the scenario's world keys (shared by fts-sim and the plant node)
 
 
-def damage_events_from_fields(d: _Fields) -> tuple[DamageEvent, ...]:
+def damage_events_from_fields(d: Fields) -> tuple[DamageEvent, ...]:
     """``damage: {time_s: [...], rotor: [...], fraction: [...]}`` -> events (checked).
 
     Empty lists mean no damage; rotors are 1..4, fractions in [0, 1), times >= 0.
@@ -197,7 +197,7 @@ def damage_events_from_fields(d: _Fields) -> tuple[DamageEvent, ...]:
     return tuple(sorted(events, key=lambda e: e.time_s))
 
 
-def _windows(f: _Fields, name: str) -> tuple[tuple[float, float], ...]:
+def _windows(f: Fields, name: str) -> tuple[tuple[float, float], ...]:
     """Flat [start, end, start, end, ...] [s] -> ((start, end), ...); [] for none."""
     if not f.has(name):
         return ()
@@ -216,7 +216,7 @@ def _windows(f: _Fields, name: str) -> tuple[tuple[float, float], ...]:
     return tuple(out)
 
 
-def mocap_model_from_fields(mc: _Fields) -> MocapModel:
+def mocap_model_from_fields(mc: Fields) -> MocapModel:
     """The ``scenario.mocap`` mapping -> :class:`MocapModel` (checked; see its fields).
 
     ``rate_hz``, the two noise levels, ``latency_s`` and ``seed`` are required; the losses

@@ -61,9 +61,8 @@ def controller_config(params: NodeParameters
     source = params.source
     vehicle = vehicle_from_mapping(params.section('vehicle'), source)
     gains = gains_from_mapping(params.section('gains'), source)
-    own = params.fields(k for k in params.values if k not in ('vehicle', 'gains'))
-    settings = controller_settings_from_mapping(dict(own._map), source,
-                                                controllers=tuple(CONTROLLERS))
+    own = params.mapping(k for k in params.values if k not in ('vehicle', 'gains'))
+    settings = controller_settings_from_mapping(own, source, controllers=tuple(CONTROLLERS))
     params.finish()
     return vehicle, gains, settings
 

@@ -37,7 +37,7 @@ import inspect
 import os
 import threading
 import time
-from enum import Enum
+from enum import Enum, StrEnum
 from typing import Any, Callable, Iterable, Iterator, NamedTuple, Optional
 
 import rclpy.logging
@@ -70,7 +70,7 @@ __all__ = ['ExecutorKind', 'LeanExecutor', 'NeverExecutes', 'check_internals', '
            'make_executor']
 
 
-class ExecutorKind(str, Enum):
+class ExecutorKind(StrEnum):
     """What ``FTS_EXECUTOR`` may say."""
 
     LEAN = 'lean'  #: :class:`LeanExecutor` after :func:`check_internals` (the default)

@@ -25,7 +25,7 @@ from __future__ import annotations
 import time
 from collections import deque
 from dataclasses import dataclass
-from enum import Enum
+from enum import StrEnum
 from typing import Any, Sequence
 
 import numpy as np
@@ -57,7 +57,7 @@ __all__ = ['PlantNode', 'PlantConfig', 'PlantInput', 'plant_config', 'main']
 TRUTH_DELAY_S = 0.001
 
 
-class PlantInput(str, Enum):
+class PlantInput(StrEnum):
     """Where the plant takes its commands from."""
 
     ROS = 'ros'  # /fts/cmd
@@ -101,8 +101,8 @@ def plant_config(params: NodeParameters) -> PlantConfig:
     """
     source = params.source
     vehicle = vehicle_from_mapping(params.section('vehicle'), source)
-    from fts_aerial.core.params import _Fields
-    sf = _Fields(params.section('scenario'), source, 'scenario.')
+    from fts_aerial.core.params import Fields
+    sf = Fields(params.section('scenario'), source, 'scenario.')
     for key in FLIGHT_KEYS:  # the flight's, not the world's: fts-sim reads them
         if sf.has(key):
             sf.raw(key)

@@ -16,8 +16,8 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from fts_aerial.core.estimator import EstimatorParams, estimator_params_from_mapping
-from fts_aerial.core.params import (ControllerGains, ParamsError, VehicleParams, _deep_merge,
-                                    _Fields, gains_from_mapping, load_ros_parameters,
+from fts_aerial.core.params import (ControllerGains, ParamsError, VehicleParams, deep_merge,
+                                    Fields, gains_from_mapping, load_ros_parameters,
                                     vehicle_from_mapping)
 from fts_aerial.core.supervisor import (ControllerSettings, SupervisorParams,
                                         controller_settings_from_mapping)
@@ -75,7 +75,7 @@ FLIGHT_KEYS = ('name', 'vehicle_file', 'gains_file', 'estimator_file', 'controll
                'duration_s', 'goal_m')
 
 
-def world_from_fields(f: _Fields) -> WorldSpec:
+def world_from_fields(f: Fields) -> WorldSpec:
     """The world keys of a ``scenario`` mapping (strict): initial state, damage, mocap.
 
     ``mocap`` may be left out (a perfect 100 Hz mocap, seed 0); the plant node and
@@ -93,7 +93,7 @@ def _controller_mapping(path: Path, overlays: Sequence[str | Path]) -> dict[str,
     out = load_ros_parameters(path, '/fts/controller')
     for file in overlays:
         try:
-            _deep_merge(out, load_ros_parameters(file, '/fts/controller'))
+            deep_merge(out, load_ros_parameters(file, '/fts/controller'))
         except ParamsError as exc:
             if exc.key != '<file>' or 'no section applies' not in exc.why:
                 raise
@@ -152,7 +152,7 @@ def _overlay(base: dict[str, Any], files: Sequence[str | Path], key: str) -> dic
     for file in files:
         params = load_ros_parameters(file)
         if isinstance(params.get(key), dict):
-            _deep_merge(out, params[key])
+            deep_merge(out, params[key])
     return out
 
 
@@ -168,7 +168,7 @@ def load_scenario(name_or_path: str | Path, overlays: Sequence[str | Path] = ())
     if overlays:
         params['scenario'] = _overlay(params.get('scenario', {}), overlays, 'scenario')
         source = ' + '.join([source, *map(str, overlays)])
-    root = _Fields(params, source, '')
+    root = Fields(params, source, '')
     f = root.sub('scenario')
     vehicle_file = path.parent / f.string('vehicle_file')
     gains_file = path.parent / f.string('gains_file')
