@@ -1,29 +1,105 @@
-"""Helpers for tests over real DDS: a bringup run in the background and a probe node."""
+"""Helpers for tests over real DDS: a bringup run in the background and a probe node.
+
+Readiness is waited for, never slept for: discovery between two processes on this machine
+takes from under a millisecond to one participant announcement period (about 3 s with Fast DDS,
+loaded or not), so every wait here polls for what it needs (a matched endpoint, a first message,
+a log line, a diagnostics value) up to a generous deadline.
+
+ROS domains: each test takes one with :func:`fresh_domain`. The search starts at
+``FTS_TEST_DOMAIN_BASE`` when set (else at a place spread by the process id) and skips the
+session's own ``ROS_DOMAIN_ID``, the domains another test session holds (a lock file per domain
+under the temporary directory, held until the process ends) and the domains where some DDS
+participant is already running, so two sessions at once never share a domain.
+"""
 
 from __future__ import annotations
 
+import fcntl
 import os
 import re
 import signal
+import socket
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from pathlib import Path
-from typing import Any, Callable
+from typing import IO, Any, Callable
 
 import rclpy
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 
 ROOT = Path(__file__).resolve().parents[1]
-_NEXT_DOMAIN = [10 + os.getpid() % 40]  # safe range on Linux: 1-101 (and 215-232)
+
+DOMAIN_MIN, DOMAIN_MAX = 1, 101  # ROS 2's safe domain ids on Linux; 0 is everyone's default
+CLAIMS_DIR = Path(tempfile.gettempdir()) / 'fts_aerial_test_domains'
+_claims: dict[int, IO[str]] = {}  # the domains this session holds, lock files kept open
+
+
+def _domain_base() -> int:
+    """Where the search for a free domain starts."""
+    text = os.environ.get('FTS_TEST_DOMAIN_BASE', '').strip()
+    if not text:
+        return 10 + os.getpid() % 40
+    try:
+        base = int(text)
+    except ValueError:
+        raise ValueError(f'FTS_TEST_DOMAIN_BASE={text!r}: not an integer') from None
+    if not DOMAIN_MIN <= base <= DOMAIN_MAX:
+        raise ValueError(f'FTS_TEST_DOMAIN_BASE={base}: outside {DOMAIN_MIN}-{DOMAIN_MAX}')
+    return base
+
+
+_next_domain = [_domain_base()]
+
+
+def participants_in(domain: int, participant_ids: int = 4) -> bool:
+    """Whether a DDS participant of this machine runs in ``domain``.
+
+    Looked up without sending anything: RTPS gives participant ``i`` of domain ``d`` the
+    metatraffic unicast port 7400 + 250 d + 10 + 2 i, which it binds; a port that cannot be
+    bound on 127.0.0.1 is taken.
+    """
+    for pid in range(participant_ids):
+        port = 7400 + 250 * domain + 10 + 2 * pid
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+            try:
+                sock.bind(('127.0.0.1', port))
+            except OSError:
+                return True
+    return False
+
+
+def _claim(domain: int) -> bool:
+    """Hold ``domain`` for this session if no one else holds or uses it."""
+    if domain in _claims or str(domain) == os.environ.get('ROS_DOMAIN_ID', '').strip():
+        return False
+    CLAIMS_DIR.mkdir(parents=True, exist_ok=True)
+    lock = open(CLAIMS_DIR / f'{domain}.lock', 'a')
+    try:
+        fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        lock.close()
+        return False  # another test session holds it
+    if participants_in(domain):
+        lock.close()  # (closing releases the lock)
+        return False
+    _claims[domain] = lock
+    return True
 
 
 def fresh_domain() -> int:
-    """A ROS_DOMAIN_ID no other test of this session uses."""
-    _NEXT_DOMAIN[0] += 1
-    return _NEXT_DOMAIN[0]
+    """A ROS_DOMAIN_ID that no other test, of this session or another, uses."""
+    span = DOMAIN_MAX - DOMAIN_MIN + 1
+    for _ in range(span):
+        domain = _next_domain[0]
+        _next_domain[0] = DOMAIN_MIN + (domain + 1 - DOMAIN_MIN) % span
+        if _claim(domain):
+            return domain
+    raise AssertionError(f'no free ROS domain in {DOMAIN_MIN}-{DOMAIN_MAX}: this session holds '
+                         f'{len(_claims)}, other sessions or running graphs the rest')
 
 
 def live_env(domain: int) -> dict[str, str]:
@@ -76,12 +152,25 @@ class Bringup:
             self._out.flush()
         return self.out_path.read_text(errors='replace')
 
-    def wait_up(self, node: str = 'controller', timeout: float = 40.0) -> None:
+    def wait_up(self, node: str = 'controller', timeout: float = 60.0) -> None:
         """Wait until bringup reports ``node`` up."""
+        self._wait_text(lambda: self.output(), f'{node:<11} up', timeout, f'{node} to come up')
+
+    def log(self, node: str) -> str:
+        """What ``node`` logged so far (bringup writes each node's output to logs/NODE.log)."""
+        path = self.run_dir / 'logs' / f'{node}.log'
+        return path.read_text(errors='replace') if path.exists() else ''
+
+    def wait_log(self, node: str, text: str, timeout: float = 60.0) -> None:
+        """Wait until ``node`` has logged ``text``."""
+        self._wait_text(lambda: self.log(node), text, timeout, f'{node} to log {text!r}')
+
+    def _wait_text(self, read: Callable[[], str], text: str, timeout: float, what: str) -> None:
         deadline = time.monotonic() + timeout
-        while f'{node:<11} up' not in self.output():
+        while text not in read():
             if self.proc.poll() is not None or time.monotonic() > deadline:
-                raise AssertionError(f'{node} did not come up:\n{self.output()}')
+                state = 'bringup ended' if self.proc.poll() is not None else 'timed out'
+                raise AssertionError(f'{state} waiting for {what}:\n{self.output()}')
             time.sleep(0.1)
 
     def pid_of(self, node: str) -> int:
@@ -132,6 +221,22 @@ class Probe:
         """A subscription whose callback runs in the spin thread."""
         return self.node.create_subscription(msg_type, topic, callback, qos)
 
+    def stop_spinning(self) -> None:
+        """Run no more callbacks; what is still queued stays for :meth:`take_queued`."""
+        self.executor.shutdown(timeout_sec=10.0)
+        self._thread.join(timeout=10.0)
+
+    @staticmethod
+    def take_queued(sub: Any) -> list[Any]:
+        """The messages still queued on ``sub``, oldest first (after :meth:`stop_spinning`)."""
+        out = []
+        while True:
+            with sub.handle:
+                taken = sub.handle.take_message(sub.msg_type, sub.raw)
+            if taken is None:
+                return out
+            out.append(taken[0])
+
     def close(self) -> None:
         """Leave the graph."""
         self.executor.shutdown(timeout_sec=1.0)
@@ -140,10 +245,54 @@ class Probe:
         self._thread.join(timeout=2.0)
 
 
-def wait_for(predicate: Callable[[], bool], timeout: float, what: str) -> None:
-    """Poll ``predicate`` until true, else fail naming ``what``."""
+def wait_for(predicate: Callable[[], bool], timeout: float, what: str,
+             step: float = 0.02) -> None:
+    """Poll ``predicate`` every ``step`` s until true, else fail naming ``what``."""
     deadline = time.monotonic() + timeout
     while not predicate():
         if time.monotonic() > deadline:
-            raise AssertionError(f'timed out waiting for {what}')
-        time.sleep(0.02)
+            raise AssertionError(f'timed out after {timeout:.0f} s waiting for {what}')
+        time.sleep(step)
+
+
+class DiagnosticsWatch:
+    """The latest /diagnostics values of every node the probe hears (values as floats)."""
+
+    def __init__(self, probe: Probe) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        from fts_aerial.nodes.common import topic_qos
+        self._lock = threading.Lock()
+        self._latest: dict[str, dict[str, str]] = {}
+        probe.subscribe(DiagnosticArray, '/diagnostics', topic_qos('/diagnostics'), self._on)
+
+    def _on(self, msg: Any) -> None:
+        with self._lock:
+            for status in msg.status:
+                self._latest[status.name] = {kv.key: kv.value for kv in status.values}
+
+    def values(self, node: str) -> dict[str, str]:
+        """The last report of ``node`` (e.g. '/fts/plant'), empty before the first."""
+        with self._lock:
+            return dict(self._latest.get(node, {}))
+
+    def number(self, node: str, key: str) -> float | None:
+        """One value of the last report as a float, None if absent or not a number."""
+        try:
+            return float(self.values(node)[key])
+        except (KeyError, ValueError):
+            return None
+
+    def wait(self, node: str, key: str, predicate: Callable[[float], bool], timeout: float,
+             what: str) -> float:
+        """Wait until ``predicate(value)`` holds for ``node``'s ``key``; that value."""
+        def ready() -> bool:
+            value = self.number(node, key)
+            return value is not None and predicate(value)
+        try:
+            wait_for(ready, timeout, what, 0.05)
+        except AssertionError as exc:
+            raise AssertionError(f'{exc} ({node} {key}: last {self.number(node, key)})') from None
+        value = self.number(node, key)
+        assert value is not None
+        return value
