@@ -264,12 +264,25 @@ class DiagnosticsWatch:
         from fts_aerial.nodes.common import topic_qos
         self._lock = threading.Lock()
         self._latest: dict[str, dict[str, str]] = {}
+        self._reports: dict[str, int] = {}
         probe.subscribe(DiagnosticArray, '/diagnostics', topic_qos('/diagnostics'), self._on)
 
     def _on(self, msg: Any) -> None:
         with self._lock:
             for status in msg.status:
                 self._latest[status.name] = {kv.key: kv.value for kv in status.values}
+                self._reports[status.name] = self._reports.get(status.name, 0) + 1
+
+    def reports(self, node: str) -> int:
+        """How many reports of ``node`` came so far."""
+        with self._lock:
+            return self._reports.get(node, 0)
+
+    def wait_report(self, node: str, timeout: float = 60.0) -> dict[str, str]:
+        """Wait for a report of ``node`` made after this call (the next one); its values."""
+        seen = self.reports(node)
+        wait_for(lambda: self.reports(node) > seen, timeout, f'a report of {node}', 0.05)
+        return self.values(node)
 
     def values(self, node: str) -> dict[str, str]:
         """The last report of ``node`` (e.g. '/fts/plant'), empty before the first."""
