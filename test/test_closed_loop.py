@@ -21,7 +21,7 @@ def test_hover_blade_damage(hover_scenario):
     assert max(prop['max_swing_deg']) < 4.5
     assert max(pd['steady_state_error_m']) < 0.005
     assert max(pd['max_swing_deg']) >= 2.0 * max(prop['max_swing_deg'])
-    # f_c2 cannot hold altitude after the 30% cut (DESIGN.md section 5)
+    # f_c2 cannot hold altitude after the 30% cut (docs/design.md section 5)
     assert ec['final_position_m'][2] < hover_scenario.goal_m[2] - 0.5
     _conv_ok(prop)
     _conv_ok(pd)
@@ -46,7 +46,9 @@ def test_metrics_record_keys(hover_scenario):
     assert tuple(prop) == METRIC_KEYS
     assert len(prop['steady_state_error_m']) == 3 and len(prop['max_swing_deg']) == 2
     assert len(prop['observer_convergence_s']) == 2
-    assert prop['realtime_factor'] > 1.0
+    # simulated over wall time (how fast this machine runs it is bench/bench_closed_loop.py's)
+    assert prop['wall_time_s'] > 0.0
+    assert prop['realtime_factor'] == pytest.approx(prop['duration_s'] / prop['wall_time_s'])
 
 
 def test_true_disturbance_matches_the_damage_model(hover_scenario):
