@@ -33,7 +33,7 @@ def _node(role: str, executor: str, count: int) -> None:
 
     from fts_aerial.nodes.executor import make_executor
     from fts_aerial.topics import QosSpec
-    from fts_aerial.nodes.common import qos_profile
+    from fts_aerial.nodes.qos import qos_profile
 
     os.environ['FTS_EXECUTOR'] = executor
     rclpy.init()

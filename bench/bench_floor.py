@@ -112,7 +112,7 @@ def _rclpy_node(name: str):
 
 
 def _qos():
-    from fts_aerial.nodes.common import topic_qos
+    from fts_aerial.nodes.qos import topic_qos
     return topic_qos('/fts/state/odom')  # reliable, volatile: as the control path
 
 

@@ -53,7 +53,7 @@ from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from rclpy.context import Context  # noqa: E402
 from sensor_msgs.msg import MultiDOFJointState  # noqa: E402
 
-from fts_aerial.nodes.common import topic_qos  # noqa: E402
+from fts_aerial.nodes.qos import topic_qos  # noqa: E402
 from fts_aerial.nodes.executor import make_executor  # noqa: E402
 from fts_aerial.nodes.trace import load_trace  # noqa: E402
 from msg_adapters.ros import time_to_ns  # noqa: E402

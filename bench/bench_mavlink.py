@@ -38,7 +38,7 @@ from rclpy.context import Context
 from sensor_msgs.msg import MultiDOFJointState
 
 from fts_aerial.core.controllers import ControlOutput
-from fts_aerial.nodes.common import topic_qos
+from fts_aerial.nodes.qos import topic_qos
 from fts_aerial.nodes.trace import load_trace
 from fts_aerial.realtime import ENV_PRIORITY
 from msg_adapters import cdr

@@ -258,7 +258,7 @@ class Status:
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
 
-        from fts_aerial.nodes.common import topic_qos
+        from fts_aerial.nodes.qos import topic_qos
         self.rclpy = rclpy
         rclpy.init()
         self.node = rclpy.create_node('bringup', namespace='/fts')
@@ -337,7 +337,8 @@ class Status:
         """Latch a goal on /fts/goal (kept alive by this process)."""
         from geometry_msgs.msg import PointStamped
 
-        from fts_aerial.nodes.common import now_ns, topic_qos
+        from fts_aerial.nodes.clock import now_ns
+        from fts_aerial.nodes.qos import topic_qos
         from msg_adapters.ros import goal_msg
         pub = self.node.create_publisher(PointStamped, '/fts/goal', topic_qos('/fts/goal'))
         pub.publish(goal_msg(now_ns(self.node), goal))

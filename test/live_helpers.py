@@ -261,7 +261,7 @@ class DiagnosticsWatch:
     def __init__(self, probe: Probe) -> None:
         from diagnostic_msgs.msg import DiagnosticArray
 
-        from fts_aerial.nodes.common import topic_qos
+        from fts_aerial.nodes.qos import topic_qos
         self._lock = threading.Lock()
         self._latest: dict[str, dict[str, str]] = {}
         self._reports: dict[str, int] = {}

@@ -192,7 +192,7 @@ def test_shutdown_of_the_context_ends_spin(graph):
 def test_polled_subscription_is_read_not_waited_on(graph, kind):
     from rclpy.executors import SingleThreadedExecutor
 
-    from fts_aerial.nodes.common import PolledSubscription
+    from fts_aerial.nodes.inputs import PolledSubscription
     ctx, node, executor = graph
     if kind == 'single':
         executor = SingleThreadedExecutor(context=ctx)

@@ -11,7 +11,7 @@ import sys
 import numpy as np
 import pytest
 
-from fts_aerial.nodes.common import WindowStats
+from fts_aerial.nodes.diagnostics import WindowStats
 from fts_aerial.nodes.trace import StageTrace, load_trace
 
 PROBE = ('from fts_aerial import realtime; import json; '

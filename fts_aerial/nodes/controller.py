@@ -47,8 +47,12 @@ from fts_aerial.core.plant import StateFloats
 from fts_aerial.core.supervisor import (ControllerSettings, Mode, Supervisor,
                                         controller_settings_from_mapping)
 from fts_aerial.core.timing import NS, ReleaseClock
-from fts_aerial.nodes.common import (CdrInputs, Deadline, Diagnostics, RateMeter, WindowStats,
-                                     node_parameters, now_ns, poll_for, run, topic_qos)
+from fts_aerial.nodes.clock import Deadline, now_ns, poll_for
+from fts_aerial.nodes.diagnostics import Diagnostics, RateMeter, WindowStats
+from fts_aerial.nodes.entry import run
+from fts_aerial.nodes.inputs import CdrInputs
+from fts_aerial.nodes.params import node_parameters
+from fts_aerial.nodes.qos import topic_qos
 from fts_aerial.nodes.trace import StageTrace
 from msg_adapters import cdr, ros
 

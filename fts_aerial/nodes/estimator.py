@@ -21,8 +21,12 @@ from fts_aerial.core.estimator import (Estimator, EstimatorParams, Rejection, Sw
                                        estimator_params_from_mapping)
 from fts_aerial.core.node_params import NodeParameters
 from fts_aerial.core.params import vehicle_from_mapping
-from fts_aerial.nodes.common import (CdrInputs, Diagnostics, RateMeter, WindowStats,
-                                     node_parameters, now_ns, run, topic_qos)
+from fts_aerial.nodes.clock import now_ns
+from fts_aerial.nodes.diagnostics import Diagnostics, RateMeter, WindowStats
+from fts_aerial.nodes.entry import run
+from fts_aerial.nodes.inputs import CdrInputs
+from fts_aerial.nodes.params import node_parameters
+from fts_aerial.nodes.qos import topic_qos
 from fts_aerial.nodes.trace import StageTrace
 from msg_adapters import cdr
 

@@ -41,7 +41,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     from geometry_msgs.msg import PointStamped
     from rclpy.duration import Duration
 
-    from fts_aerial.nodes.common import now_ns, topic_qos
+    from fts_aerial.nodes.clock import now_ns
+    from fts_aerial.nodes.qos import topic_qos
     from msg_adapters.ros import goal_msg
 
     rclpy.init()

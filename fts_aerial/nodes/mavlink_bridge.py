@@ -67,8 +67,11 @@ from std_srvs.srv import SetBool
 from fts_aerial.core.node_params import NodeParameters
 from fts_aerial.core.params import ParamsError, VehicleParams, vehicle_from_mapping
 from fts_aerial.core.so3 import rot_to_quat, yaw_of
-from fts_aerial.nodes.common import (Deadline, Diagnostics, RateMeter, WindowStats,
-                                     node_parameters, now_ns, opened, run, topic_qos)
+from fts_aerial.nodes.clock import Deadline, now_ns
+from fts_aerial.nodes.diagnostics import Diagnostics, RateMeter, WindowStats
+from fts_aerial.nodes.entry import opened, run
+from fts_aerial.nodes.params import node_parameters
+from fts_aerial.nodes.qos import topic_qos
 from fts_aerial.nodes.trace import StageTrace
 from msg_adapters import mavlink as mav_adapter
 from msg_adapters import cdr, ros

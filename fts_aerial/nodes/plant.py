@@ -43,9 +43,11 @@ from fts_aerial.core.plant import Plant, PlantState
 from fts_aerial.core.so3 import rot_to_quat, rot_z, yaw_of
 from fts_aerial.core.timing import NS
 from fts_aerial.core.world import DamageSchedule, MocapFrame, MocapSimulator, true_disturbance
-from fts_aerial.nodes.common import (Deadline, Diagnostics, RateMeter, WindowStats, declare,
-                                     node_parameters, now_ns, opened, poll_for, run,
-                                     topic_qos)
+from fts_aerial.nodes.clock import Deadline, now_ns, poll_for
+from fts_aerial.nodes.diagnostics import Diagnostics, RateMeter, WindowStats
+from fts_aerial.nodes.entry import opened, run
+from fts_aerial.nodes.params import declare, node_parameters
+from fts_aerial.nodes.qos import topic_qos
 from fts_aerial.nodes.trace import StageTrace
 from fts_aerial.sim.scenario import FLIGHT_KEYS, WorldSpec, world_from_fields
 from msg_adapters import cdr, ros

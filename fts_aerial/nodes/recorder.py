@@ -27,8 +27,11 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 from fts_aerial.bag.errors import BagError
 from fts_aerial.bag.writer import BagWriter
-from fts_aerial.nodes.common import (Diagnostics, declare, message_type, now_ns, opened,
-                                     qos_profile, refuse_unknown_parameters, run)
+from fts_aerial.nodes.clock import now_ns
+from fts_aerial.nodes.diagnostics import Diagnostics
+from fts_aerial.nodes.entry import opened, run
+from fts_aerial.nodes.params import declare, refuse_unknown_parameters
+from fts_aerial.nodes.qos import message_type, qos_profile
 from fts_aerial.topics import TOPICS, QosSpec
 
 __all__ = ['RecorderNode', 'main']

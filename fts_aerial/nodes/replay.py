@@ -18,8 +18,9 @@ from rclpy.node import Node
 from fts_aerial.bag.errors import BagError
 from fts_aerial.bag.reader import BagMessage, BagReader
 from fts_aerial.core.params import ParamsError
-from fts_aerial.nodes.common import (declare, message_type, opened, qos_profile,
-                                     refuse_unknown_parameters, run)
+from fts_aerial.nodes.entry import opened, run
+from fts_aerial.nodes.params import declare, refuse_unknown_parameters
+from fts_aerial.nodes.qos import message_type, qos_profile
 from fts_aerial.topics import QosSpec
 
 __all__ = ['ReplayNode', 'main', 'qos_from_offered']
