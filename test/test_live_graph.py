@@ -246,7 +246,10 @@ def test_controller_waits_for_a_subscriber_that_applies_the_commands(tmp_path):
         watch.subscribe(Vector3Stamped, '/fts/disturbance/force',
                         topic_qos('/fts/disturbance/force'),
                         lambda m: force.append(ros.vector3_from_msg(m)[1]))
-        hover = PlantState(position=np.array([0.0, 0.0, 1.5]), velocity=np.zeros(3),
+        # held 0.3 m below the goal's height (hover_blade_damage: z = 1.5 m): the controller
+        # asks for more than hover thrust, the states do not rise, and the observer takes the
+        # difference for a disturbance (level states alone would leave its estimate at zero)
+        hover = PlantState(position=np.array([0.0, 0.0, 1.2]), velocity=np.zeros(3),
                            rotation=np.eye(3), angular_velocity=np.zeros(3))
         wait_for(lambda: odom_pub.get_subscription_count() >= 1, 60, 'the controller')
 
