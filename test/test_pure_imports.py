@@ -50,13 +50,6 @@ print(json.dumps({'loaded': loaded, 'chain': chain}))
 '''
 
 
-# modules known to load ROS today, with the chain, until their owners move the ROS part out
-KNOWN = {
-    'fts_aerial.sim.record': 'fts_aerial.sim.record -> rclpy.serialization (serialize_message) '
-                             'and msg_adapters.ros (the message classes)',
-}
-
-
 def _pure_modules() -> list:
     """Every module of the pure packages, found on disk (new ones are covered too)."""
     names = list(MODULES)
@@ -65,8 +58,7 @@ def _pure_modules() -> list:
         names.append(package)
         names += [f'{package}.{p.stem}' for p in sorted(folder.glob('*.py'))
                   if p.stem not in ('__init__', '__main__')]
-    return [pytest.param(n, marks=pytest.mark.xfail(reason=f'loads ROS via {KNOWN[n]}'))
-            if n in KNOWN else n for n in names]
+    return names
 
 
 @pytest.mark.parametrize('module', _pure_modules())

@@ -78,7 +78,7 @@ def simulate(scenario_name: str, controllers: Sequence[str], *, duration: float 
         records.append(record)
         runs.append(series)
         if mcap is not None:
-            from fts_aerial.sim.record import write_sim_bag
+            from msg_adapters.sim_bag import write_sim_bag
             path = bag_path(mcap, name, len(controllers) > 1)
             write_sim_bag(path, log, scenario)
             if progress:

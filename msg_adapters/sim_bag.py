@@ -1,6 +1,7 @@
-"""Write an offline run as a bag with the topic contract of DESIGN.md section 4.
+"""An offline run as a bag of ROS 2 messages, with the topic contract (docs/design.md section 4).
 
-The live graph and the offline simulator so produce the same kind of bag.
+The run is a :class:`fts_aerial.sim.runner.SimLog`. The live graph and the offline simulator so produce the same kind of bag. It lives with the
+adapters because it is message layouts: the simulator itself loads no ROS.
 """
 
 from __future__ import annotations
