@@ -69,6 +69,9 @@ PROFILES = {'sim': ['recorder', 'plant', 'estimator', 'controller'],
 # SCHED_FIFO priorities under --realtime: the simulated vehicle (mocap hardware) first
 RT_PRIORITY = {'plant': 60, 'estimator': 50, 'controller': 50, 'mavlink_bridge': 50}
 STOP_ORDER = ['plant', 'replay', 'estimator', 'controller', 'mavlink_bridge', 'recorder']
+#: a node that has not reported on /diagnostics this long after its start is taken as failed [s]
+#: (a loaded machine can take tens of seconds to start a Python node and discover it)
+NODE_UP_TIMEOUT_S = 60.0
 
 
 @dataclass
@@ -131,7 +134,7 @@ def plan_nodes(profile: str, scenario: Any, controller: str, bag: Path | None,
                                {'controller_type': controller,
                                 # the simulated plant waits frozen: take over with the goal,
                                 # which bringup sends once discovery has settled
-                                'goal_wait_s': '30.0' if profile in ('sim', 'sitl')
+                                'goal_wait_s': '60.0' if profile in ('sim', 'sitl')
                                 else '0.0'}),
         'mavlink_bridge': NodeSpec('mavlink_bridge', 'fts_aerial.nodes.mavlink_bridge',
                                    [vehicle, *extra], {'url': mavlink_url or ''}),
@@ -295,7 +298,7 @@ class Status:
         finally:
             self.node.destroy_client(client)
 
-    def arm_and_offboard(self, give_up: Any, timeout: float = 20.0) -> bool:
+    def arm_and_offboard(self, give_up: Any, timeout: float = 60.0) -> bool:
         """Arm, then switch to OFFBOARD through the bridge's services.
 
         It retries while the bridge refuses (the setpoint stream must run for a second first).
@@ -312,7 +315,7 @@ class Status:
                 self.spin(0.5)
         return True
 
-    def wait_settled(self, nodes: Sequence[str], give_up: Any, timeout: float = 20.0) -> bool:
+    def wait_settled(self, nodes: Sequence[str], give_up: Any, timeout: float = 60.0) -> bool:
         """Wait until discovery has settled.
 
         Every subscriber the started nodes need on the main topics must be known to the graph:
@@ -485,7 +488,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                                     env=env, start_new_session=True)
             child = Child(spec, proc, log_path, log)
             children.append(child)
-            deadline = time.monotonic() + 20.0
+            deadline = time.monotonic() + NODE_UP_TIMEOUT_S
             while not status.node_up(spec.name):
                 status.spin(0.05)
                 if proc.poll() is not None or time.monotonic() > deadline or interrupted:

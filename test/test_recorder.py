@@ -144,15 +144,13 @@ def test_sigkill_loses_at_most_the_last_second(tmp_path):
 
 def test_replay_keeps_timing_and_filters_topics(tmp_path):
     """A bag of mocap poses at 100 Hz (plus another topic) replayed at rate 2 with a topic
-    filter: the poses arrive in order from the first one heard on, 5 ms apart (best effort,
-    and the replay exits right after its last one: at most 2 lost), and the other topic is not
-    even offered.
+    filter: every pose arrives, in order, 5 ms apart (best effort, and the replay exits right
+    after its last one: at most 2 lost at the end), and the other topic is not even offered.
 
-    The replay starts 0.5 s after its node (it does not wait for subscribers), and discovery
-    here takes up to about 3 s: the bag lasts 5 s of playback so that most of it is heard
-    whenever the probe matches.
+    The replay starts once its topic has a subscriber (discovery here takes up to about 3 s),
+    so the probe hears the bag from its first pose.
     """
-    poses = 1000
+    poses = 200
     bag = tmp_path / 'mocap.mcap'
     with BagWriter(bag) as w:
         w.add_topic('/mocap/quad/pose', 'geometry_msgs/msg/PoseStamped', SENSOR_DATA)
@@ -199,9 +197,9 @@ def test_replay_keeps_timing_and_filters_topics(tmp_path):
         probe.close()
     assert offered == [0] and not other
     ks = [round(p[1][0] / 0.01) for _, p in got]
-    assert len(ks) > 100, f'only the last {len(ks)} poses were heard'
-    assert ks == sorted(set(ks)), 'poses out of order'
-    assert len(ks) >= poses - ks[0] - 2, f'{poses - ks[0] - len(ks)} poses lost'
+    assert ks and ks[0] == 0, f'the first pose heard is number {ks[:1]}'
+    assert ks == list(range(len(ks))), 'poses lost or out of order'
+    assert len(ks) >= poses - 2, f'the last {poses - len(ks)} poses lost'
     gaps = np.diff([t for t, _ in got])
     assert np.median(gaps) == pytest.approx(0.005, abs=0.0015)
     # rate 2: the bag's time between the first pose heard and the last, halved

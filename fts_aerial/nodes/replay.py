@@ -1,7 +1,10 @@
 """``replay`` node: republish a bag with its original timing, like ``ros2 bag play``.
 
 Parameters: ``bag`` (path), ``rate`` (time factor), ``topics`` (only these; empty = all),
-``start_offset_s`` (skip the first seconds), ``exit_when_done``. Messages go out as the raw CDR
+``start_offset_s`` (skip the first seconds), ``exit_when_done``, ``wait_for_subscribers_s``
+(playing starts once every topic played has a subscriber, or after this long: 5 s, as
+discovery between processes takes up to about 3 s here; 0 starts at once). At the end it waits
+(up to a second) until reliable subscribers have every message. Messages go out as the raw CDR
 recorded, on publishers with the QoS the bag's ``offered_qos_profiles`` gives, so the estimator
 and the controller can be re-run on recorded mocap.
 """
@@ -57,6 +60,10 @@ class ReplayNode(Node):
         offset = declare(self, 'start_offset_s', 0.0, 'skip this much of the bag [s]',
                          minimum=0.0, maximum=1e6)
         self.exit_when_done = declare(self, 'exit_when_done', True, 'shut down at the end')
+        self.wait_for_subscribers_s = declare(
+            self, 'wait_for_subscribers_s', 5.0, 'play once every topic has a subscriber, or '
+            'after this long [s] (discovery between processes can take seconds)', minimum=0.0,
+            maximum=600.0)
         refuse_unknown_parameters(self, args)
         if not path:
             raise ParamsError(source, 'bag', 'give the bag to play (-p bag:=FILE.mcap)')
@@ -90,13 +97,14 @@ class ReplayNode(Node):
         self.published = 0
         self.done = False
         # give subscribers a moment to match before the first message
-        self._start_at = time.monotonic() + 0.5
+        self._start_by = time.monotonic() + self.wait_for_subscribers_s
+        self._started = False
         self.create_timer(0.001, self._tick)
         self.get_logger().info(f'playing {len(self.pubs)} topics from {path} at x{self.rate}')
         return self
 
     def _tick(self) -> None:
-        if self.done or time.monotonic() < self._start_at:
+        if self.done or not self._ready():
             return
         now = time.monotonic()
         while True:
@@ -119,8 +127,17 @@ class ReplayNode(Node):
             self.published += 1
             self._next = None
 
+    def _ready(self) -> bool:
+        """Whether to play: every publisher matched, or the wait is over."""
+        if not self._started:
+            self._started = time.monotonic() >= self._start_by or all(
+                pub.get_subscription_count() > 0 for pub in self.pubs.values())
+        return self._started
+
     def _finish(self) -> None:
         self.done = True
+        for pub in self.pubs.values():
+            pub.wait_for_all_acked(rclpy.duration.Duration(seconds=1.0 / max(len(self.pubs), 1)))
         self.get_logger().info(f'replay finished: {self.published} messages')
         self.reader.close()
         if self.exit_when_done:
