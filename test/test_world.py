@@ -128,3 +128,12 @@ def test_offline_runner_flies_the_failsafe_through_a_dropout_and_recovers():
 
 
 PARAMS_DIR = __import__('pathlib').Path(__file__).resolve().parents[1] / 'params'
+
+
+def test_a_run_that_leaves_the_box_stops_early_as_diverged(hover_scenario):
+    # ec cannot hold altitude after the 30 % cut (docs/design.md section 5): it sinks 55 m
+    log = run_closed_loop(hover_scenario, 'ec', stop_box_m=20.0)
+    a = log.arrays()
+    assert log.diverged and a['t_s'][-1] < hover_scenario.duration_s - 1.0
+    assert np.abs(a['position_m'][-1] - hover_scenario.initial_position_m).max() <= 20.5
+    assert not run_closed_loop(hover_scenario, 'proposed', stop_box_m=20.0).diverged

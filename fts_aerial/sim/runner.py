@@ -44,7 +44,8 @@ class SimLog:
     sent; ``force_true_n``/``torque_true_nm`` the lumped disturbance the damage causes (actual
     minus nominal rotor wrench; force in world, torque in body); ``failsafe`` whether a row's
     command is the stale-state failsafe's. ``events`` are the supervisor's log lines (stamp
-    [ns], level, text); ``mocap`` the frames delivered (with ``keep_mocap``).
+    [ns], level, text); ``mocap`` the frames delivered (with ``keep_mocap``); ``diverged``
+    whether the run stopped early on a non-finite state or outside ``stop_box_m``.
     """
 
     scenario: str
@@ -79,6 +80,7 @@ class SimLog:
     mocap: list[MocapFrame] = field(default_factory=list)
     events: list[tuple[int, str, str]] = field(default_factory=list)
     frames_lost: int = 0
+    diverged: bool = False
 
     def arrays(self) -> dict[str, np.ndarray]:
         """Every series as a stacked numpy array (time in s as ``t_s``)."""
@@ -106,7 +108,8 @@ DEFAULT_SUPERVISION = SupervisorParams(fence_min_m=(-5.0, -5.0, 0.0), fence_max_
 def run_closed_loop(scenario: Scenario, controller: str | GeometricController, *,
                     duration_s: float | None = None, keep_mocap: bool = False,
                     command_latency_s: float = 0.0,
-                    progress: Callable[[float], None] | None = None) -> SimLog:
+                    progress: Callable[[float], None] | None = None,
+                    stop_box_m: float | None = None) -> SimLog:
     """Fly ``scenario`` with ``controller`` and return the log.
 
     Args:
@@ -117,6 +120,8 @@ def run_closed_loop(scenario: Scenario, controller: str | GeometricController, *
         command_latency_s: the command reaches the rotors this long after the state sample it
             was computed from (the live graph's transport and compute time).
         progress: called now and then with the fraction done.
+        stop_box_m: stop early, with ``log.diverged`` set, once the vehicle's state is not
+            finite or it is farther than this from its initial position along any axis [m].
     """
     veh = scenario.vehicle
     ctrl = controller if isinstance(controller, GeometricController) else \
@@ -128,6 +133,7 @@ def run_closed_loop(scenario: Scenario, controller: str | GeometricController, *
     duration_ns = int(round((duration_s if duration_s is not None else scenario.duration_s) * NS))
     half_period_ns = sup.period_ns // 2
     plant = Plant(veh, initial_state(scenario))
+    start = np.array(scenario.initial_position_m, dtype=float)
     mixer = Mixer(veh)
     estimator = Estimator(scenario.estimator)
     mocap = MocapSimulator(scenario.mocap)
@@ -213,12 +219,22 @@ def run_closed_loop(scenario: Scenario, controller: str | GeometricController, *
         t_next = max(t_next, t_ns + 1)
         plant.step(applied_thrust, applied_torque, (t_next - t_ns) * 1e-9)
         t_ns = t_next
+        if stop_box_m is not None and _left_box(plant.state, start, stop_box_m):
+            log.diverged = True
+            break
         if progress is not None and t_ns >= next_report:
             progress(t_ns / duration_ns)
             next_report += report_every
     log.wall_time_s = time.perf_counter() - wall0
     log.frames_lost = mocap.frames_lost
     return log
+
+
+def _left_box(state: PlantState, start: np.ndarray, box_m: float) -> bool:
+    """Whether the state is not finite or farther than ``box_m`` from ``start`` on an axis."""
+    p = state.position
+    return not (np.all(np.isfinite(p)) and np.all(np.isfinite(state.velocity))
+                and np.all(np.abs(p - start) <= box_m))
 
 
 def _record(log: SimLog, t_ns: int, plant: Plant, est_out: EstimatorOutput, goal: object,
