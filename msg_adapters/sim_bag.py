@@ -1,7 +1,8 @@
 """An offline run as a bag of ROS 2 messages, with the topic contract (docs/design.md section 4).
 
-The run is a :class:`fts_aerial.sim.runner.SimLog`. The live graph and the offline simulator so produce the same kind of bag. It lives with the
-adapters because it is message layouts: the simulator itself loads no ROS.
+The run is a :class:`fts_aerial.sim.runner.SimLog`. The live graph and the offline simulator
+so produce the same kind of bag. It lives with the adapters because it is message layouts: the
+simulator itself loads no ROS.
 """
 
 from __future__ import annotations

@@ -148,7 +148,9 @@ def test_replay_keeps_timing_and_filters_topics(tmp_path):
     after its last one: at most 2 lost at the end), and the other topic is not even offered.
 
     The replay starts once its topic has a subscriber (discovery here takes up to about 3 s),
-    so the probe hears the bag from its first pose.
+    so the probe hears the bag from its first poses on: the replay's side of a match can come a
+    moment before the probe's, and a best-effort pose sent in between is not taken (seen once
+    for the first pose in a loaded run).
     """
     poses = 200
     bag = tmp_path / 'mocap.mcap'
@@ -197,9 +199,9 @@ def test_replay_keeps_timing_and_filters_topics(tmp_path):
         probe.close()
     assert offered == [0] and not other
     ks = [round(p[1][0] / 0.01) for _, p in got]
-    assert ks and ks[0] == 0, f'the first pose heard is number {ks[:1]}'
-    assert ks == list(range(len(ks))), 'poses lost or out of order'
-    assert len(ks) >= poses - 2, f'the last {poses - len(ks)} poses lost'
+    assert ks and ks[0] < 10, f'the first pose heard is number {ks[:1]}'
+    assert ks == list(range(ks[0], ks[0] + len(ks))), 'poses lost or out of order'
+    assert len(ks) >= poses - ks[0] - 2, f'the last {poses - ks[0] - len(ks)} poses lost'
     gaps = np.diff([t for t, _ in got])
     assert np.median(gaps) == pytest.approx(0.005, abs=0.0015)
     # rate 2: the bag's time between the first pose heard and the last, halved
