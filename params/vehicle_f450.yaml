@@ -13,3 +13,7 @@
       torque_coeff: 1.606e-7
       motor_speed_min_rad_s: 0.0
       motor_speed_max_rad_s: 1000.0
+      # H of Remark 2. The paper gives no propeller size; 10-inch propellers (radius 0.127 m)
+      # are usual on an F450. Its cuts of 1 cm and 2 cm at each blade tip are then damage
+      # fractions Delta H / H of 0.0787 and 0.157.
+      propeller_radius_m: 0.127

@@ -209,6 +209,9 @@ class VehicleParams:
         torque_coeff: c_tau, rotor drag torque per squared speed [N m/(rad/s)^2].
         motor_speed_min_rad_s: lower bound of each motor speed [rad/s].
         motor_speed_max_rad_s: upper bound of each motor speed [rad/s].
+        propeller_radius_m: H of Remark 2, the healthy blade radius [m], or None where the
+            vehicle file gives none; a cut of Delta H metres is the damage fraction
+            Delta H / H.
     """
 
     mass_quad_kg: float
@@ -221,6 +224,7 @@ class VehicleParams:
     torque_coeff: float
     motor_speed_min_rad_s: float
     motor_speed_max_rad_s: float
+    propeller_radius_m: float | None = None
 
     @property
     def total_mass_kg(self) -> float:
@@ -270,6 +274,8 @@ def vehicle_from_mapping(mapping: Mapping[str, Any], source: str = '<mapping>',
         torque_coeff=f.number('torque_coeff', positive=True),
         motor_speed_min_rad_s=f.number('motor_speed_min_rad_s', minimum=0.0),
         motor_speed_max_rad_s=f.number('motor_speed_max_rad_s', positive=True),
+        propeller_radius_m=f.number('propeller_radius_m', positive=True)
+        if f.has('propeller_radius_m') else None,
     )
     if params.motor_speed_max_rad_s <= params.motor_speed_min_rad_s:
         raise ParamsError(source, prefix + 'motor_speed_max_rad_s',
@@ -278,6 +284,12 @@ def vehicle_from_mapping(mapping: Mapping[str, Any], source: str = '<mapping>',
         raise ParamsError(source, prefix + 'motor_speed_max_rad_s',
                           f'four rotors at full speed give {params.max_thrust_n:.2f} N, less than '
                           f'the hover thrust {params.hover_thrust_n:.2f} N')
+    radius = params.propeller_radius_m
+    if radius is not None and not 2.0 * radius < math.sqrt(2.0) * params.arm_length_m:
+        # adjacent rotors of the X frame are sqrt(2) d apart
+        raise ParamsError(source, prefix + 'propeller_radius_m',
+                          f'{radius} m propellers of adjacent rotors, '
+                          f'{math.sqrt(2.0) * params.arm_length_m:.3f} m apart, would overlap')
     f.finish()
     return params
 
