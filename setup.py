@@ -41,6 +41,7 @@ setup(
             'fts-sim = fts_aerial.sim.cli:main',
             'fts-analyze = fts_aerial.analysis.cli:main',
             'fts-bringup = fts_aerial.bringup:main',
+            'fts-campaign = fts_aerial.campaign.cli:main',
             'fts-goal = fts_aerial.nodes.goal:main',
             'estimator = fts_aerial.nodes.estimator:main',
             'controller = fts_aerial.nodes.controller:main',
