@@ -9,6 +9,8 @@ import copy
 import json
 import math
 import pickle
+import subprocess
+import sys
 from dataclasses import replace
 from pathlib import Path
 
@@ -261,7 +263,7 @@ def test_exported_sections_rebuild_the_run(tmp_path):
     run = c.run('fig7c_three/pd_ftdo/s011')
     sc = c.scenario(run)
     path = export_run(c, run.run_id, tmp_path / 'run.yaml')
-    params = load_ros_parameters(path, '/fts/plant')
+    params = load_ros_parameters(path)  # every section
     assert vehicle_from_mapping(params['vehicle']) == sc.vehicle
     assert gains_from_mapping(params['gains']) == sc.gains
     assert estimator_params_from_mapping(params['estimator'], sc.vehicle.cable_length_m) == \
@@ -274,7 +276,11 @@ def test_exported_sections_rebuild_the_run(tmp_path):
         ['run.yaml'] * 3
     assert f.string('name') == sc.name
     f.finish()
-    assert 'fts-sim' in path.read_text().splitlines()[0] + path.read_text()
+    assert f'fts-sim {path} --controller pd_ftdo' in path.read_text()
+    # each node gets only what it reads from the file (the controller refuses a scenario)
+    assert set(load_ros_parameters(path, '/fts/controller')) == {'vehicle', 'gains'}
+    assert set(load_ros_parameters(path, '/fts/plant')) == {'vehicle', 'scenario'}
+    assert set(load_ros_parameters(path, '/fts/estimator')) == {'vehicle', 'estimator'}
 
 
 def _load_exported(path):
@@ -295,6 +301,19 @@ def test_export_round_trip_through_load_scenario(tmp_path):
     back = _load_exported(path)
     assert _same_flight(back, c.scenario(run))
     assert back.vehicle_file == back.gains_file == back.estimator_file == str(path)
+
+
+def test_fts_bringup_accepts_the_exported_file(tmp_path):
+    from fts_aerial.bringup import check_node_parameters, plan_nodes
+    c = load_campaign('paper_experiment')
+    run = c.run('fig7d_one/pd_ftdo/s002')
+    path = export_run(c, run.run_id, tmp_path / 'run.yaml')
+    scenario = _load_exported(path)
+    for profile in ('sim', 'sitl'):
+        specs = plan_nodes(profile, scenario, run.controller, None, [], None, {},
+                           mavlink_url='udpout:127.0.0.1:14540',
+                           plant_url='udpin:127.0.0.1:14540')
+        check_node_parameters(specs)  # each node's strict loader, as at its start
 
 
 def test_fly_equals_fts_sim_of_the_exported_file(tmp_path):
@@ -357,6 +376,14 @@ def test_a_non_finite_state_is_a_diverged_row(tmp_path, monkeypatch):
     assert row['diverged'] is True and row['recovered'] is False
     assert all(math.isnan(row[k]) for k in rows_module.METRIC_COLUMNS)
     assert tuple(row) == ROW_KEYS
+
+
+def test_campaign_modules_load_no_ros():
+    code = ('import sys, fts_aerial.campaign.spec, fts_aerial.campaign.rows; '
+            'print(sorted(m for m in sys.modules if m.split(".")[0] == "rclpy"))')
+    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                         check=True)
+    assert out.stdout.strip() == '[]'
 
 
 def test_recovery_values_closed_form():

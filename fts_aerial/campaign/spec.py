@@ -514,11 +514,13 @@ def _scenario_document(sc: Scenario, file_name: str) -> dict[str, Any]:
         'damage': {'time_s': [e.time_s for e in sc.damage], 'rotor': [e.rotor for e in sc.damage],
                    'fraction': [e.fraction for e in sc.damage]},
         'mocap': mocap}
-    # every key is a section that each node's strict reader takes from a shared file
-    return {'/**': {'ros__parameters': {'scenario': scenario,
-                                        'vehicle': _vehicle_mapping(sc.vehicle),
-                                        'gains': _gains_mapping(sc.gains),
-                                        'estimator': est}}}
+    # each node is given this file for what it reads (fts-bringup): the vehicle is every
+    # node's, the scenario the plant's, the gains the controller's, the estimator settings the
+    # estimator's; load_scenario reads them all
+    return {'/**': {'ros__parameters': {'vehicle': _vehicle_mapping(sc.vehicle)}},
+            '/fts/plant': {'ros__parameters': {'scenario': scenario}},
+            '/fts/controller': {'ros__parameters': {'gains': _gains_mapping(sc.gains)}},
+            '/fts/estimator': {'ros__parameters': {'estimator': est}}}
 
 
 class _Dumper(yaml.SafeDumper):
@@ -549,10 +551,10 @@ def export_run(campaign: Campaign, run_id: str, path: str | Path) -> Path:
     doc = _scenario_document(scenario, path.name)
     values = ', '.join(f'{key} {run.params[key]!r}' for key in PARAM_KEYS)
     header = [f'Run {run.run_id} of campaign {campaign.name}, from {campaign.source}.',
-              f'Values: {values}.',
-              f'Fly it with fts-sim {path} --controller {run.controller}',
-              f'or live with fts-bringup --scenario {path} --controller {run.controller}']
+              f'Values: {values}.', 'Fly it offline, or live:']
     lines = [line for text in header for line in textwrap.wrap(text, 97)]
+    lines += [f'  fts-sim {path} --controller {run.controller}',
+              f'  fts-bringup --scenario {path} --controller {run.controller}']
     text = ''.join(f'# {line}\n' for line in lines) + yaml.dump(
         doc, Dumper=_Dumper, sort_keys=False, default_flow_style=False, width=99)
     path.parent.mkdir(parents=True, exist_ok=True)
