@@ -440,10 +440,10 @@ def load_campaign(spec: str | Path) -> Campaign:
         axes = _case_axes(cases_f, case, base.vehicle, duration) + parameters
         fixed = {key: 0.0 for key in PARAM_KEYS}
         keys = [key for key, _ in axes]
-        points = list(itertools.product(*(values for _, values in axes)))
-        total = len(runs) + len(points) * len(controllers) * len(seeds)
+        total = len(runs) + math.prod(len(v) for _, v in axes) * len(controllers) * len(seeds)
         if total > MAX_RUNS:
             raise ParamsError(source, cases_f.key(case), f'{total} runs: more than {MAX_RUNS}')
+        points = list(itertools.product(*(values for _, values in axes)))
         width = max(3, len(str(len(points) - 1)))
         for controller in controllers:
             for g, point in enumerate(points):
@@ -453,7 +453,7 @@ def load_campaign(spec: str | Path) -> Campaign:
                 for seed in seeds:
                     runs.append(RunSpec(run_id=f'{case}/{controller}{grid}/s{seed:03d}',
                                         index=len(runs), case=case, controller=controller,
-                                        seed=seed, params=params))
+                                        seed=seed, params=dict(params)))
     cases_f.finish()
     f.finish()
     root.finish()
