@@ -289,22 +289,11 @@ def test_exported_sections_rebuild_the_run(tmp_path):
     assert set(load_ros_parameters(path, '/fts/estimator')) == {'vehicle', 'estimator'}
 
 
-def _load_exported(path):
-    """load_scenario of an exported file; xfail while load_scenario refuses its sections."""
-    try:
-        return load_scenario(path)
-    except ParamsError as exc:
-        if exc.why == 'unknown key' and exc.key in ('vehicle', 'gains', 'estimator'):
-            pytest.xfail('load_scenario refuses a scenario file that holds its own '
-                         f'{exc.key} section (fts_aerial/sim/scenario.py)')
-        raise
-
-
 def test_export_round_trip_through_load_scenario(tmp_path):
     c = load_campaign('damage_envelope')
     run = c.run('two_adjacent/ec/g057/s001')
     path = export_run(c, run.run_id, tmp_path / 'run.yaml')
-    back = _load_exported(path)
+    back = load_scenario(path)
     assert _same_flight(back, c.scenario(run))
     assert back.vehicle_file == back.gains_file == back.estimator_file == str(path)
 
@@ -314,7 +303,7 @@ def test_fts_bringup_accepts_the_exported_file(tmp_path):
     c = load_campaign('paper_experiment')
     run = c.run('fig7d_one/pd_ftdo/s002')
     path = export_run(c, run.run_id, tmp_path / 'run.yaml')
-    scenario = _load_exported(path)
+    scenario = load_scenario(path)
     for profile in ('sim', 'sitl'):
         specs = plan_nodes(profile, scenario, run.controller, None, [], None, {},
                            mavlink_url='udpout:127.0.0.1:14540',
@@ -329,7 +318,7 @@ def test_fly_equals_fts_sim_of_the_exported_file(tmp_path):
     run = c.run('b/ec/s001')
     row = fly(c, run)
     path = export_run(c, run.run_id, tmp_path / 'exported.yaml')
-    _load_exported(path)
+    load_scenario(path)
     records, _ = simulate(str(path), [run.controller])
     rec = records[0]
     for axis, value in zip('xyz', rec['final_position_m']):

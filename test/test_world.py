@@ -137,3 +137,18 @@ def test_a_run_that_leaves_the_box_stops_early_as_diverged(hover_scenario):
     assert log.diverged and a['t_s'][-1] < hover_scenario.duration_s - 1.0
     assert np.abs(a['position_m'][-1] - hover_scenario.initial_position_m).max() <= 20.5
     assert not run_closed_loop(hover_scenario, 'proposed', stop_box_m=20.0).diverged
+
+
+def test_observer_convergence_of_two_rotors_cut_at_one_instant(tmp_path):
+    from dataclasses import replace
+
+    from fts_aerial.analysis.series import series_from_log
+    from fts_aerial.core.metrics import DamageMark, observer_convergence
+    scenario = load_scenario('flight_blade_damage')
+    scenario = replace(scenario, duration_s=6.0,
+                       damage=(DamageEvent(2.0, 1, 0.1), DamageEvent(2.0, 3, 0.1)))
+    log = run_closed_loop(scenario, 'proposed')
+    marks = [DamageMark(d.time_s, d.rotor, d.fraction) for d in scenario.damage]
+    conv = observer_convergence(series_from_log(log, marks))
+    assert [c['rotor'] for c in conv] == [1, 3]
+    assert conv[0]['thrust_s'] == conv[1]['thrust_s'] and conv[0]['thrust_s'] is not None

@@ -116,7 +116,8 @@ def observer_convergence(series: FlightSeries) -> list[dict[str, Any]]:
         i0 = int(np.searchsorted(t, mark.time_s - 1e-9))
         if i0 >= t.size:
             continue
-        t_end = marks[k + 1].time_s if k + 1 < len(marks) else math.inf
+        # the window ends at the next later event (several rotors may be cut at one instant)
+        t_end = next((m.time_s for m in marks[k + 1:] if m.time_s > mark.time_s), math.inf)
         i1 = int(np.searchsorted(t, t_end - 1e-9)) if math.isfinite(t_end) else t.size
         before_f = series.force_true_n[i0 - 1] if i0 > 0 else np.zeros(3)
         before_t = series.torque_true_nm[i0 - 1] if i0 > 0 else np.zeros(3)

@@ -202,5 +202,8 @@ def load_scenario(name_or_path: str | Path, overlays: Sequence[str | Path] = ())
         estimator_file=None if estimator_file is None else str(estimator_file),
         supervisor=settings.supervisor, controller_file=str(controller_file))
     f.finish()
+    for key in ('vehicle', 'gains', 'estimator'):  # a self-contained file holds its own
+        if root.has(key):
+            root.raw(key)
     root.finish()
     return scenario
