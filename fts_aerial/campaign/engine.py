@@ -92,6 +92,11 @@ def _check_rows(chunk: Chunk, rows: Any) -> list[dict]:
     return rows
 
 
+def _value(value: Any) -> Any:
+    """The campaign itself, as the result of a task the chunks depend on."""
+    return value
+
+
 def _ignore_sigint() -> None:
     """Pool workers leave Ctrl-C to the driver, which stops them itself."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -253,15 +258,18 @@ class DaskEngine:
             self.open()
         client = self._client
         task = self.task or _default_task()
-        spec = client.scatter(campaign, broadcast=True, hash=False)
         token = uuid.uuid4().hex[:8]  # this submission's keys: no clash with another driver's
+        # the campaign goes to the cluster once, as a task rather than scattered data: a
+        # worker lost with the only copy, the scheduler computes it again (scattered data it
+        # could not, and would cancel the chunks that need it)
+        spec = client.submit(_value, campaign, key=f'fts-campaign-{token}', pure=False)
         futures = {}
         for chunk in chunks:
             future = client.submit(task, spec, chunk.runs, key=f'fts-{chunk.key}-{token}',
                                    retries=self.retries, pure=False)
             futures[future.key] = (future, chunk)
         try:
-            for future in as_completed([f for f, _ in futures.values()]):
+            for future in as_completed([f for f, _ in futures.values()], loop=client.loop):
                 chunk = futures[future.key][1]
                 try:
                     rows = future.result()
