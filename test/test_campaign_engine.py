@@ -341,3 +341,26 @@ def test_summary_table_ii_and_damage_envelope():
     assert summary['cases']['fig7d_one']['proposed']['table_ii']['max_swing_deg_y']['paper'] \
         == TABLE_II['proposed']['max_swing_deg_y'] == 10.0986
     assert TABLE_II['pd_ftdo']['max_swing_deg_x'] == 14.8995
+
+
+def test_figures_of_a_two_rotor_grid_and_of_the_paper_campaign(tmp_path):
+    from fts_aerial.campaign.figures import write_figures
+    from fts_aerial.campaign.summary import TABLE_II
+
+    def row(case, controller, d1, d2, seed):
+        return {'run_id': f'{case}/{controller}/{d1}/{d2}/{seed}', 'case': case,
+                'controller': controller, 'seed': seed, 'damage_fraction_1': d1,
+                'damage_fraction_2': d2, 'recovered': d1 + d2 < 0.3 + 0.1 * seed}
+
+    grid = [row('two_adjacent', c, a / 10, b / 10, s) for c in TABLE_II
+            for a in range(4) for b in range(4) for s in range(2)]
+    made = write_figures('grid', grid, {'cases': {}}, tmp_path)
+    assert [p.name for p in made] == ['recovery_vs_damage.png', 'survivability_two_adjacent.png']
+    stats = {k: 0.01 for k in TABLE_II['proposed']}
+    summary = {'cases': {'fig7d_one': {c: {'runs': 20, 'median': stats, 'p95': stats}
+                                       for c in TABLE_II}}}
+    made = write_figures('paper_experiment', [row('fig7d_one', c, 0.16, 0.0, 0)
+                                              for c in TABLE_II], summary, tmp_path)
+    assert [p.name for p in made] == ['table_ii.png']
+    for path in tmp_path.glob('*.png'):
+        assert path.read_bytes().startswith(b'\x89PNG')

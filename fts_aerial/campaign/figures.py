@@ -23,6 +23,8 @@ from fts_aerial.campaign.summary import (PAPER_CAMPAIGN, TABLE_II, TABLE_II_CASE
 __all__ = ['write_figures', 'recovery_vs_damage', 'survivability_map', 'table_ii_figure']
 
 _COLORS = {'proposed': 'tab:blue', 'pd_ftdo': 'tab:orange', 'ec': 'tab:green'}
+#: marker and line style per controller: equal curves stay visible on top of each other
+_STYLES = {'proposed': ('o', '-'), 'pd_ftdo': ('s', '--'), 'ec': ('^', ':')}
 _LABELS = {'proposed': 'proposed', 'pd_ftdo': 'saturated PD + FTDO',
            'ec': 'enhanced coupling, no FTDO'}
 
@@ -73,8 +75,9 @@ def recovery_vs_damage(rows: Sequence[Mapping[str, Any]], path: str | Path,
                 levels[round(damage_level(row, columns), 9)].append(bool(row['recovered']))
             x = sorted(levels)
             y = [np.mean(levels[v]) for v in x]
-            ax.plot(x, y, marker='o', ms=3, color=_COLORS.get(controller),
-                    label=_LABELS.get(controller, controller))
+            marker, line = _STYLES.get(controller, ('o', '-'))
+            ax.plot(x, y, marker=marker, ls=line, ms=5, mfc='none', lw=1.6,
+                    color=_COLORS.get(controller), label=_LABELS.get(controller, controller))
         ax.set_title(case)
         ax.set_xlabel('damage fraction (largest rotor cut)')
         ax.set_ylim(-0.03, 1.03)
@@ -102,8 +105,8 @@ def survivability_map(rows: Sequence[Mapping[str, Any]], case: str, path: str | 
     b_values = sorted({float(r[b_key]) for r in group})
     controllers = list(_by(group, 'controller'))
     plt = _pyplot()
-    fig, axes = plt.subplots(1, len(controllers), figsize=(3.9 * len(controllers) + 1.0, 3.9),
-                             squeeze=False)
+    fig, axes = plt.subplots(1, len(controllers), figsize=(3.6 * len(controllers) + 1.2, 3.9),
+                             squeeze=False, sharey=True, layout='constrained')
     image = None
     for ax, controller in zip(axes[0], controllers):
         grid = np.full((len(b_values), len(a_values)), np.nan)
@@ -115,8 +118,8 @@ def survivability_map(rows: Sequence[Mapping[str, Any]], case: str, path: str | 
                               vmin=0.0, vmax=1.0, shading='flat')
         ax.set_title(_LABELS.get(controller, controller), fontsize=10)
         ax.set_xlabel(f'rotor {a_key[len("damage_fraction_"):]} damage fraction')
-        ax.set_ylabel(f'rotor {b_key[len("damage_fraction_"):]} damage fraction')
         ax.set_aspect('equal')
+    axes[0][0].set_ylabel(f'rotor {b_key[len("damage_fraction_"):]} damage fraction')
     fig.suptitle(f'{case}: fraction of seeds recovered')
     fig.colorbar(image, ax=list(axes[0]), shrink=0.85, label='recovered')
     fig.savefig(path, dpi=110)
@@ -156,6 +159,10 @@ def table_ii_figure(summary: Mapping[str, Any], path: str | Path) -> Path | None
             p95 = np.array([_num(entry['p95'].get(key)) for key in keys])
             offset = x - 0.4 + width * (k + 0.5)
             whisker = np.vstack([np.zeros_like(median), np.clip(p95 - median, 0.0, None)])
+            for xi, value in zip(offset, median):
+                if not np.isfinite(value):  # never reached: no bar, say so
+                    ax.text(xi, 0.02, 'n/a', ha='center', va='bottom', fontsize=7,
+                            transform=ax.get_xaxis_transform())
             ax.bar(offset, median, width * 0.9, color=_COLORS.get(controller),
                    label=f'{_LABELS.get(controller, controller)} (median, p95)',
                    yerr=np.nan_to_num(whisker), capsize=2, ecolor='0.3')
@@ -163,12 +170,15 @@ def table_ii_figure(summary: Mapping[str, Any], path: str | Path) -> Path | None
             ax.scatter(offset, paper, marker='D', s=22, color='black', zorder=3,
                        label='paper Table II' if k == 0 else None)
         ax.set_xticks(x, ticks)
+        if keys[0].startswith('steady_state_error'):
+            ax.set_yscale('log')  # a controller that sinks is metres off, the others mm
         ax.set_title(label, fontsize=10)
         ax.grid(axis='y', alpha=0.3)
     runs = sum(entries[c]['runs'] for c in controllers)
     fig.suptitle(f'{TABLE_II_CASE}: this campaign ({runs} runs) against the paper\'s Table II')
-    axes[-1].legend(fontsize=7, loc='upper left')
-    fig.tight_layout()
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, fontsize=8, loc='lower center', ncol=len(labels), frameon=False)
+    fig.tight_layout(rect=(0.0, 0.07, 1.0, 1.0))
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return Path(path)
