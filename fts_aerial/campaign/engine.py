@@ -4,7 +4,7 @@ A chunk is a few consecutive runs of the campaign's enumeration, grouped by run 
 (``index // chunk_runs``), so the same run always falls in the same chunk, on every engine and
 on every resume. A task flies one chunk with a pure function of (campaign, runs), by default
 :func:`fts_aerial.campaign.rows.fly_chunk`, and returns its rows; it reads no global state and
-writes nothing, so it can run again anywhere (STYLE.md example 17). The driver alone persists
+writes nothing, so it can run again anywhere, or twice, harmlessly. The driver alone persists
 the rows, chunk by chunk, as they arrive (``on_chunk``).
 
 - :class:`LocalEngine`: a process pool of ``workers`` on this machine. A worker that dies in

@@ -214,8 +214,7 @@ class ResultStore:
                                  '--resume continues them (or choose another --out)')
             self.chunk_runs = int(info.get('chunk_runs', CHUNK_RUNS))
         else:
-            leftovers = [p for p in self._chunk_files()]
-            if leftovers:
+            if self._chunk_files():
                 raise StoreError(self.directory, 'holds chunks but no campaign.json: not a '
                                  'campaign folder of this version; choose another --out')
             self.chunk_runs = CHUNK_RUNS
