@@ -163,14 +163,29 @@ def test_summary_keys_and_totals(clean, campaign):
     assert (out / 'recovery_vs_damage.png').stat().st_size > 0
 
 
+def _group_gone(pgid: int) -> bool:
+    try:
+        os.killpg(pgid, 0)
+    except ProcessLookupError:
+        return True
+    return False
+
+
 def test_resume_after_a_kill_loses_nothing_and_repeats_nothing(clean, tmp_path):
     out = tmp_path / 'killed'
     proc = _start(out, '--workers', '1', '--quiet')
     try:
         _wait_for_chunks(out, proc)
-    finally:
-        os.killpg(proc.pid, signal.SIGKILL)
+        proc.kill()  # the driver alone, as the OOM killer would: its workers follow it
+        proc.wait()  # reaped (the workers' pipes to our stdout and stderr may still be open)
+        deadline = time.monotonic() + 30.0
+        while not _group_gone(proc.pid):
+            assert time.monotonic() < deadline, 'the workers outlived their killed driver'
+            time.sleep(0.05)
         proc.communicate()
+    finally:
+        if not _group_gone(proc.pid):
+            os.killpg(proc.pid, signal.SIGKILL)
     saved = {p.name: p.read_bytes() for p in _chunk_files(out)}
     assert 1 <= len(saved) < LIMIT // 4, 'the kill came after the campaign had finished'
     assert not (out / 'runs.parquet').exists()

@@ -23,6 +23,8 @@ from __future__ import annotations
 
 import os
 import signal
+import threading
+import time
 import uuid
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
@@ -97,9 +99,26 @@ def _value(value: Any) -> Any:
     return value
 
 
-def _ignore_sigint() -> None:
-    """Pool workers leave Ctrl-C to the driver, which stops them itself."""
+def _worker_start(driver_pid: int) -> None:
+    """A pool worker leaves Ctrl-C to the driver, which stops it, and ends if the driver dies.
+
+    A driver killed outright (SIGKILL, the OOM killer) cannot stop its pool, and the pool's
+    workers, which hold both ends of their task pipe, would wait for tasks for ever.
+    """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    threading.Thread(target=_watch_driver, args=(driver_pid,), name='driver-watch',
+                     daemon=True).start()
+
+
+def _watch_driver(driver_pid: int, period_s: float = 0.5) -> None:
+    while True:
+        time.sleep(period_s)
+        try:
+            os.kill(driver_pid, 0)
+        except ProcessLookupError:
+            os._exit(1)
+        except PermissionError:  # alive, and another user's: cannot be ours, but harmless
+            pass
 
 
 class LocalEngine:
@@ -142,7 +161,8 @@ class LocalEngine:
         context.set_forkserver_preload(['fts_aerial.campaign.rows'])
         while todo:
             pool = ProcessPoolExecutor(max_workers=min(self.workers, len(todo)),
-                                       mp_context=context, initializer=_ignore_sigint)
+                                       mp_context=context, initializer=_worker_start,
+                                       initargs=(os.getpid(),))
             broken: list[Chunk] = []
             try:
                 pending: dict[Future, Chunk] = {}
