@@ -83,10 +83,12 @@ def recovery_vs_damage(rows: Sequence[Mapping[str, Any]], path: str | Path,
         ax.set_ylim(-0.03, 1.03)
         ax.grid(alpha=0.3)
     axes[0][0].set_ylabel('runs recovered')
-    axes[0][-1].legend(loc='lower left', fontsize=8)
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    fig.legend(handles, labels, fontsize=8, loc='lower center', ncol=max(len(labels), 1),
+               frameon=False)
     if title:
         fig.suptitle(title)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0.0, 0.08, 1.0, 1.0))
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return Path(path)
