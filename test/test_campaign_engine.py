@@ -83,9 +83,9 @@ def _chunk_files(out: Path) -> list[Path]:
     return sorted((out / 'chunks').glob('[0-9]*.parquet'))
 
 
-def _start(out: Path, *args: str) -> subprocess.Popen:
+def _start(out: Path, *args: str, limit: int = LIMIT) -> subprocess.Popen:
     """A campaign in its own process group (so a signal reaches its workers too)."""
-    return subprocess.Popen(_cmd(SPEC, '--out', str(out), '--limit', str(LIMIT), *args),
+    return subprocess.Popen(_cmd(SPEC, '--out', str(out), '--limit', str(limit), *args),
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, start_new_session=True)
 
@@ -173,7 +173,9 @@ def _group_gone(pgid: int) -> bool:
 
 def test_resume_after_a_kill_loses_nothing_and_repeats_nothing(clean, tmp_path):
     out = tmp_path / 'killed'
-    proc = _start(out, '--workers', '1', '--quiet')
+    # four times the clean run's runs, so that the kill comes mid-way even when this process is
+    # held up for seconds on a busy machine
+    proc = _start(out, '--workers', '1', '--quiet', limit=4 * LIMIT)
     try:
         _wait_for_chunks(out, proc)
         proc.kill()  # the driver alone, as the OOM killer would: its workers follow it
@@ -187,27 +189,33 @@ def test_resume_after_a_kill_loses_nothing_and_repeats_nothing(clean, tmp_path):
         if not _group_gone(proc.pid):
             os.killpg(proc.pid, signal.SIGKILL)
     saved = {p.name: p.read_bytes() for p in _chunk_files(out)}
-    assert 1 <= len(saved) < LIMIT // 4, 'the kill came after the campaign had finished'
+    assert 1 <= len(saved) < LIMIT, 'the kill came after the campaign had finished'
     assert not (out / 'runs.parquet').exists()
     # what a kill during a write or a broken disk leave behind: ignored, those runs fly again
-    (out / 'chunks' / '.tmp-0123-0000008-0000011.parquet').write_bytes(b'PAR1 half a file')
-    (out / 'chunks' / '0000008-0000011.parquet').write_bytes(b'PAR1 torn')
-    again = _run(SPEC, '--out', str(out), '--limit', str(LIMIT), '--resume')
+    # (the last chunk's: with one worker the chunks are saved in order, and not all were)
+    (out / 'chunks' / '.tmp-0123-0000044-0000047.parquet').write_bytes(b'PAR1 half a file')
+    (out / 'chunks' / '0000044-0000047.parquet').write_bytes(b'PAR1 torn')
+    again = _run(SPEC, '--out', str(out), '--limit', str(4 * LIMIT), '--resume')
     assert again.returncode == 0, again.stderr
     assert 'ignored the unfinished file' in again.stderr
-    assert_same_rows(_rows(out), _rows(clean[0]))
+    rows = _rows(out)
+    assert_same_rows(rows[:LIMIT], _rows(clean[0]))
     for name, data in saved.items():  # the chunks saved before the kill were not flown again
         assert (out / 'chunks' / name).read_bytes() == data
     from fts_aerial.campaign.store import read_rows
     ids = [row['run_id'] for p in _chunk_files(out) for row in read_rows(p)]
-    assert sorted(ids) == sorted(r['run_id'] for r in _rows(clean[0]))  # none twice
+    assert sorted(ids) == sorted(r['run_id'] for r in rows) and len(ids) == 4 * LIMIT  # once
 
 
 def test_ctrl_c_saves_finished_chunks_then_resume_continues(clean, tmp_path):
+    # four times the clean run's runs, so that the interrupt comes mid-way even when this
+    # process is held up for seconds on a busy machine (12 runs took 4 s: a first test run
+    # saw the first chunk only after the campaign had ended)
     out = tmp_path / 'interrupted'
-    proc = _start(out, '--workers', '1')
+    proc = _start(out, '--workers', '1', limit=4 * LIMIT)
     try:
         _wait_for_chunks(out, proc)
+        assert proc.poll() is None, 'the campaign ended before the interrupt'
         os.killpg(proc.pid, signal.SIGINT)
         _, stderr = proc.communicate(timeout=60)
     finally:
@@ -218,9 +226,12 @@ def test_ctrl_c_saves_finished_chunks_then_resume_continues(clean, tmp_path):
     message = stderr.strip().splitlines()[-1]
     assert '--resume' in message and 'interrupted' in message
     assert _chunk_files(out) and not list((out / 'chunks').glob('.tmp-*'))
-    again = _run(SPEC, '--out', str(out), '--limit', str(LIMIT), '--resume', '--quiet')
+    assert len(_chunk_files(out)) < 4 * LIMIT // 4, 'every chunk was saved: no interrupt'
+    again = _run(SPEC, '--out', str(out), '--limit', str(4 * LIMIT), '--resume', '--quiet')
     assert again.returncode == 0 and again.stderr == '', again.stderr
-    assert_same_rows(_rows(out), _rows(clean[0]))
+    rows = _rows(out)
+    assert len({r['run_id'] for r in rows}) == len(rows) == 4 * LIMIT  # none lost, none twice
+    assert_same_rows(rows[:LIMIT], _rows(clean[0]))
 
 
 def test_a_folder_of_results_is_not_overwritten(clean, tmp_path):
