@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import signal
 import sys
 import time
 from pathlib import Path
@@ -128,6 +129,9 @@ def _fail(code: int, text: str) -> int:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``fts-campaign``."""
     args = _parser().parse_args(argv)
+    # Ctrl-C stops the campaign even when it was started with SIGINT ignored, as a shell
+    # script's background job is (Python then leaves SIGINT ignored)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         return _campaign(args)
     except KeyboardInterrupt:  # outside the flying (loading, the final files): nothing lost
