@@ -144,7 +144,7 @@ def test_sigkill_loses_at_most_the_last_second(tmp_path):
 
 def test_replay_keeps_timing_and_filters_topics(tmp_path):
     """A bag of mocap poses at 100 Hz (plus another topic) replayed at rate 2 with a topic
-    filter: every pose arrives, in order, 5 ms apart (best effort, and the replay exits right
+    filter: every pose arrives, in order, 5 ms apart for 5 s (best effort; the replay exits right
     after its last one: at most 2 lost at the end), and the other topic is not even offered.
 
     The replay starts once its topic has a subscriber (discovery here takes up to about 3 s),
@@ -152,7 +152,7 @@ def test_replay_keeps_timing_and_filters_topics(tmp_path):
     moment before the probe's, and a best-effort pose sent in between is not taken (seen once
     for the first pose in a loaded run).
     """
-    poses = 200
+    poses = 1000
     bag = tmp_path / 'mocap.mcap'
     with BagWriter(bag) as w:
         w.add_topic('/mocap/quad/pose', 'geometry_msgs/msg/PoseStamped', SENSOR_DATA)
@@ -205,7 +205,8 @@ def test_replay_keeps_timing_and_filters_topics(tmp_path):
     gaps = np.diff([t for t, _ in got])
     assert np.median(gaps) == pytest.approx(0.005, abs=0.0015)
     # rate 2: the bag's time between the first pose heard and the last, halved
-    assert got[-1][0] - got[0][0] == pytest.approx((ks[-1] - ks[0]) * 0.005, abs=0.2)
+    # (10 %: a loaded machine can hold the probe's first poses back by a third of a second)
+    assert got[-1][0] - got[0][0] == pytest.approx((ks[-1] - ks[0]) * 0.005, abs=0.5)
 
 
 def test_replay_refuses_a_bad_bag(tmp_path):
