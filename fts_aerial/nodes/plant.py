@@ -38,7 +38,7 @@ from std_msgs.msg import Float64MultiArray
 
 from fts_aerial.core.damage import Mixer
 from fts_aerial.core.node_params import NodeParameters
-from fts_aerial.core.params import ParamsError, VehicleParams, vehicle_from_mapping
+from fts_aerial.core.params import Fields, ParamsError, VehicleParams, vehicle_from_mapping
 from fts_aerial.core.plant import Plant, PlantState
 from fts_aerial.core.so3 import rot_to_quat, rot_z, yaw_of
 from fts_aerial.core.timing import NS
@@ -103,7 +103,6 @@ def plant_config(params: NodeParameters) -> PlantConfig:
     """
     source = params.source
     vehicle = vehicle_from_mapping(params.section('vehicle'), source)
-    from fts_aerial.core.params import Fields
     sf = Fields(params.section('scenario'), source, 'scenario.')
     for key in FLIGHT_KEYS:  # the flight's, not the world's: fts-sim reads them
         if sf.has(key):

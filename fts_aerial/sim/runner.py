@@ -24,7 +24,7 @@ from fts_aerial.core.damage import Mixer, MixerOutput
 from fts_aerial.core.estimator import Estimator, EstimatorOutput, SwingStatus
 from fts_aerial.core.plant import Plant, PlantState
 from fts_aerial.core.so3 import rot_to_quat, rot_z
-from fts_aerial.core.supervisor import Supervisor, SupervisorParams
+from fts_aerial.core.supervisor import Supervisor
 from fts_aerial.core.timing import NS
 from fts_aerial.core.world import DamageSchedule, MocapFrame, MocapSimulator, true_disturbance
 from fts_aerial.sim.scenario import Scenario
@@ -99,12 +99,6 @@ def initial_state(scenario: Scenario) -> PlantState:
                       rotation=rot_z(scenario.initial_yaw_rad))
 
 
-#: supervision of a scenario that names no controller file (the shipped controller.yaml's)
-DEFAULT_SUPERVISION = SupervisorParams(fence_min_m=(-5.0, -5.0, 0.0), fence_max_m=(5.0, 5.0, 4.0),
-                                       stale_timeout_s=0.05, swing_timeout_s=0.25,
-                                       descent_fraction=0.05, imu_timeout_s=0.1)
-
-
 def run_closed_loop(scenario: Scenario, controller: str | GeometricController, *,
                     duration_s: float | None = None, keep_mocap: bool = False,
                     command_latency_s: float = 0.0,
@@ -128,7 +122,10 @@ def run_closed_loop(scenario: Scenario, controller: str | GeometricController, *
         make_controller(controller, veh, scenario.gains)
     log = SimLog(scenario=scenario.name, controller=ctrl.name)
     t_ns = 0
-    sup = Supervisor(ctrl, scenario.supervisor or DEFAULT_SUPERVISION,
+    if scenario.supervisor is None:
+        raise ValueError(f'scenario {scenario.name!r} has no supervision settings (load_scenario '
+                         'reads them from its controller file)')
+    sup = Supervisor(ctrl, scenario.supervisor,
                      on_event=lambda level, text: log.events.append((t_ns, level, text)))
     duration_ns = int(round((duration_s if duration_s is not None else scenario.duration_s) * NS))
     half_period_ns = sup.period_ns // 2
