@@ -42,6 +42,8 @@ setup(
             'fts-analyze = fts_aerial.analysis.cli:main',
             'fts-bringup = fts_aerial.bringup:main',
             'fts-campaign = fts_aerial.campaign.cli:main',
+            'fts-bag = fts_aerial.bag.cli:main',
+            'fts-preflight = fts_aerial.preflight:main',
             'fts-goal = fts_aerial.nodes.goal:main',
             'estimator = fts_aerial.nodes.estimator:main',
             'controller = fts_aerial.nodes.controller:main',
