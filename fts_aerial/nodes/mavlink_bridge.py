@@ -21,8 +21,12 @@ thrust clamps); a command that cannot be made so is dropped and counted. HEARTBE
 onboard controller.
 
 In: HEARTBEAT (armed, mode; /fts/vehicle/offboard_active on every change and at 1 Hz),
-ATTITUDE_QUATERNION (-> /fts/imu and /fts/vehicle/attitude, ENU/FLU), COMMAND_ACK, STATUSTEXT
-(-> the ROS log). /diagnostics carries the link's health.
+ATTITUDE_QUATERNION (-> /fts/imu and /fts/vehicle/attitude, ENU/FLU), COMMAND_ACK, SYS_STATUS
+(battery), STATUSTEXT (-> the ROS log). /diagnostics carries the link's health and what the
+pre-flight check (``fts-preflight``) reads: the target's HEARTBEAT count, age, component id and
+PX4 mode, every system/component heard sending HEARTBEAT in the last 5 s (``heard_heartbeats``,
+other systems included: a wrong ``target_system`` shows there), the battery, the configured
+target ids and the thrust model in use.
 
 Threads: the link's receive thread reads the vehicle and publishes what it reports; everything
 else (/fts/cmd, timers, services) runs on one executor thread (rclpy's multi-threaded executor
@@ -77,7 +81,8 @@ from msg_adapters import mavlink as mav_adapter
 from msg_adapters import cdr, ros
 from msg_adapters.mavlink_link import MavlinkLink, check_url
 
-__all__ = ['BridgeConfig', 'MavlinkBridgeNode', 'StaleBehaviour', 'bridge_config', 'main']
+__all__ = ['BridgeConfig', 'MavlinkBridgeNode', 'StaleBehaviour', 'bridge_config', 'main',
+           'px4_mode_name']
 
 MAV_TYPE_ONBOARD_CONTROLLER = 18
 MAV_AUTOPILOT_INVALID = 8
@@ -87,8 +92,24 @@ MAV_CMD_DO_SET_MODE = 176
 MAV_RESULT = {0: 'accepted', 1: 'temporarily rejected', 2: 'denied', 3: 'unsupported',
               4: 'failed', 5: 'in progress', 6: 'cancelled'}
 PX4_MAIN_MODE_POSCTL = 3
+#: PX4's main modes (custom_mode bits 16-23) and AUTO's sub modes (bits 24-31), by name
+PX4_MAIN_MODES = {1: 'MANUAL', 2: 'ALTCTL', 3: 'POSCTL', 4: 'AUTO', 5: 'ACRO', 6: 'OFFBOARD',
+                  7: 'STABILIZED', 8: 'RATTITUDE'}
+PX4_AUTO_MODES = {1: 'READY', 2: 'TAKEOFF', 3: 'LOITER', 4: 'MISSION', 5: 'RTL', 6: 'LAND',
+                  8: 'FOLLOW_TARGET', 9: 'PRECLAND'}
+#: a HEARTBEAT heard within this long is listed in heard_heartbeats [s]
+HEARD_WINDOW_S = 5.0
 #: how often a stale /fts/cmd is looked at again (and the hover failsafe streams) [s]
 STALE_CHECK_S = 0.01
+
+
+def px4_mode_name(custom_mode: int) -> str:
+    """PX4's mode name from HEARTBEAT's custom_mode (``AUTO.LAND``, ``OFFBOARD``, ``mode 9``)."""
+    main, sub = (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
+    name = PX4_MAIN_MODES.get(main, f'mode {main}')
+    if main == 4 and sub:
+        name += '.' + PX4_AUTO_MODES.get(sub, str(sub))
+    return name
 
 
 class StaleBehaviour(str, Enum):
@@ -265,6 +286,12 @@ class MavlinkBridgeNode(Node):
         self._last_heard: float | None = None
         self.armed = False
         self.custom_mode = 0
+        self.heartbeats = 0  # from the target system
+        self._last_heartbeat: float | None = None
+        self.vehicle_component: int | None = None
+        self._heard: dict[tuple[int, int], float] = {}  # (system, component) -> last HEARTBEAT
+        # SYS_STATUS: (voltage [V] or None, remaining [%] or None, receive time)
+        self._battery: tuple[float | None, float | None, float] | None = None
         self._acks: dict[int, tuple[threading.Event, list[int]]] = {}
         self._yaw = 0.0
         self._latency_ms = WindowStats()
@@ -368,11 +395,17 @@ class MavlinkBridgeNode(Node):
 
     def _on_message(self, msg: Any) -> None:
         kind = msg.get_type()
+        now = time.monotonic()
+        if kind == 'HEARTBEAT':
+            self._heard[(msg.get_srcSystem(), msg.get_srcComponent())] = now
         if msg.get_srcSystem() != self.target_sys:
             return
-        self._last_heard = time.monotonic()
+        self._last_heard = now
         self.heard.tick()
         if kind == 'HEARTBEAT':
+            self.heartbeats += 1
+            self._last_heartbeat = now
+            self.vehicle_component = msg.get_srcComponent()
             was = self.offboard_active
             self.armed = bool(msg.base_mode & MAV_MODE_FLAG_SAFETY_ARMED)
             self.custom_mode = int(msg.custom_mode)
@@ -393,6 +426,11 @@ class MavlinkBridgeNode(Node):
             if entry is not None:
                 entry[1].append(int(msg.result))
                 entry[0].set()
+        elif kind == 'SYS_STATUS':
+            # UINT16_MAX mV and -1 % mean "not known"
+            voltage = None if msg.voltage_battery == 0xFFFF else msg.voltage_battery * 1e-3
+            remaining = None if msg.battery_remaining < 0 else float(msg.battery_remaining)
+            self._battery = (voltage, remaining, now)
         elif kind == 'STATUSTEXT':
             self.get_logger().info(f'vehicle: {msg.text}')
 
@@ -446,7 +484,25 @@ class MavlinkBridgeNode(Node):
             'rx_rate_hz': self.heard.rate_hz(), 'armed': self.armed,
             'offboard_active': self.offboard_active, **self._latency_ms.summary('latency_ms'),
             'send_errors': self.link.send_errors, 'signing': self.signing,
-            **self.link.signing_counters()}
+            **self.link.signing_counters(), **self._preflight_values(now)}
+
+    def _preflight_values(self, now: float) -> dict[str, Any]:
+        """What ``fts-preflight`` reads: HEARTBEATs, ids, mode, battery, thrust model."""
+        heard = sorted(k for k, t in list(self._heard.items()) if now - t <= HEARD_WINDOW_S)
+        battery = self._battery
+        return {
+            'heartbeats': self.heartbeats,
+            'last_heartbeat_s': None if self._last_heartbeat is None
+            else now - self._last_heartbeat,
+            'vehicle_component_id': self.vehicle_component,
+            'heard_heartbeats': ','.join(f'{s}/{c}' for s, c in heard),
+            'mode': px4_mode_name(self.custom_mode) if self.heartbeats else 'unknown',
+            'target_system': self.target_sys, 'target_component': self.target_comp,
+            'thrust_model': str(self.model.kind), 'hover_throttle': self.model.hover_throttle,
+            'thrust_max_n': self.thrust_max,
+            'battery_voltage_v': None if battery is None else battery[0],
+            'battery_remaining_pct': None if battery is None else battery[1],
+            'sys_status_age_s': None if battery is None else now - battery[2]}
 
 
 def main(argv: Sequence[str] | None = None) -> int:
