@@ -23,6 +23,12 @@ With the MAVLink bridge in the graph (``sitl``, or ``--mavlink-url`` in any prof
 controller waits until /fts/vehicle/offboard_active says armed and in OFFBOARD, and bringup arms
 and switches to OFFBOARD through the bridge's services once the goal is out.
 
+Pre-flight check (``field`` and ``sitl``): once the nodes are up and the goal is out, before
+arming, bringup runs the check of ``fts-preflight`` on its own node for
+``--preflight-duration`` seconds (default 3) and prints its go/no-go table (docs/preflight.md).
+On no-go it arms nothing, stops the nodes and exits 1; ``--skip-preflight`` flies without it,
+with a warning. Its thresholds come from a ``/fts/preflight`` section in a ``--params`` file.
+
 Real time (see :mod:`fts_aerial.realtime`; ``--no-realtime`` turns it off): the nodes of the
 control path (plant, estimator, controller, MAVLink bridge) run under SCHED_FIFO, the recorder
 under the normal scheduler. So the recorder, the status line or anything else on the machine
@@ -60,7 +66,8 @@ from typing import IO, Any, Sequence
 
 from fts_aerial import realtime
 
-__all__ = ['main', 'NodeSpec', 'plan_nodes', 'check_node_parameters', 'StatusBoard']
+__all__ = ['main', 'NodeSpec', 'plan_nodes', 'check_node_parameters', 'mavlink_urls',
+           'StatusBoard']
 
 PROFILES = {'sim': ['recorder', 'plant', 'estimator', 'controller'],
             'field': ['recorder', 'estimator', 'controller'],
@@ -69,6 +76,10 @@ PROFILES = {'sim': ['recorder', 'plant', 'estimator', 'controller'],
 # SCHED_FIFO priorities under --realtime: the simulated vehicle (mocap hardware) first
 RT_PRIORITY = {'plant': 60, 'estimator': 50, 'controller': 50, 'mavlink_bridge': 50}
 STOP_ORDER = ['plant', 'replay', 'estimator', 'controller', 'mavlink_bridge', 'recorder']
+#: the profiles whose flight starts with the pre-flight check (fts-preflight), before arming
+PREFLIGHT_PROFILES = ('field', 'sitl')
+#: the check waits at most this long for every stream and node to be heard first [s]
+PREFLIGHT_DISCOVERY_S = 20.0
 #: a node that has not reported on /diagnostics this long after its start is taken as failed [s]
 #: (a loaded machine can take tens of seconds to start a Python node and discover it)
 NODE_UP_TIMEOUT_S = 60.0
@@ -158,6 +169,18 @@ def plan_nodes(profile: str, scenario: Any, controller: str, bag: Path | None,
                              f'(known: {", ".join(specs)})')
         names = [n for n in names if n in only]
     return [specs[n] for n in names]
+
+
+def mavlink_urls(profile: str, mavlink_url: str | None) -> tuple[str | None, str | None]:
+    """(the bridge's URL, the emulated PX4's) for ``profile``.
+
+    In ``sitl`` the plant listens on ``udpin:127.0.0.1:PORT``, PORT = 15000 + 2 (ROS_DOMAIN_ID
+    mod 200), and the bridge sends there unless ``mavlink_url`` says otherwise.
+    """
+    if profile != 'sitl':
+        return mavlink_url, None
+    port = 15000 + int(os.environ.get('ROS_DOMAIN_ID', '0')) % 200 * 2
+    return mavlink_url or f'udpout:127.0.0.1:{port}', f'udpin:127.0.0.1:{port}'
 
 
 def check_node_parameters(specs: Sequence[NodeSpec]) -> None:
@@ -416,6 +439,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument('--realtime', action=argparse.BooleanOptionalAction, default=True,
                    help='SCHED_FIFO for the control path (default; needs root, '
                    'CAP_SYS_NICE or an rtprio limit, else the nodes run on without)')
+    p.add_argument('--skip-preflight', action='store_true',
+                   help='field and sitl: arm without the pre-flight check (warned)')
+    p.add_argument('--preflight-duration', type=float, default=3.0, metavar='S',
+                   help='how long the pre-flight check watches the graph (default 3 s)')
     p.add_argument('--quiet', action='store_true', help='no live status line')
     args = p.parse_args(argv)
 
@@ -428,6 +455,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                 raise ParamsError(str(f), '<file>', 'no such parameter file')
     except ParamsError as exc:
         print(f'fts-bringup: {exc}', file=sys.stderr)
+        return 2
+    if not (math.isfinite(args.preflight_duration) and args.preflight_duration > 0.5):
+        print('fts-bringup: --preflight-duration must be above 0.5 s', file=sys.stderr)
         return 2
     if args.goal is not None and not all(math.isfinite(v) for v in args.goal):
         print('fts-bringup: --goal needs three finite coordinates', file=sys.stderr)
@@ -447,15 +477,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     meta = {'scenario': scenario.name, 'controller': args.controller, 'profile': args.profile,
             'goal_m': goal, 'source': 'fts-bringup'}
     only = [n.strip() for n in args.only.split(',')] if args.only else None
-    mavlink_url, plant_url = args.mavlink_url, None
-    if args.profile == 'sitl':
-        port = 15000 + int(os.environ['ROS_DOMAIN_ID']) % 200 * 2
-        plant_url = f'udpin:127.0.0.1:{port}'
-        mavlink_url = mavlink_url or f'udpout:127.0.0.1:{port}'
+    mavlink_url, plant_url = mavlink_urls(args.profile, args.mavlink_url)
     specs = plan_nodes(args.profile, scenario, args.controller, bag, args.params, only, meta,
                        mavlink_url, plant_url)
+    preflight_plan = None
     try:
         check_node_parameters(specs)
+        if args.profile in PREFLIGHT_PROFILES and not args.skip_preflight:
+            from fts_aerial.preflight import plan_check
+            if {'estimator', 'controller'} <= {s.name for s in specs}:
+                preflight_plan = plan_check(args.profile, scenario, specs, args.params)
     except ParamsError as exc:
         print(f'fts-bringup: {exc}', file=sys.stderr)
         return 2
@@ -504,6 +535,15 @@ def main(argv: Sequence[str] | None = None) -> int:
             status.wait_settled([s.name for s in specs], lambda: interrupted)
             goal_pub = status.publish_goal(goal)  # latched
             print(f'  goal {goal} m published on /fts/goal', flush=True)
+        if failed is None and not interrupted and args.skip_preflight and \
+                args.profile in PREFLIGHT_PROFILES:
+            print('fts-bringup: warning: pre-flight check skipped (--skip-preflight)',
+                  file=sys.stderr, flush=True)
+        if failed is None and not interrupted and preflight_plan is not None:
+            if not _preflight(status, preflight_plan, args.preflight_duration):
+                print('fts-bringup: pre-flight check no-go: not arming (fix the rows above, '
+                      'or --skip-preflight to fly anyway)', file=sys.stderr, flush=True)
+                return 1  # the nodes are stopped below
         if failed is None and not interrupted and any(s.name == 'mavlink_bridge'
                                                       for s in specs):
             if not status.arm_and_offboard(lambda: interrupted or _dead(children) is not None):
@@ -566,6 +606,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     if bag is not None and bag.is_file():
         return _summarise(bag, run_dir)
     return 0
+
+
+def _preflight(status: Status, plan: Any, duration_s: float) -> bool:
+    """Run the pre-flight check on bringup's own node, print its table; whether it is go."""
+    from fts_aerial.core.preflight import Verdict, overall, table
+    from fts_aerial.preflight import run_check, title
+    rows = run_check(status.node, status.spin, plan, duration_s, PREFLIGHT_DISCOVERY_S)
+    print(table(rows, title(plan, duration_s)), flush=True)
+    return overall(rows) is Verdict.GO
 
 
 def _summarise(bag: Path, run_dir: Path) -> int:
