@@ -72,10 +72,15 @@ class BagReader:
 
     A bag whose writer was killed has no summary: it is then read record by record up to the
     last complete chunk (:attr:`finalised` is False).
+
+    ``path`` is an MCAP file or a bag directory of one MCAP file (rosbag2's layout, as
+    ``fts-bag recover`` writes: :func:`fts_aerial.bag.layout.bag_files`); :attr:`file` is the
+    file read.
     """
 
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
+        self.file = self.path
         self._stream: IO[bytes] | None = None
         self._reader: Any = None
         self._scan: _Scan | None = None
@@ -89,8 +94,15 @@ class BagReader:
 
     def open(self) -> 'BagReader':
         """Open and check the header and summary."""
+        if self.path.is_dir():
+            from fts_aerial.bag.layout import bag_files
+            files = bag_files(self.path).files
+            if len(files) != 1:
+                raise BagError(str(self.path), f'a bag of {len(files)} files: name one of '
+                               + ', '.join(f.name for f in files))
+            self.file = files[0]
         try:
-            self._stream = open(self.path, 'rb')
+            self._stream = open(self.file, 'rb')
         except OSError as exc:
             raise BagError(str(self.path), f'cannot open bag: {exc.strerror}') from exc
         try:
@@ -106,7 +118,7 @@ class BagReader:
             summary = None
         if summary is None:
             self.finalised = False
-            self._scan = _Scan.read(self.path)
+            self._scan = _Scan.read(self.file)
             profile = self._scan.profile
         if profile != 'ros2':
             self.close()
