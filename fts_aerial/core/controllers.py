@@ -24,16 +24,17 @@ from typing import Callable, NamedTuple, Sequence
 import numpy as np
 
 from fts_aerial.core import vec3
-from fts_aerial.core.damage import Mixer
+from fts_aerial.core.damage import Mixer, nominal_feasible
 from fts_aerial.core.ftdo import Ftdo
+from fts_aerial.core.jit import jitable
 from fts_aerial.core.params import ControllerGains, VehicleParams
 from fts_aerial.core.plant import PlantState, payload_offset, payload_offset_rate
-from fts_aerial.core.so3 import rot_z, yaw_of
 from fts_aerial.core.vec3 import Mat3, Vec3
 
 __all__ = ['ControlOutput', 'ControlStep', 'GeometricController', 'inner_loop_torque',
            'level_hold', 'hover_thrust_estimate', 'ProposedController', 'PdFtdoController',
-           'EnhancedCouplingController', 'CONTROLLERS', 'make_controller', 'desired_rotation']
+           'EnhancedCouplingController', 'CONTROLLERS', 'make_controller', 'desired_rotation',
+           'OUTER_LAWS', 'outer_force', 'geometric_step', 'level_hold_step']
 
 
 @dataclass(frozen=True)
@@ -108,6 +109,7 @@ def desired_rotation(f_gamma: np.ndarray, yaw_rad: float) -> np.ndarray:
     return vec3.matrix(_desired_rotation(vec3.vec(f_gamma), yaw_rad))
 
 
+@jitable
 def _desired_rotation(f_gamma: Vec3, yaw_rad: float) -> Mat3:
     norm = vec3.norm(f_gamma)
     r3 = vec3.scale(1.0 / norm, f_gamma) if norm > 1e-9 else (0.0, 0.0, 1.0)
@@ -131,12 +133,13 @@ def inner_loop_torque(inertia: np.ndarray, gains: ControllerGains, rotation: np.
     - J (sk(Omega) R^T R_d Omega_d - R^T R_d Omega_d').
     """
     return vec3.array(_inner_loop_torque(
-        vec3.mat(inertia), gains, vec3.mat(rotation), vec3.vec(angular_velocity),
-        vec3.mat(rotation_desired), vec3.vec(omega_d), vec3.vec(omega_d_dot),
-        vec3.vec(tau_dis_hat)))
+        vec3.mat(inertia), gains.k_r, gains.k_omega, vec3.mat(rotation),
+        vec3.vec(angular_velocity), vec3.mat(rotation_desired), vec3.vec(omega_d),
+        vec3.vec(omega_d_dot), vec3.vec(tau_dis_hat)))
 
 
-def _inner_loop_torque(inertia: Mat3, gains: ControllerGains, rotation: Mat3, omega: Vec3,
+@jitable
+def _inner_loop_torque(inertia: Mat3, k_r: float, k_w: float, rotation: Mat3, omega: Vec3,
                        rotation_desired: Mat3, omega_d: Vec3, omega_d_dot: Vec3,
                        tau_dis_hat: Vec3) -> Vec3:
     rt_rd = vec3.matmul_t(rotation, rotation_desired)
@@ -146,11 +149,12 @@ def _inner_loop_torque(inertia: Mat3, gains: ControllerGains, rotation: Mat3, om
     gyro = vec3.cross(omega, vec3.mul(inertia, omega))
     ff = vec3.mul(inertia, vec3.sub(vec3.cross(omega, rt_rd_omega_d),
                                     vec3.mul(rt_rd, omega_d_dot)))
-    k_r, k_w = gains.k_r, gains.k_omega
-    return tuple(-k_r * e_r[i] - k_w * e_omega[i] - tau_dis_hat[i]  # type: ignore[return-value]
-                 + gyro[i] - ff[i] for i in range(3))
+    return (-k_r * e_r[0] - k_w * e_omega[0] - tau_dis_hat[0] + gyro[0] - ff[0],
+            -k_r * e_r[1] - k_w * e_omega[1] - tau_dis_hat[1] + gyro[1] - ff[1],
+            -k_r * e_r[2] - k_w * e_omega[2] - tau_dis_hat[2] + gyro[2] - ff[2])
 
 
+@jitable
 def _attitude_error(r: Mat3, r_d: Mat3) -> Vec3:
     """e_R = 1/2 vex(R_d^T R - R^T R_d) (paper Sec. II-B): the skew part of R_d^T R."""
     return vec3.vex(vec3.matmul_t(r_d, r))
@@ -168,15 +172,108 @@ def level_hold(vehicle: VehicleParams, gains: ControllerGains, rotation: np.ndar
 
     Returns (thrust [N], torque (37) towards R_d = Rz(yaw) with Omega_d = 0 [N m], R_d).
     """
-    r_d = rot_z(yaw_of(rotation))
-    torque = inner_loop_torque(vehicle.inertia, gains, rotation, angular_velocity, r_d,
-                               np.zeros(3), np.zeros(3), tau_dis_hat)
-    f, tau = Mixer(vehicle).nominal_feasible(max(thrust_n, 0.0), torque)
+    mixer = Mixer(vehicle)
+    f, tau, r_d = level_hold_step(vec3.mat(vehicle.inertia), gains.k_r, gains.k_omega,
+                                  vec3.mat(rotation), vec3.vec(angular_velocity),
+                                  float(thrust_n), vec3.vec(tau_dis_hat),
+                                  mixer._nominal_inv_rows, mixer._nominal_rows, mixer._sq_min,
+                                  mixer._sq_max)
+    return f, np.array(tau), vec3.matrix(r_d)
+
+
+@jitable
+def level_hold_step(inertia: Mat3, k_r: float, k_w: float, rotation: Mat3, omega: Vec3,
+                    thrust_n: float, tau_dis_hat: Vec3, mixer_inv: tuple[float, ...],
+                    mixer_rows: tuple[float, ...], sq_min: float, sq_max: float
+                    ) -> tuple[float, Vec3, Mat3]:
+    """:func:`level_hold` on floats: (f [N], tau [N m], R_d), the wrench nominally feasible."""
+    r_d = vec3.rot_z(vec3.yaw_of(rotation))
+    torque = _inner_loop_torque(inertia, k_r, k_w, rotation, omega, r_d, vec3.ZERO, vec3.ZERO,
+                                tau_dis_hat)
+    f, tau = nominal_feasible(mixer_inv, mixer_rows, sq_min, sq_max, max(thrust_n, 0.0), torque)
     return f, tau, r_d
 
 
+#: the outer laws of :func:`outer_force` by controller name
+OUTER_LAWS = {'proposed': 0, 'pd_ftdo': 1, 'ec': 0}
+
+
+@jitable
+def _saturated_pd(kp: Vec3, kd: Vec3, mass: float, hover_n: float, error: Vec3,
+                  error_rate: Vec3, a_dis_hat: Vec3) -> Vec3:
+    """-K_p Tanh(error) - K_d Tanh(error_rate) + (M+m) g e3 - (M+m) a_dis_hat [N] world."""
+    tanh = math.tanh
+    return (-kp[0] * tanh(error[0]) - kd[0] * tanh(error_rate[0]) - mass * a_dis_hat[0] + 0.0,
+            -kp[1] * tanh(error[1]) - kd[1] * tanh(error_rate[1]) - mass * a_dis_hat[1] + 0.0,
+            -kp[2] * tanh(error[2]) - kd[2] * tanh(error_rate[2]) - mass * a_dis_hat[2]
+            + hover_n)
+
+
+@jitable
+def outer_force(law: int, kp: Vec3, kd: Vec3, mass: float, hover_n: float, vartheta: float,
+                position: Vec3, velocity: Vec3, swing: tuple[float, float],
+                swing_rate: tuple[float, float], goal_m: Vec3, a_dis_hat: Vec3
+                ) -> tuple[Vec3, Vec3]:
+    """(f_gamma [N] world, Gamma_d [m] world) of an outer law (:data:`OUTER_LAWS`).
+
+    0: enhanced coupling (24), (25), (35); 1: the saturated PD f_c1 on gamma - gamma_d.
+    ``hover_n`` is (M+m) g.
+    """
+    if law == 1:
+        return _saturated_pd(kp, kd, mass, hover_n, vec3.sub(position, goal_m), velocity,
+                             a_dis_hat), goal_m
+    p = payload_offset(swing)
+    mu = vec3.scale(vartheta, (p[0], p[1], p[2] + 1.0))  # vartheta [Sx Cy, Sy, 1 - Cx Cy]
+    varsigma = vec3.sub(vec3.sub(position, goal_m), mu)  # (24)
+    mu_dot = vec3.scale(vartheta, payload_offset_rate(swing, swing_rate))
+    varsigma_dot = vec3.sub(velocity, mu_dot)  # (25)
+    return _saturated_pd(kp, kd, mass, hover_n, varsigma, varsigma_dot, a_dis_hat), \
+        vec3.add(goal_m, mu)  # (35)
+
+
+@jitable
+def _desired_rates(rd_prev: Mat3, r_d: Mat3, omega_d: Vec3, omega_d_dot: Vec3, dt: float,
+                   filter_s: float) -> tuple[Vec3, Vec3]:
+    """Omega_d = vex(R_d^T R_d') and Omega_d' by filtered backward differences."""
+    k = dt / (filter_s + dt)
+    new = vec3.low_pass(omega_d, vec3.rotation_rate(rd_prev, r_d, dt), k)
+    return new, vec3.low_pass(omega_d_dot, vec3.scale(1.0 / dt, vec3.sub(new, omega_d)), k)
+
+
+@jitable
+def geometric_step(law: int, kp: Vec3, kd: Vec3, mass: float, hover_n: float,
+                   vartheta: float, yaw_d: float, k_r: float, k_w: float, filter_s: float,
+                   inertia: Mat3, mixer_inv: tuple[float, ...], mixer_rows: tuple[float, ...],
+                   sq_min: float, sq_max: float, position: Vec3, velocity: Vec3,
+                   rotation: Mat3, omega: Vec3, swing: tuple[float, float],
+                   swing_rate: tuple[float, float], goal_m: Vec3, a_dis_hat: Vec3,
+                   tau_dis_hat: Vec3, dt: float, has_rd_prev: bool, rd_prev: Mat3,
+                   omega_d: Vec3, omega_d_dot: Vec3
+                   ) -> tuple[float, Vec3, Mat3, Vec3, Vec3, Vec3, Vec3]:
+    """The controller's step after the observer, on floats.
+
+    (36), (37) on the outer force of ``law``: returns (f [N], tau [N m] body, both feasible
+    for the nominal rotors; R_d; Omega_d [rad/s]; Omega_d' [rad/s^2]; Gamma_d [m]; f_gamma
+    [N]). Without a previous R_d (``has_rd_prev`` false) the rates are kept as given.
+    """
+    f_gamma, gamma_d = outer_force(law, kp, kd, mass, hover_n, vartheta, position, velocity,
+                                   swing, swing_rate, goal_m, a_dis_hat)
+    r_d = _desired_rotation(f_gamma, yaw_d)
+    thrust = vec3.dot(f_gamma, vec3.column(rotation, 2))  # (36)
+    if has_rd_prev:
+        omega_d, omega_d_dot = _desired_rates(rd_prev, r_d, omega_d, omega_d_dot, dt, filter_s)
+    torque = _inner_loop_torque(inertia, k_r, k_w, rotation, omega, r_d, omega_d, omega_d_dot,
+                                tau_dis_hat)
+    thrust, torque = nominal_feasible(mixer_inv, mixer_rows, sq_min, sq_max, max(thrust, 0.0),
+                                      torque)
+    return thrust, torque, r_d, omega_d, omega_d_dot, gamma_d, f_gamma
+
+
 class GeometricController:
-    """Shared outer-to-inner machinery; subclasses supply the outer-loop force.
+    """Shared outer-to-inner machinery; each subclass names its outer law in :data:`OUTER_LAWS`.
+
+    The step after the observer is :func:`geometric_step` (which the campaign engine also
+    runs compiled); :meth:`outer_force` exposes the subclass's outer law on its own.
 
     ``update(state, goal_m, dt)`` is the whole interface: ``state`` is the estimated
     :class:`PlantState`, ``goal_m`` the desired position gamma_d (world, m), ``dt`` the time
@@ -193,7 +290,7 @@ class GeometricController:
         self.kp = vec3.vec(gains.kp)
         self.kd = vec3.vec(gains.kd)
         self._j = vec3.mat(vehicle.inertia)
-        self._hover_force = (0.0, 0.0, vehicle.total_mass_kg * vehicle.gravity_m_s2)
+        self._hover_n = vehicle.total_mass_kg * vehicle.gravity_m_s2
         self.mixer = Mixer(vehicle)
         self.observer = Ftdo(vehicle, gains.observer)
         self.reset()
@@ -245,39 +342,21 @@ class GeometricController:
                                                         angular_velocity, dt)
         else:
             a_dis_hat, tau_dis_hat = vec3.ZERO, vec3.ZERO
-        f_gamma, gamma_d = self.outer_force(position, velocity, swing, swing_rate, goal_m,
-                                            a_dis_hat)
-        r_d = _desired_rotation(f_gamma, self.gains.yaw_desired_rad)
-        thrust = vec3.dot(f_gamma, vec3.column(rotation, 2))  # (36)
-        omega_d, omega_d_dot = self._desired_rates(r_d, dt)
-        torque = _inner_loop_torque(self._j, self.gains, rotation, angular_velocity, r_d,
-                                    omega_d, omega_d_dot, tau_dis_hat)
-        thrust, torque = self.mixer.nominal_feasible_vec3(max(thrust, 0.0), torque)
+        g, mx = self.gains, self.mixer
+        thrust, torque, r_d, omega_d, omega_d_dot, gamma_d, f_gamma = geometric_step(
+            OUTER_LAWS[self.name], self.kp, self.kd, self.vehicle.total_mass_kg, self._hover_n,
+            g.vartheta, g.yaw_desired_rad, g.k_r, g.k_omega, g.omega_d_filter_s, self._j,
+            mx._nominal_inv_rows, mx._nominal_rows, mx._sq_min, mx._sq_max, position, velocity,
+            rotation, angular_velocity, (swing[0], swing[1]), (swing_rate[0], swing_rate[1]),
+            goal_m, a_dis_hat, tau_dis_hat, dt, self._rd_prev is not None,
+            self._rd_prev if self._rd_prev is not None else vec3.IDENTITY, self._omega_d,
+            self._omega_d_dot)
+        self._rd_prev, self._omega_d, self._omega_d_dot = r_d, omega_d, omega_d_dot
         if self.uses_observer:
             self.observer.set_input(thrust, torque, rotation, angular_velocity)
         return ControlStep(thrust, torque, r_d, omega_d, gamma_d,
                            vec3.scale(self.vehicle.total_mass_kg, a_dis_hat), tau_dis_hat,
                            f_gamma)
-
-    def _desired_rates(self, r_d: Mat3, dt: float) -> tuple[Vec3, Vec3]:
-        """Omega_d = vex(R_d^T R_d') and Omega_d' by filtered backward differences."""
-        if self._rd_prev is None:
-            self._rd_prev = r_d
-            return self._omega_d, self._omega_d_dot
-        k = dt / (self.gains.omega_d_filter_s + dt)
-        prev = self._omega_d
-        self._omega_d = vec3.low_pass(prev, vec3.rotation_rate(self._rd_prev, r_d, dt), k)
-        self._omega_d_dot = vec3.low_pass(
-            self._omega_d_dot, vec3.scale(1.0 / dt, vec3.sub(self._omega_d, prev)), k)
-        self._rd_prev = r_d
-        return self._omega_d, self._omega_d_dot
-
-    def _saturated_pd(self, error: Vec3, error_rate: Vec3, a_dis_hat: Vec3) -> Vec3:
-        """-K_p Tanh(error) - K_d Tanh(error_rate) + (M+m) g e3 - (M+m) a_dis_hat [N] world."""
-        mass, kp, kd, hover = self.vehicle.total_mass_kg, self.kp, self.kd, self._hover_force
-        tanh = math.tanh
-        return tuple(-kp[i] * tanh(error[i]) - kd[i] * tanh(error_rate[i])  # type: ignore
-                     - mass * a_dis_hat[i] + hover[i] for i in range(3))
 
 
 class _EnhancedCoupling(GeometricController):
@@ -286,13 +365,9 @@ class _EnhancedCoupling(GeometricController):
     def outer_force(self, position: Vec3, velocity: Vec3, swing: Sequence[float],
                     swing_rate: Sequence[float], goal_m: Vec3, a_dis_hat: Vec3
                     ) -> tuple[Vec3, Vec3]:
-        vartheta = self.gains.vartheta
-        p = payload_offset(swing)
-        mu = vec3.scale(vartheta, (p[0], p[1], p[2] + 1.0))  # vartheta [Sx Cy, Sy, 1 - Cx Cy]
-        varsigma = vec3.sub(vec3.sub(position, goal_m), mu)  # (24)
-        mu_dot = vec3.scale(vartheta, payload_offset_rate(swing, swing_rate))
-        varsigma_dot = vec3.sub(velocity, mu_dot)  # (25)
-        return self._saturated_pd(varsigma, varsigma_dot, a_dis_hat), vec3.add(goal_m, mu)  # (35)
+        return outer_force(0, self.kp, self.kd, self.vehicle.total_mass_kg, self._hover_n,
+                           self.gains.vartheta, position, velocity, (swing[0], swing[1]),
+                           (swing_rate[0], swing_rate[1]), goal_m, a_dis_hat)
 
 
 class ProposedController(_EnhancedCoupling):
@@ -309,7 +384,9 @@ class PdFtdoController(GeometricController):
     def outer_force(self, position: Vec3, velocity: Vec3, swing: Sequence[float],
                     swing_rate: Sequence[float], goal_m: Vec3, a_dis_hat: Vec3
                     ) -> tuple[Vec3, Vec3]:
-        return self._saturated_pd(vec3.sub(position, goal_m), velocity, a_dis_hat), goal_m
+        return outer_force(1, self.kp, self.kd, self.vehicle.total_mass_kg, self._hover_n,
+                           self.gains.vartheta, position, velocity, (swing[0], swing[1]),
+                           (swing_rate[0], swing_rate[1]), goal_m, a_dis_hat)
 
 
 class EnhancedCouplingController(_EnhancedCoupling):

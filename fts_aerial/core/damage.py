@@ -20,9 +20,11 @@ from typing import Sequence
 
 import numpy as np
 
+from fts_aerial.core.jit import jitable
 from fts_aerial.core.params import VehicleParams
 
-__all__ = ['blade_damage_coefficients', 'mixer_matrix', 'Mixer', 'MixerOutput']
+__all__ = ['blade_damage_coefficients', 'mixer_matrix', 'Mixer', 'MixerOutput', 'mixer_speeds',
+           'mixer_wrench', 'nominal_feasible']
 
 
 def blade_damage_coefficients(fraction: float) -> tuple[float, float]:
@@ -114,16 +116,10 @@ class Mixer:
 
     def _speeds(self, thrust: float, torque: Sequence[float]) -> tuple[list[float], bool]:
         """Nominal inverse of Remark 2, clipped: motor speeds [rad/s] and whether any clipped."""
-        wrench = (thrust, torque[0], torque[1], torque[2])
-        lo, hi = self._sq_min, self._sq_max
-        tolerance = 1e-9 * hi
-        speeds, saturated = [], False
-        for row in self._nominal_inv_rows:
-            sq = row[0] * wrench[0] + row[1] * wrench[1] + row[2] * wrench[2] + row[3] * wrench[3]
-            clipped = min(max(sq, lo), hi)
-            saturated = saturated or abs(clipped - sq) > tolerance
-            speeds.append(math.sqrt(clipped))
-        return speeds, saturated
+        w1, w2, w3, w4, saturated = mixer_speeds(self._nominal_inv_rows, self._sq_min,
+                                                 self._sq_max, thrust, torque[0], torque[1],
+                                                 torque[2])
+        return [w1, w2, w3, w4], saturated
 
     def speeds_for(self, thrust: float, torque: Sequence[float]) -> tuple[np.ndarray, bool]:
         """Nominal inverse of Remark 2, clipped: motor speeds [rad/s] and whether clipped."""
@@ -134,8 +130,8 @@ class Mixer:
         """Run a wrench command through the rotors."""
         speeds, saturated = self._speeds(thrust, torque)
         squares = [w * w for w in speeds]
-        f, t1, t2, t3 = _wrench(self._nominal_rows, squares)
-        f_actual, a1, a2, a3 = _wrench(self._actual_rows, squares)
+        f, t1, t2, t3 = mixer_wrench(self._nominal_rows, *squares)
+        f_actual, a1, a2, a3 = mixer_wrench(self._actual_rows, *squares)
         return MixerOutput(motor_speeds_rad_s=np.array(speeds), nominal_thrust_n=f,
                            nominal_torque_nm=np.array((t1, t2, t3)), thrust_n=f_actual,
                            torque_nm=np.array((a1, a2, a3)), saturated=saturated)
@@ -149,21 +145,53 @@ class Mixer:
     def nominal_feasible_vec3(self, thrust: float, torque: tuple[float, float, float]
                               ) -> tuple[float, tuple[float, float, float]]:
         """:meth:`nominal_feasible` on floats (f [N], tau [N m] body), for the 100 Hz loop."""
-        speeds, _ = self._speeds(thrust, torque)
-        f, t1, t2, t3 = _wrench(self._nominal_rows, [w * w for w in speeds])
-        return f, (t1, t2, t3)
+        return nominal_feasible(self._nominal_inv_rows, self._nominal_rows, self._sq_min,
+                                self._sq_max, thrust, torque)
 
 
-def _rows(matrix: np.ndarray) -> tuple[tuple[float, ...], ...]:
-    return tuple(tuple(row) for row in matrix.tolist())
+def _rows(matrix: np.ndarray) -> tuple[float, ...]:
+    """A 4x4 matrix as its 16 entries, row by row."""
+    return tuple(float(v) for v in matrix.ravel())
 
 
-def _wrench(rows: tuple[tuple[float, ...], ...], squares: Sequence[float]
-            ) -> tuple[float, float, float, float]:
-    """(f, tau_1, tau_2, tau_3) = the mixer matrix ``rows`` times the squared speeds."""
-    s0, s1, s2, s3 = squares
-    r0, r1, r2, r3 = rows
-    return (r0[0] * s0 + r0[1] * s1 + r0[2] * s2 + r0[3] * s3,
-            r1[0] * s0 + r1[1] * s1 + r1[2] * s2 + r1[3] * s3,
-            r2[0] * s0 + r2[1] * s1 + r2[2] * s2 + r2[3] * s3,
-            r3[0] * s0 + r3[1] * s1 + r3[2] * s2 + r3[3] * s3)
+@jitable
+def mixer_speeds(inv: tuple[float, ...], sq_min: float, sq_max: float, thrust: float,
+                 t1: float, t2: float, t3: float) -> tuple[float, float, float, float, bool]:
+    """Motor speeds [rad/s] for (f [N], tau [N m]), and whether any was clipped.
+
+    By the nominal inverse ``inv`` of Remark 2 (16 entries, row by row), the squares clipped
+    to [sq_min, sq_max].
+    """
+    tolerance = 1e-9 * sq_max
+    saturated = False
+    out = [0.0, 0.0, 0.0, 0.0]
+    for i in range(4):
+        sq = inv[4 * i] * thrust + inv[4 * i + 1] * t1 + inv[4 * i + 2] * t2 + inv[4 * i + 3] * t3
+        clipped = min(max(sq, sq_min), sq_max)
+        saturated = saturated or abs(clipped - sq) > tolerance
+        out[i] = math.sqrt(clipped)
+    return out[0], out[1], out[2], out[3], saturated
+
+
+@jitable
+def mixer_wrench(rows: tuple[float, ...], w1: float, w2: float, w3: float, w4: float
+                 ) -> tuple[float, float, float, float]:
+    """(f, tau_1, tau_2, tau_3) = the mixer matrix ``rows`` (16 entries) times w1..w4.
+
+    ``w1..w4`` are the squared motor speeds [(rad/s)^2].
+    """
+    return (rows[0] * w1 + rows[1] * w2 + rows[2] * w3 + rows[3] * w4,
+            rows[4] * w1 + rows[5] * w2 + rows[6] * w3 + rows[7] * w4,
+            rows[8] * w1 + rows[9] * w2 + rows[10] * w3 + rows[11] * w4,
+            rows[12] * w1 + rows[13] * w2 + rows[14] * w3 + rows[15] * w4)
+
+
+@jitable
+def nominal_feasible(inv: tuple[float, ...], rows: tuple[float, ...], sq_min: float,
+                     sq_max: float, thrust: float, torque: tuple[float, float, float]
+                     ) -> tuple[float, tuple[float, float, float]]:
+    """The nominal wrench (f [N], tau [N m] body) at the clipped speeds of a command."""
+    w1, w2, w3, w4, _ = mixer_speeds(inv, sq_min, sq_max, thrust, torque[0], torque[1],
+                                     torque[2])
+    f, t1, t2, t3 = mixer_wrench(rows, w1 * w1, w2 * w2, w3 * w3, w4 * w4)
+    return f, (t1, t2, t3)

@@ -18,12 +18,14 @@ from functools import cached_property
 from typing import Sequence
 
 from fts_aerial.core import vec3
+from fts_aerial.core.jit import jitable
 from fts_aerial.core.params import ParamsError, Fields
 from fts_aerial.core.plant import PlantState, StateFloats
 from fts_aerial.core.timing import NS
 from fts_aerial.core.vec3 import Mat3, Vec3
 
-__all__ = ['estimator_params_from_mapping', 'swing_from_positions', 'AlphaBetaTracker',
+__all__ = ['estimator_params_from_mapping', 'swing_from_positions', 'swing_angles',
+           'alpha_beta_step', 'AlphaBetaTracker',
            'EstimatorParams', 'Estimator',
            'SwingStatus', 'Rejection', 'EstimatorOutput']
 
@@ -38,9 +40,23 @@ def swing_from_positions(quad_position: Vec3, payload_position: Vec3
     length = vec3.norm(d)
     if length < 1e-9:
         raise ValueError('payload and multirotor positions coincide')
+    return swing_angles(d, length), length
+
+
+@jitable
+def swing_angles(d: Vec3, length: float) -> tuple[float, float]:
+    """Theta = (theta_x, theta_y) [rad] of the offset d = gamma_p - gamma of length |d| [m]."""
     theta_y = math.asin(max(-1.0, min(1.0, d[1] / length)))
-    theta_x = math.atan2(d[0] / length, -d[2] / length)
-    return (theta_x, theta_y), length
+    return math.atan2(d[0] / length, -d[2] / length), theta_y
+
+
+@jitable
+def alpha_beta_step(x: float, v: float, z: float, dt: float, alpha: float, beta: float
+                    ) -> tuple[float, float]:
+    """One alpha-beta update of a component: predict x + v dt, correct with the measurement z."""
+    xp = x + v * dt
+    r = z - xp
+    return xp + alpha * r, v + beta / dt * r
 
 
 class AlphaBetaTracker:
@@ -70,14 +86,10 @@ class AlphaBetaTracker:
         if not self.initialised:
             self.reset(z)
             return
-        a, k = self.alpha, self.beta / dt
-        x_new, v_new = [], []
-        for zi, xi, vi in zip(z, self.x, self.v):
-            xp = xi + vi * dt
-            r = zi - xp
-            x_new.append(xp + a * r)
-            v_new.append(vi + k * r)
-        self.x, self.v = tuple(x_new), tuple(v_new)
+        a, b = self.alpha, self.beta
+        pairs = [alpha_beta_step(xi, vi, zi, dt, a, b) for zi, xi, vi in zip(z, self.x, self.v)]
+        self.x = tuple(p[0] for p in pairs)
+        self.v = tuple(p[1] for p in pairs)
 
 
 class SwingStatus(Enum):

@@ -18,43 +18,129 @@ over the period; e' is a backward difference of e, docs/design.md section 5).
 from __future__ import annotations
 
 import math
-from typing import Callable, Sequence
+from typing import Sequence
 
 import numpy as np
 
 from fts_aerial.core import vec3
+from fts_aerial.core.jit import jitable
 from fts_aerial.core.params import ObserverGains, Switching, VehicleParams
 from fts_aerial.core.plant import payload_offset_rate
 from fts_aerial.core.vec3 import Mat3, Vec3
 
-__all__ = ['FiniteTimeObserver', 'Ftdo']
+__all__ = ['FiniteTimeObserver', 'Ftdo',
+           'observer_channel_step', 'nominal_accelerations']
 
 
-def _solve_increasing(fun: Callable[[float], float], dfun: Callable[[float], float],
-                      hi: float, start: float = math.inf, iterations: int = 60) -> float:
-    """Root u in [0, hi] of an increasing ``fun`` with fun(0) <= 0 <= fun(hi).
+#: what :func:`_solve_increasing` solves: e + dt c(e) = |r| of (9)/(10) ...
+_E = 0
+#: ... or Delta = lim tanh(k (|s| - Delta)) of (14)/(16)
+_TANH = 1
 
-    Safeguarded Newton from ``start`` (default: hi): a Newton step that leaves the bracket is
-    replaced by bisection. From the previous step's root (the observers' warm start) it takes
-    two or three iterations instead of about eight.
+
+@jitable
+def _residual(kind: int, u: float, mag: float, p1: float, p2: float, p3: float, p4: float
+              ) -> tuple[float, float]:
+    """(value, slope) at u of the increasing function whose root :func:`_solve_increasing` seeks.
+
+    ``_E``: u + p1 u^p3 + p2 u^p4 - mag (p1 = dt c_alpha, p2 = dt c_beta, p3 = alpha,
+    p4 = beta); ``_TANH``: u - p1 tanh(p2 (mag - u)) (p1 = lim, p2 = k).
+    """
+    if kind == _E:
+        val = u + p1 * u ** p3 + p2 * u ** p4 - mag
+        steep = p1 * p3 * u ** (p3 - 1.0) if u > 0.0 else math.inf
+        return val, 1.0 + steep + p2 * p4 * u ** (p4 - 1.0)
+    th = math.tanh(p2 * (mag - u))
+    return u - p1 * th, 1.0 + p1 * p2 * (1.0 - th * th)
+
+
+@jitable
+def _solve_increasing(kind: int, mag: float, hi: float, start: float, p1: float, p2: float,
+                      p3: float, p4: float) -> float:
+    """Root u in [0, hi] of the increasing :func:`_residual` (value <= 0 at 0, >= 0 at hi).
+
+    Safeguarded Newton from ``start`` (hi if outside (0, hi)): a Newton step that leaves the
+    bracket is replaced by bisection. From the previous step's root (the observers' warm
+    start) it takes two or three iterations instead of about eight.
     """
     lo = 0.0
     u = start if 0.0 < start < hi else hi
     tol = 1e-14 * (1.0 + hi)
-    for _ in range(iterations):
-        val = fun(u)
+    for _ in range(60):
+        val, slope = _residual(kind, u, mag, p1, p2, p3, p4)
         if abs(val) <= tol:
             return u
         if val < 0.0:
             lo = u
         else:
             hi = u
-        slope = dfun(u)
         nxt = u - val / slope if slope > 0.0 else lo - 1.0
         u = nxt if lo < nxt < hi else 0.5 * (lo + hi)
         if hi - lo <= tol:
             return u
     return u
+
+
+@jitable
+def _sig(h: float, p: float) -> float:
+    """h^[p] for one number."""
+    return math.copysign(abs(h) ** p, h) if h != 0.0 else 0.0
+
+
+@jitable
+def _observer_axis(v: float, delta: float, e_prev: float, held: float, xi: float,
+                   step_prev: float, dt: float, c_alpha: float, c_beta: float, alpha: float,
+                   beta: float, eta_kappa: float, k: float, sgn: bool
+                   ) -> tuple[float, float, float, float]:
+    """One axis of :meth:`FiniteTimeObserver.step`: (xi, delta, e, Delta) after rate v."""
+    r = v - delta - dt * (held + xi)
+    e = 0.0
+    if r != 0.0:  # e + dt c(e) = r
+        e = math.copysign(_solve_increasing(_E, abs(r), abs(r), abs(e_prev), dt * c_alpha,
+                                            dt * c_beta, alpha, beta), r)
+    # (11)/(12): s = e' + c_alpha e^[alpha] + c_beta e^[beta]
+    s = (e - e_prev) / dt + c_alpha * _sig(e, alpha) + c_beta * _sig(e, beta)
+    lim = dt * eta_kappa
+    if sgn:  # Delta = dt (eta + kappa) sgn(s - Delta)
+        step = max(-lim, min(lim, s))
+    elif s == 0.0:
+        step = 0.0
+    else:  # Delta = dt (eta + kappa) tanh(k (s - Delta))
+        mag = abs(s)
+        step = math.copysign(_solve_increasing(_TANH, mag, min(mag, lim), abs(step_prev), lim,
+                                               k, 0.0, 0.0), s)
+    return xi + step, v - e, e, step  # (14)/(16), (9)/(10)
+
+
+@jitable
+def observer_channel_step(v: Vec3, delta: Vec3, e_prev: Vec3, held: Vec3, xi: Vec3,
+                          step_prev: Vec3, dt: float, c_alpha: Vec3, c_beta: Vec3,
+                          alpha: float, beta: float, eta_kappa: Vec3, k: float, sgn: bool
+                          ) -> tuple[Vec3, Vec3, Vec3, Vec3]:
+    """One period of a three-axis FTDO channel: (xi, delta, e, Delta) after the rate v.
+
+    The discretisation of :class:`FiniteTimeObserver` on floats; ``held`` is the nominal
+    acceleration of the period, ``step_prev`` the previous Delta (the Newton warm start).
+    """
+    x0, d0, e0, s0 = _observer_axis(v[0], delta[0], e_prev[0], held[0], xi[0], step_prev[0], dt,
+                                    c_alpha[0], c_beta[0], alpha, beta, eta_kappa[0], k, sgn)
+    x1, d1, e1, s1 = _observer_axis(v[1], delta[1], e_prev[1], held[1], xi[1], step_prev[1], dt,
+                                    c_alpha[1], c_beta[1], alpha, beta, eta_kappa[1], k, sgn)
+    x2, d2, e2, s2 = _observer_axis(v[2], delta[2], e_prev[2], held[2], xi[2], step_prev[2], dt,
+                                    c_alpha[2], c_beta[2], alpha, beta, eta_kappa[2], k, sgn)
+    return (x0, x1, x2), (d0, d1, d2), (e0, e1, e2), (s0, s1, s2)
+
+
+@jitable
+def nominal_accelerations(thrust: float, torque: Vec3, rotation: Mat3, omega: Vec3,
+                          mass: float, g: float, j: Mat3, jinv: Mat3) -> tuple[Vec3, Vec3]:
+    """(a_chi [m/s^2] world, J^-1 (tau - Omega x J Omega) [rad/s^2] body) of a nominal wrench.
+
+    a_chi = f R e3 / (M+m) - g e3 (Sec. III-A); f [N], tau [N m] body, R body -> world.
+    """
+    a_chi = (thrust * rotation[2] / mass, thrust * rotation[5] / mass,
+             thrust * rotation[8] / mass - g)
+    return a_chi, vec3.mul(jinv, vec3.sub(torque, vec3.cross(omega, vec3.mul(j, omega))))
 
 
 class FiniteTimeObserver:
@@ -107,31 +193,6 @@ class FiniteTimeObserver:
         self.initialised = False
         self._input = vec3.ZERO
 
-    def _solve_e(self, i: int, r: float, dt: float) -> float:
-        """e with e + dt c(e) = r on axis i."""
-        if r == 0.0:
-            return 0.0
-        a, b = self.alpha, self.beta
-        ca, cb, mag = dt * self.c_alpha[i], dt * self.c_beta[i], abs(r)
-        u = _solve_increasing(
-            lambda u: u + ca * u ** a + cb * u ** b - mag,
-            lambda u: 1.0 + (ca * a * u ** (a - 1.0) if u > 0.0 else math.inf)
-            + cb * b * u ** (b - 1.0), mag, abs(self._e[i]))
-        return math.copysign(u, r)
-
-    def _solve_step(self, i: int, s: float, dt: float) -> float:
-        """Delta with Delta = dt (eta + kappa) sw(s - Delta) on axis i."""
-        lim = dt * self.eta_kappa[i]
-        if self.switching is Switching.SGN:
-            return max(-lim, min(lim, s))
-        if s == 0.0:
-            return 0.0
-        k, mag = self.switching_gain, abs(s)
-        u = _solve_increasing(lambda u: u - lim * math.tanh(k * (mag - u)),
-                              lambda u: 1.0 + lim * k * (1.0 - math.tanh(k * (mag - u)) ** 2),
-                              min(mag, lim), abs(self._step[i]))
-        return math.copysign(u, s)
-
     def step(self, v: Vec3, dt: float) -> Vec3:
         """Take the rate v measured now, return the disturbance estimate xi (acceleration units).
 
@@ -145,30 +206,18 @@ class FiniteTimeObserver:
             return self._xi
         if not dt > 0.0:
             raise ValueError(f'observer step must be positive, got {dt}')
-        a, b, ca, cb = self.alpha, self.beta, self.c_alpha, self.c_beta
-        xi, e, delta, step = [0.0] * 3, [0.0] * 3, [0.0] * 3, [0.0] * 3
-        for i in range(3):
-            e_i = self._solve_e(i, v[i] - self._delta[i] - dt * (self._input[i] + self._xi[i]),
-                                dt)
-            delta[i] = v[i] - e_i  # (9)/(10)
-            # (11)/(12): s = e' + c_alpha e^[alpha] + c_beta e^[beta]
-            s_i = (e_i - self._e[i]) / dt + ca[i] * _sig(e_i, a) + cb[i] * _sig(e_i, b)
-            step[i] = self._solve_step(i, s_i, dt)
-            xi[i] = self._xi[i] + step[i]  # (14)/(16)
-            e[i] = e_i
-        self._xi, self._delta, self._e = tuple(xi), tuple(delta), tuple(e)  # type: ignore
+        xi, delta, e, step = observer_channel_step(
+            vec3.vec(v), self._delta, self._e, self._input, self._xi, self._step, dt,
+            self.c_alpha, self.c_beta, self.alpha, self.beta, self.eta_kappa,
+            self.switching_gain, self.switching is Switching.SGN)
+        self._xi, self._delta, self._e = xi, delta, e
         if self.switching is not Switching.SGN:
-            self._step = tuple(step)  # type: ignore[assignment]
+            self._step = step
         return self._xi
 
     def set_input(self, nominal_acceleration: np.ndarray | Vec3) -> None:
         """The nominal acceleration held from now until the next :meth:`step`."""
         self._input = vec3.vec(nominal_acceleration)
-
-
-def _sig(h: float, p: float) -> float:
-    """h^[p] for one number."""
-    return math.copysign(abs(h) ** p, h) if h != 0.0 else 0.0
 
 
 class Ftdo:
@@ -235,13 +284,9 @@ class Ftdo:
         then takes the mean of the last two nominal accelerations, so that a change of input is
         not mistaken for a disturbance.
         """
-        mass = self.vehicle.total_mass_kg
-        rot = vec3.mat(rotation)
-        g = self.vehicle.gravity_m_s2
-        a_chi = (thrust * rot[2] / mass, thrust * rot[5] / mass, thrust * rot[8] / mass - g)
-        omega = vec3.vec(angular_velocity)
-        a_omega = vec3.mul(self._jinv, vec3.sub(vec3.vec(torque),
-                                                vec3.cross(omega, vec3.mul(self._j, omega))))
+        a_chi, a_omega = nominal_accelerations(
+            float(thrust), vec3.vec(torque), vec3.mat(rotation), vec3.vec(angular_velocity),
+            self.vehicle.total_mass_kg, self.vehicle.gravity_m_s2, self._j, self._jinv)
         held = a_chi
         if self.velocity_is_interval_mean and self._a_chi_prev is not None:
             prev = self._a_chi_prev

@@ -23,12 +23,14 @@ from typing import NamedTuple, Sequence
 import numpy as np
 
 from fts_aerial.core import vec3
+from fts_aerial.core.jit import jitable
 from fts_aerial.core.params import VehicleParams
 from fts_aerial.core.so3 import quat_to_rot, rot_to_quat
 from fts_aerial.core.vec3 import Mat3, Vec3
 
 __all__ = ['PlantState', 'StateFloats', 'Plant', 'outer_loop_matrices', 'payload_offset',
-           'payload_offset_rate', 'total_energy', 'MAX_SUBSTEP_S']
+           'payload_offset_rate', 'total_energy', 'MAX_SUBSTEP_S', 'plant_constants',
+           'plant_deriv', 'rk4_advance']
 
 #: Longest RK4 substep the plant takes [s].
 MAX_SUBSTEP_S = 1e-3
@@ -80,6 +82,7 @@ class StateFloats(NamedTuple):
                           angular_velocity=np.array(self.angular_velocity))
 
 
+@jitable
 def payload_offset(swing: Sequence[float]) -> Vec3:
     """p(Theta) = [Sx Cy, Sy, -Cx Cy], the unit vector from the multirotor to the payload (Fig. 1).
 
@@ -92,6 +95,7 @@ def payload_offset(swing: Sequence[float]) -> Vec3:
     return (sx * cy, sy, -cx * cy)
 
 
+@jitable
 def payload_offset_rate(swing: Sequence[float], swing_rate: Sequence[float]) -> Vec3:
     """p' = B(Theta) Theta' [1/s], the time derivative of :func:`payload_offset`.
 
@@ -100,7 +104,7 @@ def payload_offset_rate(swing: Sequence[float], swing_rate: Sequence[float]) -> 
     """
     sx, cx = math.sin(swing[0]), math.cos(swing[0])
     sy, cy = math.sin(swing[1]), math.cos(swing[1])
-    dtx, dty = float(swing_rate[0]), float(swing_rate[1])
+    dtx, dty = swing_rate[0], swing_rate[1]
     return (dtx * cx * cy - dty * sx * sy, dty * cy, dtx * sx * cy + dty * cx * sy)
 
 
@@ -163,22 +167,17 @@ class Plant:
 
     def __init__(self, vehicle: VehicleParams, state: PlantState | None = None) -> None:
         self.vehicle = vehicle
-        j = vehicle.inertia
-        self._j = tuple(float(v) for v in j.ravel())
-        self._jinv = tuple(float(v) for v in np.linalg.inv(j).ravel())
-        big_m, m = vehicle.mass_quad_kg, vehicle.mass_payload_kg
-        l, g = vehicle.cable_length_m, vehicle.gravity_m_s2  # noqa: E741
-        self._consts = (big_m, m, l, g, big_m + m, m * l, m * l * l)
-        self._y: list[float] = []
+        self._consts = plant_constants(vehicle)
+        self._y: tuple[float, ...] = ()
         self.time_s = 0.0
         self.reset(state if state is not None else PlantState())
 
     def reset(self, state: PlantState, time_s: float = 0.0) -> None:
         """Set the state (and clock)."""
         q = rot_to_quat(np.asarray(state.rotation, dtype=float))
-        self._y = [*map(float, state.position), *map(float, state.velocity),
+        self._y = (*map(float, state.position), *map(float, state.velocity),
                    *map(float, state.swing), *map(float, state.swing_rate),
-                   *map(float, q), *map(float, state.angular_velocity)]
+                   *map(float, q), *map(float, state.angular_velocity))
         self.time_s = time_s
 
     @property
@@ -202,7 +201,8 @@ class Plant:
                       torque_disturbance_body: np.ndarray | None = None) -> np.ndarray:
         """(gamma'', Theta'', Omega') at the current state, shape (8,)."""
         d = self._disturbances(force_disturbance_world, torque_disturbance_body)
-        dy = self._deriv(self._y, None, 0.0, float(thrust), *map(float, torque), *d)
+        dy = plant_deriv(self._consts, self._y, self._y, 0.0,
+                         (float(thrust), *map(float, torque), *d))
         return np.array(dy[3:6] + dy[8:10] + dy[14:17])
 
     def step(self, thrust: float, torque: np.ndarray, dt: float, *,
@@ -221,23 +221,7 @@ class Plant:
             raise ValueError(f'dt must be a positive finite duration, got {dt}')
         u = (float(thrust), *map(float, torque),
              *self._disturbances(force_disturbance_world, torque_disturbance_body))
-        n = max(1, math.ceil(dt / MAX_SUBSTEP_S - 1e-9))
-        h = dt / n
-        y = self._y
-        deriv = self._deriv
-        for _ in range(n):
-            k1 = deriv(y, None, 0.0, *u)
-            k2 = deriv(y, k1, 0.5 * h, *u)
-            k3 = deriv(y, k2, 0.5 * h, *u)
-            k4 = deriv(y, k3, h, *u)
-            h6 = h / 6.0
-            y = [a + h6 * (b1 + 2.0 * (b2 + b3) + b4)
-                 for a, b1, b2, b3, b4 in zip(y, k1, k2, k3, k4)]
-            qn = 1.0 / math.sqrt(y[10] ** 2 + y[11] ** 2 + y[12] ** 2 + y[13] ** 2)
-            y[10] *= qn
-            y[11] *= qn
-            y[12] *= qn
-            y[13] *= qn
+        y = rk4_advance(self._consts, self._y, u, dt)
         if not all(map(math.isfinite, y)):
             raise FloatingPointError('plant state became non-finite')
         self._y = y
@@ -250,70 +234,110 @@ class Plant:
         t = (0.0, 0.0, 0.0) if torque is None else tuple(map(float, torque))
         return f + t
 
-    def _deriv(self, y: list[float], k: list[float] | None, h: float, f: float, t1: float,
-               t2: float, t3: float, dx: float, dy: float, dz: float, e1: float, e2: float,
-               e3: float) -> list[float]:
-        """State derivative at the RK4 stage y + h k (k = None: at y)."""
-        big_m, m, l, g, mt, mlh, ml2 = self._consts  # noqa: E741 (paper symbols)
-        (_, _, _, vx, vy, vz, thx, thy, dtx, dty, qw, qx, qy, qz, w1, w2, w3) = y
-        if k is not None:
-            (_, _, _, kvx, kvy, kvz, kthx, kthy, kdtx, kdty, kqw, kqx, kqy, kqz, kw1, kw2,
-             kw3) = k
-            vx += h * kvx
-            vy += h * kvy
-            vz += h * kvz
-            thx += h * kthx
-            thy += h * kthy
-            dtx += h * kdtx
-            dty += h * kdty
-            qw += h * kqw
-            qx += h * kqx
-            qy += h * kqy
-            qz += h * kqz
-            w1 += h * kw1
-            w2 += h * kw2
-            w3 += h * kw3
-        sx, cx = math.sin(thx), math.cos(thx)
-        sy, cy = math.sin(thy), math.cos(thy)
-        # R e3 from the quaternion
-        r13 = 2.0 * (qx * qz + qw * qy)
-        r23 = 2.0 * (qy * qz - qw * qx)
-        r33 = 1.0 - 2.0 * (qx * qx + qy * qy)
-        # centripetal terms of (4)-(6): h = sum d^2 p / dTheta^2 Theta' Theta'
-        dtx2, dty2, dtxy = dtx * dtx, dty * dty, 2.0 * dtx * dty
-        hx = -(dtx2 + dty2) * sx * cy - dtxy * cx * sy
-        hy = -dty2 * sy
-        hz = (dtx2 + dty2) * cx * cy - dtxy * sx * sy
-        # right-hand side r = u + F - V q' - G
-        rx = f * r13 + dx - mlh * hx
-        ry = f * r23 + dy - mlh * hy
-        rz = f * r33 + dz - mlh * hz - mt * g
-        rtx = 2.0 * ml2 * cy * sy * dtx * dty - m * g * l * sx * cy  # (7)
-        rty = -ml2 * cy * sy * dtx2 - m * g * l * cx * sy  # (8)
-        # Schur complement of the (M+m) I3 block: (m l^2 - m^2 l^2/(M+m)) D Theta'' = ...
-        b1r = cx * cy * rx + sx * cy * rz
-        b2r = -sx * sy * rx + cy * ry + cx * sy * rz
-        scale = mt / (big_m * ml2)
-        ddtx = (rtx - mlh * b1r / mt) * scale / (cy * cy)
-        ddty = (rty - mlh * b2r / mt) * scale
-        ax = (rx - mlh * (cx * cy * ddtx - sx * sy * ddty)) / mt
-        ay = (ry - mlh * (cy * ddty)) / mt
-        az = (rz - mlh * (sx * cy * ddtx + cx * sy * ddty)) / mt
-        # (2): quaternion kinematics q' = 1/2 q (x) [0, Omega]
-        dqw = -0.5 * (qx * w1 + qy * w2 + qz * w3)
-        dqx = 0.5 * (qw * w1 + qy * w3 - qz * w2)
-        dqy = 0.5 * (qw * w2 + qz * w1 - qx * w3)
-        dqz = 0.5 * (qw * w3 + qx * w2 - qy * w1)
-        # (3): J Omega' = tau + tau_dis - Omega x J Omega
-        j = self._j
-        jw1 = j[0] * w1 + j[1] * w2 + j[2] * w3
-        jw2 = j[3] * w1 + j[4] * w2 + j[5] * w3
-        jw3 = j[6] * w1 + j[7] * w2 + j[8] * w3
-        m1 = t1 + e1 - (w2 * jw3 - w3 * jw2)
-        m2 = t2 + e2 - (w3 * jw1 - w1 * jw3)
-        m3 = t3 + e3 - (w1 * jw2 - w2 * jw1)
-        ji = self._jinv
-        return [vx, vy, vz, ax, ay, az, dtx, dty, ddtx, ddty, dqw, dqx, dqy, dqz,
-                ji[0] * m1 + ji[1] * m2 + ji[2] * m3,
-                ji[3] * m1 + ji[4] * m2 + ji[5] * m3,
-                ji[6] * m1 + ji[7] * m2 + ji[8] * m3]
+
+def plant_constants(vehicle: VehicleParams) -> tuple[float, ...]:
+    """The constants :func:`plant_deriv` takes: (M, m, l, g, M+m, m l, m l^2, J (9), J^-1 (9))."""
+    big_m, m = vehicle.mass_quad_kg, vehicle.mass_payload_kg
+    l, g = vehicle.cable_length_m, vehicle.gravity_m_s2  # noqa: E741
+    j = vehicle.inertia
+    return (big_m, m, l, g, big_m + m, m * l, m * l * l,
+            *(float(v) for v in j.ravel()), *(float(v) for v in np.linalg.inv(j).ravel()))
+
+
+@jitable
+def plant_deriv(c: tuple[float, ...], y: tuple[float, ...], k: tuple[float, ...], h: float,
+                u: tuple[float, ...]) -> tuple[float, ...]:
+    """The state derivative of (1)-(8) at the RK4 stage y + h k (h = 0: at y; positions unused).
+
+    y = (gamma (3), gamma' (3), Theta (2), Theta' (2), q (w, x, y, z), Omega (3)); c of
+    :func:`plant_constants`; u = (f, tau (3), F_dis world (3), tau_dis body (3)).
+    """
+    (big_m, m, l, g, mt, mlh, ml2, j0, j1, j2, j3, j4, j5, j6, j7, j8, i0, i1, i2, i3, i4, i5, i6,
+     i7, i8) = c  # noqa: E741 (paper symbols)
+    f, t1, t2, t3, dx, dy, dz, e1, e2, e3 = u
+    (_, _, _, vx, vy, vz, thx, thy, dtx, dty, qw, qx, qy, qz, w1, w2, w3) = y
+    (_, _, _, kvx, kvy, kvz, kthx, kthy, kdtx, kdty, kqw, kqx, kqy, kqz, kw1, kw2,
+     kw3) = k
+    vx += h * kvx
+    vy += h * kvy
+    vz += h * kvz
+    thx += h * kthx
+    thy += h * kthy
+    dtx += h * kdtx
+    dty += h * kdty
+    qw += h * kqw
+    qx += h * kqx
+    qy += h * kqy
+    qz += h * kqz
+    w1 += h * kw1
+    w2 += h * kw2
+    w3 += h * kw3
+    sx, cx = math.sin(thx), math.cos(thx)
+    sy, cy = math.sin(thy), math.cos(thy)
+    # R e3 from the quaternion
+    r13 = 2.0 * (qx * qz + qw * qy)
+    r23 = 2.0 * (qy * qz - qw * qx)
+    r33 = 1.0 - 2.0 * (qx * qx + qy * qy)
+    # centripetal terms of (4)-(6): h = sum d^2 p / dTheta^2 Theta' Theta'
+    dtx2, dty2, dtxy = dtx * dtx, dty * dty, 2.0 * dtx * dty
+    hx = -(dtx2 + dty2) * sx * cy - dtxy * cx * sy
+    hy = -dty2 * sy
+    hz = (dtx2 + dty2) * cx * cy - dtxy * sx * sy
+    # right-hand side r = u + F - V q' - G
+    rx = f * r13 + dx - mlh * hx
+    ry = f * r23 + dy - mlh * hy
+    rz = f * r33 + dz - mlh * hz - mt * g
+    rtx = 2.0 * ml2 * cy * sy * dtx * dty - m * g * l * sx * cy  # (7)
+    rty = -ml2 * cy * sy * dtx2 - m * g * l * cx * sy  # (8)
+    # Schur complement of the (M+m) I3 block: (m l^2 - m^2 l^2/(M+m)) D Theta'' = ...
+    b1r = cx * cy * rx + sx * cy * rz
+    b2r = -sx * sy * rx + cy * ry + cx * sy * rz
+    scale = mt / (big_m * ml2)
+    ddtx = (rtx - mlh * b1r / mt) * scale / (cy * cy)
+    ddty = (rty - mlh * b2r / mt) * scale
+    ax = (rx - mlh * (cx * cy * ddtx - sx * sy * ddty)) / mt
+    ay = (ry - mlh * (cy * ddty)) / mt
+    az = (rz - mlh * (sx * cy * ddtx + cx * sy * ddty)) / mt
+    # (2): quaternion kinematics q' = 1/2 q (x) [0, Omega]
+    dqw = -0.5 * (qx * w1 + qy * w2 + qz * w3)
+    dqx = 0.5 * (qw * w1 + qy * w3 - qz * w2)
+    dqy = 0.5 * (qw * w2 + qz * w1 - qx * w3)
+    dqz = 0.5 * (qw * w3 + qx * w2 - qy * w1)
+    # (3): J Omega' = tau + tau_dis - Omega x J Omega
+    jw1 = j0 * w1 + j1 * w2 + j2 * w3
+    jw2 = j3 * w1 + j4 * w2 + j5 * w3
+    jw3 = j6 * w1 + j7 * w2 + j8 * w3
+    m1 = t1 + e1 - (w2 * jw3 - w3 * jw2)
+    m2 = t2 + e2 - (w3 * jw1 - w1 * jw3)
+    m3 = t3 + e3 - (w1 * jw2 - w2 * jw1)
+    return (vx, vy, vz, ax, ay, az, dtx, dty, ddtx, ddty, dqw, dqx, dqy, dqz,
+            i0 * m1 + i1 * m2 + i2 * m3, i3 * m1 + i4 * m2 + i5 * m3, i6 * m1 + i7 * m2 + i8 * m3)
+
+
+@jitable
+def rk4_advance(c: tuple[float, ...], y: tuple[float, ...], u: tuple[float, ...], dt: float
+                ) -> tuple[float, ...]:
+    """y after ``dt`` [s] of :func:`plant_deriv` with u held, RK4 substeps of at most 1 ms.
+
+    The quaternion is renormalised after every substep.
+    """
+    n = max(1, math.ceil(dt / MAX_SUBSTEP_S - 1e-9))
+    h = dt / n
+    h6 = h / 6.0
+    for _ in range(n):
+        k1 = plant_deriv(c, y, y, 0.0, u)
+        k2 = plant_deriv(c, y, k1, 0.5 * h, u)
+        k3 = plant_deriv(c, y, k2, 0.5 * h, u)
+        k4 = plant_deriv(c, y, k3, h, u)
+        y = _rk4_combine(y, k1, k2, k3, k4, h6)
+    return y
+
+
+@jitable
+def _rk4_combine(y: tuple[float, ...], k1: tuple[float, ...], k2: tuple[float, ...],
+                 k3: tuple[float, ...], k4: tuple[float, ...], h6: float) -> tuple[float, ...]:
+    """y + h/6 (k1 + 2 k2 + 2 k3 + k4), quaternion renormalised."""
+    a = [y[i] + h6 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]) for i in range(17)]
+    qn = 1.0 / math.sqrt(a[10] ** 2 + a[11] ** 2 + a[12] ** 2 + a[13] ** 2)
+    return (a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7], a[8], a[9], a[10] * qn, a[11] * qn,
+            a[12] * qn, a[13] * qn, a[14], a[15], a[16])

@@ -27,12 +27,8 @@ def sk(x: np.ndarray) -> np.ndarray:
 
 
 def exp_so3(w: np.ndarray) -> np.ndarray:
-    """Rodrigues: exp(sk(w)) for a rotation vector w [rad]."""
-    theta = float(np.linalg.norm(w))
-    if theta < 1e-9:
-        return np.eye(3) + sk(w)
-    k = sk(np.asarray(w) / theta)
-    return np.eye(3) + math.sin(theta) * k + (1.0 - math.cos(theta)) * (k @ k)
+    """Rodrigues: exp(sk(w)) for a rotation vector w [rad] (:func:`vec3.exp_so3`)."""
+    return vec3.matrix(vec3.exp_so3(vec3.vec(w)))
 
 
 def log_so3(r: np.ndarray) -> np.ndarray:

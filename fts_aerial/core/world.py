@@ -10,8 +10,10 @@ The mocap model: frames at ``rate_hz`` on an exact grid, each with white noise o
 positions [m] and on the orientation (rotation vector, rad), delivered ``latency_s`` after their
 capture. A frame is lost as a whole inside a ``dropouts_s`` window or, independently, with
 ``dropout_probability``; inside a ``payload_occlusions_s`` window the payload marker is missing
-from the frame. The random draws of one frame come in a fixed order (orientation, quad position,
-payload position, loss) so that a seed gives the same frames wherever the model runs.
+from the frame. Frame k of a run takes row k of two streams of the seed, nine standard normals
+(orientation, quad position, payload position) and one uniform (loss), drawn in blocks
+(:meth:`MocapSimulator.frame_draws`), so that a seed gives the same frames wherever the model
+runs: the live plant, ``fts-sim`` and the campaign engine, which draws a whole run's rows at once.
 """
 
 from __future__ import annotations
@@ -22,14 +24,18 @@ from typing import NamedTuple, Sequence
 
 import numpy as np
 
+from fts_aerial.core import vec3
 from fts_aerial.core.damage import MixerOutput
+from fts_aerial.core.jit import jitable
 from fts_aerial.core.params import ParamsError, Fields
-from fts_aerial.core.so3 import exp_so3, rot_to_quat
 from fts_aerial.core.timing import NS
 
 __all__ = ['DamageEvent', 'MocapModel', 'MocapFrame', 'ImuSample', 'MocapSimulator',
            'DamageSchedule', 'true_disturbance', 'damage_events_from_fields',
-           'mocap_model_from_fields']
+           'mocap_model_from_fields', 'mocap_pose', 'DRAW_BLOCK']
+
+#: frames' random rows drawn at a time by the scalar path
+DRAW_BLOCK = 256
 
 
 @dataclass(frozen=True)
@@ -99,37 +105,75 @@ def _in_windows(t_ns: int, windows: Sequence[tuple[int, int]]) -> bool:
     return any(a <= t_ns < b for a, b in windows)
 
 
+@jitable
+def mocap_pose(position_m: vec3.Vec3, rotation: vec3.Mat3, payload_position_m: vec3.Vec3,
+               normals: Sequence[float], orientation_std_rad: float, position_std_m: float
+               ) -> tuple[vec3.Vec3, tuple[float, float, float, float], vec3.Vec3]:
+    """The measured (quad position [m], quaternion (w, x, y, z), payload position [m]).
+
+    ``normals``: a frame's nine standard normals; R exp(sk(sigma_R n[0:3])), gamma +
+    sigma_p n[3:6], gamma_p + sigma_p n[6:9] (no noise where a sigma is 0).
+    """
+    if orientation_std_rad > 0.0:
+        rotation = vec3.matmul(rotation, vec3.exp_so3(
+            (orientation_std_rad * normals[0], orientation_std_rad * normals[1],
+             orientation_std_rad * normals[2])))
+    if position_std_m > 0.0:
+        position_m = (position_m[0] + position_std_m * normals[3],
+                      position_m[1] + position_std_m * normals[4],
+                      position_m[2] + position_std_m * normals[5])
+        payload_position_m = (payload_position_m[0] + position_std_m * normals[6],
+                              payload_position_m[1] + position_std_m * normals[7],
+                              payload_position_m[2] + position_std_m * normals[8])
+    return position_m, vec3.rot_to_quat(rotation), payload_position_m
+
+
 class MocapSimulator:
-    """Frames of a :class:`MocapModel` from the plant's true state (one RNG stream per run)."""
+    """Frames of a :class:`MocapModel` from the plant's true state (the seed's streams per run)."""
 
     def __init__(self, model: MocapModel) -> None:
         self.model = model
-        self._rng = np.random.default_rng(model.seed)
-        self._dropouts = [(int(round(a * NS)), int(round(b * NS))) for a, b in model.dropouts_s]
-        self._occlusions = [(int(round(a * NS)), int(round(b * NS)))
-                            for a, b in model.payload_occlusions_s]
+        noise, loss = np.random.SeedSequence(model.seed).spawn(2)
+        self._noise_rng = np.random.default_rng(noise)
+        self._loss_rng = np.random.default_rng(loss)
+        self._normals: list[list[float]] = []
+        self._uniforms: list[float] = []
+        self._next = 0
+        self.dropouts_ns = tuple((int(round(a * NS)), int(round(b * NS)))
+                                 for a, b in model.dropouts_s)
+        self.occlusions_ns = tuple((int(round(a * NS)), int(round(b * NS)))
+                                   for a, b in model.payload_occlusions_s)
         self.frames_lost = 0
+
+    def frame_draws(self, frames: int) -> tuple[np.ndarray, np.ndarray]:
+        """The random rows of the next ``frames`` frames: normals (frames, 9), uniforms (frames,).
+
+        Drawing in blocks or all at once gives the same rows.
+        """
+        return self._noise_rng.standard_normal((frames, 9)), self._loss_rng.random(frames)
 
     def capture(self, t_ns: int, stamp_ns: int, position_m: np.ndarray, rotation: np.ndarray,
                 payload_position_m: np.ndarray) -> MocapFrame | None:
-        """The frame captured at sim time ``t_ns`` (stamped ``stamp_ns``), or None if lost."""
+        """The frame captured at sim time ``t_ns`` (stamped ``stamp_ns``), or None if lost.
+
+        Each call is the next frame of the grid (it takes the next row of the draws).
+        """
         m = self.model
-        rng = self._rng
-        if m.orientation_noise_std_rad > 0:
-            rotation = rotation @ exp_so3(rng.normal(0.0, m.orientation_noise_std_rad, 3))
-        quad = np.array(position_m, dtype=float)
-        payload = np.array(payload_position_m, dtype=float)
-        if m.position_noise_std_m > 0:
-            quad = quad + rng.normal(0.0, m.position_noise_std_m, 3)
-            payload = payload + rng.normal(0.0, m.position_noise_std_m, 3)
-        lost = _in_windows(t_ns, self._dropouts)
-        if m.dropout_probability > 0 and rng.random() < m.dropout_probability:
-            lost = True
+        if self._next >= len(self._uniforms):
+            normals, uniforms = self.frame_draws(DRAW_BLOCK)
+            self._normals, self._uniforms = normals.tolist(), uniforms.tolist()
+            self._next = 0
+        k = self._next
+        self._next += 1
+        lost = _in_windows(t_ns, self.dropouts_ns) or self._uniforms[k] < m.dropout_probability
         if lost:
             self.frames_lost += 1
             return None
-        return MocapFrame(stamp_ns, quad, rot_to_quat(rotation),
-                          None if _in_windows(t_ns, self._occlusions) else payload)
+        quad, quat, payload = mocap_pose(
+            vec3.vec(position_m), vec3.mat(rotation), vec3.vec(payload_position_m),
+            self._normals[k], m.orientation_noise_std_rad, m.position_noise_std_m)
+        return MocapFrame(stamp_ns, np.array(quad), np.array(quat),
+                          None if _in_windows(t_ns, self.occlusions_ns) else np.array(payload))
 
 
 class DamageSchedule:
