@@ -20,7 +20,7 @@ from fts_aerial.campaign.spec import PARAM_KEYS, Campaign, Recovery, RunSpec
 from fts_aerial.core.metrics import METRIC_KEYS, DamageMark, compute_metrics
 
 __all__ = ['ROW_KEYS', 'METRIC_COLUMNS', 'fly', 'fly_chunk', 'flatten_metrics',
-           'recovery_values']
+           'recovery_values', 'columns_from_series', 'row_of', 'damage_marks']
 
 #: vector metrics and the names of their components
 _AXES = {'steady_state_error_m': 'xyz', 'rise_time_s': 'xyz', 'max_swing_deg': 'xy',
@@ -116,6 +116,34 @@ def recovered(values: dict[str, float], criteria: Recovery, diverged: bool) -> t
     return bool(ok), bool(values['window_altitude_mae_m'] <= criteria.altitude_mae_m)
 
 
+def damage_marks(scenario: Any) -> list[DamageMark]:
+    """One mark per damage instant: the rotors cut together are one jump of the disturbance."""
+    marks, seen = [], set()
+    for event in scenario.damage:
+        if event.time_s not in seen:
+            seen.add(event.time_s)
+            marks.append(DamageMark(event.time_s, event.rotor, event.fraction))
+    return marks
+
+
+def columns_from_series(campaign: Campaign, scenario: Any, controller: str, series: Any,
+                        diverged: bool) -> tuple[dict[str, float], bool]:
+    """(metric columns, diverged) of a flown run's :class:`~fts_aerial.analysis.series.RunSeries`.
+
+    The one reduction of a run to its columns, whichever engine flew it.
+    """
+    if len(series.t_s) < 2:
+        return dict.fromkeys(METRIC_COLUMNS, NAN), True
+    with np.errstate(invalid='ignore', over='ignore'):
+        record = compute_metrics(series.flight(), scenario=scenario.name,
+                                 controller=controller, wall_time_s=series.wall_time_s)
+        values = recovery_values(series.t_s, series.position_m, series.goal_m, series.swing_rad,
+                                 scenario.initial_position_m[2], campaign.recovery.window_s)
+    columns = flatten_metrics(record)
+    columns.update(values)
+    return columns, diverged or not all(map(math.isfinite, series.position_m[-1]))
+
+
 def _flight(campaign: Campaign, run: RunSpec) -> tuple[dict[str, float], bool]:
     """(metric columns, diverged) of one run by the scalar runner."""
     from fts_aerial.analysis.series import series_from_log
@@ -127,22 +155,20 @@ def _flight(campaign: Campaign, run: RunSpec) -> tuple[dict[str, float], bool]:
         return dict.fromkeys(METRIC_COLUMNS, NAN), True
     if len(log.stamp_ns) < 2:
         return dict.fromkeys(METRIC_COLUMNS, NAN), True
-    # one mark per damage instant: the rotors cut together are one jump of the disturbance
-    marks, seen = [], set()
-    for event in scenario.damage:
-        if event.time_s not in seen:
-            seen.add(event.time_s)
-            marks.append(DamageMark(event.time_s, event.rotor, event.fraction))
-    series = series_from_log(log, marks)
-    with np.errstate(invalid='ignore', over='ignore'):
-        record = compute_metrics(series.flight(), scenario=scenario.name,
-                                 controller=run.controller, wall_time_s=log.wall_time_s)
-        values = recovery_values(series.t_s, series.position_m, series.goal_m, series.swing_rad,
-                                 scenario.initial_position_m[2], campaign.recovery.window_s)
-    columns = flatten_metrics(record)
-    columns.update(values)
-    diverged = log.diverged or not all(map(math.isfinite, series.position_m[-1]))
-    return columns, diverged
+    series = series_from_log(log, damage_marks(scenario))
+    return columns_from_series(campaign, scenario, run.controller, series, log.diverged)
+
+
+def row_of(campaign: Campaign, run: RunSpec, columns: dict[str, float], diverged: bool,
+           wall_s: float) -> dict[str, Any]:
+    """The row of ``run``, keyed by :data:`ROW_KEYS` in that order."""
+    ok, ok_mae = recovered(columns, campaign.recovery, diverged)
+    row: dict[str, Any] = {'run_id': run.run_id, 'case': run.case, 'controller': run.controller,
+                           'seed': int(run.seed)}
+    row.update((key, float(run.params[key])) for key in PARAM_KEYS)
+    row.update((key, columns[key]) for key in METRIC_COLUMNS)
+    row.update(recovered=ok, recovered_alt_mae=ok_mae, diverged=bool(diverged), wall_s=wall_s)
+    return row
 
 
 def fly(campaign: Campaign, run: RunSpec) -> dict[str, Any]:
@@ -152,14 +178,7 @@ def fly(campaign: Campaign, run: RunSpec) -> dict[str, Any]:
     """
     wall0 = time.perf_counter()
     columns, diverged = _flight(campaign, run)
-    ok, ok_mae = recovered(columns, campaign.recovery, diverged)
-    row: dict[str, Any] = {'run_id': run.run_id, 'case': run.case, 'controller': run.controller,
-                           'seed': int(run.seed)}
-    row.update((key, float(run.params[key])) for key in PARAM_KEYS)
-    row.update((key, columns[key]) for key in METRIC_COLUMNS)
-    row.update(recovered=ok, recovered_alt_mae=ok_mae, diverged=bool(diverged),
-               wall_s=time.perf_counter() - wall0)
-    return row
+    return row_of(campaign, run, columns, diverged, time.perf_counter() - wall0)
 
 
 def fly_chunk(campaign: Campaign, runs: Sequence[RunSpec]) -> list[dict[str, Any]]:

@@ -1,0 +1,151 @@
+"""The compiled engine's task: a chunk of runs flown by the compiled kernel.
+
+:func:`fly_chunk_compiled` is a drop-in for :func:`fts_aerial.campaign.rows.fly_chunk` (same
+rows, same columns, same reduction by :func:`~fts_aerial.campaign.rows.columns_from_series`):
+each run's scenario is packed into the kernel's flat arguments, flown compiled, and its
+recorded rows become the :class:`~fts_aerial.analysis.series.RunSeries` the metrics read.
+numba compiles the kernel once per machine (cached next to the module, a few seconds without
+the cache); :func:`warm_up` does it ahead of a campaign.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any, Sequence
+
+import numpy as np
+
+from fts_aerial.analysis.series import RunSeries
+from fts_aerial.campaign.rows import NAN, METRIC_COLUMNS, columns_from_series, damage_marks, \
+    row_of
+from fts_aerial.core.controllers import OUTER_LAWS, make_controller
+from fts_aerial.core.damage import Mixer, mixer_matrix, blade_damage_coefficients
+from fts_aerial.core.params import Switching
+from fts_aerial.core.plant import plant_constants
+from fts_aerial.core.so3 import rot_to_quat, rot_z
+from fts_aerial.core.timing import NS
+from fts_aerial.core.world import MocapSimulator
+
+__all__ = ['fly_chunk_compiled', 'fly_scenario_compiled', 'warm_up', 'CompiledFlight']
+
+
+class CompiledFlight:
+    """One run flown by the kernel: its rows (:data:`kernel.ROW_FIELDS`), status, frames lost."""
+
+    def __init__(self, rows: np.ndarray, status: int, frames_lost: int, wall_s: float) -> None:
+        self.rows = rows
+        self.status = status
+        self.frames_lost = frames_lost
+        self.wall_s = wall_s
+
+    @property
+    def diverged(self) -> bool:
+        """Whether the run stopped early (left the box or a non-finite state)."""
+        from fts_aerial.campaign.kernel import STATUS_OK
+        return self.status != STATUS_OK
+
+    def series(self, scenario: Any, controller: str) -> RunSeries:
+        """The recorded rows as the series :func:`compute_metrics` reads (as the runner's log)."""
+        r = self.rows
+        return RunSeries(
+            scenario=scenario.name, controller=controller,
+            t_s=r[:, 0].astype(np.int64) * 1e-9, position_m=r[:, 1:4], goal_m=r[:, 4:7],
+            swing_rad=r[:, 7:9], motor_speeds_rad_s=r[:, 9:13], force_hat_n=r[:, 13:16],
+            force_true_n=r[:, 16:19], torque_hat_nm=r[:, 19:22], torque_true_nm=r[:, 22:25],
+            damage=[type(m)(round(m.time_s * NS) * 1e-9, m.rotor, m.fraction)
+                    for m in damage_marks(scenario)],
+            wall_time_s=self.wall_s, start_ns=0)
+
+
+def _pack(scenario: Any, controller: str, stop_box_m: float | None) -> tuple:
+    """The kernel's arguments for ``scenario`` flown by ``controller``."""
+    veh, gains, obs = scenario.vehicle, scenario.gains, scenario.gains.observer
+    ctrl = make_controller(controller, veh, gains)  # validates the name; its constants
+    sup, est, mc = scenario.supervisor, scenario.estimator, scenario.mocap
+    if sup is None:
+        raise ValueError(f'scenario {scenario.name!r} has no supervision settings')
+    rate_ns = int(round(NS / gains.rate_hz))
+    q0 = rot_to_quat(rot_z(scenario.initial_yaw_rad))
+    p0 = [float(v) for v in scenario.initial_position_m]
+    y0 = (*p0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, *map(float, q0), 0.0, 0.0, 0.0)
+    ctrl_f = np.array([veh.total_mass_kg, veh.total_mass_kg * veh.gravity_m_s2, gains.vartheta,
+                       gains.yaw_desired_rad, gains.k_r, gains.k_omega, gains.omega_d_filter_s,
+                       rate_ns, ctrl.observer._chi_gain, veh.gravity_m_s2])
+    ctrl_v = np.array([gains.kp, gains.kd, scenario.goal_m], dtype=float)
+    ctrl_m = np.array([np.asarray(veh.inertia).ravel(), np.linalg.inv(veh.inertia).ravel()])
+    obs_f = np.array([obs.alpha_chi, obs.beta_chi, obs.alpha_omega, obs.beta_omega,
+                      obs.switching_gain])
+    obs_v = np.array([obs.c_alpha_chi, obs.c_beta_chi, obs.eta_kappa_chi, obs.c_alpha_omega,
+                      obs.c_beta_omega, obs.eta_kappa_omega], dtype=float)
+    sup_f = np.array([sup.stale_timeout_s, sup.swing_timeout_s, sup.descent_fraction,
+                      sup.imu_timeout_s])
+    est_f = np.array([est.position_alpha, est.position_beta, est.swing_alpha, est.swing_beta,
+                      est.occlusion_timeout_s, est.stale_timeout_s, est.quaternion_tolerance,
+                      est.gyro_timeout_s, est.angular_velocity_filter_s,
+                      est.pairing_tolerance_s])
+    mixer = Mixer(veh)
+    mix_sq = np.array([mixer._sq_min, mixer._sq_max])
+    # the actual mixer rows after each damage event, as Mixer.set_damage builds them
+    events = sorted(scenario.damage, key=lambda e: e.time_s)
+    zeta_f, zeta_tau = np.ones(4), np.ones(4)
+    damage_ns = np.array([e.time_ns for e in events], dtype=np.int64)
+    damage_rows = np.zeros((len(events), 16))
+    for i, e in enumerate(events):
+        zeta_f[e.rotor - 1], zeta_tau[e.rotor - 1] = blade_damage_coefficients(e.fraction)
+        damage_rows[i] = mixer_matrix(veh, zeta_f, zeta_tau).ravel()
+    duration_ns = int(round(scenario.duration_s * NS))
+    frames = duration_ns // mc.period_ns + 2
+    normals, uniforms = MocapSimulator(mc).frame_draws(frames)
+    sim = MocapSimulator(mc)
+    windows = [np.array(w, dtype=np.int64).reshape(-1, 2) for w in
+               (sim.dropouts_ns, sim.occlusions_ns)]
+    mocap_f = np.array([mc.dropout_probability, mc.orientation_noise_std_rad,
+                        mc.position_noise_std_m])
+    sgn = obs.switching is Switching.SGN
+    rows = 2 * duration_ns // rate_ns + 16
+    out = np.zeros((rows, 26))
+    return (plant_constants(veh), y0, duration_ns,
+            float('inf') if stop_box_m is None else float(stop_box_m), ctrl_f, ctrl_v, ctrl_m,
+            OUTER_LAWS[controller], ctrl.uses_observer, obs_f, obs_v, sgn, sup_f, est_f,
+            np.array(mixer._nominal_inv_rows), np.array(mixer._nominal_rows), mix_sq, damage_ns,
+            damage_rows, mc.period_ns, mc.latency_ns, mocap_f, normals, uniforms, windows[0],
+            windows[1], out)
+
+
+def fly_scenario_compiled(scenario: Any, controller: str, stop_box_m: float | None = None
+                          ) -> CompiledFlight:
+    """Fly ``scenario`` with ``controller`` (``proposed``, ``pd_ftdo``, ``ec``) compiled."""
+    from fts_aerial.campaign.kernel import fly_compiled
+    args = _pack(scenario, controller, stop_box_m)
+    wall0 = time.perf_counter()
+    rows, status, lost = fly_compiled(*args)
+    return CompiledFlight(args[-1][:rows], int(status), int(lost),
+                          time.perf_counter() - wall0)
+
+
+def fly_compiled_run(campaign: Any, run: Any) -> dict[str, Any]:
+    """The row of one campaign run flown compiled (as :func:`rows.fly` gives it)."""
+    wall0 = time.perf_counter()
+    scenario = campaign.scenario(run)
+    flight = fly_scenario_compiled(scenario, run.controller, campaign.stop_box_m)
+    if flight.rows.shape[0] < 2:
+        columns, diverged = dict.fromkeys(METRIC_COLUMNS, NAN), True
+    else:
+        columns, diverged = columns_from_series(
+            campaign, scenario, run.controller, flight.series(scenario, run.controller),
+            flight.diverged)
+    return row_of(campaign, run, columns, diverged, time.perf_counter() - wall0)
+
+
+def fly_chunk_compiled(campaign: Any, runs: Sequence[Any]) -> list[dict[str, Any]]:
+    """The rows of ``runs``, in order (one engine task), flown compiled."""
+    return [fly_compiled_run(campaign, run) for run in runs]
+
+
+def warm_up() -> float:
+    """Compile (or load from the cache) the kernel; returns the time it took [s]."""
+    wall0 = time.perf_counter()
+    from fts_aerial.sim.scenario import load_scenario
+    scenario = load_scenario('hover_blade_damage').with_duration(0.05)
+    fly_scenario_compiled(scenario, 'proposed')
+    return time.perf_counter() - wall0
