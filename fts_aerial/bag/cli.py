@@ -21,9 +21,6 @@ from fts_aerial.bag.scan import WalkEnd
 
 __all__ = ['main']
 
-_WHY = {WalkEnd.DATA_END: 'the source was finalised; its summary is written anew',
-        WalkEnd.EOF: 'the file ends right after an intact record'}
-
 
 def _info(args: argparse.Namespace) -> int:
     from fts_aerial.bag.info import bag_info, format_info
@@ -39,9 +36,13 @@ def _recover(args: argparse.Namespace) -> int:
     print(f'recovered {result.messages} messages from {result.source} into {result.out} '
           f'(metadata.yaml, {names})')
     for f in result.files:
-        why = _WHY.get(f.end, f.detail)
-        print(f'  {f.source.name}: {f.messages} messages of {f.topics} topics; dropped '
-              f'{f.dropped_bytes} bytes at the torn end: {why}')
+        if f.end == WalkEnd.DATA_END:
+            dropped = 'nothing dropped: the source was finalised (its summary is written anew)'
+        elif f.end == WalkEnd.EOF:
+            dropped = 'dropped 0 bytes: the file ends right after an intact record'
+        else:
+            dropped = f'dropped {f.dropped_bytes} bytes at the torn end: {f.detail}'
+        print(f'  {f.source.name}: {f.messages} messages of {f.topics} topics; {dropped}')
     return 0
 
 

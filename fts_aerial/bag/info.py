@@ -145,9 +145,9 @@ class BagInfo:
     def state(self) -> str:
         """One line: finalised, or torn and how it was counted."""
         if not self.torn:
-            how = 'the summary' if all(f.counted == Counted.SUMMARY for f in self.files) \
-                else 'scanning'
-            return f'finalised; counted from {how}'
+            how = 'from the summary' if all(f.counted == Counted.SUMMARY for f in self.files) \
+                else 'by scanning'
+            return f'finalised; counted {how}'
         dropped = sum(f.dropped_bytes for f in self.files)
         return (f'torn: no summary section; counted by scanning '
                 f'({dropped} bytes after the last intact record)')

@@ -128,6 +128,13 @@ def _chunk_records(chunk: Chunk) -> list[McapRecord]:
     return out
 
 
+def _name(opcode: int) -> str:
+    try:
+        return Opcode(opcode).name
+    except ValueError:
+        return hex(opcode)
+
+
 def _valid_opcode(opcode: int) -> bool:
     return Opcode.HEADER <= opcode <= Opcode.DATA_END or opcode >= _PRIVATE
 
@@ -191,7 +198,7 @@ class RecordWalk:
                 return
             opcode = frame[0]
             length = int.from_bytes(frame[1:], 'little')
-            name = Opcode(opcode).name if opcode in Opcode._value2member_map_ else hex(opcode)
+            name = _name(opcode)
             if not _valid_opcode(opcode):
                 self._stop(WalkEnd.CORRUPT, f'no MCAP record at {offset} (opcode {name})')
                 return
