@@ -194,7 +194,10 @@ def stream_rows(label: str, topic: str, samples: Sequence[PoseSample], window_s:
                 params: PreflightParams) -> list[Row]:
     """Rate, latency and stamps of one mocap stream watched for ``window_s`` seconds.
 
-    ``samples`` are in receive order. The rate is (n - 1) / (last - first receive time).
+    ``samples`` are in receive order. The stream's frame rate is 1 / the median interval
+    between two receive times (off: the wrong rate); the rate over the window is (n - 1) /
+    (last - first receive time), which lost frames lower, and the longest gap is between two
+    stamps (frames lost at the source; off: drop-outs).
     """
     rate_check, latency_check, stamps_check = (f'{label} rate', f'{label} latency',
                                                f'{label} stamps')
@@ -211,16 +214,22 @@ def stream_rows(label: str, topic: str, samples: Sequence[PoseSample], window_s:
     rx = [s.receive_ns for s in samples]
     span_s = (rx[-1] - rx[0]) / NS
     rate = (n - 1) / span_s if span_s > 0 else math.inf
-    gap_s = max((b - a) / NS for a, b in zip(rx, rx[1:]))
+    intervals = [(b - a) / NS for a, b in zip(rx, rx[1:])]
+    # frames missing at the source show as gaps between stamps; this machine's scheduling
+    # delays show in the latency row instead
+    gap_s = max((b.stamp_ns - a.stamp_ns) / NS for a, b in zip(samples, samples[1:]))
+    median = _percentile(intervals, 0.5)
+    frame_rate = 1.0 / median if median > 0 else math.inf  # the stream's own, without losses
     max_gap_s = params.max_gap_periods / expected
+    tolerance = params.rate_tolerance * expected
     seen = (f'{rate:.1f} Hz over {span_s:.1f} s (expected {expected:g} Hz +-'
             f'{params.rate_tolerance * 100:.0f} %), longest gap {gap_s * 1e3:.0f} ms')
-    if abs(rate - expected) > params.rate_tolerance * expected:
+    if abs(frame_rate - expected) > tolerance:
         rows = [Row(rate_check, Verdict.NO_GO, seen,
-                    f'the mocap system streams {topic} at {rate:.0f} Hz, the parameters expect '
-                    f'{expected:g} Hz: set the mocap frame rate (or the driver\'s update rate) '
-                    f'to {expected:g} Hz, or preflight.mocap_rate_hz to the rate it has')]
-    elif gap_s > max_gap_s or span_s < 0.5 * window_s:
+                    f'the mocap system streams {topic} at {frame_rate:.0f} Hz, the parameters '
+                    f'expect {expected:g} Hz: set the mocap frame rate (or the driver\'s update '
+                    f'rate) to {expected:g} Hz, or preflight.mocap_rate_hz to the rate it has')]
+    elif gap_s > max_gap_s or span_s < 0.5 * window_s or abs(rate - expected) > tolerance:
         rows = [Row(rate_check, Verdict.NO_GO, seen + (f', only {span_s:.1f} of {window_s:.1f} s'
                                                        if span_s < 0.5 * window_s else ''),
                     f'{topic} drops out (gaps over {max_gap_s * 1e3:.0f} ms): check the markers\' '
