@@ -16,6 +16,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from fts_aerial.analysis.series import RunSeries
+from fts_aerial.campaign.kernel import STATUS_OK, fly_compiled
 from fts_aerial.campaign.rows import NAN, METRIC_COLUMNS, columns_from_series, damage_marks, \
     row_of
 from fts_aerial.core.controllers import OUTER_LAWS, make_controller
@@ -41,7 +42,6 @@ class CompiledFlight:
     @property
     def diverged(self) -> bool:
         """Whether the run stopped early (left the box or a non-finite state)."""
-        from fts_aerial.campaign.kernel import STATUS_OK
         return self.status != STATUS_OK
 
     def series(self, scenario: Any, controller: str) -> RunSeries:
@@ -115,7 +115,6 @@ def _pack(scenario: Any, controller: str, stop_box_m: float | None) -> tuple:
 def fly_scenario_compiled(scenario: Any, controller: str, stop_box_m: float | None = None
                           ) -> CompiledFlight:
     """Fly ``scenario`` with ``controller`` (``proposed``, ``pd_ftdo``, ``ec``) compiled."""
-    from fts_aerial.campaign.kernel import fly_compiled
     args = _pack(scenario, controller, stop_box_m)
     wall0 = time.perf_counter()
     rows, status, lost = fly_compiled(*args)

@@ -1,11 +1,13 @@
 """``fts-campaign``: fly a damage campaign locally or on a Dask cluster.
 
 Usage: fts-campaign SPEC [--out DIR] [--workers N] [--scheduler tcp://HOST:PORT] [--resume]
-[--limit N] [--export-run RUN_ID FILE.yaml] [--quiet]
+[--limit N] [--export-run RUN_ID FILE.yaml] [--scalar] [--quiet]
 
 SPEC is a campaign file or the name of a built-in one (``params/campaigns/``). The results go
 to DIR (default ``out/campaigns/<name>/``): ``chunks/`` as the runs finish, then
-``runs.parquet``, ``summary.json`` and the figures. Exit status: 0 done, 1 a chunk or the
+``runs.parquet``, ``summary.json`` and the figures. The compiled kernel flies the runs
+(:mod:`fts_aerial.campaign.kernel`: the rows of ``fts-sim``'s runner, about 30 times faster);
+``--scalar`` flies them with ``fts-sim``'s runner itself. Exit status: 0 done, 1 a chunk or the
 cluster failed, 2 bad input (one line on stderr), 130 interrupted (the finished chunks are
 kept: ``--resume`` continues).
 """
@@ -26,6 +28,10 @@ __all__ = ['main', 'Progress']
 EXIT_FAILED = 1
 EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130
+
+#: runs a chunk (one task, one file of chunks/): about half a second of work either way
+SCALAR_CHUNK_RUNS = 4
+COMPILED_CHUNK_RUNS = 32
 
 
 class _Parser(argparse.ArgumentParser):
@@ -50,6 +56,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument('--limit', type=int, metavar='N', help='fly only the first N runs')
     p.add_argument('--export-run', nargs=2, metavar=('RUN_ID', 'FILE.yaml'),
                    help='write one run as a scenario file (for fts-sim, fts-bringup) and stop')
+    p.add_argument('--scalar', action='store_true',
+                   help="fly with fts-sim's scalar runner instead of the compiled kernel (the "
+                   'same rows, slower)')
     p.add_argument('--quiet', action='store_true', help='print nothing but errors')
     return p
 
@@ -167,9 +176,15 @@ def _campaign(args: argparse.Namespace) -> int:
         _say(args.quiet, f'run {run_id} written to {path}')
         return 0
 
+    if args.scalar:
+        from fts_aerial.campaign.rows import fly_chunk as task
+        chunk_size, kernel = SCALAR_CHUNK_RUNS, 'scalar'
+    else:
+        from fts_aerial.campaign.batch import fly_chunk_compiled as task
+        chunk_size, kernel = COMPILED_CHUNK_RUNS, 'compiled'
     try:
-        engine: Any = (DaskEngine(args.scheduler) if args.scheduler is not None
-                       else LocalEngine(args.workers))
+        engine: Any = (DaskEngine(args.scheduler, task=task) if args.scheduler is not None
+                       else LocalEngine(args.workers, task=task))
     except ValueError as exc:
         return _fail(EXIT_USAGE, str(exc))
     out = Path(args.out) if args.out else Path('out') / 'campaigns' / campaign.name
@@ -177,7 +192,7 @@ def _campaign(args: argparse.Namespace) -> int:
     from fts_aerial.campaign.rows import ROW_KEYS
     store = ResultStore(out)
     try:
-        store.open(campaign, columns=ROW_KEYS, resume=args.resume)
+        store.open(campaign, columns=ROW_KEYS, resume=args.resume, chunk_runs=chunk_size)
     except StoreError as exc:
         return _fail(EXIT_USAGE, str(exc))
     except OSError as exc:
@@ -191,8 +206,13 @@ def _campaign(args: argparse.Namespace) -> int:
             engine.open()
     except EngineError as exc:
         return _fail(EXIT_FAILED, str(exc))
+    if todo and not args.scalar and isinstance(engine, LocalEngine):
+        from fts_aerial.campaign.batch import warm_up
+        took = warm_up()  # compiled once here; the workers load it from numba's cache
+        if took > 2.0:
+            _say(args.quiet, f'compiled the flight kernel in {took:.0f} s (cached for later)')
     _say(args.quiet, f'{campaign.name}: {len(runs)} runs ({len(runs) - len(todo)} already in '
-         f'{out}), {engine.describe()}')
+         f'{out}), {engine.describe()}, {kernel} kernel')
     progress = Progress(len(runs), len(runs) - len(todo), campaign.name, quiet=args.quiet)
 
     def persist(chunk: Any, rows: list[dict]) -> None:
@@ -223,7 +243,7 @@ def _campaign(args: argparse.Namespace) -> int:
     rows = store.rows(ids)
     summary = summarize(campaign, rows, scenario_s=scenario_seconds(campaign, runs),
                         wall_s=store.wall_s(), engine=engine.kind.value,
-                        workers=engine.workers)
+                        workers=engine.workers, kernel=kernel)
     summary_path = write_summary(summary, out / 'summary.json')
     figures = write_figures(campaign.name, rows, summary, out)
     _say(args.quiet, f'{len(rows)} runs in {runs_path}, summary in {summary_path}'

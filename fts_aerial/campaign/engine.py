@@ -158,7 +158,7 @@ class LocalEngine:
         context = multiprocessing.get_context('forkserver')
         # workers fork from a server that has imported the flight code once (a new pool after a
         # lost worker starts in milliseconds); a no-op once the server runs
-        context.set_forkserver_preload(['fts_aerial.campaign.rows'])
+        context.set_forkserver_preload(['fts_aerial.campaign.rows', task.__module__])
         while todo:
             pool = ProcessPoolExecutor(max_workers=min(self.workers, len(todo)),
                                        mp_context=context, initializer=_worker_start,

@@ -31,23 +31,56 @@ and frame loss.
 
 from __future__ import annotations
 
+import hashlib
 import math
+import os
+import sys
+from pathlib import Path
 
 import numba
 import numpy as np
+from numba.core import config as numba_config
 from numba.extending import register_jitable
 
-from fts_aerial.core import controllers, damage, estimator, ftdo, plant, vec3, world
+from fts_aerial.core import controllers, damage, estimator, ftdo, jit, plant, vec3, world
 from fts_aerial.core.jit import JITABLE
 
 __all__ = ['fly_compiled', 'ROW_FIELDS', 'STATUS_OK', 'STATUS_LEFT_BOX', 'STATUS_NON_FINITE']
 
-for _fn in JITABLE:
-    register_jitable(_fn)
-del _fn
+for _fn, _inline in JITABLE:
+    register_jitable(inline='always' if _inline else 'never')(_fn)
+del _fn, _inline
 
 # the modules whose functions the kernel calls (imported for their @jitable marks)
-_MODULES = (controllers, damage, estimator, ftdo, plant, vec3, world)
+_MODULES = (controllers, damage, estimator, ftdo, jit, plant, vec3, world)
+
+
+def _cache_dir() -> str | None:
+    """Where numba keeps this kernel's machine code: a directory per version of the sources.
+
+    numba's own cache checks only the decorated function's file, not the core functions it
+    compiles in, so a cache beside this module could serve code of an older core. The
+    directory name is a hash of every source involved (and numba's version) instead;
+    ``FTS_NUMBA_CACHE`` moves its parent (default ``~/.cache/fts_aerial/numba``). None (no
+    caching, a compile per process) when it cannot be created.
+    """
+    digest = hashlib.sha256(numba.__version__.encode())
+    for module in (*_MODULES, sys.modules[__name__]):
+        digest.update(Path(module.__file__).read_bytes())
+    parent = os.environ.get('FTS_NUMBA_CACHE') or os.path.join(
+        os.path.expanduser('~'), '.cache', 'fts_aerial', 'numba')
+    path = os.path.join(parent, digest.hexdigest()[:16])
+    try:
+        os.makedirs(path, exist_ok=True)
+    except OSError:
+        return None
+    return path if os.access(path, os.W_OK) else None
+
+
+_CACHE_DIR = _cache_dir()
+_USER_CACHE_DIR = numba_config.CACHE_DIR
+numba_config.CACHE_DIR = _CACHE_DIR or ''  # read as each function below is decorated
+_njit = numba.njit(cache=_CACHE_DIR is not None)
 
 #: the columns of the recorded rows (one per command sent, as the runner's log records them)
 ROW_FIELDS = ('t_ns', 'x', 'y', 'z', 'goal_x', 'goal_y', 'goal_z', 'theta_x', 'theta_y',
@@ -65,7 +98,7 @@ _RING = 64  # captured frames not yet delivered, at most (latency / frame period
 _GOAL, _FAILSAFE, _SILENT = 2, 3, 4
 
 
-@numba.njit(cache=True)
+@_njit
 def _in_windows(t_ns, windows):
     for i in range(windows.shape[0]):
         if windows[i, 0] <= t_ns < windows[i, 1]:
@@ -73,12 +106,12 @@ def _in_windows(t_ns, windows):
     return False
 
 
-@numba.njit(cache=True)
+@_njit
 def _finite3(a):
     return math.isfinite(a[0]) and math.isfinite(a[1]) and math.isfinite(a[2])
 
 
-@numba.njit(cache=True)
+@_njit
 def _finite9(a):
     for i in range(9):
         if not math.isfinite(a[i]):
@@ -86,7 +119,7 @@ def _finite9(a):
     return True
 
 
-@numba.njit(cache=True)
+@_njit
 def _finite_y(y):
     for i in range(17):
         if not math.isfinite(y[i]):
@@ -94,7 +127,7 @@ def _finite_y(y):
     return True
 
 
-@numba.njit(cache=True)
+@_njit
 def fly_compiled(c, y0, duration_ns, stop_box_m, ctrl_f, ctrl_v, ctrl_m, law, uses_observer,
                  obs_f, obs_v, sgn, sup_f, est_f, mix_inv, mix_rows, mix_sq, damage_ns,
                  damage_rows, frame_ns, latency_ns, mocap_f, normals, uniforms, dropouts_ns,
@@ -464,7 +497,7 @@ def fly_compiled(c, y0, duration_ns, stop_box_m, ctrl_f, ctrl_v, ctrl_m, law, us
     return rows, status, frames_lost
 
 
-@numba.njit(cache=True)
+@_njit
 def _send(thrust, torque, fhat, that, goal, y, inv, nominal, actual, sq_min, sq_max, t_ns,
           has_est, out, rows, failsafe):
     """Mixer.apply on a command, and the runner's record of it; (f, tau) applied, rows."""
@@ -489,3 +522,6 @@ def _send(thrust, torque, fhat, that, goal, y, inv, nominal, actual, sq_min, sq_
         r[25] = 1.0 if failsafe else 0.0
         rows += 1
     return f_act, (a1, a2, a3), rows
+
+
+numba_config.CACHE_DIR = _USER_CACHE_DIR

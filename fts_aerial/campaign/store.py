@@ -189,8 +189,11 @@ class ResultStore:
 
     # ---- opening
 
-    def open(self, campaign: Any, *, columns: Sequence[str], resume: bool) -> 'ResultStore':
+    def open(self, campaign: Any, *, columns: Sequence[str], resume: bool,
+             chunk_runs: int = CHUNK_RUNS) -> 'ResultStore':
         """Take the folder for ``campaign``.
+
+        A new folder groups ``chunk_runs`` runs a chunk; a resumed one keeps its own grouping.
 
         A new or empty folder is set up. A folder that already holds results is taken only
         with ``resume`` and only if it holds this same campaign (same fingerprint); its
@@ -217,7 +220,7 @@ class ResultStore:
             if self._chunk_files():
                 raise StoreError(self.directory, 'holds chunks but no campaign.json: not a '
                                  'campaign folder of this version; choose another --out')
-            self.chunk_runs = CHUNK_RUNS
+            self.chunk_runs = int(chunk_runs)
             write_json_atomic(info_path, {
                 'format': FORMAT, 'name': campaign.name, 'source': str(campaign.source),
                 'fingerprint': self.fingerprint, 'runs': len(campaign.runs),

@@ -34,7 +34,7 @@ __all__ = ['SUMMARY_KEYS', 'TABLE_II', 'TABLE_II_CASE', 'PAPER_CAMPAIGN', 'summa
            'scenario_seconds']
 
 SUMMARY_KEYS = ('campaign', 'runs', 'scenario_seconds', 'wall_s', 'throughput_scenario_s_per_s',
-                'engine', 'workers', 'cases')
+                'engine', 'workers', 'kernel', 'cases')
 
 PAPER_CAMPAIGN = 'paper_experiment'
 TABLE_II_CASE = 'fig7d_one'
@@ -136,8 +136,13 @@ def scenario_seconds(campaign: Any, runs: Sequence[Any]) -> float:
 
 
 def summarize(campaign: Any, rows: Sequence[Mapping[str, Any]], *, scenario_s: float,
-              wall_s: float, engine: str, workers: int) -> dict[str, Any]:
-    """The summary of a campaign's rows (keys :data:`SUMMARY_KEYS`)."""
+              wall_s: float, engine: str, workers: int, kernel: str = 'compiled'
+              ) -> dict[str, Any]:
+    """The summary of a campaign's rows (keys :data:`SUMMARY_KEYS`).
+
+    ``kernel``: what flew the runs, ``compiled`` (:mod:`fts_aerial.campaign.kernel`) or
+    ``scalar`` (the runner of ``fts-sim``).
+    """
     params = list(campaign.runs[0].params) if campaign.runs else []
     metrics = metric_columns(rows, params)
     damage = damage_columns(rows)
@@ -174,6 +179,7 @@ def summarize(campaign: Any, rows: Sequence[Mapping[str, Any]], *, scenario_s: f
         'throughput_scenario_s_per_s': throughput,
         'engine': str(engine),
         'workers': int(workers),
+        'kernel': str(kernel),
         'cases': cases,
     }
 

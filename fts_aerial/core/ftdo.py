@@ -47,9 +47,11 @@ def _residual(kind: int, u: float, mag: float, p1: float, p2: float, p3: float, 
     p4 = beta); ``_TANH``: u - p1 tanh(p2 (mag - u)) (p1 = lim, p2 = k).
     """
     if kind == _E:
-        val = u + p1 * u ** p3 + p2 * u ** p4 - mag
-        steep = p1 * p3 * u ** (p3 - 1.0) if u > 0.0 else math.inf
-        return val, 1.0 + steep + p2 * p4 * u ** (p4 - 1.0)
+        ua, ub = u ** p3, u ** p4
+        val = u + p1 * ua + p2 * ub - mag
+        if not u > 0.0:
+            return val, math.inf
+        return val, 1.0 + (p1 * p3 * ua + p2 * p4 * ub) / u
     th = math.tanh(p2 * (mag - u))
     return u - p1 * th, 1.0 + p1 * p2 * (1.0 - th * th)
 

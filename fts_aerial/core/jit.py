@@ -17,11 +17,17 @@ __all__ = ['jitable', 'JITABLE']
 
 F = TypeVar('F', bound=Callable)
 
-#: every function marked so far, in the order the modules defined them
-JITABLE: list[Callable] = []
+#: every function marked so far, in the order the modules defined them, and whether the
+#: compiler should inline it into its callers (the small ones of the 1 kHz plant step)
+JITABLE: list[tuple[Callable, bool]] = []
 
 
-def jitable(fn: F) -> F:
-    """Mark ``fn`` as compilable by the campaign engine; returns ``fn`` itself."""
-    JITABLE.append(fn)
-    return fn
+def jitable(fn: F | None = None, *, inline: bool = False) -> F | Callable[[F], F]:
+    """Mark ``fn`` as compilable by the campaign engine; returns ``fn`` itself.
+
+    ``@jitable`` or ``@jitable(inline=True)``.
+    """
+    def mark(f: F) -> F:
+        JITABLE.append((f, inline))
+        return f
+    return mark(fn) if fn is not None else mark

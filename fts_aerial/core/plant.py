@@ -244,7 +244,7 @@ def plant_constants(vehicle: VehicleParams) -> tuple[float, ...]:
             *(float(v) for v in j.ravel()), *(float(v) for v in np.linalg.inv(j).ravel()))
 
 
-@jitable
+@jitable(inline=True)
 def plant_deriv(c: tuple[float, ...], y: tuple[float, ...], k: tuple[float, ...], h: float,
                 u: tuple[float, ...]) -> tuple[float, ...]:
     """The state derivative of (1)-(8) at the RK4 stage y + h k (h = 0: at y; positions unused).
@@ -333,11 +333,36 @@ def rk4_advance(c: tuple[float, ...], y: tuple[float, ...], u: tuple[float, ...]
     return y
 
 
-@jitable
+@jitable(inline=True)
 def _rk4_combine(y: tuple[float, ...], k1: tuple[float, ...], k2: tuple[float, ...],
                  k3: tuple[float, ...], k4: tuple[float, ...], h6: float) -> tuple[float, ...]:
     """y + h/6 (k1 + 2 k2 + 2 k3 + k4), quaternion renormalised."""
-    a = [y[i] + h6 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]) for i in range(17)]
-    qn = 1.0 / math.sqrt(a[10] ** 2 + a[11] ** 2 + a[12] ** 2 + a[13] ** 2)
-    return (a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7], a[8], a[9], a[10] * qn, a[11] * qn,
-            a[12] * qn, a[13] * qn, a[14], a[15], a[16])
+    (a0, a1, a2, a3, a4, a5, a6, a7, a8, a9, a10, a11, a12, a13, a14, a15, a16) = y
+    return _renormalised(
+        a0 + h6 * (k1[0] + 2.0 * (k2[0] + k3[0]) + k4[0]),
+        a1 + h6 * (k1[1] + 2.0 * (k2[1] + k3[1]) + k4[1]),
+        a2 + h6 * (k1[2] + 2.0 * (k2[2] + k3[2]) + k4[2]),
+        a3 + h6 * (k1[3] + 2.0 * (k2[3] + k3[3]) + k4[3]),
+        a4 + h6 * (k1[4] + 2.0 * (k2[4] + k3[4]) + k4[4]),
+        a5 + h6 * (k1[5] + 2.0 * (k2[5] + k3[5]) + k4[5]),
+        a6 + h6 * (k1[6] + 2.0 * (k2[6] + k3[6]) + k4[6]),
+        a7 + h6 * (k1[7] + 2.0 * (k2[7] + k3[7]) + k4[7]),
+        a8 + h6 * (k1[8] + 2.0 * (k2[8] + k3[8]) + k4[8]),
+        a9 + h6 * (k1[9] + 2.0 * (k2[9] + k3[9]) + k4[9]),
+        a10 + h6 * (k1[10] + 2.0 * (k2[10] + k3[10]) + k4[10]),
+        a11 + h6 * (k1[11] + 2.0 * (k2[11] + k3[11]) + k4[11]),
+        a12 + h6 * (k1[12] + 2.0 * (k2[12] + k3[12]) + k4[12]),
+        a13 + h6 * (k1[13] + 2.0 * (k2[13] + k3[13]) + k4[13]),
+        a14 + h6 * (k1[14] + 2.0 * (k2[14] + k3[14]) + k4[14]),
+        a15 + h6 * (k1[15] + 2.0 * (k2[15] + k3[15]) + k4[15]),
+        a16 + h6 * (k1[16] + 2.0 * (k2[16] + k3[16]) + k4[16]))
+
+
+@jitable(inline=True)
+def _renormalised(a0: float, a1: float, a2: float, a3: float, a4: float, a5: float, a6: float,
+                  a7: float, a8: float, a9: float, qw: float, qx: float, qy: float, qz: float,
+                  a14: float, a15: float, a16: float) -> tuple[float, ...]:
+    """The state with its quaternion scaled back to unit length."""
+    qn = 1.0 / math.sqrt(qw ** 2 + qx ** 2 + qy ** 2 + qz ** 2)
+    return (a0, a1, a2, a3, a4, a5, a6, a7, a8, a9, qw * qn, qx * qn, qy * qn, qz * qn, a14,
+            a15, a16)
