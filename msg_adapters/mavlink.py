@@ -27,7 +27,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from fts_aerial.core import vec3
+from fts_aerial.core import autopilot, vec3
 from fts_aerial.core.command import AttitudeThrustCommand
 from fts_aerial.core.so3 import project_to_so3, quat_to_rot, rot_to_quat
 
@@ -132,22 +132,19 @@ class ThrustModel:
         if self.hover_throttle >= 1.0:
             raise ValueError('hover_throttle must be below 1')
 
+    @property
+    def _params(self) -> tuple[int, float, float, float]:
+        kind = autopilot.THRUST_HOVER if self.kind is ThrustKind.HOVER else \
+            autopilot.THRUST_QUADRATIC
+        return kind, self.hover_thrust_n, self.hover_throttle, self.max_thrust_n
+
     def normalise(self, thrust_n: float) -> float:
         """N -> [0, 1] (clamped; non-finite -> 0)."""
-        if not math.isfinite(thrust_n) or thrust_n <= 0.0:
-            return 0.0
-        if self.kind is ThrustKind.HOVER:
-            u = self.hover_throttle * thrust_n / self.hover_thrust_n
-        else:
-            u = math.sqrt(thrust_n / self.max_thrust_n)
-        return min(1.0, max(0.0, u))
+        return autopilot.thrust_normalise(*self._params, float(thrust_n))
 
     def newtons(self, normalised: float) -> float:
         """[0, 1] -> N (the input clamped first)."""
-        u = min(1.0, max(0.0, normalised)) if math.isfinite(normalised) else 0.0
-        if self.kind is ThrustKind.HOVER:
-            return u * self.hover_thrust_n / self.hover_throttle
-        return u * u * self.max_thrust_n
+        return autopilot.thrust_newtons(*self._params, float(normalised))
 
 
 @dataclass(frozen=True)
@@ -165,21 +162,7 @@ class AttitudeTarget:
 
 def limit_tilt(r_enu: np.ndarray, tilt_max_rad: float) -> np.ndarray:
     """R_d with its thrust axis tilted at most ``tilt_max_rad`` from vertical (yaw kept)."""
-    z = r_enu[:, 2]
-    tilt = math.acos(max(-1.0, min(1.0, float(z[2]))))
-    if tilt <= tilt_max_rad:
-        return r_enu
-    horiz = np.array([z[0], z[1], 0.0])
-    n = float(np.linalg.norm(horiz))
-    horiz = horiz / n if n > 1e-12 else np.array([1.0, 0.0, 0.0])
-    z_new = math.sin(tilt_max_rad) * horiz + np.array([0.0, 0.0, math.cos(tilt_max_rad)])
-    x_old = r_enu[:, 0]
-    y_new = np.cross(z_new, x_old)
-    if np.linalg.norm(y_new) < 1e-9:
-        y_new = np.cross(z_new, r_enu[:, 1])
-        y_new = np.cross(y_new, z_new)
-    y_new /= np.linalg.norm(y_new)
-    return np.column_stack([np.cross(y_new, z_new), y_new, z_new])
+    return vec3.matrix(autopilot.limit_tilt(vec3.mat(r_enu), float(tilt_max_rad)))
 
 
 def encode_attitude_target(cmd: AttitudeThrustCommand, model: ThrustModel, *, type_mask: int,

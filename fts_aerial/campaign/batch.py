@@ -19,6 +19,7 @@ from fts_aerial.analysis.series import RunSeries
 from fts_aerial.campaign.kernel import STATUS_OK, fly_compiled
 from fts_aerial.campaign.rows import NAN, METRIC_COLUMNS, columns_from_series, damage_marks, \
     row_of
+from fts_aerial.core.autopilot import AutopilotGains
 from fts_aerial.core.controllers import OUTER_LAWS, make_controller
 from fts_aerial.core.damage import Mixer, mixer_matrix, blade_damage_coefficients
 from fts_aerial.core.params import Switching
@@ -102,6 +103,11 @@ def _pack(scenario: Any, controller: str, stop_box_m: float | None) -> tuple:
     mocap_f = np.array([mc.dropout_probability, mc.orientation_noise_std_rad,
                         mc.position_noise_std_m])
     sgn = obs.switching is Switching.SGN
+    loop, ap = scenario.attitude_loop, AutopilotGains()
+    ap_f = np.zeros(8) if loop is None else np.array([
+        1.0, loop.period_ns, loop.tilt_max_rad, loop.thrust_model, loop.hover_throttle,
+        veh.max_thrust_n, ap.rate_max_rad_s, ap.integral_max])
+    ap_v = np.array([ap.k_att, ap.k_rate_p, ap.k_rate_i, ap.k_rate_d], dtype=float)
     rows = 2 * duration_ns // rate_ns + 16
     out = np.zeros((rows, 26))
     return (plant_constants(veh), y0, duration_ns,
@@ -109,7 +115,7 @@ def _pack(scenario: Any, controller: str, stop_box_m: float | None) -> tuple:
             OUTER_LAWS[controller], ctrl.uses_observer, obs_f, obs_v, sgn, sup_f, est_f,
             np.array(mixer._nominal_inv_rows), np.array(mixer._nominal_rows), mix_sq, damage_ns,
             damage_rows, mc.period_ns, mc.latency_ns, mocap_f, normals, uniforms, windows[0],
-            windows[1], out)
+            windows[1], ap_f, ap_v, out)
 
 
 def fly_scenario_compiled(scenario: Any, controller: str, stop_box_m: float | None = None

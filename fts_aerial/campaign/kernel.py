@@ -17,7 +17,11 @@ only what the campaign's metrics read. Every equation it evaluates is a core fun
 - control (24)-(37): :func:`~fts_aerial.core.controllers.geometric_step`, the failsafe's
   :func:`~fts_aerial.core.controllers.level_hold_step`;
 - rotors (Remark 2): :func:`~fts_aerial.core.damage.mixer_speeds`,
-  :func:`~fts_aerial.core.damage.mixer_wrench`.
+  :func:`~fts_aerial.core.damage.mixer_wrench`;
+- the attitude loop (``scenario.attitude_loop``): :func:`~fts_aerial.core.autopilot.limit_tilt`,
+  :func:`~fts_aerial.core.autopilot.thrust_normalise`,
+  :func:`~fts_aerial.core.autopilot.thrust_newtons`,
+  :func:`~fts_aerial.core.autopilot.rate_loop_torque`.
 
 What is written here is the bookkeeping around them, mirroring the scalar classes it stands for
 (:class:`~fts_aerial.core.estimator.Estimator`, :class:`~fts_aerial.core.ftdo.Ftdo`,
@@ -42,7 +46,8 @@ import numpy as np
 from numba.core import config as numba_config
 from numba.extending import register_jitable
 
-from fts_aerial.core import controllers, damage, estimator, ftdo, jit, plant, vec3, world
+from fts_aerial.core import (autopilot, controllers, damage, estimator, ftdo, jit, plant, vec3,
+                             world)
 from fts_aerial.core.jit import JITABLE
 
 __all__ = ['fly_compiled', 'ROW_FIELDS', 'STATUS_OK', 'STATUS_LEFT_BOX', 'STATUS_NON_FINITE']
@@ -52,7 +57,7 @@ for _fn, _inline in JITABLE:
 del _fn, _inline
 
 # the modules whose functions the kernel calls (imported for their @jitable marks)
-_MODULES = (controllers, damage, estimator, ftdo, jit, plant, vec3, world)
+_MODULES = (autopilot, controllers, damage, estimator, ftdo, jit, plant, vec3, world)
 
 
 def _cache_dir() -> str | None:
@@ -131,7 +136,7 @@ def _finite_y(y):
 def fly_compiled(c, y0, duration_ns, stop_box_m, ctrl_f, ctrl_v, ctrl_m, law, uses_observer,
                  obs_f, obs_v, sgn, sup_f, est_f, mix_inv, mix_rows, mix_sq, damage_ns,
                  damage_rows, frame_ns, latency_ns, mocap_f, normals, uniforms, dropouts_ns,
-                 occlusions_ns, out):
+                 occlusions_ns, ap_f, ap_v, out):
     """Fly one run; returns (rows recorded into ``out``, status, frames lost).
 
     Arguments (all SI, frames as in the runner; packed by :mod:`fts_aerial.campaign.batch`):
@@ -145,7 +150,9 @@ def fly_compiled(c, y0, duration_ns, stop_box_m, ctrl_f, ctrl_v, ctrl_m, law, us
     tolerance); the mixer's nominal inverse and rows, (sq_min, sq_max); damage instants [ns]
     and the actual mixer rows after each; the mocap grid and latency [ns], ``mocap_f``
     (dropout probability, orientation and position noise std), the frames' draws, the
-    dropout and occlusion windows [ns]; ``out``
+    dropout and occlusion windows [ns]; ``ap_f`` (attitude loop on, its period [ns], tilt
+    clamp [rad], thrust model kind, hover throttle, f_max [N], rate clamp, integral clamp) and
+    ``ap_v`` (K_att, K_p, K_i, K_d) of the attitude loop; ``out``
     (rows, 26) receives :data:`ROW_FIELDS`.
     """
     # -- settings
@@ -180,6 +187,13 @@ def fly_compiled(c, y0, duration_ns, stop_box_m, ctrl_f, ctrl_v, ctrl_m, law, us
     sq_min, sq_max = mix_sq[0], mix_sq[1]
     dropout_p, s_rot, s_pos = mocap_f[0], mocap_f[1], mocap_f[2]
     zero3 = (0.0, 0.0, 0.0)
+    loop_on, ap_period_ns, tilt_max = ap_f[0] > 0.5, int(ap_f[1]), ap_f[2]
+    thrust_kind, hover_throttle, max_thrust = int(ap_f[3]), ap_f[4], ap_f[5]
+    ap_rate_max, ap_i_max = ap_f[6], ap_f[7]
+    k_att = (ap_v[0, 0], ap_v[0, 1], ap_v[0, 2])
+    ap_kp = (ap_v[1, 0], ap_v[1, 1], ap_v[1, 2])
+    ap_ki = (ap_v[2, 0], ap_v[2, 1], ap_v[2, 2])
+    ap_kd = (ap_v[3, 0], ap_v[3, 1], ap_v[3, 2])
     goal = (ctrl_v[2, 0], ctrl_v[2, 1], ctrl_v[2, 2])
     start = (y0[0], y0[1], y0[2])
 
@@ -226,6 +240,13 @@ def fly_compiled(c, y0, duration_ns, stop_box_m, ctrl_f, ctrl_v, ctrl_m, law, us
     has_a_chi_prev, a_chi_prev = False, zero3
     c_xi, c_delta, c_e, c_in, c_step, c_init = zero3, zero3, zero3, zero3, zero3, False
     o_xi, o_delta, o_e, o_in, o_step, o_init = zero3, zero3, zero3, zero3, zero3, False
+
+    # -- the attitude loop: setpoint, autopilot memory, what its last period made the rotors do
+    sp_r, sp_f, has_sp = vec3.IDENTITY, 0.0, False
+    ap_int, ap_e_prev, ap_has_prev = zero3, zero3, False
+    next_ap = 0
+    last_mix = _mix(0.0, zero3, inv, nominal, actual, sq_min, sq_max)
+    has_mix = False
 
     # -- runner
     last_state_ns, has_last_state = 0, False
@@ -443,10 +464,16 @@ def fly_compiled(c, y0, duration_ns, stop_box_m, ctrl_f, ctrl_v, ctrl_m, law, us
                 continue
             has_last_out, last_fhat, last_that, last_vgoal = True, fhat, tau_dis, gamma_d
             last_state_ns, has_last_state = t_ns, True
-            # send: Mixer.apply, the zero-order hold, the runner's record
-            applied_f, applied_tau, rows = _send(thrust, torque, fhat, tau_dis, goal, y, inv,
-                                                 nominal, actual, sq_min, sq_max, t_ns, has_est,
-                                                 out, rows, False)
+            # the runner's send: the rotors (or the autopilot's setpoint), and the record
+            mix = _mix(thrust, torque, inv, nominal, actual, sq_min, sq_max)
+            if not loop_on:
+                applied_f, applied_tau = mix[8], (mix[9], mix[10], mix[11])
+            else:
+                sp_r, sp_f, has_sp = _setpoint(r_d, thrust, tilt_max, thrust_kind, hover_n,
+                                               hover_throttle, max_thrust)
+                if has_mix:
+                    mix = last_mix
+            rows = _record(out, rows, has_est, t_ns, y, goal, fhat, tau_dis, mix, False)
         if has_last_state and t_ns >= next_tick:
             if t_ns - last_state_ns > stale_s * _NS:
                 # Supervisor.on_tick
@@ -469,10 +496,30 @@ def fly_compiled(c, y0, duration_ns, stop_box_m, ctrl_f, ctrl_v, ctrl_m, law, us
                         if math.isfinite(thrust) and _finite3(torque) and _finite9(r_d) \
                                 and _finite3(vgoal) and _finite3(fhat_fs) and \
                                 _finite3(that_fs):
-                            applied_f, applied_tau, rows = _send(
-                                thrust, torque, fhat_fs, that_fs, goal, y, inv, nominal,
-                                actual, sq_min, sq_max, t_ns, has_est, out, rows, True)
+                            mix = _mix(thrust, torque, inv, nominal, actual, sq_min, sq_max)
+                            if not loop_on:
+                                applied_f, applied_tau = mix[8], (mix[9], mix[10], mix[11])
+                            else:
+                                sp_r, sp_f, has_sp = _setpoint(r_d, thrust, tilt_max,
+                                                               thrust_kind, hover_n,
+                                                               hover_throttle, max_thrust)
+                                if has_mix:
+                                    mix = last_mix
+                            rows = _record(out, rows, has_est, t_ns, y, goal, fhat_fs, that_fs,
+                                           mix, True)
             next_tick = t_ns + half_period_ns
+        if loop_on and t_ns >= next_ap:  # one period of the autopilot, on the true state
+            if has_sp:
+                tau_ap, ap_int, ap_e_prev = autopilot.rate_loop_torque(
+                    j, k_att, ap_kp, ap_ki, ap_kd, ap_rate_max, ap_i_max,
+                    vec3.quat_to_rot((y[10], y[11], y[12], y[13])), (y[14], y[15], y[16]), sp_r,
+                    zero3, ap_int, ap_e_prev, ap_has_prev, ap_period_ns * 1e-9)
+                ap_has_prev = True
+                last_mix, has_mix = _mix(sp_f, tau_ap, inv, nominal, actual, sq_min,
+                                         sq_max), True
+                applied_f = last_mix[8]
+                applied_tau = (last_mix[9], last_mix[10], last_mix[11])
+            next_ap += ap_period_ns
         if t_ns >= duration_ns:
             break
         t_next = min(next_frame, duration_ns)
@@ -482,6 +529,8 @@ def fly_compiled(c, y0, duration_ns, stop_box_m, ctrl_f, ctrl_v, ctrl_m, law, us
             t_next = min(t_next, ring_stamp[head % _RING] + latency_ns)
         if has_last_state:
             t_next = min(t_next, max(next_tick, last_state_ns + stale_ns_int + 1))
+        if loop_on:
+            t_next = min(t_next, next_ap)
         t_next = max(t_next, t_ns + 1)
         u = (applied_f, applied_tau[0], applied_tau[1], applied_tau[2], 0.0, 0.0, 0.0, 0.0,
              0.0, 0.0)
@@ -498,30 +547,49 @@ def fly_compiled(c, y0, duration_ns, stop_box_m, ctrl_f, ctrl_v, ctrl_m, law, us
 
 
 @_njit
-def _send(thrust, torque, fhat, that, goal, y, inv, nominal, actual, sq_min, sq_max, t_ns,
-          has_est, out, rows, failsafe):
-    """Mixer.apply on a command, and the runner's record of it; (f, tau) applied, rows."""
+def _mix(thrust, torque, inv, nominal, actual, sq_min, sq_max):
+    """Mixer.apply: (w1..w4 [rad/s], nominal f, tau (3), actual f, tau (3))."""
     w1, w2, w3, w4, _ = damage.mixer_speeds(inv, sq_min, sq_max, thrust, torque[0], torque[1],
                                             torque[2])
     s1, s2, s3, s4 = w1 * w1, w2 * w2, w3 * w3, w4 * w4
     f_nom, n1, n2, n3 = damage.mixer_wrench(nominal, s1, s2, s3, s4)
     f_act, a1, a2, a3 = damage.mixer_wrench(actual, s1, s2, s3, s4)
-    if has_est and rows < out.shape[0]:
-        rot = vec3.quat_to_rot((y[10], y[11], y[12], y[13]))
-        df = f_act - f_nom
-        r = out[rows]
-        r[0] = t_ns
-        r[1], r[2], r[3] = y[0], y[1], y[2]
-        r[4], r[5], r[6] = goal
-        r[7], r[8] = y[6], y[7]
-        r[9], r[10], r[11], r[12] = w1, w2, w3, w4
-        r[13], r[14], r[15] = fhat
-        r[16], r[17], r[18] = df * rot[2], df * rot[5], df * rot[8]
-        r[19], r[20], r[21] = that
-        r[22], r[23], r[24] = a1 - n1, a2 - n2, a3 - n3
-        r[25] = 1.0 if failsafe else 0.0
-        rows += 1
-    return f_act, (a1, a2, a3), rows
+    return (w1, w2, w3, w4, f_nom, n1, n2, n3, f_act, a1, a2, a3)
+
+
+@_njit
+def _setpoint(r_d, thrust, tilt_max, kind, hover_n, hover_throttle, max_thrust):
+    """The attitude target a command becomes: (R_sp, thrust [N], True).
+
+    R_sp is R_d tilt-clamped, the thrust clamped to [0, f_max] and sent through the thrust
+    model both ways.
+    """
+    f = min(max(thrust, 0.0), max_thrust)
+    f = autopilot.thrust_newtons(kind, hover_n, hover_throttle, max_thrust,
+                                 autopilot.thrust_normalise(kind, hover_n, hover_throttle,
+                                                            max_thrust, f))
+    return autopilot.limit_tilt(r_d, tilt_max), f, True
+
+
+@_njit
+def _record(out, rows, has_est, t_ns, y, goal, fhat, that, mix, failsafe):
+    """The runner's record of a command sent at ``t_ns``; the rows recorded so far."""
+    if not has_est or rows >= out.shape[0]:
+        return rows
+    rot = vec3.quat_to_rot((y[10], y[11], y[12], y[13]))
+    df = mix[8] - mix[4]
+    r = out[rows]
+    r[0] = t_ns
+    r[1], r[2], r[3] = y[0], y[1], y[2]
+    r[4], r[5], r[6] = goal
+    r[7], r[8] = y[6], y[7]
+    r[9], r[10], r[11], r[12] = mix[0], mix[1], mix[2], mix[3]
+    r[13], r[14], r[15] = fhat
+    r[16], r[17], r[18] = df * rot[2], df * rot[5], df * rot[8]
+    r[19], r[20], r[21] = that
+    r[22], r[23], r[24] = mix[9] - mix[5], mix[10] - mix[6], mix[11] - mix[7]
+    r[25] = 1.0 if failsafe else 0.0
+    return rows + 1
 
 
 numba_config.CACHE_DIR = _USER_CACHE_DIR

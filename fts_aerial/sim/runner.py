@@ -4,7 +4,10 @@ Plant at 1 kHz (RK4 substeps of 1 ms), the world model of :mod:`fts_aerial.core.
 with noise, latency, dropouts, occlusions and frame loss; the IMU; the damage events), the
 estimator the live node uses, the controller behind the live node's
 :class:`~fts_aerial.core.supervisor.Supervisor` (take-over, decimation, resync, the stale-state
-failsafe) on each delivered state, zero-order hold, the damaged mixer.
+failsafe) on each delivered state, zero-order hold, the damaged mixer. With
+``scenario.attitude_loop`` the commands reach the mixer through the autopilot model of
+:mod:`fts_aerial.core.autopilot` (tilt clamp, thrust model, attitude and rate loops on the true
+state at the autopilot's rate), as through the MAVLink chain.
 
 All times are int nanoseconds on one grid so that logs, bags and metrics line up exactly.
 """
@@ -19,6 +22,8 @@ from typing import Callable
 import numpy as np
 
 from fts_aerial.core import vec3
+from fts_aerial.core.autopilot import (AttitudeRateController, limit_tilt, thrust_newtons,
+                                       thrust_normalise)
 from fts_aerial.core.controllers import ControlStep, GeometricController, make_controller
 from fts_aerial.core.damage import Mixer, MixerOutput
 from fts_aerial.core.estimator import Estimator, EstimatorOutput, SwingStatus
@@ -150,13 +155,33 @@ def run_closed_loop(scenario: Scenario, controller: str | GeometricController, *
     report_every = max(1, duration_ns // 20)
     next_report = report_every
 
+    loop = scenario.attitude_loop
+    autopilot = AttitudeRateController(veh.inertia) if loop is not None else None
+    thrust_model = None if loop is None else (loop.thrust_model, veh.hover_thrust_n,
+                                              loop.hover_throttle, veh.max_thrust_n)
+    setpoint: tuple[vec3.Mat3, float] | None = None  # the autopilot's R_sp and thrust [N]
+    rotors: MixerOutput | None = None  # what the autopilot's last period made the rotors do
+    next_autopilot = 0
+
+    def apply(cmd: ControlStep) -> MixerOutput:
+        """A command reaches the vehicle: the rotors' wrench, or the autopilot's setpoint."""
+        nonlocal applied_thrust, applied_torque, setpoint
+        if loop is None or thrust_model is None:
+            rotor = mixer.apply(cmd.thrust_n, cmd.torque_nm)
+            applied_thrust, applied_torque = rotor.thrust_n, rotor.torque_nm
+            return rotor
+        thrust = min(max(cmd.thrust_n, 0.0), veh.max_thrust_n)
+        setpoint = (limit_tilt(cmd.rotation_desired, loop.tilt_max_rad),
+                    thrust_newtons(*thrust_model, thrust_normalise(*thrust_model, thrust)))
+        return rotors if rotors is not None else mixer.apply(cmd.thrust_n, cmd.torque_nm)
+
     def send(cmd: ControlStep, failsafe: bool) -> None:
-        nonlocal applied_thrust, applied_torque
-        rotor = mixer.apply(cmd.thrust_n, cmd.torque_nm)
         if cmd_latency_ns > 0:
             queued.append((t_ns + cmd_latency_ns, cmd))
+            rotor = rotors if loop is not None and rotors is not None else \
+                mixer.apply(cmd.thrust_n, cmd.torque_nm)
         else:
-            applied_thrust, applied_torque = rotor.thrust_n, rotor.torque_nm
+            rotor = apply(cmd)
         if est_out is not None:
             _record(log, t_ns, plant, est_out, sup.goal or sup.hold_position, cmd, rotor, mixer,
                     failsafe)
@@ -198,9 +223,15 @@ def run_closed_loop(scenario: Scenario, controller: str | GeometricController, *
                     send(cmd, True)
             next_tick = t_ns + half_period_ns
         while queued and queued[0][0] <= t_ns:
-            _, late_cmd = queued.popleft()
-            late = mixer.apply(late_cmd.thrust_n, late_cmd.torque_nm)
-            applied_thrust, applied_torque = late.thrust_n, late.torque_nm
+            apply(queued.popleft()[1])
+        if autopilot is not None and loop is not None and t_ns >= next_autopilot:
+            if setpoint is not None:
+                st = plant.state
+                tau = autopilot.torque(st.rotation, st.angular_velocity, vec3.matrix(setpoint[0]),
+                                       np.zeros(3), loop.period_ns * 1e-9)
+                rotors = mixer.apply(setpoint[1], tau)
+                applied_thrust, applied_torque = rotors.thrust_n, rotors.torque_nm
+            next_autopilot += loop.period_ns
         if t_ns >= duration_ns:
             break
         t_next = min(next_frame, duration_ns)
@@ -210,6 +241,8 @@ def run_closed_loop(scenario: Scenario, controller: str | GeometricController, *
             t_next = min(t_next, pending[0].stamp_ns + latency_ns)
         if queued:
             t_next = min(t_next, queued[0][0])
+        if loop is not None:
+            t_next = min(t_next, next_autopilot)
         if last_state_ns is not None:
             t_next = min(t_next, max(next_tick, last_state_ns + int(
                 sup.params.stale_timeout_s * NS) + 1))

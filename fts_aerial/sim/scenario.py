@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Sequence
 
+from fts_aerial.core.autopilot import AttitudeLoop, attitude_loop_from_fields
 from fts_aerial.core.estimator import EstimatorParams, estimator_params_from_mapping
 from fts_aerial.core.params import (ControllerGains, ParamsError, VehicleParams, deep_merge,
                                     Fields, gains_from_mapping, load_ros_parameters,
@@ -30,7 +31,12 @@ __all__ = ['DamageEvent', 'MocapModel', 'Scenario', 'WorldSpec', 'load_scenario'
 
 @dataclass(frozen=True)
 class Scenario:
-    """Everything one simulated flight needs."""
+    """Everything one simulated flight needs.
+
+    ``attitude_loop``: fly the commands through the autopilot model of
+    :class:`~fts_aerial.core.autopilot.AttitudeLoop` (as the MAVLink chain does) instead of
+    applying their torque directly.
+    """
 
     name: str
     source: str
@@ -48,6 +54,7 @@ class Scenario:
     estimator_file: str | None = None
     supervisor: SupervisorParams | None = None
     controller_file: str | None = None
+    attitude_loop: AttitudeLoop | None = None
 
     @property
     def world(self) -> 'WorldSpec':
@@ -72,7 +79,7 @@ class WorldSpec:
 
 #: keys of the ``scenario`` mapping that name the flight rather than the world
 FLIGHT_KEYS = ('name', 'vehicle_file', 'gains_file', 'estimator_file', 'controller_file',
-               'duration_s', 'goal_m')
+               'duration_s', 'goal_m', 'attitude_loop')
 
 
 def world_from_fields(f: Fields) -> WorldSpec:
@@ -193,6 +200,7 @@ def load_scenario(name_or_path: str | Path, overlays: Sequence[str | Path] = ())
     controller_file = path.parent / f.string('controller_file') if f.has('controller_file') \
         else find_params_file('controller.yaml')
     settings = controller_settings(controller_file, overlays)
+    loop = attitude_loop_from_fields(f.sub('attitude_loop')) if f.has('attitude_loop') else None
     scenario = Scenario(
         name=f.string('name'), source=source, vehicle=vehicle, gains=gains, duration_s=duration,
         initial_position_m=world.initial_position_m, initial_yaw_rad=world.initial_yaw_rad,
@@ -200,7 +208,7 @@ def load_scenario(name_or_path: str | Path, overlays: Sequence[str | Path] = ())
         damage=world.damage, mocap=world.mocap,
         vehicle_file=str(vehicle_file), gains_file=str(gains_file), estimator=estimator,
         estimator_file=None if estimator_file is None else str(estimator_file),
-        supervisor=settings.supervisor, controller_file=str(controller_file))
+        supervisor=settings.supervisor, controller_file=str(controller_file), attitude_loop=loop)
     f.finish()
     for key in ('vehicle', 'gains', 'estimator'):  # a self-contained file holds its own
         if root.has(key):
