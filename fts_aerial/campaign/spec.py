@@ -60,6 +60,7 @@ from typing import Any, Mapping
 
 import yaml
 
+from fts_aerial.core.autopilot import THRUST_HOVER
 from fts_aerial.core.controllers import CONTROLLERS
 from fts_aerial.core.params import ControllerGains, Fields, ParamsError, VehicleParams, \
     load_ros_parameters
@@ -514,6 +515,12 @@ def _scenario_document(sc: Scenario, file_name: str) -> dict[str, Any]:
         'damage': {'time_s': [e.time_s for e in sc.damage], 'rotor': [e.rotor for e in sc.damage],
                    'fraction': [e.fraction for e in sc.damage]},
         'mocap': mocap}
+    if sc.attitude_loop is not None:
+        loop = sc.attitude_loop
+        scenario['attitude_loop'] = {
+            'rate_hz': loop.rate_hz, 'tilt_max_deg': math.degrees(loop.tilt_max_rad),
+            'thrust_model': 'hover' if loop.thrust_model == THRUST_HOVER else 'quadratic',
+            'hover_throttle': loop.hover_throttle}
     # each node is given this file for what it reads (fts-bringup): the vehicle is every
     # node's, the scenario the plant's, the gains the controller's, the estimator settings the
     # estimator's; load_scenario reads them all

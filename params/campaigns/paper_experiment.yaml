@@ -2,8 +2,9 @@
 # of Sec. IV-A2, params/vehicle_f450.yaml) flies from (0, 0, 1.5) to (1.0, 1.2, 1.8) m on cut
 # propellers, controlled at 100 Hz with the gains of Sec. IV-A2, through a lab's motion
 # capture: the noise of mocap_noise_lab.yaml (0.5 mm, 0.1 deg) and 6 ms from capture to
-# delivery (a Qualisys-class system at 100-200 Hz). Every controller on every case, 20 noise
-# seeds each.
+# delivery (a Qualisys-class system at 100-200 Hz), and through PX4's attitude loop as in the
+# lab (attitude_loop_px4.yaml: the model the emulated PX4 of fts-bringup's sitl profile runs).
+# Every controller on every case, 20 noise seeds each.
 #
 # Rotors are numbered as the mixer of Remark 2 (fts_aerial/core/damage.py): 1 rear left,
 # 2 rear right, 3 front right, 4 front left (x forward, y left), so 1-3 and 2-4 are the
@@ -12,17 +13,13 @@
 # A cut of 1 cm (2 cm) at each blade tip shortens the blade radius by that much: the damage
 # fraction is the cut over the propeller radius of vehicle_f450.yaml. The propellers were cut
 # before take-off: the damage is there from t = 0.
-#
-# Not modelled yet: in the lab the controller's attitude command goes through PX4's attitude
-# loop (the model of fts_aerial/core/autopilot.py that the emulated PX4 runs); the offline
-# runner applies the controller's torque to the mixer directly. These runs are the lab's chain
-# without that loop.
 /**:
   ros__parameters:
     campaign:
       name: paper_experiment
       scenario_file: ../flight_blade_damage.yaml   # its damage is replaced by each case's
-      params_files: [../mocap_noise_lab.yaml]      # lab noise, and the trackers it needs
+      params_files: [../mocap_noise_lab.yaml, ../attitude_loop_px4.yaml]  # lab noise (and the
+                                                   # trackers it needs), PX4's attitude loop
       duration_s: 20.0
       controllers: [proposed, pd_ftdo, ec]
       seeds: 20
