@@ -48,10 +48,13 @@ def _stop(proc: subprocess.Popen) -> None:
     proc.wait(timeout=30)
 
 
-def _campaign(spec: str, out: Path, *args: str) -> subprocess.Popen:
+def _campaign(spec: str, out: Path, *args: str, compiled: bool = False) -> subprocess.Popen:
+    """fts-campaign on ``spec``; the scalar kernel unless ``compiled`` (its slower chunks give
+    the kill time to land mid-chunk)."""
+    kernel = () if compiled else ('--scalar',)
     return subprocess.Popen([sys.executable, '-m', 'fts_aerial.campaign.cli', spec, '--out',
-                             str(out), '--limit', str(LIMIT), '--quiet', *args], cwd=ROOT,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                             str(out), '--limit', str(LIMIT), '--quiet', *args, *kernel],
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
 def test_dask_rows_equal_local_rows_with_a_worker_killed_mid_chunk(tmp_path):
@@ -122,6 +125,20 @@ def test_dask_rows_equal_local_rows_with_a_worker_killed_mid_chunk(tmp_path):
         summary = json.loads((out / 'summary.json').read_text())
         assert summary['engine'] == 'dask' and summary['runs'] == LIMIT
         assert summary['workers'] == 2
+
+        # the compiled kernel on the cluster (the remaining worker) gives the local rows too
+        on_dask = _campaign(spec, tmp_path / 'dask_compiled', '--scheduler', address,
+                            compiled=True)
+        procs.append(on_dask)
+        here = _campaign(spec, tmp_path / 'local_compiled', '--workers', '1', compiled=True)
+        procs.append(here)
+        for proc in (on_dask, here):
+            _, err = proc.communicate(timeout=DEADLINE_S)
+            assert proc.returncode == 0, err
+        assert_same_rows(read_rows(tmp_path / 'dask_compiled' / 'runs.parquet'),
+                         read_rows(tmp_path / 'local_compiled' / 'runs.parquet'))
+        summary = json.loads((tmp_path / 'dask_compiled' / 'summary.json').read_text())
+        assert summary['engine'] == 'dask' and summary['kernel'] == 'compiled'
     finally:
         if client is not None:
             client.close()

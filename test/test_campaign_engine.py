@@ -3,7 +3,10 @@
 Small campaigns: the first runs (``--limit``) of the built-in damage envelope shortened to 8 s
 flights (``envelope_short``, written by :func:`short_spec`). The campaign is flown by
 subprocesses of ``python -m fts_aerial.campaign.cli`` as a user would; a kill or a Ctrl-C hits
-the whole process group (driver and workers), as a terminal's would.
+the whole process group (driver and workers), as a terminal's would. They fly with the scalar
+kernel (``--scalar``): the machinery under test (chunks, pool, store) is the same for both, and
+the scalar runs are slow enough for a kill to land between chunks;
+``test_campaign_kernel.py`` flies the compiled kernel.
 """
 
 from __future__ import annotations
@@ -51,7 +54,7 @@ def _spec(tmp_path_factory):
 
 
 def _cmd(*args: str) -> list[str]:
-    return [sys.executable, '-m', 'fts_aerial.campaign.cli', *args]
+    return [sys.executable, '-m', 'fts_aerial.campaign.cli', *args, '--scalar']
 
 
 def _run(*args: str, timeout: float = DEADLINE_S) -> subprocess.CompletedProcess:
@@ -142,6 +145,7 @@ def test_summary_keys_and_totals(clean, campaign):
     assert tuple(summary) == SUMMARY_KEYS
     assert summary['campaign'] == NAME and summary['runs'] == LIMIT
     assert summary['engine'] == 'local' and summary['workers'] == 2
+    assert summary['kernel'] == 'scalar'
     durations = [campaign.scenario(r).duration_s for r in campaign.runs[:LIMIT]]
     assert summary['scenario_seconds'] == pytest.approx(sum(durations))
     assert summary['throughput_scenario_s_per_s'] == pytest.approx(

@@ -23,6 +23,7 @@ from fts_aerial.campaign import ROW_KEYS, export_run, fly, fly_chunk, load_campa
 from fts_aerial.campaign import rows as rows_module
 from fts_aerial.campaign.rows import recovery_values
 from fts_aerial.campaign.spec import PARAM_KEYS, Recovery
+from fts_aerial.core.autopilot import attitude_loop_from_fields
 from fts_aerial.core.estimator import estimator_params_from_mapping
 from fts_aerial.core.params import (Fields, ParamsError, gains_from_mapping, load_ros_parameters,
                                     vehicle_from_mapping)
@@ -281,6 +282,8 @@ def test_exported_sections_rebuild_the_run(tmp_path):
     assert [f.string(k) for k in ('vehicle_file', 'gains_file', 'estimator_file')] == \
         ['run.yaml'] * 3
     assert f.string('name') == sc.name
+    assert sc.attitude_loop is not None  # PX4's loop, as in the lab
+    assert attitude_loop_from_fields(f.sub('attitude_loop')) == sc.attitude_loop
     f.finish()
     assert f'fts-sim {path} --controller pd_ftdo' in path.read_text()
     # each node gets only what it reads from the file (the controller refuses a scenario)

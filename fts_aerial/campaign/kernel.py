@@ -50,7 +50,8 @@ from fts_aerial.core import (autopilot, controllers, damage, estimator, ftdo, ji
                              world)
 from fts_aerial.core.jit import JITABLE
 
-__all__ = ['fly_compiled', 'ROW_FIELDS', 'STATUS_OK', 'STATUS_LEFT_BOX', 'STATUS_NON_FINITE']
+__all__ = ['fly_compiled', 'ROW_FIELDS', 'STATUS_OK', 'STATUS_LEFT_BOX', 'STATUS_NON_FINITE',
+           'cache_dir', 'kernel_sources']
 
 for _fn, _inline in JITABLE:
     register_jitable(inline='always' if _inline else 'never')(_fn)
@@ -60,19 +61,24 @@ del _fn, _inline
 _MODULES = (autopilot, controllers, damage, estimator, ftdo, jit, plant, vec3, world)
 
 
-def _cache_dir() -> str | None:
-    """Where numba keeps this kernel's machine code: a directory per version of the sources.
+def kernel_sources() -> list[Path]:
+    """The source files whose code the kernel compiles (its own and the core's)."""
+    return [Path(m.__file__) for m in (*_MODULES, sys.modules[__name__])]
+
+
+def cache_dir(sources: list[Path], parent: str | None = None) -> str | None:
+    """Where numba keeps this kernel's machine code: a directory per version of ``sources``.
 
     numba's own cache checks only the decorated function's file, not the core functions it
     compiles in, so a cache beside this module could serve code of an older core. The
-    directory name is a hash of every source involved (and numba's version) instead;
-    ``FTS_NUMBA_CACHE`` moves its parent (default ``~/.cache/fts_aerial/numba``). None (no
+    directory name is a hash of every source involved (and numba's version) instead, under
+    ``parent`` (default ``$FTS_NUMBA_CACHE``, else ``~/.cache/fts_aerial/numba``). None (no
     caching, a compile per process) when it cannot be created.
     """
     digest = hashlib.sha256(numba.__version__.encode())
-    for module in (*_MODULES, sys.modules[__name__]):
-        digest.update(Path(module.__file__).read_bytes())
-    parent = os.environ.get('FTS_NUMBA_CACHE') or os.path.join(
+    for source in sources:
+        digest.update(source.read_bytes())
+    parent = parent or os.environ.get('FTS_NUMBA_CACHE') or os.path.join(
         os.path.expanduser('~'), '.cache', 'fts_aerial', 'numba')
     path = os.path.join(parent, digest.hexdigest()[:16])
     try:
@@ -82,7 +88,7 @@ def _cache_dir() -> str | None:
     return path if os.access(path, os.W_OK) else None
 
 
-_CACHE_DIR = _cache_dir()
+_CACHE_DIR = cache_dir(kernel_sources())
 _USER_CACHE_DIR = numba_config.CACHE_DIR
 numba_config.CACHE_DIR = _CACHE_DIR or ''  # read as each function below is decorated
 _njit = numba.njit(cache=_CACHE_DIR is not None)

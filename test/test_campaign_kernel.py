@@ -1,0 +1,170 @@
+"""The compiled flight kernel against fts-sim's scalar runner: the same rows.
+
+The issue's equivalence: for runs across the three controllers, damage on one to three rotors
+and the world model's faults (lab mocap noise, a dropout, a payload occlusion, random frame
+loss), with and without PX4's attitude loop, the compiled row equals the scalar one: final
+position within 1e-6 m, max swing within 1e-4 deg, the recovery and divergence flags equal
+(and every other metric column as close). The first compiled call compiles the kernel (or
+loads it from numba's cache).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import ROOT
+
+CAMPAIGN = """\
+/**:
+  ros__parameters:
+    campaign:
+      name: kernel_equivalence
+      scenario_file: {root}/params/flight_mocap_faults.yaml
+      duration_s: 10.0
+      controllers: [proposed, pd_ftdo, ec]
+      seeds: [0, 1]
+      stop_box_m: 3.0
+      cases:
+        one:
+          time_s: 1.0
+          fraction: {{rotor_2: 0.2}}
+        adjacent:
+          time_s: 1.0
+          fraction: {{rotor_1: 0.15, rotor_2: 0.15}}
+        three:
+          time_s: 0.0
+          fraction: {{rotor_1: 0.1, rotor_2: 0.1, rotor_3: 0.1}}
+        crash:
+          time_s: 2.0
+          fraction: {{rotor_1: 0.5, rotor_3: 0.5}}
+"""
+
+LOOP_CAMPAIGN = """\
+/**:
+  ros__parameters:
+    campaign:
+      name: kernel_equivalence_px4
+      scenario_file: {root}/params/flight_blade_damage.yaml
+      params_files: [{root}/params/mocap_noise_lab.yaml, {root}/params/attitude_loop_px4.yaml]
+      duration_s: 10.0
+      controllers: [proposed, pd_ftdo, ec]
+      seeds: [3]
+      parameters:
+        mocap_latency_s: 0.006
+      cases:
+        one_cut:
+          time_s: 0.0
+          cut_m: {{rotor_2: 0.02}}
+"""
+
+
+@pytest.fixture(scope='module')
+def specs(tmp_path_factory) -> tuple[Path, Path]:
+    """The two campaign files: the fault world, and PX4's attitude loop."""
+    tmp = tmp_path_factory.mktemp('kernel')
+    paths = (tmp / 'faults.yaml', tmp / 'px4.yaml')
+    for path, text in zip(paths, (CAMPAIGN, LOOP_CAMPAIGN)):
+        path.write_text(text.format(root=ROOT))
+    return paths
+
+
+@pytest.fixture(scope='module')
+def campaigns(specs):
+    from fts_aerial.campaign.spec import load_campaign
+    return tuple(load_campaign(path) for path in specs)
+
+
+def _close(a: float, b: float, tol: float) -> bool:
+    if math.isnan(a) or math.isnan(b):
+        return math.isnan(a) and math.isnan(b)
+    return abs(a - b) <= tol * max(1.0, abs(a))
+
+
+def test_compiled_rows_equal_scalar_rows(campaigns):
+    from fts_aerial.campaign.batch import fly_compiled_run
+    from fts_aerial.campaign.rows import METRIC_COLUMNS, fly
+    faults, px4 = campaigns
+    runs = [(faults, r) for r in faults.runs] + [(px4, r) for r in px4.runs]
+    assert len(runs) >= 20
+    flags = {'recovered': set(), 'diverged': set()}
+    for campaign, run in runs:
+        scalar, compiled = fly(campaign, run), fly_compiled_run(campaign, run)
+        for axis in 'xyz':
+            key = f'final_position_m_{axis}'
+            assert _close(scalar[key], compiled[key], 1e-6), (run.run_id, key)
+        for axis in 'xy':
+            key = f'max_swing_deg_{axis}'
+            assert _close(scalar[key], compiled[key], 1e-4), (run.run_id, key)
+        for key in ('recovered', 'recovered_alt_mae', 'diverged'):
+            assert scalar[key] == compiled[key], (run.run_id, key)
+            flags.setdefault(key, set()).add(scalar[key])
+        assert [k for k in METRIC_COLUMNS if not _close(scalar[k], compiled[k], 1e-6)] == [], \
+            run.run_id
+        assert {k: scalar[k] for k in scalar if k not in METRIC_COLUMNS and k != 'wall_s'} == \
+            {k: compiled[k] for k in compiled if k not in METRIC_COLUMNS and k != 'wall_s'}
+    # the set covers recovered and lost runs, and runs that left the box
+    assert flags['recovered'] == {True, False} and flags['diverged'] == {True, False}
+
+
+def test_compiled_flight_is_the_runner_log_sample_by_sample(campaigns):
+    """Every command row, not only the metrics: stamps, positions, swing, failsafe rows."""
+    from fts_aerial.campaign.batch import fly_scenario_compiled
+    from fts_aerial.sim.runner import run_closed_loop
+    from fts_aerial.sim.scenario import load_scenario
+    scenario = load_scenario('flight_mocap_faults')
+    for controller in ('proposed', 'ec'):
+        log = run_closed_loop(scenario, controller).arrays()
+        flight = fly_scenario_compiled(scenario, controller)
+        rows = flight.rows
+        assert np.array_equal(rows[:, 0].astype(np.int64), log['stamp_ns'])
+        assert np.abs(rows[:, 1:4] - log['position_m']).max() < 1e-9
+        assert np.abs(rows[:, 7:9] - log['swing_rad']).max() < 1e-9
+        assert np.abs(rows[:, 9:13] - log['motor_speeds_rad_s']).max() < 1e-6
+        assert np.abs(rows[:, 13:16] - log['force_hat_n']).max() < 1e-9
+        assert np.array_equal(rows[:, 25] > 0.5, log['failsafe'])
+        assert log['failsafe'].sum() > 0  # the dropout's failsafe commands are there
+        assert not flight.diverged and flight.frames_lost > 0
+
+
+def test_kernel_cache_follows_every_source(tmp_path):
+    """The cached machine code is keyed by the core's sources too, not only the kernel's."""
+    from fts_aerial.campaign.kernel import cache_dir, kernel_sources
+    sources = kernel_sources()
+    assert {p.name for p in sources} >= {'plant.py', 'ftdo.py', 'controllers.py', 'kernel.py'}
+    copies = []
+    for i, path in enumerate(sources):
+        copy = tmp_path / f'{i}_{path.name}'
+        copy.write_bytes(path.read_bytes())
+        copies.append(copy)
+    first = cache_dir(copies, str(tmp_path / 'cache'))
+    assert first is not None and Path(first).is_dir()
+    assert cache_dir(copies, str(tmp_path / 'cache')) == first
+    plant = next(p for p in copies if p.name.endswith('_plant.py'))
+    plant.write_bytes(plant.read_bytes() + b'\n# changed\n')
+    assert cache_dir(copies, str(tmp_path / 'cache')) != first
+
+
+def test_cli_flies_the_compiled_kernel(specs, campaigns, tmp_path):
+    """fts-campaign's default: the compiled kernel on the local pool, rows as in-process."""
+    from fts_aerial.campaign.batch import fly_compiled_run
+    from fts_aerial.campaign.store import read_rows
+    from test_campaign_engine import assert_same_rows
+    faults, _ = campaigns
+    out = tmp_path / 'out'
+    proc = subprocess.run([sys.executable, '-m', 'fts_aerial.campaign.cli', str(specs[0]), '--out',
+                           str(out), '--workers', '2'], cwd=ROOT, capture_output=True,
+                          text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    assert 'compiled kernel' in proc.stderr
+    rows = read_rows(out / 'runs.parquet')
+    assert_same_rows(rows, [fly_compiled_run(faults, run) for run in faults.runs])
+    summary = json.loads((out / 'summary.json').read_text())
+    assert summary['kernel'] == 'compiled' and summary['engine'] == 'local'
+    assert summary['runs'] == len(faults.runs)
