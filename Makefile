@@ -39,6 +39,7 @@ bench: venv
 	$(PY) bench/bench_mavlink.py
 	$(PY) bench/bench_executor.py
 	$(PY) bench/bench_floor.py
+	$(PY) bench/bench_campaign.py
 
 lint: venv
 	$(PY) -m flake8 fts_aerial msg_adapters test bench
