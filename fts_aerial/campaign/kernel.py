@@ -123,17 +123,10 @@ def _finite3(a):
 
 
 @_njit
-def _finite9(a):
-    for i in range(9):
+def _finite(a, n):
+    """Whether the first ``n`` entries of ``a`` are finite."""
+    for i in range(n):
         if not math.isfinite(a[i]):
-            return False
-    return True
-
-
-@_njit
-def _finite_y(y):
-    for i in range(17):
-        if not math.isfinite(y[i]):
             return False
     return True
 
@@ -457,7 +450,7 @@ def fly_compiled(c, y0, duration_ns, stop_box_m, ctrl_f, ctrl_v, ctrl_m, law, us
                 a_chi_prev, has_a_chi_prev = a_chi, True
                 c_in, o_in = held, a_om
             fhat = vec3.scale(mass, a_dis)
-            if not (math.isfinite(thrust) and _finite3(torque) and _finite9(r_d)
+            if not (math.isfinite(thrust) and _finite3(torque) and _finite(r_d, 9)
                     and _finite3(omega_d) and _finite3(gamma_d) and _finite3(fhat)
                     and _finite3(tau_dis)):
                 # Supervisor: not sent, observer restarted (GeometricController.reset)
@@ -499,7 +492,7 @@ def fly_compiled(c, y0, duration_ns, stop_box_m, ctrl_f, ctrl_v, ctrl_m, law, us
                             j, k_r, k_w, vec3.quat_to_rot(imu_quat), imu_omega,
                             hover * (1.0 - descent), that_fs, inv, nominal, sq_min, sq_max)
                         vgoal = last_vgoal if has_last_out else hold
-                        if math.isfinite(thrust) and _finite3(torque) and _finite9(r_d) \
+                        if math.isfinite(thrust) and _finite3(torque) and _finite(r_d, 9) \
                                 and _finite3(vgoal) and _finite3(fhat_fs) and \
                                 _finite3(that_fs):
                             mix = _mix(thrust, torque, inv, nominal, actual, sq_min, sq_max)
@@ -541,7 +534,7 @@ def fly_compiled(c, y0, duration_ns, stop_box_m, ctrl_f, ctrl_v, ctrl_m, law, us
         u = (applied_f, applied_tau[0], applied_tau[1], applied_tau[2], 0.0, 0.0, 0.0, 0.0,
              0.0, 0.0)
         y = plant.rk4_advance(c, y, u, (t_next - t_ns) * 1e-9)
-        if not _finite_y(y):
+        if not _finite(y, 17):
             status = STATUS_NON_FINITE
             break
         t_ns = t_next
