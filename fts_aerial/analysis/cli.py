@@ -1,6 +1,13 @@
 """``fts-analyze``: the metrics and the figure of ``fts-sim``, from bags alone.
 
 Usage: fts-analyze BAG.mcap [BAG.mcap ...] [--json FILE] [--plot FILE.png]
+       fts-analyze BAG.mcap --calibrate-thrust [--out FILE.yaml] [--vehicle FILE.yaml]
+
+``--calibrate-thrust`` fits the MAVLink bridge's thrust model to the bag
+(:mod:`fts_aerial.analysis.calibration`, docs/calibration.md), prints the old and the new hover
+throttle with a 95 % interval and writes the bridge's parameter overlay to ``--out``. The
+vehicle ((M + m) g) is that of the bag's scenario, looked up by name as fts-bringup does, unless
+``--vehicle`` names its file.
 """
 
 from __future__ import annotations
@@ -11,8 +18,9 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from fts_aerial.bag.errors import BagError
+from fts_aerial.core.params import ParamsError
 
-__all__ = ['main', 'analyze_bag']
+__all__ = ['main', 'analyze_bag', 'calibrate_thrust']
 
 
 def analyze_bag(path: str | Path) -> tuple[dict[str, Any], Any]:
@@ -25,6 +33,64 @@ def analyze_bag(path: str | Path) -> tuple[dict[str, Any], Any]:
     return record, series
 
 
+def _vehicle(bag: str, vehicle_file: str | None) -> Any:
+    """The vehicle of ``--vehicle``, else of the bag's scenario (ParamsError or BagError)."""
+    from fts_aerial.bag.reader import BagReader
+    from fts_aerial.core.params import load_ros_parameters, vehicle_from_mapping
+    from fts_aerial.sim.scenario import load_scenario
+    if vehicle_file:
+        return vehicle_from_mapping(load_ros_parameters(vehicle_file).get('vehicle', {}),
+                                    vehicle_file)
+    with BagReader(bag) as reader:
+        name = (reader.metadata('fts_aerial') or {}).get('scenario')
+    if not isinstance(name, str) or not name:
+        raise BagError(bag, 'bag names no scenario: give the vehicle with --vehicle FILE')
+    try:
+        return load_scenario(name).vehicle
+    except (ParamsError, FileNotFoundError, OSError) as exc:
+        raise BagError(bag, f'scenario {name!r} of the bag not found ({exc}): give the '
+                       'vehicle with --vehicle FILE') from None
+
+
+def calibrate_thrust(bag: str, out: str | None, vehicle_file: str | None,
+                     quiet: bool = False) -> int:
+    """``--calibrate-thrust``: fit, print, write the overlay; the exit code."""
+    from fts_aerial.analysis.calibration import (CalibrationError, calibrate, overlay_yaml,
+                                                 thrust_log_from_bag)
+    try:
+        if not Path(bag).exists():
+            raise BagError(bag, 'no such bag')
+        fit = calibrate(thrust_log_from_bag(bag, _vehicle(bag, vehicle_file)))
+    except (BagError, ParamsError) as exc:
+        print(f'fts-analyze: {exc}', file=sys.stderr)
+        return 2
+    except CalibrationError as exc:
+        print(f'fts-analyze: {bag}: {exc}', file=sys.stderr)
+        return 2
+    lo, hi = fit.interval_95
+    if not quiet:
+        print(f'thrust calibration from {bag}\n'
+              f'  samples in hover and slow climbs: {fit.samples} '
+              f'({fit.effective_samples:.0f} independent)\n'
+              f'  FTDO thrust disturbance before: {100.0 * fit.disturbance_before:+.2f} % '
+              f'of the weight\n'
+              f'  model {fit.old_model}: hover_throttle {fit.old_hover_throttle:.4f} -> '
+              f'{fit.hover_throttle:.4f} (se {fit.standard_error:.2g}, 95 %: {lo:.4f} .. '
+              f'{hi:.4f}), residual rms {fit.residual_rms_n:.3g} N\n'
+              f'  cross-checks: from the vertical acceleration {fit.hover_throttle_acc:.4f}; '
+              f'quadratic model F = {fit.max_thrust_n:.2f} N, residual rms '
+              f'{fit.residual_rms_quadratic_n:.3g} N')
+    if out:
+        try:
+            Path(out).write_text(overlay_yaml(fit))
+        except OSError as exc:
+            print(f'fts-analyze: {out}: cannot write: {exc.strerror}', file=sys.stderr)
+            return 2
+        if not quiet:
+            print(f'  overlay for the bridge: {out}')
+    return 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``fts-analyze``."""
     p = argparse.ArgumentParser(prog='fts-analyze', description='Metrics (Table II style) '
@@ -33,7 +99,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument('--json', metavar='FILE', help='write the metrics as JSON')
     p.add_argument('--plot', metavar='FILE.png', help='write the figure')
     p.add_argument('--quiet', action='store_true')
+    p.add_argument('--calibrate-thrust', action='store_true',
+                   help='fit the MAVLink bridge\'s thrust model to one bag')
+    p.add_argument('--out', metavar='FILE.yaml',
+                   help='with --calibrate-thrust: write the bridge\'s parameter overlay')
+    p.add_argument('--vehicle', metavar='FILE.yaml', help='with --calibrate-thrust: the '
+                   'vehicle file (default: that of the bag\'s scenario)')
     args = p.parse_args(argv)
+    if args.calibrate_thrust:
+        if len(args.bags) != 1:
+            print('fts-analyze: --calibrate-thrust takes one bag', file=sys.stderr)
+            return 2
+        return calibrate_thrust(args.bags[0], args.out, args.vehicle, args.quiet)
+    if args.out or args.vehicle:
+        print('fts-analyze: --out and --vehicle go with --calibrate-thrust', file=sys.stderr)
+        return 2
     records, runs = [], []
     for bag in args.bags:
         try:
