@@ -176,15 +176,17 @@ def _campaign(args: argparse.Namespace) -> int:
         _say(args.quiet, f'run {run_id} written to {path}')
         return 0
 
+    preload: tuple[str, ...] = ()
     if args.scalar:
         from fts_aerial.campaign.rows import fly_chunk as task
         chunk_size, kernel = SCALAR_CHUNK_RUNS, 'scalar'
     else:
         from fts_aerial.campaign.batch import fly_chunk_compiled as task
-        chunk_size, kernel = COMPILED_CHUNK_RUNS, 'compiled'
+        chunk_size, kernel, preload = COMPILED_CHUNK_RUNS, 'compiled', \
+            ('fts_aerial.campaign.preload',)
     try:
         engine: Any = (DaskEngine(args.scheduler, task=task) if args.scheduler is not None
-                       else LocalEngine(args.workers, task=task))
+                       else LocalEngine(args.workers, task=task, preload=preload))
     except ValueError as exc:
         return _fail(EXIT_USAGE, str(exc))
     out = Path(args.out) if args.out else Path('out') / 'campaigns' / campaign.name

@@ -128,17 +128,20 @@ class LocalEngine:
         workers: worker processes (default: ``os.cpu_count()``).
         task: the function that flies a chunk (default ``rows.fly_chunk``).
         attempts: how many times a chunk is started before its failure stops the campaign.
+        preload: modules the workers' fork server imports first (besides the task's), e.g.
+            ``fts_aerial.campaign.preload``, which loads the compiled kernel there once.
     """
 
     kind = EngineKind.LOCAL
 
     def __init__(self, workers: int | None = None, *, task: Task | None = None,
-                 attempts: int = 3) -> None:
+                 attempts: int = 3, preload: Sequence[str] = ()) -> None:
         self.workers = int(workers or os.cpu_count() or 1)
         if self.workers < 1:
             raise ValueError(f'workers must be >= 1, got {workers}')
         self.task = task
         self.attempts = attempts
+        self.preload = tuple(preload)
         self.restarts = 0  # pools replaced after a worker died
 
     def describe(self) -> str:
@@ -158,7 +161,8 @@ class LocalEngine:
         context = multiprocessing.get_context('forkserver')
         # workers fork from a server that has imported the flight code once (a new pool after a
         # lost worker starts in milliseconds); a no-op once the server runs
-        context.set_forkserver_preload(['fts_aerial.campaign.rows', task.__module__])
+        context.set_forkserver_preload(['fts_aerial.campaign.rows', task.__module__,
+                                        *self.preload])
         while todo:
             pool = ProcessPoolExecutor(max_workers=min(self.workers, len(todo)),
                                        mp_context=context, initializer=_worker_start,
