@@ -19,6 +19,7 @@ from mcap.writer import CompressionType, Writer
 
 from fts_aerial import __version__
 from fts_aerial.bag.errors import BagError
+from fts_aerial.bag.layout import FileCount, TopicCount, rosbag2_metadata
 from fts_aerial.bag.schemas import message_definition
 from fts_aerial.topics import QosSpec
 
@@ -170,26 +171,7 @@ class BagWriter:
     def _rosbag2_metadata(self) -> str:
         start = self._first_ns or 0
         duration = (self._last_ns - start) if self._last_ns is not None else 0
-        total = sum(self.counts.values())
-        info = {'rosbag2_bagfile_information': {
-            'version': 9,
-            'storage_identifier': 'mcap',
-            'duration': {'nanoseconds': duration},
-            'starting_time': {'nanoseconds_since_epoch': start},
-            'message_count': total,
-            'topics_with_message_count': [
-                {'topic_metadata': {'name': name, 'type': self._types[name],
-                                    'serialization_format': 'cdr',
-                                    'offered_qos_profiles': self._qos[name],
-                                    'type_description_hash': ''},
-                 'message_count': self.counts[name]} for name in self._channels],
-            'compression_format': '',
-            'compression_mode': '',
-            'relative_file_paths': [self.path.name],
-            'files': [{'path': self.path.name,
-                       'starting_time': {'nanoseconds_since_epoch': start},
-                       'duration': {'nanoseconds': duration}, 'message_count': total}],
-            'custom_data': {},
-            'ros_distro': 'jazzy',
-        }}
-        return yaml.safe_dump(info, sort_keys=False)
+        files = [FileCount(self.path.name, start, duration, sum(self.counts.values()))]
+        topics = [TopicCount(name, self._types[name], 'cdr', self._qos[name], '',
+                             self.counts[name]) for name in self._channels]
+        return yaml.safe_dump(rosbag2_metadata(files, topics), sort_keys=False)

@@ -132,7 +132,11 @@ def fly_compiled_run(campaign: Any, run: Any) -> dict[str, Any]:
     """The row of one campaign run flown compiled (as :func:`rows.fly` gives it)."""
     wall0 = time.perf_counter()
     scenario = campaign.scenario(run)
-    flight = fly_scenario_compiled(scenario, run.controller, campaign.stop_box_m)
+    try:
+        flight = fly_scenario_compiled(scenario, run.controller, campaign.stop_box_m)
+    except (ArithmeticError, ValueError):  # singular maths, as the scalar runner's rows say
+        return row_of(campaign, run, dict.fromkeys(METRIC_COLUMNS, NAN), True,
+                      time.perf_counter() - wall0)
     if flight.rows.shape[0] < 2:
         columns, diverged = dict.fromkeys(METRIC_COLUMNS, NAN), True
     else:
