@@ -126,13 +126,13 @@ def test_dask_rows_equal_local_rows_with_a_worker_killed_mid_chunk(tmp_path):
         assert summary['engine'] == 'dask' and summary['runs'] == LIMIT
         assert summary['workers'] == 2
 
-        # the compiled kernel on the cluster (the remaining worker) gives the local rows too
-        on_dask = _campaign(spec, tmp_path / 'dask_compiled', '--scheduler', address,
-                            compiled=True)
-        procs.append(on_dask)
-        here = _campaign(spec, tmp_path / 'local_compiled', '--workers', '1', compiled=True)
-        procs.append(here)
-        for proc in (on_dask, here):
+        # the compiled kernel on the cluster (the remaining worker) gives the local rows too;
+        # the local run first: its driver compiles the kernel into numba's cache (a fresh
+        # machine's first compile), which the Dask worker then loads
+        for args in (('--workers', '1'), ('--scheduler', address)):
+            name = 'local_compiled' if args[0] == '--workers' else 'dask_compiled'
+            proc = _campaign(spec, tmp_path / name, *args, compiled=True)
+            procs.append(proc)
             _, err = proc.communicate(timeout=DEADLINE_S)
             assert proc.returncode == 0, err
         assert_same_rows(read_rows(tmp_path / 'dask_compiled' / 'runs.parquet'),
