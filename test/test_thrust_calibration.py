@@ -34,13 +34,15 @@ U_BRIDGE, U_TRUE = 0.5, 0.6  # the bridge's hover throttle, the vehicle's
 
 
 def _flight(rate_hz: float = 100.0, duration_s: float = 20.0, damage_s: float = 15.0,
-            tilt_rad: float = 0.05, noise_n: float = 0.0, seed: int = 0) -> dict[str, np.ndarray]:
+            tilt_rad: float = 0.05, noise_n: float = 0.0, seed: int = 0,
+            bridge_model: str = 'hover') -> dict[str, np.ndarray]:
     """A consistent synthetic flight with the vehicle's hover throttle U_TRUE, bridge U_BRIDGE.
 
     Frozen until 2 s; a fast climb at 3-4 s (a_z up to 1.6 m/s^2), a slow one at 5-9 s, hover
     after; from ``damage_s`` a rotor gives less, which the FTDO sees as another -1.5 N. Each
     sample obeys (M + m)(g + a_z) = f_true c, f_true = u W / U_TRUE, u = U_BRIDGE f_cmd / W
-    and the converged FTDO d_z = (M + m)(g + a_z) - f_cmd c (+ the damage's share).
+    (or u = sqrt(f_cmd / F) with ``bridge_model='quadratic'``) and the converged FTDO
+    d_z = (M + m)(g + a_z) - f_cmd c (+ the damage's share).
     """
     t = np.arange(0.0, duration_s, 1.0 / rate_hz)
     a_z = np.where((t >= 3.0) & (t < 4.0), 1.6 * np.sin(2 * math.pi * (t - 3.0)), 0.0) + \
@@ -52,7 +54,7 @@ def _flight(rate_hz: float = 100.0, duration_s: float = 20.0, damage_s: float = 
     damaged = t >= damage_s
     f_true = m * (g + a_z) / c + np.where(damaged, 1.5, 0.0) / c  # rotors command more
     u = U_TRUE * f_true / W
-    f_cmd = W * u / U_BRIDGE
+    f_cmd = W * u / U_BRIDGE if bridge_model == 'hover' else VEHICLE.max_thrust_n * u * u
     d_z = m * (g + a_z) - f_cmd * c
     d_z = np.where(flying, d_z, 0.0)
     d_z = d_z + np.random.default_rng(seed).normal(0.0, noise_n, len(t)) * flying
@@ -137,7 +139,7 @@ def test_too_few_hover_samples():
 
 
 def _write_bag(path: Path, f: dict[str, np.ndarray], *, bridge: bool = True,
-               scenario: str | None = None) -> None:
+               scenario: str | None = None, bridge_model: str = 'hover') -> None:
     """The topics a sitl flight records, from a synthetic flight (100 Hz)."""
     topics = ['/fts/cmd', '/fts/disturbance/force', '/fts/state/odom',
               '/fts/vehicle/offboard_active', '/sim/rotor_health'] + \
@@ -169,7 +171,7 @@ def _write_bag(path: Path, f: dict[str, np.ndarray], *, bridge: bool = True,
                 w.write('/sim/rotor_health',
                         serialize_message(ros.float_array_msg(health, 'rotor')), stamp)
                 if bridge:
-                    values = {'thrust_model': 'hover', 'hover_throttle': U_BRIDGE,
+                    values = {'thrust_model': bridge_model, 'hover_throttle': U_BRIDGE,
                               'thrust_max_n': 0.9 * VEHICLE.max_thrust_n}
                     w.write('/diagnostics', serialize_message(ros.diagnostics_msg(
                         stamp, [(BRIDGE_NODE, 0, 'link up', values)])), stamp)
@@ -198,6 +200,20 @@ def test_bag_to_overlay_that_the_bridge_reads(tmp_path):
     assert str(cfg.thrust.kind) == 'hover'
 
 
+def test_a_quadratic_bridge_calibrated_to_the_hover_model(tmp_path):
+    """The bag's bridge flew the quadratic model: u = sqrt(f_cmd / F) as it sent it, and the
+    fit gives the vehicle's hover throttle all the same (the overlay switches to ``hover``)."""
+    bag = tmp_path / 'quadratic.mcap'
+    f = _flight(bridge_model='quadratic')
+    _write_bag(bag, f, bridge_model='quadratic')
+    log = thrust_log_from_bag(bag, VEHICLE)
+    assert log.thrust_model == 'quadratic'
+    assert np.allclose(log.normalised, np.sqrt(log.thrust_cmd_n / VEHICLE.max_thrust_n))
+    fit = calibrate(log)
+    assert fit.hover_throttle == pytest.approx(U_TRUE, rel=1e-9)
+    assert fit.old_model == 'quadratic'
+
+
 def test_cli_bad_input_one_line_exit_2(tmp_path, capsys):
     def fails(*argv: str) -> str:
         assert analyze(list(argv)) == 2
@@ -219,3 +235,48 @@ def test_cli_bad_input_one_line_exit_2(tmp_path, capsys):
     assert '--vehicle' in fails(str(unnamed), '--calibrate-thrust')
     assert 'one bag' in fails(str(short), str(short), '--calibrate-thrust')
     assert 'go with --calibrate-thrust' in fails(str(short), '--out', 'x.yaml')
+
+
+@pytest.mark.live
+def test_sitl_calibration_takes_the_thrust_disturbance_away(tmp_path):
+    """fts-bringup sitl with the emulated PX4's hover throttle at 0.6 and the bridge's at 0.5
+    (20 % apart), no damage; calibrate from that bag, fly again with the overlay."""
+    from live_helpers import Bringup, fresh_domain
+    vehicle = tmp_path / 'vehicle_truth.yaml'  # the emulator's truth, and no blade damage
+    vehicle.write_text('/fts/plant:\n  ros__parameters:\n    mavlink:\n'
+                       f'      hover_throttle: {U_TRUE}\n    scenario:\n      damage:\n'
+                       '        time_s: []\n        rotor: []\n        fraction: []\n')
+
+    def fly(name: str, *params: Path) -> Path:
+        # the pre-flight check has tests of its own; here a state frame that a loaded machine
+        # delivers late would stop the calibration flight before it starts
+        run = Bringup(['--profile', 'sitl', '--scenario', 'hover_blade_damage', '--duration',
+                       '12', '--skip-preflight', '--params', *map(str, params)],
+                      fresh_domain(), tmp_path / name)
+        code = run.wait(timeout=240)
+        assert code == 0, run.output()
+        assert 'offboard on: vehicle answered accepted' in run.output(), run.output()
+        return tmp_path / name / 'run.mcap'
+
+    first = fly('first', vehicle)
+    overlay = tmp_path / 'bridge_thrust.yaml'
+    assert analyze([str(first), '--calibrate-thrust', '--out', str(overlay)]) == 0
+    fitted = load_ros_parameters(overlay, BRIDGE_NODE)['hover_throttle']
+    from fts_aerial.sim.scenario import load_scenario
+    hover_vehicle = load_scenario('hover_blade_damage').vehicle
+    before = calibrate(thrust_log_from_bag(first, hover_vehicle))
+    assert abs(before.disturbance_before) > 0.1  # the mismatch was there to see
+    assert abs(fitted - U_TRUE) < 0.02 * U_TRUE, fitted
+    lo, hi = before.interval_95
+    assert hi - lo < 0.02 * U_TRUE
+
+    second = fly('second', vehicle, overlay)
+    log = thrust_log_from_bag(second, hover_vehicle)
+    assert log.hover_throttle == pytest.approx(fitted)  # the bridge flew the overlay
+    mask = select_hover(log)
+    assert mask.sum() >= HoverWindow().min_samples
+    share = float(np.mean(np.abs(log.disturbance_z_n[mask]))) / log.hover_thrust_n
+    print(f'calibration: hover_throttle {U_BRIDGE} -> {fitted} (truth {U_TRUE}); FTDO hover '
+          f'thrust estimate {100 * abs(before.disturbance_before):.2f} % -> {100 * share:.3f} % '
+          'of the weight')
+    assert share < 0.02, share

@@ -307,7 +307,7 @@ def _bridge_model(status_values: dict[str, str], path: str) -> tuple[str, float,
     return kind, hover, clamp
 
 
-def thrust_log_from_bag(path: str | Path, vehicle: Any) -> ThrustLog:
+def thrust_log_from_bag(path: str | Path, vehicle: Any, *, truth: bool = True) -> ThrustLog:
     """Read what the calibration needs from a bag, on the FTDO's time base.
 
     /fts/cmd (f_cmd), /fts/disturbance/force (d_z), /sim/truth/odom or else /fts/state/odom
@@ -315,7 +315,9 @@ def thrust_log_from_bag(path: str | Path, vehicle: Any) -> ThrustLog:
     to f_cmd, clamped as the bridge clamps it), /fts/vehicle/offboard_active (flying; without it
     the flight starts at the first command), /sim/rotor_health or the bag's damage record (the
     first damage event ends the usable part). ``vehicle`` is a
-    :class:`fts_aerial.core.params.VehicleParams`. BagError names a missing topic.
+    :class:`fts_aerial.core.params.VehicleParams`; ``truth=False`` takes the estimator's
+    odometry even where the simulated plant's is there (as in the field). BagError names a
+    missing topic.
     """
     from fts_aerial.bag.reader import BagReader
     from msg_adapters.ros import float_array_from_msg, odom_from_msg, time_to_ns, \
@@ -325,7 +327,8 @@ def thrust_log_from_bag(path: str | Path, vehicle: Any) -> ThrustLog:
     with BagReader(path) as bag:
         present = set(bag.topics())
         meta = bag.metadata('fts_aerial') or {}
-        odom_topic = '/sim/truth/odom' if '/sim/truth/odom' in present else '/fts/state/odom'
+        odom_topic = '/sim/truth/odom' if truth and '/sim/truth/odom' in present \
+            else '/fts/state/odom'
         need = ['/fts/cmd', '/fts/disturbance/force', odom_topic, '/diagnostics']
         missing = [t for t in need if t not in present]
         if missing:
