@@ -62,13 +62,14 @@ def _flight(rate_hz: float = 100.0, duration_s: float = 20.0, damage_s: float = 
             'd_z': d_z, 'u': u, 'damaged': damaged}
 
 
-def _log(f: dict[str, np.ndarray]) -> ThrustLog:
+def _log(f: dict[str, np.ndarray], damage_s: float | None = None) -> ThrustLog:
     return ThrustLog(t_s=f['t'], thrust_cmd_n=f['f_cmd'], normalised=f['u'],
                      disturbance_z_n=f['d_z'], velocity_z_m_s=f['v_z'], thrust_axis_z=f['c'],
                      flying=f['flying'] & ~f['damaged'], flight_start_s=2.0, hover_thrust_n=W,
                      total_mass_kg=VEHICLE.total_mass_kg, gravity_m_s2=VEHICLE.gravity_m_s2,
                      thrust_model='hover', hover_throttle=U_BRIDGE,
-                     max_thrust_n=VEHICLE.max_thrust_n, thrust_clamp_n=0.9 * VEHICLE.max_thrust_n)
+                     max_thrust_n=VEHICLE.max_thrust_n, thrust_clamp_n=0.9 * VEHICLE.max_thrust_n,
+                     damage_s=damage_s)
 
 
 def test_least_squares_through_the_origin_closed_form():
@@ -136,6 +137,10 @@ def test_too_few_hover_samples():
     f = _flight()
     with pytest.raises(CalibrationError, match='samples in hover'):
         calibrate(_log(f), HoverWindow(min_samples=10_000))
+    # damage early in the flight: the message says so
+    f = _flight(damage_s=4.0)
+    with pytest.raises(CalibrationError, match='rotor damage at 2.0 s into the flight'):
+        calibrate(_log(f, damage_s=4.0))
 
 
 def _write_bag(path: Path, f: dict[str, np.ndarray], *, bridge: bool = True,
@@ -184,6 +189,7 @@ def test_bag_to_overlay_that_the_bridge_reads(tmp_path):
     _write_bag(bag, _flight())
     log = thrust_log_from_bag(bag, VEHICLE)
     assert log.thrust_model == 'hover' and log.hover_throttle == U_BRIDGE
+    assert log.damage_s == pytest.approx(15.0)  # the first rotor_health below 1
     assert log.flight_start_s == pytest.approx(2.0, abs=0.011)
     # u is the bridge's model applied to f_cmd: U_BRIDGE f_cmd / W
     assert np.allclose(log.normalised, U_BRIDGE * log.thrust_cmd_n / W)

@@ -102,6 +102,7 @@ class ThrustLog:
         max_thrust_n: the bridge's quadratic-model F [N].
         thrust_clamp_n: the bridge's thrust clamp [N].
         source: where the log came from (a bag path).
+        damage_s: the first damage event [s] (``flying`` ends there), None without one.
     """
 
     t_s: np.ndarray
@@ -120,6 +121,7 @@ class ThrustLog:
     max_thrust_n: float
     thrust_clamp_n: float
     source: str = ''
+    damage_s: float | None = None
 
     def acceleration_z(self, smooth_s: float) -> np.ndarray:
         """a_z = dv_z/dt [m/s^2], central differences, moving average over ``smooth_s``."""
@@ -254,8 +256,11 @@ def calibrate(log: ThrustLog, window: HoverWindow = HoverWindow()) -> ThrustFit:
     mask = select_hover(log, window)
     n = int(mask.sum())
     if n < window.min_samples:
+        why = 'fly a longer hover' if log.damage_s is None else \
+            (f'the rotor damage at {log.damage_s - log.flight_start_s:.1f} s into the flight '
+             'ends the usable part: calibrate from a flight with healthy rotors')
         raise CalibrationError(f'{n} samples in hover or slow climbs, {window.min_samples} '
-                               'needed (a longer hover, or no damage before it)')
+                               f'needed ({why})')
     u = log.normalised[mask]
     f_ftdo = log.thrust_from_ftdo()[mask]
     f_acc = log.thrust_from_acceleration(window.smooth_s)[mask]
@@ -395,12 +400,13 @@ def thrust_log_from_bag(path: str | Path, vehicle: Any, *, truth: bool = True) -
     damage_ns = _first_damage_ns(meta, health)
     if damage_ns is not None:
         flying = flying & (base < damage_ns)
+    damage_s = None if damage_ns is None else (damage_ns - t0) * 1e-9
     return ThrustLog(t_s=t_s, thrust_cmd_n=f_cmd, normalised=u, disturbance_z_n=d_z,
                      velocity_z_m_s=v_z, thrust_axis_z=c, flying=flying,
                      flight_start_s=start_s, hover_thrust_n=w,
                      total_mass_kg=vehicle.total_mass_kg, gravity_m_s2=vehicle.gravity_m_s2,
                      thrust_model=kind, hover_throttle=hover, max_thrust_n=vehicle.max_thrust_n,
-                     thrust_clamp_n=clamp, source=path)
+                     thrust_clamp_n=clamp, source=path, damage_s=damage_s)
 
 
 def _first_damage_ns(meta: dict[str, Any], health: list[tuple[int, np.ndarray]]
