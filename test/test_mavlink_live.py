@@ -25,7 +25,7 @@ from msg_adapters.mavlink import ThrustModel, rotation_enu_to_ned  # noqa: E402
 
 from conftest import PARAMS  # noqa: E402
 from live_helpers import (ROOT, Bringup, DiagnosticsWatch, Probe, fresh_domain,  # noqa: E402
-                          live_env, wait_for)
+                          live_env, loaded_host_preflight, wait_for)
 
 pytestmark = pytest.mark.live
 F450_HOVER_N = (1.46 + 0.18) * 9.8
@@ -259,8 +259,8 @@ def test_sitl_flight_end_to_end_and_the_failsafes(tmp_path):
     own 1 s offboard-loss failsafe (bringup then stops the rest: the plant's own failsafe is
     tested on its own below)."""
     domain = fresh_domain()
-    run = Bringup(['--profile', 'sitl', '--scenario', 'flight_blade_damage', '--duration', '0'],
-                  domain, tmp_path / 'sitl')
+    run = Bringup(['--profile', 'sitl', '--scenario', 'flight_blade_damage', '--duration', '0',
+                   '--params', str(loaded_host_preflight(tmp_path))], domain, tmp_path / 'sitl')
     run.wait_up('mavlink_bridge')
     probe = Probe(domain)
     try:

@@ -21,6 +21,7 @@ import time
 from pathlib import Path
 
 import pytest
+from live_helpers import loaded_host_preflight
 
 from fts_aerial.core.params import ParamsError
 from fts_aerial.core.preflight import (LinkSettings, NodeReport, PoseSample, PreflightParams,
@@ -358,12 +359,8 @@ class Procs:
 
 
 def _loaded_host_params(tmp):
-    """A /fts/preflight section for a shared 2-core test host: receive latencies of a loaded
-    machine (p95 up to 30 ms seen) are not the failure under test."""
-    path = Path(tmp) / 'preflight_test.yaml'
-    path.write_text('/fts/preflight:\n  ros__parameters:\n    preflight:\n'
-                    '      max_latency_s: 0.1\n')
-    return path
+    """The loaded-host thresholds of live_helpers (latency, the plant's stalls)."""
+    return loaded_host_preflight(Path(tmp))
 
 
 def _check(procs, *args, discovery=60.0, duration=2.0):

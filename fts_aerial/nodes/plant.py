@@ -182,6 +182,7 @@ class PlantNode(Node):
         self._truth_dis = (np.zeros(3), np.zeros(3))
         self._speeds = np.zeros(4)
         self._start_ns: int | None = None
+        self._last_frame_ns = -1  # sim time of the last frame sent in flight [ns]
         self._sim_ns = 0
         self._pending: deque[tuple[int, Any, Any]] = deque()
         # commands not yet applied: (sim time of arrival [ns], thrust [N], torque [N m])
@@ -432,7 +433,10 @@ class PlantNode(Node):
         if self._start_ns is not None:
             grid = round((now_ns(self) + self.lead_ns - self._start_ns) / self._frame_ns) * \
                 self._frame_ns
+            if grid <= self._last_frame_ns:
+                return  # a timer's catch-up after a stall: that frame is out already
             grid = max(grid, self._sim_ns)
+            self._last_frame_ns = grid
         now = self._advance_to_now(grid)
         stamp = now if self._start_ns is None else self._start_ns + self._sim_ns
         st = self.plant.state
