@@ -235,6 +235,7 @@ def fly_compiled(c, y0, duration_ns, stop_box_m, ctrl_f, ctrl_v, ctrl_m, law, us
     has_last_out = False
     last_fhat, last_that, last_vgoal = zero3, zero3, zero3
     has_rd_prev, rd_prev, omega_d, omega_d_dot = False, vec3.IDENTITY, zero3, zero3
+    must_reset = False  # a non-finite command restarts the controller's memory
     # FTDO (core.ftdo.Ftdo): chi channel then omega channel
     has_a_chi_prev, a_chi_prev = False, zero3
     c_xi, c_delta, c_e, c_in, c_step, c_init = zero3, zero3, zero3, zero3, zero3, False
@@ -400,7 +401,8 @@ def fly_compiled(c, y0, duration_ns, stop_box_m, ctrl_f, ctrl_v, ctrl_m, law, us
             if not has_hold:
                 hold, has_hold = px, True
             mode = _GOAL
-            if reset:  # GeometricController.reset
+            if reset or must_reset:  # GeometricController.reset
+                must_reset = False
                 has_a_chi_prev = False
                 c_xi, c_delta, c_e, c_in, c_step, c_init = zero3, zero3, zero3, zero3, zero3, \
                     False
@@ -453,13 +455,9 @@ def fly_compiled(c, y0, duration_ns, stop_box_m, ctrl_f, ctrl_v, ctrl_m, law, us
             if not (math.isfinite(thrust) and _finite3(torque) and _finite(r_d, 9)
                     and _finite3(omega_d) and _finite3(gamma_d) and _finite3(fhat)
                     and _finite3(tau_dis)):
-                # Supervisor: not sent, observer restarted (GeometricController.reset)
-                has_a_chi_prev = False
-                c_xi, c_delta, c_e, c_in, c_step, c_init = zero3, zero3, zero3, zero3, zero3, \
-                    False
-                o_xi, o_delta, o_e, o_in, o_step, o_init = zero3, zero3, zero3, zero3, zero3, \
-                    False
-                has_rd_prev, omega_d, omega_d_dot = False, zero3, zero3
+                # Supervisor: not sent, observer restarted (GeometricController.reset); done
+                # before the next step, as nothing reads the controller's memory till then
+                must_reset = True
                 continue
             has_last_out, last_fhat, last_that, last_vgoal = True, fhat, tau_dis, gamma_d
             last_state_ns, has_last_state = t_ns, True
