@@ -13,7 +13,8 @@ from fts_aerial.bag.errors import BagError
 from fts_aerial.core.metrics import DamageMark, FlightSeries
 from fts_aerial.core.timing import NS
 
-__all__ = ['RunSeries', 'series_from_log', 'series_from_bag', 'damage_from_health']
+__all__ = ['RunSeries', 'series_from_log', 'series_from_bag', 'damage_from_health',
+           'marks_on_grid']
 
 
 @dataclass
@@ -63,8 +64,15 @@ def series_from_log(log: Any, damage: list[DamageMark]) -> RunSeries:
         force_hat_n=a['force_hat_n'], force_true_n=a['force_true_n'],
         torque_hat_nm=a['torque_hat_nm'], torque_true_nm=a['torque_true_nm'],
         motor_speeds_rad_s=a['motor_speeds_rad_s'],
-        damage=[DamageMark(round(d.time_s * NS) * 1e-9, d.rotor, d.fraction) for d in damage],
-        wall_time_s=log.wall_time_s, start_ns=0)
+        damage=marks_on_grid(damage), wall_time_s=log.wall_time_s, start_ns=0)
+
+
+def marks_on_grid(damage: list[DamageMark]) -> list[DamageMark]:
+    """The damage marks at their instants on the simulation's int-nanosecond grid.
+
+    So that an event and the sample at its instant compare equal.
+    """
+    return [DamageMark(round(d.time_s * NS) * 1e-9, d.rotor, d.fraction) for d in damage]
 
 
 def damage_from_health(stamps_ns: np.ndarray, zeta_f: np.ndarray, t0_ns: int

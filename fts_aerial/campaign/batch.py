@@ -15,7 +15,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from fts_aerial.analysis.series import RunSeries
+from fts_aerial.analysis.series import RunSeries, marks_on_grid
 from fts_aerial.campaign.kernel import STATUS_OK, fly_compiled
 from fts_aerial.campaign.rows import NAN, METRIC_COLUMNS, columns_from_series, damage_marks, \
     row_of
@@ -53,9 +53,7 @@ class CompiledFlight:
             t_s=r[:, 0].astype(np.int64) * 1e-9, position_m=r[:, 1:4], goal_m=r[:, 4:7],
             swing_rad=r[:, 7:9], motor_speeds_rad_s=r[:, 9:13], force_hat_n=r[:, 13:16],
             force_true_n=r[:, 16:19], torque_hat_nm=r[:, 19:22], torque_true_nm=r[:, 22:25],
-            damage=[type(m)(round(m.time_s * NS) * 1e-9, m.rotor, m.fraction)
-                    for m in damage_marks(scenario)],
-            wall_time_s=self.wall_s, start_ns=0)
+            damage=marks_on_grid(damage_marks(scenario)), wall_time_s=self.wall_s, start_ns=0)
 
 
 def _pack(scenario: Any, controller: str, stop_box_m: float | None) -> tuple:
@@ -96,8 +94,8 @@ def _pack(scenario: Any, controller: str, stop_box_m: float | None) -> tuple:
         damage_rows[i] = mixer_matrix(veh, zeta_f, zeta_tau).ravel()
     duration_ns = int(round(scenario.duration_s * NS))
     frames = duration_ns // mc.period_ns + 2
-    normals, uniforms = MocapSimulator(mc).frame_draws(frames)
     sim = MocapSimulator(mc)
+    normals, uniforms = sim.frame_draws(frames)
     windows = [np.array(w, dtype=np.int64).reshape(-1, 2) for w in
                (sim.dropouts_ns, sim.occlusions_ns)]
     mocap_f = np.array([mc.dropout_probability, mc.orientation_noise_std_rad,
