@@ -20,7 +20,7 @@ from typing import Sequence
 from fts_aerial.core import vec3
 from fts_aerial.core.jit import jitable
 from fts_aerial.core.params import ParamsError, Fields
-from fts_aerial.core.plant import PlantState, StateFloats
+from fts_aerial.core.plant import PlantState, StateFloats, swing_angles
 from fts_aerial.core.timing import NS
 from fts_aerial.core.vec3 import Mat3, Vec3
 
@@ -41,13 +41,6 @@ def swing_from_positions(quad_position: Vec3, payload_position: Vec3
     if length < 1e-9:
         raise ValueError('payload and multirotor positions coincide')
     return swing_angles(d, length), length
-
-
-@jitable
-def swing_angles(d: Vec3, length: float) -> tuple[float, float]:
-    """Theta = (theta_x, theta_y) [rad] of the offset d = gamma_p - gamma of length |d| [m]."""
-    theta_y = math.asin(max(-1.0, min(1.0, d[1] / length)))
-    return math.atan2(d[0] / length, -d[2] / length), theta_y
 
 
 @jitable

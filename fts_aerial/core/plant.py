@@ -30,7 +30,7 @@ from fts_aerial.core.vec3 import Mat3, Vec3
 
 __all__ = ['PlantState', 'StateFloats', 'Plant', 'outer_loop_matrices', 'payload_offset',
            'payload_offset_rate', 'total_energy', 'MAX_SUBSTEP_S', 'plant_constants',
-           'plant_deriv', 'rk4_advance']
+           'plant_deriv', 'rk4_advance', 'swing_angles']
 
 #: Longest RK4 substep the plant takes [s].
 MAX_SUBSTEP_S = 1e-3
@@ -106,6 +106,16 @@ def payload_offset_rate(swing: Sequence[float], swing_rate: Sequence[float]) -> 
     sy, cy = math.sin(swing[1]), math.cos(swing[1])
     dtx, dty = swing_rate[0], swing_rate[1]
     return (dtx * cx * cy - dty * sx * sy, dty * cy, dtx * sx * cy + dty * cx * sy)
+
+
+@jitable
+def swing_angles(d: Sequence[float], length: float) -> tuple[float, float]:
+    """Theta = (theta_x, theta_y) [rad] of the offset d = gamma_p - gamma of length |d| [m].
+
+    The inverse of :func:`payload_offset`: d = |d| p(Theta).
+    """
+    theta_y = math.asin(max(-1.0, min(1.0, d[1] / length)))
+    return math.atan2(d[0] / length, -d[2] / length), theta_y
 
 
 def outer_loop_matrices(vehicle: VehicleParams, swing: np.ndarray, swing_rate: np.ndarray
