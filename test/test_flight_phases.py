@@ -1,0 +1,411 @@
+"""The flight phases (fts_aerial.core.flight) against a closed-form vehicle and payload, no DDS.
+
+The vehicle follows the setpoint as a first-order lag (time constant TAU) and rests on the floor
+at its resting height; with the thrust cut it drops to the floor. The payload is a point on a
+cable of length l: with the cable slack it lies where it is (falling to the floor if in the
+air); taut and with the vehicle above l it hangs straight below the vehicle (quasi-static); taut
+with the vehicle lower it is dragged along the floor at the cable's length (what the phases must
+never cause).
+"""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from fts_aerial.core.estimator import swing_from_positions
+from fts_aerial.core.flight import (CableStatus, FLIGHT_DEFAULTS, FlightParams, FlightPhases,
+                                    Phase, Step, flight_params_from_fields, payload_position)
+from fts_aerial.core.params import Fields, ParamsError
+
+L = 0.5  # cable length [m]
+DT = 0.01  # control period [s]
+TAU = 0.15  # the vehicle's lag behind the setpoint [s]
+PARAMS = FlightParams(enabled=True)
+REST = PARAMS.floor_z_m + PARAMS.vehicle_rest_height_m
+
+
+def _horizontal(a, b) -> float:
+    return math.hypot(a[0] - b[0], a[1] - b[1])
+
+
+class World:
+    """The vehicle, the payload and the flight phases, stepped at the control period."""
+
+    def __init__(self, params: FlightParams = PARAMS, *, vehicle=(0.0, 0.0, REST),
+                 payload=(0.3, 0.1, 0.0), armed: bool = True, max_height_m=math.inf) -> None:
+        self.events: list[tuple[str, str]] = []
+        self.fp = FlightPhases(params, cable_length_m=L, max_height_m=max_height_m,
+                               on_event=lambda level, text: self.events.append((level, text)))
+        self.params = params
+        self.t = 0.0
+        self.x = list(vehicle)
+        self.v = [0.0, 0.0, 0.0]
+        self.p = list(payload)
+        self.armed = armed
+        self.seen = True
+        self.dragged_m = 0.0  # horizontal payload travel along the floor
+        self.log: list[dict] = []
+        self.cmd = self.update()
+
+    def cable(self) -> CableStatus | None:
+        if not self.seen:
+            return None
+        length = math.dist(self.x, self.p)
+        return CableStatus(length, tuple(self.p))
+
+    def update(self):
+        self.cmd = self.fp.update(self.t, self.x, self.v, self.cable(), self.armed)
+        return self.cmd
+
+    def _move_payload(self) -> None:
+        floor = self.params.floor_z_m
+        if math.dist(self.x, self.p) <= L:
+            if self.p[2] > floor:
+                self.p[2] = floor  # slack in the air: it falls (taut again before it lands
+                #                     only if the vehicle climbs faster than it falls)
+            return
+        if self.x[2] - L > floor:
+            new = [self.x[0], self.x[1], self.x[2] - L]
+        else:
+            dx, dy = self.p[0] - self.x[0], self.p[1] - self.x[1]
+            h = math.hypot(dx, dy)
+            r = math.sqrt(max(L * L - (self.x[2] - floor) ** 2, 0.0))
+            new = [self.x[0] + dx / h * r, self.x[1] + dy / h * r, floor]
+        if self.p[2] <= floor + 1e-12:
+            self.dragged_m += _horizontal(new, self.p) if new[2] <= floor + 1e-12 else 0.0
+        self.p = new
+
+    def step(self) -> None:
+        cmd = self.cmd
+        if cmd.cut_thrust:
+            self.v = [0.0, 0.0, 0.0]
+            self.x[2] = REST
+        else:
+            self.v = [(s - x) / TAU for s, x in zip(cmd.setpoint_m, self.x)]
+            self.x = [x + v * DT for x, v in zip(self.x, self.v)]
+            if self.x[2] < REST:
+                self.x[2], self.v[2] = REST, 0.0
+        self._move_payload()
+        self.t += DT
+        self.update()
+        self.log.append({'t': self.t, 'phase': self.cmd.phase, 'step': self.cmd.step,
+                         'sp': self.cmd.setpoint_m, 'x': tuple(self.x), 'p': tuple(self.p),
+                         'length': math.dist(self.x, self.p), 'cut': self.cmd.cut_thrust,
+                         'swing_feedback': self.cmd.swing_feedback})
+
+    def run_until(self, done, limit_s: float = 120.0) -> None:
+        end = self.t + limit_s
+        while not done(self):
+            assert self.t < end, f'not done in {limit_s} s: {self.fp.phase} {self.fp.step}'
+            self.step()
+
+    def run_for(self, seconds: float) -> None:
+        end = self.t + seconds
+        while self.t < end - 1e-9:
+            self.step()
+
+
+def _in(phase: Phase):
+    return lambda w: w.fp.phase is phase
+
+
+def _phases(log) -> list[Phase]:
+    out: list[Phase] = []
+    for row in log:
+        if not out or out[-1] is not row['phase']:
+            out.append(row['phase'])
+    return out
+
+
+def _rates(log, step: Step, axis: int) -> list[float]:
+    rows = [r for r in log if r['step'] is step]
+    return [(b['sp'][axis] - a['sp'][axis]) / DT for a, b in zip(rows, rows[1:])]
+
+
+def _airborne(phase: Phase) -> World:
+    """A world flown into ``phase`` (takeoff: climbing with the cable slack)."""
+    w = World()
+    assert w.fp.takeoff(w.t) is None
+    if phase is Phase.TAKEOFF:
+        w.run_for(0.3)
+        return w
+    w.run_until(_in(Phase.MISSION))
+    if phase is Phase.MISSION:
+        return w
+    assert w.fp.land(w.t) is None
+    w.run_for(0.3)
+    assert w.fp.phase is Phase.LANDING
+    return w
+
+
+def _world_in(phase: Phase) -> World:
+    if phase is Phase.IDLE:
+        return World()
+    if phase is Phase.LANDED:
+        w = _airborne(Phase.LANDING)
+        w.run_until(_in(Phase.LANDED))
+        return w
+    if phase is Phase.ABORT:
+        w = _airborne(Phase.MISSION)
+        assert w.fp.abort(w.t) is None
+        w.step()
+        return w
+    return _airborne(phase)
+
+
+# the whole sortie ------------------------------------------------------------------------------
+def test_sortie_takes_off_over_the_payload_and_lands_beside_it():
+    w = World()
+    assert w.cmd.phase is Phase.IDLE and w.cmd.cut_thrust and not w.cmd.swing_feedback
+    assert w.fp.takeoff(w.t) is None
+    w.run_until(_in(Phase.MISSION))
+    assert w.fp.set_goal((0.5, -0.2, 1.2)) is None
+    w.run_for(3.0)
+    assert w.fp.land(w.t) is None
+    w.run_until(_in(Phase.LANDED))
+    w.run_for(1.0)
+    log = w.log
+    assert _phases(log) == [Phase.TAKEOFF, Phase.MISSION, Phase.LANDING, Phase.LANDED]
+    steps = [r['step'] for r in log]
+    order = [Step.CLIMB_SLACK, Step.OVER_PAYLOAD, Step.LIFT, Step.CLIMB, Step.GOALS, Step.LOWER,
+             Step.ASIDE, Step.DESCEND, Step.CUT, Step.GROUND]
+    assert [s for i, s in enumerate(steps) if i == 0 or steps[i - 1] is not s] == order
+    # the payload is never dragged: the vehicle is over it before the cable comes taut
+    assert w.dragged_m == 0.0
+    taut = next(r for r in log if r['length'] >= L - PARAMS.taut_tolerance_m)
+    assert _horizontal(taut['x'], taut['p']) < PARAMS.position_tolerance_m + 1e-6
+    assert taut['step'] is Step.LIFT
+    # the mission flies to the goal, the take-off height before it
+    at_goal = [r for r in log if r['step'] is Step.GOALS][-1]
+    assert math.dist(at_goal['x'], (0.5, -0.2, 1.2)) < 1e-3
+    first_goal = next(r for r in log if r['step'] is Step.GOALS)
+    assert first_goal['sp'][2] == pytest.approx(PARAMS.floor_z_m + PARAMS.takeoff_height_m)
+    # landing: from the payload's touchdown on, the cable stays slack and the vehicle sets down
+    # beside it, the landing offset away
+    rows = [r for r in log if r['step'] in (Step.ASIDE, Step.DESCEND, Step.CUT, Step.GROUND)]
+    assert max(r['length'] for r in rows) < L - PARAMS.taut_tolerance_m
+    touchdown = next(r for r in log if r['step'] is Step.CUT)
+    assert touchdown['x'][2] <= REST + PARAMS.touchdown_tolerance_m
+    assert _horizontal(touchdown['x'], touchdown['p']) > \
+        PARAMS.landing_offset_m - PARAMS.position_tolerance_m
+    assert w.cmd.phase is Phase.LANDED and w.cmd.cut_thrust
+    # swing feedback only with the cable taut and the payload off the floor
+    for r in log:
+        if r['swing_feedback']:
+            assert r['length'] >= L - PARAMS.taut_tolerance_m
+            assert r['p'][2] > PARAMS.floor_z_m + PARAMS.payload_floor_tolerance_m
+    assert any(r['swing_feedback'] for r in log if r['step'] is Step.GOALS)
+    unloaded = (Step.OVER_PAYLOAD, Step.ASIDE, Step.CUT)
+    assert not any(r['swing_feedback'] for r in log if r['step'] in unloaded)
+    changes = [text for level, text in w.events if '->' in text]
+    assert changes[0].startswith('flight phase idle -> takeoff')
+    assert changes[-1].startswith('flight phase landing -> landed')
+
+
+def test_ramps_move_at_the_configured_speeds():
+    w = World()
+    w.fp.takeoff(w.t)
+    w.run_until(_in(Phase.MISSION))
+    w.fp.land(w.t)
+    w.run_until(_in(Phase.LANDED))
+    p = PARAMS
+    for step, axis, speed in [(Step.CLIMB_SLACK, 2, p.climb_speed_m_s),
+                              (Step.LIFT, 2, p.lift_speed_m_s),
+                              (Step.CLIMB, 2, p.climb_speed_m_s),
+                              (Step.LOWER, 2, -p.descent_speed_m_s),
+                              (Step.DESCEND, 2, -p.descent_speed_m_s)]:
+        rates = _rates(w.log, step, axis)
+        assert rates, step
+        assert max(abs(r) for r in rates) == pytest.approx(abs(speed), rel=1e-9), step
+        # a ramp, not a jump: the speed is held until the last sample of the step
+        assert sum(1 for r in rates if r == pytest.approx(speed, rel=1e-9)) >= \
+            len(rates) // 2, step
+    for step in (Step.OVER_PAYLOAD, Step.ASIDE):
+        rows = [r for r in w.log if r['step'] is step]
+        speeds = [_horizontal(a['sp'], b['sp']) / DT for a, b in zip(rows, rows[1:])]
+        assert max(speeds) == pytest.approx(p.horizontal_speed_m_s, rel=1e-9), step
+    # the climb with the cable slack, in closed form: z_sp(t) = z_0 + v t from the take-off
+    climb = [r for r in w.log if r['step'] is Step.CLIMB_SLACK]
+    t0 = w.log[0]['t'] - DT
+    for r in climb[:20]:
+        assert r['sp'][2] == pytest.approx(REST + p.climb_speed_m_s * (r['t'] - t0), abs=1e-9)
+
+
+def test_slack_climb_stays_below_where_the_cable_would_tighten():
+    # payload 0.4 m aside: the slack hover height 0.3 m would tighten a 0.5 m cable
+    w = World(payload=(0.4, 0.0, 0.0))
+    assert w.fp.takeoff(w.t) is None
+    w.run_until(_in(Phase.MISSION))
+    assert w.dragged_m == 0.0
+    reach = L - 2 * PARAMS.taut_tolerance_m
+    top = max(r['sp'][2] for r in w.log if r['step'] in (Step.CLIMB_SLACK, Step.OVER_PAYLOAD))
+    assert top == pytest.approx(math.sqrt(reach ** 2 - 0.4 ** 2))
+
+
+def test_takeoff_height_of_the_command():
+    w = World(max_height_m=3.0)
+    assert w.fp.takeoff(w.t, 2.0) is None
+    w.run_until(_in(Phase.MISSION))
+    assert w.cmd.setpoint_m[2] == pytest.approx(2.0)
+
+
+# refusals --------------------------------------------------------------------------------------
+ALL = list(Phase)
+
+
+@pytest.mark.parametrize('phase', ALL)
+def test_every_command_refused_where_the_phase_does_not_allow_it(phase):
+    w = _world_in(phase)
+    assert w.fp.phase is phase
+    before = w.fp.refusals
+    refused = 0
+    if phase is not Phase.MISSION:
+        assert w.fp.set_goal((0.0, 0.0, 1.0)) == \
+            f'goal refused: phase is {phase} (goals only in mission)'
+        assert w.fp.goal_refusal() is not None
+        refused += 1
+    else:
+        assert w.fp.goal_refusal() is None
+    if phase is not Phase.IDLE:
+        assert w.fp.takeoff(w.t) == f'takeoff refused: phase is {phase}'
+        refused += 1
+    if phase not in (Phase.MISSION, Phase.TAKEOFF):
+        assert w.fp.land(w.t) == \
+            f'land refused: phase is {phase} (land only in mission or takeoff)'
+        refused += 1
+    if phase in (Phase.IDLE, Phase.LANDED):
+        assert w.fp.abort(w.t) == f'abort refused: phase is {phase} (abort only in flight)'
+        refused += 1
+    if phase is Phase.ABORT:
+        assert w.fp.abort(w.t) == 'abort refused: phase is abort (already aborting)'
+        refused += 1
+    assert w.fp.phase is phase  # a refusal changes nothing
+    assert w.fp.refusals == before + refused
+    warnings = [text for level, text in w.events if level == 'warning']
+    assert len([t for t in warnings if 'refused' in t]) == w.fp.refusals
+
+
+def test_takeoff_refusals_in_idle():
+    w = World(armed=False)
+    assert w.fp.takeoff(w.t) == 'takeoff refused: vehicle not armed and in offboard'
+    w.armed = True
+    w.update()
+    assert w.fp.takeoff(w.t + 1.0).startswith('takeoff refused: no fresh state (the last is')
+    w.seen = False
+    w.update()
+    assert w.fp.takeoff(w.t) == 'takeoff refused: payload not seen'
+    w.seen = True
+    w.update()
+    assert w.fp.takeoff(w.t, 0.4) == \
+        'takeoff refused: height 0.4 m is below 0.59 m (the payload would not leave the floor)'
+    assert w.fp.takeoff(w.t, float('nan')) == 'takeoff refused: height nan m is not finite'
+    high = World(max_height_m=2.0)
+    assert high.fp.takeoff(high.t, 2.5) == \
+        'takeoff refused: height 2.5 m is above the geofence (z <= 2 m)'
+    far = World(payload=(0.47, 0.0, 0.0))
+    assert far.fp.takeoff(far.t).startswith('takeoff refused: payload 0.47 m aside')
+    assert w.fp.phase is Phase.IDLE and far.fp.phase is Phase.IDLE
+    fresh = FlightPhases(PARAMS, cable_length_m=L)
+    assert fresh.takeoff(0.0) == 'takeoff refused: vehicle not armed and in offboard'
+
+
+# abort -----------------------------------------------------------------------------------------
+@pytest.mark.parametrize('phase', [Phase.TAKEOFF, Phase.MISSION, Phase.LANDING])
+def test_abort_descends_where_the_vehicle_is_and_lands(phase):
+    w = _airborne(phase)
+    where = tuple(w.x)
+    start = len(w.log)
+    assert w.fp.abort(w.t) is None
+    w.run_until(_in(Phase.LANDED))
+    rows = w.log[start:]
+    assert _phases(rows) == [Phase.ABORT, Phase.LANDED]
+    descent = [r for r in rows if r['phase'] is Phase.ABORT and not r['cut']]
+    assert all(_horizontal(r['sp'], where) < 1e-12 for r in descent)
+    rates = [(b['sp'][2] - a['sp'][2]) / DT for a, b in zip(descent, descent[1:])]
+    assert min(rates) == pytest.approx(-PARAMS.abort_descent_speed_m_s, rel=1e-9)
+    assert max(rates) <= 1e-12
+    assert w.cmd.cut_thrust and w.x[2] == REST
+    assert any('-> abort (commanded)' in text for _, text in w.events)
+
+
+def test_condition_timeout_aborts():
+    params = FlightParams(enabled=True, condition_timeout_s=2.0)
+    w = World(params)
+    w.fp.takeoff(w.t)
+    w.run_until(lambda w: w.fp.step is Step.LIFT)
+    # the payload is stuck: the cable never comes taut
+    w.p = list(w.p)
+    stuck = tuple(w.p)
+    w.cable = lambda: CableStatus(L - 0.1, stuck)  # type: ignore[method-assign]
+    w._move_payload = lambda: None  # type: ignore[method-assign]
+    w.run_until(_in(Phase.ABORT), limit_s=60.0)
+    assert any(level == 'error' and 'lifting the payload not done 2 s' in text
+               for level, text in w.events)
+    w.run_until(_in(Phase.LANDED))
+
+
+def test_leaving_offboard_in_flight_aborts():
+    w = _airborne(Phase.MISSION)
+    w.armed = False
+    w.step()
+    assert w.fp.phase is Phase.ABORT
+    assert any('no longer armed and in offboard' in text for _, text in w.events)
+
+
+def test_landing_from_takeoff_before_the_lift():
+    w = _airborne(Phase.TAKEOFF)
+    assert w.fp.land(w.t) is None
+    w.run_until(_in(Phase.LANDED))
+    assert w.dragged_m == 0.0
+    assert _horizontal(w.x, w.p) > PARAMS.landing_offset_m - PARAMS.position_tolerance_m
+
+
+def test_payload_out_of_sight_holds_the_setpoint():
+    w = World()
+    w.fp.takeoff(w.t)
+    w.run_until(lambda w: w.fp.step is Step.OVER_PAYLOAD)
+    w.seen = False
+    w.step()
+    held = w.cmd.setpoint_m
+    w.run_for(1.0)
+    assert w.cmd.setpoint_m == held and w.fp.step is Step.OVER_PAYLOAD
+    w.seen = True
+    w.run_until(_in(Phase.MISSION))
+
+
+# parameters and the payload position -----------------------------------------------------------
+def test_flight_params_defaults_and_strictness():
+    assert flight_params_from_fields(Fields({}, 'f.yaml', 'flight.')) == FlightParams()
+    assert set(FLIGHT_DEFAULTS) == {f for f in FlightParams.__dataclass_fields__}
+    p = flight_params_from_fields(Fields({'enabled': True, 'takeoff_height_m': 2}, 'f.yaml',
+                                         'flight.'), cable_length_m=L)
+    assert p.enabled and p.takeoff_height_m == 2.0
+    for mapping, key in [({'enable': True}, 'flight.enable'),
+                         ({'enabled': 1}, 'flight.enabled'),
+                         ({'climb_speed_m_s': 0.0}, 'flight.climb_speed_m_s'),
+                         ({'climb_speed_m_s': 'fast'}, 'flight.climb_speed_m_s')]:
+        with pytest.raises(ParamsError) as err:
+            flight_params_from_fields(Fields(mapping, 'f.yaml', 'flight.'))
+        assert err.value.key == key and str(err.value).startswith('f.yaml: ')
+    for mapping, key in [({'slack_hover_height_m': 0.48}, 'flight.slack_hover_height_m'),
+                         ({'landing_offset_m': 0.5}, 'flight.landing_offset_m'),
+                         ({'slack_hover_height_m': 0.08}, 'flight.slack_hover_height_m'),
+                         ({'takeoff_height_m': 0.5}, 'flight.takeoff_height_m')]:
+        with pytest.raises(ParamsError) as err:
+            flight_params_from_fields(Fields(mapping, 'f.yaml', 'flight.'), cable_length_m=L)
+        assert err.value.key == key
+
+
+@pytest.mark.parametrize('payload', [(0.3, 0.1, 0.0), (0.0, 0.0, 0.6), (-0.2, 0.4, 0.95),
+                                     (0.1, -0.3, 1.0)])
+def test_payload_position_inverts_the_estimators_swing(payload):
+    vehicle = (0.0, 0.0, 1.0)
+    swing, length = swing_from_positions(vehicle, payload)
+    assert payload_position(vehicle, swing, length) == pytest.approx(payload, abs=1e-12)
+
+
+def test_phase_values_are_the_wire_words():
+    assert [p.value for p in Phase] == ['idle', 'takeoff', 'mission', 'landing', 'landed',
+                                        'abort']
