@@ -43,7 +43,8 @@ from msg_adapters import ros
 from msg_adapters.ros import AdapterError
 
 __all__ = ['CDR_LE', 'pose_cdr', 'pose_from_cdr', 'imu_cdr', 'imu_from_cdr', 'odom_cdr',
-           'odom_from_cdr', 'odom_parts_from_cdr', 'swing_cdr', 'swing_from_cdr', 'cmd_cdr',
+           'odom_from_cdr', 'odom_parts_from_cdr', 'swing_cdr', 'swing_from_cdr',
+           'swing_cable_from_cdr', 'cmd_cdr',
            'cmd_from_cdr', 'cmd_floats_from_cdr',
            'vector3_cdr', 'vector3_from_cdr', 'float_array_cdr']
 
@@ -283,26 +284,60 @@ _SWING = _Layout().num('i').num('I').text('').num('I').text(ros.SWING_JOINTS[0])
     .text(ros.SWING_JOINTS[1]).num('I').num('d', 2).num('I').num('d', 2).num('I').build()
 
 
-def swing_cdr(stamp_ns: int, swing_rad: Sequence[float], swing_rate_rad_s: Sequence[float]
-              ) -> bytes:
-    """:func:`ros.swing_msg` as a JointState payload (theta_x, theta_y; no effort)."""
-    return _SWING.pack(CDR_LE, *_stamp_args(stamp_ns), *_text_args(''), 2,
-                       *_text_args(ros.SWING_JOINTS[0]), *_text_args(ros.SWING_JOINTS[1]),
-                       2, *swing_rad, 2, *swing_rate_rad_s, 0)
+_SWING_CABLE = _Layout().num('i').num('I').text('').num('I') \
+    .text(ros.SWING_JOINTS[0]).text(ros.SWING_JOINTS[1]) \
+    .text(ros.CABLE_JOINTS[0]).text(ros.CABLE_JOINTS[1]) \
+    .num('I').num('d', 4).num('I').num('d', 4).num('I').build()
+_SWING_CABLE_NAMES = tuple(a for name in (*ros.SWING_JOINTS, *ros.CABLE_JOINTS)
+                           for a in _text_args(name))
 
 
-def _read_swing(r: _Reader) -> tuple[int, tuple[float, float], tuple[float, float]]:
+def swing_cdr(stamp_ns: int, swing_rad: Sequence[float], swing_rate_rad_s: Sequence[float],
+              cable: Sequence[float] | None = None) -> bytes:
+    """:func:`ros.swing_msg` as a JointState payload (theta_x, theta_y; no effort).
+
+    With ``cable`` = (cable length [m], payload z [m]): also ``cable_length``,
+    ``payload_height`` (velocity 0).
+    """
+    if cable is None:
+        return _SWING.pack(CDR_LE, *_stamp_args(stamp_ns), *_text_args(''), 2,
+                           *_text_args(ros.SWING_JOINTS[0]), *_text_args(ros.SWING_JOINTS[1]),
+                           2, *swing_rad, 2, *swing_rate_rad_s, 0)
+    return _SWING_CABLE.pack(CDR_LE, *_stamp_args(stamp_ns), *_text_args(''), 4,
+                             *_SWING_CABLE_NAMES, 4, *swing_rad, cable[0], cable[1],
+                             4, *swing_rate_rad_s, 0.0, 0.0, 0)
+
+
+def _read_swing_fields(r: _Reader) -> tuple[int, list[str], tuple[float, ...],
+                                            tuple[float, ...]]:
     stamp = r.stamp_ns()
     r.text()
     names = r.texts()
     position = r.f64_seq()
     velocity = r.f64_seq()
-    return ros.swing_from_fields(stamp, names, position, velocity)
+    return stamp, names, position, velocity
+
+
+def _read_swing(r: _Reader) -> tuple[int, tuple[float, float], tuple[float, float]]:
+    return ros.swing_from_fields(*_read_swing_fields(r))
+
+
+def _read_swing_cable(r: _Reader) -> tuple[int, tuple[float, float], tuple[float, float],
+                                           tuple[float, float] | None]:
+    stamp, names, position, velocity = _read_swing_fields(r)
+    return (*ros.swing_from_fields(stamp, names, position, velocity),
+            ros.cable_from_fields(names, position))
 
 
 def swing_from_cdr(data: bytes) -> tuple[int, tuple[float, float], tuple[float, float]]:
     """JointState payload -> :func:`ros.swing_from_msg`'s (stamp_ns, swing [rad], rates)."""
     return _decode(data, JointState, _read_swing, ros.swing_from_msg)
+
+
+def swing_cable_from_cdr(data: bytes) -> tuple[int, tuple[float, float], tuple[float, float],
+                                               tuple[float, float] | None]:
+    """JointState payload -> :func:`ros.swing_cable_from_msg`'s tuple (cable status or None)."""
+    return _decode(data, JointState, _read_swing_cable, ros.swing_cable_from_msg)
 
 
 # command ----------------------------------------------------------------------------------------

@@ -30,13 +30,16 @@ from fts_aerial.core.vec3 import Vec3
 WORLD_FRAME = 'world'
 BODY_FRAME = 'base_link'
 SWING_JOINTS = ('theta_x', 'theta_y')
+#: the cable status the estimator adds to the swing: |gamma_p - gamma| [m], payload z [m]
+CABLE_JOINTS = ('cable_length', 'payload_height')
 CMD_JOINT = 'base_link'
 
-__all__ = ['WORLD_FRAME', 'BODY_FRAME', 'SWING_JOINTS', 'ns_to_time', 'time_to_ns',
+__all__ = ['WORLD_FRAME', 'BODY_FRAME', 'SWING_JOINTS', 'CABLE_JOINTS', 'ns_to_time', 'time_to_ns',
            'pose_msg', 'pose_from_msg', 'goal_msg', 'goal_from_msg', 'odom_msg',
            'odom_from_msg', 'odom_fields', 'odom_parts',
            'odom_parts_from_msg', 'swing_msg', 'swing_from_msg',
-           'swing_from_fields', 'cmd_msg', 'cmd_from_msg', 'cmd_fields',
+           'swing_from_fields', 'cable_from_fields', 'swing_cable_from_msg', 'cmd_msg',
+           'cmd_from_msg', 'cmd_fields',
            'cmd_floats_from_fields', 'cmd_floats_from_msg',
            'vector3_msg', 'vector3_from_msg', 'imu_msg', 'imu_from_msg', 'float_array_msg',
            'float_array_from_msg', 'diagnostics_msg', 'attitude_msg', 'attitude_from_msg',
@@ -164,14 +167,24 @@ def odom_parts_from_msg(msg: Any) -> tuple[int, StateFloats]:
         _xyz(msg.twist.twist.linear), _xyz(msg.twist.twist.angular))
 
 
-def swing_msg(stamp_ns: int, swing_rad: Sequence[float], swing_rate_rad_s: Sequence[float]
-              ) -> JointState:
-    """Swing angles as JointState ``theta_x``, ``theta_y``: position [rad], velocity [rad/s]."""
+def swing_msg(stamp_ns: int, swing_rad: Sequence[float], swing_rate_rad_s: Sequence[float],
+              cable: Sequence[float] | None = None) -> JointState:
+    """Swing angles as JointState ``theta_x``, ``theta_y``: position [rad], velocity [rad/s].
+
+    With ``cable`` = (measured cable length |gamma_p - gamma| [m], payload z [m]) two more
+    joints, ``cable_length`` and ``payload_height``, carry them as positions (velocity 0).
+    """
     msg = JointState()
     msg.header.stamp = ns_to_time(stamp_ns)
     msg.name = list(SWING_JOINTS)
-    msg.position = [float(v) for v in swing_rad]
-    msg.velocity = [float(v) for v in swing_rate_rad_s]
+    position = [float(v) for v in swing_rad]
+    velocity = [float(v) for v in swing_rate_rad_s]
+    if cable is not None:
+        msg.name += list(CABLE_JOINTS)
+        position += [float(cable[0]), float(cable[1])]
+        velocity += [0.0, 0.0]
+    msg.position = position
+    msg.velocity = velocity
     return msg
 
 
@@ -195,6 +208,25 @@ def swing_from_msg(msg: Any) -> tuple[int, tuple[float, float], tuple[float, flo
     """JointState -> (stamp_ns, (theta_x, theta_y) [rad], rates [rad/s])."""
     return swing_from_fields(time_to_ns(msg.header.stamp), msg.name, list(msg.position),
                              list(msg.velocity))
+
+
+def cable_from_fields(names: Sequence[str], position: Sequence[float]
+                      ) -> tuple[float, float] | None:
+    """(cable length [m], payload z [m]) of a swing JointState, None if it does not name them."""
+    names = list(names)
+    if not all(n in names for n in CABLE_JOINTS):
+        return None
+    il, ih = names.index(CABLE_JOINTS[0]), names.index(CABLE_JOINTS[1])
+    if len(position) < len(names):
+        raise AdapterError('swing JointState needs a position per joint')
+    return float(position[il]), float(position[ih])
+
+
+def swing_cable_from_msg(msg: Any) -> tuple[int, tuple[float, float], tuple[float, float],
+                                            tuple[float, float] | None]:
+    """JointState -> :func:`swing_from_msg`'s tuple and :func:`cable_from_fields`'s status."""
+    stamp, swing, rate = swing_from_msg(msg)
+    return stamp, swing, rate, cable_from_fields(msg.name, list(msg.position))
 
 
 # command ----------------------------------------------------------------------------------------

@@ -409,3 +409,59 @@ def test_payload_position_inverts_the_estimators_swing(payload):
 def test_phase_values_are_the_wire_words():
     assert [p.value for p in Phase] == ['idle', 'takeoff', 'mission', 'landing', 'landed',
                                         'abort']
+
+
+# the estimator's cable status ------------------------------------------------------------------
+def _estimator():
+    from fts_aerial.core.estimator import Estimator, EstimatorParams
+    return Estimator(EstimatorParams(cable_length_m=L))
+
+
+def test_estimator_reports_a_slack_cable_on_the_ground_without_rejecting():
+    from fts_aerial.core.estimator import SwingStatus
+    est = _estimator()
+    vehicle, payload = (0.0, 0.0, REST), (0.3, 0.1, 0.0)
+    outs = []
+    for k in range(5):
+        stamp = 10_000_000 * (k + 1)
+        assert est.add_payload(stamp, payload)
+        outs.append(est.add_quad_pose(stamp, vehicle, (1.0, 0.0, 0.0, 0.0)))
+    out = outs[-1]
+    assert out is not None and out.swing_status is SwingStatus.MEASURED and out.slack_cable
+    assert out.cable_length_measured_m == pytest.approx(math.dist(vehicle, payload))
+    assert out.payload_position_m == payload
+    # the angles are the direction of gamma_p - gamma: gamma_p comes back from them
+    assert payload_position(vehicle, out.floats.swing, out.cable_length_measured_m) == \
+        pytest.approx(payload, abs=1e-12)
+    assert out.floats.swing_rate == (0.0, 0.0)
+    assert sum(est.rejections.values()) == 0
+
+
+def test_estimator_slack_direction_through_pi_gives_no_rate_spike():
+    # the payload passes above the vehicle's side (theta_x wraps from +pi to -pi)
+    est = _estimator()
+    rates = []
+    for k in range(40):
+        stamp = 10_000_000 * (k + 1)
+        x = -0.2 + 0.01 * k
+        est.add_payload(stamp, (x, 0.05, 0.25))
+        out = est.add_quad_pose(stamp, (0.0, 0.0, 0.2), (1.0, 0.0, 0.0, 0.0))
+        if out is not None:
+            assert out.slack_cable
+            rates.append(out.floats.swing_rate)
+    assert rates and all(max(abs(r[0]), abs(r[1])) == 0.0 for r in rates)
+    assert out.floats.swing[0] == pytest.approx(math.atan2(0.19, -0.05), abs=1e-9)
+
+
+def test_estimator_taut_cable_keeps_its_rate_and_status():
+    est = _estimator()
+    for k in range(5):
+        stamp = 10_000_000 * (k + 1)
+        theta = (0.01 * k, 0.0)
+        payload = payload_position((0.0, 0.0, 1.0), theta, L)
+        est.add_payload(stamp, payload)
+        out = est.add_quad_pose(stamp, (0.0, 0.0, 1.0), (1.0, 0.0, 0.0, 0.0))
+    assert out is not None and not out.slack_cable
+    assert out.cable_length_measured_m == pytest.approx(L)
+    assert out.floats.swing_rate[0] == pytest.approx(1.0)  # 0.01 rad per 10 ms
+    assert out.payload_position_m == pytest.approx(payload)

@@ -6,6 +6,12 @@ l [Sx Cy, Sy, -Cx Cy]. Velocities come from alpha-beta trackers (constant-veloci
 in steady state), which also predict through short payload occlusions. The angular velocity
 comes from a gyro when one reports, else from the orientation stream through the SO(3) log map.
 
+A slack cable (measured length below ``slack_ratio`` l; on the ground, at take-off and landing)
+is neither rejected nor an error: its swing angles are the direction of gamma_p - gamma, the
+swing tracker restarts on each such measurement (the rate of a slack cable's direction is no
+pendulum's, and the direction may wrap through +-pi), and the output flags it with the measured
+length and the payload position (the cable status the flight phases read).
+
 Everything here is pure maths; the ``estimator`` node only converts messages and calls it.
 """
 
@@ -170,6 +176,8 @@ class EstimatorOutput:
     swing_status: SwingStatus
     slack_cable: bool
     cable_length_measured_m: float
+    #: the last measured payload position (world, m); None until the payload was paired
+    payload_position_m: Vec3 | None = None
 
     @cached_property
     def state(self) -> PlantState:
@@ -203,6 +211,7 @@ class Estimator:
         self._gyro_stamp: int | None = None
         self._swing_stamp: int | None = None
         self.cable_length_measured_m = params.cable_length_m
+        self.payload_position_m: Vec3 | None = None  # the last one paired with a quad pose
         self.restarts = 0
 
     def _reject(self, why: Rejection) -> None:
@@ -268,8 +277,7 @@ class Estimator:
         if fresh_start:
             return None
         cable = self.cable_length_measured_m
-        slack = status is SwingStatus.MEASURED and \
-            cable < self.params.slack_ratio * self.params.cable_length_m
+        slack = status is not SwingStatus.LOST and self._is_slack(cable)
         if status is SwingStatus.LOST:
             swing, swing_rate = (0.0, 0.0), (0.0, 0.0)
         else:
@@ -277,7 +285,12 @@ class Estimator:
         floats = StateFloats(self.position.x, self.position.v,  # type: ignore[arg-type]
                              swing, swing_rate, rotation, self._angular_velocity(stamp_ns))
         return EstimatorOutput(stamp_ns=stamp_ns, floats=floats, swing_status=status,
-                               slack_cable=slack, cable_length_measured_m=cable)
+                               slack_cable=slack, cable_length_measured_m=cable,
+                               payload_position_m=self.payload_position_m
+                               if status is not SwingStatus.LOST else None)
+
+    def _is_slack(self, length_m: float) -> bool:
+        return length_m < self.params.slack_ratio * self.params.cable_length_m
 
     def _angular_velocity(self, stamp_ns: int) -> Vec3:
         if self._gyro is not None and self._gyro_stamp is not None and \
@@ -296,9 +309,11 @@ class Estimator:
                 fresh = False
             else:
                 self.cable_length_measured_m = length
+                self.payload_position_m = self._payload_position
                 dt = 0.0 if self._swing_stamp is None else (stamp_ns - self._swing_stamp) * 1e-9
-                if dt > self.params.occlusion_timeout_s:
-                    self.swing.initialised = False  # the rate before the gap is meaningless
+                if dt > self.params.occlusion_timeout_s or self._is_slack(length):
+                    # the rate before the gap is meaningless, and so is a slack cable's
+                    self.swing.initialised = False
                 self.swing.update(theta, dt if dt > 0 else 1.0)
                 self._swing_stamp = stamp_ns
                 self._payload_used_stamp = self._payload_stamp

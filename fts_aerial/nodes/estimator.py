@@ -4,7 +4,9 @@ Thin: messages in through ``msg_adapters`` (taken and published as CDR, ``msg_ad
 :class:`fts_aerial.core.estimator.Estimator`, messages out. It publishes on each accepted quad
 pose, with that pose's stamp, so it stops by itself when the quad pose goes stale; the swing is
 published while it is measured or bridged through a short occlusion and withheld once it is
-lost.
+lost. The swing carries the cable status too (joints ``cable_length``, the measured
+|gamma_p - gamma| [m], and ``payload_height``, the payload's z [m], both of the last paired
+payload sample): the controller's flight phases read it; a slack cable is flagged, not rejected.
 """
 
 from __future__ import annotations
@@ -82,6 +84,8 @@ class EstimatorNode(Node):
         self._swing_deg = [float('nan')] * 2
         self._swing_max_deg = [0.0, 0.0]
         self._lost_reported = False
+        self._cable_length_m: float | None = None
+        self._payload_m: list[float] | None = None
         Diagnostics(self, self._diagnostics)
 
     def _on_payload(self, pose: tuple[int, Any, Any]) -> None:
@@ -104,7 +108,10 @@ class EstimatorNode(Node):
         # by the swing, finds the odometry that triggers its update already there
         measured = out.swing_status is not SwingStatus.LOST
         state = out.floats
-        swing = cdr.swing_cdr(stamp, state.swing, state.swing_rate) if measured else None
+        payload = out.payload_position_m
+        cable = None if payload is None else (out.cable_length_measured_m, payload[2])
+        swing = cdr.swing_cdr(stamp, state.swing, state.swing_rate, cable) if measured \
+            else None
         odom = cdr.odom_cdr(stamp, state)
         if swing is not None:
             self._swing_pub.publish(swing)
@@ -128,6 +135,8 @@ class EstimatorNode(Node):
                 f'cable {self.core.params.cable_length_m:.3f} m (Assumption 2 broken)')
         self._slack = out.slack_cable
         self._slack_reported = out.slack_cable
+        self._cable_length_m = out.cable_length_measured_m if measured else None
+        self._payload_m = None if payload is None else list(payload)
 
     def _diagnostics(self) -> tuple[int, str, dict[str, Any]]:
         rej = self.core.rejections
@@ -145,7 +154,12 @@ class EstimatorNode(Node):
             'swing_max_deg': [round(v, 3) for v in swing_max],
             'quad_pose_rate_hz': self._in.rate_hz(), 'state_rate_hz': self._out.rate_hz(),
             'states_published': self._out.total, 'swing_status': self._status.value,
-            'slack_cable': self._slack, **self._latency_ms.summary('latency_ms'),
+            'slack_cable': self._slack,
+            'cable_length_m': None if self._cable_length_m is None
+            else round(self._cable_length_m, 4),
+            'payload_position_m': None if self._payload_m is None
+            else [round(v, 4) for v in self._payload_m],
+            **self._latency_ms.summary('latency_ms'),
             'rejected_non_finite': rej[Rejection.NON_FINITE],
             'rejected_non_unit_quaternion': rej[Rejection.NON_UNIT_QUATERNION],
             'rejected_stamp_not_increasing': rej[Rejection.STAMP_NOT_INCREASING],
