@@ -23,8 +23,7 @@ from fts_aerial.core.autopilot import AutopilotGains
 from fts_aerial.core.controllers import OUTER_LAWS, make_controller
 from fts_aerial.core.damage import Mixer, mixer_matrix, blade_damage_coefficients
 from fts_aerial.core.params import Switching
-from fts_aerial.core.plant import plant_constants
-from fts_aerial.core.so3 import rot_to_quat, rot_z
+from fts_aerial.core.plant import ground_constants, plant_constants
 from fts_aerial.core.timing import NS
 from fts_aerial.core.world import MocapSimulator
 
@@ -64,9 +63,7 @@ def _pack(scenario: Any, controller: str, stop_box_m: float | None) -> tuple:
     if sup is None:
         raise ValueError(f'scenario {scenario.name!r} has no supervision settings')
     rate_ns = int(round(NS / gains.rate_hz))
-    q0 = rot_to_quat(rot_z(scenario.initial_yaw_rad))
-    p0 = [float(v) for v in scenario.initial_position_m]
-    y0 = (*p0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, *map(float, q0), 0.0, 0.0, 0.0)
+    y0, w0 = scenario.world.plant(veh).hybrid_state
     ctrl_f = np.array([veh.total_mass_kg, veh.total_mass_kg * veh.gravity_m_s2, gains.vartheta,
                        gains.yaw_desired_rad, gains.k_r, gains.k_omega, gains.omega_d_filter_s,
                        rate_ns, ctrl.observer._chi_gain, veh.gravity_m_s2])
@@ -108,7 +105,7 @@ def _pack(scenario: Any, controller: str, stop_box_m: float | None) -> tuple:
     ap_v = np.array([ap.k_att, ap.k_rate_p, ap.k_rate_i, ap.k_rate_d], dtype=float)
     rows = 2 * duration_ns // rate_ns + 16
     out = np.zeros((rows, 26))
-    return (plant_constants(veh), y0, duration_ns,
+    return (plant_constants(veh), ground_constants(scenario.ground), y0, w0, duration_ns,
             float('inf') if stop_box_m is None else float(stop_box_m), ctrl_f, ctrl_v, ctrl_m,
             OUTER_LAWS[controller], ctrl.uses_observer, obs_f, obs_v, sgn, sup_f, est_f,
             np.array(mixer._nominal_inv_rows), np.array(mixer._nominal_rows), mix_sq, damage_ns,

@@ -7,11 +7,11 @@ watchdog's failsafe on its half-period grid, the zero-order hold, RK4 plant step
 only what the campaign's metrics read. Every equation it evaluates is a core function marked
 ``@jitable`` (:mod:`fts_aerial.core.jit`), compiled here rather than copied:
 
-- plant (1)-(8): :func:`~fts_aerial.core.plant.rk4_advance`;
+- plant (1)-(8), its slack cable and floor: :func:`~fts_aerial.core.plant.hybrid_advance`;
 - mocap: :func:`~fts_aerial.core.world.mocap_pose` on the rows of
   :meth:`~fts_aerial.core.world.MocapSimulator.frame_draws`;
 - estimator: :func:`~fts_aerial.core.estimator.alpha_beta_step`,
-  :func:`~fts_aerial.core.estimator.swing_angles`, :func:`~fts_aerial.core.vec3.rotation_rate`;
+  :func:`~fts_aerial.core.plant.swing_angles`, :func:`~fts_aerial.core.vec3.rotation_rate`;
 - FTDO (9)-(16): :func:`~fts_aerial.core.ftdo.observer_channel_step`,
   :func:`~fts_aerial.core.ftdo.nominal_accelerations`;
 - control (24)-(37): :func:`~fts_aerial.core.controllers.geometric_step`, the failsafe's
@@ -51,7 +51,7 @@ from fts_aerial.core import (autopilot, controllers, damage, estimator, ftdo, ji
 from fts_aerial.core.jit import JITABLE
 
 __all__ = ['fly_compiled', 'ROW_FIELDS', 'STATUS_OK', 'STATUS_LEFT_BOX', 'STATUS_NON_FINITE',
-           'cache_dir', 'kernel_sources']
+           'STATUS_CRASHED', 'cache_dir', 'kernel_sources']
 
 for _fn, _inline in JITABLE:
     register_jitable(inline='always' if _inline else 'never')(_fn)
@@ -100,7 +100,7 @@ ROW_FIELDS = ('t_ns', 'x', 'y', 'z', 'goal_x', 'goal_y', 'goal_z', 'theta_x', 't
               'failsafe')
 
 #: how a flight ended
-STATUS_OK, STATUS_LEFT_BOX, STATUS_NON_FINITE = 0, 1, 2
+STATUS_OK, STATUS_LEFT_BOX, STATUS_NON_FINITE, STATUS_CRASHED = 0, 1, 2, 3
 
 _NS = 1_000_000_000
 _RING = 64  # captured frames not yet delivered, at most (latency / frame period + 1)
@@ -132,14 +132,16 @@ def _finite(a, n):
 
 
 @_njit
-def fly_compiled(c, y0, duration_ns, stop_box_m, ctrl_f, ctrl_v, ctrl_m, law, uses_observer,
-                 obs_f, obs_v, sgn, sup_f, est_f, mix_inv, mix_rows, mix_sq, damage_ns,
-                 damage_rows, frame_ns, latency_ns, mocap_f, normals, uniforms, dropouts_ns,
-                 occlusions_ns, ap_f, ap_v, out):
+def fly_compiled(c, gc, y0, w0, duration_ns, stop_box_m, ctrl_f, ctrl_v, ctrl_m, law,
+                 uses_observer, obs_f, obs_v, sgn, sup_f, est_f, mix_inv, mix_rows, mix_sq,
+                 damage_ns, damage_rows, frame_ns, latency_ns, mocap_f, normals, uniforms,
+                 dropouts_ns, occlusions_ns, ap_f, ap_v, out):
     """Fly one run; returns (rows recorded into ``out``, status, frames lost).
 
     Arguments (all SI, frames as in the runner; packed by :mod:`fts_aerial.campaign.batch`):
-    ``c`` :func:`~fts_aerial.core.plant.plant_constants`, ``y0`` the initial plant state;
+    ``c`` :func:`~fts_aerial.core.plant.plant_constants`, ``gc`` its
+    :func:`~fts_aerial.core.plant.ground_constants`, ``y0`` and ``w0`` the initial hybrid
+    state (:func:`~fts_aerial.core.plant.hybrid_advance`);
     ``ctrl_f`` (mass, hover thrust, vartheta, yaw_d, k_R, k_Omega, filter_s, period_ns,
     chi gain, g), ``ctrl_v`` (K_p, K_d), ``ctrl_m`` (J, J^-1); ``obs_f`` (alpha_chi, beta_chi,
     alpha_omega, beta_omega, switching gain), ``obs_v`` (c_alpha, c_beta, eta+kappa of the chi
@@ -197,7 +199,7 @@ def fly_compiled(c, y0, duration_ns, stop_box_m, ctrl_f, ctrl_v, ctrl_m, law, us
     start = (y0[0], y0[1], y0[2])
 
     # -- plant and world
-    y = y0
+    y, w = y0, w0
     t_ns = 0
     applied_f, applied_tau = 0.0, zero3
     next_damage = 0
@@ -278,8 +280,7 @@ def fly_compiled(c, y0, duration_ns, stop_box_m, ctrl_f, ctrl_v, ctrl_m, law, us
             if lost:
                 frames_lost += 1
             else:
-                payload_true = vec3.axpy(c[2], plant.payload_offset((y[6], y[7])),
-                                         (y[0], y[1], y[2]))
+                payload_true = plant.payload_state(c, y, w)[0]
                 quad, quat, payload = world.mocap_pose((y[0], y[1], y[2]), rot_true,
                                                        payload_true, normals[frame_k], s_rot,
                                                        s_pos)
@@ -531,11 +532,14 @@ def fly_compiled(c, y0, duration_ns, stop_box_m, ctrl_f, ctrl_v, ctrl_m, law, us
         t_next = max(t_next, t_ns + 1)
         u = (applied_f, applied_tau[0], applied_tau[1], applied_tau[2], 0.0, 0.0, 0.0, 0.0,
              0.0, 0.0)
-        y = plant.rk4_advance(c, y, u, (t_next - t_ns) * 1e-9)
-        if not _finite(y, 17):
+        y, w, _ = plant.hybrid_advance(c, gc, y, w, u, (t_next - t_ns) * 1e-9)
+        if not (_finite(y, 17) and _finite(w, 8)):
             status = STATUS_NON_FINITE
             break
         t_ns = t_next
+        if w[7] == plant.VEHICLE_CRASHED:
+            status = STATUS_CRASHED
+            break
         if abs(y[0] - start[0]) > stop_box_m or abs(y[1] - start[1]) > stop_box_m or \
                 abs(y[2] - start[2]) > stop_box_m:
             status = STATUS_LEFT_BOX

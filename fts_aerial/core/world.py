@@ -28,11 +28,12 @@ from fts_aerial.core import vec3
 from fts_aerial.core.damage import MixerOutput
 from fts_aerial.core.jit import jitable
 from fts_aerial.core.params import ParamsError, Fields
+from fts_aerial.core.plant import GroundParams
 from fts_aerial.core.timing import NS
 
 __all__ = ['DamageEvent', 'MocapModel', 'MocapFrame', 'ImuSample', 'MocapSimulator',
            'DamageSchedule', 'true_disturbance', 'damage_events_from_fields',
-           'mocap_model_from_fields', 'mocap_pose', 'DRAW_BLOCK']
+           'mocap_model_from_fields', 'mocap_pose', 'DRAW_BLOCK', 'ground_params_from_fields']
 
 #: frames' random rows drawn at a time by the scalar path
 DRAW_BLOCK = 256
@@ -282,3 +283,30 @@ def mocap_model_from_fields(mc: Fields) -> MocapModel:
         payload_occlusions_s=_windows(mc, 'payload_occlusions_s'))
     mc.finish()
     return model
+
+
+def ground_params_from_fields(gf: Fields) -> GroundParams:
+    """The ``scenario.ground`` mapping -> :class:`~fts_aerial.core.plant.GroundParams`.
+
+    Every key is optional (the defaults of :class:`GroundParams`): ``floor_z_m``,
+    ``vehicle_contact_height_m``, ``crash_speed_m_s``, ``crash_tilt_deg``,
+    ``payload_friction``, ``payload_lift_speed_m_s``. A scenario without ``ground`` flies in
+    free space, as the paper's.
+    """
+    d = GroundParams()
+
+    def num(name: str, default: float, lo: float, hi: float) -> float:
+        return gf.number(name, minimum=lo, maximum=hi) if gf.has(name) else default
+
+    ground = GroundParams(
+        floor_z_m=num('floor_z_m', d.floor_z_m, -100.0, 100.0),
+        vehicle_contact_height_m=num('vehicle_contact_height_m', d.vehicle_contact_height_m,
+                                     0.0, 2.0),
+        crash_speed_m_s=num('crash_speed_m_s', d.crash_speed_m_s, 0.0, 100.0),
+        crash_tilt_rad=math.radians(num('crash_tilt_deg', math.degrees(d.crash_tilt_rad), 0.0,
+                                        90.0)),
+        payload_friction=num('payload_friction', d.payload_friction, 0.0, 10.0),
+        payload_lift_speed_m_s=num('payload_lift_speed_m_s', d.payload_lift_speed_m_s, 0.0,
+                                   10.0))
+    gf.finish()
+    return ground

@@ -49,8 +49,10 @@ class SimLog:
     sent; ``force_true_n``/``torque_true_nm`` the lumped disturbance the damage causes (actual
     minus nominal rotor wrench; force in world, torque in body); ``failsafe`` whether a row's
     command is the stale-state failsafe's. ``events`` are the supervisor's log lines (stamp
-    [ns], level, text); ``mocap`` the frames delivered (with ``keep_mocap``); ``diverged``
-    whether the run stopped early on a non-finite state or outside ``stop_box_m``.
+    [ns], level, text) and the plant's switches (the cable going slack or taut, the payload and
+    the vehicle meeting the floor); ``mocap`` the frames delivered (with ``keep_mocap``);
+    ``diverged`` whether the run stopped early on a non-finite state, outside ``stop_box_m`` or
+    on a crash; ``crashed`` whether the vehicle hit the floor too fast or too tilted.
     """
 
     scenario: str
@@ -86,6 +88,7 @@ class SimLog:
     events: list[tuple[int, str, str]] = field(default_factory=list)
     frames_lost: int = 0
     diverged: bool = False
+    crashed: bool = False
 
     def arrays(self) -> dict[str, np.ndarray]:
         """Every series as a stacked numpy array (time in s as ``t_s``)."""
@@ -134,7 +137,7 @@ def run_closed_loop(scenario: Scenario, controller: str | GeometricController, *
                      on_event=lambda level, text: log.events.append((t_ns, level, text)))
     duration_ns = int(round((duration_s if duration_s is not None else scenario.duration_s) * NS))
     half_period_ns = sup.period_ns // 2
-    plant = Plant(veh, initial_state(scenario))
+    plant = scenario.world.plant(veh)
     start = np.array(scenario.initial_position_m, dtype=float)
     mixer = Mixer(veh)
     estimator = Estimator(scenario.estimator)
@@ -247,8 +250,16 @@ def run_closed_loop(scenario: Scenario, controller: str | GeometricController, *
             t_next = min(t_next, max(next_tick, last_state_ns + int(
                 sup.params.stale_timeout_s * NS) + 1))
         t_next = max(t_next, t_ns + 1)
+        switches = len(plant.transitions)
         plant.step(applied_thrust, applied_torque, (t_next - t_ns) * 1e-9)
         t_ns = t_next
+        if len(plant.transitions) > switches:
+            for _, what in plant.transitions[switches:]:
+                log.events.append((t_ns, 'error' if what == 'vehicle crashed' else 'info',
+                                   f'plant: {what}'))
+            if plant.crashed:
+                log.crashed = log.diverged = True
+                break
         if stop_box_m is not None and _left_box(plant.state, start, stop_box_m):
             log.diverged = True
             break

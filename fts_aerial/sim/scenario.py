@@ -15,6 +15,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Sequence
 
+import numpy as np
+
 from fts_aerial.core.autopilot import AttitudeLoop, attitude_loop_from_fields
 from fts_aerial.core.estimator import EstimatorParams, estimator_params_from_mapping
 from fts_aerial.core.params import (ControllerGains, ParamsError, VehicleParams, deep_merge,
@@ -22,8 +24,10 @@ from fts_aerial.core.params import (ControllerGains, ParamsError, VehicleParams,
                                     vehicle_from_mapping)
 from fts_aerial.core.supervisor import (ControllerSettings, SupervisorParams,
                                         controller_settings_from_mapping)
+from fts_aerial.core.plant import GroundParams, Plant, PlantState
+from fts_aerial.core.so3 import rot_z
 from fts_aerial.core.world import (DamageEvent, MocapModel, damage_events_from_fields,
-                                   mocap_model_from_fields)
+                                   ground_params_from_fields, mocap_model_from_fields)
 
 __all__ = ['DamageEvent', 'MocapModel', 'Scenario', 'WorldSpec', 'load_scenario',
            'find_params_file', 'params_dirs', 'world_from_fields', 'controller_settings']
@@ -35,7 +39,9 @@ class Scenario:
 
     ``attitude_loop``: fly the commands through the autopilot model of
     :class:`~fts_aerial.core.autopilot.AttitudeLoop` (as the MAVLink chain does) instead of
-    applying their torque directly.
+    applying their torque directly. ``ground``: the floor (None: free space);
+    ``initial_payload_position_m``: where the payload starts, the cable slack (None: hanging
+    straight below the vehicle, taut).
     """
 
     name: str
@@ -55,11 +61,14 @@ class Scenario:
     supervisor: SupervisorParams | None = None
     controller_file: str | None = None
     attitude_loop: AttitudeLoop | None = None
+    ground: GroundParams | None = None
+    initial_payload_position_m: tuple[float, float, float] | None = None
 
     @property
     def world(self) -> 'WorldSpec':
         """The world part: what the plant flies through."""
-        return WorldSpec(self.initial_position_m, self.initial_yaw_rad, self.damage, self.mocap)
+        return WorldSpec(self.initial_position_m, self.initial_yaw_rad, self.damage, self.mocap,
+                         self.ground, self.initial_payload_position_m)
 
     def with_duration(self, duration_s: float) -> 'Scenario':
         """Same scenario, another duration."""
@@ -69,12 +78,29 @@ class Scenario:
 
 @dataclass(frozen=True)
 class WorldSpec:
-    """The scenario's world: initial position (world, m) and yaw [rad], damage, mocap."""
+    """The scenario's world: initial position (world, m) and yaw [rad], damage, mocap, floor.
+
+    ``ground`` None: free space; ``initial_payload_position_m`` None: the payload hangs
+    straight below the vehicle on the taut cable.
+    """
 
     initial_position_m: tuple[float, float, float]
     initial_yaw_rad: float
     damage: tuple[DamageEvent, ...]
     mocap: MocapModel
+    ground: GroundParams | None = None
+    initial_payload_position_m: tuple[float, float, float] | None = None
+
+    def plant(self, vehicle: VehicleParams) -> Plant:
+        """The plant at this world's initial state (at rest).
+
+        Raises:
+            ValueError: the initial state is not possible (payload beyond the cable, vehicle
+                or payload below the floor).
+        """
+        return Plant(vehicle, PlantState(position=np.array(self.initial_position_m, dtype=float),
+                                         rotation=rot_z(self.initial_yaw_rad)),
+                     ground=self.ground, payload_position_m=self.initial_payload_position_m)
 
 
 #: keys of the ``scenario`` mapping that name the flight rather than the world
@@ -89,10 +115,14 @@ def world_from_fields(f: Fields) -> WorldSpec:
     ``fts-sim`` both read a scenario through this.
     """
     mocap = mocap_model_from_fields(f.sub('mocap')) if f.has('mocap') else MocapModel()
+    ground = ground_params_from_fields(f.sub('ground')) if f.has('ground') else None
+    payload = f.vector('initial_payload_position_m', 3) if f.has('initial_payload_position_m') \
+        else None
     return WorldSpec(
         initial_position_m=f.vector('initial_position_m', 3),  # type: ignore[arg-type]
         initial_yaw_rad=f.number('initial_yaw_rad'),
-        damage=damage_events_from_fields(f.sub('damage')), mocap=mocap)
+        damage=damage_events_from_fields(f.sub('damage')), mocap=mocap, ground=ground,
+        initial_payload_position_m=payload)  # type: ignore[arg-type]
 
 
 def _controller_mapping(path: Path, overlays: Sequence[str | Path]) -> dict[str, Any]:
@@ -208,7 +238,12 @@ def load_scenario(name_or_path: str | Path, overlays: Sequence[str | Path] = ())
         damage=world.damage, mocap=world.mocap,
         vehicle_file=str(vehicle_file), gains_file=str(gains_file), estimator=estimator,
         estimator_file=None if estimator_file is None else str(estimator_file),
-        supervisor=settings.supervisor, controller_file=str(controller_file), attitude_loop=loop)
+        supervisor=settings.supervisor, controller_file=str(controller_file), attitude_loop=loop,
+        ground=world.ground, initial_payload_position_m=world.initial_payload_position_m)
+    try:
+        world.plant(vehicle)
+    except ValueError as exc:
+        raise ParamsError(source, 'scenario', f'initial state: {exc}') from None
     f.finish()
     for key in ('vehicle', 'gains', 'estimator'):  # a self-contained file holds its own
         if root.has(key):
