@@ -168,3 +168,34 @@ def test_cli_flies_the_compiled_kernel(specs, campaigns, tmp_path):
     summary = json.loads((out / 'summary.json').read_text())
     assert summary['kernel'] == 'compiled' and summary['engine'] == 'local'
     assert summary['runs'] == len(faults.runs)
+
+
+def test_compiled_flight_on_the_floor_is_the_runner_log():
+    """The hybrid plant compiled: hover at 1.2 m over a floor, one rotor cut at 2 s. At 25 % the
+    payload touches down, is dragged up again and the vehicle recovers; at 40 % it crashes."""
+    from dataclasses import replace
+
+    from fts_aerial.campaign.batch import fly_scenario_compiled
+    from fts_aerial.campaign.kernel import STATUS_CRASHED, STATUS_OK
+    from fts_aerial.core.plant import GroundParams
+    from fts_aerial.core.world import DamageEvent
+    from fts_aerial.sim.runner import run_closed_loop
+    from fts_aerial.sim.scenario import load_scenario
+    base = load_scenario('flight_blade_damage')
+    seen = set()
+    for fraction, controller in ((0.25, 'proposed'), (0.25, 'ec'), (0.4, 'proposed')):
+        scenario = replace(base, ground=GroundParams(), goal_m=(0.0, 0.0, 1.2),
+                           initial_position_m=(0.0, 0.0, 1.2), duration_s=8.0,
+                           damage=(DamageEvent(2.0, 1, fraction),))
+        log = run_closed_loop(scenario, controller)
+        arrays = log.arrays()
+        flight = fly_scenario_compiled(scenario, controller)
+        rows = flight.rows
+        assert np.array_equal(rows[:, 0].astype(np.int64), arrays['stamp_ns'])
+        assert np.abs(rows[:, 1:4] - arrays['position_m']).max() < 1e-9
+        assert np.abs(rows[:, 7:9] - arrays['swing_rad']).max() < 1e-9
+        assert flight.status == (STATUS_CRASHED if log.crashed else STATUS_OK)
+        events = [text for _, _, text in log.events]
+        assert 'plant: payload on the floor' in events
+        seen.add(log.crashed)
+    assert seen == {True, False}

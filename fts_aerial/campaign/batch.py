@@ -78,7 +78,7 @@ def _pack(scenario: Any, controller: str, stop_box_m: float | None) -> tuple:
     est_f = np.array([est.position_alpha, est.position_beta, est.swing_alpha, est.swing_beta,
                       est.occlusion_timeout_s, est.stale_timeout_s, est.quaternion_tolerance,
                       est.gyro_timeout_s, est.angular_velocity_filter_s,
-                      est.pairing_tolerance_s])
+                      est.pairing_tolerance_s, est.slack_ratio * est.cable_length_m])
     mixer = Mixer(veh)
     mix_sq = np.array([mixer._sq_min, mixer._sq_max])
     # the actual mixer rows after each damage event, as Mixer.set_damage builds them

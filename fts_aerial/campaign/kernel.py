@@ -148,12 +148,12 @@ def fly_compiled(c, gc, y0, w0, duration_ns, stop_box_m, ctrl_f, ctrl_v, ctrl_m,
     channel, then of the omega channel); ``sup_f`` (stale timeout, swing timeout, descent
     fraction, IMU timeout); ``est_f`` (position alpha, beta, swing alpha, beta, occlusion
     timeout, stale timeout, quaternion tolerance, gyro timeout, rate filter, pairing
-    tolerance); the mixer's nominal inverse and rows, (sq_min, sq_max); damage instants [ns]
-    and the actual mixer rows after each; the mocap grid and latency [ns], ``mocap_f``
-    (dropout probability, orientation and position noise std), the frames' draws, the
-    dropout and occlusion windows [ns]; ``ap_f`` (attitude loop on, its period [ns], tilt
-    clamp [rad], thrust model kind, hover throttle, f_max [N], rate clamp, integral clamp) and
-    ``ap_v`` (K_att, K_p, K_i, K_d) of the attitude loop; ``out``
+    tolerance, slack length = slack ratio x l); the mixer's nominal inverse and rows,
+    (sq_min, sq_max); damage instants [ns] and the actual mixer rows after each; the mocap
+    grid and latency [ns], ``mocap_f`` (dropout probability, orientation and position noise
+    std), the frames' draws, the dropout and occlusion windows [ns]; ``ap_f`` (attitude loop
+    on, its period [ns], tilt clamp [rad], thrust model kind, hover throttle, f_max [N], rate
+    clamp, integral clamp) and ``ap_v`` (K_att, K_p, K_i, K_d) of the attitude loop; ``out``
     (rows, 26) receives :data:`ROW_FIELDS`.
     """
     # -- settings
@@ -177,7 +177,7 @@ def fly_compiled(c, gc, y0, w0, duration_ns, stop_box_m, ctrl_f, ctrl_v, ctrl_m,
     stale_s, swing_timeout_s, descent, imu_timeout_s = sup_f[0], sup_f[1], sup_f[2], sup_f[3]
     pos_a, pos_b, sw_a, sw_b = est_f[0], est_f[1], est_f[2], est_f[3]
     occl_s, est_stale_s, quat_tol, gyro_timeout_s = est_f[4], est_f[5], est_f[6], est_f[7]
-    rate_filter_s, pairing_s = est_f[8], est_f[9]
+    rate_filter_s, pairing_s, slack_length = est_f[8], est_f[9], est_f[10]
     inv = (mix_inv[0], mix_inv[1], mix_inv[2], mix_inv[3], mix_inv[4], mix_inv[5], mix_inv[6],
            mix_inv[7], mix_inv[8], mix_inv[9], mix_inv[10], mix_inv[11], mix_inv[12],
            mix_inv[13], mix_inv[14], mix_inv[15])
@@ -347,8 +347,8 @@ def fly_compiled(c, gc, y0, w0, duration_ns, stop_box_m, ctrl_f, ctrl_v, ctrl_m,
                 if length >= 1e-9:
                     theta = estimator.swing_angles(d, length)
                     dt_sw = 0.0 if not has_swing_stamp else (stamp - swing_stamp) * 1e-9
-                    if dt_sw > occl_s:
-                        s_init = False
+                    if dt_sw > occl_s or length < slack_length:
+                        s_init = False  # a slack cable's direction is no pendulum's
                     if not s_init:
                         sx, sv, s_init = theta, (0.0, 0.0), True
                     else:
