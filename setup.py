@@ -45,6 +45,7 @@ setup(
             'fts-bag = fts_aerial.bag.cli:main',
             'fts-preflight = fts_aerial.preflight:main',
             'fts-goal = fts_aerial.nodes.goal:main',
+            'fts-flight = fts_aerial.flight_cli:main',
             'estimator = fts_aerial.nodes.estimator:main',
             'controller = fts_aerial.nodes.controller:main',
             'plant = fts_aerial.nodes.plant:main',

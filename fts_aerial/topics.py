@@ -83,4 +83,6 @@ TOPICS: dict[str, Topic] = {t.name: t for t in [
     Topic('/fts/vehicle/offboard_active', 'std_msgs/msg/Bool', RELIABLE),
     # internal: the flight controller's attitude estimate (ATTITUDE_QUATERNION), ENU/FLU
     Topic('/fts/vehicle/attitude', 'geometry_msgs/msg/QuaternionStamped', SENSOR_DATA),
+    # the flight phase of the controller (idle, takeoff, mission, landing, landed, abort)
+    Topic('/fts/flight/phase', 'std_msgs/msg/String', LATCHED),
 ]}

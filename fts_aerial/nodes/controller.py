@@ -26,6 +26,21 @@ of passing on the variation of everything before them; the few ready later leave
 hold polls the clock instead of sleeping (a sleep ends 0.1-0.5 ms late here and leaves the node
 cold for the publication), for 0.15-0.3 ms of CPU a frame on average. The diagnostics report the
 phase (``release_phase_ms``).
+
+Flight phases (``flight.enabled: true``; default false: airborne from the start, as before):
+:class:`fts_aerial.core.flight.FlightPhases` runs take-off, mission, landing and abort
+(docs/flight.md). Each state feeds it the vehicle state, the cable status of /fts/state/swing
+(joints ``cable_length``, ``payload_height``) and whether the vehicle is armed and in offboard
+(/fts/vehicle/offboard_active; with no publisher of that topic, as in the ``sim`` profile, once
+something applies /fts/cmd). Its setpoint is the supervisor's goal; the swing goes to the control
+law only with the cable taut and the payload off the floor (zero otherwise); where it cuts the
+thrust the node publishes a level zero-thrust command (the observer held reset) and no failsafe
+command. The phase goes out on /fts/flight/phase (latched) and in the diagnostics (``phase``).
+Services /fts/flight/takeoff, /fts/flight/land, /fts/flight/abort (std_srvs/Trigger) answer
+success false with the reason where the phase refuses; /fts/goal is taken only in mission
+(``goals_refused_phase`` counts the others). The take-off height is the parameter
+``flight.takeoff_height_m``, which ``fts-flight takeoff --height H`` sets through the
+parameter services (started only with the phases) before it calls the take-off.
 """
 
 from __future__ import annotations
@@ -35,13 +50,19 @@ from typing import Any, Sequence
 
 from geometry_msgs.msg import PointStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
+from rclpy.parameter_service import ParameterService
 from sensor_msgs.msg import Imu, JointState, MultiDOFJointState
-from std_msgs.msg import Bool
+from std_msgs.msg import Bool, String
+from std_srvs.srv import Trigger
 
+from fts_aerial.core import vec3
 from fts_aerial.core.controllers import CONTROLLERS, ControlStep, make_controller
+from fts_aerial.core.flight import (CableStatus, FlightCommand, FlightParams, FlightPhases,
+                                    flight_params_from_fields, payload_position)
 from fts_aerial.core.node_params import NodeParameters
-from fts_aerial.core.params import (ControllerGains, VehicleParams, gains_from_mapping,
+from fts_aerial.core.params import (ControllerGains, Fields, VehicleParams, gains_from_mapping,
                                     vehicle_from_mapping)
 from fts_aerial.core.plant import StateFloats
 from fts_aerial.core.supervisor import (ControllerSettings, Mode, Supervisor,
@@ -51,7 +72,7 @@ from fts_aerial.nodes.clock import Deadline, now_ns, poll_for
 from fts_aerial.nodes.diagnostics import Diagnostics, RateMeter, WindowStats
 from fts_aerial.nodes.entry import run
 from fts_aerial.nodes.inputs import CdrInputs
-from fts_aerial.nodes.params import node_parameters
+from fts_aerial.nodes.params import declare, node_parameters
 from fts_aerial.nodes.qos import topic_qos
 from fts_aerial.nodes.trace import StageTrace
 from msg_adapters import cdr, ros
@@ -60,15 +81,22 @@ __all__ = ['ControllerNode', 'Mode', 'controller_config', 'main']
 
 
 def controller_config(params: NodeParameters
-                      ) -> tuple[VehicleParams, ControllerGains, ControllerSettings]:
-    """The controller's vehicle, gains and settings (strict; ParamsError names the key)."""
+                      ) -> tuple[VehicleParams, ControllerGains, ControllerSettings,
+                                 FlightParams]:
+    """The controller's vehicle, gains, settings and flight phases (strict; ParamsError).
+
+    The ``flight:`` section may be left out (:data:`fts_aerial.core.flight.FLIGHT_DEFAULTS`).
+    """
     source = params.source
     vehicle = vehicle_from_mapping(params.section('vehicle'), source)
     gains = gains_from_mapping(params.section('gains'), source)
-    own = params.mapping(k for k in params.values if k not in ('vehicle', 'gains'))
+    own = params.mapping(k for k in params.values if k not in ('vehicle', 'gains', 'flight'))
     settings = controller_settings_from_mapping(own, source, controllers=tuple(CONTROLLERS))
+    section = params.section('flight') if params.has('flight') else {}
+    flight = flight_params_from_fields(Fields(section, source, 'flight.'),
+                                       cable_length_m=vehicle.cable_length_m)
     params.finish()
-    return vehicle, gains, settings
+    return vehicle, gains, settings, flight
 
 
 class ControllerNode(Node):
@@ -78,7 +106,8 @@ class ControllerNode(Node):
         # no parameter services: parameters come from the files at start, and six fewer
         # entities in the wait set take a millisecond off the p99 latency of this hop
         super().__init__('controller', namespace='/fts', start_parameter_services=False)
-        self.vehicle, self.gains, settings = controller_config(node_parameters(self, args))
+        self.vehicle, self.gains, settings, flight = controller_config(
+            node_parameters(self, args))
         self.settings = settings
         self.cmd_monitors = set(settings.cmd_monitors)
         self.require_offboard = settings.require_offboard_active
@@ -87,8 +116,9 @@ class ControllerNode(Node):
         self.offboard_active = False
         self._release = ReleaseClock(settings.release_percentile, window=200,
                                      max_hold_ns=int(NS * settings.release_max_hold_s))
-        self.create_subscription(Bool, '/fts/vehicle/offboard_active', self._on_offboard,
-                                 topic_qos('/fts/vehicle/offboard_active'))
+        self._offboard_sub = self.create_subscription(
+            Bool, '/fts/vehicle/offboard_active', self._on_offboard,
+            topic_qos('/fts/vehicle/offboard_active'))
         self.core = make_controller(settings.controller_type, self.vehicle, self.gains)
         self.supervisor = Supervisor(self.core, settings.supervisor, on_event=self._log_event)
         self.trace = StageTrace('controller')
@@ -103,8 +133,21 @@ class ControllerNode(Node):
         self._inputs = CdrInputs(self)
         # swing before odom: when both of a frame are ready together, the executor takes them
         # in creation order, and the odometry that triggers the update must find its swing
-        self._inputs.subscribe(JointState, '/fts/state/swing', cdr.swing_from_cdr, self._on_swing,
-                               topic_qos('/fts/state/swing'))
+        self.flight: FlightPhases | None = None
+        if flight.enabled:
+            self.flight = FlightPhases(flight, cable_length_m=self.vehicle.cable_length_m,
+                                       max_height_m=settings.supervisor.fence_max_m[2],
+                                       on_event=self._log_event)
+        self._swing_rx: tuple[int, tuple[float, float], tuple[float, float]] | None = None
+        self._cable_rx: tuple[float, float] | None = None
+        self.goals_refused_phase = 0
+        self._armed_seen = False
+        if self.flight is None:
+            self._inputs.subscribe(JointState, '/fts/state/swing', cdr.swing_from_cdr,
+                                   self._on_swing, topic_qos('/fts/state/swing'))
+        else:
+            self._inputs.subscribe(JointState, '/fts/state/swing', cdr.swing_cable_from_cdr,
+                                   self._on_swing_cable, topic_qos('/fts/state/swing'))
         self._inputs.subscribe(Odometry, '/fts/state/odom', cdr.odom_parts_from_cdr,
                                self._on_odom, topic_qos('/fts/state/odom'))
         self.create_subscription(PointStamped, '/fts/goal', self._on_goal, topic_qos('/fts/goal'))
@@ -121,10 +164,73 @@ class ControllerNode(Node):
         self._compute_ms = WindowStats()
         self._period_error_ms = WindowStats()
         self._last_publish_ns: int | None = None
+        if self.flight is not None:
+            self._open_flight()
         Diagnostics(self, self._diagnostics)
         self.get_logger().info(f'{settings.controller_type} controller at '
                                f'{self.gains.rate_hz:.0f} Hz, geofence {list(sp.fence_min_m)} .. '
                                f'{list(sp.fence_max_m)}')
+
+    def _open_flight(self) -> None:
+        """The phase topic, the three services and the take-off height parameter."""
+        assert self.flight is not None
+        self._phase_pub = self.create_publisher(String, '/fts/flight/phase',
+                                                topic_qos('/fts/flight/phase'))
+        self._phase_sent: str | None = None
+        self.create_service(Trigger, '/fts/flight/takeoff', self._on_takeoff)
+        self.create_service(Trigger, '/fts/flight/land', self._on_land)
+        self.create_service(Trigger, '/fts/flight/abort', self._on_abort)
+        declare(self, 'flight.takeoff_height_m', self.flight.params.takeoff_height_m,
+                'height above the floor of the next take-off [m] (fts-flight takeoff --height)',
+                dynamic_typing=True)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self._parameter_service = ParameterService(self)
+        self._publish_phase()
+
+    def _takeoff_height_m(self) -> float:
+        return float(self.get_parameter('flight.takeoff_height_m').value)
+
+    def _on_set_parameters(self, params: list[Any]) -> SetParametersResult:
+        assert self.flight is not None
+        for p in params:
+            if p.name != 'flight.takeoff_height_m':
+                return SetParametersResult(successful=False,
+                                           reason=f'{p.name}: not a parameter to set')
+            value = p.value
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                return SetParametersResult(successful=False,
+                                           reason=f'{p.name}: expected a number, got {value!r}')
+            why = self.flight.height_refusal(float(value))
+            if why is not None:
+                return SetParametersResult(successful=False, reason=f'{p.name}: {why}')
+        return SetParametersResult(successful=True)
+
+    def _answer(self, response: Any, why: str | None, done: str) -> Any:
+        response.success = why is None
+        response.message = done if why is None else why
+        self._publish_phase()
+        return response
+
+    def _on_takeoff(self, request: Any, response: Any) -> Any:
+        assert self.flight is not None
+        height = self._takeoff_height_m()
+        return self._answer(response, self.flight.takeoff(time.monotonic(), height),
+                            f'takeoff to {height:g} m above the floor')
+
+    def _on_land(self, request: Any, response: Any) -> Any:
+        assert self.flight is not None
+        return self._answer(response, self.flight.land(time.monotonic()), 'landing')
+
+    def _on_abort(self, request: Any, response: Any) -> Any:
+        assert self.flight is not None
+        return self._answer(response, self.flight.abort(time.monotonic()), 'aborting')
+
+    def _publish_phase(self) -> None:
+        assert self.flight is not None
+        phase = self.flight.phase.value
+        if phase != self._phase_sent:
+            self._phase_pub.publish(String(data=phase))
+            self._phase_sent = phase
 
     def _log_event(self, level: str, text: str) -> None:
         # one call site per severity: rclpy refuses a site whose severity changes
@@ -144,7 +250,15 @@ class ControllerNode(Node):
     # inputs -------------------------------------------------------------------------------------
     def _on_goal(self, msg: Any) -> None:
         _, goal, frame = ros.goal_from_msg(msg)
-        self.supervisor.set_goal(goal, frame)
+        if self.flight is None:
+            self.supervisor.set_goal(goal, frame)
+            return
+        if self.flight.goal_refusal() is not None:
+            self.goals_refused_phase += 1
+            self.flight.set_goal(goal)  # refused: logged and counted with the reason
+            return
+        if self.supervisor.set_goal(goal, frame) is None and self.supervisor.goal is not None:
+            self.flight.set_goal(self.supervisor.goal)
 
     def _on_offboard(self, msg: Any) -> None:
         if bool(msg.data) != self.offboard_active:
@@ -154,6 +268,48 @@ class ControllerNode(Node):
     def _on_swing(self, swing: tuple[int, tuple[float, float], tuple[float, float]]) -> None:
         self.supervisor.on_swing(*swing)
         self.trace.mark('swing_rx', swing[0])
+
+    def _on_swing_cable(self, swing: tuple[int, tuple[float, float], tuple[float, float],
+                                           tuple[float, float] | None]) -> None:
+        self._swing_rx = swing[:3]
+        self._cable_rx = swing[3]
+        self.trace.mark('swing_rx', swing[0])
+
+    def _armed_offboard(self, consumers: bool) -> bool:
+        """/fts/vehicle/offboard_active; without a publisher of it (sim), ``consumers``."""
+        if self._offboard_sub.get_publisher_count() > 0:
+            return self.offboard_active
+        return consumers
+
+    def _flight_step(self, t_s: float, stamp: int, state: StateFloats, consumers: bool
+                     ) -> tuple[FlightCommand, bool]:
+        """Run the phases on this state: (their command, whether the commands fly)."""
+        assert self.flight is not None
+        armed = self._armed_seen = self._armed_offboard(consumers)
+        swing = self._swing_rx
+        fresh = swing is not None and \
+            abs(stamp - swing[0]) <= self.settings.supervisor.swing_timeout_s * NS
+        cable = None
+        if fresh and swing is not None and self._cable_rx is not None:
+            length = self._cable_rx[0]
+            cable = CableStatus(length, payload_position(state.position, swing[1], length))
+        cmd = self.flight.update(t_s, state.position, state.velocity, cable, armed)
+        self._publish_phase()
+        if fresh and swing is not None:
+            if cmd.swing_feedback:
+                self.supervisor.on_swing(*swing)
+            else:
+                self.supervisor.on_swing(swing[0], (0.0, 0.0), (0.0, 0.0))
+        self.supervisor.goal = cmd.setpoint_m
+        return cmd, armed and not cmd.cut_thrust
+
+    def _cut_thrust(self, state: StateFloats, cmd: FlightCommand) -> ControlStep:
+        """The level zero-thrust command at the current yaw (thrust cut, on the ground)."""
+        return ControlStep(thrust_n=0.0, torque_nm=vec3.ZERO,
+                           rotation_desired=vec3.rot_z(vec3.yaw_of(state.rotation)),
+                           angular_velocity_desired=vec3.ZERO, virtual_goal_m=cmd.setpoint_m,
+                           force_disturbance_hat_n=vec3.ZERO,
+                           torque_disturbance_hat_nm=vec3.ZERO, f_gamma_n=vec3.ZERO)
 
     def _read_imu(self) -> None:
         """Hand the IMU samples that came to the supervisor (their age from their stamps)."""
@@ -168,12 +324,18 @@ class ControllerNode(Node):
         self.trace.mark('odom_rx', stamp)
         sup = self.supervisor
         dt = sup.last_dt_s(stamp)
-        out = sup.on_state(t_rx, stamp, state, consumers=self._count_cmd_consumers() > 0,
-                           offboard=self.offboard_active or not self.require_offboard)
+        consumers = self._count_cmd_consumers() > 0
+        offboard = self.offboard_active or not self.require_offboard
+        flight = None
+        if self.flight is not None:
+            flight, offboard = self._flight_step(t_rx, stamp, state, consumers)
+        out = sup.on_state(t_rx, stamp, state, consumers=consumers, offboard=offboard)
         if sup.last_state_stamp_ns == stamp:
             self._watchdog.restart()  # the state was taken
         if out is None:
             return
+        if flight is not None and flight.cut_thrust:
+            out = self._cut_thrust(state, flight)
         t_ready = now_ns(self)
         poll_for(self._release.release_ns(stamp, t_ready) - t_ready)
         t_pub = self._publish(stamp, out)
@@ -213,6 +375,9 @@ class ControllerNode(Node):
 
     # safety -------------------------------------------------------------------------------------
     def _on_stale(self) -> None:
+        if self.flight is not None and self.flight.last is not None and \
+                self.flight.last.cut_thrust:
+            return  # on the ground with the thrust cut: no failsafe thrust
         self._read_imu()
         out = self.supervisor.on_tick(time.monotonic())
         if out is not None:
@@ -232,7 +397,10 @@ class ControllerNode(Node):
             'non_finite_outputs': sup.non_finite_outputs,
             'failsafe_commands': sup.failsafe_commands,
             'release_phase_ms': None if (phase := self._release.phase_ns()) is None
-            else phase * 1e-6}
+            else phase * 1e-6,
+            **({} if self.flight is None else
+               {**self.flight.status(), 'goals_refused_phase': self.goals_refused_phase,
+                'armed_offboard': self._armed_seen})}
 
 
 def main(argv: Sequence[str] | None = None) -> int:
