@@ -39,7 +39,6 @@ from std_msgs.msg import Float64MultiArray
 from fts_aerial.core.damage import Mixer
 from fts_aerial.core.node_params import NodeParameters
 from fts_aerial.core.params import Fields, ParamsError, VehicleParams, vehicle_from_mapping
-from fts_aerial.core.plant import Plant, PlantState
 from fts_aerial.core.so3 import rot_to_quat, rot_z, yaw_of
 from fts_aerial.core.timing import NS
 from fts_aerial.core.world import DamageSchedule, MocapFrame, MocapSimulator, true_disturbance
@@ -109,6 +108,10 @@ def plant_config(params: NodeParameters) -> PlantConfig:
             sf.raw(key)
     world = world_from_fields(sf)
     sf.finish()
+    try:
+        world.plant(vehicle)
+    except ValueError as exc:
+        raise ParamsError(source, 'scenario', f'initial state: {exc}') from None
     f = params.fields(('input', 'frame_lead_s', 'frame_spin_s', 'mavlink', 'rotor_damage'))
     kind = f.string('input', tuple(i.value for i in PlantInput)) if f.has('input') else 'ros'
     lead = f.number('frame_lead_s', minimum=0.0, maximum=0.005) if f.has('frame_lead_s') \
@@ -173,8 +176,8 @@ class PlantNode(Node):
         initial = world.initial_position_m
         self.mixer = Mixer(self.vehicle)
         self.trace = StageTrace('plant')
-        self.plant = Plant(self.vehicle, PlantState(position=np.array(initial, dtype=float),
-                                                    rotation=rot_z(world.initial_yaw_rad)))
+        self.plant = world.plant(self.vehicle)
+        self._switches_logged = 0  # of plant.transitions
         declare(self, 'rotor_damage', [0.0, 0.0, 0.0, 0.0],
                 'blade damage fraction Delta H / H of each rotor; set it to damage in flight')
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -425,6 +428,7 @@ class PlantNode(Node):
             self._take_off('armed and in OFFBOARD: flying')
             return  # the first frame comes phased to take-off
         self._flush_truth()  # the previous frame's, if no command brought it out
+        self._log_switches()
         # frames on an exact grid, as a mocap system's frame clock gives them: the timer fires
         # frame_lead_s before the grid instant (plus its jitter), the plant integrates up to the
         # instant (commands, arriving between frames, move the simulation on to the wall clock)
@@ -473,9 +477,13 @@ class PlantNode(Node):
         # command has come back: its six messages would otherwise take the CPU and the
         # recorder's attention while the estimator and the controller work on the frame, and
         # sent from the command's callback they delayed the controller's publication
+        payload = self.plant.payload_position
+        # over a floor the cable may be slack: its length and the payload's height go along
+        cable = None if self.plant.ground is None else \
+            (float(np.linalg.norm(payload - st.position)), float(payload[2]))
         self._truth_out = [
             (self._odom_pub, cdr.odom_cdr(stamp, st)),
-            (self._swing_pub, cdr.swing_cdr(stamp, st.swing, st.swing_rate)),
+            (self._swing_pub, cdr.swing_cdr(stamp, st.swing, st.swing_rate, cable)),
             (self._force_pub, cdr.vector3_cdr(stamp, ros.WORLD_FRAME, self._truth_dis[0])),
             (self._torque_pub, cdr.vector3_cdr(stamp, ros.BODY_FRAME, self._truth_dis[1])),
             (self._health_pub, cdr.float_array_cdr(self.mixer.zeta_f, 'zeta_f')),
@@ -491,6 +499,16 @@ class PlantNode(Node):
         for pub, msg in out:
             pub.publish(msg)
 
+    def _log_switches(self) -> None:
+        """Log the plant's new switches (cable slack or taut, touchdowns, a crash)."""
+        new = self.plant.transitions[self._switches_logged:]
+        self._switches_logged += len(new)
+        for t_s, what in new:
+            if what == 'vehicle crashed':
+                self.get_logger().error(f'{what} at {t_s:.2f} s: it stays on the floor')
+            else:
+                self.get_logger().info(f'{what} at {t_s:.2f} s')
+
     def _diagnostics(self) -> tuple[int, str, dict[str, Any]]:
         flying = self._start_ns is not None
         st = self.plant.state
@@ -504,7 +522,11 @@ class PlantNode(Node):
             **self._release_late_ms.summary('frame_release_late_ms'),
             'position_m': np.round(st.position, 4).tolist(),
             'swing_deg': np.round(np.degrees(st.swing), 3).tolist(),
-            'rotor_damage': self.mixer.damage_fraction.tolist(), **extra}
+            'rotor_damage': self.mixer.damage_fraction.tolist(),
+            'payload_position_m': np.round(self.plant.payload_position, 4).tolist(),
+            'cable': self.plant.cable_mode, 'vehicle': self.plant.vehicle_mode, **extra}
+        if self.plant.crashed:
+            return 2, 'vehicle crashed into the floor', values
         return 0, 'flying' if flying else 'waiting for the first command', values
 
     def close(self) -> None:
