@@ -512,7 +512,7 @@ class FlightPhases:
     # setpoint ramp and waits ----------------------------------------------------------------
     def _ramp(self, target: Vec3, speed_xy: float, speed_z: float, dt: float,
               t_s: float) -> bool:
-        """Move the setpoint towards ``target`` (horizontal and vertical speeds): reached?"""
+        """Move the setpoint towards ``target`` (horizontal, vertical speeds); True once there."""
         sp = self._setpoint
         dx, dy, dz = target[0] - sp[0], target[1] - sp[1], target[2] - sp[2]
         dist = math.hypot(dx, dy)
