@@ -160,6 +160,14 @@ def plan_nodes(profile: str, scenario: Any, controller: str, bag: Path | None,
         specs['controller'].overrides['require_offboard_active'] = 'true'
     if profile == 'sitl':
         specs['plant'].overrides.update({'input': 'mavlink', 'mavlink.url': plant_url or ''})
+    sortie = getattr(scenario, 'sortie', None)
+    if sortie is not None:  # the flight phases fly it (docs/flight.md)
+        ctrl = specs['controller'].overrides
+        ctrl['flight.enabled'] = 'true'
+        if sortie.takeoff_height_m is not None:
+            ctrl['flight.takeoff_height_m'] = repr(float(sortie.takeoff_height_m))
+        for key, value in sortie.flight:
+            ctrl[f'flight.{key}'] = repr(float(value))
     if bag is None:
         names = [n for n in names if n != 'recorder']
     if only:
@@ -219,6 +227,7 @@ class StatusBoard:
         self.cmd_rate = float('nan')
         self.controller_mode = ''
         self.truth = False
+        self.phase = ''  # the controller's flight phase, with flight phases on
         self.scheduling: dict[str, str] = {}  # node -> its scheduling policy, as it reports
 
     @staticmethod
@@ -241,6 +250,7 @@ class StatusBoard:
                 except ValueError:
                     pass
                 self.controller_mode = st.message
+                self.phase = values.get('phase', self.phase)
             elif st.name == '/fts/plant':
                 position = self._floats(values.get('position_m'))
                 if position is not None and values.get('sim_time_s', '0') != '0':
@@ -267,7 +277,8 @@ class StatusBoard:
             err = math.dist(self.position, self.goal)
         damaged = ', '.join(f'r{i + 1} {d * 100:.0f}%' for i, d in enumerate(self.damage)
                             if d > 1e-6) or 'none'
-        return (f't {elapsed:6.1f} s | cmd {self.cmd_rate:5.1f} Hz | error {err:6.3f} m | '
+        phase = f'{self.phase} | ' if self.phase else ''
+        return (f't {elapsed:6.1f} s | {phase}cmd {self.cmd_rate:5.1f} Hz | error {err:6.3f} m | '
                 f'swing {self.swing_deg[0]:5.1f} {self.swing_deg[1]:5.1f} deg '
                 f'(max {self.max_swing_deg:4.1f}) | damage {damaged}')
 
@@ -291,6 +302,8 @@ class Status:
         self.board = StatusBoard(goal)
         self.node.create_subscription(DiagnosticArray, '/diagnostics', self.board.update,
                                       topic_qos('/diagnostics'))
+        self.phase = ''
+        self.phases: list[tuple[float, str]] = []
 
     def spin(self, seconds: float) -> None:
         """Process callbacks for about ``seconds``."""
@@ -303,14 +316,19 @@ class Status:
         return ('/fts', name) in [(ns, n) for n, ns in
                                   self.node.get_node_names_and_namespaces()]
 
-    def call(self, service: str, value: bool, timeout: float = 5.0) -> tuple[bool, str]:
-        """Call a std_srvs/SetBool service; (success, message)."""
-        from std_srvs.srv import SetBool
-        client = self.node.create_client(SetBool, service)
+    def call(self, service: str, value: bool | None, timeout: float = 5.0) -> tuple[bool, str]:
+        """Call a std_srvs/SetBool service (``value`` None: a std_srvs/Trigger one).
+
+        Returns (success, message).
+        """
+        from std_srvs.srv import SetBool, Trigger
+        kind: Any = Trigger if value is None else SetBool
+        client = self.node.create_client(kind, service)
         try:
             if not client.wait_for_service(timeout_sec=timeout):
                 return False, f'{service} not available'
-            future = client.call_async(SetBool.Request(data=value))
+            future = client.call_async(Trigger.Request() if value is None
+                                       else SetBool.Request(data=value))
             end = time.monotonic() + timeout
             while not future.done() and time.monotonic() < end:
                 self.spin(0.05)
@@ -359,6 +377,42 @@ class Status:
             self.spin(0.1)
         return False
 
+    def set_rotor_damage(self, fractions: Sequence[float], timeout: float = 5.0
+                         ) -> tuple[bool, str]:
+        """Set the simulated plant's ``rotor_damage`` parameter; (success, message)."""
+        from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+        from rcl_interfaces.srv import SetParameters
+        service = '/fts/plant/set_parameters'
+        client = self.node.create_client(SetParameters, service)
+        try:
+            if not client.wait_for_service(timeout_sec=timeout):
+                return False, f'{service} not available'
+            value = ParameterValue(type=ParameterType.PARAMETER_DOUBLE_ARRAY,
+                                   double_array_value=[float(v) for v in fractions])
+            future = client.call_async(SetParameters.Request(
+                parameters=[Parameter(name='rotor_damage', value=value)]))
+            end = time.monotonic() + timeout
+            while not future.done() and time.monotonic() < end:
+                self.spin(0.05)
+            if not future.done():
+                return False, f'{service}: no answer'
+            result = future.result().results[0]
+            return bool(result.successful), str(result.reason)
+        finally:
+            self.node.destroy_client(client)
+
+    def watch_phase(self) -> None:
+        """Follow /fts/flight/phase (latched) into ``phase`` and ``phases`` (time, phase)."""
+        from std_msgs.msg import String
+
+        from fts_aerial.nodes.qos import topic_qos
+
+        def on_phase(msg: Any) -> None:
+            self.phase = str(msg.data)
+            self.phases.append((time.monotonic(), self.phase))
+        self.node.create_subscription(String, '/fts/flight/phase', on_phase,
+                                      topic_qos('/fts/flight/phase'))
+
     def publish_goal(self, goal: Sequence[float]) -> Any:
         """Latch a goal on /fts/goal (kept alive by this process)."""
         from geometry_msgs.msg import PointStamped
@@ -375,6 +429,106 @@ class Status:
         """Leave the graph."""
         self.node.destroy_node()
         self.rclpy.try_shutdown()
+
+
+class SortieDriver:
+    """Flies a scenario's sortie through the flight services, one :meth:`step` at a time.
+
+    Take-off (retried while refused, e.g. before the first state), the mission once the phase
+    says so (the goal, the damage ``damage_after_s`` into it through the plant's
+    ``rotor_damage``), landing after ``mission_s``, then disarm through the bridge (``disarm``).
+    ``failed`` says why a sortie did not end landed; ``done`` that it ended.
+    """
+
+    #: how long take-off is retried while refused, and the longest wait for any phase [s]
+    TAKEOFF_RETRY_S = 30.0
+    PHASE_TIMEOUT_S = 90.0
+
+    def __init__(self, status: 'Status', sortie: Any, goal: Sequence[float], *,
+                 disarm: bool, damage: bool) -> None:
+        self.status, self.sortie, self.goal = status, sortie, list(goal)
+        self.disarm, self.damage = disarm, damage
+        self.stage = 'takeoff'
+        self.failed: str | None = None
+        self.done = False
+        self.goal_pub: Any = None
+        self._t0 = time.monotonic()
+        self._since = self._t0  # when the current stage began
+        self._seen = 0  # phases printed
+        status.watch_phase()
+
+    def _enter(self, stage: str) -> None:
+        self.stage, self._since = stage, time.monotonic()
+
+    def _fail(self, why: str) -> None:
+        self.failed, self.done = why, True
+        print(f'\nfts-bringup: sortie: {why}', file=sys.stderr, flush=True)
+
+    def _print_phases(self) -> None:
+        for t, phase in self.status.phases[self._seen:]:
+            print(f'\n  phase {phase} at {t - self._t0:5.1f} s', flush=True)
+        self._seen = len(self.status.phases)
+
+    def step(self) -> None:
+        """Advance the sortie as far as the phase allows."""
+        st, now = self.status, time.monotonic()
+        self._print_phases()
+        waited = now - self._since
+        if self.stage == 'takeoff':
+            ok, text = st.call('/fts/flight/takeoff', None)
+            if ok:
+                print(f'\n  /fts/flight/takeoff: {text}', flush=True)
+                self._enter('climb')
+            elif waited > self.TAKEOFF_RETRY_S:
+                self._fail(f'take-off refused: {text}')
+            else:
+                st.spin(0.5)
+        elif self.stage == 'climb':
+            if st.phase == 'mission':
+                self.goal_pub = st.publish_goal(self.goal)
+                print(f'\n  goal {self.goal} m published on /fts/goal', flush=True)
+                self._enter('mission')
+                self._damaged = self.sortie.damage_after_s is None or not self.damage
+            elif st.phase in ('abort', 'landed'):
+                self._enter('landing')
+                self.failed = f'take-off ended in {st.phase}'
+            elif waited > self.PHASE_TIMEOUT_S:
+                self._fail('take-off: no mission phase after '
+                           f'{self.PHASE_TIMEOUT_S:.0f} s')
+        elif self.stage == 'mission':
+            if st.phase != 'mission':
+                self.failed = f'the mission ended in {st.phase}'
+                self._enter('landing')
+            elif not self._damaged and waited >= self.sortie.damage_after_s:
+                ok, text = st.set_rotor_damage(self.sortie.rotor_damage)
+                self._damaged = True
+                print(f'\n  rotor damage {list(self.sortie.rotor_damage)} set'
+                      + ('' if ok else f': refused ({text})'), flush=True)
+            elif waited >= self.sortie.mission_s:
+                ok, text = st.call('/fts/flight/land', None)
+                print(f'\n  /fts/flight/land: {text}', flush=True)
+                if not ok:
+                    self._fail(f'landing refused: {text}')
+                else:
+                    self._enter('landing')
+        elif self.stage == 'landing':
+            if st.phase == 'landed':
+                if self.disarm:
+                    ok, text = st.call('/fts/mavlink/arm', False)
+                    print(f'\n  /fts/mavlink/arm false: {text}', flush=True)
+                    if not ok:
+                        self._fail(f'disarm refused: {text}')
+                        return
+                self._print_phases()
+                self._enter('done')
+            elif waited > self.PHASE_TIMEOUT_S:
+                self._fail(f'landing: not landed after {self.PHASE_TIMEOUT_S:.0f} s')
+        elif self.stage == 'done':
+            if waited >= 1.0:  # the last commands and frames into the bag
+                self.done = True
+                if self.failed is not None:
+                    print(f'\nfts-bringup: sortie: {self.failed}', file=sys.stderr,
+                          flush=True)
 
 
 def _stop(children: list[Child], timeout_s: float = 8.0) -> None:
@@ -507,6 +661,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     previous = signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
     goal_pub = None
+    driver: SortieDriver | None = None
     try:
         for spec in specs:
             log_path = run_dir / 'logs' / f'{spec.name}.log'
@@ -533,8 +688,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                 status.spin(0.3)  # let it discover the first topics
         if failed is None and not interrupted and any(s.name == 'controller' for s in specs):
             status.wait_settled([s.name for s in specs], lambda: interrupted)
-            goal_pub = status.publish_goal(goal)  # latched
-            print(f'  goal {goal} m published on /fts/goal', flush=True)
+            if scenario.sortie is None:  # a sortie's goal goes out in the mission phase
+                goal_pub = status.publish_goal(goal)  # latched
+                print(f'  goal {goal} m published on /fts/goal', flush=True)
         if failed is None and not interrupted and args.skip_preflight and \
                 args.profile in PREFLIGHT_PROFILES:
             print('fts-bringup: warning: pre-flight check skipped (--skip-preflight)',
@@ -554,6 +710,11 @@ def main(argv: Sequence[str] | None = None) -> int:
                     _stop(children)
                     status.close()
                     return 1
+        names = {s.name for s in specs}
+        if failed is None and not interrupted and scenario.sortie is not None and \
+                'controller' in names:
+            driver = SortieDriver(status, scenario.sortie, goal,
+                                  disarm='mavlink_bridge' in names, damage='plant' in names)
         if failed is None and not interrupted:
             t0 = time.monotonic()
             last_line = 0.0
@@ -580,7 +741,14 @@ def main(argv: Sequence[str] | None = None) -> int:
                         print(f'{chr(10) if tty else ""}  real-time refused for '
                               f'{", ".join(normal)} (no root, CAP_SYS_NICE or rtprio limit; '
                               'see its log): normal scheduling', flush=True)
+                if driver is not None:
+                    driver.step()
+                    if driver.done:
+                        break
                 if duration > 0 and elapsed >= duration:
+                    if driver is not None:
+                        driver.failed = f'not landed within the time limit ({duration:g} s)'
+                        print(f'\nfts-bringup: sortie: {driver.failed}', file=sys.stderr)
                     break
             if tty:
                 print()
@@ -588,6 +756,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         signal.signal(signal.SIGINT, previous)
         if goal_pub is not None:
             status.node.destroy_publisher(goal_pub)
+        if driver is not None and driver.goal_pub is not None:
+            status.node.destroy_publisher(driver.goal_pub)
         _stop(children)
         status.close()
     if failed is not None:
@@ -603,9 +773,14 @@ def main(argv: Sequence[str] | None = None) -> int:
             start = next((i for i, line in enumerate(lines) if '[recorder]' in line), None)
             if start is not None:
                 print('\n'.join(line.strip() for line in lines[start:start + 1]))
+    code = 0
     if bag is not None and bag.is_file():
-        return _summarise(bag, run_dir)
-    return 0
+        code = _summarise(bag, run_dir, report=scenario.sortie is None)
+        if scenario.sortie is not None and code == 0:
+            code = _summarise_sortie(bag, run_dir, scenario)
+    if driver is not None and driver.failed is not None:
+        return 1
+    return code
 
 
 def _preflight(status: Status, plan: Any, duration_s: float) -> bool:
@@ -617,7 +792,8 @@ def _preflight(status: Status, plan: Any, duration_s: float) -> bool:
     return overall(rows) is Verdict.GO
 
 
-def _summarise(bag: Path, run_dir: Path) -> int:
+def _summarise(bag: Path, run_dir: Path, *, report: bool = True) -> int:
+    """The run's metrics (printed with ``report``; a sortie prints its own), JSON and figure."""
     from fts_aerial.analysis.cli import analyze_bag
     from fts_aerial.analysis.plots import plot_runs
     from fts_aerial.analysis.report import print_report, write_json
@@ -627,11 +803,27 @@ def _summarise(bag: Path, run_dir: Path) -> int:
     except BagError as exc:
         print(f'fts-bringup: cannot summarise {bag}: {exc}', file=sys.stderr)
         return 1
-    print_report([record], f'\n{record["scenario"]} through the live graph '
-                 f'({record["duration_s"]:.1f} s recorded in {bag})')
+    if report:
+        print_report([record], f'\n{record["scenario"]} through the live graph '
+                     f'({record["duration_s"]:.1f} s recorded in {bag})')
     write_json([record], run_dir / 'metrics.json')
     plot_runs([series], run_dir / 'run.png')
     print(f'\nmetrics: {run_dir / "metrics.json"}  figure: {run_dir / "run.png"}')
+    return 0
+
+
+def _summarise_sortie(bag: Path, run_dir: Path, scenario: Any) -> int:
+    """Print the sortie's figures from the bag and write DIR/sortie.json."""
+    from fts_aerial.analysis.sortie import sortie_from_bag, sortie_table
+    from fts_aerial.bag.errors import BagError
+    try:
+        figures = sortie_from_bag(bag, scenario.vehicle, scenario.ground)
+    except BagError as exc:
+        print(f'fts-bringup: cannot read the sortie from {bag}: {exc}', file=sys.stderr)
+        return 1
+    print('\n' + sortie_table(figures))
+    (run_dir / 'sortie.json').write_text(json.dumps(figures, indent=2) + '\n')
+    print(f'sortie: {run_dir / "sortie.json"}')
     return 0
 
 

@@ -312,13 +312,13 @@ CONTROLLER_KNOB_DEFAULTS = {
 
 def controller_settings_from_mapping(mapping: dict, source: str, *,
                                      controllers: Sequence[str]) -> ControllerSettings:
-    """The controller node's own keys (``vehicle`` and ``gains`` are read by their loaders).
+    """The controller node's own keys (``vehicle``, ``gains`` and ``flight`` have their readers).
 
     Strict: unknown keys, wrong types and values out of range raise :class:`ParamsError`
     naming ``source`` and the key; the knobs of :data:`CONTROLLER_KNOB_DEFAULTS` may be left
     out.
     """
-    values = {k: v for k, v in mapping.items() if k not in ('vehicle', 'gains')}
+    values = {k: v for k, v in mapping.items() if k not in ('vehicle', 'gains', 'flight')}
     f = Fields(values, source, '')
     ctype = f.string('controller_type') if f.has('controller_type') else \
         CONTROLLER_KNOB_DEFAULTS['controller_type']

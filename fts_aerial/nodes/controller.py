@@ -52,6 +52,7 @@ from geometry_msgs.msg import PointStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.parameter_service import ParameterService
 from sensor_msgs.msg import Imu, JointState, MultiDOFJointState
 from std_msgs.msg import Bool, String
@@ -183,6 +184,10 @@ class ControllerNode(Node):
         declare(self, 'flight.takeoff_height_m', self.flight.params.takeoff_height_m,
                 'height above the floor of the next take-off [m] (fts-flight takeoff --height)',
                 dynamic_typing=True)
+        # the loader's value: rclpy lets a file's /fts/controller section outrank a -p override,
+        # the loader (and the command line's user) the other way round
+        self.set_parameters([Parameter('flight.takeoff_height_m',
+                                       value=float(self.flight.params.takeoff_height_m))])
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._parameter_service = ParameterService(self)
         self._publish_phase()

@@ -29,7 +29,7 @@ from fts_aerial.core.so3 import rot_z
 from fts_aerial.core.world import (DamageEvent, MocapModel, damage_events_from_fields,
                                    ground_params_from_fields, mocap_model_from_fields)
 
-__all__ = ['DamageEvent', 'MocapModel', 'Scenario', 'WorldSpec', 'load_scenario',
+__all__ = ['DamageEvent', 'MocapModel', 'Scenario', 'SortiePlan', 'WorldSpec', 'load_scenario',
            'find_params_file', 'params_dirs', 'world_from_fields', 'controller_settings']
 
 
@@ -63,6 +63,7 @@ class Scenario:
     attitude_loop: AttitudeLoop | None = None
     ground: GroundParams | None = None
     initial_payload_position_m: tuple[float, float, float] | None = None
+    sortie: SortiePlan | None = None
 
     @property
     def world(self) -> 'WorldSpec':
@@ -105,7 +106,55 @@ class WorldSpec:
 
 #: keys of the ``scenario`` mapping that name the flight rather than the world
 FLIGHT_KEYS = ('name', 'vehicle_file', 'gains_file', 'estimator_file', 'controller_file',
-               'duration_s', 'goal_m', 'attitude_loop')
+               'duration_s', 'goal_m', 'attitude_loop', 'sortie')
+
+
+@dataclass(frozen=True)
+class SortiePlan:
+    """A whole sortie from the floor, as ``fts-bringup`` flies it (the scenario's ``sortie``).
+
+    Take-off (``takeoff_height_m`` above the floor, None: the controller's default), the goal
+    for ``mission_s`` seconds of the mission phase, the blade damage ``rotor_damage`` (Delta H /
+    H of each rotor) set ``damage_after_s`` into the mission (None: none), then landing and
+    disarm. ``flight`` holds further keys for the controller's ``flight:`` section (e.g.
+    ``landing_offset_m``).
+    """
+
+    mission_s: float
+    takeoff_height_m: float | None = None
+    damage_after_s: float | None = None
+    rotor_damage: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+    flight: tuple[tuple[str, float], ...] = ()
+
+
+def sortie_from_fields(f: Fields) -> SortiePlan:
+    """The ``scenario.sortie`` mapping (strict; see :class:`SortiePlan`)."""
+    damage = (0.0, 0.0, 0.0, 0.0)
+    if f.has('rotor_damage'):
+        damage = f.vector('rotor_damage', 4)  # type: ignore[assignment]
+        if not all(0.0 <= v < 1.0 for v in damage):
+            raise ParamsError(f.source, f.key('rotor_damage'), 'each fraction in [0, 1)')
+    after = f.number('damage_after_s', minimum=0.0) if f.has('damage_after_s') else None
+    mission = f.number('mission_s', positive=True)
+    if after is not None and after >= mission:
+        raise ParamsError(f.source, f.key('damage_after_s'), f'must come before the mission '
+                          f'ends ({mission:g} s)')
+    flight: list[tuple[str, float]] = []
+    if f.has('flight'):
+        ff = f.sub('flight')
+        raw = f.raw('flight')
+        for key in sorted(raw if isinstance(raw, dict) else {}):
+            if key in ('enabled', 'takeoff_height_m'):
+                raise ParamsError(f.source, f'{f.key("flight")}.{key}', 'set by the sortie '
+                                  'itself (enabled) or by sortie.takeoff_height_m')
+            flight.append((key, ff.number(key)))
+        ff.finish()
+    plan = SortiePlan(mission_s=mission,
+                      takeoff_height_m=f.number('takeoff_height_m', positive=True)
+                      if f.has('takeoff_height_m') else None,
+                      damage_after_s=after, rotor_damage=damage, flight=tuple(flight))
+    f.finish()
+    return plan
 
 
 def world_from_fields(f: Fields) -> WorldSpec:
@@ -239,7 +288,8 @@ def load_scenario(name_or_path: str | Path, overlays: Sequence[str | Path] = ())
         vehicle_file=str(vehicle_file), gains_file=str(gains_file), estimator=estimator,
         estimator_file=None if estimator_file is None else str(estimator_file),
         supervisor=settings.supervisor, controller_file=str(controller_file), attitude_loop=loop,
-        ground=world.ground, initial_payload_position_m=world.initial_payload_position_m)
+        ground=world.ground, initial_payload_position_m=world.initial_payload_position_m,
+        sortie=sortie_from_fields(f.sub('sortie')) if f.has('sortie') else None)
     try:
         world.plant(vehicle)
     except ValueError as exc:

@@ -1,0 +1,184 @@
+"""A sortie from the floor, read back from its bag: phases, landing, payload on the floor.
+
+The figures of a ``ground_sortie``-like flight (fts-bringup prints them and writes
+``DIR/sortie.json``; ``test/test_ground_sortie.py`` asserts on them), from the simulated
+plant's truth: /sim/truth/odom (the vehicle), /sim/truth/swing with its cable joints (the
+payload is gamma + |d| p(Theta), :func:`fts_aerial.core.flight.payload_position`), the phases on
+/fts/flight/phase, the commands, the plant's /diagnostics (its cable and vehicle modes, armed)
+and /sim/rotor_health (the damage).
+
+- ``payload_floor_speed_max_m_s``: the largest horizontal speed of the payload between two
+  truth samples with it on the floor (z within 2 mm of it): a dragged payload shows here.
+- ``vehicle_payload_gap_min_m``: the smallest height of the vehicle's gear (CoM minus its
+  contact height) above the payload while the payload is within the vehicle's radius (arm plus
+  propeller) horizontally; negative: the vehicle hit it. None: never that close.
+- ``touchdown_offset_m``: the horizontal distance between vehicle and payload at the end.
+- ``max_swing_mission_deg``: the largest truth swing in the mission phase, cable taut.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from fts_aerial.bag.errors import BagError
+from fts_aerial.core.flight import payload_position
+from fts_aerial.core.timing import NS
+
+__all__ = ['sortie_from_bag', 'sortie_table', 'FLOOR_BAND_M']
+
+#: a payload this close above the floor is on it [m]
+FLOOR_BAND_M = 0.002
+
+
+def _diag_values(msg: Any, name: str) -> dict[str, str] | None:
+    for st in msg.status:
+        if st.name == name:
+            return {kv.key: kv.value for kv in st.values}
+    return None
+
+
+def sortie_from_bag(path: str | Path, vehicle: Any, ground: Any | None) -> dict[str, Any]:
+    """The sortie's figures (module docstring) from the bag at ``path``.
+
+    ``vehicle``: :class:`~fts_aerial.core.params.VehicleParams`; ``ground``:
+    :class:`~fts_aerial.core.plant.GroundParams` (None: floor at 0, gear 0.1 m).
+
+    Raises:
+        BagError: the bag lacks the phases or the plant's truth.
+    """
+    from fts_aerial.bag.reader import BagReader
+    from msg_adapters.ros import float_array_from_msg, odom_from_msg, swing_cable_from_msg
+
+    path = str(path)
+    floor = 0.0 if ground is None else ground.floor_z_m
+    contact = 0.1 if ground is None else ground.vehicle_contact_height_m
+    radius = vehicle.arm_length_m + (vehicle.propeller_radius_m or 0.127)
+    phases: list[tuple[int, str]] = []
+    odom: dict[int, np.ndarray] = {}
+    swing: dict[int, tuple[tuple[float, float], tuple[float, float] | None]] = {}
+    thrust: list[float] = []
+    plant_diag: dict[str, str] = {}
+    vehicle_modes: set[str] = set()
+    damage_ns: int | None = None
+    offboard: bool | None = None  # the bridge's last word: armed and in OFFBOARD
+    with BagReader(path) as bag:
+        present = set(bag.topics())
+        need = ['/fts/flight/phase', '/sim/truth/odom', '/sim/truth/swing']
+        missing = [t for t in need if t not in present]
+        if missing:
+            raise BagError(path, f'bag lacks {", ".join(missing)} (a sortie needs the flight '
+                           'phases and the simulated plant\'s truth)')
+        topics = need + [t for t in ('/fts/cmd', '/diagnostics', '/sim/rotor_health',
+                                     '/fts/vehicle/offboard_active') if t in present]
+        for m in bag.messages(topics):
+            msg = m.message
+            if m.topic == '/fts/flight/phase':
+                phases.append((m.log_time_ns, str(msg.data)))
+            elif m.topic == '/sim/truth/odom':
+                stamp, st = odom_from_msg(msg)
+                odom[stamp] = st.position
+            elif m.topic == '/sim/truth/swing':
+                stamp, theta, _, cable = swing_cable_from_msg(msg)
+                swing[stamp] = (theta, cable)
+            elif m.topic == '/fts/vehicle/offboard_active':
+                offboard = bool(msg.data)
+            elif m.topic == '/fts/cmd':
+                thrust.append(float(msg.wrench[0].force.z))
+            elif m.topic == '/diagnostics':
+                values = _diag_values(msg, '/fts/plant')
+                if values is not None:
+                    plant_diag = values
+                    vehicle_modes.add(values.get('vehicle', ''))
+            elif m.topic == '/sim/rotor_health' and damage_ns is None:
+                zeta = float_array_from_msg(msg)
+                if np.any(np.asarray(zeta) < 1.0 - 1e-9):
+                    damage_ns = m.log_time_ns
+    if not phases:
+        raise BagError(path, 'no flight phase recorded on /fts/flight/phase')
+    stamps = sorted(set(odom) & set(swing))
+    if not stamps:
+        raise BagError(path, 'no truth sample with both the vehicle and the swing')
+    t0 = min(phases[0][0], stamps[0])
+    gamma = np.array([odom[s] for s in stamps])
+    theta = np.array([swing[s][0] for s in stamps])
+    length = np.array([vehicle.cable_length_m if swing[s][1] is None else swing[s][1][0]
+                       for s in stamps])
+    payload = np.array([payload_position(g, th, d) for g, th, d in zip(gamma, theta, length)])
+    t_s = (np.array(stamps, dtype=np.int64) - t0) / NS
+    on_floor = payload[:, 2] <= floor + FLOOR_BAND_M
+    both = on_floor[1:] & on_floor[:-1]
+    dt = np.diff(t_s)
+    step = np.hypot(*(np.diff(payload[:, :2], axis=0).T))
+    speeds = step[both & (dt > 0)] / dt[both & (dt > 0)]
+    horizontal = np.hypot(*(gamma[:, :2] - payload[:, :2]).T)
+    near = horizontal < radius
+    gaps = gamma[near, 2] - contact - payload[near, 2]
+    # the mission phase's window (to the next phase change)
+    mission = [(t, nxt) for (t, ph), (nxt, _) in zip(phases, phases[1:] + [(2 ** 62, '')])
+               if ph == 'mission']
+    in_mission = np.zeros(len(stamps), bool)
+    for start, end in mission:
+        in_mission |= (np.array(stamps) >= start) & (np.array(stamps) < end)
+    taut = length >= vehicle.cable_length_m - 0.02
+    sel = in_mission & taut
+    # armed: the bridge's last report, else the emulated PX4's diagnostics (None: no PX4)
+    armed: bool | None = offboard if offboard is not None else \
+        (None if 'armed' not in plant_diag else plant_diag['armed'] == 'True')
+    final_phase = phases[-1][1]
+    mission_start = mission[0][0] if mission else None
+    return {
+        'phases': [{'phase': ph, 't_s': round((t - t0) / NS, 2)} for t, ph in phases],
+        'final_phase': final_phase,
+        'plant_vehicle': plant_diag.get('vehicle'),
+        'plant_cable': plant_diag.get('cable'),
+        'crashed': 'crashed' in vehicle_modes,
+        'armed_final': armed,
+        'thrust_final_n': thrust[-1] if thrust else None,
+        'landed': final_phase == 'landed' and plant_diag.get('vehicle') == 'landed',
+        'disarmed': armed is False or (armed is None and bool(thrust) and thrust[-1] == 0.0),
+        'payload_floor_speed_max_m_s': float(speeds.max()) if speeds.size else 0.0,
+        'vehicle_payload_gap_min_m': float(gaps.min()) if gaps.size else None,
+        'vehicle_radius_m': radius,
+        'touchdown_offset_m': float(horizontal[-1]),
+        'payload_lifted': bool(np.any(~on_floor)),
+        'max_swing_mission_deg': [float(np.degrees(np.abs(theta[sel, i]).max()))
+                                  if sel.any() else None for i in range(2)],
+        'mission_s': round(sum(min(e, stamps[-1]) - s for s, e in mission) / NS, 2),
+        'damage_in_mission_s': None if damage_ns is None or mission_start is None
+        else round((damage_ns - mission_start) / NS, 2),
+        'sortie_s': round(t_s[-1], 2),
+    }
+
+
+def sortie_table(f: dict[str, Any]) -> str:
+    """The figures of :func:`sortie_from_bag` as a short table."""
+    def fmt(v: Any, spec: str = '.3f') -> str:
+        if v is None:
+            return '-'
+        if isinstance(v, float):
+            return format(v, spec) if math.isfinite(v) else str(v)
+        return str(v)
+    phases = ' -> '.join(f'{p["phase"]} ({p["t_s"]:.1f} s)' for p in f['phases'])
+    gap = f['vehicle_payload_gap_min_m']
+    swing = f['max_swing_mission_deg']
+    rows = [
+        ('phases', phases),
+        ('ended', f'{f["final_phase"]}; vehicle {fmt(f["plant_vehicle"])}, '
+                  f'{"disarmed" if f["disarmed"] else "ARMED"}'
+                  + (', CRASHED' if f['crashed'] else '')),
+        ('payload on the floor, max speed', f'{fmt(f["payload_floor_speed_max_m_s"])} m/s'),
+        ('vehicle over the payload, min gap',
+         'never within its radius' if gap is None else f'{fmt(gap)} m'
+         + (' (HIT)' if gap < 0 else '')),
+        ('touchdown from the payload', f'{fmt(f["touchdown_offset_m"])} m '
+                                       f'(vehicle radius {fmt(f["vehicle_radius_m"])} m)'),
+        ('mission', f'{fmt(f["mission_s"], ".1f")} s, damage at '
+                    f'{fmt(f["damage_in_mission_s"], ".1f")} s, max swing '
+                    f'{fmt(swing[0], ".2f")} / {fmt(swing[1], ".2f")} deg'),
+    ]
+    width = max(len(k) for k, _ in rows)
+    return '\n'.join(f'{k:<{width}}  {v}' for k, v in rows)
