@@ -817,13 +817,14 @@ def _summarise_sortie(bag: Path, run_dir: Path, scenario: Any) -> int:
     from fts_aerial.analysis.sortie import sortie_from_bag, sortie_table
     from fts_aerial.bag.errors import BagError
     try:
-        figures = sortie_from_bag(bag, scenario.vehicle, scenario.ground)
+        figures = sortie_from_bag(bag, scenario.vehicle, scenario.ground,
+                                  plot_to=run_dir / 'sortie.png')
     except BagError as exc:
         print(f'fts-bringup: cannot read the sortie from {bag}: {exc}', file=sys.stderr)
         return 1
     print('\n' + sortie_table(figures))
     (run_dir / 'sortie.json').write_text(json.dumps(figures, indent=2) + '\n')
-    print(f'sortie: {run_dir / "sortie.json"}')
+    print(f'sortie: {run_dir / "sortie.json"}  figure: {run_dir / "sortie.png"}')
     return 0
 
 

@@ -28,7 +28,10 @@ from fts_aerial.bag.errors import BagError
 from fts_aerial.core.flight import payload_position
 from fts_aerial.core.timing import NS
 
-__all__ = ['sortie_from_bag', 'sortie_table', 'FLOOR_BAND_M']
+__all__ = ['sortie_from_bag', 'sortie_table', 'plot_sortie', 'FLOOR_BAND_M']
+
+PHASE_COLOURS = {'idle': '0.9', 'takeoff': 'tab:blue', 'mission': 'tab:green',
+                 'landing': 'tab:orange', 'landed': '0.8', 'abort': 'tab:red'}
 
 #: a payload this close above the floor is on it [m]
 FLOOR_BAND_M = 0.002
@@ -41,11 +44,13 @@ def _diag_values(msg: Any, name: str) -> dict[str, str] | None:
     return None
 
 
-def sortie_from_bag(path: str | Path, vehicle: Any, ground: Any | None) -> dict[str, Any]:
+def sortie_from_bag(path: str | Path, vehicle: Any, ground: Any | None, *,
+                    plot_to: str | Path | None = None) -> dict[str, Any]:
     """The sortie's figures (module docstring) from the bag at ``path``.
 
     ``vehicle``: :class:`~fts_aerial.core.params.VehicleParams`; ``ground``:
-    :class:`~fts_aerial.core.plant.GroundParams` (None: floor at 0, gear 0.1 m).
+    :class:`~fts_aerial.core.plant.GroundParams` (None: floor at 0, gear 0.1 m); with
+    ``plot_to`` also :func:`plot_sortie`'s figure there.
 
     Raises:
         BagError: the bag lacks the phases or the plant's truth.
@@ -130,6 +135,9 @@ def sortie_from_bag(path: str | Path, vehicle: Any, ground: Any | None) -> dict[
         (None if 'armed' not in plant_diag else plant_diag['armed'] == 'True')
     final_phase = phases[-1][1]
     mission_start = mission[0][0] if mission else None
+    if plot_to is not None:
+        plot_sortie(plot_to, t_s, gamma, payload, [((t - t0) / NS, ph) for t, ph in phases],
+                    on_floor, floor + contact)
     return {
         'phases': [{'phase': ph, 't_s': round((t - t0) / NS, 2)} for t, ph in phases],
         'final_phase': final_phase,
@@ -152,6 +160,47 @@ def sortie_from_bag(path: str | Path, vehicle: Any, ground: Any | None) -> dict[
         else round((damage_ns - mission_start) / NS, 2),
         'sortie_s': round(t_s[-1], 2),
     }
+
+
+def plot_sortie(path: str | Path, t_s: np.ndarray, vehicle_m: np.ndarray, payload_m: np.ndarray,
+                phases: list[tuple[float, str]], on_floor: np.ndarray, rest_height_m: float
+                ) -> Path:
+    """Heights over time with the phases shaded, and the top view of both paths."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    fig, (ax, top) = plt.subplots(1, 2, figsize=(14, 5), gridspec_kw={'width_ratios': [2, 1]})
+    ends = [t for t, _ in phases[1:]] + [float(t_s[-1])]
+    for (start, phase), end in zip(phases, ends):
+        ax.axvspan(start, end, color=PHASE_COLOURS.get(phase, '0.9'), alpha=0.15, lw=0)
+        ax.text(start, 1.0, f' {phase}', transform=ax.get_xaxis_transform(), va='top',
+                fontsize=8)
+    ax.plot(t_s, vehicle_m[:, 2], color='k', lw=1.2, label='vehicle z')
+    ax.plot(t_s, payload_m[:, 2], color='tab:purple', lw=1.2, label='payload z')
+    ax.axhline(rest_height_m, color='k', ls=':', lw=0.8, label='vehicle on its gear')
+    ax.set_xlabel('t (s)')
+    ax.set_ylabel('height above the floor (m)')
+    ax.legend(loc='center right', fontsize=8)
+    ax.set_title('sortie: heights and flight phases')
+    top.plot(vehicle_m[:, 0], vehicle_m[:, 1], color='k', lw=1.0, label='vehicle')
+    top.plot(payload_m[:, 0], payload_m[:, 1], color='tab:purple', lw=1.0, label='payload')
+    top.scatter(payload_m[on_floor, 0], payload_m[on_floor, 1], s=4, color='tab:purple',
+                label='payload on the floor')
+    for k, what in ((0, 'start'), (-1, 'end')):
+        top.scatter(*vehicle_m[k, :2], marker='s' if k == 0 else 'x', color='k', zorder=3)
+        top.annotate(f'vehicle {what}', vehicle_m[k, :2], fontsize=8,
+                     xytext=(4, 4), textcoords='offset points')
+    top.set_aspect('equal', adjustable='datalim')
+    top.set_xlabel('x (m)')
+    top.set_ylabel('y (m)')
+    top.legend(fontsize=8)
+    top.set_title('top view')
+    fig.tight_layout()
+    out = Path(path)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
 
 
 def sortie_table(f: dict[str, Any]) -> str:

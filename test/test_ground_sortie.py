@@ -1,0 +1,49 @@
+"""ground_sortie end to end: fts-bringup flies a whole sortie from the floor, sim and sitl.
+
+The vehicle stands on the floor with the payload beside it on a slack cable. Bringup takes
+off through /fts/flight/takeoff, sends the goal in the mission phase, cuts rotor 2 by 10 %
+4 s into it, lands and disarms. The bag's truth (fts_aerial.analysis.sortie) must show the
+phases in order, the vehicle landed and disarmed, the payload never dragged (horizontal
+speed on the floor below 0.05 m/s) and never under the vehicle's gear, the touchdown clear
+of it, and the mission's swing within the live flights' limits (10 deg sim, 12 deg sitl).
+"""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from live_helpers import Bringup, fresh_domain, loaded_host_preflight
+
+pytestmark = pytest.mark.live
+
+SWING_LIMIT_DEG = {'sim': 10.0, 'sitl': 12.0}
+
+
+@pytest.mark.parametrize('profile', ['sim', 'sitl'])
+def test_ground_sortie_lands_disarmed_beside_an_undragged_payload(profile, tmp_path):
+    args = ['--profile', profile, '--scenario', 'ground_sortie']
+    if profile == 'sitl':
+        args += ['--params', str(loaded_host_preflight(tmp_path))]
+    run = Bringup(args, fresh_domain(), tmp_path / profile)
+    code = run.wait(timeout=400)
+    out = run.output()
+    assert code == 0, out
+    figures = json.loads((tmp_path / profile / 'sortie.json').read_text())
+    assert [p['phase'] for p in figures['phases']] == \
+        ['idle', 'takeoff', 'mission', 'landing', 'landed'], figures
+    assert figures['landed'] and figures['disarmed'] and not figures['crashed'], figures
+    if profile == 'sitl':
+        assert figures['armed_final'] is False  # the bridge saw the vehicle disarm
+        assert '/fts/mavlink/arm false: disarm: vehicle answered accepted' in out
+    else:
+        assert figures['thrust_final_n'] == 0.0  # the thrust cut is the sim's disarm
+    assert figures['payload_lifted']
+    assert figures['payload_floor_speed_max_m_s'] < 0.05, figures
+    gap = figures['vehicle_payload_gap_min_m']
+    assert gap is not None and gap > 0.05, figures  # flown over it, never onto it
+    assert figures['touchdown_offset_m'] > figures['vehicle_radius_m'], figures
+    assert figures['damage_in_mission_s'] == pytest.approx(4.0, abs=1.0), figures
+    assert max(figures['max_swing_mission_deg']) < SWING_LIMIT_DEG[profile], figures
+    assert 'cable taut' in run.log('plant') and 'vehicle landed' in run.log('plant')
