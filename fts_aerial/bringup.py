@@ -29,6 +29,13 @@ arming, bringup runs the check of ``fts-preflight`` on its own node for
 On no-go it arms nothing, stops the nodes and exits 1; ``--skip-preflight`` flies without it,
 with a warning. Its thresholds come from a ``/fts/preflight`` section in a ``--params`` file.
 
+Sortie (a scenario with ``sortie``, e.g. ``ground_sortie``; docs/flight.md): the controller
+runs the flight phases; after the check and arming, bringup calls /fts/flight/takeoff, sends
+the goal once the phase is ``mission``, cuts the blades ``damage_after_s`` into it through the
+plant's ``rotor_damage``, calls /fts/flight/land after ``mission_s`` and, landed, disarms (sitl).
+It prints the phases and the sortie's figures (``DIR/sortie.json``, ``DIR/sortie.png``) and
+exits 1 on a sortie that was refused, aborted or not landed within the scenario's duration.
+
 Real time (see :mod:`fts_aerial.realtime`; ``--no-realtime`` turns it off): the nodes of the
 control path (plant, estimator, controller, MAVLink bridge) run under SCHED_FIFO, the recorder
 under the normal scheduler. So the recorder, the status line or anything else on the machine
