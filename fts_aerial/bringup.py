@@ -441,35 +441,35 @@ class Status:
 class SortieDriver:
     """Flies a scenario's sortie through the flight services, one :meth:`step` at a time.
 
-    Take-off (retried while refused, e.g. before the first state), the mission once the phase
-    says so (the goal, the damage ``damage_after_s`` into it through the plant's
-    ``rotor_damage``), landing after ``mission_s``, then disarm through the bridge (``disarm``).
-    ``failed`` says why a sortie did not end landed; ``done`` that it ended.
+    :class:`~fts_aerial.core.flight.SortieSequencer` says what is due; this does it over DDS:
+    the Trigger services, the goal on /fts/goal, the damage through the plant's
+    ``rotor_damage`` (``damage``), the disarm through the bridge (``disarm``). ``failed`` says
+    why a sortie did not end landed; ``done`` that it ended.
     """
-
-    #: how long take-off is retried while refused, and the longest wait for any phase [s]
-    TAKEOFF_RETRY_S = 30.0
-    PHASE_TIMEOUT_S = 90.0
 
     def __init__(self, status: 'Status', sortie: Any, goal: Sequence[float], *,
                  disarm: bool, damage: bool) -> None:
+        from fts_aerial.core.flight import SortieSequencer
         self.status, self.sortie, self.goal = status, sortie, list(goal)
-        self.disarm, self.damage = disarm, damage
-        self.stage = 'takeoff'
-        self.failed: str | None = None
-        self.done = False
+        self.seq = SortieSequencer(sortie, damage=damage, disarm=disarm)
         self.goal_pub: Any = None
         self._t0 = time.monotonic()
-        self._since = self._t0  # when the current stage began
         self._seen = 0  # phases printed
         status.watch_phase()
 
-    def _enter(self, stage: str) -> None:
-        self.stage, self._since = stage, time.monotonic()
+    @property
+    def failed(self) -> str | None:
+        """Why the sortie did not end as planned, or None."""
+        return self.seq.failed
 
-    def _fail(self, why: str) -> None:
-        self.failed, self.done = why, True
-        print(f'\nfts-bringup: sortie: {why}', file=sys.stderr, flush=True)
+    @failed.setter
+    def failed(self, why: str) -> None:
+        self.seq.failed = why
+
+    @property
+    def done(self) -> bool:
+        """Whether the sortie is over (landed and disarmed, or given up)."""
+        return self.seq.finished
 
     def _print_phases(self) -> None:
         for t, phase in self.status.phases[self._seen:]:
@@ -477,65 +477,35 @@ class SortieDriver:
         self._seen = len(self.status.phases)
 
     def step(self) -> None:
-        """Advance the sortie as far as the phase allows."""
-        st, now = self.status, time.monotonic()
+        """Do what the sortie has due now."""
+        from fts_aerial.core.flight import SortieAction as A
+        st = self.status
         self._print_phases()
-        waited = now - self._since
-        if self.stage == 'takeoff':
+        now = time.monotonic()
+        action = self.seq.next(now, st.phase)
+        if action is None:
+            return
+        ok, text = True, ''
+        if action is A.TAKEOFF:
             ok, text = st.call('/fts/flight/takeoff', None)
             if ok:
                 print(f'\n  /fts/flight/takeoff: {text}', flush=True)
-                self._enter('climb')
-            elif waited > self.TAKEOFF_RETRY_S:
-                self._fail(f'take-off refused: {text}')
-            else:
-                st.spin(0.5)
-        elif self.stage == 'climb':
-            if st.phase == 'mission':
-                self.goal_pub = st.publish_goal(self.goal)
-                print(f'\n  goal {self.goal} m published on /fts/goal', flush=True)
-                self._enter('mission')
-                self._damaged = self.sortie.damage_after_s is None or not self.damage
-            elif st.phase in ('abort', 'landed'):
-                self._enter('landing')
-                self.failed = f'take-off ended in {st.phase}'
-            elif waited > self.PHASE_TIMEOUT_S:
-                self._fail('take-off: no mission phase after '
-                           f'{self.PHASE_TIMEOUT_S:.0f} s')
-        elif self.stage == 'mission':
-            if st.phase != 'mission':
-                self.failed = f'the mission ended in {st.phase}'
-                self._enter('landing')
-            elif not self._damaged and waited >= self.sortie.damage_after_s:
-                ok, text = st.set_rotor_damage(self.sortie.rotor_damage)
-                self._damaged = True
-                print(f'\n  rotor damage {list(self.sortie.rotor_damage)} set'
-                      + ('' if ok else f': refused ({text})'), flush=True)
-            elif waited >= self.sortie.mission_s:
-                ok, text = st.call('/fts/flight/land', None)
-                print(f'\n  /fts/flight/land: {text}', flush=True)
-                if not ok:
-                    self._fail(f'landing refused: {text}')
-                else:
-                    self._enter('landing')
-        elif self.stage == 'landing':
-            if st.phase == 'landed':
-                if self.disarm:
-                    ok, text = st.call('/fts/mavlink/arm', False)
-                    print(f'\n  /fts/mavlink/arm false: {text}', flush=True)
-                    if not ok:
-                        self._fail(f'disarm refused: {text}')
-                        return
-                self._print_phases()
-                self._enter('done')
-            elif waited > self.PHASE_TIMEOUT_S:
-                self._fail(f'landing: not landed after {self.PHASE_TIMEOUT_S:.0f} s')
-        elif self.stage == 'done':
-            if waited >= 1.0:  # the last commands and frames into the bag
-                self.done = True
-                if self.failed is not None:
-                    print(f'\nfts-bringup: sortie: {self.failed}', file=sys.stderr,
-                          flush=True)
+        elif action is A.GOAL:
+            self.goal_pub = st.publish_goal(self.goal)
+            print(f'\n  goal {self.goal} m published on /fts/goal', flush=True)
+        elif action is A.DAMAGE:
+            ok, text = st.set_rotor_damage(self.sortie.rotor_damage)
+            print(f'\n  rotor damage {list(self.sortie.rotor_damage)} set'
+                  + ('' if ok else f': refused ({text})'), flush=True)
+        elif action is A.LAND:
+            ok, text = st.call('/fts/flight/land', None)
+            print(f'\n  /fts/flight/land: {text}', flush=True)
+        elif action is A.DISARM:
+            ok, text = st.call('/fts/mavlink/arm', False)
+            print(f'\n  /fts/mavlink/arm false: {text}', flush=True)
+        self.seq.result(time.monotonic(), action, ok, text)
+        if self.seq.finished and self.seq.failed is not None:
+            print(f'\nfts-bringup: sortie: {self.seq.failed}', file=sys.stderr, flush=True)
 
 
 def _stop(children: list[Child], timeout_s: float = 8.0) -> None:

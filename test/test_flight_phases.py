@@ -465,3 +465,46 @@ def test_estimator_taut_cable_keeps_its_rate_and_status():
     assert out.cable_length_measured_m == pytest.approx(L)
     assert out.floats.swing_rate[0] == pytest.approx(1.0)  # 0.01 rad per 10 ms
     assert out.payload_position_m == pytest.approx(payload)
+
+
+class OffsetWorld(World):
+    """A vehicle that settles ``offset`` above its setpoint (an observer-less controller
+    carrying the payload's weight it was not given), and a payload whose measured position
+    jitters by ``jitter`` m (mocap noise)."""
+
+    def __init__(self, offset: float, jitter: float, **kw) -> None:
+        self.offset, self.jitter, self.k = offset, jitter, 0
+        super().__init__(**kw)
+
+    def cable(self):
+        c = super().cable()
+        if c is None:
+            return None
+        self.k += 1
+        d = self.jitter * (1 if self.k % 2 else -1)
+        p = (c.payload_position_m[0] + d, c.payload_position_m[1] - d, c.payload_position_m[2])
+        return CableStatus(c.length_m, p)
+
+    def step(self) -> None:
+        if not self.cmd.cut_thrust:
+            sp = self.cmd.setpoint_m
+            self.cmd = self.cmd.__class__(self.cmd.phase, self.cmd.step,
+                                          (sp[0], sp[1], sp[2] + self.offset),
+                                          self.cmd.swing_feedback, self.cmd.cut_thrust)
+        super().step()
+
+
+def test_a_step_waiting_on_a_jittering_payload_still_times_out_and_a_hovering_abort_holds():
+    """The vehicle hangs 0.22 m above its setpoints and the payload's position jitters by
+    1 mm: 'over the payload' never completes, so after condition_timeout_s it aborts; the
+    abort's descent stops 0.22 m above the floor, where a thrust cut would drop the vehicle:
+    it holds and says so, never cuts."""
+    params = FlightParams(enabled=True, condition_timeout_s=3.0)
+    w = OffsetWorld(0.22, 0.001, params=params)
+    assert w.fp.takeoff(w.t) is None
+    w.run_until(_in(Phase.ABORT), limit_s=30.0)
+    assert any('not done 3 s after the setpoint stopped' in text for _, text in w.events)
+    w.run_for(15.0)
+    assert w.fp.phase is Phase.ABORT and not w.cmd.cut_thrust
+    assert any(level == 'error' and 'does not come down: holding' in text
+               for level, text in w.events), w.events

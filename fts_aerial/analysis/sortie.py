@@ -28,7 +28,8 @@ from fts_aerial.bag.errors import BagError
 from fts_aerial.core.flight import payload_position
 from fts_aerial.core.timing import NS
 
-__all__ = ['sortie_from_bag', 'sortie_table', 'plot_sortie', 'FLOOR_BAND_M']
+__all__ = ['sortie_from_bag', 'sortie_from_log', 'sortie_figures', 'sortie_table', 'plot_sortie',
+           'FLOOR_BAND_M']
 
 PHASE_COLOURS = {'idle': '0.9', 'takeoff': 'tab:blue', 'mission': 'tab:green',
                  'landing': 'tab:orange', 'landed': '0.8', 'abort': 'tab:red'}
@@ -59,9 +60,6 @@ def sortie_from_bag(path: str | Path, vehicle: Any, ground: Any | None, *,
     from msg_adapters.ros import float_array_from_msg, odom_from_msg, swing_cable_from_msg
 
     path = str(path)
-    floor = 0.0 if ground is None else ground.floor_z_m
-    contact = 0.1 if ground is None else ground.vehicle_contact_height_m
-    radius = vehicle.arm_length_m + (vehicle.propeller_radius_m or 0.127)
     phases: list[tuple[int, str]] = []
     odom: dict[int, np.ndarray] = {}
     swing: dict[int, tuple[tuple[float, float], tuple[float, float] | None]] = {}
@@ -107,32 +105,75 @@ def sortie_from_bag(path: str | Path, vehicle: Any, ground: Any | None, *,
     stamps = sorted(set(odom) & set(swing))
     if not stamps:
         raise BagError(path, 'no truth sample with both the vehicle and the swing')
-    t0 = min(phases[0][0], stamps[0])
     gamma = np.array([odom[s] for s in stamps])
     theta = np.array([swing[s][0] for s in stamps])
     length = np.array([vehicle.cable_length_m if swing[s][1] is None else swing[s][1][0]
                        for s in stamps])
     payload = np.array([payload_position(g, th, d) for g, th, d in zip(gamma, theta, length)])
-    t_s = (np.array(stamps, dtype=np.int64) - t0) / NS
+    # armed: the bridge's last report, else the emulated PX4's diagnostics (None: no PX4)
+    armed: bool | None = offboard if offboard is not None else \
+        (None if 'armed' not in plant_diag else plant_diag['armed'] == 'True')
+    return sortie_figures(
+        np.array(stamps, dtype=np.int64), gamma, payload, theta, phases, vehicle, ground,
+        vehicle_mode=plant_diag.get('vehicle'), crashed='crashed' in vehicle_modes,
+        armed=armed, thrust_final_n=thrust[-1] if thrust else None, damage_ns=damage_ns,
+        plot_to=plot_to)
+
+
+def sortie_from_log(log: Any, scenario: Any, *, plot_to: str | Path | None = None
+                    ) -> dict[str, Any]:
+    """The same figures from an offline run (:class:`~fts_aerial.sim.runner.SimLog`)."""
+    if not log.phases:
+        raise ValueError(f'{scenario.name}: the run flew no flight phases (no sortie)')
+    a = log.arrays()
+    damage = [t for t, _, text in log.events if text.startswith('sortie: rotor damage')]
+    vehicle_mode = 'crashed' if log.crashed else \
+        ('landed' if a['position_m'].size and a['position_m'][-1, 2] <=
+         (0.0 if scenario.ground is None else scenario.ground.floor_z_m
+          + scenario.ground.vehicle_contact_height_m) + 1e-9 else 'airborne')
+    thrust = a['thrust_n']
+    return sortie_figures(a['stamp_ns'], a['position_m'], a['payload_position_m'],
+                          a['swing_rad'], log.phases, scenario.vehicle, scenario.ground,
+                          vehicle_mode=vehicle_mode, crashed=log.crashed, armed=None,
+                          thrust_final_n=float(thrust[-1]) if thrust.size else None,
+                          damage_ns=damage[0] if damage else None, plot_to=plot_to)
+
+
+def sortie_figures(stamps_ns: np.ndarray, vehicle_m: np.ndarray, payload_m: np.ndarray,
+                   swing_rad: np.ndarray, phases: list[tuple[int, str]], vehicle: Any,
+                   ground: Any | None, *, vehicle_mode: str | None, crashed: bool,
+                   armed: bool | None, thrust_final_n: float | None, damage_ns: int | None,
+                   plot_to: str | Path | None = None) -> dict[str, Any]:
+    """The figures of the module docstring from the truth at ``stamps_ns`` [ns].
+
+    ``vehicle_m``, ``payload_m`` (n, 3) world [m]; ``swing_rad`` (n, 2), the direction of a
+    slack cable; ``phases`` (time [ns], phase) as they began; ``vehicle_mode`` the plant's last
+    (landed, ...); ``armed`` the vehicle's last word (None: no flight controller, then a cut
+    thrust is the disarm); ``damage_ns`` when the blades were cut.
+    """
+    floor = 0.0 if ground is None else ground.floor_z_m
+    contact = 0.1 if ground is None else ground.vehicle_contact_height_m
+    radius = vehicle.arm_length_m + (vehicle.propeller_radius_m or 0.127)
+    gamma, payload, theta = vehicle_m, payload_m, swing_rad
+    t0 = min(phases[0][0], int(stamps_ns[0]))
+    t_s = (stamps_ns - t0) / NS
+    length = np.linalg.norm(payload - gamma, axis=1)
     on_floor = payload[:, 2] <= floor + FLOOR_BAND_M
     both = on_floor[1:] & on_floor[:-1]
     dt = np.diff(t_s)
     step = np.hypot(*(np.diff(payload[:, :2], axis=0).T))
-    speeds = step[both & (dt > 0)] / dt[both & (dt > 0)]
+    moving = both & (dt > 0)
+    speeds = step[moving] / dt[moving]
     horizontal = np.hypot(*(gamma[:, :2] - payload[:, :2]).T)
     near = horizontal < radius
     gaps = gamma[near, 2] - contact - payload[near, 2]
-    # the mission phase's window (to the next phase change)
+    # the mission phase's windows (to the next phase change)
     mission = [(t, nxt) for (t, ph), (nxt, _) in zip(phases, phases[1:] + [(2 ** 62, '')])
                if ph == 'mission']
-    in_mission = np.zeros(len(stamps), bool)
+    in_mission = np.zeros(len(stamps_ns), bool)
     for start, end in mission:
-        in_mission |= (np.array(stamps) >= start) & (np.array(stamps) < end)
-    taut = length >= vehicle.cable_length_m - 0.02
-    sel = in_mission & taut
-    # armed: the bridge's last report, else the emulated PX4's diagnostics (None: no PX4)
-    armed: bool | None = offboard if offboard is not None else \
-        (None if 'armed' not in plant_diag else plant_diag['armed'] == 'True')
+        in_mission |= (stamps_ns >= start) & (stamps_ns < end)
+    sel = in_mission & (length >= vehicle.cable_length_m - 0.02)
     final_phase = phases[-1][1]
     mission_start = mission[0][0] if mission else None
     if plot_to is not None:
@@ -141,13 +182,12 @@ def sortie_from_bag(path: str | Path, vehicle: Any, ground: Any | None, *,
     return {
         'phases': [{'phase': ph, 't_s': round((t - t0) / NS, 2)} for t, ph in phases],
         'final_phase': final_phase,
-        'plant_vehicle': plant_diag.get('vehicle'),
-        'plant_cable': plant_diag.get('cable'),
-        'crashed': 'crashed' in vehicle_modes,
+        'plant_vehicle': vehicle_mode,
+        'crashed': crashed,
         'armed_final': armed,
-        'thrust_final_n': thrust[-1] if thrust else None,
-        'landed': final_phase == 'landed' and plant_diag.get('vehicle') == 'landed',
-        'disarmed': armed is False or (armed is None and bool(thrust) and thrust[-1] == 0.0),
+        'thrust_final_n': thrust_final_n,
+        'landed': final_phase == 'landed' and vehicle_mode == 'landed',
+        'disarmed': armed is False or (armed is None and thrust_final_n == 0.0),
         'payload_floor_speed_max_m_s': float(speeds.max()) if speeds.size else 0.0,
         'vehicle_payload_gap_min_m': float(gaps.min()) if gaps.size else None,
         'vehicle_radius_m': radius,
@@ -155,10 +195,10 @@ def sortie_from_bag(path: str | Path, vehicle: Any, ground: Any | None, *,
         'payload_lifted': bool(np.any(~on_floor)),
         'max_swing_mission_deg': [float(np.degrees(np.abs(theta[sel, i]).max()))
                                   if sel.any() else None for i in range(2)],
-        'mission_s': round(sum(min(e, stamps[-1]) - s for s, e in mission) / NS, 2),
+        'mission_s': round(sum(min(e, int(stamps_ns[-1])) - s for s, e in mission) / NS, 2),
         'damage_in_mission_s': None if damage_ns is None or mission_start is None
         else round((damage_ns - mission_start) / NS, 2),
-        'sortie_s': round(t_s[-1], 2),
+        'sortie_s': round(float(t_s[-1]), 2),
     }
 
 

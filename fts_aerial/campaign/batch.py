@@ -62,6 +62,9 @@ def _pack(scenario: Any, controller: str, stop_box_m: float | None) -> tuple:
     sup, est, mc = scenario.supervisor, scenario.estimator, scenario.mocap
     if sup is None:
         raise ValueError(f'scenario {scenario.name!r} has no supervision settings')
+    if scenario.sortie is not None:
+        raise NotImplementedError(f'scenario {scenario.name!r} flies a sortie: the compiled '
+                                  'kernel has no flight phases (fly it with --scalar)')
     rate_ns = int(round(NS / gains.rate_hz))
     y0, w0 = scenario.world.plant(veh).hybrid_state
     ctrl_f = np.array([veh.total_mass_kg, veh.total_mass_kg * veh.gravity_m_s2, gains.vartheta,

@@ -39,17 +39,22 @@ from enum import StrEnum
 from typing import Any, Callable, Sequence
 
 from fts_aerial.core import vec3
+from fts_aerial.core.controllers import ControlStep
 from fts_aerial.core.params import Fields, ParamsError
 from fts_aerial.core.vec3 import Vec3
 
 __all__ = ['Phase', 'Step', 'CableStatus', 'FlightCommand', 'FlightParams', 'FLIGHT_DEFAULTS',
            'flight_params_from_fields', 'payload_position', 'FlightPhases', 'AIRBORNE',
-           'THRUST_CUT_STEPS']
+           'THRUST_CUT_STEPS', 'supervise_phase', 'cut_thrust_step', 'SortiePlan',
+           'sortie_from_fields', 'SortieAction', 'SortieSequencer']
 
 #: the longest a ramp advances in one update [s] (a gap in the states does not make it jump)
 MAX_RAMP_DT_S = 0.1
 #: below this speed [m/s] a vehicle with its thrust cut is at rest
 REST_SPEED_M_S = 0.1
+#: an abort's descent that stops this close above the resting height [m] is standing on
+#: something and cuts the thrust (a drop from there stays below a crash's speed)
+CUT_HEIGHT_M = 0.04
 
 
 class Phase(StrEnum):
@@ -259,6 +264,7 @@ class FlightPhases:
         self._aside_z = 0.0
         self._goal: Vec3 | None = None
         self._wait_since: float | None = None
+        self._wait_target: Vec3 = vec3.ZERO  # where the setpoint stopped
         self._timeout_told = False
 
     # commands ---------------------------------------------------------------------------------
@@ -526,8 +532,11 @@ class FlightPhases:
         self._setpoint = (x, y, z)
         reached = self._setpoint == target
         if reached and self._wait_since is None:
-            self._wait_since = t_s
-        elif not reached:
+            self._wait_since, self._wait_target = t_s, target
+        elif not reached and self._wait_since is not None and \
+                vec3.norm(vec3.sub(target, self._wait_target)) > \
+                0.1 * self.params.position_tolerance_m:
+            # a target that only jitters (the payload's measured position) keeps the wait on
             self._wait_since = None
         return reached
 
@@ -540,9 +549,18 @@ class FlightPhases:
                'after the setpoint stopped'
         if self.phase is Phase.ABORT and self.step is Step.DESCEND and \
                 vec3.norm(self._velocity) < REST_SPEED_M_S:
-            self._event('warning', f'{what}: the vehicle is still above the resting height, '
-                        'standing on something: thrust cut')
-            self._next(t_s, Step.CUT)
+            rest_z = self.params.floor_z_m + self.params.vehicle_rest_height_m
+            above = self._here()[2] - rest_z
+            if above <= CUT_HEIGHT_M:
+                self._event('warning', f'{what}: the vehicle stands {above:.2f} m above its '
+                            'resting height, on something: thrust cut')
+                self._next(t_s, Step.CUT)
+                return
+            if not self._timeout_told:  # hovering: a cut from there would drop it
+                self._event('error', f'{what}: the vehicle hovers {above:.2f} m above its '
+                            'resting height and does not come down: holding; land it by '
+                            'hand or by its own failsafe')
+                self._timeout_told = True
             return
         if self.phase is Phase.ABORT or self.step is Step.CUT:
             if not self._timeout_told:
@@ -571,3 +589,198 @@ class FlightPhases:
         return {'phase': self.phase.value, 'flight_step': self.step.value,
                 'flight_setpoint_m': [round(v, 4) for v in self._setpoint],
                 'flight_refusals': self.refusals}
+
+
+# -- the phases around the Supervisor, and a sortie plan ----------------------------------------
+def supervise_phase(flight: FlightPhases, supervisor: Any, t_s: float, state: Any,
+                    swing: tuple[int, tuple[float, float], tuple[float, float]] | None,
+                    cable_length_m: float | None, armed_offboard: bool) -> FlightCommand:
+    """One control period of the phases in front of a :class:`Supervisor` (node and runner).
+
+    ``state``: the estimated :class:`~fts_aerial.core.plant.StateFloats`; ``swing``: the last
+    (stamp [ns], Theta, Theta') with the measured cable length, None when not fresh. The
+    phases get the cable status (the payload at gamma + |d| p(Theta)); the supervisor gets the
+    swing with the cable taut and the payload off the floor, zero swing otherwise, and the
+    phase's setpoint as its goal. The caller then runs ``supervisor.on_state`` and, where the
+    command says ``cut_thrust``, sends :func:`cut_thrust_step` instead of the control law.
+    """
+    cable = None
+    if swing is not None and cable_length_m is not None:
+        cable = CableStatus(cable_length_m,
+                            payload_position(state.position, swing[1], cable_length_m))
+    cmd = flight.update(t_s, state.position, state.velocity, cable, armed_offboard)
+    if swing is not None:
+        if cmd.swing_feedback:
+            supervisor.on_swing(*swing)
+        else:
+            supervisor.on_swing(swing[0], (0.0, 0.0), (0.0, 0.0))
+    supervisor.goal = cmd.setpoint_m
+    return cmd
+
+
+def cut_thrust_step(state: Any, cmd: FlightCommand) -> ControlStep:
+    """The level zero-thrust command at the state's yaw (thrust cut, on the ground)."""
+    return ControlStep(thrust_n=0.0, torque_nm=vec3.ZERO,
+                       rotation_desired=vec3.rot_z(vec3.yaw_of(state.rotation)),
+                       angular_velocity_desired=vec3.ZERO, virtual_goal_m=cmd.setpoint_m,
+                       force_disturbance_hat_n=vec3.ZERO, torque_disturbance_hat_nm=vec3.ZERO,
+                       f_gamma_n=vec3.ZERO)
+
+
+@dataclass(frozen=True)
+class SortiePlan:
+    """A whole sortie from the floor (a scenario's ``sortie`` mapping; docs/flight.md).
+
+    Take-off (``takeoff_height_m`` above the floor, None: the controller's default), the goal
+    for ``mission_s`` seconds of the mission phase, the blade damage ``rotor_damage`` (Delta H /
+    H of each rotor) ``damage_after_s`` into the mission (None: none), then landing and disarm.
+    ``flight`` holds further keys for the controller's ``flight:`` section.
+    """
+
+    mission_s: float
+    takeoff_height_m: float | None = None
+    damage_after_s: float | None = None
+    rotor_damage: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+    flight: tuple[tuple[str, float], ...] = ()
+
+
+def sortie_from_fields(f: Fields) -> SortiePlan:
+    """The ``scenario.sortie`` mapping (strict; see :class:`SortiePlan`)."""
+    damage = (0.0, 0.0, 0.0, 0.0)
+    if f.has('rotor_damage'):
+        damage = f.vector('rotor_damage', 4)  # type: ignore[assignment]
+        if not all(0.0 <= v < 1.0 for v in damage):
+            raise ParamsError(f.source, f.key('rotor_damage'), 'each fraction in [0, 1)')
+    after = f.number('damage_after_s', minimum=0.0) if f.has('damage_after_s') else None
+    mission = f.number('mission_s', positive=True)
+    if after is not None and after >= mission:
+        raise ParamsError(f.source, f.key('damage_after_s'), f'must come before the mission '
+                          f'ends ({mission:g} s)')
+    flight: list[tuple[str, float]] = []
+    if f.has('flight'):
+        raw = f.raw('flight')
+        if not isinstance(raw, dict):
+            raise ParamsError(f.source, f.key('flight'), 'must be a mapping of flight keys')
+        for key in sorted(raw):
+            if key not in FLIGHT_DEFAULTS or key in ('enabled', 'takeoff_height_m'):
+                raise ParamsError(f.source, f'{f.key("flight")}.{key}',
+                                  'set by the sortie itself (enabled), by '
+                                  'sortie.takeoff_height_m, or not a flight key'
+                                  if key in FLIGHT_DEFAULTS else 'not a flight key')
+            value = raw[key]
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ParamsError(f.source, f'{f.key("flight")}.{key}',
+                                  f'expected a number, got {value!r}')
+            flight.append((key, float(value)))
+    plan = SortiePlan(mission_s=mission,
+                      takeoff_height_m=f.number('takeoff_height_m', positive=True)
+                      if f.has('takeoff_height_m') else None,
+                      damage_after_s=after, rotor_damage=damage, flight=tuple(flight))
+    f.finish()
+    return plan
+
+
+class SortieAction(StrEnum):
+    """What :class:`SortieSequencer` asks its caller to do now."""
+
+    TAKEOFF = 'takeoff'
+    GOAL = 'goal'
+    DAMAGE = 'damage'
+    LAND = 'land'
+    DISARM = 'disarm'
+    DONE = 'done'
+
+
+class SortieSequencer:
+    """A :class:`SortiePlan` against the phases, the same for fts-bringup and fts-sim.
+
+    :meth:`next` says, from the clock [s] and the phase, what to do now (None: nothing); the
+    caller does it (a service call, or the runner's own call) and reports with :meth:`result`.
+    Take-off is retried every ``retry_s`` while refused (no state yet) for ``takeoff_retry_s``;
+    once in mission the goal goes out, the damage ``damage_after_s`` into it (``damage``: the
+    caller can cut blades), landing after ``mission_s``; landed, a disarm (``disarm``), then
+    :data:`SortieAction.DONE` ``tail_s`` later. ``failed`` says why a sortie did not end
+    landed as planned (refused, aborted, a phase not reached within ``phase_timeout_s``).
+    """
+
+    def __init__(self, plan: SortiePlan, *, damage: bool, disarm: bool,
+                 takeoff_retry_s: float = 30.0, phase_timeout_s: float = 90.0,
+                 retry_s: float = 0.5, tail_s: float = 1.0) -> None:
+        self.plan = plan
+        self.damage, self.disarm = damage, disarm
+        self.takeoff_retry_s, self.phase_timeout_s = takeoff_retry_s, phase_timeout_s
+        self.retry_s, self.tail_s = retry_s, tail_s
+        self.stage = 'takeoff'
+        self.failed: str | None = None
+        self.finished = False
+        self._since: float | None = None
+        self._last_try = -math.inf
+        self._damaged = plan.damage_after_s is None or not damage
+
+    def _enter(self, t_s: float, stage: str) -> None:
+        self.stage, self._since = stage, t_s
+
+    def next(self, t_s: float, phase: str) -> SortieAction | None:
+        """The action due at ``t_s`` in ``phase`` (a :class:`Phase` value), or None."""
+        if self._since is None:
+            self._since = t_s
+        waited = t_s - self._since
+        if self.finished:
+            return None
+        if self.stage == 'takeoff':
+            if waited > self.takeoff_retry_s:
+                return self._finish(t_s, 'take-off refused for '
+                                    f'{self.takeoff_retry_s:.0f} s')
+            if t_s - self._last_try >= self.retry_s:
+                self._last_try = t_s
+                return SortieAction.TAKEOFF
+        elif self.stage == 'climb':
+            if phase == Phase.MISSION:
+                self._enter(t_s, 'mission')
+                return SortieAction.GOAL
+            if phase in (Phase.ABORT, Phase.LANDED):
+                self.failed = f'take-off ended in {phase}'
+                self._enter(t_s, 'landing')
+            elif waited > self.phase_timeout_s:
+                return self._finish(t_s, f'no mission phase after {self.phase_timeout_s:.0f} s')
+        elif self.stage == 'mission':
+            if phase != Phase.MISSION:
+                self.failed = f'the mission ended in {phase}'
+                self._enter(t_s, 'landing')
+            elif not self._damaged and self.plan.damage_after_s is not None and \
+                    waited >= self.plan.damage_after_s:
+                self._damaged = True
+                return SortieAction.DAMAGE
+            elif waited >= self.plan.mission_s:
+                return SortieAction.LAND
+        elif self.stage == 'landing':
+            if phase == Phase.LANDED:
+                self._enter(t_s, 'disarm' if self.disarm else 'tail')
+                if self.disarm:
+                    return SortieAction.DISARM
+            elif waited > self.phase_timeout_s:
+                return self._finish(t_s, f'not landed after {self.phase_timeout_s:.0f} s')
+        elif self.stage == 'tail' and waited >= self.tail_s:
+            self.finished = True
+            return SortieAction.DONE
+        return None
+
+    def _finish(self, t_s: float, why: str) -> SortieAction:
+        self.failed = why
+        self.finished = True
+        return SortieAction.DONE
+
+    def result(self, t_s: float, action: SortieAction, ok: bool, text: str = '') -> None:
+        """How ``action`` went (``text``: the answer or the refusal)."""
+        if action is SortieAction.TAKEOFF and ok:
+            self._enter(t_s, 'climb')
+        elif action is SortieAction.LAND:
+            if ok:
+                self._enter(t_s, 'landing')
+            else:
+                self.failed = f'landing refused: {text}'
+                self.finished = True
+        elif action is SortieAction.DISARM:
+            if not ok:
+                self.failed = f'disarm refused: {text}'
+            self._enter(t_s, 'tail')

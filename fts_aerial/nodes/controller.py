@@ -58,10 +58,9 @@ from sensor_msgs.msg import Imu, JointState, MultiDOFJointState
 from std_msgs.msg import Bool, String
 from std_srvs.srv import Trigger
 
-from fts_aerial.core import vec3
 from fts_aerial.core.controllers import CONTROLLERS, ControlStep, make_controller
-from fts_aerial.core.flight import (CableStatus, FlightCommand, FlightParams, FlightPhases,
-                                    flight_params_from_fields, payload_position)
+from fts_aerial.core.flight import (FlightCommand, FlightParams, FlightPhases,
+                                    cut_thrust_step, flight_params_from_fields, supervise_phase)
 from fts_aerial.core.node_params import NodeParameters
 from fts_aerial.core.params import (ControllerGains, Fields, VehicleParams, gains_from_mapping,
                                     vehicle_from_mapping)
@@ -294,27 +293,11 @@ class ControllerNode(Node):
         swing = self._swing_rx
         fresh = swing is not None and \
             abs(stamp - swing[0]) <= self.settings.supervisor.swing_timeout_s * NS
-        cable = None
-        if fresh and swing is not None and self._cable_rx is not None:
-            length = self._cable_rx[0]
-            cable = CableStatus(length, payload_position(state.position, swing[1], length))
-        cmd = self.flight.update(t_s, state.position, state.velocity, cable, armed)
+        cmd = supervise_phase(self.flight, self.supervisor, t_s, state,
+                              swing if fresh else None,
+                              None if self._cable_rx is None else self._cable_rx[0], armed)
         self._publish_phase()
-        if fresh and swing is not None:
-            if cmd.swing_feedback:
-                self.supervisor.on_swing(*swing)
-            else:
-                self.supervisor.on_swing(swing[0], (0.0, 0.0), (0.0, 0.0))
-        self.supervisor.goal = cmd.setpoint_m
         return cmd, armed and not cmd.cut_thrust
-
-    def _cut_thrust(self, state: StateFloats, cmd: FlightCommand) -> ControlStep:
-        """The level zero-thrust command at the current yaw (thrust cut, on the ground)."""
-        return ControlStep(thrust_n=0.0, torque_nm=vec3.ZERO,
-                           rotation_desired=vec3.rot_z(vec3.yaw_of(state.rotation)),
-                           angular_velocity_desired=vec3.ZERO, virtual_goal_m=cmd.setpoint_m,
-                           force_disturbance_hat_n=vec3.ZERO,
-                           torque_disturbance_hat_nm=vec3.ZERO, f_gamma_n=vec3.ZERO)
 
     def _read_imu(self) -> None:
         """Hand the IMU samples that came to the supervisor (their age from their stamps)."""
@@ -340,7 +323,7 @@ class ControllerNode(Node):
         if out is None:
             return
         if flight is not None and flight.cut_thrust:
-            out = self._cut_thrust(state, flight)
+            out = cut_thrust_step(state, flight)
         t_ready = now_ns(self)
         poll_for(self._release.release_ns(stamp, t_ready) - t_ready)
         t_pub = self._publish(stamp, out)

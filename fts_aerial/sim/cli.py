@@ -75,6 +75,9 @@ def simulate(scenario_name: str, controllers: Sequence[str], *, duration: float 
         series = series_from_log(log, marks)
         record = compute_metrics(series.flight(), scenario=scenario.name, controller=name,
                                  wall_time_s=log.wall_time_s)
+        if scenario.sortie is not None:  # a whole sortie from the floor: its own figures
+            from fts_aerial.analysis.sortie import sortie_from_log
+            record['sortie'] = {**sortie_from_log(log, scenario), 'failed': log.sortie_failed}
         records.append(record)
         runs.append(series)
         if mcap is not None:
@@ -100,8 +103,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f'fts-sim: the simulation diverged: {exc}', file=sys.stderr)
         return 1
     from fts_aerial.analysis.report import print_report, write_json
-    if not args.quiet:
+    sorties = [r for r in records if 'sortie' in r]
+    if not args.quiet and not sorties:
         print_report(records, f'\n{records[0]["scenario"]} ({records[0]["duration_s"]:.1f} s)')
+    if sorties and not args.quiet:
+        from fts_aerial.analysis.sortie import sortie_table
+        for r in sorties:
+            print(f'\n{r["scenario"]}, {r["controller"]}: a sortie from the floor\n'
+                  + sortie_table(r['sortie']))
     if args.json:
         path = write_json(records, args.json)
         if not args.quiet:
@@ -111,7 +120,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         plot_runs(runs, args.plot)
         if not args.quiet:
             print(f'figure written to {args.plot}')
-    return 0
+    failed = [r for r in sorties if r['sortie']['failed'] is not None]
+    for r in failed:
+        print(f'fts-sim: {r["controller"]}: sortie failed: {r["sortie"]["failed"]}',
+              file=sys.stderr)
+    return 1 if failed else 0
 
 
 if __name__ == '__main__':

@@ -7,7 +7,11 @@ estimator the live node uses, the controller behind the live node's
 failsafe) on each delivered state, zero-order hold, the damaged mixer. With
 ``scenario.attitude_loop`` the commands reach the mixer through the autopilot model of
 :mod:`fts_aerial.core.autopilot` (tilt clamp, thrust model, attitude and rate loops on the true
-state at the autopilot's rate), as through the MAVLink chain.
+state at the autopilot's rate), as through the MAVLink chain. A scenario with a ``sortie``
+flies the flight phases in front of the supervisor, as the live controller does
+(:func:`~fts_aerial.core.flight.supervise_phase`), driven by the sortie plan as fts-bringup
+drives it (:class:`~fts_aerial.core.flight.SortieSequencer`: take-off, the goal in the
+mission, the damage in flight, landing); the run ends a second after landing.
 
 All times are int nanoseconds on one grid so that logs, bags and metrics line up exactly.
 """
@@ -27,6 +31,8 @@ from fts_aerial.core.autopilot import (AttitudeRateController, limit_tilt, thrus
 from fts_aerial.core.controllers import ControlStep, GeometricController, make_controller
 from fts_aerial.core.damage import Mixer, MixerOutput
 from fts_aerial.core.estimator import Estimator, EstimatorOutput, SwingStatus
+from fts_aerial.core.flight import (FlightCommand, FlightPhases, SortieAction, SortieSequencer,
+                                    cut_thrust_step, supervise_phase)
 from fts_aerial.core.plant import Plant, PlantState
 from fts_aerial.core.so3 import rot_to_quat, rot_z
 from fts_aerial.core.supervisor import Supervisor
@@ -89,12 +95,15 @@ class SimLog:
     frames_lost: int = 0
     diverged: bool = False
     crashed: bool = False
+    #: a sortie's flight phases as they began (stamp [ns], phase), and why it failed (or None)
+    phases: list[tuple[int, str]] = field(default_factory=list)
+    sortie_failed: str | None = None
 
     def arrays(self) -> dict[str, np.ndarray]:
         """Every series as a stacked numpy array (time in s as ``t_s``)."""
         out: dict[str, np.ndarray] = {}
         for name, value in self.__dict__.items():
-            if isinstance(value, list) and name not in ('mocap', 'events'):
+            if isinstance(value, list) and name not in ('mocap', 'events', 'phases'):
                 out[name] = np.asarray(value)
         out['t_s'] = np.asarray(self.stamp_ns, dtype=np.int64) * 1e-9
         out['stamp_ns'] = np.asarray(self.stamp_ns, dtype=np.int64)
@@ -158,6 +167,42 @@ def run_closed_loop(scenario: Scenario, controller: str | GeometricController, *
     report_every = max(1, duration_ns // 20)
     next_report = report_every
 
+    flight: FlightPhases | None = None
+    sortie: SortieSequencer | None = None
+    phase_cmd: FlightCommand | None = None
+    if scenario.sortie is not None and scenario.flight is not None:
+        flight = FlightPhases(scenario.flight, cable_length_m=veh.cable_length_m,
+                              max_height_m=scenario.supervisor.fence_max_m[2],
+                              on_event=lambda level, text: log.events.append(
+                                  (t_ns, level, f'flight: {text}')))
+        sortie = SortieSequencer(scenario.sortie, damage=True, disarm=False)
+        sup.goal = None  # the phases give the setpoints, the goal comes in the mission
+        log.phases.append((0, flight.phase.value))
+
+    def sortie_step(t_s: float) -> bool:
+        """Do what the sortie has due (as fts-bringup does over DDS); False once it is over."""
+        assert flight is not None and sortie is not None
+        action = sortie.next(t_s, flight.phase)
+        if action is None:
+            return True
+        why: str | None = None
+        if action is SortieAction.TAKEOFF:
+            why = flight.takeoff(t_s)
+        elif action is SortieAction.GOAL:
+            why = sup.set_goal(goal)
+            if why is None and sup.goal is not None:
+                why = flight.set_goal(sup.goal)
+        elif action is SortieAction.DAMAGE:
+            for rotor, fraction in enumerate(scenario.sortie.rotor_damage, start=1):
+                if fraction > 0.0:
+                    mixer.set_damage(rotor, fraction)
+            log.events.append((t_ns, 'info', 'sortie: rotor damage '
+                               f'{list(scenario.sortie.rotor_damage)}'))
+        elif action is SortieAction.LAND:
+            why = flight.land(t_s)
+        sortie.result(t_s, action, why is None, why or '')
+        return not sortie.finished
+
     loop = scenario.attitude_loop
     autopilot = AttitudeRateController(veh.inertia) if loop is not None else None
     thrust_model = None if loop is None else (loop.thrust_model, veh.hover_thrust_n,
@@ -189,6 +234,7 @@ def run_closed_loop(scenario: Scenario, controller: str | GeometricController, *
             _record(log, t_ns, plant, est_out, sup.goal or sup.hold_position, cmd, rotor, mixer,
                     failsafe)
 
+    flying = True  # False once a sortie is over
     while t_ns <= duration_ns:
         for event in damage.due(t_ns):
             mixer.set_damage(event.rotor, event.fraction)
@@ -213,14 +259,27 @@ def run_closed_loop(scenario: Scenario, controller: str | GeometricController, *
             if out is None:
                 continue
             est_out = out
-            if out.swing_status is not SwingStatus.LOST:
-                sup.on_swing(out.stamp_ns, out.floats.swing, out.floats.swing_rate)
-            cmd = sup.on_state(t_ns * 1e-9, out.stamp_ns, out.floats)
+            swing = None if out.swing_status is SwingStatus.LOST else \
+                (out.stamp_ns, out.floats.swing, out.floats.swing_rate)
+            if flight is not None:
+                phase_cmd = supervise_phase(flight, sup, t_ns * 1e-9, out.floats, swing,
+                                            out.cable_length_measured_m, True)
+                if not sortie_step(t_ns * 1e-9):
+                    flying = False
+                if flight.phase.value != log.phases[-1][1]:
+                    log.phases.append((t_ns, flight.phase.value))
+            elif swing is not None:
+                sup.on_swing(*swing)
+            cut = phase_cmd is not None and phase_cmd.cut_thrust
+            cmd = sup.on_state(t_ns * 1e-9, out.stamp_ns, out.floats, offboard=not cut)
+            if cmd is not None and cut and phase_cmd is not None:
+                cmd = cut_thrust_step(out.floats, phase_cmd)
             if cmd is not None:
                 last_state_ns = t_ns
                 send(cmd, False)
         if last_state_ns is not None and t_ns >= next_tick:
-            if t_ns - last_state_ns > sup.params.stale_timeout_s * NS:
+            if t_ns - last_state_ns > sup.params.stale_timeout_s * NS and not (
+                    phase_cmd is not None and phase_cmd.cut_thrust):  # no failsafe thrust
                 cmd = sup.on_tick(t_ns * 1e-9)
                 if cmd is not None:
                     send(cmd, True)
@@ -235,7 +294,7 @@ def run_closed_loop(scenario: Scenario, controller: str | GeometricController, *
                 rotors = mixer.apply(setpoint[1], tau)
                 applied_thrust, applied_torque = rotors.thrust_n, rotors.torque_nm
             next_autopilot += loop.period_ns
-        if t_ns >= duration_ns:
+        if t_ns >= duration_ns or not flying:
             break
         t_next = min(next_frame, duration_ns)
         if (t_event := damage.next_ns()) is not None:
@@ -268,6 +327,9 @@ def run_closed_loop(scenario: Scenario, controller: str | GeometricController, *
             next_report += report_every
     log.wall_time_s = time.perf_counter() - wall0
     log.frames_lost = mocap.frames_lost
+    if sortie is not None:
+        log.sortie_failed = sortie.failed if sortie.finished else \
+            f'not landed within the time limit ({duration_ns / NS:g} s)'
     return log
 
 

@@ -19,13 +19,15 @@ import numpy as np
 
 from fts_aerial.core.autopilot import AttitudeLoop, attitude_loop_from_fields
 from fts_aerial.core.estimator import EstimatorParams, estimator_params_from_mapping
+from fts_aerial.core.flight import (FlightParams, SortiePlan, flight_params_from_fields,
+                                    sortie_from_fields)
 from fts_aerial.core.params import (ControllerGains, ParamsError, VehicleParams, deep_merge,
                                     Fields, gains_from_mapping, load_ros_parameters,
                                     vehicle_from_mapping)
-from fts_aerial.core.supervisor import (ControllerSettings, SupervisorParams,
-                                        controller_settings_from_mapping)
 from fts_aerial.core.plant import GroundParams, Plant, PlantState
 from fts_aerial.core.so3 import rot_z
+from fts_aerial.core.supervisor import (ControllerSettings, SupervisorParams,
+                                        controller_settings_from_mapping)
 from fts_aerial.core.world import (DamageEvent, MocapModel, damage_events_from_fields,
                                    ground_params_from_fields, mocap_model_from_fields)
 
@@ -41,7 +43,9 @@ class Scenario:
     :class:`~fts_aerial.core.autopilot.AttitudeLoop` (as the MAVLink chain does) instead of
     applying their torque directly. ``ground``: the floor (None: free space);
     ``initial_payload_position_m``: where the payload starts, the cable slack (None: hanging
-    straight below the vehicle, taut).
+    straight below the vehicle, taut). ``sortie``: a whole sortie from the floor, flown with
+    the flight phases ``flight`` (the controller file's ``flight:`` section, enabled, with the
+    sortie's keys over it), as fts-bringup gives them to the controller node.
     """
 
     name: str
@@ -64,6 +68,7 @@ class Scenario:
     ground: GroundParams | None = None
     initial_payload_position_m: tuple[float, float, float] | None = None
     sortie: SortiePlan | None = None
+    flight: FlightParams | None = None
 
     @property
     def world(self) -> 'WorldSpec':
@@ -109,54 +114,6 @@ FLIGHT_KEYS = ('name', 'vehicle_file', 'gains_file', 'estimator_file', 'controll
                'duration_s', 'goal_m', 'attitude_loop', 'sortie')
 
 
-@dataclass(frozen=True)
-class SortiePlan:
-    """A whole sortie from the floor, as ``fts-bringup`` flies it (the scenario's ``sortie``).
-
-    Take-off (``takeoff_height_m`` above the floor, None: the controller's default), the goal
-    for ``mission_s`` seconds of the mission phase, the blade damage ``rotor_damage`` (Delta H /
-    H of each rotor) set ``damage_after_s`` into the mission (None: none), then landing and
-    disarm. ``flight`` holds further keys for the controller's ``flight:`` section (e.g.
-    ``landing_offset_m``).
-    """
-
-    mission_s: float
-    takeoff_height_m: float | None = None
-    damage_after_s: float | None = None
-    rotor_damage: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
-    flight: tuple[tuple[str, float], ...] = ()
-
-
-def sortie_from_fields(f: Fields) -> SortiePlan:
-    """The ``scenario.sortie`` mapping (strict; see :class:`SortiePlan`)."""
-    damage = (0.0, 0.0, 0.0, 0.0)
-    if f.has('rotor_damage'):
-        damage = f.vector('rotor_damage', 4)  # type: ignore[assignment]
-        if not all(0.0 <= v < 1.0 for v in damage):
-            raise ParamsError(f.source, f.key('rotor_damage'), 'each fraction in [0, 1)')
-    after = f.number('damage_after_s', minimum=0.0) if f.has('damage_after_s') else None
-    mission = f.number('mission_s', positive=True)
-    if after is not None and after >= mission:
-        raise ParamsError(f.source, f.key('damage_after_s'), f'must come before the mission '
-                          f'ends ({mission:g} s)')
-    flight: list[tuple[str, float]] = []
-    if f.has('flight'):
-        ff = f.sub('flight')
-        raw = f.raw('flight')
-        for key in sorted(raw if isinstance(raw, dict) else {}):
-            if key in ('enabled', 'takeoff_height_m'):
-                raise ParamsError(f.source, f'{f.key("flight")}.{key}', 'set by the sortie '
-                                  'itself (enabled) or by sortie.takeoff_height_m')
-            flight.append((key, ff.number(key)))
-        ff.finish()
-    plan = SortiePlan(mission_s=mission,
-                      takeoff_height_m=f.number('takeoff_height_m', positive=True)
-                      if f.has('takeoff_height_m') else None,
-                      damage_after_s=after, rotor_damage=damage, flight=tuple(flight))
-    f.finish()
-    return plan
-
-
 def world_from_fields(f: Fields) -> WorldSpec:
     """The world keys of a ``scenario`` mapping (strict): initial state, damage, mocap.
 
@@ -193,6 +150,18 @@ def controller_settings(path: str | Path, overlays: Sequence[str | Path] = ()
     source = ' + '.join(map(str, [path, *overlays]))
     return controller_settings_from_mapping(_controller_mapping(Path(path), overlays), source,
                                             controllers=tuple(CONTROLLERS))
+
+
+def _sortie_flight(controller_file: Path, overlays: Sequence[str | Path], sortie: SortiePlan,
+                   cable_length_m: float) -> FlightParams:
+    """The flight phases of a sortie: the controller's ``flight:`` with the sortie's keys."""
+    mapping = dict(_controller_mapping(Path(controller_file), overlays).get('flight', {}))
+    mapping['enabled'] = True
+    if sortie.takeoff_height_m is not None:
+        mapping['takeoff_height_m'] = sortie.takeoff_height_m
+    mapping.update(sortie.flight)
+    return flight_params_from_fields(Fields(mapping, f'{controller_file} + scenario.sortie',
+                                            'flight.'), cable_length_m=cable_length_m)
 
 
 def _section(path: Path, key: str) -> dict[str, Any]:
@@ -280,6 +249,7 @@ def load_scenario(name_or_path: str | Path, overlays: Sequence[str | Path] = ())
         else find_params_file('controller.yaml')
     settings = controller_settings(controller_file, overlays)
     loop = attitude_loop_from_fields(f.sub('attitude_loop')) if f.has('attitude_loop') else None
+    sortie = sortie_from_fields(f.sub('sortie')) if f.has('sortie') else None
     scenario = Scenario(
         name=f.string('name'), source=source, vehicle=vehicle, gains=gains, duration_s=duration,
         initial_position_m=world.initial_position_m, initial_yaw_rad=world.initial_yaw_rad,
@@ -289,7 +259,8 @@ def load_scenario(name_or_path: str | Path, overlays: Sequence[str | Path] = ())
         estimator_file=None if estimator_file is None else str(estimator_file),
         supervisor=settings.supervisor, controller_file=str(controller_file), attitude_loop=loop,
         ground=world.ground, initial_payload_position_m=world.initial_payload_position_m,
-        sortie=sortie_from_fields(f.sub('sortie')) if f.has('sortie') else None)
+        sortie=sortie, flight=None if sortie is None else _sortie_flight(
+            controller_file, overlays, sortie, vehicle.cable_length_m))
     try:
         world.plant(vehicle)
     except ValueError as exc:
