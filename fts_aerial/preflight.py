@@ -205,7 +205,8 @@ class Watch:
         rows += stream_rows('payload pose', PAYLOAD_TOPIC, self.payload, w, p)
         rows += frame_rows(self.quad, self.payload, p)
         rows.append(estimator_row(self.reports['/fts/estimator'], w))
-        rows.append(controller_row(self.reports['/fts/controller'], w))
+        rows.append(controller_row(self.reports['/fts/controller'], w,
+                                   p.max_failsafe_commands))
         if plan.link is not None and plan.thrust is not None:
             bridge = self.reports['/fts/mavlink_bridge']
             rows += link_rows(bridge, plan.link, w, p)

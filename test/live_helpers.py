@@ -114,13 +114,14 @@ def live_env(domain: int) -> dict[str, str]:
 def loaded_host_preflight(folder: Path) -> Path:
     """A /fts/preflight section for a shared 2-core test host (give it with ``--params``).
 
-    A loaded machine's receive latencies (p95 up to 30 ms seen) and the Python plant's stalls
-    (frames up to 160 ms apart) are not the failures under test; the lab thresholds are
-    tested on their own (test_preflight.py).
+    A loaded machine's receive latencies (p95 up to 30 ms seen), the Python plant's stalls
+    (frames up to 160 ms apart) and the stale-state failsafe commands a stall brings are not
+    the failures under test; the lab thresholds are tested on their own (test_preflight.py).
     """
     path = Path(folder) / 'preflight_loaded_host.yaml'
     path.write_text('/fts/preflight:\n  ros__parameters:\n    preflight:\n'
-                    '      max_latency_s: 0.1\n      max_gap_periods: 40.0\n')
+                    '      max_latency_s: 0.1\n      max_gap_periods: 40.0\n'
+                    '      max_failsafe_commands: 40\n')
     return path
 
 

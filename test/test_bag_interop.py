@@ -84,13 +84,21 @@ def _check_bag(path: Path) -> dict[str, int]:
 
 
 def _assert_swing_decoded(path: Path) -> None:
-    """The swing topics hold our two joints, and rosbags sees ``effort`` empty."""
+    """The swing topics hold our joints, and rosbags sees ``effort`` empty.
+
+    Two joints, or with the cable status (the estimator's, the truth over a floor) four.
+    """
+    from msg_adapters import cdr
+    sizes = {tuple(ros.SWING_JOINTS): 96,  # closed form, test_cdr.test_payload_ends_with_its_data
+             tuple(ros.SWING_JOINTS + ros.CABLE_JOINTS):
+             len(cdr.swing_cdr(0, (0.0, 0.0), (0.0, 0.0), (1.0, 0.5)))}
     with Reader(path) as bag:
         wanted = [c for c in bag.connections if c.topic in SWING_TOPICS]
         for con, _, raw in bag.messages(connections=wanted):
             msg = TYPESTORE.deserialize_cdr(raw, con.msgtype)
-            assert msg.name == list(ros.SWING_JOINTS) and msg.effort.size == 0
-            assert len(raw) == 96  # closed form, test_cdr.test_payload_ends_with_its_data
+            names = tuple(msg.name)
+            assert names in sizes and msg.effort.size == 0, names
+            assert len(raw) == sizes[names]
 
 
 def test_offline_bag_reads_with_rosbags(tmp_path):

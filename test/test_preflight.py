@@ -168,6 +168,13 @@ def test_controller_row():
     failsafe = _report(2, 'state stale: level attitude, descending', failsafe_commands=40)
     row = controller_row([good, failsafe], 3.0)
     assert row.verdict is Verdict.NO_GO and 'failsafe' in row.fix
+    # a stall on a loaded host: a few failsafe commands, the controller flying again
+    stalled = _report(0, 'flying to the goal', controller_type='proposed', failsafe_commands=3)
+    assert controller_row([good, stalled], 3.0).verdict is Verdict.NO_GO  # the lab's 0
+    row = controller_row([good, stalled], 3.0, max_failsafe_commands=5)
+    assert row.verdict is Verdict.WARN and '3 failsafe commands' in row.seen
+    assert controller_row([good, failsafe], 3.0, max_failsafe_commands=50).verdict is \
+        Verdict.NO_GO  # still in its failsafe
     waiting = _report(1, 'waiting for state')
     assert controller_row([waiting], 3.0).verdict is Verdict.WARN
     nan = _report(0, 'holding', non_finite_outputs=3)

@@ -83,6 +83,8 @@ class PreflightParams:
         rest_height_m: a payload this close to the floor rests on it [m].
         min_battery_pct: least battery remaining (SYS_STATUS) [%].
         heartbeat_timeout_s: the vehicle's last HEARTBEAT at most this old [s].
+        max_failsafe_commands: stale-state failsafe commands the controller may send during
+            the check (a loaded test host's stalls; 0 in the lab) before it is no-go.
     """
 
     mocap_rate_hz: float
@@ -98,11 +100,13 @@ class PreflightParams:
     rest_height_m: float = 0.1
     min_battery_pct: float = 30.0
     heartbeat_timeout_s: float = 2.0
+    max_failsafe_commands: float = 0.0
 
 
 _KNOBS = ('mocap_rate_hz', 'quaternion_tolerance', 'rate_tolerance', 'max_gap_periods',
           'max_latency_s', 'max_clock_skew_s', 'floor_z_m', 'height_tolerance_m',
-          'cable_tolerance_m', 'rest_height_m', 'min_battery_pct', 'heartbeat_timeout_s')
+          'cable_tolerance_m', 'rest_height_m', 'min_battery_pct', 'heartbeat_timeout_s',
+          'max_failsafe_commands')
 
 
 def preflight_params_from_mapping(mapping: Mapping[str, Any], source: str, *,
@@ -123,7 +127,7 @@ def preflight_params_from_mapping(mapping: Mapping[str, Any], source: str, *,
             values[name] = f.number(name, positive=True, maximum=1.0)
         elif name == 'min_battery_pct':
             values[name] = f.number(name, minimum=0.0, maximum=100.0)
-        elif name == 'height_tolerance_m':
+        elif name in ('height_tolerance_m', 'max_failsafe_commands'):
             values[name] = f.number(name, minimum=0.0)
         else:
             values[name] = f.number(name, positive=True)
@@ -410,8 +414,13 @@ def estimator_row(reports: Sequence[NodeReport], window_s: float) -> Row:
     return Row('estimator', verdict, seen)
 
 
-def controller_row(reports: Sequence[NodeReport], window_s: float) -> Row:
-    """The controller's health: reports, its mode's level, non-finite or failsafe commands."""
+def controller_row(reports: Sequence[NodeReport], window_s: float,
+                   max_failsafe_commands: float = 0.0) -> Row:
+    """The controller's health: reports, its mode's level, non-finite or failsafe commands.
+
+    Failsafe commands beyond ``max_failsafe_commands`` are no-go; fewer than that, on a
+    controller whose mode is fine, a warning.
+    """
     node = '/fts/controller'
     if not reports:
         return _node_missing('controller', node, window_s)
@@ -424,6 +433,10 @@ def controller_row(reports: Sequence[NodeReport], window_s: float) -> Row:
                    'the control law produced NaN: check the gains file and the state input; '
                    'read the controller\'s log')
     verdict = _level_verdict(last.level)
+    if failsafe and verdict is not Verdict.NO_GO and failsafe <= max_failsafe_commands:
+        return Row('controller', Verdict.WARN, seen + f', {failsafe} failsafe commands',
+                   'the state input stalled during the check (within '
+                   'preflight.max_failsafe_commands): a loaded ground station')
     if verdict is Verdict.NO_GO or failsafe:
         return Row('controller', Verdict.NO_GO,
                    seen + (f', {failsafe} failsafe commands' if failsafe else ''),
