@@ -138,7 +138,7 @@ def plan_nodes(profile: str, scenario: Any, controller: str, bag: Path | None,
     """The nodes of a profile with their parameter files, in start order."""
     from fts_aerial.sim.scenario import find_params_file
     vehicle, gains = Path(scenario.vehicle_file), Path(scenario.gains_file)
-    scen = Path(scenario.source)
+    scen = Path(scenario.path or scenario.source)
     est_file = Path(scenario.estimator_file) if scenario.estimator_file else \
         find_params_file('estimator.yaml')
     ctrl_file = find_params_file('controller.yaml')
@@ -580,10 +580,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     from fts_aerial.core.params import ParamsError
     from fts_aerial.sim.scenario import load_scenario
     try:
-        scenario = load_scenario(args.scenario)
         for f in args.params:
             if not f.is_file():
                 raise ParamsError(str(f), '<file>', 'no such parameter file')
+        # with the --params files over it, as the nodes read it (goal, duration, sortie)
+        scenario = load_scenario(args.scenario, args.params)
     except ParamsError as exc:
         print(f'fts-bringup: {exc}', file=sys.stderr)
         return 2

@@ -2,7 +2,8 @@
 
 The vehicle stands on the floor with the payload beside it on a slack cable. Bringup takes
 off through /fts/flight/takeoff, sends the goal in the mission phase, cuts rotor 2 by 10 %
-4 s into it, lands and disarms. The bag's truth (fts_aerial.analysis.sortie) must show the
+3 s into it (an overlay shortens the mission to 8 s, which bringup and the nodes both read),
+lands and disarms. The bag's truth (fts_aerial.analysis.sortie) must show the
 phases in order, the vehicle landed and disarmed, the payload never dragged (horizontal
 speed on the floor below 0.05 m/s) and never under the vehicle's gear, the touchdown clear
 of it, and the mission's swing within the live flights' limits (10 deg sim, 12 deg sitl).
@@ -23,9 +24,12 @@ SWING_LIMIT_DEG = {'sim': 10.0, 'sitl': 12.0}
 
 @pytest.mark.parametrize('profile', ['sim', 'sitl'])
 def test_ground_sortie_lands_disarmed_beside_an_undragged_payload(profile, tmp_path):
-    args = ['--profile', profile, '--scenario', 'ground_sortie']
+    short = tmp_path / 'short_mission.yaml'  # 8 s of mission, the cut 3 s into it
+    short.write_text('/fts/plant:\n  ros__parameters:\n    scenario:\n      sortie:\n'
+                     '        mission_s: 8.0\n        damage_after_s: 3.0\n')
+    args = ['--profile', profile, '--scenario', 'ground_sortie', '--params', str(short)]
     if profile == 'sitl':
-        args += ['--params', str(loaded_host_preflight(tmp_path))]
+        args += [str(loaded_host_preflight(tmp_path))]
     run = Bringup(args, fresh_domain(), tmp_path / profile)
     code = run.wait(timeout=400)
     out = run.output()
@@ -44,6 +48,7 @@ def test_ground_sortie_lands_disarmed_beside_an_undragged_payload(profile, tmp_p
     gap = figures['vehicle_payload_gap_min_m']
     assert gap is not None and gap > 0.05, figures  # flown over it, never onto it
     assert figures['touchdown_offset_m'] > figures['vehicle_radius_m'], figures
-    assert figures['damage_in_mission_s'] == pytest.approx(4.0, abs=1.0), figures
+    assert figures['damage_in_mission_s'] == pytest.approx(3.0, abs=1.0), figures
+    assert figures['mission_s'] == pytest.approx(8.0, abs=1.5), figures
     assert max(figures['max_swing_mission_deg']) < SWING_LIMIT_DEG[profile], figures
     assert 'cable taut' in run.log('plant') and 'vehicle landed' in run.log('plant')

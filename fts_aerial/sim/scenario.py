@@ -69,6 +69,8 @@ class Scenario:
     initial_payload_position_m: tuple[float, float, float] | None = None
     sortie: SortiePlan | None = None
     flight: FlightParams | None = None
+    #: the scenario's own file (``source`` also names the overlays)
+    path: str = ''
 
     @property
     def world(self) -> 'WorldSpec':
@@ -260,7 +262,7 @@ def load_scenario(name_or_path: str | Path, overlays: Sequence[str | Path] = ())
         supervisor=settings.supervisor, controller_file=str(controller_file), attitude_loop=loop,
         ground=world.ground, initial_payload_position_m=world.initial_payload_position_m,
         sortie=sortie, flight=None if sortie is None else _sortie_flight(
-            controller_file, overlays, sortie, vehicle.cable_length_m))
+            controller_file, overlays, sortie, vehicle.cable_length_m), path=str(path))
     try:
         world.plant(vehicle)
     except ValueError as exc:
