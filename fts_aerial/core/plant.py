@@ -776,29 +776,47 @@ def hybrid_substep(c: tuple[float, ...], gc: tuple[float, ...], y: tuple[float, 
     alone by RK4 (with the cable's pull when it is taut on a grounded payload), the payload in
     free fall or sliding to rest on the floor, then the jerk if the cable reached its length.
     """
+    if w[0] == CABLE_TAUT and w[7] == VEHICLE_AIRBORNE:
+        return _taut_substep(c, gc, y, w, u, h)
+    return _loose_substep(c, gc, y, w, u, h)
+
+
+@jitable(inline=True)
+def _taut_substep(c: tuple[float, ...], gc: tuple[float, ...], y: tuple[float, ...],
+                  w: tuple[float, ...], u: tuple[float, ...], h: float
+                  ) -> tuple[tuple[float, ...], tuple[float, ...], int]:
+    """:func:`hybrid_substep` with the cable taut and the vehicle flying (the common case)."""
+    events = 0
+    floor = gc[0] > 0.5
+    k1 = plant_deriv(c, y, y, 0.0, u)
+    k2 = plant_deriv(c, y, k1, 0.5 * h, u)
+    k3 = plant_deriv(c, y, k2, 0.5 * h, u)
+    k4 = plant_deriv(c, y, k3, h, u)
+    y = _rk4_combine(y, k1, k2, k3, k4, h / 6.0)
+    if cable_tension(c, y, u) < 0.0:
+        w = _to_cartesian(c, y, w, float(CABLE_FREE))
+        events |= EVENT_SLACK
+    elif floor and y[2] - c[2] * math.cos(y[6]) * math.cos(y[7]) < gc[1]:
+        w = _to_cartesian(c, y, w, float(CABLE_RESTING))
+        w = (w[0], w[1], w[2], gc[1], w[4], w[5], 0.0, w[7])
+        events |= EVENT_PAYLOAD_DOWN | EVENT_SLACK
+    if floor and y[2] < gc[1] + gc[2]:
+        if w[0] == CABLE_TAUT:
+            w = _to_cartesian(c, y, w, float(CABLE_FREE))
+            events |= EVENT_SLACK
+        y, w, ev = _touchdown(gc, y, w)
+        events |= ev
+    return y, w, events
+
+
+@jitable
+def _loose_substep(c: tuple[float, ...], gc: tuple[float, ...], y: tuple[float, ...],
+                   w: tuple[float, ...], u: tuple[float, ...], h: float
+                   ) -> tuple[tuple[float, ...], tuple[float, ...], int]:
+    """:func:`hybrid_substep` with the cable slack or grounded, or the vehicle on the floor."""
     events = 0
     floor = gc[0] > 0.5
     mode = w[0]
-    if mode == CABLE_TAUT and w[7] == VEHICLE_AIRBORNE:
-        k1 = plant_deriv(c, y, y, 0.0, u)
-        k2 = plant_deriv(c, y, k1, 0.5 * h, u)
-        k3 = plant_deriv(c, y, k2, 0.5 * h, u)
-        k4 = plant_deriv(c, y, k3, h, u)
-        y = _rk4_combine(y, k1, k2, k3, k4, h / 6.0)
-        if cable_tension(c, y, u) < 0.0:
-            w = _to_cartesian(c, y, w, float(CABLE_FREE))
-            events |= EVENT_SLACK
-        elif floor and y[2] - c[2] * math.cos(y[6]) * math.cos(y[7]) < gc[1]:
-            w = _to_cartesian(c, y, w, float(CABLE_RESTING))
-            w = (w[0], w[1], w[2], gc[1], w[4], w[5], 0.0, w[7])
-            events |= EVENT_PAYLOAD_DOWN | EVENT_SLACK
-        if floor and y[2] < gc[1] + gc[2]:
-            if w[0] == CABLE_TAUT:
-                w = _to_cartesian(c, y, w, float(CABLE_FREE))
-                events |= EVENT_SLACK
-            y, w, ev = _touchdown(gc, y, w)
-            events |= ev
-        return y, w, events
     if mode == CABLE_TAUT:  # a vehicle on the floor holds no hanging payload
         w = _to_cartesian(c, y, w, float(CABLE_FREE))
         mode = w[0]
@@ -886,7 +904,10 @@ def hybrid_advance(c: tuple[float, ...], gc: tuple[float, ...], y: tuple[float, 
     h = dt / n
     events = 0
     for _ in range(n):
-        y, w, ev = hybrid_substep(c, gc, y, w, u, h)
+        if w[0] == CABLE_TAUT and w[7] == VEHICLE_AIRBORNE:  # inline: the 1 kHz common case
+            y, w, ev = _taut_substep(c, gc, y, w, u, h)
+        else:
+            y, w, ev = _loose_substep(c, gc, y, w, u, h)
         events |= ev
     if w[0] != CABLE_TAUT:
         y = with_cable_direction(y, (w[1] - y[0], w[2] - y[1], w[3] - y[2]),
