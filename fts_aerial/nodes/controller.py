@@ -59,7 +59,7 @@ from std_msgs.msg import Bool, String
 from std_srvs.srv import Trigger
 
 from fts_aerial.core.controllers import CONTROLLERS, ControlStep, make_controller
-from fts_aerial.core.flight import (FlightCommand, FlightParams, FlightPhases,
+from fts_aerial.core.flight import (FlightCommand, FlightParams, FlightPhases, Phase,
                                     cut_thrust_step, flight_params_from_fields, supervise_phase)
 from fts_aerial.core.node_params import NodeParameters
 from fts_aerial.core.params import (ControllerGains, Fields, VehicleParams, gains_from_mapping,
@@ -373,7 +373,10 @@ class ControllerNode(Node):
 
     def _diagnostics(self) -> tuple[int, str, dict[str, Any]]:
         sup = self.supervisor
-        return sup.level(), sup.mode.value, {
+        message = sup.mode.value
+        if self.flight is not None and self.flight.phase is not Phase.MISSION:
+            message = f'{self.flight.phase}: {self.flight.step}'  # e.g. idle: on the ground
+        return sup.level(), message, {
             'controller_type': self.core.name, 'cmd_rate_hz': self._rate.rate_hz(),
             'commands_published': self._rate.total,
             **self._latency_ms.summary('latency_ms'), **self._compute_ms.summary('compute_ms'),
