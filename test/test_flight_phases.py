@@ -313,7 +313,9 @@ def test_takeoff_refusals_in_idle():
 
 # abort -----------------------------------------------------------------------------------------
 @pytest.mark.parametrize('phase', [Phase.TAKEOFF, Phase.MISSION, Phase.LANDING])
-def test_abort_descends_where_the_vehicle_is_and_lands(phase):
+def test_abort_descends_where_the_vehicle_is_and_lands_beside_the_payload(phase):
+    """Straight down at the abort's speed; where the hanging payload comes to rest under the
+    vehicle (mission, early landing) it steps aside as landing does, never onto it."""
     w = _airborne(phase)
     where = tuple(w.x)
     start = len(w.log)
@@ -322,11 +324,18 @@ def test_abort_descends_where_the_vehicle_is_and_lands(phase):
     rows = w.log[start:]
     assert _phases(rows) == [Phase.ABORT, Phase.LANDED]
     descent = [r for r in rows if r['phase'] is Phase.ABORT and not r['cut']]
-    assert all(_horizontal(r['sp'], where) < 1e-12 for r in descent)
+    before_aside = [r for r in descent[:next((i for i, r in enumerate(descent)
+                                              if r['step'] is Step.ASIDE), len(descent))]]
+    assert before_aside and all(_horizontal(r['sp'], where) < 1e-12 for r in before_aside)
+    stepped_aside = any(r['step'] is Step.ASIDE for r in descent)
+    assert stepped_aside is (phase is not Phase.TAKEOFF)  # takeoff: the payload lies aside
     rates = [(b['sp'][2] - a['sp'][2]) / DT for a, b in zip(descent, descent[1:])]
     assert min(rates) == pytest.approx(-PARAMS.abort_descent_speed_m_s, rel=1e-9)
     assert max(rates) <= 1e-12
     assert w.cmd.cut_thrust and w.x[2] == REST
+    assert _horizontal(w.x, w.p) >= PARAMS.landing_offset_m - PARAMS.position_tolerance_m
+    assert all(r['length'] < L - PARAMS.taut_tolerance_m for r in descent
+               if r['step'] is Step.ASIDE and _horizontal(r['sp'], where) > 1e-9)
     assert any('-> abort (commanded)' in text for _, text in w.events)
 
 
@@ -497,8 +506,8 @@ class OffsetWorld(World):
 def test_a_step_waiting_on_a_jittering_payload_still_times_out_and_a_hovering_abort_holds():
     """The vehicle hangs 0.22 m above its setpoints and the payload's position jitters by
     1 mm: 'over the payload' never completes, so after condition_timeout_s it aborts; the
-    abort's descent stops 0.22 m above the floor, where a thrust cut would drop the vehicle:
-    it holds and says so, never cuts."""
+    abort's step aside from the payload under it never completes either, 0.22 m above the
+    floor, where a thrust cut would drop the vehicle: it holds and says so, never cuts."""
     params = FlightParams(enabled=True, condition_timeout_s=3.0)
     w = OffsetWorld(0.22, 0.001, params=params)
     assert w.fp.takeoff(w.t) is None
@@ -506,5 +515,28 @@ def test_a_step_waiting_on_a_jittering_payload_still_times_out_and_a_hovering_ab
     assert any('not done 3 s after the setpoint stopped' in text for _, text in w.events)
     w.run_for(15.0)
     assert w.fp.phase is Phase.ABORT and not w.cmd.cut_thrust
-    assert any(level == 'error' and 'does not come down: holding' in text
-               for level, text in w.events), w.events
+    assert any(text.startswith('abort: ') and 'not done' in text for _, text in w.events), \
+        w.events
+
+
+def test_an_abort_whose_descent_stalls_in_the_air_holds_instead_of_dropping_the_vehicle():
+    """In the mission the vehicle starts to hang 0.22 m above its setpoints, the payload unseen
+    (no step aside): the abort's descent stops 0.22 m above the resting height; past
+    condition_timeout_s it holds there with an error, no thrust cut. Within 4 cm it would be
+    standing on something, and cuts."""
+    params = FlightParams(enabled=True, condition_timeout_s=3.0)
+    for offset, cut in ((0.22, False), (0.03, True)):
+        w = OffsetWorld(0.0, 0.0, params=params)
+        assert w.fp.takeoff(w.t) is None
+        w.run_until(_in(Phase.MISSION))
+        w.offset, w.seen = offset, False
+        assert w.fp.abort(w.t) is None
+        w.run_for(25.0)
+        if cut:
+            assert w.fp.phase is Phase.LANDED and w.cmd.cut_thrust
+            assert any('on something: thrust cut' in text for _, text in w.events)
+        else:
+            assert w.fp.phase is Phase.ABORT and w.fp.step is Step.DESCEND
+            assert not w.cmd.cut_thrust
+            assert any(level == 'error' and 'does not come down: holding' in text
+                       for level, text in w.events), w.events

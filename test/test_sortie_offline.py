@@ -51,8 +51,8 @@ def test_offline_sortie_lands_disarmed_beside_an_undragged_payload(sortie, contr
 def test_ec_cannot_fly_the_sortie_and_aborts_without_a_drop(sortie):
     """No observer: ec thrusts for M + m with the payload still on the floor and hangs 0.2 m
     above its setpoints (the paper's e_z), so it never gets over the payload; the step times
-    out into abort, whose descent stalls as high: it holds there (a thrust cut would drop the
-    vehicle into a crash) and the sortie fails, reported."""
+    out into abort, which stalls as high (stepping aside from the payload under it): it holds
+    there (a thrust cut would drop the vehicle into a crash) and the sortie fails, reported."""
     from fts_aerial.sim.cli import main
     from fts_aerial.sim.runner import run_closed_loop
     log = run_closed_loop(replace(sortie, duration_s=70.0), 'ec')
@@ -60,7 +60,9 @@ def test_ec_cannot_fly_the_sortie_and_aborts_without_a_drop(sortie):
     assert 'not landed within the time limit' in log.sortie_failed
     assert not log.crashed
     events = [text for _, _, text in log.events]
-    assert any('does not come down: holding' in text for text in events), events
+    assert any(text.startswith('flight: abort: ') and 'not done' in text for text in events), \
+        events
+    assert log.thrust_n[-1] > 0.0  # still holding it up: no cut from 0.3 m
     assert main(['ground_sortie', '--controller', 'ec', '--quiet', '--duration', '40']) == 1
 
 

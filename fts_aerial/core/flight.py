@@ -24,7 +24,9 @@ a level zero-thrust command instead of the control law).
 - ``abort`` (from takeoff, mission, landing; also when a condition is not met
   ``condition_timeout_s`` after the setpoint stopped, or when the vehicle leaves offboard in
   flight): descent at the current horizontal position at ``abort_descent_speed_m_s`` to the
-  resting height, thrust cut, ``landed``. A stale state is not handled here: the
+  resting height, thrust cut, ``landed``; a payload that comes to rest under the vehicle
+  (closer than ``landing_offset_m``) makes it step aside first, as landing does, instead of
+  landing on it. A stale state is not handled here: the
   :class:`~fts_aerial.core.supervisor.Supervisor`'s failsafe, then the vehicle's own.
 
 Swing feedback is on only with the cable taut and the payload off the floor. Each refused
@@ -265,6 +267,7 @@ class FlightPhases:
         self._goal: Vec3 | None = None
         self._wait_since: float | None = None
         self._wait_target: Vec3 = vec3.ZERO  # where the setpoint stopped
+        self._abort_aside = False  # the abort has stepped aside from the payload
         self._timeout_told = False
 
     # commands ---------------------------------------------------------------------------------
@@ -329,6 +332,7 @@ class FlightPhases:
             return self._refuse(f'abort refused: phase is {self.phase} (abort only in flight)')
         if self._position is not None:
             self._setpoint = self._position  # descend from where the vehicle is
+        self._abort_aside = False
         self._enter(t_s, Phase.ABORT, Step.DESCEND, why,
                     level='info' if why == 'commanded' else 'error')
         return None
@@ -442,8 +446,26 @@ class FlightPhases:
         self._check_wait(t_s)
 
     def _abort_step(self, t_s: float, dt: float) -> None:
+        p = self.params
+        cable = self._cable
+        speed = p.abort_descent_speed_m_s
         if self.step is Step.DESCEND:
-            self._descend(t_s, dt, self.params.abort_descent_speed_m_s)
+            if cable is not None and not self._abort_aside and self._payload_rests(cable) and \
+                    _horizontal(self._here(), cable.payload_position_m) < p.landing_offset_m:
+                # the payload came down under the vehicle: not onto it, aside first
+                self._abort_aside = True
+                self._start_aside(cable)
+                self._next(t_s, Step.ASIDE)
+            else:
+                self._descend(t_s, dt, speed)
+        elif self.step is Step.ASIDE:
+            sp = self._setpoint
+            if sp[2] > self._aside_z + 1e-9:
+                self._ramp((sp[0], sp[1], self._aside_z), p.horizontal_speed_m_s, speed, dt,
+                           t_s)
+            elif self._ramp(self._target, p.horizontal_speed_m_s, speed, dt, t_s) and \
+                    self._near(self._target):
+                self._next(t_s, Step.DESCEND)
         elif self.step is Step.CUT:
             self._settle(t_s)
         self._check_wait(t_s)
