@@ -261,7 +261,7 @@ def test_scenario_matches_the_runs_params(tmp_path):
 def _same_flight(a, b):
     """Scenarios equal but for their names and where they were read from."""
     strip = {'name': '', 'source': '', 'vehicle_file': '', 'gains_file': '',
-             'estimator_file': None, 'controller_file': None}
+             'estimator_file': None, 'controller_file': None, 'path': ''}
     return replace(a, **strip) == replace(b, **strip)
 
 
@@ -402,3 +402,30 @@ def test_recovery_values_closed_form():
     assert rows_module.recovered(v, Recovery(altitude_drop_m=0.5), False) == (False, True)
     assert rows_module.recovered(v, Recovery(altitude_mae_m=0.01), False) == (True, False)
     assert rows_module.recovered(v, Recovery(), True) == (False, False)
+
+
+def test_export_keeps_the_floor_the_slack_start_and_the_sortie(tmp_path):
+    """A campaign over ground_sortie: the exported run has its floor, its payload on the floor
+    and its sortie (fts-sim flies it the same)."""
+    from fts_aerial.sim.scenario import find_params_file
+    spec = tmp_path / 'sorties.yaml'
+    spec.write_text(f"""/**:
+  ros__parameters:
+    campaign:
+      name: sorties
+      scenario_file: {find_params_file('ground_sortie')}
+      duration_s: 60.0
+      controllers: [proposed]
+      seeds: 1
+      cases:
+        healthy:
+          time_s: 5.0
+          fraction:
+            rotor_1: {{start: 0.0, stop: 0.0, step: 0.05}}
+""")
+    c = load_campaign(spec)
+    run = c.runs[0]
+    back = load_scenario(export_run(c, run.run_id, tmp_path / 'run.yaml'))
+    original = c.scenario(run)
+    assert original.ground is not None and original.sortie is not None
+    assert _same_flight(back, original)

@@ -521,6 +521,27 @@ def _scenario_document(sc: Scenario, file_name: str) -> dict[str, Any]:
             'rate_hz': loop.rate_hz, 'tilt_max_deg': math.degrees(loop.tilt_max_rad),
             'thrust_model': 'hover' if loop.thrust_model == THRUST_HOVER else 'quadratic',
             'hover_throttle': loop.hover_throttle}
+    if sc.initial_payload_position_m is not None:
+        scenario['initial_payload_position_m'] = list(sc.initial_payload_position_m)
+    if sc.ground is not None:
+        g = sc.ground
+        scenario['ground'] = {
+            'floor_z_m': g.floor_z_m, 'vehicle_contact_height_m': g.vehicle_contact_height_m,
+            'crash_speed_m_s': g.crash_speed_m_s,
+            'crash_tilt_deg': math.degrees(g.crash_tilt_rad),
+            'payload_friction': g.payload_friction,
+            'payload_lift_speed_m_s': g.payload_lift_speed_m_s}
+    if sc.sortie is not None:
+        plan = sc.sortie
+        sortie: dict[str, Any] = {'mission_s': plan.mission_s,
+                                  'rotor_damage': list(plan.rotor_damage)}
+        if plan.takeoff_height_m is not None:
+            sortie['takeoff_height_m'] = plan.takeoff_height_m
+        if plan.damage_after_s is not None:
+            sortie['damage_after_s'] = plan.damage_after_s
+        if plan.flight:
+            sortie['flight'] = dict(plan.flight)
+        scenario['sortie'] = sortie
     # each node is given this file for what it reads (fts-bringup): the vehicle is every
     # node's, the scenario the plant's, the gains the controller's, the estimator settings the
     # estimator's; load_scenario reads them all

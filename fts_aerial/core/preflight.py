@@ -418,8 +418,8 @@ def controller_row(reports: Sequence[NodeReport], window_s: float,
                    max_failsafe_commands: float = 0.0) -> Row:
     """The controller's health: reports, its mode's level, non-finite or failsafe commands.
 
-    Failsafe commands beyond ``max_failsafe_commands`` are no-go; fewer than that, on a
-    controller whose mode is fine, a warning.
+    Failsafe commands beyond ``max_failsafe_commands`` are no-go; fewer than that, from a
+    controller that is back in its normal mode by the last report, a warning.
     """
     node = '/fts/controller'
     if not reports:
@@ -433,7 +433,7 @@ def controller_row(reports: Sequence[NodeReport], window_s: float,
                    'the control law produced NaN: check the gains file and the state input; '
                    'read the controller\'s log')
     verdict = _level_verdict(last.level)
-    if failsafe and verdict is not Verdict.NO_GO and failsafe <= max_failsafe_commands:
+    if failsafe and verdict is Verdict.GO and failsafe <= max_failsafe_commands:
         return Row('controller', Verdict.WARN, seen + f', {failsafe} failsafe commands',
                    'the state input stalled during the check (within '
                    'preflight.max_failsafe_commands): a loaded ground station')
