@@ -65,3 +65,23 @@ def run_metrics(scenario, controller):
         _RUNS[key] = (compute_metrics(series.flight(), scenario=scenario.name,
                                       controller=controller, wall_time_s=log.wall_time_s), log)
     return _RUNS[key]
+
+
+def sortie_campaign_spec(folder: Path) -> Path:
+    """A one-run campaign over params/ground_sortie.yaml (healthy rotors), in ``folder``."""
+    spec = Path(folder) / 'sorties.yaml'
+    spec.write_text(f"""/**:
+  ros__parameters:
+    campaign:
+      name: sorties
+      scenario_file: {PARAMS / 'ground_sortie.yaml'}
+      duration_s: 60.0
+      controllers: [proposed]
+      seeds: 1
+      cases:
+        healthy:
+          time_s: 5.0
+          fraction:
+            rotor_1: {{start: 0.0, stop: 0.0, step: 0.05}}
+""")
+    return spec

@@ -407,22 +407,8 @@ def test_recovery_values_closed_form():
 def test_export_keeps_the_floor_the_slack_start_and_the_sortie(tmp_path):
     """A campaign over ground_sortie: the exported run has its floor, its payload on the floor
     and its sortie (fts-sim flies it the same)."""
-    from fts_aerial.sim.scenario import find_params_file
-    spec = tmp_path / 'sorties.yaml'
-    spec.write_text(f"""/**:
-  ros__parameters:
-    campaign:
-      name: sorties
-      scenario_file: {find_params_file('ground_sortie')}
-      duration_s: 60.0
-      controllers: [proposed]
-      seeds: 1
-      cases:
-        healthy:
-          time_s: 5.0
-          fraction:
-            rotor_1: {{start: 0.0, stop: 0.0, step: 0.05}}
-""")
+    from conftest import sortie_campaign_spec
+    spec = sortie_campaign_spec(tmp_path)
     c = load_campaign(spec)
     run = c.runs[0]
     back = load_scenario(export_run(c, run.run_id, tmp_path / 'run.yaml'))

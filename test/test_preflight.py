@@ -17,11 +17,10 @@ import signal
 import socket
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
-from live_helpers import loaded_host_preflight
+from live_helpers import loaded_host_preflight, wait_for
 
 from fts_aerial.core.params import ParamsError
 from fts_aerial.core.preflight import (LinkSettings, NodeReport, PoseSample, PreflightParams,
@@ -456,11 +455,10 @@ def _bringup(procs, name, *args, params=()):
 
 
 def _wait_text(procs, name, text, timeout=120.0):
-    deadline = time.monotonic() + timeout
     proc = procs.procs[name][0]
-    while text not in procs.log(name):
-        assert proc.poll() is None and time.monotonic() < deadline, procs.log(name)
-        time.sleep(0.1)
+    wait_for(lambda: text in procs.log(name) or proc.poll() is not None, timeout,
+             f'{text!r} in the log of {name}', 0.1)
+    assert text in procs.log(name), procs.log(name)
 
 
 @pytest.mark.live

@@ -16,6 +16,8 @@ from fts_aerial.analysis.sortie import sortie_figures, sortie_from_log
 from fts_aerial.core.flight import Phase, SortieAction, SortiePlan, SortieSequencer
 from fts_aerial.core.params import ParamsError
 
+from conftest import sortie_campaign_spec
+
 
 @pytest.fixture(scope='module')
 def sortie():
@@ -145,21 +147,6 @@ def test_sortie_keys_are_strict(tmp_path):
 
 def test_the_compiled_campaign_refuses_a_sortie(tmp_path, capsys):
     from fts_aerial.campaign.cli import main
-    spec = tmp_path / 'sorties.yaml'
-    from fts_aerial.sim.scenario import find_params_file
-    spec.write_text(f"""/**:
-  ros__parameters:
-    campaign:
-      name: sorties
-      scenario_file: {find_params_file('ground_sortie')}
-      duration_s: 60.0
-      controllers: [proposed]
-      seeds: 1
-      cases:
-        healthy:
-          time_s: 5.0
-          fraction:
-            rotor_1: {{start: 0.0, stop: 0.0, step: 0.05}}
-""")
+    spec = sortie_campaign_spec(tmp_path)
     assert main([str(spec), '--out', str(tmp_path / 'out'), '--quiet']) == 2
     assert 'flies a sortie' in capsys.readouterr().err

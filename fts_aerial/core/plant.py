@@ -31,7 +31,7 @@ from fts_aerial.core.vec3 import Mat3, Vec3
 __all__ = ['PlantState', 'StateFloats', 'Plant', 'GroundParams', 'outer_loop_matrices',
            'payload_offset', 'payload_offset_rate', 'total_energy', 'MAX_SUBSTEP_S',
            'plant_constants', 'ground_constants', 'plant_deriv', 'rk4_advance', 'swing_angles',
-           'cable_tension', 'payload_state', 'hybrid_substep', 'hybrid_advance',
+           'cable_tension', 'payload_state', 'hybrid_advance',
            'hybrid_energy', 'with_cable_direction', 'CABLE_MODES', 'VEHICLE_MODES', 'EVENTS']
 
 #: Longest RK4 substep the plant takes [s].
@@ -195,7 +195,7 @@ class GroundParams:
 
 
 def ground_constants(ground: GroundParams | None) -> tuple[float, ...]:
-    """The floor's constants as :func:`hybrid_substep` takes them; None: no floor.
+    """The floor's constants as :func:`hybrid_advance` takes them; None: no floor.
 
     (floor on, floor z, contact height, crash speed, cos crash tilt, mu, lift speed); without a
     floor the vehicle flies in free space, as the paper's.
@@ -219,7 +219,7 @@ class Plant:
 
     Taut cable and flying vehicle: RK4 on (1)-(8). The attitude is integrated as a unit
     quaternion and renormalised after every substep, so R stays on SO(3) to machine precision.
-    A slack cable and the floor (``ground``; None: free space) as :func:`hybrid_substep`.
+    A slack cable and the floor (``ground``; None: free space) as :func:`hybrid_advance`.
     """
 
     def __init__(self, vehicle: VehicleParams, state: PlantState | None = None, *,
@@ -764,28 +764,16 @@ def _grounded_pull(c: tuple[float, ...], gc: tuple[float, ...], y: tuple[float, 
     return t, n, (-t * ex - mu * n * sx_) / m, (-t * ey - mu * n * sy_) / m, 1.0
 
 
-@jitable
-def hybrid_substep(c: tuple[float, ...], gc: tuple[float, ...], y: tuple[float, ...],
-                   w: tuple[float, ...], u: tuple[float, ...], h: float
-                   ) -> tuple[tuple[float, ...], tuple[float, ...], int]:
-    """One substep of ``h`` [s] of the hybrid plant; (y, w, events).
-
-    gc of :func:`ground_constants`. Taut and flying: the RK4 substep of :func:`rk4_advance`,
-    then the switches: tension below zero (slack), payload below the floor (it lands: its
-    vertical velocity goes), vehicle at the floor (:func:`_touchdown`). Otherwise the vehicle
-    alone by RK4 (with the cable's pull when it is taut on a grounded payload), the payload in
-    free fall or sliding to rest on the floor, then the jerk if the cable reached its length.
-    """
-    if w[0] == CABLE_TAUT and w[7] == VEHICLE_AIRBORNE:
-        return _taut_substep(c, gc, y, w, u, h)
-    return _loose_substep(c, gc, y, w, u, h)
-
-
 @jitable(inline=True)
 def _taut_substep(c: tuple[float, ...], gc: tuple[float, ...], y: tuple[float, ...],
                   w: tuple[float, ...], u: tuple[float, ...], h: float
                   ) -> tuple[tuple[float, ...], tuple[float, ...], int]:
-    """:func:`hybrid_substep` with the cable taut and the vehicle flying (the common case)."""
+    """One substep of ``h`` [s] with the cable taut and the vehicle flying (the common case).
+
+    The RK4 substep of :func:`rk4_advance`, then the switches: tension below zero (slack),
+    payload below the floor (it lands: its vertical velocity goes), vehicle at the floor
+    (:func:`_touchdown`). Returns (y, w, events).
+    """
     events = 0
     floor = gc[0] > 0.5
     k1 = plant_deriv(c, y, y, 0.0, u)
@@ -813,7 +801,12 @@ def _taut_substep(c: tuple[float, ...], gc: tuple[float, ...], y: tuple[float, .
 def _loose_substep(c: tuple[float, ...], gc: tuple[float, ...], y: tuple[float, ...],
                    w: tuple[float, ...], u: tuple[float, ...], h: float
                    ) -> tuple[tuple[float, ...], tuple[float, ...], int]:
-    """:func:`hybrid_substep` with the cable slack or grounded, or the vehicle on the floor."""
+    """One substep with the cable slack or grounded, or the vehicle on the floor.
+
+    The vehicle alone by RK4 (with the cable's pull when it is taut on a grounded payload), the
+    payload in free fall or sliding to rest on the floor, then the jerk if the cable reached
+    its length. Returns (y, w, events).
+    """
     events = 0
     floor = gc[0] > 0.5
     mode = w[0]
@@ -895,6 +888,9 @@ def hybrid_advance(c: tuple[float, ...], gc: tuple[float, ...], y: tuple[float, 
                    w: tuple[float, ...], u: tuple[float, ...], dt: float
                    ) -> tuple[tuple[float, ...], tuple[float, ...], int]:
     """(y, w, events) after ``dt`` [s] with u held, substeps of at most 1 ms.
+
+    gc of :func:`ground_constants`; each substep is :func:`_taut_substep` or
+    :func:`_loose_substep` by the modes in w.
 
     While the cable stays taut and the vehicle flies, y is exactly :func:`rk4_advance`'s.
     ``events``: the EVENT_* bits of every switch on the way. Out of the taut mode, y's Theta
