@@ -297,7 +297,14 @@ def test_sitl_flight_end_to_end_and_the_failsafes(tmp_path):
     with BagReader(tmp_path / 'sitl' / 'run.mcap') as bag:
         att = [(m.log_time_ns, *ros.attitude_from_msg(m.message)) for m in bag.messages(
             ['/fts/vehicle/attitude'])]
+        imu = [ros.time_to_ns(m.message.header.stamp) for m in bag.messages(['/fts/imu'])]
     assert len(att) > 1000
+    # /fts/imu has one publisher, the bridge (an emulated PX4, like a real one, is not on
+    # DDS): its samples are the ATTITUDE_QUATERNIONs (stamps shared with the attitude, a
+    # best-effort sample lost by the recorder aside), in order, none dropped by the estimator
+    att_stamps = {stamp for _, stamp, _ in att}
+    assert sum(stamp in att_stamps for stamp in imu) >= 0.99 * len(imu) > 1000
+    assert all(b > a for a, b in zip(imu, imu[1:]))
     # hovering at the goal: thrust axis up in ENU (z component of R e3 near +1)
     assert quat_to_rot(att[len(att) // 2][2])[2, 2] > 0.95
     # stamped when the bridge heard the vehicle, on the clock the recorder reads: before the

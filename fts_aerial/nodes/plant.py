@@ -5,7 +5,9 @@ instant it arrived), integrates the plant (2)-(8) in RK4 substeps of at most 1 m
 mocap frame's instant (and when the damage is changed), and publishes what a mocap system would
 (/mocap/quad/pose, /mocap/payload/pose at ``scenario.mocap.rate_hz`` with noise, latency,
 dropouts and payload occlusions), /fts/imu (body rate and attitude, as a flight controller
-reports them) and ground truth on /sim/truth/..., /sim/rotor_health and /sim/motor_speeds.
+reports them; with the MAVLink input the emulated PX4 sends them as ATTITUDE_QUATERNION and the
+bridge publishes /fts/imu) and ground truth on /sim/truth/..., /sim/rotor_health and
+/sim/motor_speeds.
 
 A real mocap system stamps a frame when it is captured and delivers it ``latency_s`` later. So
 that a latency of 0 means 0, the plant computes each frame ``frame_lead_s`` ahead of its instant
@@ -200,7 +202,11 @@ class PlantNode(Node):
                                                q('/mocap/quad/pose'))
         self._payload_pub = self.create_publisher(PoseStamped, '/mocap/payload/pose',
                                                   q('/mocap/payload/pose'))
-        self._imu_pub = self.create_publisher(Imu, '/fts/imu', q('/fts/imu'))
+        # with the MAVLink input the emulated PX4 reports its attitude over MAVLink and the
+        # bridge is /fts/imu's one publisher, as with a real vehicle: two publishers would
+        # interleave their stamps, and the estimator drops a gyro sample that is not later
+        self._imu_pub = self.create_publisher(Imu, '/fts/imu', q('/fts/imu')) \
+            if cfg.input is PlantInput.ROS else None
         self._odom_pub = self.create_publisher(Odometry, '/sim/truth/odom', q('/sim/truth/odom'))
         self._swing_pub = self.create_publisher(JointState, '/sim/truth/swing',
                                                 q('/sim/truth/swing'))
@@ -444,7 +450,6 @@ class PlantNode(Node):
         now = self._advance_to_now(grid)
         stamp = now if self._start_ns is None else self._start_ns + self._sim_ns
         st = self.plant.state
-        imu = cdr.imu_cdr(stamp, st.angular_velocity, rot_to_quat(st.rotation))
         if self._start_ns is None:
             # frozen before take-off: exact frames, so that the scenario's random stream
             # (noise, losses) starts at t = 0 as it does offline
@@ -461,7 +466,9 @@ class PlantNode(Node):
                                                frame.quad_quaternion_wxyz)))
         if self._start_ns is not None:
             self._release_at(stamp)
-        self._imu_pub.publish(imu)
+        if self._imu_pub is not None:
+            self._imu_pub.publish(cdr.imu_cdr(stamp, st.angular_velocity,
+                                              rot_to_quat(st.rotation)))
         while self._pending and self._pending[0][0] <= stamp:
             release_ns, payload_msg, quad_msg = self._pending.popleft()
             if payload_msg is not None:
