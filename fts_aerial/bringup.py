@@ -53,7 +53,9 @@ dies or does not come up is reported with its exit code and last log lines, and 
 stops the rest and exits 1 (as when the vehicle refuses arming or OFFBOARD). A bad scenario or
 parameter file (one line naming the file and the key) or a non-finite goal: exit code 2. At the
 end it prints the run's metrics from the bag (the same as ``fts-analyze``) and writes
-``DIR/metrics.json`` and ``DIR/run.png``.
+``DIR/metrics.json`` and ``DIR/run.png``. A Ctrl-C pressed again while the nodes stop does not
+cut their stop short; once they are stopped, one cuts the summary short (exit 130, the bag
+complete).
 """
 
 from __future__ import annotations
@@ -508,6 +510,33 @@ class SortieDriver:
             print(f'\nfts-bringup: sortie: {self.seq.failed}', file=sys.stderr, flush=True)
 
 
+def _set_stop_signals(handler: Any) -> None:
+    """Ctrl-C (SIGINT) and SIGTERM to ``handler``.
+
+    fts-bringup's signals go through three stages. While the nodes run, a signal asks for a stop.
+    The nodes run in their own sessions, so a Ctrl-C reaches only bringup. Bringup then stops
+    them, and a further Ctrl-C must not end bringup before them, or they would fly on without
+    it. Once they are stopped and the bag is closed, the first signal cuts the summary short
+    and later ones are ignored until the process exits.
+    """
+    signal.signal(signal.SIGINT, handler)
+    signal.signal(signal.SIGTERM, handler)
+
+
+class _SummaryInterrupted(BaseException):
+    """A signal during the summary.
+
+    It is not a KeyboardInterrupt: with one raised in the summary and caught, the interpreter
+    still ended the process now and then by SIGINT at exit (exit -2, not main's 130).
+    """
+
+
+def _interrupt_once(_signum: int, _frame: Any) -> None:
+    """The first signal during the summary interrupts it; the ones after it are ignored."""
+    _set_stop_signals(signal.SIG_IGN)
+    raise _SummaryInterrupted
+
+
 def _stop(children: list[Child], timeout_s: float = 8.0) -> None:
     order = sorted(children, key=lambda c: STOP_ORDER.index(c.spec.name)
                    if c.spec.name in STOP_ORDER else 0)
@@ -636,8 +665,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     def on_signal(signum: int, _frame: Any) -> None:
         nonlocal interrupted
         interrupted = True
-    previous = signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
+    _set_stop_signals(on_signal)
     goal_pub = None
     driver: SortieDriver | None = None
     try:
@@ -731,13 +759,15 @@ def main(argv: Sequence[str] | None = None) -> int:
             if tty:
                 print()
     finally:
-        signal.signal(signal.SIGINT, previous)
         if goal_pub is not None:
             status.node.destroy_publisher(goal_pub)
         if driver is not None and driver.goal_pub is not None:
             status.node.destroy_publisher(driver.goal_pub)
+        # the nodes run in their own sessions (a Ctrl-C reaches only bringup): a second Ctrl-C
+        # while they stop must not end bringup before them, or they fly on without it
         _stop(children)
         status.close()
+        _set_stop_signals(signal.SIG_IGN)  # the nodes are stopped and the bag closed
     if failed is not None:
         code = failed.proc.returncode
         print(f'fts-bringup: node {failed.spec.name} '
@@ -753,9 +783,17 @@ def main(argv: Sequence[str] | None = None) -> int:
                 print('\n'.join(line.strip() for line in lines[start:start + 1]))
     code = 0
     if bag is not None and bag.is_file():
-        code = _summarise(bag, run_dir, report=scenario.sortie is None)
-        if scenario.sortie is not None and code == 0:
-            code = _summarise_sortie(bag, run_dir, scenario)
+        _set_stop_signals(_interrupt_once)
+        try:
+            code = _summarise(bag, run_dir, report=scenario.sortie is None)
+            if scenario.sortie is not None and code == 0:
+                code = _summarise_sortie(bag, run_dir, scenario)
+        except _SummaryInterrupted:
+            print(f'\nfts-bringup: summary interrupted; the bag is complete: {bag} '
+                  f'(fts-analyze {bag} summarises it)', file=sys.stderr, flush=True)
+            return 130
+        finally:
+            _set_stop_signals(signal.SIG_IGN)
     if driver is not None and driver.failed is not None:
         return 1
     return code

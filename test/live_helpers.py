@@ -154,8 +154,7 @@ class Bringup:
                 try:
                     run.proc.wait(timeout=30)
                 except subprocess.TimeoutExpired:
-                    run.proc.kill()
-                    run.proc.wait()
+                    run.kill()
             if not run._out.closed:
                 run._out.close()
         cls.started.clear()
@@ -200,10 +199,24 @@ class Bringup:
         try:
             code = self.proc.wait(timeout=timeout)
         except subprocess.TimeoutExpired:
-            self.proc.kill()
+            self.kill()
             raise
         self._out.close()
         return code
+
+    def kill(self) -> None:
+        """SIGKILL bringup and the nodes it started.
+
+        The nodes run in their own sessions: they would outlive bringup and load, or publish
+        into, the tests after this one.
+        """
+        self.proc.kill()
+        self.proc.wait()
+        for pid in map(int, re.findall(r' up \(pid (\d+)\)', self.output())):
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
 
     def wait(self, timeout: float) -> int:
         """Wait for bringup to end by itself (--duration)."""

@@ -6,6 +6,7 @@ import json
 import math
 import os
 import signal
+import subprocess
 import time
 
 import numpy as np
@@ -221,6 +222,48 @@ def test_estimator_killed_in_flight(tmp_path):
     assert 0.9 * 16.07 < cmd.thrust_n < 16.07 * 1.1
     for _, _, m in failsafe:
         assert ros.cmd_from_msg(m).is_finite()
+
+
+def _alive(pid: int) -> bool:
+    """Whether ``pid`` runs (a zombie, exited but not reaped, does not)."""
+    try:
+        with open(f'/proc/{pid}/stat') as f:
+            return f.read().rsplit(')', 1)[1].split()[0] != 'Z'
+    except FileNotFoundError:
+        return False
+
+
+def test_ctrl_c_pressed_again_while_the_nodes_stop_leaves_none_running(tmp_path):
+    """The nodes run in their own sessions, so only bringup hears a Ctrl-C. Pressed again and
+    again while bringup stops them (as an impatient user, or a test's stop racing a dead
+    node's), it still stops every node before it exits, and the bag is finalised."""
+    run = Bringup(['--scenario', 'hover_blade_damage', '--duration', '0'], fresh_domain(),
+                  tmp_path / 'stop')
+    pids = []
+    try:
+        run.wait_up('controller')
+        pids = [run.pid_of(n) for n in ('recorder', 'plant', 'estimator', 'controller')]
+        run.wait_log('recorder', 'recording /fts/cmd')
+        while run.proc.poll() is None:  # a Ctrl-C every 20 ms until bringup has ended
+            run.proc.send_signal(signal.SIGINT)
+            try:
+                run.proc.wait(timeout=0.02)
+            except subprocess.TimeoutExpired:
+                pass
+        code = run.wait(timeout=60)
+        left = [pid for pid in pids if _alive(pid)]
+    finally:
+        for pid in pids:
+            if _alive(pid):
+                os.kill(pid, signal.SIGKILL)
+    assert not left, (left, run.output())
+    # the Ctrl-Cs that came after the stop cut the bag's summary short, with a word, not a
+    # traceback (exit 130, as a shell gives an interrupted command)
+    out = run.output()
+    assert 'fts-bringup: stopped on request' in out and 'Traceback' not in out, out
+    assert code == 0 or (code == 130 and 'summary interrupted; the bag is complete' in out), out
+    with BagReader(tmp_path / 'stop' / 'run.mcap') as bag:
+        assert bag.finalised
 
 
 def test_controller_waits_for_a_subscriber_that_applies_the_commands(tmp_path):
