@@ -23,6 +23,8 @@ import sys
 import time
 from typing import Any, Sequence
 
+from fts_aerial.nodes.goal import finite_number
+
 __all__ = ['main']
 
 PROG = 'fts-flight'
@@ -30,16 +32,6 @@ SERVICES = {'takeoff': '/fts/flight/takeoff', 'land': '/fts/flight/land',
             'abort': '/fts/flight/abort'}
 PARAMETER_SERVICE = '/fts/controller/set_parameters'
 HEIGHT_PARAMETER = 'flight.takeoff_height_m'
-
-
-def _number(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f'{text!r} is not a number') from None
-    if not math.isfinite(value):
-        raise argparse.ArgumentTypeError(f'{text!r} is not finite')
-    return value
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -51,11 +43,11 @@ def _parser() -> argparse.ArgumentParser:
                    help='ROS_DOMAIN_ID of the graph (default: the environment\'s)')
     sub = p.add_subparsers(dest='command', required=True, metavar='COMMAND')
     take = sub.add_parser('takeoff', help='take off (from idle, armed and in offboard)')
-    take.add_argument('--height', type=_number, default=None, metavar='H',
+    take.add_argument('--height', type=finite_number, default=None, metavar='H',
                       help='height above the floor [m] (default: flight.takeoff_height_m)')
     goto = sub.add_parser('goto', help='fly to a goal (world, m; in mission only)')
     for axis in 'xyz':
-        goto.add_argument(axis, type=_number)
+        goto.add_argument(axis, type=finite_number)
     sub.add_parser('land', help='land beside the payload (in mission or takeoff)')
     sub.add_parser('abort', help='descend where the vehicle is and land (in flight)')
     sub.add_parser('status', help='phase, vehicle position, cable status')

@@ -13,16 +13,17 @@ import sys
 import time
 from typing import Sequence
 
-__all__ = ['main']
+__all__ = ['finite_number', 'main']
 
 
-def _coordinate(text: str) -> float:
+def finite_number(text: str) -> float:
+    """An argparse type: a finite float, else a usage error naming the text."""
     try:
         value = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f'{text!r} is not a number') from None
     if not math.isfinite(value):
-        raise argparse.ArgumentTypeError(f'{text!r} is not a finite coordinate')
+        raise argparse.ArgumentTypeError(f'{text!r} is not finite')
     return value
 
 
@@ -30,9 +31,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``fts-goal``."""
     p = argparse.ArgumentParser(prog='fts-goal', description='Send a goal position (world '
                                 'frame, m) to the fts_aerial controller.')
-    p.add_argument('x', type=_coordinate)
-    p.add_argument('y', type=_coordinate)
-    p.add_argument('z', type=_coordinate)
+    p.add_argument('x', type=finite_number)
+    p.add_argument('y', type=finite_number)
+    p.add_argument('z', type=finite_number)
     p.add_argument('--frame', default='world', help='frame id (the controller takes world)')
     p.add_argument('--timeout', type=float, default=10.0, help='seconds to wait for the '
                    'controller (default 10)')
