@@ -253,9 +253,8 @@ def test_ctrl_c_pressed_again_while_the_nodes_stop_leaves_none_running(tmp_path)
         code = run.wait(timeout=60)
         left = [pid for pid in pids if _alive(pid)]
     finally:
-        for pid in pids:
-            if _alive(pid):
-                os.kill(pid, signal.SIGKILL)
+        if any(_alive(pid) for pid in pids):
+            run.kill()
     assert not left, (left, run.output())
     # the Ctrl-Cs that came after the stop cut the bag's summary short, with a word, not a
     # traceback (exit 130, as a shell gives an interrupted command)
