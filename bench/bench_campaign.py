@@ -30,6 +30,7 @@ import sys
 import tempfile
 import threading
 import time
+from dataclasses import replace
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -79,7 +80,7 @@ def _campaign(name: str, out: Path, workers: int) -> tuple[dict, float]:
 def _scalar_rt(scenario, controller: str) -> float:
     """Simulated seconds flown per wall second by fts-sim's runner."""
     from fts_aerial.sim.runner import run_closed_loop
-    log = run_closed_loop(scenario, controller, stop_box_m=50.0)
+    log = run_closed_loop(replace(scenario, stop_box_m=scenario.stop_box_m or 50.0), controller)
     return log.stamp_ns[-1] * 1e-9 / log.wall_time_s
 
 
@@ -111,7 +112,7 @@ def main() -> None:
     run_rt = [_scalar_rt(scenario, run.controller)]
     compiled = []
     for _ in range(5):
-        flight = fly_scenario_compiled(scenario, run.controller, first.stop_box_m)
+        flight = fly_scenario_compiled(scenario, run.controller)
         compiled.append(scenario.duration_s / flight.wall_s)
 
     results = []

@@ -361,6 +361,16 @@ def test_a_diverging_run_is_a_row(tmp_path):
     assert row['diverged'] is True
     assert row['recovered'] is False and row['recovered_alt_mae'] is False
     assert row['duration_s'] < 6.0  # stopped early, at the box
+    # the exported run carries the box: fts-sim stops where the row did
+    from fts_aerial.sim.cli import simulate
+    path = export_run(c, c.runs[0].run_id, tmp_path / 'diverged.yaml')
+    assert load_scenario(path).stop_box_m == 3.0
+    rec = simulate(str(path), ['ec'])[0][0]
+    for axis, value in zip('xyz', rec['final_position_m']):
+        assert row[f'final_position_m_{axis}'] == pytest.approx(value, abs=1e-9)
+    assert rec['duration_s'] == pytest.approx(row['duration_s'], abs=1e-9)
+    offsets = [abs(a - b) for a, b in zip(rec['final_position_m'], c.base.initial_position_m)]
+    assert max(offsets) <= 3.1
 
 
 def test_a_non_finite_state_is_a_diverged_row(tmp_path, monkeypatch):

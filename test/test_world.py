@@ -4,6 +4,8 @@ dropout. No DDS."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -132,11 +134,15 @@ PARAMS_DIR = __import__('pathlib').Path(__file__).resolve().parents[1] / 'params
 
 def test_a_run_that_leaves_the_box_stops_early_as_diverged(hover_scenario):
     # ec cannot hold altitude after the 30 % cut (docs/design.md section 5): it sinks 55 m
-    log = run_closed_loop(hover_scenario, 'ec', stop_box_m=20.0)
+    boxed = replace(hover_scenario, stop_box_m=20.0)
+    log = run_closed_loop(boxed, 'ec')
     a = log.arrays()
     assert log.diverged and a['t_s'][-1] < hover_scenario.duration_s - 1.0
     assert np.abs(a['position_m'][-1] - hover_scenario.initial_position_m).max() <= 20.5
-    assert not run_closed_loop(hover_scenario, 'proposed', stop_box_m=20.0).diverged
+    assert not run_closed_loop(boxed, 'proposed').diverged
+    # without a box it flies on to the end (55 m down)
+    free = run_closed_loop(hover_scenario, 'ec')
+    assert not free.diverged and free.arrays()['position_m'][-1][2] < -30.0
 
 
 def test_observer_convergence_of_two_rotors_cut_at_one_instant(tmp_path):

@@ -55,7 +55,7 @@ class CompiledFlight:
             damage=marks_on_grid(damage_marks(scenario)), wall_time_s=self.wall_s, start_ns=0)
 
 
-def _pack(scenario: Any, controller: str, stop_box_m: float | None) -> tuple:
+def _pack(scenario: Any, controller: str) -> tuple:
     """The kernel's arguments for ``scenario`` flown by ``controller``."""
     veh, gains, obs = scenario.vehicle, scenario.gains, scenario.gains.observer
     ctrl = make_controller(controller, veh, gains)  # validates the name; its constants
@@ -108,18 +108,21 @@ def _pack(scenario: Any, controller: str, stop_box_m: float | None) -> tuple:
     ap_v = np.array([ap.k_att, ap.k_rate_p, ap.k_rate_i, ap.k_rate_d], dtype=float)
     rows = 2 * duration_ns // rate_ns + 16
     out = np.zeros((rows, 26))
+    box = float('inf') if scenario.stop_box_m is None else float(scenario.stop_box_m)
     return (plant_constants(veh), ground_constants(scenario.ground), y0, w0, duration_ns,
-            float('inf') if stop_box_m is None else float(stop_box_m), ctrl_f, ctrl_v, ctrl_m,
+            box, ctrl_f, ctrl_v, ctrl_m,
             OUTER_LAWS[controller], ctrl.uses_observer, obs_f, obs_v, sgn, sup_f, est_f,
             np.array(mixer._nominal_inv_rows), np.array(mixer._nominal_rows), mix_sq, damage_ns,
             damage_rows, mc.period_ns, mc.latency_ns, mocap_f, normals, uniforms, windows[0],
             windows[1], ap_f, ap_v, out)
 
 
-def fly_scenario_compiled(scenario: Any, controller: str, stop_box_m: float | None = None
-                          ) -> CompiledFlight:
-    """Fly ``scenario`` with ``controller`` (``proposed``, ``pd_ftdo``, ``ec``) compiled."""
-    args = _pack(scenario, controller, stop_box_m)
+def fly_scenario_compiled(scenario: Any, controller: str) -> CompiledFlight:
+    """Fly ``scenario`` with ``controller`` (``proposed``, ``pd_ftdo``, ``ec``) compiled.
+
+    To the end of its duration, or until it leaves its ``stop_box_m``.
+    """
+    args = _pack(scenario, controller)
     wall0 = time.perf_counter()
     rows, status, lost = fly_compiled(*args)
     return CompiledFlight(args[-1][:rows], int(status), int(lost),
@@ -131,7 +134,7 @@ def fly_compiled_run(campaign: Any, run: Any) -> dict[str, Any]:
     wall0 = time.perf_counter()
     scenario = campaign.scenario(run)
     try:
-        flight = fly_scenario_compiled(scenario, run.controller, campaign.stop_box_m)
+        flight = fly_scenario_compiled(scenario, run.controller)
     except (ArithmeticError, ValueError):  # singular maths, as the scalar runner's rows say
         return row_of(campaign, run, dict.fromkeys(METRIC_COLUMNS, NAN), True,
                       time.perf_counter() - wall0)

@@ -150,7 +150,7 @@ def _flight(campaign: Campaign, run: RunSpec) -> tuple[dict[str, float], bool]:
     from fts_aerial.sim.runner import run_closed_loop
     scenario = campaign.scenario(run)
     try:
-        log = run_closed_loop(scenario, run.controller, stop_box_m=campaign.stop_box_m)
+        log = run_closed_loop(scenario, run.controller)
     except (ArithmeticError, ValueError):  # the plant's non-finite state, singular maths
         return dict.fromkeys(METRIC_COLUMNS, NAN), True
     if len(log.stamp_ns) < 2:

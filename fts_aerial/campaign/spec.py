@@ -143,8 +143,7 @@ class Campaign:
 
     Plain frozen dataclasses and tuples, so it pickles (to worker processes or a Dask
     cluster). ``base`` is the base scenario with the campaign's duration, initial position and
-    goal; :meth:`scenario` puts a run's values into it. ``stop_box_m`` is the half width of the
-    box around the initial position that a run must not leave [m].
+    goal and its stop box; :meth:`scenario` puts a run's values into it.
     """
 
     name: str
@@ -152,11 +151,16 @@ class Campaign:
     runs: tuple[RunSpec, ...]
     base: Scenario
     duration_s: float
-    stop_box_m: float
     recovery: Recovery
     cases: tuple[str, ...]
     controllers: tuple[str, ...]
     seeds: tuple[int, ...]
+
+    @property
+    def stop_box_m(self) -> float:
+        """Half width of the box around the initial position that a run must not leave [m]."""
+        assert self.base.stop_box_m is not None
+        return self.base.stop_box_m
 
     @property
     def scenario_seconds(self) -> float:
@@ -419,9 +423,12 @@ def load_campaign(spec: str | Path) -> Campaign:
     overlays = [_beside(path, p) for p in _strings(f, 'params_files')] \
         if f.has('params_files') else []
     duration = f.number('duration_s', positive=True)
-    stop_box = f.number('stop_box_m', positive=True) if f.has('stop_box_m') else 50.0
     base = load_scenario(scenario_file, overlays)
-    changes: dict[str, Any] = {'duration_s': duration}
+    # the campaign's box, else the scenario's, else 50 m: every run's scenario carries it, so
+    # an exported run stops where the campaign's row did
+    stop_box = f.number('stop_box_m', positive=True) if f.has('stop_box_m') else \
+        base.stop_box_m or 50.0
+    changes: dict[str, Any] = {'duration_s': duration, 'stop_box_m': stop_box}
     for key in ('initial_position_m', 'goal_m'):
         if f.has(key):
             changes[key] = f.vector(key, 3)
@@ -459,7 +466,7 @@ def load_campaign(spec: str | Path) -> Campaign:
     f.finish()
     root.finish()
     return Campaign(name=name, source=' + '.join([source, base.source]), runs=tuple(runs),
-                    base=base, duration_s=duration, stop_box_m=stop_box, recovery=recovery,
+                    base=base, duration_s=duration, recovery=recovery,
                     cases=tuple(case_names), controllers=controllers, seeds=seeds)
 
 
@@ -523,6 +530,8 @@ def _scenario_document(sc: Scenario, file_name: str) -> dict[str, Any]:
             'hover_throttle': loop.hover_throttle}
     if sc.initial_payload_position_m is not None:
         scenario['initial_payload_position_m'] = list(sc.initial_payload_position_m)
+    if sc.stop_box_m is not None:
+        scenario['stop_box_m'] = sc.stop_box_m
     if sc.ground is not None:
         g = sc.ground
         scenario['ground'] = {

@@ -33,7 +33,8 @@ from fts_aerial.core.timing import NS
 
 __all__ = ['DamageEvent', 'MocapModel', 'MocapFrame', 'ImuSample', 'MocapSimulator',
            'DamageSchedule', 'true_disturbance', 'damage_events_from_fields',
-           'mocap_model_from_fields', 'mocap_pose', 'DRAW_BLOCK', 'ground_params_from_fields']
+           'mocap_model_from_fields', 'mocap_pose', 'DRAW_BLOCK', 'ground_params_from_fields',
+           'left_box']
 
 #: frames' random rows drawn at a time by the scalar path
 DRAW_BLOCK = 256
@@ -207,6 +208,19 @@ def true_disturbance(rotor: MixerOutput, rotation: np.ndarray) -> tuple[np.ndarr
 
 # ------------------------------------------------------------------------------------------
 # strict loaders of the scenario's world keys (shared by fts-sim and the plant node)
+
+
+def left_box(position_m: Sequence[float], velocity_m_s: Sequence[float],
+             start_m: Sequence[float], half_width_m: float) -> bool:
+    """Whether a simulated flight has diverged.
+
+    Its state is not finite, or the vehicle is farther than ``half_width_m`` from its start
+    ``start_m`` along an axis (world, m).
+    """
+    for p, v, s in zip(position_m, velocity_m_s, start_m):
+        if not (math.isfinite(p) and math.isfinite(v) and abs(p - s) <= half_width_m):
+            return True
+    return False
 
 
 def damage_events_from_fields(d: Fields) -> tuple[DamageEvent, ...]:

@@ -43,7 +43,8 @@ from fts_aerial.core.node_params import NodeParameters
 from fts_aerial.core.params import Fields, ParamsError, VehicleParams, vehicle_from_mapping
 from fts_aerial.core.so3 import rot_to_quat, rot_z, yaw_of
 from fts_aerial.core.timing import NS
-from fts_aerial.core.world import DamageSchedule, MocapFrame, MocapSimulator, true_disturbance
+from fts_aerial.core.world import (DamageSchedule, MocapFrame, MocapSimulator, left_box,
+                                   true_disturbance)
 from fts_aerial.nodes.clock import Deadline, now_ns, poll_for
 from fts_aerial.nodes.diagnostics import Diagnostics, RateMeter, WindowStats
 from fts_aerial.nodes.entry import opened, run
@@ -179,6 +180,8 @@ class PlantNode(Node):
         self.mixer = Mixer(self.vehicle)
         self.trace = StageTrace('plant')
         self.plant = world.plant(self.vehicle)
+        self._stop_box = (world.initial_position_m, world.stop_box_m)
+        self.diverged = False  # out of the scenario's stop box: the simulation has stopped
         self._switches_logged = 0  # of plant.transitions
         declare(self, 'rotor_damage', [0.0, 0.0, 0.0, 0.0],
                 'blade damage fraction Delta H / H of each rotor; set it to damage in flight')
@@ -307,6 +310,9 @@ class PlantNode(Node):
         if grid_ns is not None:
             target = grid_ns
         while True:
+            if self.diverged:  # as offline, a flight out of its stop box ends: time goes on,
+                self._sim_ns = max(self._sim_ns, target)  # the vehicle stays where it left
+                break
             # a command takes effect at the sim time it arrived (at once if the simulation is
             # already past it: a frame is integrated ahead of its instant)
             while self._cmds and self._cmds[0][0] <= self._sim_ns:
@@ -333,7 +339,20 @@ class PlantNode(Node):
                 self._sim_ns = nxt
             for event in self.damage.due(self._sim_ns):
                 self._apply_damage(event.rotor, event.fraction)
+            self._check_box()
         return now
+
+    def _check_box(self) -> None:
+        """Stop the simulation once the vehicle is out of the scenario's ``stop_box_m``."""
+        start, box = self._stop_box
+        st = self.plant.state
+        if box is not None and not self.diverged and left_box(st.position, st.velocity, start,
+                                                              box):
+            self.diverged = True
+            self.get_logger().error(
+                f'the vehicle left the stop box ({box:g} m around {list(start)}) at '
+                f'{self._sim_ns * 1e-9:.2f} s, at {np.round(st.position, 2).tolist()} m: the '
+                'simulated flight has diverged and stops there')
 
     def _apply_damage(self, rotor: int, fraction: float) -> None:
         self.mixer.set_damage(rotor, fraction)
@@ -534,6 +553,8 @@ class PlantNode(Node):
             'cable': self.plant.cable_mode, 'vehicle': self.plant.vehicle_mode, **extra}
         if self.plant.crashed:
             return 2, 'vehicle crashed into the floor', values
+        if self.diverged:
+            return 2, 'diverged: the vehicle left the stop box, the simulation has stopped', values
         return 0, 'flying' if flying else 'waiting for the first command', values
 
     def close(self) -> None:

@@ -37,7 +37,8 @@ from fts_aerial.core.plant import Plant, PlantState
 from fts_aerial.core.so3 import rot_to_quat, rot_z
 from fts_aerial.core.supervisor import Supervisor
 from fts_aerial.core.timing import NS
-from fts_aerial.core.world import DamageSchedule, MocapFrame, MocapSimulator, true_disturbance
+from fts_aerial.core.world import (DamageSchedule, MocapFrame, MocapSimulator, left_box,
+                                   true_disturbance)
 from fts_aerial.sim.scenario import Scenario
 
 __all__ = ['SimLog', 'run_closed_loop', 'initial_state', 'MocapSample']
@@ -57,7 +58,8 @@ class SimLog:
     command is the stale-state failsafe's. ``events`` are the supervisor's log lines (stamp
     [ns], level, text) and the plant's switches (the cable going slack or taut, the payload and
     the vehicle meeting the floor); ``mocap`` the frames delivered (with ``keep_mocap``);
-    ``diverged`` whether the run stopped early on a non-finite state, outside ``stop_box_m`` or
+    ``diverged`` whether the run stopped early on a non-finite state, outside the scenario's
+    ``stop_box_m`` or
     on a crash; ``crashed`` whether the vehicle hit the floor too fast or too tilted.
     """
 
@@ -119,8 +121,7 @@ def initial_state(scenario: Scenario) -> PlantState:
 def run_closed_loop(scenario: Scenario, controller: str | GeometricController, *,
                     duration_s: float | None = None, keep_mocap: bool = False,
                     command_latency_s: float = 0.0,
-                    progress: Callable[[float], None] | None = None,
-                    stop_box_m: float | None = None) -> SimLog:
+                    progress: Callable[[float], None] | None = None) -> SimLog:
     """Fly ``scenario`` with ``controller`` and return the log.
 
     Args:
@@ -131,8 +132,9 @@ def run_closed_loop(scenario: Scenario, controller: str | GeometricController, *
         command_latency_s: the command reaches the rotors this long after the state sample it
             was computed from (the live graph's transport and compute time).
         progress: called now and then with the fraction done.
-        stop_box_m: stop early, with ``log.diverged`` set, once the vehicle's state is not
-            finite or it is farther than this from its initial position along any axis [m].
+
+    With ``scenario.stop_box_m`` the run stops early, ``log.diverged`` set, once the vehicle's
+    state is not finite or it is farther than that from its initial position along an axis.
     """
     veh = scenario.vehicle
     ctrl = controller if isinstance(controller, GeometricController) else \
@@ -319,7 +321,8 @@ def run_closed_loop(scenario: Scenario, controller: str | GeometricController, *
             if plant.crashed:
                 log.crashed = log.diverged = True
                 break
-        if stop_box_m is not None and _left_box(plant.state, start, stop_box_m):
+        if scenario.stop_box_m is not None and left_box(
+                plant.state.position, plant.state.velocity, start, scenario.stop_box_m):
             log.diverged = True
             break
         if progress is not None and t_ns >= next_report:
@@ -331,13 +334,6 @@ def run_closed_loop(scenario: Scenario, controller: str | GeometricController, *
         log.sortie_failed = sortie.failed if sortie.finished else \
             f'not landed within the time limit ({duration_ns / NS:g} s)'
     return log
-
-
-def _left_box(state: PlantState, start: np.ndarray, box_m: float) -> bool:
-    """Whether the state is not finite or farther than ``box_m`` from ``start`` on an axis."""
-    p = state.position
-    return not (np.all(np.isfinite(p)) and np.all(np.isfinite(state.velocity))
-                and np.all(np.abs(p - start) <= box_m))
 
 
 def _record(log: SimLog, t_ns: int, plant: Plant, est_out: EstimatorOutput, goal: object,

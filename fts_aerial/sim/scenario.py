@@ -43,7 +43,9 @@ class Scenario:
     :class:`~fts_aerial.core.autopilot.AttitudeLoop` (as the MAVLink chain does) instead of
     applying their torque directly. ``ground``: the floor (None: free space);
     ``initial_payload_position_m``: where the payload starts, the cable slack (None: hanging
-    straight below the vehicle, taut). ``sortie``: a whole sortie from the floor, flown with
+    straight below the vehicle, taut). ``stop_box_m``: the flight ends, diverged, once the
+    vehicle is farther than this from its start along an axis [m] (None: never; a campaign's
+    runs carry its ``stop_box_m``). ``sortie``: a whole sortie from the floor, flown with
     the flight phases ``flight`` (the controller file's ``flight:`` section, enabled, with the
     sortie's keys over it), as fts-bringup gives them to the controller node.
     """
@@ -67,6 +69,7 @@ class Scenario:
     attitude_loop: AttitudeLoop | None = None
     ground: GroundParams | None = None
     initial_payload_position_m: tuple[float, float, float] | None = None
+    stop_box_m: float | None = None
     sortie: SortiePlan | None = None
     flight: FlightParams | None = None
     #: the scenario's own file (``source`` also names the overlays)
@@ -76,7 +79,7 @@ class Scenario:
     def world(self) -> 'WorldSpec':
         """The world part: what the plant flies through."""
         return WorldSpec(self.initial_position_m, self.initial_yaw_rad, self.damage, self.mocap,
-                         self.ground, self.initial_payload_position_m)
+                         self.ground, self.initial_payload_position_m, self.stop_box_m)
 
     def with_duration(self, duration_s: float) -> 'Scenario':
         """Same scenario, another duration."""
@@ -89,7 +92,9 @@ class WorldSpec:
     """The scenario's world: initial position (world, m) and yaw [rad], damage, mocap, floor.
 
     ``ground`` None: free space; ``initial_payload_position_m`` None: the payload hangs
-    straight below the vehicle on the taut cable.
+    straight below the vehicle on the taut cable. ``stop_box_m``: the simulated flight ends,
+    diverged, once the vehicle is farther than this from its start along an axis, or its state
+    is not finite (:func:`~fts_aerial.core.world.left_box`; None: never).
     """
 
     initial_position_m: tuple[float, float, float]
@@ -98,6 +103,7 @@ class WorldSpec:
     mocap: MocapModel
     ground: GroundParams | None = None
     initial_payload_position_m: tuple[float, float, float] | None = None
+    stop_box_m: float | None = None
 
     def plant(self, vehicle: VehicleParams) -> Plant:
         """The plant at this world's initial state (at rest).
@@ -119,18 +125,20 @@ FLIGHT_KEYS = ('name', 'vehicle_file', 'gains_file', 'estimator_file', 'controll
 def world_from_fields(f: Fields) -> WorldSpec:
     """The world keys of a ``scenario`` mapping (strict): initial state, damage, mocap.
 
-    ``mocap`` may be left out (a perfect 100 Hz mocap, seed 0); the plant node and
-    ``fts-sim`` both read a scenario through this.
+    ``mocap`` may be left out (a perfect 100 Hz mocap, seed 0), as may ``ground``,
+    ``initial_payload_position_m`` and ``stop_box_m``; the plant node and ``fts-sim`` both read
+    a scenario through this.
     """
     mocap = mocap_model_from_fields(f.sub('mocap')) if f.has('mocap') else MocapModel()
     ground = ground_params_from_fields(f.sub('ground')) if f.has('ground') else None
     payload = f.vector('initial_payload_position_m', 3) if f.has('initial_payload_position_m') \
         else None
+    box = f.number('stop_box_m', positive=True) if f.has('stop_box_m') else None
     return WorldSpec(
         initial_position_m=f.vector('initial_position_m', 3),  # type: ignore[arg-type]
         initial_yaw_rad=f.number('initial_yaw_rad'),
         damage=damage_events_from_fields(f.sub('damage')), mocap=mocap, ground=ground,
-        initial_payload_position_m=payload)  # type: ignore[arg-type]
+        initial_payload_position_m=payload, stop_box_m=box)  # type: ignore[arg-type]
 
 
 def _controller_mapping(path: Path, overlays: Sequence[str | Path]) -> dict[str, Any]:
@@ -261,8 +269,10 @@ def load_scenario(name_or_path: str | Path, overlays: Sequence[str | Path] = ())
         estimator_file=None if estimator_file is None else str(estimator_file),
         supervisor=settings.supervisor, controller_file=str(controller_file), attitude_loop=loop,
         ground=world.ground, initial_payload_position_m=world.initial_payload_position_m,
-        sortie=sortie, flight=None if sortie is None else _sortie_flight(
-            controller_file, overlays, sortie, vehicle.cable_length_m), path=str(path))
+        stop_box_m=world.stop_box_m, sortie=sortie,
+        flight=None if sortie is None else _sortie_flight(controller_file, overlays, sortie,
+                                                          vehicle.cable_length_m),
+        path=str(path))
     try:
         world.plant(vehicle)
     except ValueError as exc:
