@@ -657,6 +657,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.realtime:
         print(f'  real-time: SCHED_FIFO for '
               f'{", ".join(s.name for s in specs if s.name in RT_PRIORITY)}', flush=True)
+    if any(s.name == 'plant' for s in specs):  # the simulated mocap's noise is the scenario's
+        from fts_aerial.core.estimator import noise_advice
+        advice = noise_advice(scenario.mocap.position_noise_std_m, scenario.estimator)
+        if advice is not None:
+            print(f'  warning: {advice}', flush=True)
     status = Status(goal)
     children: list[Child] = []
     interrupted = False

@@ -38,9 +38,9 @@ from typing import Any, Callable, Sequence
 
 from fts_aerial.core.preflight import (LinkSettings, NodeReport, PoseSample, PreflightParams,
                                        Row, ThrustInputs, Verdict, controller_row,
-                                       estimator_row, frame_rows, link_rows, overall,
-                                       preflight_params_from_mapping, report_json, stream_rows,
-                                       table, thrust_row)
+                                       estimator_row, frame_rows, link_rows, noise_row,
+                                       overall, preflight_params_from_mapping, report_json,
+                                       stream_rows, table, thrust_row)
 
 __all__ = ['PreflightPlan', 'Watch', 'main', 'plan_check', 'run_check']
 
@@ -204,6 +204,7 @@ class Watch:
         rows = stream_rows('quad pose', QUAD_TOPIC, self.quad, w, p)
         rows += stream_rows('payload pose', PAYLOAD_TOPIC, self.payload, w, p)
         rows += frame_rows(self.quad, self.payload, p)
+        rows.append(noise_row(self.quad, self.reports['/fts/estimator']))
         rows.append(estimator_row(self.reports['/fts/estimator'], w))
         rows.append(controller_row(self.reports['/fts/controller'], w,
                                    p.max_failsafe_commands))

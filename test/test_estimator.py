@@ -3,8 +3,9 @@
 import numpy as np
 import pytest
 
-from fts_aerial.core.estimator import (AlphaBetaTracker, Estimator, EstimatorParams, Rejection,
-                                       SwingStatus, swing_from_positions)
+from fts_aerial.core.estimator import (NOISE_FREE_LIMIT_M, AlphaBetaTracker, Estimator,
+                                       EstimatorParams, Rejection, SwingStatus, noise_advice,
+                                       position_noise_std_m, swing_from_positions)
 from fts_aerial.core.plant import payload_offset
 from fts_aerial.core.timing import NS
 
@@ -118,3 +119,40 @@ def test_payload_of_another_frame_is_not_paired():
     out = est.add_quad_pose(5 * dt, [0.05, 0, 2.0], Q_LEVEL)
     assert out.swing_status is SwingStatus.PREDICTED
     np.testing.assert_allclose(out.state.swing, 0.0, atol=1e-12)
+
+
+def _manoeuvre(n=900, period_s=0.01):
+    """Stamps [ns] and positions [m] of a climb at constant jerk (its third differences are one
+    constant) with a sudden stop half way (a few third differences off it)."""
+    t = np.arange(n) * period_s
+    x = np.stack([0.2 * t ** 3 / 6.0, np.sin(t), 1.5 + 0.1 * t], axis=1)
+    x[n // 2:, 0] = x[n // 2, 0]
+    return [int(round(v * NS)) for v in t], x
+
+
+def test_position_noise_from_third_differences_is_the_white_noise_std():
+    stamps, x = _manoeuvre()
+    rng = np.random.default_rng(11)
+    for sigma in (1e-5, 5e-5, 5e-4):
+        noisy = x + rng.normal(0.0, sigma, x.shape)
+        # Var(d3) = 20 sigma^2; 2700 third differences: the MAD's spread is a few per cent
+        assert position_noise_std_m(stamps, [tuple(p) for p in noisy]) == \
+            pytest.approx(sigma, rel=0.08)
+    # the manoeuvre alone has no noise (sin's third difference is 1e-6 of the 10 ms steps)
+    assert position_noise_std_m(stamps, [tuple(p) for p in x]) < 1e-6
+    # a lost frame: the runs across the gap are left out, not read as noise
+    gap = stamps[:300] + stamps[305:]
+    kept = np.concatenate([x[:300], x[305:]]) + rng.normal(0.0, 5e-5, (len(gap), 3))
+    assert position_noise_std_m(gap, [tuple(p) for p in kept]) == pytest.approx(5e-5, rel=0.1)
+    assert position_noise_std_m(stamps[:10], [tuple(p) for p in x[:10]]) is None
+
+
+def test_noise_advice_only_for_plain_differences_over_real_noise():
+    plain = EstimatorParams(cable_length_m=1.0)
+    lab = EstimatorParams(cable_length_m=1.0, position_alpha=0.3, position_beta=0.05)
+    advice = noise_advice(5e-4, plain)
+    assert advice is not None and '0.500 mm of noise' in advice
+    assert 'params/estimator_lab.yaml' in advice and 'tuned for noise-free input' in advice
+    assert noise_advice(5e-4, lab) is None
+    assert noise_advice(NOISE_FREE_LIMIT_M, plain) is None
+    assert noise_advice(0.0, plain) is None

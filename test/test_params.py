@@ -123,3 +123,18 @@ def test_bad_scenario_is_one_line_naming_file_and_key(tmp_path, change, key):
 def test_unknown_scenario_name():
     with pytest.raises(ParamsError, match='no such scenario'):
         load_scenario('no_such_scenario')
+
+
+def test_fts_sim_warns_when_plain_differences_meet_the_scenarios_mocap_noise(tmp_path, capsys):
+    from fts_aerial.sim.cli import main
+    noise = tmp_path / 'noise.yaml'
+    noise.write_text('/fts/plant:\n  ros__parameters:\n    scenario:\n      mocap:\n'
+                     '        position_noise_std_m: 0.0005\n')
+    assert main(['flight_blade_damage', '--duration', '0.2', '--params', str(noise)]) == 0
+    err = capsys.readouterr().err
+    assert 'fts-sim: warning: the estimator differentiates plainly' in err
+    assert '0.500 mm of noise' in err and 'params/estimator_lab.yaml' in err
+    # the lab's noise file brings its trackers: no warning; nor without noise
+    for extra in (['--params', str(PARAMS / 'mocap_noise_lab.yaml')], []):
+        assert main(['flight_blade_damage', '--duration', '0.2', *extra]) == 0
+        assert 'warning' not in capsys.readouterr().err

@@ -19,13 +19,14 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 from live_helpers import loaded_host_preflight, wait_for
 
 from fts_aerial.core.params import ParamsError
 from fts_aerial.core.preflight import (LinkSettings, NodeReport, PoseSample, PreflightParams,
                                        ThrustInputs, Verdict, controller_row, estimator_row,
-                                       frame_rows, link_rows, overall,
+                                       frame_rows, link_rows, noise_row, overall,
                                        preflight_params_from_mapping, report_json, stream_rows,
                                        table, thrust_row)
 
@@ -158,6 +159,26 @@ def test_estimator_row():
     assert row.verdict is Verdict.NO_GO and '250 non unit quaternion' in row.seen
     slack = _report(1, 'slack cable', state_rate_hz=100.0)
     assert estimator_row([slack], 3.0).verdict is Verdict.WARN
+
+
+def test_noise_row_warns_where_plain_differences_meet_real_noise():
+    plain = [_report(0, 'ok', position_alpha=1.0, position_beta=1.0)]
+    quiet = _stream()
+    row = noise_row(quiet, plain)
+    assert row.verdict is Verdict.GO and row.seen == \
+        'position noise 0.000 mm, plain differences (alpha = beta = 1)'
+    rng = np.random.default_rng(2)
+    noisy = [s._replace(position_m=tuple(np.add(s.position_m, rng.normal(0.0, 5e-4, 3))))
+             for s in quiet]
+    row = noise_row(noisy, plain)
+    assert row.verdict is Verdict.WARN and 'estimator_lab.yaml' in row.fix, row
+    measured = float(row.seen.split()[2])
+    assert measured == pytest.approx(0.5, rel=0.15)  # [mm], from 300 frames
+    lab = [_report(0, 'ok', position_alpha=0.3, position_beta=0.05)]
+    row = noise_row(noisy, lab)
+    assert row.verdict is Verdict.GO and 'smoothing tracker (alpha 0.3, beta 0.05)' in row.seen
+    assert noise_row(noisy, []).verdict is Verdict.NOT_CHECKED
+    assert noise_row(quiet[:3], plain).verdict is Verdict.NOT_CHECKED
 
 
 def test_controller_row():

@@ -33,7 +33,18 @@ from fts_aerial.core.vec3 import Mat3, Vec3
 __all__ = ['estimator_params_from_mapping', 'swing_from_positions', 'swing_angles',
            'alpha_beta_step', 'AlphaBetaTracker',
            'EstimatorParams', 'Estimator',
-           'SwingStatus', 'Rejection', 'EstimatorOutput']
+           'SwingStatus', 'Rejection', 'EstimatorOutput', 'NOISE_FREE_LIMIT_M',
+           'position_noise_std_m', 'differences_plainly', 'noise_advice']
+
+#: Position noise [m, one standard deviation] above which the plain backward differences of
+#: alpha = beta = 1 (params/estimator.yaml: tuned for the paper's noise-free simulations) spoil
+#: the derivative terms and the FTDO. flight_blade_damage (fts-sim, proposed) with white
+#: position noise ends this far from its goal with plain differences: noise-free 0.07 mm,
+#: 0.01 mm 2.5 mm, 0.05 mm 7.9 mm, 0.5 mm 42 mm; with estimator_lab.yaml's trackers 0.13, 0.16
+#: (0.05 mm) and 4.0 mm (0.5 mm).
+NOISE_FREE_LIMIT_M = 1e-5
+#: sum of the squared weights (1, -3, 3, -1) of a third difference: Var = 20 sigma^2
+_D3_GAIN = 20.0
 
 
 def swing_from_positions(quad_position: Vec3, payload_position: Vec3
@@ -138,6 +149,59 @@ class EstimatorParams:
     gyro_timeout_s: float = 0.05
     angular_velocity_filter_s: float = 0.01
     pairing_tolerance_s: float = 0.004
+
+
+def position_noise_std_m(stamps_ns: Sequence[int], positions_m: Sequence[Vec3]
+                         ) -> float | None:
+    """The white noise on a stream of mocap positions [m, one standard deviation per axis].
+
+    Third differences d = x[k+3] - 3 x[k+2] + 3 x[k+1] - x[k] of four consecutive frames on a
+    uniform grid (each interval within 10 % of the median one) take out the motion up to a
+    constant jerk and leave Var(d) = 20 sigma^2 of white noise; sigma = 1.4826 MAD(d) / sqrt(20)
+    over every axis, so that a manoeuvre's few large values do not count. None with fewer than
+    20 such runs.
+    """
+    if len(stamps_ns) < 4:
+        return None
+    steps = sorted(b - a for a, b in zip(stamps_ns, stamps_ns[1:]))
+    period = steps[len(steps) // 2]
+    if period <= 0:
+        return None
+    uniform = [abs((b - a) - period) <= 0.1 * period for a, b in zip(stamps_ns, stamps_ns[1:])]
+    d3: list[float] = []
+    for k in range(len(positions_m) - 3):
+        if uniform[k] and uniform[k + 1] and uniform[k + 2]:
+            p0, p1, p2, p3 = positions_m[k:k + 4]
+            for axis in range(3):
+                value = p3[axis] - 3.0 * p2[axis] + 3.0 * p1[axis] - p0[axis]
+                if math.isfinite(value):
+                    d3.append(value)
+    if len(d3) < 60:
+        return None
+    d3.sort()
+    median = d3[len(d3) // 2]
+    mad = sorted(abs(v - median) for v in d3)[len(d3) // 2]
+    return 1.4826 * mad / math.sqrt(_D3_GAIN)
+
+
+def differences_plainly(params: 'EstimatorParams') -> bool:
+    """Whether the position tracker is the plain backward difference (alpha = beta = 1)."""
+    return params.position_alpha == 1.0 and params.position_beta == 1.0
+
+
+def noise_advice(noise_std_m: float, params: 'EstimatorParams') -> str | None:
+    """What to say of ``noise_std_m`` [m] of position noise to an estimator with ``params``.
+
+    None when they suit each other, else why not and what to do.
+    """
+    if noise_std_m <= NOISE_FREE_LIMIT_M or not differences_plainly(params):
+        return None
+    return (f'the estimator differentiates plainly (estimator.position_alpha = position_beta '
+            f'= 1: tuned for noise-free input) but the mocap positions carry '
+            f'{noise_std_m * 1e3:.3f} mm of noise (above {NOISE_FREE_LIMIT_M * 1e3:g} mm): the '
+            f'derivative terms and the FTDO will be noisy (flight_blade_damage ends 4 cm from '
+            f'its goal with 0.5 mm); fly with the smoothing trackers of '
+            f'params/estimator_lab.yaml (--params), or set estimator.position_alpha/beta')
 
 
 def estimator_params_from_mapping(mapping: dict, cable_length_m: float,

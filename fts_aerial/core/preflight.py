@@ -18,6 +18,10 @@ Rows (docs/preflight.md has the table of a good run and of each injected failure
   height* (z above ``floor_z_m`` - ``height_tolerance_m``, world ENU, z up), *payload*
   (hanging: | |gamma_p - gamma| - l | at most ``cable_tolerance_m``, below the vehicle; or
   resting on the floor, z within ``rest_height_m`` of it, within l + ``cable_tolerance_m``);
+- *mocap noise*: the white noise on the quad's positions (third differences,
+  :func:`~fts_aerial.core.estimator.position_noise_std_m`) against the estimator's tracker (its
+  /diagnostics): a warning where plain differences meet noise above
+  :data:`~fts_aerial.core.estimator.NOISE_FREE_LIMIT_M`;
 - the estimator and the controller on /diagnostics (present, level ok or warn, no input
   rejected and no non-finite command during the check);
 - for a graph with the MAVLink bridge, from the bridge's /diagnostics: *MAVLink link*
@@ -36,12 +40,14 @@ from dataclasses import asdict, dataclass
 from enum import StrEnum
 from typing import Any, Mapping, NamedTuple, Sequence
 
+from fts_aerial.core.estimator import (EstimatorParams, differences_plainly, noise_advice,
+                                       position_noise_std_m)
 from fts_aerial.core.params import Fields, ParamsError
 from fts_aerial.core.timing import NS
 
 __all__ = ['Verdict', 'Row', 'PreflightParams', 'preflight_params_from_mapping', 'PoseSample',
            'NodeReport', 'LinkSettings', 'ThrustInputs', 'stream_rows', 'frame_rows',
-           'estimator_row', 'controller_row', 'link_rows', 'thrust_row', 'overall',
+           'noise_row', 'estimator_row', 'controller_row', 'link_rows', 'thrust_row', 'overall',
            'table', 'report_json']
 
 
@@ -384,6 +390,31 @@ def _node_missing(check: str, node: str, window_s: float) -> Row:
 
 def _level_verdict(level: int) -> Verdict:
     return Verdict.GO if level == 0 else Verdict.WARN if level == 1 else Verdict.NO_GO
+
+
+def noise_row(quad: Sequence[PoseSample], reports: Sequence[NodeReport]) -> Row:
+    """The quad's position noise against the estimator's tracker.
+
+    The tracker is the last report's ``position_alpha`` and ``position_beta``: warn where plain
+    differences meet real noise.
+    """
+    check = 'mocap noise'
+    noise = position_noise_std_m([s.stamp_ns for s in quad], [s.position_m for s in quad])
+    if noise is None:
+        return Row(check, Verdict.NOT_CHECKED, 'too few consecutive quad poses to measure it')
+    seen = f'position noise {noise * 1e3:.3f} mm'
+    values = reports[-1].values if reports else {}
+    alpha, beta = _number(values, 'position_alpha'), _number(values, 'position_beta')
+    if alpha is None or beta is None:
+        return Row(check, Verdict.NOT_CHECKED, f'{seen}; the estimator did not report its '
+                   'tracker (see the estimator row)')
+    params = EstimatorParams(cable_length_m=1.0, position_alpha=alpha, position_beta=beta)
+    tracker = 'plain differences (alpha = beta = 1)' if differences_plainly(params) else \
+        f'smoothing tracker (alpha {alpha:g}, beta {beta:g})'
+    advice = noise_advice(noise, params)
+    if advice is not None:
+        return Row(check, Verdict.WARN, f'{seen}, {tracker}', advice)
+    return Row(check, Verdict.GO, f'{seen}, {tracker}')
 
 
 def estimator_row(reports: Sequence[NodeReport], window_s: float) -> Row:

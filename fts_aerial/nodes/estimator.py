@@ -164,7 +164,10 @@ class EstimatorNode(Node):
             'rejected_non_unit_quaternion': rej[Rejection.NON_UNIT_QUATERNION],
             'rejected_stamp_not_increasing': rej[Rejection.STAMP_NOT_INCREASING],
             'rejected_malformed': self._inputs.total_rejected,
-            'restarts_after_dropout': self.core.restarts}
+            'restarts_after_dropout': self.core.restarts,
+            # the tracker, for the pre-flight check's mocap noise row
+            'position_alpha': self.core.params.position_alpha,
+            'position_beta': self.core.params.position_beta}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

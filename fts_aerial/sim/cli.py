@@ -58,6 +58,10 @@ def simulate(scenario_name: str, controllers: Sequence[str], *, duration: float 
             raise ParamsError('--duration', 'duration', f'must be > 0, got {duration}')
         scenario = scenario.with_duration(duration)
     records, runs = [], []
+    from fts_aerial.core.estimator import noise_advice
+    advice = noise_advice(scenario.mocap.position_noise_std_m, scenario.estimator)
+    if progress and advice is not None:
+        print(f'fts-sim: warning: {advice}', file=sys.stderr)
     live = progress and sys.stderr.isatty()
     for name in controllers:
         def report(frac: float, name: str = name) -> None:
