@@ -32,10 +32,16 @@ SPEC = ''  # the short campaign file, set by the module's first fixture
 
 
 def short_spec(folder: Path) -> str:
-    """The built-in damage envelope with 8 s flights, as a campaign file in ``folder``."""
+    """The built-in damage envelope with 8 s flights, as a campaign file in ``folder``.
+
+    Its runs go straight to the mixer (the envelope's PX4 attitude loop left out): these tests
+    hold the engines, the store and the kernel to each other, and the scalar runner flies the
+    direct chain in half the time.
+    """
     text = (ROOT / 'params' / 'campaigns' / 'damage_envelope.yaml').read_text()
     for old, new in (('name: damage_envelope', f'name: {NAME}'),
                      ('duration_s: 20.0', 'duration_s: 8.0'),
+                     (', ../attitude_loop_px4.yaml]', ']'),
                      ('../flight_blade_damage.yaml', str(ROOT / 'params' /
                                                          'flight_blade_damage.yaml')),
                      ('../mocap_noise_lab.yaml', str(ROOT / 'params' / 'mocap_noise_lab.yaml'))):
@@ -146,6 +152,9 @@ def test_summary_keys_and_totals(clean, campaign):
     assert summary['campaign'] == NAME and summary['runs'] == LIMIT
     assert summary['engine'] == 'local' and summary['workers'] == 2
     assert summary['kernel'] == 'scalar'
+    assert summary['attitude_chain'] == "direct: the controller's thrust and torque straight " \
+        'to the mixer'  # short_spec leaves the PX4 loop out
+    assert "controller to rotors: direct: the controller's thrust" in stderr
     durations = [campaign.scenario(r).duration_s for r in campaign.runs[:LIMIT]]
     assert summary['scenario_seconds'] == pytest.approx(sum(durations))
     assert summary['throughput_scenario_s_per_s'] == pytest.approx(
@@ -340,7 +349,9 @@ def test_summary_table_ii_and_damage_envelope():
 
     class Campaign:
         def __init__(self, name, runs):
+            from types import SimpleNamespace
             self.name, self.runs = name, runs
+            self.base = SimpleNamespace(attitude_loop=None)
 
     def row(case, controller, seed, d1, d2, recovered, e_z=0.01):
         return {'run_id': f'{case}/{controller}/{d1}/{d2}/s{seed}', 'case': case,

@@ -71,6 +71,16 @@ def test_damage_envelope_run_count_in_closed_form():
     assert values == [round(0.05 * k, 12) for k in range(13)] and values[3] == 0.15
 
 
+def test_both_builtin_campaigns_fly_through_the_px4_attitude_loop():
+    from fts_aerial.campaign.summary import attitude_chain
+    envelope, paper = load_campaign('damage_envelope'), load_campaign('paper_experiment')
+    assert envelope.base.attitude_loop is not None
+    assert envelope.base.attitude_loop == paper.base.attitude_loop
+    assert attitude_chain(envelope) == attitude_chain(paper) == (
+        'px4: attitude and rate loops at 500 Hz, tilt limit 35 deg, hover thrust model (hover '
+        'throttle 0.5)')
+
+
 def test_enumeration_order_cases_controllers_grid_seeds(tmp_path):
     c = load_campaign(_write(tmp_path))
     assert [r.run_id for r in c.runs] == [

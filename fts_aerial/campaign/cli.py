@@ -217,8 +217,10 @@ def _campaign(args: argparse.Namespace) -> int:
         took = warm_up()  # compiled once here; the workers load it from numba's cache
         if took > 2.0:
             _say(args.quiet, f'compiled the flight kernel in {took:.0f} s (cached for later)')
+    from fts_aerial.campaign.summary import attitude_chain
     _say(args.quiet, f'{campaign.name}: {len(runs)} runs ({len(runs) - len(todo)} already in '
-         f'{out}), {engine.describe()}, {kernel} kernel')
+         f'{out}), {engine.describe()}, {kernel} kernel; controller to rotors: '
+         f'{attitude_chain(campaign)}')
     progress = Progress(len(runs), len(runs) - len(todo), campaign.name, quiet=args.quiet)
 
     def persist(chunk: Any, rows: list[dict]) -> None:

@@ -2,7 +2,10 @@
 
 Top-level keys, exactly: ``campaign``, ``runs``, ``scenario_seconds``, ``wall_s``,
 ``throughput_scenario_s_per_s`` (scenario seconds flown per wall-clock second), ``engine``
-(``local`` or ``dask``), ``workers`` and ``cases``: ``cases[case][controller]`` holds ``runs``,
+(``local`` or ``dask``), ``workers``, ``kernel`` (``compiled`` or ``scalar``),
+``attitude_chain`` (what stands between the controller and the rotors: ``px4: ...``, the PX4
+attitude loop of ``scenario.attitude_loop``, or ``direct: ...``) and ``cases``:
+``cases[case][controller]`` holds ``runs``,
 ``recovered_fraction``, ``recovered_alt_mae_fraction``, ``diverged_fraction`` and the
 ``median`` and ``p95`` (95th percentile, linear interpolation) of every metric column of
 runs.parquet, over the runs where it is defined (null where it never is).
@@ -31,10 +34,10 @@ from fts_aerial.campaign.store import write_json_atomic
 
 __all__ = ['SUMMARY_KEYS', 'TABLE_II', 'TABLE_II_CASE', 'PAPER_CAMPAIGN', 'summarize',
            'write_summary', 'metric_columns', 'damage_columns', 'damage_level',
-           'scenario_seconds']
+           'scenario_seconds', 'attitude_chain']
 
 SUMMARY_KEYS = ('campaign', 'runs', 'scenario_seconds', 'wall_s', 'throughput_scenario_s_per_s',
-                'engine', 'workers', 'kernel', 'cases')
+                'engine', 'workers', 'kernel', 'attitude_chain', 'cases')
 
 PAPER_CAMPAIGN = 'paper_experiment'
 TABLE_II_CASE = 'fig7d_one'
@@ -130,6 +133,13 @@ def _damage_envelope(rows: Sequence[Mapping[str, Any]], columns: Sequence[str]
                               for level in levels]}
 
 
+def attitude_chain(campaign: Any) -> str:
+    """What flies between the controller and the rotors in every run of ``campaign``."""
+    from fts_aerial.core.autopilot import DIRECT_CHAIN
+    loop = campaign.base.attitude_loop
+    return DIRECT_CHAIN if loop is None else loop.describe()
+
+
 def scenario_seconds(campaign: Any, runs: Sequence[Any]) -> float:
     """Scenario time of ``runs`` as the campaign sets it (a diverged run counts in full) [s]."""
     return float(sum(campaign.scenario(run).duration_s for run in runs))
@@ -180,6 +190,7 @@ def summarize(campaign: Any, rows: Sequence[Mapping[str, Any]], *, scenario_s: f
         'engine': str(engine),
         'workers': int(workers),
         'kernel': str(kernel),
+        'attitude_chain': attitude_chain(campaign),
         'cases': cases,
     }
 

@@ -23,7 +23,8 @@ from fts_aerial.core.jit import jitable
 from fts_aerial.core.params import Fields, ParamsError
 from fts_aerial.core.vec3 import Mat3, Vec3
 
-__all__ = ['AutopilotGains', 'AttitudeRateController', 'AttitudeLoop', 'THRUST_HOVER',
+__all__ = ['AutopilotGains', 'AttitudeRateController', 'AttitudeLoop', 'DIRECT_CHAIN',
+           'THRUST_HOVER',
            'THRUST_QUADRATIC', 'thrust_normalise', 'thrust_newtons', 'limit_tilt',
            'rate_loop_torque', 'attitude_loop_from_fields']
 
@@ -161,6 +162,17 @@ class AttitudeLoop:
     def period_ns(self) -> int:
         """Autopilot period [ns]."""
         return int(round(1e9 / self.rate_hz))
+
+    def describe(self) -> str:
+        """One line for a summary: the chain this loop stands for."""
+        model = 'hover' if self.thrust_model == THRUST_HOVER else 'quadratic'
+        return (f'px4: attitude and rate loops at {self.rate_hz:g} Hz, tilt limit '
+                f'{math.degrees(self.tilt_max_rad):g} deg, {model} thrust model '
+                f'(hover throttle {self.hover_throttle:g})')
+
+
+#: the chain of a scenario without ``attitude_loop``
+DIRECT_CHAIN = "direct: the controller's thrust and torque straight to the mixer"
 
 
 def attitude_loop_from_fields(f: Fields) -> AttitudeLoop:

@@ -4,14 +4,14 @@
 # from 0 to 0.6), of two adjacent rotors or of two opposite rotors (each from 0 to 0.45) are
 # cut, in steps of 0.05. Every controller, 3 noise seeds per damage: 3 x 3 x (13 + 100 + 100)
 # = 1917 runs of 20 s. Rotors are numbered as the mixer of Remark 2 (1-2 adjacent, 1-3
-# opposite). The offline runner has no PX4-style attitude loop between the controller and the
-# rotors yet (see paper_experiment.yaml).
+# opposite). The commands reach the rotors through PX4's attitude loop, as in the lab and in
+# paper_experiment.yaml (attitude_loop_px4.yaml; summary.json's attitude_chain says so).
 /**:
   ros__parameters:
     campaign:
       name: damage_envelope
       scenario_file: ../flight_blade_damage.yaml   # its damage is replaced by each case's
-      params_files: [../mocap_noise_lab.yaml]
+      params_files: [../mocap_noise_lab.yaml, ../attitude_loop_px4.yaml]
       duration_s: 20.0
       initial_position_m: [0.0, 0.0, 1.5]
       goal_m: [0.0, 0.0, 1.5]
