@@ -37,7 +37,8 @@ __all__ = ['P_ENU_NED', 'F_FLU_FRD', 'rotation_enu_to_ned', 'rotation_ned_to_enu
            'encode_attitude_target', 'encode_attitude_target_floats',
            'decode_attitude_target', 'TYPE_MASKS',
            'PX4_MAIN_MODE_OFFBOARD', 'px4_custom_mode', 'attitude_from_quaternion_msg',
-           'limit_tilt']
+           'limit_tilt', 'attitude_quaternion_fields', 'attitude_euler_fields',
+           'local_position_ned_fields', 'heading_deg']
 
 P_ENU_NED = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
 F_FLU_FRD = np.diag([1.0, -1.0, -1.0])
@@ -251,3 +252,29 @@ def attitude_quaternion_fields(rotation_enu: np.ndarray, omega_flu: np.ndarray
     """R (FLU -> ENU), Omega FLU -> ATTITUDE_QUATERNION q1..q4 and roll/pitch/yaw speed."""
     q = rot_to_quat(rotation_enu_to_ned(rotation_enu))
     return [float(v) for v in q], [float(v) for v in rates_flu_to_frd(omega_flu)]
+
+
+def attitude_euler_fields(rotation_enu: np.ndarray) -> tuple[float, float, float]:
+    """R (FLU -> ENU) -> ATTITUDE's roll, pitch, yaw [rad].
+
+    The Z-Y-X (yaw, pitch, roll) angles of R_ned (FRD -> NED), yaw in (-pi, pi], as PX4 fills
+    ATTITUDE.
+    """
+    r = rotation_enu_to_ned(rotation_enu)
+    roll = math.atan2(r[2, 1], r[2, 2])
+    pitch = -math.asin(max(-1.0, min(1.0, float(r[2, 0]))))
+    yaw = math.atan2(r[1, 0], r[0, 0])
+    return float(roll), float(pitch), float(yaw)
+
+
+def local_position_ned_fields(position_enu: Sequence[float], velocity_enu: Sequence[float]
+                              ) -> tuple[float, ...]:
+    """World ENU position [m] and velocity [m/s] -> LOCAL_POSITION_NED's x, y, z, vx, vy, vz."""
+    p = P_ENU_NED @ np.asarray(position_enu, dtype=float)
+    v = P_ENU_NED @ np.asarray(velocity_enu, dtype=float)
+    return tuple(float(x) for x in (*p, *v))
+
+
+def heading_deg(rotation_enu: np.ndarray) -> int:
+    """VFR_HUD's heading: the compass heading of the nose, 0..359 deg (0 north, 90 east)."""
+    return int(round(math.degrees(attitude_euler_fields(rotation_enu)[2]))) % 360

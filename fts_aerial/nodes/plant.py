@@ -80,6 +80,8 @@ class EmulatorSettings:
     failsafe_descent_fraction: float = 0.1
     autopilot_rate_hz: float = 500.0
     signing_key_file: str = ''
+    battery_voltage_v: float = 16.0  # a 4S LiPo at 4.0 V a cell, as SYS_STATUS reports it
+    battery_remaining_pct: float = 85.0
 
 
 @dataclass(frozen=True)
@@ -151,7 +153,11 @@ def plant_config(params: NodeParameters) -> PlantConfig:
             autopilot_rate_hz=m.number('autopilot_rate_hz', minimum=50.0, maximum=1000.0)
             if m.has('autopilot_rate_hz') else d.autopilot_rate_hz,
             signing_key_file=m.string('signing_key_file') if m.has('signing_key_file')
-            else d.signing_key_file)
+            else d.signing_key_file,
+            battery_voltage_v=m.number('battery_voltage_v', minimum=0.0, maximum=60.0)
+            if m.has('battery_voltage_v') else d.battery_voltage_v,
+            battery_remaining_pct=m.number('battery_remaining_pct', minimum=0.0, maximum=100.0)
+            if m.has('battery_remaining_pct') else d.battery_remaining_pct)
         m.finish()
     if f.has('rotor_damage'):
         f.raw('rotor_damage')  # a runtime parameter (checked when set)
@@ -263,6 +269,8 @@ class PlantNode(Node):
         self.autopilot_dt = 1.0 / m.autopilot_rate_hz
         self.px4 = Px4Emulator(m.url, model, system_id=m.system_id,
                                loss_timeout_s=m.loss_timeout_s,
+                               battery_voltage_v=m.battery_voltage_v,
+                               battery_remaining_pct=m.battery_remaining_pct,
                                signing_key_file=m.signing_key_file or None,
                                logger=self.get_logger(), source=cfg.source,
                                url_key='mavlink.url', key_file_key='mavlink.signing_key_file')
@@ -497,6 +505,12 @@ class PlantNode(Node):
             self.frames.tick()
         if self.px4 is not None:
             self.px4.send_attitude(st.rotation, st.angular_velocity)
+            on_floor = self.plant.vehicle_mode != 'airborne'
+            throttle = self.px4.model.normalise(self._wrench[0]) if self.px4.armed else 0.0
+            self.px4.send_telemetry(time.monotonic(), rotation_enu=st.rotation,
+                                    omega_flu=st.angular_velocity, position_enu=st.position,
+                                    velocity_enu=st.velocity, throttle=throttle,
+                                    on_floor=on_floor)
         if self._start_ns is None:
             return  # ground truth only from take-off on: t = 0 of a bag is the flight's start
         # ground truth of this frame (stamped with it) leaves TRUTH_DELAY_S after the frame's

@@ -3,16 +3,20 @@
 It listens (``udpin:HOST:PORT``), decodes SET_ATTITUDE_TARGET (NED/FRD back to ENU/FLU through
 ``msg_adapters.mavlink``), honours arm/disarm (MAV_CMD_COMPONENT_ARM_DISARM) and the OFFBOARD
 mode switch (MAV_CMD_DO_SET_MODE, custom main mode 6) with COMMAND_ACK, sends HEARTBEAT as a
-PX4 quadrotor with its armed state and mode, and ATTITUDE_QUATERNION when its owner asks. Like
-PX4 it refuses OFFBOARD unless setpoints are streaming, and after ``loss_timeout_s`` without
-setpoints in OFFBOARD it fails safe (level attitude, descending; reported as AUTO.LAND).
+PX4 quadrotor with its armed state and mode, ATTITUDE_QUATERNION and ATTITUDE with each of its
+owner's frames, and the telemetry a ground station shows at the rates PX4 streams it on an
+onboard link (:data:`TELEMETRY_RATES_HZ`): SYS_STATUS (sensors, pre-arm check, battery),
+EXTENDED_SYS_STATE (landed state), BATTERY_STATUS, LOCAL_POSITION_NED and VFR_HUD. So
+QGroundControl or MAVSDK show it as they show a PX4. Like PX4 it refuses OFFBOARD unless
+setpoints are streaming, and after ``loss_timeout_s`` without setpoints in OFFBOARD it fails safe
+(level attitude, descending; reported as AUTO.LAND).
 
 With a signing key every outgoing message is signed and unsigned, wrongly signed and replayed
 incoming messages are rejected (pymavlink's MAVLink 2 signing: signature and per-stream
 timestamp checks), and counted.
 
-No ROS here: the plant node drives it (heartbeat timer, attitude at its mocap rate, the
-autopilot reading :meth:`Px4Emulator.setpoint`), and a test can drive it directly. The
+No ROS here: the plant node drives it (heartbeat timer, attitude and telemetry at its mocap
+rate, the autopilot reading :meth:`Px4Emulator.setpoint`), and a test can drive it directly. The
 constructor opens nothing; :meth:`Px4Emulator.open` opens the link and starts its receive
 thread, which only records what arrives.
 """
@@ -22,14 +26,14 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any, NamedTuple, Protocol
 
 import numpy as np
 
 from msg_adapters import mavlink as mav_adapter
 from msg_adapters.mavlink_link import MavlinkLink
 
-__all__ = ['Px4Emulator', 'Setpoint']
+__all__ = ['Px4Emulator', 'Setpoint', 'VehicleReport', 'TELEMETRY_RATES_HZ']
 
 MAV_TYPE_QUADROTOR = 2
 MAV_AUTOPILOT_PX4 = 12
@@ -43,6 +47,21 @@ MAV_RESULT_UNSUPPORTED = 3
 PX4_MAIN_MODE_POSCTL = 3
 PX4_MAIN_MODE_AUTO = 4
 PX4_SUB_MODE_AUTO_LAND = 6
+MAV_LANDED_STATE_ON_GROUND, MAV_LANDED_STATE_IN_AIR, MAV_LANDED_STATE_LANDING = 1, 2, 4
+MAV_BATTERY_FUNCTION_ALL, MAV_BATTERY_TYPE_LIPO, MAV_BATTERY_CHARGE_STATE_OK = 1, 1, 1
+#: SYS_STATUS sensor bits a PX4 quadrotor in a mocap lab reports present, enabled and healthy:
+#: gyro, accelerometer, magnetometer, barometer, rate / attitude / yaw / altitude / position
+#: control, motor outputs, AHRS, battery and the pre-arm check (MAV_SYS_STATUS_SENSOR)
+SENSORS = (0x1 | 0x2 | 0x4 | 0x8 | 0x400 | 0x800 | 0x1000 | 0x2000 | 0x4000 | 0x8000
+           | 0x200000 | 0x2000000 | 0x10000000)
+BATTERY_CELLS = 4
+
+#: What PX4 streams on an onboard link (mavlink_main.cpp, MAVLINK_MODE_ONBOARD) that a ground
+#: station shows [Hz]. ATTITUDE (PX4: 100 Hz) and ATTITUDE_QUATERNION (PX4: 50 Hz, raised to
+#: the frame rate, 100 Hz, for the bridge's /fts/imu as a lab sets MAV_x_RATE) go with each of
+#: the owner's frames instead; HEARTBEAT at 1 Hz on the owner's timer.
+TELEMETRY_RATES_HZ = {'LOCAL_POSITION_NED': 30.0, 'VFR_HUD': 10.0, 'SYS_STATUS': 5.0,
+                      'EXTENDED_SYS_STATE': 5.0, 'BATTERY_STATUS': 0.5}
 
 
 class Logger(Protocol):
@@ -67,6 +86,21 @@ class Setpoint:
     rx_time: float
 
 
+class VehicleReport(NamedTuple):
+    """What the telemetry reports of the vehicle.
+
+    Attitude (FLU -> ENU), body rates (FLU, rad/s), position (world ENU, m), velocity (world
+    ENU, m/s), normalised thrust [0, 1], and whether it stands on the floor.
+    """
+
+    rotation_enu: np.ndarray
+    omega_flu: np.ndarray
+    position_enu: np.ndarray
+    velocity_enu: np.ndarray
+    throttle: float
+    on_floor: bool
+
+
 class Px4Emulator:
     """MAVLink endpoint of the simulated vehicle.
 
@@ -75,6 +109,8 @@ class Px4Emulator:
         model: newtons <-> normalised thrust, as the bridge's.
         system_id: the vehicle's MAVLink system id (component 1, the autopilot).
         loss_timeout_s: OFFBOARD without a setpoint this long enters the failsafe [s].
+        battery_voltage_v, battery_remaining_pct: what SYS_STATUS and BATTERY_STATUS report
+            (held: no discharge model).
         signing_key_file: the 32-byte key; with it unsigned messages are refused.
         logger: where arming, mode changes and the failsafe are told.
         source, url_key, key_file_key: how a bad URL or key file is named in the error.
@@ -82,6 +118,7 @@ class Px4Emulator:
 
     def __init__(self, url: str, model: mav_adapter.ThrustModel, *, system_id: int,
                  loss_timeout_s: float, signing_key_file: str | Path | None, logger: Logger,
+                 battery_voltage_v: float = 16.0, battery_remaining_pct: float = 85.0,
                  source: str = 'url', url_key: str = 'url',
                  key_file_key: str = 'signing_key_file') -> None:
         self.model = model
@@ -98,6 +135,9 @@ class Px4Emulator:
         self._setpoint: Setpoint | None = None
         self.accepted = 0
         self.invalid = 0
+        self.battery_voltage_v = battery_voltage_v
+        self.battery_remaining_pct = battery_remaining_pct
+        self._due: dict[str, float] = {}  # stream -> when it is next due [monotonic s]
 
     def open(self) -> Px4Emulator:
         """Open the link and start listening; returns the emulator."""
@@ -155,10 +195,69 @@ class Px4Emulator:
                                               self._custom_mode(), 4 if self.armed else 3))
 
     def send_attitude(self, rotation_enu: np.ndarray, omega_flu: np.ndarray) -> None:
-        """ATTITUDE_QUATERNION (NED/FRD)."""
+        """ATTITUDE_QUATERNION and ATTITUDE (NED/FRD) of one instant."""
         q, w = mav_adapter.attitude_quaternion_fields(rotation_enu, omega_flu)
+        euler = mav_adapter.attitude_euler_fields(rotation_enu)
         t = self.link.time_boot_ms()
         self._send(lambda m: m.attitude_quaternion_send(t, *q, *w))
+        self._send(lambda m: m.attitude_send(t, *euler, *w))
+
+    def landed_state(self, on_floor: bool) -> int:
+        """EXTENDED_SYS_STATE's landed state (MAV_LANDED_STATE).
+
+        On the ground when disarmed or standing on the floor, landing in the failsafe's
+        descent, in the air otherwise.
+        """
+        if not self.armed or on_floor:
+            return MAV_LANDED_STATE_ON_GROUND
+        return MAV_LANDED_STATE_LANDING if self.failsafe else MAV_LANDED_STATE_IN_AIR
+
+    def send_telemetry(self, now_s: float, **vehicle: Any) -> list[str]:
+        """Send each stream of :data:`TELEMETRY_RATES_HZ` that is due; the streams sent.
+
+        ``now_s``: monotonic [s]; call it at least at the fastest stream's rate. ``vehicle``:
+        the fields of :class:`VehicleReport`.
+        """
+        report = VehicleReport(**vehicle)
+        sent = []
+        for name, rate_hz in TELEMETRY_RATES_HZ.items():
+            due = self._due.get(name, now_s)
+            if now_s >= due - 1e-4:
+                self._send_stream(name, report)
+                sent.append(name)
+                due += 1.0 / rate_hz
+                if due < now_s:  # behind after a stall: on from now, no burst
+                    due = now_s + 1.0 / rate_hz
+            self._due[name] = due
+        return sent
+
+    def _send_stream(self, name: str, r: VehicleReport) -> None:
+        t = self.link.time_boot_ms()
+        volts = self.battery_voltage_v
+        remaining = int(round(self.battery_remaining_pct))
+        if name == 'SYS_STATUS':
+            self._send(lambda m: m.sys_status_send(
+                SENSORS, SENSORS, SENSORS, 200, int(round(volts * 1e3)), -1, remaining,
+                0, 0, 0, 0, 0, 0))
+        elif name == 'EXTENDED_SYS_STATE':
+            state = self.landed_state(r.on_floor)
+            self._send(lambda m: m.extended_sys_state_send(0, state))
+        elif name == 'BATTERY_STATUS':
+            cell_mv = int(round(volts / BATTERY_CELLS * 1e3))
+            cells = [cell_mv] * BATTERY_CELLS + [0xFFFF] * (10 - BATTERY_CELLS)
+            self._send(lambda m: m.battery_status_send(
+                0, MAV_BATTERY_FUNCTION_ALL, MAV_BATTERY_TYPE_LIPO, 0x7FFF, cells, -1, -1, -1,
+                remaining, 0, MAV_BATTERY_CHARGE_STATE_OK))
+        elif name == 'LOCAL_POSITION_NED':
+            fields = mav_adapter.local_position_ned_fields(r.position_enu, r.velocity_enu)
+            self._send(lambda m: m.local_position_ned_send(t, *fields))
+        elif name == 'VFR_HUD':
+            v = np.asarray(r.velocity_enu, dtype=float)
+            ground = float(np.hypot(v[0], v[1]))
+            heading = mav_adapter.heading_deg(r.rotation_enu)
+            throttle = int(round(100.0 * min(max(r.throttle, 0.0), 1.0)))
+            self._send(lambda m: m.vfr_hud_send(ground, ground, heading, throttle,
+                                                float(r.position_enu[2]), float(v[2])))
 
     def _send(self, write: Any) -> None:
         # udpin learns the peer from its first datagram; until then pymavlink sends nothing
