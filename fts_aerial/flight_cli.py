@@ -7,7 +7,9 @@ controller's std_srvs/Trigger services /fts/flight/takeoff, /fts/flight/land,
 ``fts-flight goto X Y Z`` reads the phase from /fts/flight/phase and, in mission, publishes the
 goal on /fts/goal (frame world, the topic's latched QoS) and waits until the controller
 acknowledged it. ``fts-flight status`` prints one table: the phase, the vehicle position and the
-cable status (from the controller's and the estimator's /diagnostics).
+cable status (from the controller's and the estimator's /diagnostics; it waits for the
+controller up to ``--timeout``, for the estimator at most :data:`OTHER_REPORT_WAIT_S`, and
+shows ``-`` for a node that did not report).
 
 Exit codes: 0 done, 1 refused (the reason printed), 2 bad usage or nothing answering within
 ``--timeout``. Discovery stays on this machine unless ``ROS_AUTOMATIC_DISCOVERY_RANGE`` says
@@ -31,6 +33,8 @@ PROG = 'fts-flight'
 SERVICES = {'takeoff': '/fts/flight/takeoff', 'land': '/fts/flight/land',
             'abort': '/fts/flight/abort'}
 PARAMETER_SERVICE = '/fts/controller/set_parameters'
+#: the nodes report on /diagnostics once a second: a node silent this long is not running [s]
+OTHER_REPORT_WAIT_S = 2.5
 HEIGHT_PARAMETER = 'flight.takeoff_height_m'
 
 
@@ -154,8 +158,11 @@ def _goto(g: _Graph, goal: tuple[float, float, float]) -> int:
     return 0
 
 
-def _diagnostics(g: _Graph, names: Sequence[str]) -> dict[str, dict[str, str]]:
-    """The first /diagnostics report of each node in ``names`` that comes in time."""
+def _diagnostics(g: _Graph, names: Sequence[str], required: str) -> dict[str, dict[str, str]]:
+    """The first /diagnostics report of each node in ``names`` that comes in time.
+
+    ``required`` within the timeout, the others within :data:`OTHER_REPORT_WAIT_S` of the start.
+    """
     from diagnostic_msgs.msg import DiagnosticArray
 
     from fts_aerial.nodes.qos import topic_qos
@@ -168,8 +175,12 @@ def _diagnostics(g: _Graph, names: Sequence[str]) -> dict[str, dict[str, str]]:
 
     sub = g.node.create_subscription(DiagnosticArray, '/diagnostics', take,
                                      topic_qos('/diagnostics'))
-    # the nodes report once a second: wait for every one, at most the timeout
+    # the nodes report once a second: wait for the required one up to the timeout, for the
+    # others as long as a running node takes to report
+    others_until = time.monotonic() + OTHER_REPORT_WAIT_S
     while len(got) < len(names) and g.left_s() > 0:
+        if required in got and time.monotonic() > others_until:
+            break
         g.rclpy.spin_once(g.node, timeout_sec=0.05)
     g.node.destroy_subscription(sub)
     return got
@@ -177,7 +188,7 @@ def _diagnostics(g: _Graph, names: Sequence[str]) -> dict[str, dict[str, str]]:
 
 def _status(g: _Graph) -> int:
     phase = g.phase()
-    reports = _diagnostics(g, ['/fts/controller', '/fts/estimator'])
+    reports = _diagnostics(g, ['/fts/controller', '/fts/estimator'], '/fts/controller')
     ctrl = reports.get('/fts/controller', {})
     est = reports.get('/fts/estimator', {})
     if phase is None and not ctrl:
