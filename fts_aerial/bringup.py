@@ -44,18 +44,18 @@ run's max swing; without it, a busy start-up moved it by up to 1.2 deg. Without 
 for SCHED_FIFO a node says so in its log and runs on under the normal scheduler, and bringup
 prints ``real-time refused for ...``.
 
-Nodes start in the order recorder, plant, estimator, controller, MAVLink bridge (so the bag
-holds everything), each within 20 s, and stop on Ctrl-C or when ``--duration`` is over in the
-order plant, estimator, controller, bridge, recorder: the data sources first, so that the bag
-ends with the flight, the recorder last. The status line (command rate, position error, swing,
-damage) comes from the nodes' /diagnostics: in place on a terminal, else every 5 s. A node that
-dies or does not come up is reported with its exit code and last log lines, and bringup then
-stops the rest and exits 1 (as when the vehicle refuses arming or OFFBOARD). A bad scenario or
-parameter file (one line naming the file and the key) or a non-finite goal: exit code 2. At the
-end it prints the run's metrics from the bag (the same as ``fts-analyze``) and writes
-``DIR/metrics.json`` and ``DIR/run.png``. A Ctrl-C pressed again while the nodes stop does not
-cut their stop short; once they are stopped, one cuts the summary short (exit 130, the bag
-complete).
+The recorder starts first (so the bag holds everything); once it is up the plant, estimator,
+controller and MAVLink bridge start together, each to be up within 60 s. They stop on Ctrl-C or
+when ``--duration`` is over in the order plant, estimator, controller, bridge, recorder: the data
+sources first, so that the bag ends with the flight, the recorder last. The status line (command
+rate, position error, swing, damage) comes from the nodes' /diagnostics: in place on a terminal,
+else every 5 s. A node that dies or does not come up is reported with its exit code and last log
+lines, and bringup then stops the rest and exits 1 (as when the vehicle refuses arming or
+OFFBOARD). A bad scenario or parameter file (one line naming the file and the key) or a
+non-finite goal: exit code 2. At the end it prints the run's metrics from the bag (the same as
+``fts-analyze``) and writes ``DIR/metrics.json`` and ``DIR/run.png``. A Ctrl-C pressed again
+while the nodes stop does not cut their stop short; once they are stopped, one cuts the summary
+short (exit 130, the bag complete).
 """
 
 from __future__ import annotations
@@ -673,30 +673,45 @@ def main(argv: Sequence[str] | None = None) -> int:
     _set_stop_signals(on_signal)
     goal_pub = None
     driver: SortieDriver | None = None
+
+    def spawn(spec: NodeSpec) -> Child:
+        log_path = run_dir / 'logs' / f'{spec.name}.log'
+        log = open(log_path, 'wb')
+        env = dict(os.environ)
+        env.pop(realtime.ENV_PRIORITY, None)
+        if args.realtime and spec.name in RT_PRIORITY:
+            env[realtime.ENV_PRIORITY] = str(RT_PRIORITY[spec.name])
+        proc = subprocess.Popen(spec.command(), stdout=log, stderr=subprocess.STDOUT,
+                                env=env, start_new_session=True)
+        return Child(spec, proc, log_path, log)
+
+    # the recorder first, so that the bag holds everything; then the others together
+    waves = [[s for s in specs if s.name == 'recorder'],
+             [s for s in specs if s.name != 'recorder']]
     try:
-        for spec in specs:
-            log_path = run_dir / 'logs' / f'{spec.name}.log'
-            log = open(log_path, 'wb')
-            env = dict(os.environ)
-            env.pop(realtime.ENV_PRIORITY, None)
-            if args.realtime and spec.name in RT_PRIORITY:
-                env[realtime.ENV_PRIORITY] = str(RT_PRIORITY[spec.name])
-            proc = subprocess.Popen(spec.command(), stdout=log, stderr=subprocess.STDOUT,
-                                    env=env, start_new_session=True)
-            child = Child(spec, proc, log_path, log)
-            children.append(child)
+        for wave in (w for w in waves if w):
+            started = [spawn(spec) for spec in wave]
+            children.extend(started)
             deadline = time.monotonic() + NODE_UP_TIMEOUT_S
-            while not status.node_up(spec.name):
-                status.spin(0.05)
-                if proc.poll() is not None or time.monotonic() > deadline or interrupted:
+            pending = list(started)
+            while pending:
+                for child in [c for c in pending if status.node_up(c.spec.name)]:
+                    print(f'  {child.spec.name:<11} up (pid {child.proc.pid})', flush=True)
+                    pending.remove(child)
+                if not pending:
                     break
-            if proc.poll() is not None or not status.node_up(spec.name):
-                if not interrupted:
-                    failed = child
+                dead = next((c for c in pending if c.proc.poll() is not None), None)
+                if dead is not None or time.monotonic() > deadline or interrupted:
+                    if not interrupted:
+                        failed = dead or pending[0]
+                    break
+                status.spin(0.05)
+            if failed is not None or interrupted:
                 break
-            print(f'  {spec.name:<11} up (pid {proc.pid})', flush=True)
-            if spec.name == 'recorder':
+            if wave[0].name == 'recorder':
                 status.spin(0.3)  # let it discover the first topics
+        if failed is None and not interrupted:
+            print(f'  graph up: {", ".join(s.name for s in specs)}', flush=True)
         if failed is None and not interrupted and any(s.name == 'controller' for s in specs):
             status.wait_settled([s.name for s in specs], lambda: interrupted)
             if scenario.sortie is None:  # a sortie's goal goes out in the mission phase

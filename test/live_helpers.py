@@ -166,9 +166,9 @@ class Bringup:
             self._out.flush()
         return self.out_path.read_text(errors='replace')
 
-    def wait_up(self, node: str = 'controller', timeout: float = 60.0) -> None:
-        """Wait until bringup reports ``node`` up."""
-        self._wait_text(lambda: self.output(), f'{node:<11} up', timeout, f'{node} to come up')
+    def wait_up(self, timeout: float = 60.0) -> None:
+        """Wait until bringup reports every node up (its line ``graph up: ...``)."""
+        self._wait_text(lambda: self.output(), '  graph up: ', timeout, 'the graph to come up')
 
     def log(self, node: str) -> str:
         """What ``node`` logged so far (bringup writes each node's output to logs/NODE.log)."""

@@ -377,7 +377,7 @@ def test_sigkilled_recorder_mid_flight_is_recovered(tmp_path):
                   tmp_path / 'live')
     bag = tmp_path / 'live' / 'run.mcap'
     try:
-        run.wait_up('controller', timeout=120)
+        run.wait_up(timeout=120)
         _wait_bag(bag, 4.0)
         os.kill(run.pid_of('recorder'), signal.SIGKILL)
     finally:

@@ -114,7 +114,7 @@ def test_bad_input_never_crashes_nor_leaks_non_finite_values(tmp_path):
     domain = fresh_domain()
     run = Bringup(['--scenario', 'flight_blade_damage', '--duration', '0', '--params',
                    str(overlay)], domain, tmp_path / 'bad')
-    run.wait_up('controller')
+    run.wait_up()
     probe = Probe(domain)
     try:
         watch = DiagnosticsWatch(probe)
@@ -186,7 +186,7 @@ def test_estimator_killed_in_flight(tmp_path):
     domain = fresh_domain()
     run = Bringup(['--scenario', 'flight_blade_damage', '--duration', '0'], domain,
                   tmp_path / 'kill')
-    run.wait_up('controller')
+    run.wait_up()
     probe = Probe(domain)
     states, cmds = [], []
     try:
@@ -241,7 +241,7 @@ def test_ctrl_c_pressed_again_while_the_nodes_stop_leaves_none_running(tmp_path)
                   tmp_path / 'stop')
     pids = []
     try:
-        run.wait_up('controller')
+        run.wait_up()
         pids = [run.pid_of(n) for n in ('recorder', 'plant', 'estimator', 'controller')]
         run.wait_log('recorder', 'recording /fts/cmd')
         while run.proc.poll() is None:  # a Ctrl-C every 20 ms until bringup has ended
@@ -276,7 +276,7 @@ def test_controller_waits_for_a_subscriber_that_applies_the_commands(tmp_path):
     domain = fresh_domain()
     run = Bringup(['--only', 'controller,recorder', '--duration', '0', '--params', str(overlay)],
                   domain, tmp_path / 'monitors')
-    run.wait_up('controller')
+    run.wait_up()
     watch = Probe(domain, name='watch')
     consumer = None
     try:

@@ -261,7 +261,7 @@ def test_sitl_flight_end_to_end_and_the_failsafes(tmp_path):
     domain = fresh_domain()
     run = Bringup(['--profile', 'sitl', '--scenario', 'flight_blade_damage', '--duration', '0',
                    '--params', str(loaded_host_preflight(tmp_path))], domain, tmp_path / 'sitl')
-    run.wait_up('mavlink_bridge')
+    run.wait_up()
     probe = Probe(domain)
     try:
         watch = DiagnosticsWatch(probe)
