@@ -18,6 +18,24 @@ PARAMS = ROOT / 'params'
 os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 os.environ.setdefault('ROS_DOMAIN_ID', '62')
 
+pytest_plugins = ('pytester',)  # test_stall_monitor.py runs sessions of its own
+
+
+def pytest_configure(config):
+    """The stall evidence of every live test (stall_plugin.py)."""
+    from stall_plugin import StallPlugin
+    config.pluginmanager.register(StallPlugin(), 'fts-stall-evidence')
+
+
+def pytest_collection_modifyitems(session, config, items):
+    """Tests marked ``compiled_kernel`` run last.
+
+    By then the fast tier beside the live one (test/suite.py) has compiled the campaign kernel
+    into numba's cache, which they load (a cold compile takes a minute or more); alone, they
+    compile it themselves.
+    """
+    items.sort(key=lambda item: item.get_closest_marker('compiled_kernel') is not None)
+
 
 @pytest.fixture(autouse=True)
 def _no_graph_outlives_its_test():

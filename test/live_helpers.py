@@ -27,6 +27,7 @@ import time
 from pathlib import Path
 from typing import IO, Any, Callable
 
+import pytest
 import rclpy
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
@@ -36,6 +37,12 @@ ROOT = Path(__file__).resolve().parents[1]
 DOMAIN_MIN, DOMAIN_MAX = 1, 101  # ROS 2's safe domain ids on Linux; 0 is everyone's default
 CLAIMS_DIR = Path(tempfile.gettempdir()) / 'fts_aerial_test_domains'
 _claims: dict[int, IO[str]] = {}  # the domains this session holds, lock files kept open
+
+#: a flight through the control path (plant, estimator, controller, bridge under SCHED_FIFO)
+#: tolerates no stall of it longer than the controller's stale-state timeout (50 ms,
+#: params/controller.yaml): past that it flies its failsafe instead (test/stall_plugin.py)
+CONTROL_PATH_STALL = pytest.mark.stall_tolerance(
+    0.05, monitor='fifo', why="the control path's stale-state timeout, params/controller.yaml")
 
 
 def _domain_base() -> int:

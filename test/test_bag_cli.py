@@ -368,6 +368,7 @@ def _wait_bag(bag: Path, seconds: float) -> None:
     wait_for(spans, 120, f'{seconds} s of flight in the bag', step=0.2)
 
 
+@pytest.mark.stall_tolerance(1.0, why="the torn bag's rates: half the nominal over the flight")
 @pytest.mark.live
 def test_sigkilled_recorder_mid_flight_is_recovered(tmp_path):
     from fts_aerial.sim.scenario import load_scenario

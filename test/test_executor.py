@@ -67,6 +67,7 @@ def all_ready(ctx, subs, timeout=5.0):
     return False
 
 
+@pytest.mark.stall_tolerance(0.05, why='a 20 ms timer held to 5 ms over 10 periods')
 def test_timer_fires_at_its_period(graph):
     _, node, executor = graph
     ticks: list[float] = []

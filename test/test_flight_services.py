@@ -114,6 +114,7 @@ def _flight(domain: int, *args: str) -> subprocess.CompletedProcess:
                           text=True, timeout=120)
 
 
+@pytest.mark.stall_tolerance(0.05, why="the test's states: the controller's stale-state timeout")
 @pytest.mark.live
 def test_flight_services_over_dds(tmp_path):
     from std_msgs.msg import Bool

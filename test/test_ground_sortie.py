@@ -15,18 +15,22 @@ import json
 
 import pytest
 
-from live_helpers import Bringup, fresh_domain, loaded_host_preflight
+from live_helpers import CONTROL_PATH_STALL, Bringup, fresh_domain, loaded_host_preflight
 
 pytestmark = pytest.mark.live
 
 SWING_LIMIT_DEG = {'sim': 10.0, 'sitl': 12.0}
 
 
+@CONTROL_PATH_STALL
 @pytest.mark.parametrize('profile', ['sim', 'sitl'])
 def test_ground_sortie_lands_disarmed_beside_an_undragged_payload(profile, tmp_path):
-    short = tmp_path / 'short_mission.yaml'  # 8 s of mission, the cut 3 s into it
+    short = tmp_path / 'short_mission.yaml'  # 6 s of mission, the cut 2 s into it, faster
     short.write_text('/fts/plant:\n  ros__parameters:\n    scenario:\n      sortie:\n'
-                     '        mission_s: 8.0\n        damage_after_s: 3.0\n')
+                     '        mission_s: 6.0\n        damage_after_s: 2.0\n        flight:\n'
+                     '          landing_offset_m: 0.5\n          climb_speed_m_s: 0.5\n'
+                     '          lift_speed_m_s: 0.15\n          descent_speed_m_s: 0.3\n'
+                     '          horizontal_speed_m_s: 0.3\n')
     args = ['--profile', profile, '--scenario', 'ground_sortie', '--params', str(short)]
     if profile == 'sitl':
         args += [str(loaded_host_preflight(tmp_path))]

@@ -24,8 +24,8 @@ from msg_adapters import ros  # noqa: E402
 from msg_adapters.mavlink import ThrustModel, rotation_enu_to_ned  # noqa: E402
 
 from conftest import PARAMS  # noqa: E402
-from live_helpers import (ROOT, Bringup, DiagnosticsWatch, Probe, fresh_domain,  # noqa: E402
-                          live_env, loaded_host_preflight, wait_for)
+from live_helpers import (CONTROL_PATH_STALL, ROOT, Bringup, DiagnosticsWatch, Probe,  # noqa: E402
+                          fresh_domain, live_env, loaded_host_preflight, wait_for)
 
 pytestmark = pytest.mark.live
 F450_HOVER_N = (1.46 + 0.18) * 9.8
@@ -123,6 +123,7 @@ def _run_bridge(params: list[str], seconds: float, out: ControlOutput, linger: f
     return listener, sent
 
 
+@pytest.mark.stall_tolerance(0.1, why='95 % of the 100 Hz stream over 2 s')
 def test_setpoints_on_the_wire_and_stale_stop():
     rd = rot_z(0.4) @ rot_x(0.1)
     listener, sent = _run_bridge(['-p', 'setpoint:=attitude_rates_thrust', '-p',
@@ -160,6 +161,7 @@ def test_setpoints_on_the_wire_and_stale_stop():
     assert len(targets) <= len(sent), 'setpoints the stream did not ask for'
 
 
+@pytest.mark.stall_tolerance(0.5, why='the failsafe ends within 0.5 s of its 0.5 s')
 def test_hover_failsafe_streams_for_a_bounded_time():
     """Stale /fts/cmd (50 ms) with stale_behaviour hover: a level hover setpoint for
     hover_failsafe_s (0.5 s), then nothing (listened to for 2 s after the last command)."""
@@ -253,6 +255,7 @@ def _log_time(line: str) -> float:
     return float(m.group(1))
 
 
+@CONTROL_PATH_STALL
 def test_sitl_flight_end_to_end_and_the_failsafes(tmp_path):
     """fts-bringup --profile sitl: arms, OFFBOARD, flies within 3 cm with swing < 12 deg; then
     with the controller killed the bridge stops its stream once /fts/cmd is stale, before PX4's
@@ -313,31 +316,99 @@ def test_sitl_flight_end_to_end_and_the_failsafes(tmp_path):
     assert np.all((age_s >= 0.0) & (age_s < 1.0)), (age_s.min(), age_s.max())
 
 
-def test_plant_offboard_loss_failsafe():
-    """The emulated PX4 refuses OFFBOARD without a stream, accepts it with one, and after 1 s
-    without setpoints reports AUTO.LAND (level, descending) in its HEARTBEAT."""
+#: PX4's onboard-link rates (mavlink_main.cpp, MAVLINK_MODE_ONBOARD) and the frame rate [Hz]
+GCS_RATES_HZ = {'ATTITUDE': 100.0, 'ATTITUDE_QUATERNION': 100.0, 'LOCAL_POSITION_NED': 30.0,
+                'VFR_HUD': 10.0, 'SYS_STATUS': 5.0, 'EXTENDED_SYS_STATE': 5.0}
+WATCH_S = 4.0
+
+
+@pytest.mark.stall_tolerance(0.8, why='the stream rates are counted over 4 s within +-20 %')
+def test_the_emulated_px4_streams_as_px4_and_fails_safe_without_setpoints():
+    """A ground station on pymavlink's own parser and quaternion: the emulated PX4 is heard as
+    a PX4 quadrotor streaming ATTITUDE, ATTITUDE_QUATERNION, LOCAL_POSITION_NED, VFR_HUD,
+    SYS_STATUS, EXTENDED_SYS_STATE and BATTERY_STATUS at PX4's rates, with one attitude in both
+    forms, the vehicle's position in NED and its landed state; it refuses OFFBOARD without a
+    stream, accepts it with one (in the air), and after 1 s without setpoints reports AUTO.LAND
+    (landing) in its HEARTBEAT and EXTENDED_SYS_STATE."""
     from pymavlink import mavutil
+    from pymavlink.quaternion import Quaternion
     port, domain = _free_port(), fresh_domain()
     plant = _plant(domain, port)
     try:
         gcs = mavutil.mavlink_connection(f'udpout:127.0.0.1:{port}', source_system=1,
                                          source_component=191)
+        landed = []  # EXTENDED_SYS_STATE's landed states, as they come
+
+        def recv(kind, timeout):
+            end = time.monotonic() + timeout
+            while True:
+                m = gcs.recv_match(blocking=True, timeout=max(0.0, end - time.monotonic()))
+                if m is None:
+                    return None
+                if m.get_type() == 'EXTENDED_SYS_STATE':
+                    landed.append(m.landed_state)
+                if m.get_type() == kind:
+                    return m
 
         def heartbeat(timeout):
-            m = gcs.recv_match(type='HEARTBEAT', blocking=True, timeout=timeout)
+            m = recv('HEARTBEAT', timeout)
             return None if m is None else ((m.custom_mode >> 16) & 0xFF, m.base_mode & 128)
 
         def ack(command, *params):
             gcs.mav.command_long_send(1, 1, command, 0, *params, *([0.0] * (7 - len(params))))
             end = time.monotonic() + 10
             while time.monotonic() < end:
-                m = gcs.recv_match(type='COMMAND_ACK', blocking=True, timeout=0.1)
+                m = recv('COMMAND_ACK', 0.1)
                 if m is not None and m.command == command:
                     return m.result
             return None
         # the plant is up once it answers our heartbeat with its own (it sends to who spoke)
-        wait_for(lambda: gcs.mav.heartbeat_send(18, 8, 0, 0, 4) or heartbeat(0.5), 60,
+        wait_for(lambda: gcs.mav.heartbeat_send(6, 8, 0, 0, 4) or heartbeat(0.5), 60,
                  "the plant's first HEARTBEAT", 0.0)
+        first = recv('HEARTBEAT', 5.0)
+        assert (first.type, first.autopilot) == (mavutil.mavlink.MAV_TYPE_QUADROTOR,
+                                                 mavutil.mavlink.MAV_AUTOPILOT_PX4)
+
+        # what a ground station gets while the vehicle waits, disarmed
+        got: list[tuple[float, object]] = []
+        end = time.monotonic() + WATCH_S
+        while time.monotonic() < end:
+            m = gcs.recv_match(blocking=True, timeout=0.05)
+            if m is not None:
+                got.append((time.monotonic(), m))
+        by = {}
+        for t, m in got:
+            by.setdefault(m.get_type(), []).append((t, m))
+        for kind, rate in GCS_RATES_HZ.items():
+            n = len(by.get(kind, []))
+            assert abs(n / WATCH_S - rate) <= 0.2 * rate, (kind, n, sorted(by))
+        assert 1 <= len(by.get('BATTERY_STATUS', [])) <= 3  # 0.5 Hz
+        # one attitude, two forms: pymavlink's own quaternion -> Euler equals ATTITUDE
+        quats = {m.time_boot_ms: m for _, m in by['ATTITUDE_QUATERNION']}
+        pairs = [(quats[m.time_boot_ms], m) for _, m in by['ATTITUDE']
+                 if m.time_boot_ms in quats]
+        assert len(pairs) > 0.9 * len(by['ATTITUDE'])
+        for q, e in pairs:
+            euler = Quaternion([q.q1, q.q2, q.q3, q.q4]).euler
+            assert np.allclose(euler, [e.roll, e.pitch, e.yaw], atol=1e-5), (q, e)
+            assert (q.rollspeed, q.pitchspeed, q.yawspeed) == \
+                (e.rollspeed, e.pitchspeed, e.yawspeed)
+        # at rest at the scenario's (0, 0, 1.5) m ENU, nose east: NED (0, 0, -1.5), heading 90
+        pos = by['LOCAL_POSITION_NED'][-1][1]
+        assert np.allclose([pos.x, pos.y, pos.z, pos.vx, pos.vy, pos.vz],
+                           [0.0, 0.0, -1.5, 0.0, 0.0, 0.0], atol=1e-6), pos
+        hud = by['VFR_HUD'][-1][1]
+        assert (hud.heading, hud.throttle) == (90, 0) and hud.alt == pytest.approx(1.5)
+        status = by['SYS_STATUS'][-1][1]
+        assert status.voltage_battery == 16000 and status.battery_remaining == 85
+        prearm = mavutil.mavlink.MAV_SYS_STATUS_PREARM_CHECK
+        assert status.onboard_control_sensors_health & prearm
+        assert status.onboard_control_sensors_present == status.onboard_control_sensors_health
+        battery = by['BATTERY_STATUS'][-1][1]
+        assert list(battery.voltages[:4]) == [4000] * 4 and battery.battery_remaining == 85
+        assert {m.landed_state for _, m in by['EXTENDED_SYS_STATE']} == \
+            {mavutil.mavlink.MAV_LANDED_STATE_ON_GROUND}  # disarmed
+
         assert ack(176, 1.0, 6.0) == 1  # OFFBOARD refused: no stream yet
         for i in range(100):
             gcs.mav.set_attitude_target_send(i, 1, 1, 7, [0.7071, 0, 0, 0.7071], 0, 0, 0, 0.5)
@@ -345,30 +416,36 @@ def test_plant_offboard_loss_failsafe():
         assert ack(400, 1.0) == 0
         assert ack(176, 1.0, 6.0) == 0
         before = []
+        landed.clear()
         end = time.monotonic() + 30
         while len(before) < 2 and time.monotonic() < end:  # streaming: two heartbeats
             gcs.mav.set_attitude_target_send(0, 1, 1, 7, [0.7071, 0, 0, 0.7071], 0, 0, 0, 0.5)
             if (hb := heartbeat(0.01)) is not None:
                 before.append(hb)
+        in_air = list(landed)
         stopped = time.monotonic()
         modes = []  # after the stream: until two heartbeats have said AUTO.LAND
         end = stopped + 30
         while sum(main == 4 for _, main, _ in modes) < 2 and time.monotonic() < end:
             if (hb := heartbeat(0.2)) is not None:
                 modes.append((time.monotonic() - stopped, *hb))
+        landing = list(landed)
     finally:
         plant.send_signal(signal.SIGINT)
         out = plant.communicate(timeout=20)[0].decode()
     assert len(before) == 2 and all(main == 6 and armed for main, armed in before), before
+    assert in_air and in_air[-1] == mavutil.mavlink.MAV_LANDED_STATE_IN_AIR, in_air
     # OFFBOARD until 1 s without setpoints, AUTO.LAND from then on (never back)
     first_land = next((i for i, (_, main, _) in enumerate(modes) if main == 4), None)
     assert first_land is not None, (modes, out)
     assert modes[first_land][0] > 1.0 - 0.05, modes
     assert all(main == 6 for _, main, _ in modes[:first_land]), modes
     assert all(main == 4 for _, main, _ in modes[first_land:]), modes
+    assert landing[-1] == mavutil.mavlink.MAV_LANDED_STATE_LANDING, landing
     assert 'failsafe, holding level and descending' in out
 
 
+@pytest.mark.stall_tolerance(0.25, why='no gap of 0.25 s in the stream')
 @pytest.mark.parametrize('ack_after_s', [0.3, None])
 def test_setpoints_keep_flowing_while_a_service_waits_for_its_ack(ack_after_s):
     """An arm call waits for COMMAND_ACK (0.3 s late, or never: the 0.5 s timeout) while the

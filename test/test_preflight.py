@@ -403,12 +403,20 @@ def _check(procs, *args, discovery=60.0, duration=2.0):
     return proc.returncode, rows, text + proc.stderr
 
 
+def _go_or_loaded_host_warning(row):
+    """The controller row of a check with the loaded-host thresholds: go, or warn for a few
+    failsafe commands after a stall (what those thresholds allow), nothing else."""
+    return row['verdict'] == 'go' or (row['verdict'] == 'warn' and 'failsafe commands' in
+                                      row['seen'] and 'a loaded ground station' in row['fix'])
+
+
 def _no_go_only(rows, *checks):
     bad = sorted(c for c, r in rows.items() if r['verdict'] == 'no-go')
     assert set(checks) <= set(bad), bad
     return bad
 
 
+@pytest.mark.stall_tolerance(0.4, why='the loaded-host check allows gaps of 40 frame periods')
 @pytest.mark.live
 def test_live_sim_graph_go_then_each_mocap_and_node_failure(tmp_path):
     """The sim graph of fts-bringup (plant, estimator, controller): go; then, one at a time, the
@@ -482,6 +490,7 @@ def _wait_text(procs, name, text, timeout=120.0):
     assert text in procs.log(name), procs.log(name)
 
 
+@pytest.mark.stall_tolerance(0.4, why='the loaded-host check allows gaps of 40 frame periods')
 @pytest.mark.live
 def test_live_sitl_bringup_go_arms_and_a_bad_hover_throttle_is_no_go(tmp_path):
     """fts-bringup --profile sitl: the check is go and bringup arms; fts-preflight on the
@@ -509,6 +518,7 @@ def test_live_sitl_bringup_go_arms_and_a_bad_hover_throttle_is_no_go(tmp_path):
         procs.stop_all()
 
 
+@pytest.mark.stall_tolerance(0.4, why='the loaded-host check allows gaps of 40 frame periods')
 @pytest.mark.live
 @pytest.mark.parametrize('domain, case', [(86, 'no heartbeat'), (87, 'wrong system id')])
 def test_live_sitl_bringup_no_go_does_not_arm(tmp_path, domain, case):

@@ -119,6 +119,7 @@ def test_recorder_keeps_every_message(tmp_path):
     assert ' 0 lost, 0 write errors' in out
 
 
+@pytest.mark.stall_tolerance(0.5, why='the recorder flushes every 0.5 s')
 def test_sigkill_loses_at_most_the_last_second(tmp_path):
     domain = fresh_domain()
     bag = tmp_path / 'killed.mcap'
@@ -142,6 +143,7 @@ def test_sigkill_loses_at_most_the_last_second(tmp_path):
             (name, counts.get(name), sent[name])
 
 
+@pytest.mark.stall_tolerance(0.5, why='the replay keeps its timing within 0.5 s')
 def test_replay_keeps_timing_and_filters_topics(tmp_path):
     """A bag of mocap poses at 100 Hz (plus another topic) replayed at rate 2 with a topic
     filter: every pose arrives, in order, 5 ms apart for 5 s (best effort; the replay exits right

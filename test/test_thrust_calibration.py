@@ -25,6 +25,7 @@ from fts_aerial.topics import TOPICS
 from msg_adapters import ros
 
 from conftest import PARAMS
+from live_helpers import CONTROL_PATH_STALL
 
 VEHICLE_FILE = PARAMS / 'vehicle_f450.yaml'
 VEHICLE = vehicle_from_mapping(load_ros_parameters(VEHICLE_FILE)['vehicle'], str(VEHICLE_FILE))
@@ -243,6 +244,7 @@ def test_cli_bad_input_one_line_exit_2(tmp_path, capsys):
     assert 'go with --calibrate-thrust' in fails(str(short), '--out', 'x.yaml')
 
 
+@CONTROL_PATH_STALL
 @pytest.mark.live
 def test_sitl_calibration_takes_the_thrust_disturbance_away(tmp_path):
     """fts-bringup sitl with the emulated PX4's hover throttle at 0.6 and the bridge's at 0.5
