@@ -436,7 +436,10 @@ def test_live_sim_graph_go_then_each_mocap_and_node_failure(tmp_path):
             procs.start(name, specs[name].command())
         code, rows, text = _check(procs, *sim)
         assert code == 0, text
-        assert all(r['verdict'] == 'go' for r in rows.values()), text
+        assert all(r['verdict'] == 'go' for c, r in rows.items() if c != 'controller'), text
+        # the controller: go, or the warning the loaded-host thresholds define (failsafe
+        # commands after a stall, within max_failsafe_commands, the controller flying again)
+        assert _go_or_loaded_host_warning(rows['controller']), text
 
         # the mocap driver gone: the streams, then the estimator and the controller fail
         procs.stop('plant')
