@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import os
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
@@ -65,6 +66,34 @@ def flight_scenario():
 @pytest.fixture(scope='session')
 def vehicle(hover_scenario):
     return hover_scenario.vehicle
+
+
+@dataclass(frozen=True)
+class SharedFlight:
+    """A live flight that several tests read: its run folder, bringup's exit code and output."""
+
+    folder: Path
+    code: int
+    output: str
+
+    @property
+    def bag(self) -> Path:
+        return self.folder / 'run.mcap'
+
+
+@pytest.fixture(scope='session')
+def fault_flight(tmp_path_factory):
+    """params/flight_mocap_faults.yaml flown once by ``fts-bringup --profile sim``.
+
+    20 s through lab noise, a dropout, an occlusion and random frame loss, for the tests that
+    only read its bag, metrics and logs; each asserts the flight ended well itself.
+    """
+    from live_helpers import Bringup, fresh_domain
+    folder = tmp_path_factory.mktemp('fault_flight') / 'live'
+    run = Bringup(['--profile', 'sim', '--scenario', 'flight_mocap_faults'], fresh_domain(),
+                  folder)
+    code = run.wait(timeout=180)
+    return SharedFlight(folder, code, run.output())
 
 
 _RUNS: dict = {}

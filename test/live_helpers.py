@@ -280,6 +280,41 @@ class Probe:
         self._thread.join(timeout=2.0)
 
 
+def _all_floats(obj: Any, depth: int = 0) -> Any:
+    """Every float inside a decoded message."""
+    if depth > 12:
+        return
+    if isinstance(obj, float):
+        yield obj
+    elif isinstance(obj, (list, tuple)):
+        for item in obj:
+            yield from _all_floats(item, depth + 1)
+    elif hasattr(obj, '__slots__') or hasattr(obj, '__dict__'):
+        names = getattr(obj, '__slots__', None) or list(vars(obj))
+        for name in names:
+            if not name.startswith('__'):
+                yield from _all_floats(getattr(obj, name, None), depth + 1)
+
+
+def assert_bag_finite(path: Path, injected: tuple[str, ...] = ()) -> None:
+    """No node published a non-finite number, in a bag of more than 1000 messages.
+
+    The test's own bad inputs, on ``injected``, aside.
+    """
+    import math
+
+    from fts_aerial.bag.reader import BagReader
+    count = 0
+    with BagReader(path) as bag:
+        for m in bag.messages():
+            if m.topic in injected:
+                continue
+            for value in _all_floats(m.message):
+                assert math.isfinite(value), f'non-finite value on {m.topic}'
+            count += 1
+    assert count > 1000
+
+
 def wait_for(predicate: Callable[[], bool], timeout: float, what: str,
              step: float = 0.02) -> None:
     """Poll ``predicate`` every ``step`` s until true, else fail naming ``what``."""

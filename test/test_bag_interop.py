@@ -27,7 +27,7 @@ from fts_aerial.core.so3 import exp_so3, rot_to_quat
 from fts_aerial.sim.cli import main as fts_sim
 from msg_adapters import cdr, ros
 
-from live_helpers import Bringup, Probe, fresh_domain, wait_for
+from live_helpers import Probe, fresh_domain, wait_for
 
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 SWING_TOPICS = ('/fts/state/swing', '/sim/truth/swing')
@@ -114,12 +114,11 @@ def test_offline_bag_reads_with_rosbags(tmp_path):
 
 
 @pytest.mark.live
-def test_live_bag_reads_with_rosbags(tmp_path):
-    """A short live flight's bag (recorder, plant, estimator, controller over DDS), the same."""
-    run = Bringup(['--scenario', 'hover_blade_damage', '--duration', '3'], fresh_domain(),
-                  tmp_path / 'live')
-    assert run.wait(timeout=120) == 0, run.output()
-    path = tmp_path / 'live' / 'run.mcap'
+def test_live_bag_reads_with_rosbags(fault_flight):
+    """A live flight's bag (recorder, plant, estimator, controller over DDS: the session's
+    shared fault flight), the same."""
+    assert fault_flight.code == 0, fault_flight.output
+    path = fault_flight.bag
     counts = _check_bag(path)
     for topic in (*SWING_TOPICS, '/fts/cmd', '/fts/state/odom', '/mocap/quad/pose',
                   '/diagnostics'):

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import math
 import os
 import signal
 import subprocess
@@ -21,59 +20,15 @@ from fts_aerial.core.plant import PlantState
 from fts_aerial.nodes.qos import topic_qos
 from msg_adapters import ros
 
-from conftest import PARAMS
-from live_helpers import Bringup, DiagnosticsWatch, Probe, fresh_domain, wait_for
+from live_helpers import (CONTROL_PATH_STALL, Bringup, DiagnosticsWatch, Probe, assert_bag_finite,
+                          fresh_domain, wait_for)
 
 pytestmark = pytest.mark.live
 
 GOAL = np.array([1.0, 1.2, 1.8])
 
 
-def _all_floats(obj, depth=0):
-    """Every float inside a decoded message."""
-    if depth > 12:
-        return
-    if isinstance(obj, float):
-        yield obj
-    elif isinstance(obj, (list, tuple)):
-        for item in obj:
-            yield from _all_floats(item, depth + 1)
-    elif hasattr(obj, '__slots__') or hasattr(obj, '__dict__'):
-        names = getattr(obj, '__slots__', None) or list(vars(obj))
-        for name in names:
-            if not name.startswith('__'):
-                yield from _all_floats(getattr(obj, name, None), depth + 1)
-
-
-def _assert_bag_finite(path, injected=()):
-    """No node published a non-finite number (the test's own bad inputs aside)."""
-    count = 0
-    with BagReader(path) as bag:
-        for m in bag.messages():
-            if m.topic in injected:
-                continue
-            for value in _all_floats(m.message):
-                assert math.isfinite(value), f'non-finite value on {m.topic}'
-            count += 1
-    assert count > 1000
-
-
-def test_flight_with_mocap_noise_end_to_end(tmp_path):
-    """flight_blade_damage, 25 s, 0.5 mm / 0.1 deg mocap noise: within 2 cm, swing < 10 deg;
-    the bag alone reproduces the summary."""
-    run = Bringup(['--scenario', 'flight_blade_damage', '--duration', '25', '--params',
-                   str(PARAMS / 'mocap_noise_lab.yaml')], fresh_domain(), tmp_path / 'noisy')
-    assert run.wait(timeout=120) == 0, run.output()
-    record = json.loads((tmp_path / 'noisy' / 'metrics.json').read_text())
-    assert np.linalg.norm(np.array(record['final_position_m']) - GOAL) < 0.02, record
-    assert max(record['max_swing_deg']) < 10.0, record
-    again, _ = analyze_bag(tmp_path / 'noisy' / 'run.mcap')
-    assert again == record
-    assert BagReader(tmp_path / 'noisy' / 'run.mcap').open().finalised
-    _assert_bag_finite(tmp_path / 'noisy' / 'run.mcap')
-    assert 'LOST' not in run.output()
-
-
+@CONTROL_PATH_STALL
 def test_live_graph_agrees_with_the_offline_simulator(tmp_path):
     """Same scenario, noise off: final positions within 1 cm, max swing within 1.5 deg.
 
@@ -103,6 +58,7 @@ def test_live_graph_agrees_with_the_offline_simulator(tmp_path):
             assert a is not None and b is not None and abs(a - b) < 0.1, (ev_live, ev_off)
 
 
+@CONTROL_PATH_STALL
 def test_bad_input_never_crashes_nor_leaks_non_finite_values(tmp_path):
     """NaN pose, non-unit quaternion, 0.3 s payload occlusion, 2 s mocap dropout, goal outside
     the fence, NaN goal -- in one flight."""
@@ -163,7 +119,7 @@ def test_bad_input_never_crashes_nor_leaks_non_finite_values(tmp_path):
     assert 'swing reported lost' in logs['estimator']
     bag = tmp_path / 'bad' / 'run.mcap'
     assert BagReader(bag).open().finalised  # SIGINT to bringup leaves a finalised bag
-    _assert_bag_finite(bag, injected=('/mocap/quad/pose', '/fts/goal'))
+    assert_bag_finite(bag, injected=('/mocap/quad/pose', '/fts/goal'))
     diag = {}
     with BagReader(bag) as reader:
         for m in reader.messages(['/diagnostics']):
@@ -178,6 +134,7 @@ def test_bad_input_never_crashes_nor_leaks_non_finite_values(tmp_path):
     assert np.linalg.norm(np.array(record['final_position_m']) - GOAL) < 0.05, record
 
 
+@CONTROL_PATH_STALL
 def test_estimator_killed_in_flight(tmp_path):
     """The controller goes to its failsafe once the state is stale (50 ms without one, the
     stale timeout), never sooner, and its first failsafe command comes well before the

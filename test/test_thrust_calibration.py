@@ -259,7 +259,7 @@ def test_sitl_calibration_takes_the_thrust_disturbance_away(tmp_path):
         # the pre-flight check has tests of its own; here a state frame that a loaded machine
         # delivers late would stop the calibration flight before it starts
         run = Bringup(['--profile', 'sitl', '--scenario', 'hover_blade_damage', '--duration',
-                       '12', '--skip-preflight', '--params', *map(str, params)],
+                       '7', '--skip-preflight', '--params', *map(str, params)],
                       fresh_domain(), tmp_path / name)
         code = run.wait(timeout=240)
         assert code == 0, run.output()

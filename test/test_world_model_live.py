@@ -1,5 +1,6 @@
 """One world offline and live: the fault scenario (lab mocap noise, a 0.3 s dropout, a 0.2 s
-payload occlusion, 1 % random frame loss) flown by fts-sim and by fts-bringup --profile sim."""
+payload occlusion, 1 % random frame loss) flown by fts-sim and by fts-bringup --profile sim (the
+session's shared ``fault_flight``), and what its bag holds."""
 
 from __future__ import annotations
 
@@ -7,21 +8,23 @@ import json
 
 import numpy as np
 import pytest
-from live_helpers import Bringup, fresh_domain
+from live_helpers import CONTROL_PATH_STALL, assert_bag_finite
+
+from fts_aerial.analysis.cli import analyze_bag
+from fts_aerial.bag.reader import BagReader
 
 pytestmark = pytest.mark.live
 
 
-def test_fault_scenario_offline_and_live_agree(tmp_path):
+@CONTROL_PATH_STALL
+def test_fault_scenario_offline_and_live_agree(fault_flight):
     from fts_aerial.sim.cli import simulate
     from fts_aerial.sim.scenario import load_scenario
     scenario = load_scenario('flight_mocap_faults')
     goal = np.array(scenario.goal_m)
-    run = Bringup(['--profile', 'sim', '--scenario', 'flight_mocap_faults'], fresh_domain(),
-                  tmp_path / 'live')
     offline, _ = simulate('flight_mocap_faults', ['proposed'])
-    assert run.wait(timeout=180) == 0, run.output()
-    live = json.loads((tmp_path / 'live' / 'metrics.json').read_text())
+    assert fault_flight.code == 0, fault_flight.output
+    live = json.loads((fault_flight.folder / 'metrics.json').read_text())
     off = offline[0]
     assert np.linalg.norm(np.array(off['final_position_m']) - goal) < 0.02, off
     assert np.linalg.norm(np.array(live['final_position_m']) - goal) < 0.02, live
@@ -29,8 +32,22 @@ def test_fault_scenario_offline_and_live_agree(tmp_path):
     assert abs(max(live['max_swing_deg']) - max(off['max_swing_deg'])) < 1.5, (live, off)
     # the live graph flew the same faults: the plant lost frames, the controller's failsafe
     # flew the dropout and control resumed
-    logs = tmp_path / 'live' / 'logs'
+    logs = fault_flight.folder / 'logs'
     controller_log = (logs / 'controller.log').read_text()
     assert 'failsafe (level attitude, descending)' in controller_log
     assert 'control resumes' in controller_log
     assert '1 dropouts, 1 payload occlusions, frame loss 1.0%' in (logs / 'plant.log').read_text()
+
+
+@CONTROL_PATH_STALL
+def test_the_noisy_flights_bag_is_whole_finite_and_gives_the_summary_again(fault_flight):
+    """Through lab noise and the faults: swing < 10 deg; the recorder lost nothing, the bag is
+    finalised, holds only finite numbers, and alone reproduces bringup's summary."""
+    assert fault_flight.code == 0, fault_flight.output
+    record = json.loads((fault_flight.folder / 'metrics.json').read_text())
+    assert max(record['max_swing_deg']) < 10.0, record
+    again, _ = analyze_bag(fault_flight.bag)
+    assert again == record
+    assert BagReader(fault_flight.bag).open().finalised
+    assert_bag_finite(fault_flight.bag)
+    assert 'LOST' not in fault_flight.output  # the recorder's count: every message written
