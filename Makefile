@@ -30,8 +30,9 @@ demo: venv
 	$(PY) -m fts_aerial.bringup --scenario hover_blade_damage --record $(OUT)/live
 	@echo "offline: $(OUT)/offline/  live run: $(OUT)/live/run.mcap, metrics.json, run.png"
 
+# the live tier and, beside it under nice 19, the fast tier (test/suite.py)
 test: venv
-	$(PY) -m pytest -q test
+	$(PY) test/suite.py -q
 
 bench: venv
 	$(PY) bench/bench_closed_loop.py

@@ -21,7 +21,7 @@ import pytest
 from conftest import ROOT
 from test_campaign_engine import assert_same_rows, short_spec
 
-pytestmark = pytest.mark.live
+pytestmark = [pytest.mark.live, pytest.mark.compiled_kernel]
 
 DEADLINE_S = 120.0
 LIMIT = 16  # four chunks for two workers
