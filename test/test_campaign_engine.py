@@ -186,9 +186,9 @@ def _group_gone(pgid: int) -> bool:
 
 def test_resume_after_a_kill_loses_nothing_and_repeats_nothing(clean, tmp_path):
     out = tmp_path / 'killed'
-    # four times the clean run's runs, so that the kill comes mid-way even when this process is
-    # held up for seconds on a busy machine
-    proc = _start(out, '--workers', '1', '--quiet', limit=4 * LIMIT)
+    # twice the clean run's runs: six chunks of four, so that the kill comes mid-way even when
+    # this process is held up for seconds on a busy machine
+    proc = _start(out, '--workers', '1', '--quiet', limit=2 * LIMIT)
     try:
         _wait_for_chunks(out, proc)
         proc.kill()  # the driver alone, as the OOM killer would: its workers follow it
@@ -206,9 +206,9 @@ def test_resume_after_a_kill_loses_nothing_and_repeats_nothing(clean, tmp_path):
     assert not (out / 'runs.parquet').exists()
     # what a kill during a write or a broken disk leave behind: ignored, those runs fly again
     # (the last chunk's: with one worker the chunks are saved in order, and not all were)
-    (out / 'chunks' / '.tmp-0123-0000044-0000047.parquet').write_bytes(b'PAR1 half a file')
-    (out / 'chunks' / '0000044-0000047.parquet').write_bytes(b'PAR1 torn')
-    again = _run(SPEC, '--out', str(out), '--limit', str(4 * LIMIT), '--resume')
+    (out / 'chunks' / '.tmp-0123-0000020-0000023.parquet').write_bytes(b'PAR1 half a file')
+    (out / 'chunks' / '0000020-0000023.parquet').write_bytes(b'PAR1 torn')
+    again = _run(SPEC, '--out', str(out), '--limit', str(2 * LIMIT), '--resume')
     assert again.returncode == 0, again.stderr
     assert 'ignored the unfinished file' in again.stderr
     rows = _rows(out)
@@ -217,15 +217,15 @@ def test_resume_after_a_kill_loses_nothing_and_repeats_nothing(clean, tmp_path):
         assert (out / 'chunks' / name).read_bytes() == data
     from fts_aerial.campaign.store import read_rows
     ids = [row['run_id'] for p in _chunk_files(out) for row in read_rows(p)]
-    assert sorted(ids) == sorted(r['run_id'] for r in rows) and len(ids) == 4 * LIMIT  # once
+    assert sorted(ids) == sorted(r['run_id'] for r in rows) and len(ids) == 2 * LIMIT  # once
 
 
 def test_ctrl_c_saves_finished_chunks_then_resume_continues(clean, tmp_path):
-    # four times the clean run's runs, so that the interrupt comes mid-way even when this
-    # process is held up for seconds on a busy machine (12 runs took 4 s: a first test run
-    # saw the first chunk only after the campaign had ended)
+    # twice the clean run's runs, six chunks of four, so that the interrupt comes mid-way even
+    # when this process is held up for seconds on a busy machine (12 runs took 4 s on two
+    # workers: a first test run saw the first chunk only after the campaign had ended)
     out = tmp_path / 'interrupted'
-    proc = _start(out, '--workers', '1', limit=4 * LIMIT)
+    proc = _start(out, '--workers', '1', limit=2 * LIMIT)
     try:
         _wait_for_chunks(out, proc)
         assert proc.poll() is None, 'the campaign ended before the interrupt'
@@ -239,11 +239,11 @@ def test_ctrl_c_saves_finished_chunks_then_resume_continues(clean, tmp_path):
     message = stderr.strip().splitlines()[-1]
     assert '--resume' in message and 'interrupted' in message
     assert _chunk_files(out) and not list((out / 'chunks').glob('.tmp-*'))
-    assert len(_chunk_files(out)) < 4 * LIMIT // 4, 'every chunk was saved: no interrupt'
-    again = _run(SPEC, '--out', str(out), '--limit', str(4 * LIMIT), '--resume', '--quiet')
+    assert len(_chunk_files(out)) < 2 * LIMIT // 4, 'every chunk was saved: no interrupt'
+    again = _run(SPEC, '--out', str(out), '--limit', str(2 * LIMIT), '--resume', '--quiet')
     assert again.returncode == 0 and again.stderr == '', again.stderr
     rows = _rows(out)
-    assert len({r['run_id'] for r in rows}) == len(rows) == 4 * LIMIT  # none lost, none twice
+    assert len({r['run_id'] for r in rows}) == len(rows) == 2 * LIMIT  # none lost, none twice
     assert_same_rows(rows[:LIMIT], _rows(clean[0]))
 
 

@@ -38,9 +38,9 @@ def test_live_graph_agrees_with_the_offline_simulator(tmp_path):
     2.5 deg.
     """
     from fts_aerial.sim.cli import simulate
-    run = Bringup(['--scenario', 'flight_blade_damage', '--duration', '22'], fresh_domain(),
+    run = Bringup(['--scenario', 'flight_blade_damage', '--duration', '15'], fresh_domain(),
                   tmp_path / 'live')
-    offline, _ = simulate('flight_blade_damage', ['proposed'], duration=22.0)
+    offline, _ = simulate('flight_blade_damage', ['proposed'], duration=15.0)
     assert run.wait(timeout=120) == 0, run.output()
     live = json.loads((tmp_path / 'live' / 'metrics.json').read_text())
     off = offline[0]

@@ -271,9 +271,10 @@ def test_sitl_flight_end_to_end_and_the_failsafes(tmp_path):
         wait_for(lambda: '/fts/mavlink/offboard: offboard on: vehicle answered accepted'
                  in run.output() or run.proc.poll() is not None, 60, 'OFFBOARD', 0.1)
         assert run.proc.poll() is None, run.output()
-        # 25 s of the plant's time in OFFBOARD (a loaded machine may run it slower than real)
+        # 15 s of the plant's time in OFFBOARD (a loaded machine may run it slower than real;
+        # offline through PX4's loop the vehicle is 0.4 mm from its goal at 12 s)
         t_on = watch.wait('/fts/plant', 'sim_time_s', lambda t: True, 60, 'the plant')
-        watch.wait('/fts/plant', 'sim_time_s', lambda t: t >= t_on + 25.0, 120, 'the flight')
+        watch.wait('/fts/plant', 'sim_time_s', lambda t: t >= t_on + 15.0, 120, 'the flight')
         kill_time = time.time()
         os.kill(run.pid_of('controller'), signal.SIGKILL)
     finally:

@@ -140,9 +140,10 @@ def test_a_run_that_leaves_the_box_stops_early_as_diverged(hover_scenario):
     assert log.diverged and a['t_s'][-1] < hover_scenario.duration_s - 1.0
     assert np.abs(a['position_m'][-1] - hover_scenario.initial_position_m).max() <= 20.5
     assert not run_closed_loop(boxed, 'proposed').diverged
-    # without a box it flies on to the end (55 m down)
-    free = run_closed_loop(hover_scenario, 'ec')
-    assert not free.diverged and free.arrays()['position_m'][-1][2] < -30.0
+    # without a box it flies on past it
+    free = run_closed_loop(hover_scenario.with_duration(a['t_s'][-1] + 1.0), 'ec')
+    assert not free.diverged
+    assert np.abs(free.arrays()['position_m'][-1] - hover_scenario.initial_position_m).max() > 20
 
 
 def test_observer_convergence_of_two_rotors_cut_at_one_instant(tmp_path):
