@@ -16,11 +16,14 @@ Registered by conftest.py. For a test marked ``live`` it starts the monitors of
   evidence (a stall within the tolerance, or a test that declares none) is the product's and is
   never retried.
 
-The summary lists every live test's worst stalls, the worst first.
+The summary lists every live test's worst stalls, the worst first, with the CPU time it and the
+processes it started (once reaped) took: on a loaded machine CPU, not the clock, bounds the
+suite.
 """
 
 from __future__ import annotations
 
+import resource
 import tempfile
 import time
 from dataclasses import dataclass, field
@@ -40,6 +43,7 @@ class Attempt:
     reports: list[Any]
     stalls: dict[str, Stall]
     t0_s: float
+    cpu_s: float  # CPU time of the test and of the processes it started and reaped [s]
 
     @property
     def failed(self) -> bool:
@@ -68,7 +72,7 @@ class StallPlugin:
     """The pytest plugin (conftest.py registers one per session)."""
 
     monitors: StallMonitors | None = None
-    live: dict[str, tuple[str, dict[str, Stall]]] = field(default_factory=dict)
+    live: dict[str, tuple[str, dict[str, Stall], float]] = field(default_factory=dict)
     retries: list[str] = field(default_factory=list)
 
     # the monitors -----------------------------------------------------------------------------
@@ -89,14 +93,17 @@ class StallPlugin:
     # one live test ----------------------------------------------------------------------------
     def _attempt(self, item: Any, nextitem: Any) -> Attempt:
         t0 = time.monotonic_ns()
+        cpu0 = _cpu_s()
         reports = runtestprotocol(item, nextitem=nextitem, log=False)
+        cpu = _cpu_s() - cpu0
         stalls = self._stalls(t0, time.monotonic_ns())
         text = self._describe(stalls, t0)
         for r in reports:
             for kind, stall in stalls.items():
                 r.user_properties.append((f'worst_stall_{kind}_s', round(stall.worst_s, 4)))
+            r.user_properties.append(('cpu_s', round(cpu, 2)))
             r.sections.append(('stall monitor', text))
-        return Attempt(reports, stalls, t0 * 1e-9)
+        return Attempt(reports, stalls, t0 * 1e-9, cpu)
 
     def _describe(self, stalls: dict[str, Stall], t0_ns: int) -> str:
         mon = self._started()
@@ -156,7 +163,7 @@ class StallPlugin:
         for r in attempt.reports:
             ihook.pytest_runtest_logreport(report=r)
         outcome = 'failed' if attempt.failed else 'passed'
-        self.live[item.nodeid] = (outcome, attempt.stalls)
+        self.live[item.nodeid] = (outcome, attempt.stalls, attempt.cpu_s)
         ihook.pytest_runtest_logfinish(nodeid=item.nodeid, location=item.location)
         return True
 
@@ -169,22 +176,32 @@ class StallPlugin:
         if not self.live:
             return
         tr = terminalreporter
-        tr.section('host stalls (live tests, worst wake-up lateness)')
+        tr.section('host stalls (live tests, worst wake-up lateness; CPU of the test and its '
+                   'processes)')
         mon = self._started()
         for kind, why in mon.refused.items():
             tr.write_line(f'{kind} monitor not running: {why}')
         rows = sorted(self.live.items(), key=lambda kv: -max(
             (s.worst_s for s in kv[1][1].values()), default=0.0))
-        for nodeid, (outcome, stalls) in rows:
+        for nodeid, (outcome, stalls, cpu) in rows:
             figures = '  '.join(f'{kind} {1e3 * s.worst_s:6.0f} ms' for kind, s in
                                 stalls.items())
-            tr.write_line(f'{figures}  {outcome:6}  {nodeid}')
+            tr.write_line(f'{figures}  cpu {cpu:6.1f} s  {outcome:6}  {nodeid}')
+        total = sum(cpu for _, _, cpu in self.live.values())
+        tr.write_line(f'CPU of the live tests and their processes: {total:.0f} s')
         if self.retries:
             tr.section('retried after a host stall')
             for line in self.retries:
                 tr.write_line(line)
         else:
             tr.write_line('no test was retried')
+
+
+def _cpu_s() -> float:
+    """User and system time of this process and of its reaped children [s]."""
+    own = resource.getrusage(resource.RUSAGE_SELF)
+    children = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
 
 
 def _forget_failed_fixtures(item: Any) -> None:

@@ -113,6 +113,7 @@ def pytest_configure(config):
     assert "within the 1000 ms the behaviour tolerates (a test of the rule): the failure is " \
         "the product's, not retried" in out
     assert "the test declares no stall tolerance: its failure is the product's" in out
-    assert 'host stalls (live tests, worst wake-up lateness)' in out
+    assert 'host stalls (live tests, worst wake-up lateness; CPU' in out
+    assert 'CPU of the live tests and their processes: ' in out
     # one retry, printed once
     assert out.count('retried once') == 1
