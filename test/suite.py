@@ -25,6 +25,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 NO_TESTS = 5  # pytest's exit code when nothing was collected
+#: the fast tier's niceness (``FTS_FAST_TIER_NICE`` overrides)
+FAST_NICE = int(os.environ.get('FTS_FAST_TIER_NICE', '19'))
 
 
 def main(argv: list[str]) -> int:
@@ -35,11 +37,11 @@ def main(argv: list[str]) -> int:
         fast_out = Path(tmp) / 'fast.txt'
         t0 = time.monotonic()
         with open(fast_out, 'wb') as out:
-            fast = subprocess.Popen(['nice', '-n', '19', *base, '-m', 'not live',
+            fast = subprocess.Popen(['nice', '-n', str(FAST_NICE), *base, '-m', 'not live',
                                      '-p', 'no:cacheprovider'], cwd=ROOT, stdout=out,
                                     stderr=subprocess.STDOUT)
-            print('live tier (-m live), the fast tier (-m "not live") beside it under nice 19',
-                  flush=True)
+            print(f'live tier (-m live), the fast tier (-m "not live") beside it under nice '
+                  f'{FAST_NICE}', flush=True)
             live = subprocess.Popen([*base, '-m', 'live'], cwd=ROOT)
             ended: dict[str, tuple[int, float]] = {}  # tier -> (exit code, wall time [s])
             try:
@@ -54,7 +56,7 @@ def main(argv: list[str]) -> int:
                     proc.wait()
                 raise
         (live_code, live_s), (fast_code, fast_s) = ended['live'], ended['fast']
-        print('\n==== fast tier (-m "not live", nice 19): its output ====', flush=True)
+        print(f'\n==== fast tier (-m "not live", nice {FAST_NICE}): its output ====', flush=True)
         sys.stdout.write(fast_out.read_text(errors='replace'))
     print(f'\nsuite: live tier {live_s:.0f} s (exit {live_code}), fast tier {fast_s:.0f} s '
           f'(exit {fast_code}) beside it; {max(live_s, fast_s):.0f} s in all', flush=True)
