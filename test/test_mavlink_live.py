@@ -411,9 +411,10 @@ def test_the_emulated_px4_streams_as_px4_and_fails_safe_without_setpoints():
             {mavutil.mavlink.MAV_LANDED_STATE_ON_GROUND}  # disarmed
 
         assert ack(176, 1.0, 6.0) == 1  # OFFBOARD refused: no stream yet
-        for i in range(100):
+        for i in range(100):  # 1 s of stream at 100 Hz, reading as a ground station does (its
+            # socket would overflow with the 260 datagrams a second, and drop the next ACK)
             gcs.mav.set_attitude_target_send(i, 1, 1, 7, [0.7071, 0, 0, 0.7071], 0, 0, 0, 0.5)
-            time.sleep(0.01)  # 1 s of stream at 100 Hz
+            recv('NONE', 0.01)
         assert ack(400, 1.0) == 0
         assert ack(176, 1.0, 6.0) == 0
         before = []
