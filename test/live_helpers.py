@@ -133,6 +133,23 @@ def loaded_host_preflight(folder: Path) -> Path:
     return path
 
 
+def run_preflight(env: dict[str, str], params_file: Path, *args: str, discovery: float = 60.0,
+                  duration: float = 2.0) -> tuple[int, dict[str, dict[str, str]], str]:
+    """``fts-preflight`` as a user runs it, with a parameter file (the loaded-host thresholds).
+
+    Returns (exit code, its rows by check when ``--json`` is among ``args``, what it printed).
+    """
+    import json
+    proc = subprocess.run([sys.executable, '-m', 'fts_aerial.preflight', *args, '--duration',
+                           str(duration), '--discovery-timeout', str(discovery),
+                           '--params-file', str(params_file)], cwd=ROOT, capture_output=True,
+                          text=True, timeout=discovery + duration + 90.0, env=env)
+    rows = {}
+    if '--json' in args and proc.stdout.strip():
+        rows = {r['check']: r for r in json.loads(proc.stdout)['rows']}
+    return proc.returncode, rows, proc.stdout + proc.stderr
+
+
 class Bringup:
     """``fts-bringup`` as a child process (stopped with SIGINT like a user's Ctrl-C)."""
 

@@ -24,7 +24,7 @@ from test_campaign_engine import assert_same_rows, short_spec
 pytestmark = [pytest.mark.live, pytest.mark.compiled_kernel]
 
 DEADLINE_S = 120.0
-LIMIT = 16  # four chunks for two workers
+LIMIT = 12  # three chunks for two workers: the first done takes the third
 DASK = str(Path(sys.executable).parent / 'dask')
 
 

@@ -25,7 +25,8 @@ from msg_adapters.mavlink import ThrustModel, rotation_enu_to_ned  # noqa: E402
 
 from conftest import PARAMS  # noqa: E402
 from live_helpers import (CONTROL_PATH_STALL, ROOT, Bringup, DiagnosticsWatch, Probe,  # noqa: E402
-                          fresh_domain, live_env, loaded_host_preflight, wait_for)
+                          fresh_domain, live_env, loaded_host_preflight, run_preflight,
+                          wait_for)
 
 pytestmark = pytest.mark.live
 F450_HOVER_N = (1.46 + 0.18) * 9.8
@@ -257,13 +258,16 @@ def _log_time(line: str) -> float:
 
 @CONTROL_PATH_STALL
 def test_sitl_flight_end_to_end_and_the_failsafes(tmp_path):
-    """fts-bringup --profile sitl: arms, OFFBOARD, flies within 3 cm with swing < 12 deg; then
+    """fts-bringup --profile sitl: the pre-flight check is go and bringup arms, OFFBOARD, flies
+    within 3 cm with swing < 12 deg; fts-preflight on the flying graph is go (armed: a
+    warning), and with a hover throttle the rotors cannot give no-go on the thrust model; then
     with the controller killed the bridge stops its stream once /fts/cmd is stale, before PX4's
     own 1 s offboard-loss failsafe (bringup then stops the rest: the plant's own failsafe is
     tested on its own below)."""
     domain = fresh_domain()
+    loaded = loaded_host_preflight(tmp_path)
     run = Bringup(['--profile', 'sitl', '--scenario', 'flight_blade_damage', '--duration', '0',
-                   '--params', str(loaded_host_preflight(tmp_path))], domain, tmp_path / 'sitl')
+                   '--params', str(loaded)], domain, tmp_path / 'sitl')
     run.wait_up()
     probe = Probe(domain)
     try:
@@ -271,6 +275,20 @@ def test_sitl_flight_end_to_end_and_the_failsafes(tmp_path):
         wait_for(lambda: '/fts/mavlink/offboard: offboard on: vehicle answered accepted'
                  in run.output() or run.proc.poll() is not None, 60, 'OFFBOARD', 0.1)
         assert run.proc.poll() is None, run.output()
+        assert 'pre-flight: GO' in run.output() and 'MAVLink ids' in run.output(), run.output()
+        sitl = ('--profile', 'sitl', '--scenario', 'flight_blade_damage', '--domain-id',
+                str(domain), '--json')
+        code, rows, text = run_preflight(live_env(domain), loaded, *sitl)
+        assert code == 0, text
+        assert rows['vehicle state']['verdict'] == 'warn' and 'armed' in \
+            rows['vehicle state']['seen'], text
+        bad = tmp_path / 'hover.yaml'
+        bad.write_text('/fts/mavlink_bridge:\n  ros__parameters:\n    hover_throttle: 0.1\n')
+        code, rows, text = run_preflight(live_env(domain), loaded, *sitl, '--params-file',
+                                         str(bad))
+        assert code == 1, text
+        assert rows['thrust model']['verdict'] == 'no-go', text
+        assert 'MPC_THR_HOVER' in rows['thrust model']['fix']
         # 15 s of the plant's time in OFFBOARD (a loaded machine may run it slower than real;
         # offline through PX4's loop the vehicle is 0.4 mm from its goal at 12 s)
         t_on = watch.wait('/fts/plant', 'sim_time_s', lambda t: True, 60, 'the plant')

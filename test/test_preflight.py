@@ -1,7 +1,7 @@
 """The pre-flight check: each row's verdict without DDS, then live graphs with failures injected.
 
 Unit tests build samples and /diagnostics reports by hand and hold every row to its threshold
-and its fix text. Live tests (``live``; ROS domains 84-87, one per graph) run the graph as
+and its fix text. Live tests (``live``; ROS domains 84, 86 and 87, one per graph) run the graph as
 ``fts-bringup`` starts it and ``fts-preflight`` as a user would: a good run is go (exit 0), and
 each failure injected by a real process gives no-go on its row, with its fix, exit 1. The bad
 mocap frames come from this file run as a script (``python test_preflight.py mocap ...``): a
@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from live_helpers import loaded_host_preflight, wait_for
+from live_helpers import loaded_host_preflight, run_preflight, wait_for
 
 from fts_aerial.core.params import ParamsError
 from fts_aerial.core.preflight import (LinkSettings, NodeReport, PoseSample, PreflightParams,
@@ -392,15 +392,8 @@ def _loaded_host_params(tmp):
 
 def _check(procs, *args, discovery=60.0, duration=2.0):
     """fts-preflight on the test's domain: (exit code, its rows by check, the table)."""
-    proc = _cli(*args, '--duration', str(duration), '--discovery-timeout', str(discovery),
-                '--params-file', str(_loaded_host_params(procs.tmp)),
-                env=procs.env, timeout=discovery + duration + 90.0)
-    text = proc.stdout
-    rows = {}
-    if '--json' in args and proc.stdout.strip():
-        record = json.loads(proc.stdout)
-        rows = {r['check']: r for r in record['rows']}
-    return proc.returncode, rows, text + proc.stderr
+    return run_preflight(procs.env, _loaded_host_params(procs.tmp), *args, discovery=discovery,
+                         duration=duration)
 
 
 def _go_or_loaded_host_warning(row):
@@ -493,32 +486,9 @@ def _wait_text(procs, name, text, timeout=120.0):
     assert text in procs.log(name), procs.log(name)
 
 
-@pytest.mark.stall_tolerance(0.4, why='the loaded-host check allows gaps of 40 frame periods')
-@pytest.mark.live
-def test_live_sitl_bringup_go_arms_and_a_bad_hover_throttle_is_no_go(tmp_path):
-    """fts-bringup --profile sitl: the check is go and bringup arms; fts-preflight on the
-    flying graph is go (armed: a warning), and with a hover throttle the rotors cannot give,
-    no-go on the thrust model."""
-    procs = Procs(85, tmp_path)
-    try:
-        _bringup(procs, 'bringup', '--duration', '0')
-        _wait_text(procs, 'bringup', 'offboard on: vehicle answered accepted')
-        out = procs.log('bringup')
-        assert 'pre-flight: GO' in out and 'MAVLink ids' in out, out
-        sitl = ('--profile', 'sitl', '--domain-id', '85', '--json')
-        code, rows, text = _check(procs, *sitl)
-        assert code == 0, text
-        assert rows['vehicle state']['verdict'] == 'warn' and 'armed' in \
-            rows['vehicle state']['seen'], text
-        bad = tmp_path / 'hover.yaml'
-        bad.write_text('/fts/mavlink_bridge:\n  ros__parameters:\n    hover_throttle: 0.1\n')
-        code, rows, text = _check(procs, *sitl, '--params-file', str(bad))
-        assert code == 1, text
-        _no_go_only(rows, 'thrust model')
-        assert 'MPC_THR_HOVER' in rows['thrust model']['fix']
-        assert procs.stop('bringup', timeout=60.0) == 0, procs.log('bringup')
-    finally:
-        procs.stop_all()
+# fts-bringup --profile sitl going and arming, and fts-preflight on that flying graph (go, armed:
+# a warning; no-go on the thrust model with a bad hover throttle): in test_mavlink_live.py's
+# sitl flight, which flies that graph anyway
 
 
 @pytest.mark.stall_tolerance(0.4, why='the loaded-host check allows gaps of 40 frame periods')
