@@ -28,16 +28,6 @@ def pytest_configure(config):
     config.pluginmanager.register(StallPlugin(), 'fts-stall-evidence')
 
 
-def pytest_collection_modifyitems(session, config, items):
-    """Tests marked ``compiled_kernel`` run last.
-
-    By then the fast tier beside the live one (test/suite.py) has compiled the campaign kernel
-    into numba's cache, which they load (a cold compile takes a minute or more); alone, they
-    compile it themselves.
-    """
-    items.sort(key=lambda item: item.get_closest_marker('compiled_kernel') is not None)
-
-
 @pytest.fixture(autouse=True)
 def _no_graph_outlives_its_test():
     """A live test that fails midway must not leave its nodes running into the next ones.

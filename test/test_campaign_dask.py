@@ -4,6 +4,10 @@ The test starts ``dask scheduler`` and two ``dask worker`` processes (one thread
 so a killed worker stays dead), all bound to 127.0.0.1 with the dashboard off, flies a small
 campaign through ``--scheduler``, kills one worker while it flies a chunk, and compares the
 rows with the local engine's. Every process it started is stopped in a ``finally``.
+
+It is not marked ``live`` (no DDS, no deadline but its generous one): it runs in the fast tier,
+before test_campaign_kernel.py, and its local compiled run compiles the kernel into numba's cache
+that the rest of the tier then loads (one cold compile in a session, not one per tier).
 """
 
 from __future__ import annotations
@@ -20,8 +24,6 @@ import pytest
 
 from conftest import ROOT
 from test_campaign_engine import assert_same_rows, short_spec
-
-pytestmark = [pytest.mark.live, pytest.mark.compiled_kernel]
 
 DEADLINE_S = 120.0
 LIMIT = 12  # three chunks for two workers: the first done takes the third
