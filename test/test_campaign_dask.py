@@ -25,7 +25,10 @@ import pytest
 from conftest import ROOT
 from test_campaign_engine import assert_same_rows, short_spec
 
-DEADLINE_S = 120.0
+DEADLINE_S = 120.0  # a hang guard for each step, not a speed limit
+#: the first compiled run compiles the kernel: over a minute of CPU, several minutes of wall time
+#: for the fast tier's nice 19 beside the live tier on a loaded host
+COMPILE_DEADLINE_S = 900.0
 LIMIT = 12  # three chunks for two workers: the first done takes the third
 DASK = str(Path(sys.executable).parent / 'dask')
 
@@ -135,7 +138,7 @@ def test_dask_rows_equal_local_rows_with_a_worker_killed_mid_chunk(tmp_path):
             name = 'local_compiled' if args[0] == '--workers' else 'dask_compiled'
             proc = _campaign(spec, tmp_path / name, *args, compiled=True)
             procs.append(proc)
-            _, err = proc.communicate(timeout=DEADLINE_S)
+            _, err = proc.communicate(timeout=COMPILE_DEADLINE_S)
             assert proc.returncode == 0, err
         assert_same_rows(read_rows(tmp_path / 'dask_compiled' / 'runs.parquet'),
                          read_rows(tmp_path / 'local_compiled' / 'runs.parquet'))

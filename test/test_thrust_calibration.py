@@ -248,19 +248,28 @@ def test_cli_bad_input_one_line_exit_2(tmp_path, capsys):
 @pytest.mark.live
 def test_sitl_calibration_takes_the_thrust_disturbance_away(tmp_path):
     """fts-bringup sitl with the emulated PX4's hover throttle at 0.6 and the bridge's at 0.5
-    (20 % apart), no damage; calibrate from that bag, fly again with the overlay."""
+    (20 % apart), no damage; calibrate from that bag, fly again with the overlay.
+
+    Both flights hover where they start (``--goal`` at the scenario's initial position), as a
+    calibration flight does: flying hover_blade_damage's 1.4 m move instead, a loaded host's
+    slower transient once left 42 hover samples of a 7 s flight (200 are needed).
+    """
     from live_helpers import Bringup, fresh_domain
     vehicle = tmp_path / 'vehicle_truth.yaml'  # the emulator's truth, and no blade damage
     vehicle.write_text('/fts/plant:\n  ros__parameters:\n    mavlink:\n'
                        f'      hover_throttle: {U_TRUE}\n    scenario:\n      damage:\n'
                        '        time_s: []\n        rotor: []\n        fraction: []\n')
 
+    from fts_aerial.sim.scenario import load_scenario
+    hover = load_scenario('hover_blade_damage')
+    start, hover_vehicle = hover.initial_position_m, hover.vehicle
+
     def fly(name: str, *params: Path) -> Path:
         # the pre-flight check has tests of its own; here a state frame that a loaded machine
         # delivers late would stop the calibration flight before it starts
         run = Bringup(['--profile', 'sitl', '--scenario', 'hover_blade_damage', '--duration',
-                       '7', '--skip-preflight', '--params', *map(str, params)],
-                      fresh_domain(), tmp_path / name)
+                       '8', '--goal', *map(str, start), '--skip-preflight', '--params',
+                       *map(str, params)], fresh_domain(), tmp_path / name)
         code = run.wait(timeout=240)
         assert code == 0, run.output()
         assert 'offboard on: vehicle answered accepted' in run.output(), run.output()
@@ -270,8 +279,6 @@ def test_sitl_calibration_takes_the_thrust_disturbance_away(tmp_path):
     overlay = tmp_path / 'bridge_thrust.yaml'
     assert analyze([str(first), '--calibrate-thrust', '--out', str(overlay)]) == 0
     fitted = load_ros_parameters(overlay, BRIDGE_NODE)['hover_throttle']
-    from fts_aerial.sim.scenario import load_scenario
-    hover_vehicle = load_scenario('hover_blade_damage').vehicle
     before = calibrate(thrust_log_from_bag(first, hover_vehicle))
     assert abs(before.disturbance_before) > 0.1  # the mismatch was there to see
     assert abs(fitted - U_TRUE) < 0.02 * U_TRUE, fitted
