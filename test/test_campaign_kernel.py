@@ -10,10 +10,12 @@ loads it from numba's cache).
 
 from __future__ import annotations
 
+import fcntl
 import json
 import math
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -199,3 +201,31 @@ def test_compiled_flight_on_the_floor_is_the_runner_log():
         assert 'plant: payload on the floor' in events
         seen.add(log.crashed)
     assert seen == {True, False}
+
+
+def _waiting_on_a_lock(pid: int) -> bool:
+    """Whether ``pid`` is blocked on a file lock (a ``->`` line of /proc/locks)."""
+    with open('/proc/locks') as f:
+        return any('->' in line and f' {pid} ' in line for line in f)
+
+
+def test_a_process_waits_for_the_one_compiling_the_kernel_then_loads_it():
+    """Processes starting at once on a cold cache compile the kernel once: one that needs it
+    while another holds the cache's compile lock waits for it (then loads what it wrote)."""
+    from fts_aerial.campaign.batch import warm_up
+    from fts_aerial.campaign.kernel import compile_lock_path
+    warm_up()  # here: what the waiting process will load
+    path = compile_lock_path()
+    assert path is not None
+    with open(path, 'a') as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)  # as a process compiling it
+        proc = subprocess.Popen([sys.executable, '-c', 'from fts_aerial.campaign.batch import '
+                                 'warm_up; print(f"ready {warm_up():.3f}")'], cwd=ROOT,
+                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        deadline = time.monotonic() + 120.0
+        while not _waiting_on_a_lock(proc.pid):
+            assert proc.poll() is None, f'it did not wait: {proc.communicate()[0]}'
+            assert time.monotonic() < deadline, 'it never reached the lock'
+            time.sleep(0.05)
+    out = proc.communicate(timeout=300)[0]
+    assert proc.returncode == 0 and out.startswith('ready '), out

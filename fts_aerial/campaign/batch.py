@@ -4,19 +4,23 @@
 rows, same columns, same reduction by :func:`~fts_aerial.campaign.rows.columns_from_series`):
 each run's scenario is packed into the kernel's flat arguments, flown compiled, and its
 recorded rows become the :class:`~fts_aerial.analysis.series.RunSeries` the metrics read.
-numba compiles the kernel once per machine (cached next to the module, a few seconds without
-the cache); :func:`warm_up` does it ahead of a campaign.
+numba compiles the kernel once per machine and version of the sources (cached, see
+:func:`~fts_aerial.campaign.kernel.cache_dir`; a minute or more of CPU without the cache);
+:func:`warm_up` does it ahead of a campaign. Processes that start at once on a cold cache (the
+workers of a Dask cluster on one machine, or several campaigns) compile it once: the first
+takes the cache's lock and compiles, the others wait for it and load what it wrote.
 """
 
 from __future__ import annotations
 
+import fcntl
 import time
 from typing import Any, Sequence
 
 import numpy as np
 
 from fts_aerial.analysis.series import RunSeries, marks_on_grid
-from fts_aerial.campaign.kernel import STATUS_OK, fly_compiled
+from fts_aerial.campaign.kernel import STATUS_OK, compile_lock_path, fly_compiled
 from fts_aerial.campaign.rows import NAN, METRIC_COLUMNS, columns_from_series, damage_marks, \
     row_of
 from fts_aerial.core.autopilot import AutopilotGains
@@ -117,11 +121,33 @@ def _pack(scenario: Any, controller: str) -> tuple:
             windows[1], ap_f, ap_v, out)
 
 
+_KERNEL_READY = [False]  # this process has the kernel, compiled or loaded
+
+
+def _ensure_kernel() -> None:
+    """Compile (or load) the kernel in this process, one process of the machine at a time."""
+    if _KERNEL_READY[0]:
+        return
+    from fts_aerial.sim.scenario import load_scenario
+    lock_path = compile_lock_path()
+    lock = None if lock_path is None else open(lock_path, 'a')
+    try:
+        if lock is not None:
+            fcntl.flock(lock, fcntl.LOCK_EX)  # another process compiling: wait, then load
+        scenario = load_scenario('hover_blade_damage').with_duration(0.05)
+        fly_compiled(*_pack(scenario, 'proposed'))  # the dispatcher compiles on its first call
+        _KERNEL_READY[0] = True
+    finally:
+        if lock is not None:
+            lock.close()  # (and with it the lock)
+
+
 def fly_scenario_compiled(scenario: Any, controller: str) -> CompiledFlight:
     """Fly ``scenario`` with ``controller`` (``proposed``, ``pd_ftdo``, ``ec``) compiled.
 
     To the end of its duration, or until it leaves its ``stop_box_m``.
     """
+    _ensure_kernel()
     args = _pack(scenario, controller)
     wall0 = time.perf_counter()
     rows, status, lost = fly_compiled(*args)
@@ -155,7 +181,5 @@ def fly_chunk_compiled(campaign: Any, runs: Sequence[Any]) -> list[dict[str, Any
 def warm_up() -> float:
     """Compile (or load from the cache) the kernel; returns the time it took [s]."""
     wall0 = time.perf_counter()
-    from fts_aerial.sim.scenario import load_scenario
-    scenario = load_scenario('hover_blade_damage').with_duration(0.05)
-    fly_scenario_compiled(scenario, 'proposed')
+    _ensure_kernel()
     return time.perf_counter() - wall0

@@ -51,7 +51,7 @@ from fts_aerial.core import (autopilot, controllers, damage, estimator, ftdo, ji
 from fts_aerial.core.jit import JITABLE
 
 __all__ = ['fly_compiled', 'ROW_FIELDS', 'STATUS_OK', 'STATUS_LEFT_BOX', 'STATUS_NON_FINITE',
-           'STATUS_CRASHED', 'cache_dir', 'kernel_sources']
+           'STATUS_CRASHED', 'cache_dir', 'kernel_sources', 'compile_lock_path']
 
 for _fn, _inline in JITABLE:
     register_jitable(inline='always' if _inline else 'never')(_fn)
@@ -89,6 +89,13 @@ def cache_dir(sources: list[Path], parent: str | None = None) -> str | None:
 
 
 _CACHE_DIR = cache_dir(kernel_sources())
+
+
+def compile_lock_path() -> str | None:
+    """The file whose lock the processes of this machine take to compile the kernel once."""
+    return None if _CACHE_DIR is None else os.path.join(_CACHE_DIR, '.compile.lock')
+
+
 _USER_CACHE_DIR = numba_config.CACHE_DIR
 numba_config.CACHE_DIR = _CACHE_DIR or ''  # read as each function below is decorated
 _njit = numba.njit(cache=_CACHE_DIR is not None)
