@@ -9,6 +9,11 @@
   it and takes it back at once when one wakes: the flights' nodes (SCHED_FIFO under bringup)
   and the live tests' normal processes come first. Its output is kept and printed at the end.
 
+- The campaign kernel is compiled beside them from the start, at the normal priority, by one
+  process (a cold compile is over a minute of CPU, too much for the fast tier's share of a
+  loaded machine); the tests that fly it wait for it (the cache's compile lock,
+  :mod:`fts_aerial.campaign.batch`) and load it.
+
 Extra arguments go to both tiers (``python test/suite.py -x -k sortie``). The exit code is 0
 when both tiers passed; else the failing tier's pytest code. A tier that collects nothing is a
 failure (exit 5), unless the arguments select tests of the other tier only.
@@ -36,6 +41,10 @@ def main(argv: list[str]) -> int:
     with tempfile.TemporaryDirectory(prefix='fts_fast_tier_') as tmp:
         fast_out = Path(tmp) / 'fast.txt'
         t0 = time.monotonic()
+        kernel = subprocess.Popen([python, '-c', 'from fts_aerial.campaign.batch import warm_up; '
+                                   'print(f"campaign kernel ready in {warm_up():.0f} s")'],
+                                  cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                  text=True)
         with open(fast_out, 'wb') as out:
             fast = subprocess.Popen(['nice', '-n', str(FAST_NICE), *base, '-m', 'not live',
                                      '-p', 'no:cacheprovider'], cwd=ROOT, stdout=out,
@@ -51,15 +60,17 @@ def main(argv: list[str]) -> int:
                             ended[tier] = (proc.returncode, time.monotonic() - t0)
                     time.sleep(0.2)
             except KeyboardInterrupt:
-                for proc in (live, fast):
+                for proc in (live, fast, kernel):
                     proc.terminate()
                     proc.wait()
                 raise
         (live_code, live_s), (fast_code, fast_s) = ended['live'], ended['fast']
+        kernel_out = kernel.communicate()[0].strip().splitlines()
         print(f'\n==== fast tier (-m "not live", nice {FAST_NICE}): its output ====', flush=True)
         sys.stdout.write(fast_out.read_text(errors='replace'))
     print(f'\nsuite: live tier {live_s:.0f} s (exit {live_code}), fast tier {fast_s:.0f} s '
-          f'(exit {fast_code}) beside it; {max(live_s, fast_s):.0f} s in all', flush=True)
+          f'(exit {fast_code}) beside it; {max(live_s, fast_s):.0f} s in all; '
+          f'{kernel_out[-1] if kernel_out else "no word from the kernel compile"}', flush=True)
     codes = {'live': live_code, 'fast': fast_code}
     empty = [tier for tier, code in codes.items() if code == NO_TESTS]
     if empty and (not argv or len(empty) == 2):

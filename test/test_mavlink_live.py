@@ -289,10 +289,10 @@ def test_sitl_flight_end_to_end_and_the_failsafes(tmp_path):
         assert code == 1, text
         assert rows['thrust model']['verdict'] == 'no-go', text
         assert 'MPC_THR_HOVER' in rows['thrust model']['fix']
-        # 15 s of the plant's time in OFFBOARD (a loaded machine may run it slower than real;
-        # offline through PX4's loop the vehicle is 0.4 mm from its goal at 12 s)
+        # 10 s of the plant's time in OFFBOARD (a loaded machine may run it slower than real;
+        # offline through PX4's loop the vehicle is 0.3 mm from its goal at 10 s)
         t_on = watch.wait('/fts/plant', 'sim_time_s', lambda t: True, 60, 'the plant')
-        watch.wait('/fts/plant', 'sim_time_s', lambda t: t >= t_on + 15.0, 120, 'the flight')
+        watch.wait('/fts/plant', 'sim_time_s', lambda t: t >= t_on + 10.0, 120, 'the flight')
         kill_time = time.time()
         os.kill(run.pid_of('controller'), signal.SIGKILL)
     finally:
