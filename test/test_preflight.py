@@ -13,6 +13,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 import signal
 import socket
 import subprocess
@@ -443,8 +444,15 @@ def test_live_sim_graph_go_then_each_mocap_and_node_failure(tmp_path):
         assert 'no state reaches the controller' in rows['estimator']['fix']
 
         l_m = scenario.vehicle.cable_length_m
+
+        def names_the_streams_rate(fix):
+            # the rate it names is measured on this host's receive times: within the check's
+            # own tolerance of the 50 Hz the stream is sent at (a loaded host moves it by 1 Hz)
+            m = re.search(r'/mocap/quad/pose at ([0-9.]+) Hz', fix)
+            return m is not None and abs(float(m.group(1)) - 50.0) <= 0.1 * 50.0
+
         faults = [
-            (['--rate', '50'], 'quad pose rate', 'at 50 Hz'),
+            (['--rate', '50'], 'quad pose rate', names_the_streams_rate),
             (['--repeat-stamps'], 'quad pose stamps', 'repeats or reorders its stamps'),
             (['--quaternion-scale', '1.2'], 'quaternion', 'not a unit quaternion'),
             (['--payload-distance', str(0.6 * l_m)], 'payload', 'vehicle.cable_length_m'),
@@ -455,7 +463,9 @@ def test_live_sim_graph_go_then_each_mocap_and_node_failure(tmp_path):
             code, rows, text = _check(procs, *sim)
             procs.stop('mocap')
             assert code == 1, (extra, text)
-            assert rows[check]['verdict'] == 'no-go' and fix in rows[check]['fix'], (extra, text)
+            said = rows[check]['fix']
+            assert rows[check]['verdict'] == 'no-go' and \
+                (fix(said) if callable(fix) else fix in said), (extra, text)
             # the other mocap rows stay go: one failure at a time
             others = [c for c in ('quad pose rate', 'quad pose latency', 'vehicle height')
                       if c != check]
