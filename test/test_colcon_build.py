@@ -90,7 +90,9 @@ def test_colcon_build_installs_nodes_params_and_index(tmp_path):
     """One build, then every check on its install tree."""
     checkout_before = {p.name for p in ROOT.iterdir()}
     src, prefix = _build(tmp_path)
-    assert {p.name for p in ROOT.iterdir()} - checkout_before == set()
+    # the build writes nothing into the checkout; pytest's own cache may appear meanwhile (the
+    # live tier, run beside this one by test/suite.py, writes it when it ends)
+    assert {p.name for p in ROOT.iterdir()} - checkout_before - {'.pytest_cache'} == set()
     assert not any(src.glob('*.egg-info')) and not (src / 'build').exists()
 
     scripts = _console_scripts()
