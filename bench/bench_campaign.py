@@ -106,7 +106,7 @@ def main() -> None:
                 r.case == first.runs[0].case]
     run = proposed[len(proposed) // 2]
     scenario = first.scenario(run)
-    from fts_aerial.sim.scenario import load_scenario
+    from fts_aerial.core.scenario import load_scenario
     main_job = load_scenario('hover_blade_damage')
     scalar = [_scalar_rt(main_job, 'proposed') for _ in range(3)]
     run_rt = [_scalar_rt(scenario, run.controller)]

@@ -27,7 +27,7 @@ from fts_aerial.core.controllers import make_controller
 from fts_aerial.core.estimator import Estimator, EstimatorParams
 from fts_aerial.core.plant import Plant
 from fts_aerial.sim.runner import initial_state, run_closed_loop
-from fts_aerial.sim.scenario import load_scenario
+from fts_aerial.core.scenario import load_scenario
 
 
 def _per_call(fn, n: int) -> float:

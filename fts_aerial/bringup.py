@@ -69,21 +69,19 @@ import subprocess
 import sys
 import tempfile
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any, Sequence
 
 from fts_aerial import realtime
+from fts_aerial.graph import (PROFILES, NodeSpec, check_node_parameters, mavlink_urls,
+                              plan_nodes)
 
-__all__ = ['main', 'NodeSpec', 'plan_nodes', 'check_node_parameters', 'mavlink_urls',
-           'StatusBoard']
+__all__ = ['main', 'StatusBoard']
 
-PROFILES = {'sim': ['recorder', 'plant', 'estimator', 'controller'],
-            'field': ['recorder', 'estimator', 'controller'],
-            'sitl': ['recorder', 'plant', 'estimator', 'controller', 'mavlink_bridge']}
-# the sources stop first, so the bag ends with the flight; the recorder stops last
 # SCHED_FIFO priorities under --realtime: the simulated vehicle (mocap hardware) first
 RT_PRIORITY = {'plant': 60, 'estimator': 50, 'controller': 50, 'mavlink_bridge': 50}
+# the sources stop first, so the bag ends with the flight; the recorder stops last
 STOP_ORDER = ['plant', 'replay', 'estimator', 'controller', 'mavlink_bridge', 'recorder']
 #: the profiles whose flight starts with the pre-flight check (fts-preflight), before arming
 PREFLIGHT_PROFILES = ('field', 'sitl')
@@ -92,25 +90,6 @@ PREFLIGHT_DISCOVERY_S = 20.0
 #: a node that has not reported on /diagnostics this long after its start is taken as failed [s]
 #: (a loaded machine can take tens of seconds to start a Python node and discover it)
 NODE_UP_TIMEOUT_S = 60.0
-
-
-@dataclass
-class NodeSpec:
-    """One child process."""
-
-    name: str
-    module: str
-    params_files: list[Path]
-    overrides: dict[str, str] = field(default_factory=dict)
-
-    def command(self) -> list[str]:
-        """The command line that starts it."""
-        cmd = [sys.executable, '-u', '-m', self.module, '--ros-args']
-        for f in self.params_files:
-            cmd += ['--params-file', str(f)]
-        for k, v in self.overrides.items():
-            cmd += ['-p', f'{k}:={v}']
-        return cmd
 
 
 @dataclass
@@ -131,94 +110,6 @@ class Child:
         except OSError:
             return ''
         return '\n'.join('    ' + line for line in lines[-n:])
-
-
-def plan_nodes(profile: str, scenario: Any, controller: str, bag: Path | None,
-               extra_params: Sequence[Path], only: Sequence[str] | None,
-               metadata: dict[str, Any], mavlink_url: str | None = None,
-               plant_url: str | None = None) -> list[NodeSpec]:
-    """The nodes of a profile with their parameter files, in start order."""
-    from fts_aerial.sim.scenario import find_params_file
-    vehicle, gains = Path(scenario.vehicle_file), Path(scenario.gains_file)
-    scen = Path(scenario.path or scenario.source)
-    est_file = Path(scenario.estimator_file) if scenario.estimator_file else \
-        find_params_file('estimator.yaml')
-    ctrl_file = find_params_file('controller.yaml')
-    extra = list(extra_params)
-    specs = {
-        'plant': NodeSpec('plant', 'fts_aerial.nodes.plant', [vehicle, scen, *extra]),
-        'estimator': NodeSpec('estimator', 'fts_aerial.nodes.estimator',
-                              [vehicle, est_file, *extra]),
-        'controller': NodeSpec('controller', 'fts_aerial.nodes.controller',
-                               [vehicle, gains, ctrl_file, *extra],
-                               {'controller_type': controller,
-                                # the simulated plant waits frozen: take over with the goal,
-                                # which bringup sends once discovery has settled
-                                'goal_wait_s': '60.0' if profile in ('sim', 'sitl')
-                                else '0.0'}),
-        'mavlink_bridge': NodeSpec('mavlink_bridge', 'fts_aerial.nodes.mavlink_bridge',
-                                   [vehicle, *extra], {'url': mavlink_url or ''}),
-        'recorder': NodeSpec('recorder', 'fts_aerial.nodes.recorder', [*extra], {
-            'output': str(bag) if bag is not None else '/dev/null',
-            'metadata_json': json.dumps(json.dumps(metadata))}),
-    }
-    names = list(PROFILES[profile])
-    if mavlink_url and 'mavlink_bridge' not in names:
-        names.append('mavlink_bridge')
-    if 'mavlink_bridge' in names:
-        specs['controller'].overrides['require_offboard_active'] = 'true'
-    if profile == 'sitl':
-        specs['plant'].overrides.update({'input': 'mavlink', 'mavlink.url': plant_url or ''})
-    sortie = getattr(scenario, 'sortie', None)
-    if sortie is not None:  # the flight phases fly it (docs/flight.md)
-        ctrl = specs['controller'].overrides
-        ctrl['flight.enabled'] = 'true'
-        if sortie.takeoff_height_m is not None:
-            ctrl['flight.takeoff_height_m'] = repr(float(sortie.takeoff_height_m))
-        for key, value in sortie.flight:
-            ctrl[f'flight.{key}'] = repr(float(value))
-    if bag is None:
-        names = [n for n in names if n != 'recorder']
-    if only:
-        unknown = [n for n in only if n not in specs]
-        if unknown:
-            raise SystemExit(f'fts-bringup: --only names unknown nodes: {", ".join(unknown)} '
-                             f'(known: {", ".join(specs)})')
-        names = [n for n in names if n in only]
-    return [specs[n] for n in names]
-
-
-def mavlink_urls(profile: str, mavlink_url: str | None) -> tuple[str | None, str | None]:
-    """(the bridge's URL, the emulated PX4's) for ``profile``.
-
-    In ``sitl`` the plant listens on ``udpin:127.0.0.1:PORT``, PORT = 15000 + 2 (ROS_DOMAIN_ID
-    mod 200), and the bridge sends there unless ``mavlink_url`` says otherwise.
-    """
-    if profile != 'sitl':
-        return mavlink_url, None
-    port = 15000 + int(os.environ.get('ROS_DOMAIN_ID', '0')) % 200 * 2
-    return mavlink_url or f'udpout:127.0.0.1:{port}', f'udpin:127.0.0.1:{port}'
-
-
-def check_node_parameters(specs: Sequence[NodeSpec]) -> None:
-    """Build each node's configuration from its files and overrides as the node will.
-
-    The same strict loaders as the nodes' own start-up (and ``fts-sim``): a missing, unknown,
-    mistyped or out-of-range key raises :class:`ParamsError` naming the files and the key,
-    before any process starts.
-    """
-    from fts_aerial.core.node_params import NodeParameters
-    from fts_aerial.nodes.controller import controller_config
-    from fts_aerial.nodes.estimator import estimator_config
-    from fts_aerial.nodes.mavlink_bridge import bridge_config
-    from fts_aerial.nodes.plant import plant_config
-    builders = {'plant': plant_config, 'estimator': estimator_config,
-                'controller': controller_config, 'mavlink_bridge': bridge_config}
-    for spec in specs:
-        build = builders.get(spec.name)
-        if build is not None:
-            build(NodeParameters.from_files(f'/fts/{spec.name}', spec.params_files,
-                                            spec.overrides))
 
 
 class StatusBoard:
@@ -607,7 +498,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = p.parse_args(argv)
 
     from fts_aerial.core.params import ParamsError
-    from fts_aerial.sim.scenario import load_scenario
+    from fts_aerial.core.scenario import load_scenario
     try:
         for f in args.params:
             if not f.is_file():

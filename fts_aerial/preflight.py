@@ -251,7 +251,7 @@ def title(plan: PreflightPlan, duration_s: float) -> str:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``fts-preflight``."""
-    from fts_aerial.bringup import PROFILES, mavlink_urls, plan_nodes
+    from fts_aerial.graph import PROFILES, mavlink_urls, plan_nodes
     p = argparse.ArgumentParser(prog='fts-preflight', description=__doc__.splitlines()[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter,
                                 epilog='\n'.join(__doc__.splitlines()[2:]))
@@ -288,7 +288,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                   'started', file=sys.stderr)
             return 2
     from fts_aerial.core.params import ParamsError
-    from fts_aerial.sim.scenario import load_scenario
+    from fts_aerial.core.scenario import load_scenario
     try:
         scenario = load_scenario(args.scenario)
         for f in args.params:

@@ -43,13 +43,13 @@ def _no_graph_outlives_its_test():
 
 @pytest.fixture(scope='session')
 def hover_scenario():
-    from fts_aerial.sim.scenario import load_scenario
+    from fts_aerial.core.scenario import load_scenario
     return load_scenario(PARAMS / 'hover_blade_damage.yaml')
 
 
 @pytest.fixture(scope='session')
 def flight_scenario():
-    from fts_aerial.sim.scenario import load_scenario
+    from fts_aerial.core.scenario import load_scenario
     return load_scenario(PARAMS / 'flight_blade_damage.yaml')
 
 

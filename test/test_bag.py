@@ -13,7 +13,7 @@ from fts_aerial.analysis.cli import analyze_bag
 from fts_aerial.bag.errors import BagError
 from fts_aerial.bag.reader import BagReader
 from fts_aerial.bag.writer import BagWriter
-from msg_adapters.sim_bag import write_sim_bag
+from fts_aerial.sim.bag import write_sim_bag
 from fts_aerial.topics import TOPICS
 from msg_adapters import ros
 

@@ -337,7 +337,7 @@ def test_bad_input_is_one_line_and_exit_2(intact, tmp_path):
 
 def test_info_of_an_fts_sim_bag_has_its_rates(tmp_path):
     from fts_aerial.sim.cli import main as fts_sim
-    from fts_aerial.sim.scenario import load_scenario
+    from fts_aerial.core.scenario import load_scenario
     scenario = load_scenario(PARAMS / 'hover_blade_damage.yaml')
     path = tmp_path / 'hover.mcap'
     assert fts_sim(['hover_blade_damage', '--duration', '2', '--mcap', str(path),
@@ -371,7 +371,7 @@ def _wait_bag(bag: Path, seconds: float) -> None:
 @pytest.mark.stall_tolerance(1.0, why="the torn bag's rates: half the nominal over the flight")
 @pytest.mark.live
 def test_sigkilled_recorder_mid_flight_is_recovered(tmp_path):
-    from fts_aerial.sim.scenario import load_scenario
+    from fts_aerial.core.scenario import load_scenario
     from live_helpers import Bringup, fresh_domain
     scenario = load_scenario(PARAMS / 'hover_blade_damage.yaml')
     run = Bringup(['--scenario', 'hover_blade_damage', '--duration', '25'], fresh_domain(),

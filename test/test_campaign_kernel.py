@@ -119,7 +119,7 @@ def test_compiled_flight_is_the_runner_log_sample_by_sample(campaigns):
     """Every command row, not only the metrics: stamps, positions, swing, failsafe rows."""
     from fts_aerial.campaign.batch import fly_scenario_compiled
     from fts_aerial.sim.runner import run_closed_loop
-    from fts_aerial.sim.scenario import load_scenario
+    from fts_aerial.core.scenario import load_scenario
     scenario = load_scenario('flight_mocap_faults')
     for controller in ('proposed', 'ec'):
         log = run_closed_loop(scenario, controller).arrays()
@@ -182,7 +182,7 @@ def test_compiled_flight_on_the_floor_is_the_runner_log():
     from fts_aerial.core.plant import GroundParams
     from fts_aerial.core.world import DamageEvent
     from fts_aerial.sim.runner import run_closed_loop
-    from fts_aerial.sim.scenario import load_scenario
+    from fts_aerial.core.scenario import load_scenario
     base = load_scenario('flight_blade_damage')
     seen = set()
     for fraction, controller in ((0.25, 'proposed'), (0.25, 'ec'), (0.4, 'proposed')):

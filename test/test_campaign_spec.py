@@ -27,7 +27,7 @@ from fts_aerial.core.autopilot import attitude_loop_from_fields
 from fts_aerial.core.estimator import estimator_params_from_mapping
 from fts_aerial.core.params import (Fields, ParamsError, gains_from_mapping, load_ros_parameters,
                                     vehicle_from_mapping)
-from fts_aerial.sim.scenario import load_scenario, world_from_fields
+from fts_aerial.core.scenario import load_scenario, world_from_fields
 
 SMALL = {
     'name': 'small',
@@ -312,7 +312,7 @@ def test_export_round_trip_through_load_scenario(tmp_path):
 
 
 def test_fts_bringup_accepts_the_exported_file(tmp_path):
-    from fts_aerial.bringup import check_node_parameters, plan_nodes
+    from fts_aerial.graph import check_node_parameters, plan_nodes
     c = load_campaign('paper_experiment')
     run = c.run('fig7d_one/pd_ftdo/s002')
     path = export_run(c, run.run_id, tmp_path / 'run.yaml')

@@ -18,7 +18,7 @@ from fts_aerial.core.so3 import exp_so3
 
 @pytest.fixture()
 def f450():
-    from fts_aerial.sim.scenario import load_scenario
+    from fts_aerial.core.scenario import load_scenario
     return load_scenario('flight_blade_damage').vehicle
 
 

@@ -15,7 +15,7 @@ import yaml
 
 from fts_aerial.core.node_params import NodeParameters
 from fts_aerial.core.params import ParamsError
-from fts_aerial.sim.scenario import load_scenario
+from fts_aerial.core.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 PARAMS = ROOT / 'params'

@@ -9,7 +9,7 @@ import yaml
 
 from fts_aerial.core.params import (ParamsError, Switching, gains_from_mapping,
                                     load_ros_parameters, vehicle_from_mapping)
-from fts_aerial.sim.scenario import load_scenario
+from fts_aerial.core.scenario import load_scenario
 
 from conftest import PARAMS, ROOT
 

@@ -416,8 +416,8 @@ def test_live_sim_graph_go_then_each_mocap_and_node_failure(tmp_path):
     """The sim graph of fts-bringup (plant, estimator, controller): go; then, one at a time, the
     mocap stream absent, at the wrong rate, with repeated stamps, a non-unit quaternion, the
     payload at the wrong distance, and the controller absent."""
-    from fts_aerial.bringup import plan_nodes
-    from fts_aerial.sim.scenario import load_scenario
+    from fts_aerial.graph import plan_nodes
+    from fts_aerial.core.scenario import load_scenario
     domain = 84
     procs = Procs(domain, tmp_path)
     scenario = load_scenario('hover_blade_damage')

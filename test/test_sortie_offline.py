@@ -21,7 +21,7 @@ from conftest import sortie_campaign_spec
 
 @pytest.fixture(scope='module')
 def sortie():
-    from fts_aerial.sim.scenario import load_scenario
+    from fts_aerial.core.scenario import load_scenario
     return load_scenario('ground_sortie')
 
 
@@ -126,7 +126,7 @@ def test_the_sequencer_retries_take_off_and_names_what_went_wrong():
 
 
 def test_sortie_keys_are_strict(tmp_path):
-    from fts_aerial.sim.scenario import find_params_file, load_scenario
+    from fts_aerial.core.scenario import find_params_file, load_scenario
     text = find_params_file('ground_sortie').read_text()
     root = find_params_file('ground_sortie').parent
     cases = [

@@ -260,7 +260,7 @@ def test_sitl_calibration_takes_the_thrust_disturbance_away(tmp_path):
                        f'      hover_throttle: {U_TRUE}\n    scenario:\n      damage:\n'
                        '        time_s: []\n        rotor: []\n        fraction: []\n')
 
-    from fts_aerial.sim.scenario import load_scenario
+    from fts_aerial.core.scenario import load_scenario
     hover = load_scenario('hover_blade_damage')
     start, hover_vehicle = hover.initial_position_m, hover.vehicle
 

@@ -15,7 +15,7 @@ from fts_aerial.core.timing import NS
 from fts_aerial.core.world import (DamageEvent, DamageSchedule, MocapModel, MocapSimulator,
                                    mocap_model_from_fields, true_disturbance)
 from fts_aerial.sim.runner import run_closed_loop
-from fts_aerial.sim.scenario import load_scenario
+from fts_aerial.core.scenario import load_scenario
 
 EYE = np.eye(3)
 

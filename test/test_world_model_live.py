@@ -19,7 +19,7 @@ pytestmark = pytest.mark.live
 @CONTROL_PATH_STALL
 def test_fault_scenario_offline_and_live_agree(fault_flight):
     from fts_aerial.sim.cli import simulate
-    from fts_aerial.sim.scenario import load_scenario
+    from fts_aerial.core.scenario import load_scenario
     scenario = load_scenario('flight_mocap_faults')
     goal = np.array(scenario.goal_m)
     offline, _ = simulate('flight_mocap_faults', ['proposed'])

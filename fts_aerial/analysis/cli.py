@@ -37,7 +37,7 @@ def _vehicle(bag: str, vehicle_file: str | None) -> Any:
     """The vehicle of ``--vehicle``, else of the bag's scenario (ParamsError or BagError)."""
     from fts_aerial.bag.reader import BagReader
     from fts_aerial.core.params import load_ros_parameters, vehicle_from_mapping
-    from fts_aerial.sim.scenario import load_scenario
+    from fts_aerial.core.scenario import load_scenario
     if vehicle_file:
         return vehicle_from_mapping(load_ros_parameters(vehicle_file).get('vehicle', {}),
                                     vehicle_file)

@@ -128,7 +128,7 @@ def _ensure_kernel() -> None:
     """Compile (or load) the kernel in this process, one process of the machine at a time."""
     if _KERNEL_READY[0]:
         return
-    from fts_aerial.sim.scenario import load_scenario
+    from fts_aerial.core.scenario import load_scenario
     lock_path = compile_lock_path()
     lock = None if lock_path is None else open(lock_path, 'a')
     try:

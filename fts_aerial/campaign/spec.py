@@ -65,7 +65,7 @@ from fts_aerial.core.controllers import CONTROLLERS
 from fts_aerial.core.params import ControllerGains, Fields, ParamsError, VehicleParams, \
     load_ros_parameters
 from fts_aerial.core.world import DamageEvent
-from fts_aerial.sim.scenario import Scenario, controller_settings, find_params_file, \
+from fts_aerial.core.scenario import Scenario, controller_settings, find_params_file, \
     load_scenario, params_dirs
 
 __all__ = ['RunSpec', 'Recovery', 'Campaign', 'load_campaign', 'export_run',

@@ -51,7 +51,7 @@ from fts_aerial.nodes.entry import opened, run
 from fts_aerial.nodes.params import declare, node_parameters
 from fts_aerial.nodes.qos import topic_qos
 from fts_aerial.nodes.trace import StageTrace
-from fts_aerial.sim.scenario import FLIGHT_KEYS, WorldSpec, world_from_fields
+from fts_aerial.core.scenario import FLIGHT_KEYS, WorldSpec, world_from_fields
 from msg_adapters import cdr, ros
 from msg_adapters.mavlink import ThrustKind
 
@@ -101,7 +101,8 @@ def plant_config(params: NodeParameters) -> PlantConfig:
     """Build the plant's configuration (strict: ParamsError names the files and the key).
 
     Required: ``vehicle.*`` and the scenario's world keys (``scenario.initial_position_m``,
-    ``initial_yaw_rad``, ``damage``, ``mocap``: :func:`fts_aerial.sim.scenario.world_from_fields`);
+    ``initial_yaw_rad``, ``damage``, ``mocap``:
+    :func:`fts_aerial.core.scenario.world_from_fields`);
     the knobs ``input`` (ros or mavlink), ``frame_lead_s``, ``frame_spin_s`` and ``mavlink.*``
     have the defaults of :class:`PlantConfig` and :class:`EmulatorSettings`.
     """

@@ -50,7 +50,7 @@ def simulate(scenario_name: str, controllers: Sequence[str], *, duration: float 
     """Run ``controllers`` on a scenario; returns (metrics records, run series)."""
     from fts_aerial.analysis.series import series_from_log
     from fts_aerial.sim.runner import run_closed_loop
-    from fts_aerial.sim.scenario import load_scenario
+    from fts_aerial.core.scenario import load_scenario
 
     scenario = load_scenario(scenario_name, overlays)
     if duration is not None:
@@ -91,7 +91,7 @@ def simulate(scenario_name: str, controllers: Sequence[str], *, duration: float 
         records.append(record)
         runs.append(series)
         if mcap is not None:
-            from msg_adapters.sim_bag import write_sim_bag
+            from fts_aerial.sim.bag import write_sim_bag
             path = bag_path(mcap, name, len(controllers) > 1)
             write_sim_bag(path, log, scenario)
             if progress:

@@ -39,7 +39,7 @@ from fts_aerial.core.supervisor import Supervisor
 from fts_aerial.core.timing import NS
 from fts_aerial.core.world import (DamageSchedule, MocapFrame, MocapSimulator, left_box,
                                    true_disturbance)
-from fts_aerial.sim.scenario import Scenario
+from fts_aerial.core.scenario import Scenario
 
 __all__ = ['SimLog', 'run_closed_loop', 'initial_state', 'MocapSample']
 

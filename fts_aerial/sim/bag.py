@@ -1,8 +1,8 @@
 """An offline run as a bag of ROS 2 messages, with the topic contract (docs/design.md section 4).
 
 The run is a :class:`fts_aerial.sim.runner.SimLog`. The live graph and the offline simulator
-so produce the same kind of bag. It lives with the adapters because it is message layouts: the
-simulator itself loads no ROS.
+so produce the same kind of bag. The messages are built by ``msg_adapters`` (the one place that
+knows their layouts), imported when a bag is written: the rest of the simulator loads no ROS.
 """
 
 from __future__ import annotations
@@ -10,15 +10,12 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from rclpy.serialization import serialize_message
-
 from fts_aerial.bag.writer import BagWriter
 from fts_aerial.core.controllers import ControlOutput
 from fts_aerial.core.plant import PlantState
+from fts_aerial.core.scenario import Scenario
 from fts_aerial.sim.runner import SimLog
-from fts_aerial.sim.scenario import Scenario
 from fts_aerial.topics import TOPICS
-from msg_adapters import cdr, ros
 
 __all__ = ['write_sim_bag']
 
@@ -26,6 +23,9 @@ __all__ = ['write_sim_bag']
 def write_sim_bag(path: str | Path, log: SimLog, scenario: Scenario,
                   extra_metadata: dict[str, Any] | None = None) -> dict[str, int]:
     """Write ``log`` to ``path``; returns the message count per topic."""
+    from rclpy.serialization import serialize_message
+
+    from msg_adapters import cdr, ros
     latency_ns = int(round(scenario.mocap.latency_s * 1e9))
     with BagWriter(path) as bag:
         for t in TOPICS.values():
