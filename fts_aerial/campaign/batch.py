@@ -23,11 +23,13 @@ from fts_aerial.analysis.series import RunSeries, marks_on_grid
 from fts_aerial.campaign.kernel import STATUS_OK, compile_lock_path, fly_compiled
 from fts_aerial.campaign.rows import NAN, METRIC_COLUMNS, columns_from_series, damage_marks, \
     row_of
+from fts_aerial.core import vec3
 from fts_aerial.core.autopilot import AutopilotGains
-from fts_aerial.core.controllers import OUTER_LAWS, make_controller
-from fts_aerial.core.damage import Mixer, mixer_matrix, blade_damage_coefficients
-from fts_aerial.core.params import Switching
+from fts_aerial.core.controllers import make_controller
+from fts_aerial.core.damage import mixer_matrix, blade_damage_coefficients
+from fts_aerial.core.estimator import estimator_settings
 from fts_aerial.core.plant import ground_constants, plant_constants
+from fts_aerial.core.supervisor import supervisor_settings
 from fts_aerial.core.timing import NS
 from fts_aerial.core.world import MocapSimulator
 
@@ -61,8 +63,8 @@ class CompiledFlight:
 
 def _pack(scenario: Any, controller: str) -> tuple:
     """The kernel's arguments for ``scenario`` flown by ``controller``."""
-    veh, gains, obs = scenario.vehicle, scenario.gains, scenario.gains.observer
-    ctrl = make_controller(controller, veh, gains)  # validates the name; its constants
+    veh, gains = scenario.vehicle, scenario.gains
+    ctrl = make_controller(controller, veh, gains)  # validates the name; its settings
     sup, est, mc = scenario.supervisor, scenario.estimator, scenario.mocap
     if sup is None:
         raise ValueError(f'scenario {scenario.name!r} has no supervision settings')
@@ -71,23 +73,7 @@ def _pack(scenario: Any, controller: str) -> tuple:
                                   'kernel has no flight phases (fly it with --scalar)')
     rate_ns = int(round(NS / gains.rate_hz))
     y0, w0 = scenario.world.plant(veh).hybrid_state
-    ctrl_f = np.array([veh.total_mass_kg, veh.total_mass_kg * veh.gravity_m_s2, gains.vartheta,
-                       gains.yaw_desired_rad, gains.k_r, gains.k_omega, gains.omega_d_filter_s,
-                       rate_ns, ctrl.observer._chi_gain, veh.gravity_m_s2])
-    ctrl_v = np.array([gains.kp, gains.kd, scenario.goal_m], dtype=float)
-    ctrl_m = np.array([np.asarray(veh.inertia).ravel(), np.linalg.inv(veh.inertia).ravel()])
-    obs_f = np.array([obs.alpha_chi, obs.beta_chi, obs.alpha_omega, obs.beta_omega,
-                      obs.switching_gain])
-    obs_v = np.array([obs.c_alpha_chi, obs.c_beta_chi, obs.eta_kappa_chi, obs.c_alpha_omega,
-                      obs.c_beta_omega, obs.eta_kappa_omega], dtype=float)
-    sup_f = np.array([sup.stale_timeout_s, sup.swing_timeout_s, sup.descent_fraction,
-                      sup.imu_timeout_s])
-    est_f = np.array([est.position_alpha, est.position_beta, est.swing_alpha, est.swing_beta,
-                      est.occlusion_timeout_s, est.stale_timeout_s, est.quaternion_tolerance,
-                      est.gyro_timeout_s, est.angular_velocity_filter_s,
-                      est.pairing_tolerance_s, est.slack_ratio * est.cable_length_m])
-    mixer = Mixer(veh)
-    mix_sq = np.array([mixer._sq_min, mixer._sq_max])
+    est_f = np.array([*estimator_settings(est), est.cable_length_m])
     # the actual mixer rows after each damage event, as Mixer.set_damage builds them
     events = sorted(scenario.damage, key=lambda e: e.time_s)
     zeta_f, zeta_tau = np.ones(4), np.ones(4)
@@ -104,7 +90,6 @@ def _pack(scenario: Any, controller: str) -> tuple:
                (sim.dropouts_ns, sim.occlusions_ns)]
     mocap_f = np.array([mc.dropout_probability, mc.orientation_noise_std_rad,
                         mc.position_noise_std_m])
-    sgn = obs.switching is Switching.SGN
     loop, ap = scenario.attitude_loop, AutopilotGains()
     ap_f = np.zeros(8) if loop is None else np.array([
         1.0, loop.period_ns, loop.tilt_max_rad, loop.thrust_model, loop.hover_throttle,
@@ -114,11 +99,9 @@ def _pack(scenario: Any, controller: str) -> tuple:
     out = np.zeros((rows, 26))
     box = float('inf') if scenario.stop_box_m is None else float(scenario.stop_box_m)
     return (plant_constants(veh), ground_constants(scenario.ground), y0, w0, duration_ns,
-            box, ctrl_f, ctrl_v, ctrl_m,
-            OUTER_LAWS[controller], ctrl.uses_observer, obs_f, obs_v, sgn, sup_f, est_f,
-            np.array(mixer._nominal_inv_rows), np.array(mixer._nominal_rows), mix_sq, damage_ns,
-            damage_rows, mc.period_ns, mc.latency_ns, mocap_f, normals, uniforms, windows[0],
-            windows[1], ap_f, ap_v, out)
+            box, ctrl.settings, supervisor_settings(sup, rate_ns), vec3.vec(scenario.goal_m),
+            est_f, damage_ns, damage_rows, mc.period_ns, mc.latency_ns, mocap_f, normals,
+            uniforms, windows[0], windows[1], ap_f, ap_v, out)
 
 
 _KERNEL_READY = [False]  # this process has the kernel, compiled or loaded

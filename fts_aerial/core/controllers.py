@@ -25,7 +25,8 @@ import numpy as np
 
 from fts_aerial.core import vec3
 from fts_aerial.core.damage import Mixer, nominal_feasible
-from fts_aerial.core.ftdo import Ftdo
+from fts_aerial.core.ftdo import (FtdoMemory, FtdoSettings, ftdo_memory, ftdo_resync,
+                                  ftdo_set_input, ftdo_settings, ftdo_step)
 from fts_aerial.core.jit import jitable
 from fts_aerial.core.params import ControllerGains, VehicleParams
 from fts_aerial.core.plant import PlantState, payload_offset, payload_offset_rate
@@ -34,7 +35,9 @@ from fts_aerial.core.vec3 import Mat3, Vec3
 __all__ = ['ControlOutput', 'ControlStep', 'GeometricController', 'inner_loop_torque',
            'level_hold', 'hover_thrust_estimate', 'ProposedController', 'PdFtdoController',
            'EnhancedCouplingController', 'CONTROLLERS', 'make_controller', 'desired_rotation',
-           'OUTER_LAWS', 'outer_force', 'geometric_step', 'level_hold_step']
+           'OUTER_LAWS', 'outer_force', 'geometric_step', 'level_hold_step',
+           'GeometricSettings', 'ControllerMemory', 'controller_memory', 'controller_resync',
+           'controller_step']
 
 
 @dataclass(frozen=True)
@@ -269,11 +272,100 @@ def geometric_step(law: int, kp: Vec3, kd: Vec3, mass: float, hover_n: float,
     return thrust, torque, r_d, omega_d, omega_d_dot, gamma_d, f_gamma
 
 
+class GeometricSettings(NamedTuple):
+    """A controller's constants, as :func:`controller_step` reads them.
+
+    ``law`` (:data:`OUTER_LAWS`), whether the FTDO runs; K_p, K_d; M+m [kg], (M+m) g [N];
+    vartheta; the desired yaw [rad]; k_R, k_Omega; the Omega_d filter [s]; J [kg m^2]
+    (row-major); the nominal mixer's inverse and rows and its (speed^2) limits; the observer's
+    :class:`~fts_aerial.core.ftdo.FtdoSettings`.
+    """
+
+    law: int
+    uses_observer: bool
+    kp: Vec3
+    kd: Vec3
+    mass_kg: float
+    hover_n: float
+    vartheta: float
+    yaw_desired_rad: float
+    k_r: float
+    k_omega: float
+    omega_d_filter_s: float
+    inertia: Mat3
+    mixer_inv: tuple[float, ...]
+    mixer_rows: tuple[float, ...]
+    sq_min: float
+    sq_max: float
+    observer: FtdoSettings
+
+
+class ControllerMemory(NamedTuple):
+    """What a controller remembers between steps.
+
+    The FTDO's :class:`~fts_aerial.core.ftdo.FtdoMemory`; the previous R_d (``has_rd_prev``:
+    whether there is one) and the filtered Omega_d [rad/s], Omega_d' [rad/s^2] of its
+    differentiator.
+    """
+
+    observer: FtdoMemory
+    rd_prev: Mat3
+    has_rd_prev: bool
+    omega_d: Vec3
+    omega_d_dot: Vec3
+
+
+@jitable
+def controller_memory() -> ControllerMemory:
+    """A controller that has not stepped yet (observer at xi = 0, no R_d)."""
+    z = (0.0, 0.0, 0.0)
+    return ControllerMemory(ftdo_memory(), vec3.IDENTITY, False, z, z)
+
+
+@jitable
+def controller_resync(m: ControllerMemory) -> ControllerMemory:
+    """After a gap in the state stream: the disturbance estimates stay.
+
+    The observer's integrators and the R_d differentiator restart.
+    """
+    z = (0.0, 0.0, 0.0)
+    return ControllerMemory(ftdo_resync(m.observer), vec3.IDENTITY, False, z, z)
+
+
+@jitable
+def controller_step(m: ControllerMemory, s: GeometricSettings, position: Vec3,
+                    velocity: Vec3, rotation: Mat3, omega: Vec3, swing: tuple[float, float],
+                    swing_rate: tuple[float, float], goal_m: Vec3, dt: float
+                    ) -> tuple[ControllerMemory, ControlStep]:
+    """One control step: the FTDO (9)-(16), :func:`geometric_step`, the FTDO's input.
+
+    The state comes in parts: gamma [m] and gamma' [m/s] world, R body -> world, Omega
+    [rad/s] body, Theta [rad], Theta' [rad/s]; gamma_d [m] world; ``dt`` [s] > 0 since the
+    previous step.
+    """
+    observer = m.observer
+    a_dis_hat, tau_dis_hat = (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
+    if s.uses_observer:
+        observer, a_dis_hat, tau_dis_hat = ftdo_step(observer, s.observer, velocity, swing,
+                                                     swing_rate, omega, dt)
+    thrust, torque, r_d, omega_d, omega_d_dot, gamma_d, f_gamma = geometric_step(
+        s.law, s.kp, s.kd, s.mass_kg, s.hover_n, s.vartheta, s.yaw_desired_rad, s.k_r,
+        s.k_omega, s.omega_d_filter_s, s.inertia, s.mixer_inv, s.mixer_rows, s.sq_min,
+        s.sq_max, position, velocity, rotation, omega, swing, swing_rate, goal_m, a_dis_hat,
+        tau_dis_hat, dt, m.has_rd_prev, m.rd_prev, m.omega_d, m.omega_d_dot)
+    if s.uses_observer:
+        observer = ftdo_set_input(observer, s.observer, thrust, torque, rotation, omega)
+    return ControllerMemory(observer, r_d, True, omega_d, omega_d_dot), ControlStep(
+        thrust, torque, r_d, omega_d, gamma_d, vec3.scale(s.mass_kg, a_dis_hat), tau_dis_hat,
+        f_gamma)
+
+
 class GeometricController:
     """Shared outer-to-inner machinery; each subclass names its outer law in :data:`OUTER_LAWS`.
 
-    The step after the observer is :func:`geometric_step` (which the campaign engine also
-    runs compiled); :meth:`outer_force` exposes the subclass's outer law on its own.
+    The step is :func:`controller_step` on a :class:`ControllerMemory` (which the campaign
+    engine also runs compiled); :meth:`outer_force` exposes the subclass's outer law on its
+    own.
 
     ``update(state, goal_m, dt)`` is the whole interface: ``state`` is the estimated
     :class:`PlantState`, ``goal_m`` the desired position gamma_d (world, m), ``dt`` the time
@@ -291,8 +383,13 @@ class GeometricController:
         self.kd = vec3.vec(gains.kd)
         self._j = vec3.mat(vehicle.inertia)
         self._hover_n = vehicle.total_mass_kg * vehicle.gravity_m_s2
-        self.mixer = Mixer(vehicle)
-        self.observer = Ftdo(vehicle, gains.observer)
+        self.mixer = mx = Mixer(vehicle)
+        self.settings = GeometricSettings(
+            OUTER_LAWS[self.name], self.uses_observer, self.kp, self.kd,
+            float(vehicle.total_mass_kg), float(self._hover_n), float(gains.vartheta),
+            float(gains.yaw_desired_rad), float(gains.k_r), float(gains.k_omega),
+            float(gains.omega_d_filter_s), self._j, mx._nominal_inv_rows, mx._nominal_rows,
+            float(mx._sq_min), float(mx._sq_max), ftdo_settings(vehicle, gains.observer))
         self.reset()
 
     def resync(self) -> None:
@@ -300,17 +397,11 @@ class GeometricController:
 
         The observer's integrators and the R_d differentiator restart.
         """
-        self.observer.resync()
-        self._rd_prev: Mat3 | None = None
-        self._omega_d: Vec3 = vec3.ZERO
-        self._omega_d_dot: Vec3 = vec3.ZERO
+        self.memory = controller_resync(self.memory)
 
     def reset(self) -> None:
         """Forget the observer and the R_d differentiator."""
-        self.observer.reset()
-        self._rd_prev = None
-        self._omega_d = vec3.ZERO
-        self._omega_d_dot = vec3.ZERO
+        self.memory = controller_memory()
 
     # subclasses ------------------------------------------------------------------------------
     def outer_force(self, position: Vec3, velocity: Vec3, swing: Sequence[float],
@@ -337,26 +428,11 @@ class GeometricController:
         """
         if not dt > 0.0:
             raise ValueError(f'control period must be positive, got {dt}')
-        if self.uses_observer:
-            a_dis_hat, tau_dis_hat = self.observer.step(velocity, swing, swing_rate,
-                                                        angular_velocity, dt)
-        else:
-            a_dis_hat, tau_dis_hat = vec3.ZERO, vec3.ZERO
-        g, mx = self.gains, self.mixer
-        thrust, torque, r_d, omega_d, omega_d_dot, gamma_d, f_gamma = geometric_step(
-            OUTER_LAWS[self.name], self.kp, self.kd, self.vehicle.total_mass_kg, self._hover_n,
-            g.vartheta, g.yaw_desired_rad, g.k_r, g.k_omega, g.omega_d_filter_s, self._j,
-            mx._nominal_inv_rows, mx._nominal_rows, mx._sq_min, mx._sq_max, position, velocity,
-            rotation, angular_velocity, (swing[0], swing[1]), (swing_rate[0], swing_rate[1]),
-            goal_m, a_dis_hat, tau_dis_hat, dt, self._rd_prev is not None,
-            self._rd_prev if self._rd_prev is not None else vec3.IDENTITY, self._omega_d,
-            self._omega_d_dot)
-        self._rd_prev, self._omega_d, self._omega_d_dot = r_d, omega_d, omega_d_dot
-        if self.uses_observer:
-            self.observer.set_input(thrust, torque, rotation, angular_velocity)
-        return ControlStep(thrust, torque, r_d, omega_d, gamma_d,
-                           vec3.scale(self.vehicle.total_mass_kg, a_dis_hat), tau_dis_hat,
-                           f_gamma)
+        self.memory, out = controller_step(
+            self.memory, self.settings, position, velocity, rotation, angular_velocity,
+            (float(swing[0]), float(swing[1])), (float(swing_rate[0]), float(swing_rate[1])),
+            goal_m, float(dt))
+        return out
 
 
 class _EnhancedCoupling(GeometricController):

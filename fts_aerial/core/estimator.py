@@ -21,18 +21,19 @@ import math
 from dataclasses import dataclass
 from enum import Enum
 from functools import cached_property
-from typing import Sequence
+from typing import NamedTuple, Sequence
 
 from fts_aerial.core import vec3
 from fts_aerial.core.jit import jitable
 from fts_aerial.core.params import ParamsError, Fields
 from fts_aerial.core.plant import PlantState, StateFloats, swing_angles
-from fts_aerial.core.timing import NS
 from fts_aerial.core.vec3 import Mat3, Vec3
 
 __all__ = ['estimator_params_from_mapping', 'swing_from_positions', 'swing_angles',
            'alpha_beta_step', 'AlphaBetaTracker',
-           'EstimatorParams', 'Estimator',
+           'EstimatorParams', 'Estimator', 'EstimatorMemory', 'estimator_memory',
+           'estimator_settings', 'estimator_payload_step', 'estimator_gyro_step',
+           'estimator_pose_step',
            'SwingStatus', 'Rejection', 'EstimatorOutput', 'NOISE_FREE_LIMIT_M',
            'position_noise_std_m', 'differences_plainly', 'noise_advice']
 
@@ -249,6 +250,217 @@ class EstimatorOutput:
         return self.floats.to_state()
 
 
+class EstimatorMemory(NamedTuple):
+    """What the estimator remembers between samples, as plain data.
+
+    Advanced only by :func:`estimator_payload_step`, :func:`estimator_gyro_step` and
+    :func:`estimator_pose_step` (the :class:`Estimator` of the node and ``fts-sim``, and the
+    campaign's compiled kernel).
+
+    Stamps are int ns of the mocap clock; a ``has_*`` flag says whether the value beside it was
+    ever set. Positions world ENU [m], rotation body->world (row-major), rates body FLU [rad/s],
+    swing angles [rad].
+    """
+
+    quad_stamp_ns: int
+    has_quad: bool
+    payload_stamp_ns: int  # the last accepted payload sample
+    has_payload: bool
+    payload_m: Vec3
+    payload_used_ns: int  # the payload sample the swing was last computed from
+    has_payload_used: bool
+    rotation: Mat3  # of the last accepted quad pose
+    has_rotation: bool
+    rate_from_pose_rad_s: Vec3
+    gyro_rad_s: Vec3
+    gyro_stamp_ns: int
+    has_gyro: bool
+    swing_stamp_ns: int
+    has_swing: bool
+    position_m: Vec3  # the position tracker (alpha-beta)
+    velocity_m_s: Vec3
+    position_started: bool
+    swing_rad: tuple[float, float]  # the swing tracker (alpha-beta)
+    swing_rate_rad_s: tuple[float, float]
+    swing_started: bool
+    cable_m: float  # the last measured |gamma_p - gamma|
+    paired_payload_m: Vec3  # the payload position of that measurement
+    has_paired: bool
+    restarts: int  # restarts after a dropout longer than the stale timeout
+
+
+@jitable
+def estimator_memory(cable_length_m: float) -> EstimatorMemory:
+    """The memory of an estimator that has seen nothing yet (cable ``cable_length_m``, l)."""
+    z = (0.0, 0.0, 0.0)
+    return EstimatorMemory(0, False, 0, False, z, 0, False, vec3.IDENTITY, False, z, z, 0,
+                           False, 0, False, z, z, False, (0.0, 0.0), (0.0, 0.0), False,
+                           cable_length_m, z, False, 0)
+
+
+def estimator_settings(params: EstimatorParams) -> tuple[float, ...]:
+    """``params`` as the tuple the step functions read.
+
+    Position alpha, beta, swing alpha, beta, occlusion timeout [s], stale timeout [s],
+    quaternion tolerance, gyro timeout [s], rate filter [s], pairing tolerance [s], slack
+    length = slack ratio x l [m].
+    """
+    p = params
+    return (p.position_alpha, p.position_beta, p.swing_alpha, p.swing_beta,
+            p.occlusion_timeout_s, p.stale_timeout_s, p.quaternion_tolerance, p.gyro_timeout_s,
+            p.angular_velocity_filter_s, p.pairing_tolerance_s,
+            p.slack_ratio * p.cable_length_m)
+
+
+#: what a step did with its sample (:class:`Rejection` for the codes 1-3)
+ACCEPTED, REJECTED_NON_FINITE, REJECTED_NON_UNIT, REJECTED_NOT_INCREASING, NO_OUTPUT = \
+    0, 1, 2, 3, 4
+#: :class:`SwingStatus` as the step functions return it
+SWING_MEASURED, SWING_PREDICTED, SWING_LOST = 0, 1, 2
+_REJECTIONS = {REJECTED_NON_FINITE: 'NON_FINITE', REJECTED_NON_UNIT: 'NON_UNIT_QUATERNION',
+               REJECTED_NOT_INCREASING: 'STAMP_NOT_INCREASING'}
+_SWING_STATUS = {SWING_MEASURED: SwingStatus.MEASURED, SWING_PREDICTED: SwingStatus.PREDICTED,
+                 SWING_LOST: SwingStatus.LOST}
+
+
+@jitable
+def _finite(a: Sequence[float], n: int) -> bool:
+    for i in range(n):
+        if not math.isfinite(a[i]):
+            return False
+    return True
+
+
+@jitable
+def _with_payload(m: EstimatorMemory, stamp_ns: int, p: Vec3) -> EstimatorMemory:
+    return EstimatorMemory(
+        m.quad_stamp_ns, m.has_quad, stamp_ns, True, p, m.payload_used_ns, m.has_payload_used,
+        m.rotation, m.has_rotation, m.rate_from_pose_rad_s, m.gyro_rad_s, m.gyro_stamp_ns,
+        m.has_gyro, m.swing_stamp_ns, m.has_swing, m.position_m, m.velocity_m_s,
+        m.position_started, m.swing_rad, m.swing_rate_rad_s, m.swing_started, m.cable_m,
+        m.paired_payload_m, m.has_paired, m.restarts)
+
+
+@jitable
+def estimator_payload_step(m: EstimatorMemory, stamp_ns: int, p: Vec3
+                           ) -> tuple[EstimatorMemory, int]:
+    """A payload marker position ``p`` (world ENU, m): (memory, ACCEPTED or the rejection)."""
+    if not _finite(p, 3):
+        return m, REJECTED_NON_FINITE
+    if m.has_payload and stamp_ns <= m.payload_stamp_ns:
+        return m, REJECTED_NOT_INCREASING
+    return _with_payload(m, stamp_ns, p), ACCEPTED
+
+
+@jitable
+def estimator_gyro_step(m: EstimatorMemory, stamp_ns: int, w: Vec3
+                        ) -> tuple[EstimatorMemory, int]:
+    """A gyro rate ``w`` (body FLU, rad/s): (memory, ACCEPTED or the rejection)."""
+    if not _finite(w, 3):
+        return m, REJECTED_NON_FINITE
+    if m.has_gyro and stamp_ns <= m.gyro_stamp_ns:
+        return m, REJECTED_NOT_INCREASING
+    return EstimatorMemory(
+        m.quad_stamp_ns, m.has_quad, m.payload_stamp_ns, m.has_payload, m.payload_m,
+        m.payload_used_ns, m.has_payload_used, m.rotation, m.has_rotation,
+        m.rate_from_pose_rad_s, w, stamp_ns, True, m.swing_stamp_ns, m.has_swing, m.position_m,
+        m.velocity_m_s, m.position_started, m.swing_rad, m.swing_rate_rad_s, m.swing_started,
+        m.cable_m, m.paired_payload_m, m.has_paired, m.restarts), ACCEPTED
+
+
+@jitable
+def estimator_pose_step(m: EstimatorMemory, settings: tuple[float, ...], stamp_ns: int,
+                        p: Vec3, q: tuple[float, float, float, float]
+                        ) -> tuple[EstimatorMemory, int, StateFloats, int, bool]:
+    """A quad pose (world ENU position ``p`` [m], body->world quaternion ``q`` (w, x, y, z)).
+
+    Returns (memory, what was done, the state at ``stamp_ns``, the swing's status, whether the
+    cable is slack). The state is meaningful for ACCEPTED only: NO_OUTPUT after the first
+    sample and after a gap longer than the stale timeout (the rates are not known yet), 1-3 a
+    rejection (the memory unchanged). ``settings``: :func:`estimator_settings`.
+    """
+    pos_a, pos_b, sw_a, sw_b = settings[0], settings[1], settings[2], settings[3]
+    occlusion_s, stale_s, quat_tol, gyro_timeout_s = settings[4], settings[5], settings[6], \
+        settings[7]
+    rate_filter_s, pairing_s, slack_m = settings[8], settings[9], settings[10]
+    nothing = StateFloats(vec3.ZERO, vec3.ZERO, (0.0, 0.0), (0.0, 0.0), vec3.IDENTITY,
+                          vec3.ZERO)
+    if not (_finite(p, 3) and _finite(q, 4)):
+        return m, REJECTED_NON_FINITE, nothing, SWING_LOST, False
+    if abs(math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]) - 1.0) > quat_tol:
+        return m, REJECTED_NON_UNIT, nothing, SWING_LOST, False
+    if m.has_quad and stamp_ns <= m.quad_stamp_ns:
+        return m, REJECTED_NOT_INCREASING, nothing, SWING_LOST, False
+    rotation = vec3.quat_to_rot(q)
+    dt = 0.0 if not m.has_quad else (stamp_ns - m.quad_stamp_ns) * 1e-9
+    started, has_rotation, rate_pose = m.position_started, m.has_rotation, \
+        m.rate_from_pose_rad_s
+    restarts = m.restarts
+    if dt > stale_s:
+        # after a dropout the rates are unknown: start over, publish from the next sample
+        started, has_rotation, rate_pose = False, False, vec3.ZERO
+        restarts += 1
+    fresh_start = not started
+    # the position tracker
+    if not started:
+        px, pv = p, vec3.ZERO
+    else:
+        h = dt if dt > 0 else 1.0
+        x0, v0 = alpha_beta_step(m.position_m[0], m.velocity_m_s[0], p[0], h, pos_a, pos_b)
+        x1, v1 = alpha_beta_step(m.position_m[1], m.velocity_m_s[1], p[1], h, pos_a, pos_b)
+        x2, v2 = alpha_beta_step(m.position_m[2], m.velocity_m_s[2], p[2], h, pos_a, pos_b)
+        px, pv = (x0, x1, x2), (v0, v1, v2)
+    if has_rotation and dt > 0.0:
+        k = dt / (rate_filter_s + dt)
+        rate_pose = vec3.low_pass(rate_pose, vec3.rotation_rate(m.rotation, rotation, dt), k)
+    # the swing: measured from a payload sample of the same frame, else predicted or lost
+    sx, sv, s_started = m.swing_rad, m.swing_rate_rad_s, m.swing_started
+    swing_stamp, has_swing = m.swing_stamp_ns, m.has_swing
+    used, has_used = m.payload_used_ns, m.has_payload_used
+    cable_m, paired, has_paired = m.cable_m, m.paired_payload_m, m.has_paired
+    status = SWING_LOST
+    fresh = m.has_payload and (not m.has_payload_used or m.payload_stamp_ns != used) \
+        and abs(stamp_ns - m.payload_stamp_ns) <= pairing_s * 1e9
+    if fresh:
+        d = vec3.sub(m.payload_m, p)
+        length = vec3.norm(d)
+        if length >= 1e-9:
+            theta = swing_angles(d, length)
+            cable_m, paired, has_paired = length, m.payload_m, True
+            dt_sw = 0.0 if not has_swing else (stamp_ns - swing_stamp) * 1e-9
+            if dt_sw > occlusion_s or length < slack_m:
+                # the rate before the gap is meaningless, and so is a slack cable's
+                s_started = False
+            if not s_started:
+                sx, sv, s_started = theta, (0.0, 0.0), True
+            else:
+                h_sw = dt_sw if dt_sw > 0 else 1.0
+                a0, b0 = alpha_beta_step(sx[0], sv[0], theta[0], h_sw, sw_a, sw_b)
+                a1, b1 = alpha_beta_step(sx[1], sv[1], theta[1], h_sw, sw_a, sw_b)
+                sx, sv = (a0, a1), (b0, b1)
+            swing_stamp, has_swing = stamp_ns, True
+            used, has_used = m.payload_stamp_ns, True
+            status = SWING_MEASURED
+    if status != SWING_MEASURED and has_swing and (stamp_ns - swing_stamp) * 1e-9 <= occlusion_s:
+        status = SWING_PREDICTED  # from the last update, without drifting the tracker
+    memory = EstimatorMemory(
+        stamp_ns, True, m.payload_stamp_ns, m.has_payload, m.payload_m, used, has_used,
+        rotation, True, rate_pose, m.gyro_rad_s, m.gyro_stamp_ns, m.has_gyro, swing_stamp,
+        has_swing, px, pv, True, sx, sv, s_started, cable_m, paired, has_paired, restarts)
+    if fresh_start:
+        return memory, NO_OUTPUT, nothing, status, False
+    swing, swing_rate = (0.0, 0.0), (0.0, 0.0)
+    if status != SWING_LOST:
+        age = (stamp_ns - swing_stamp) * 1e-9
+        swing, swing_rate = (sx[0] + sv[0] * age, sx[1] + sv[1] * age), sv
+    omega = rate_pose
+    if m.has_gyro and abs(stamp_ns - m.gyro_stamp_ns) * 1e-9 <= gyro_timeout_s:
+        omega = m.gyro_rad_s
+    slack = status != SWING_LOST and cable_m < slack_m
+    return memory, ACCEPTED, StateFloats(px, pv, swing, swing_rate, rotation, omega), status, \
+        slack
+
+
 class Estimator:
     """Fuses quad poses, payload positions and (optionally) gyro rates.
 
@@ -256,149 +468,61 @@ class Estimator:
     for each quad pose; the latter returns an :class:`EstimatorOutput`, or ``None`` for the
     first sample and the first one after a gap longer than the stale timeout (the rates are not
     known yet). Rejected samples are counted in :attr:`rejections` and return ``None``. Inputs
-    are sequences (arrays, lists, tuples); the arithmetic runs on floats
-    (:mod:`fts_aerial.core.vec3`).
+    are sequences (arrays, lists, tuples). The memory is an :class:`EstimatorMemory`, advanced
+    by the step functions above (those the campaign's kernel compiles).
     """
 
     def __init__(self, params: EstimatorParams) -> None:
+        AlphaBetaTracker(1, params.position_alpha, params.position_beta)  # the gains' range
+        AlphaBetaTracker(1, params.swing_alpha, params.swing_beta)
         self.params = params
-        self.position = AlphaBetaTracker(3, params.position_alpha, params.position_beta)
-        self.swing = AlphaBetaTracker(2, params.swing_alpha, params.swing_beta)
+        self.memory = estimator_memory(params.cable_length_m)
+        self._settings = estimator_settings(params)
         self.rejections: dict[Rejection, int] = {r: 0 for r in Rejection}
-        self._quad_stamp: int | None = None
-        self._payload_stamp: int | None = None
-        self._payload_position: Vec3 | None = None
-        self._payload_used_stamp: int | None = None
-        self._rotation: Mat3 | None = None
-        self._rate_from_pose: Vec3 = vec3.ZERO
-        self._gyro: Vec3 | None = None
-        self._gyro_stamp: int | None = None
-        self._swing_stamp: int | None = None
-        self.cable_length_measured_m = params.cable_length_m
-        self.payload_position_m: Vec3 | None = None  # the last one paired with a quad pose
-        self.restarts = 0
 
-    def _reject(self, why: Rejection) -> None:
-        self.rejections[why] += 1
+    @property
+    def restarts(self) -> int:
+        """Restarts after a dropout longer than the stale timeout."""
+        return self.memory.restarts
+
+    def _count(self, code: int) -> bool:
+        if code in _REJECTIONS:
+            self.rejections[Rejection[_REJECTIONS[code]]] += 1
+            return False
+        return True
 
     def add_payload(self, stamp_ns: int, position: Sequence[float]) -> bool:
         """A payload marker position (world, m). Returns whether it was accepted."""
-        p = vec3.vec(position)
-        if not vec3.all_finite(p):
-            self._reject(Rejection.NON_FINITE)
-            return False
-        if self._payload_stamp is not None and stamp_ns <= self._payload_stamp:
-            self._reject(Rejection.STAMP_NOT_INCREASING)
-            return False
-        self._payload_stamp = stamp_ns
-        self._payload_position = p
-        return True
+        self.memory, code = estimator_payload_step(self.memory, int(stamp_ns),
+                                                   vec3.vec(position))
+        return self._count(code)
 
     def add_gyro(self, stamp_ns: int, angular_velocity: Sequence[float]) -> bool:
         """A body angular velocity (FLU, rad/s) from a gyro. Returns whether it was accepted."""
-        w = vec3.vec(angular_velocity)
-        if not vec3.all_finite(w):
-            self._reject(Rejection.NON_FINITE)
-            return False
-        if self._gyro_stamp is not None and stamp_ns <= self._gyro_stamp:
-            self._reject(Rejection.STAMP_NOT_INCREASING)
-            return False
-        self._gyro = w
-        self._gyro_stamp = stamp_ns
-        return True
+        self.memory, code = estimator_gyro_step(self.memory, int(stamp_ns),
+                                                vec3.vec(angular_velocity))
+        return self._count(code)
 
     def add_quad_pose(self, stamp_ns: int, position: Sequence[float],
                       quaternion_wxyz: Sequence[float]) -> EstimatorOutput | None:
         """A quad pose (world ENU position [m], body->world quaternion (w, x, y, z))."""
-        p = vec3.vec(position)
         q = tuple(float(c) for c in quaternion_wxyz)
-        if not vec3.all_finite(p, q):
-            self._reject(Rejection.NON_FINITE)
+        if len(q) != 4:
+            raise ValueError(f'a quaternion has 4 components, not {len(q)}')
+        memory, code, floats, status, slack = estimator_pose_step(
+            self.memory, self._settings, int(stamp_ns), vec3.vec(position), q)
+        self.memory = memory
+        if code != ACCEPTED:
+            self._count(code)
             return None
-        if abs(math.sqrt(sum(c * c for c in q)) - 1.0) > self.params.quaternion_tolerance:
-            self._reject(Rejection.NON_UNIT_QUATERNION)
-            return None
-        if self._quad_stamp is not None and stamp_ns <= self._quad_stamp:
-            self._reject(Rejection.STAMP_NOT_INCREASING)
-            return None
-        rotation = vec3.quat_to_rot(q)
-        dt = 0.0 if self._quad_stamp is None else (stamp_ns - self._quad_stamp) * 1e-9
-        self._quad_stamp = stamp_ns
-        if dt > self.params.stale_timeout_s:
-            # after a dropout the rates are unknown: start over, publish from the next sample
-            self.position.initialised = False
-            self._rotation = None
-            self._rate_from_pose = vec3.ZERO
-            self.restarts += 1
-        fresh_start = not self.position.initialised
-        self.position.update(p, dt if dt > 0 else 1.0)
-        if self._rotation is not None and dt > 0.0:
-            k = dt / (self.params.angular_velocity_filter_s + dt)
-            self._rate_from_pose = vec3.low_pass(
-                self._rate_from_pose, vec3.rotation_rate(self._rotation, rotation, dt), k)
-        self._rotation = rotation
-        status = self._update_swing(stamp_ns, p)
-        if fresh_start:
-            return None
-        cable = self.cable_length_measured_m
-        slack = status is not SwingStatus.LOST and self._is_slack(cable)
-        if status is SwingStatus.LOST:
-            swing, swing_rate = (0.0, 0.0), (0.0, 0.0)
-        else:
-            swing, swing_rate = self._predicted_swing(stamp_ns)
-        floats = StateFloats(self.position.x, self.position.v,  # type: ignore[arg-type]
-                             swing, swing_rate, rotation, self._angular_velocity(stamp_ns))
-        return EstimatorOutput(stamp_ns=stamp_ns, floats=floats, swing_status=status,
-                               slack_cable=slack, cable_length_measured_m=cable,
-                               payload_position_m=self.payload_position_m
-                               if status is not SwingStatus.LOST else None)
-
-    def _is_slack(self, length_m: float) -> bool:
-        return length_m < self.params.slack_ratio * self.params.cable_length_m
-
-    def _angular_velocity(self, stamp_ns: int) -> Vec3:
-        if self._gyro is not None and self._gyro_stamp is not None and \
-                abs(stamp_ns - self._gyro_stamp) * 1e-9 <= self.params.gyro_timeout_s:
-            return self._gyro
-        return self._rate_from_pose
-
-    def _update_swing(self, stamp_ns: int, quad_position: Vec3) -> SwingStatus:
-        fresh = self._payload_stamp is not None and \
-            self._payload_stamp != self._payload_used_stamp and \
-            abs(stamp_ns - self._payload_stamp) <= self.params.pairing_tolerance_s * NS
-        if fresh and self._payload_position is not None:
-            try:
-                theta, length = swing_from_positions(quad_position, self._payload_position)
-            except ValueError:
-                fresh = False
-            else:
-                self.cable_length_measured_m = length
-                self.payload_position_m = self._payload_position
-                dt = 0.0 if self._swing_stamp is None else (stamp_ns - self._swing_stamp) * 1e-9
-                if dt > self.params.occlusion_timeout_s or self._is_slack(length):
-                    # the rate before the gap is meaningless, and so is a slack cable's
-                    self.swing.initialised = False
-                self.swing.update(theta, dt if dt > 0 else 1.0)
-                self._swing_stamp = stamp_ns
-                self._payload_used_stamp = self._payload_stamp
-                return SwingStatus.MEASURED
-        if self._swing_stamp is None:
-            return SwingStatus.LOST
-        age = (stamp_ns - self._swing_stamp) * 1e-9
-        if age <= self.params.occlusion_timeout_s:
-            # predict from the last update without drifting the tracker state
-            return SwingStatus.PREDICTED
-        return SwingStatus.LOST
-
-    def _predicted_swing(self, stamp_ns: int) -> tuple[tuple[float, float], tuple[float, float]]:
-        """Swing angle and rate extrapolated to ``stamp_ns`` from the last measurement."""
-        if self._swing_stamp is None:
-            return (0.0, 0.0), (0.0, 0.0)
-        age = (stamp_ns - self._swing_stamp) * 1e-9
-        (x0, x1), (v0, v1) = self.swing.x, self.swing.v
-        return (x0 + v0 * age, x1 + v1 * age), (v0, v1)
+        lost = status == SWING_LOST
+        return EstimatorOutput(stamp_ns=int(stamp_ns), floats=floats,
+                               swing_status=_SWING_STATUS[status], slack_cable=slack,
+                               cable_length_measured_m=memory.cable_m,
+                               payload_position_m=None if lost or not memory.has_paired
+                               else memory.paired_payload_m)
 
     def is_stale(self, now_ns: int) -> bool:
         """Whether the last accepted quad pose is older than the stale timeout."""
-        return self._quad_stamp is None or \
-            (now_ns - self._quad_stamp) * 1e-9 > self.params.stale_timeout_s
+        return not self.memory.has_quad or \
+            (now_ns - self.memory.quad_stamp_ns) * 1e-9 > self.params.stale_timeout_s

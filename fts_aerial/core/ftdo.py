@@ -18,7 +18,7 @@ over the period; e' is a backward difference of e, docs/design.md section 5).
 from __future__ import annotations
 
 import math
-from typing import Sequence
+from typing import NamedTuple, Sequence
 
 import numpy as np
 
@@ -28,8 +28,10 @@ from fts_aerial.core.params import ObserverGains, Switching, VehicleParams
 from fts_aerial.core.plant import payload_offset_rate
 from fts_aerial.core.vec3 import Mat3, Vec3
 
-__all__ = ['FiniteTimeObserver', 'Ftdo',
-           'observer_channel_step', 'nominal_accelerations']
+__all__ = ['FiniteTimeObserver', 'Ftdo', 'observer_channel_step', 'nominal_accelerations',
+           'ChannelMemory', 'channel_memory', 'channel_resync', 'channel_step', 'channel_input',
+           'FtdoSettings', 'ftdo_settings', 'FtdoMemory', 'ftdo_memory', 'ftdo_resync',
+           'ftdo_step', 'ftdo_set_input']
 
 
 #: what :func:`_solve_increasing` solves: e + dt c(e) = |r| of (9)/(10) ...
@@ -145,6 +147,164 @@ def nominal_accelerations(thrust: float, torque: Vec3, rotation: Mat3, omega: Ve
     return a_chi, vec3.mul(jinv, vec3.sub(torque, vec3.cross(omega, vec3.mul(j, omega))))
 
 
+class ChannelMemory(NamedTuple):
+    """One FTDO channel's memory between periods, per axis (rate units: m/s or rad/s).
+
+    ``xi`` the estimate (13)/(15) in acceleration units, ``delta`` and ``e`` of (9)/(10) after
+    the last rate, ``held`` the nominal acceleration held over the period, ``step`` the last
+    Delta (the tanh solve's warm start), ``started`` whether a first rate set ``delta``.
+    """
+
+    xi: Vec3
+    delta: Vec3
+    e: Vec3
+    held: Vec3
+    step: Vec3
+    started: bool
+
+
+@jitable
+def channel_memory() -> ChannelMemory:
+    """A channel that has seen nothing: xi(0) = 0."""
+    z = (0.0, 0.0, 0.0)
+    return ChannelMemory(z, z, z, z, z, False)
+
+
+@jitable
+def channel_resync(c: ChannelMemory) -> ChannelMemory:
+    """After a gap: the measurement side restarts, the estimate xi stays.
+
+    delta and e only make sense along an unbroken stream of samples; the disturbance they
+    have estimated does not go away with a missing sample.
+    """
+    return ChannelMemory(c.xi, c.delta, c.e, (0.0, 0.0, 0.0), c.step, False)
+
+
+@jitable
+def channel_step(c: ChannelMemory, v: Vec3, dt: float, c_alpha: Vec3, c_beta: Vec3,
+                 alpha: float, beta: float, eta_kappa: Vec3, k: float, sgn: bool
+                 ) -> ChannelMemory:
+    """The channel after the rate ``v`` measured now, ``dt`` [s] after the previous one."""
+    if not c.started:
+        return ChannelMemory(c.xi, v, (0.0, 0.0, 0.0), c.held, c.step, True)
+    xi, delta, e, step = observer_channel_step(v, c.delta, c.e, c.held, c.xi, c.step, dt,
+                                               c_alpha, c_beta, alpha, beta, eta_kappa, k, sgn)
+    return ChannelMemory(xi, delta, e, c.held, c.step if sgn else step, True)
+
+
+@jitable
+def channel_input(c: ChannelMemory, held: Vec3) -> ChannelMemory:
+    """The channel with ``held`` as the nominal acceleration from now to the next rate."""
+    return ChannelMemory(c.xi, c.delta, c.e, held, c.step, c.started)
+
+
+class FtdoSettings(NamedTuple):
+    """The constants of both loops.
+
+    From :class:`~fts_aerial.core.params.ObserverGains` and the vehicle: per channel c_alpha,
+    c_beta, alpha, beta, eta + kappa; the tanh gain k and whether sw is sgn; chi's gain
+    m/(M+m) l [m]; M+m [kg]; g [m/s^2]; J and J^-1 (row-major); whether velocities are
+    interval means (:func:`ftdo_set_input`).
+    """
+
+    c_alpha_chi: Vec3
+    c_beta_chi: Vec3
+    alpha_chi: float
+    beta_chi: float
+    eta_kappa_chi: Vec3
+    c_alpha_omega: Vec3
+    c_beta_omega: Vec3
+    alpha_omega: float
+    beta_omega: float
+    eta_kappa_omega: Vec3
+    switching_gain: float
+    sgn: bool
+    chi_gain_m: float
+    mass_kg: float
+    gravity_m_s2: float
+    inertia: Mat3
+    inertia_inv: Mat3
+    velocity_is_interval_mean: bool
+
+
+def ftdo_settings(vehicle: VehicleParams, gains: ObserverGains, *,
+                  velocity_is_interval_mean: bool = True) -> FtdoSettings:
+    """The settings of ``vehicle``'s observer with ``gains``."""
+    g = gains
+    return FtdoSettings(
+        vec3.vec(g.c_alpha_chi), vec3.vec(g.c_beta_chi), float(g.alpha_chi), float(g.beta_chi),
+        vec3.vec(g.eta_kappa_chi), vec3.vec(g.c_alpha_omega), vec3.vec(g.c_beta_omega),
+        float(g.alpha_omega), float(g.beta_omega), vec3.vec(g.eta_kappa_omega),
+        float(g.switching_gain), Switching(g.switching) is Switching.SGN,
+        vehicle.mass_payload_kg / vehicle.total_mass_kg * vehicle.cable_length_m,
+        float(vehicle.total_mass_kg), float(vehicle.gravity_m_s2), vec3.mat(vehicle.inertia),
+        vec3.mat(np.linalg.inv(vehicle.inertia)), bool(velocity_is_interval_mean))
+
+
+class FtdoMemory(NamedTuple):
+    """Both loops' memory.
+
+    The chi channel, the Omega channel and the last a_chi [m/s^2, world] (the interval mean's
+    other half).
+    """
+
+    chi: ChannelMemory
+    omega: ChannelMemory
+    a_chi_prev: Vec3
+    has_a_chi_prev: bool
+
+
+@jitable
+def ftdo_memory() -> FtdoMemory:
+    """Both loops from xi = 0."""
+    return FtdoMemory(channel_memory(), channel_memory(), (0.0, 0.0, 0.0), False)
+
+
+@jitable
+def ftdo_resync(m: FtdoMemory) -> FtdoMemory:
+    """After a gap in the state stream: both loops' integrators restart, the estimates stay."""
+    return FtdoMemory(channel_resync(m.chi), channel_resync(m.omega), m.a_chi_prev, False)
+
+
+@jitable
+def ftdo_step(m: FtdoMemory, s: FtdoSettings, velocity: Vec3, swing: tuple[float, float],
+              swing_rate: tuple[float, float], omega: Vec3, dt: float
+              ) -> tuple[FtdoMemory, Vec3, Vec3]:
+    """Feed the state: (memory, a_dis_hat (13) [m/s^2] world, tau_dis_hat (15) [N m] body).
+
+    gamma' [m/s] world, Theta [rad], Theta' [rad/s], Omega [rad/s] body; dt [s]. The chi
+    channel observes chi' = gamma' + m/(M+m) l p' (Sec. III-A).
+    """
+    chi_rate = vec3.axpy(s.chi_gain_m, payload_offset_rate(swing, swing_rate), velocity)
+    chi = channel_step(m.chi, chi_rate, dt, s.c_alpha_chi, s.c_beta_chi, s.alpha_chi,
+                       s.beta_chi, s.eta_kappa_chi, s.switching_gain, s.sgn)
+    om = channel_step(m.omega, omega, dt, s.c_alpha_omega, s.c_beta_omega, s.alpha_omega,
+                      s.beta_omega, s.eta_kappa_omega, s.switching_gain, s.sgn)
+    return FtdoMemory(chi, om, m.a_chi_prev, m.has_a_chi_prev), chi.xi, \
+        vec3.mul(s.inertia, om.xi)
+
+
+@jitable
+def ftdo_set_input(m: FtdoMemory, s: FtdoSettings, thrust: float, torque: Vec3,
+                   rotation: Mat3, omega: Vec3) -> FtdoMemory:
+    """The memory with the nominal wrench (f [N], tau [N m] body) applied from now on.
+
+    R body -> world. With interval-mean velocities (backward differences of mocap positions,
+    as the estimator makes them) the measured velocity change between two samples is made by
+    the inputs of the two periods before, half each: the chi channel then holds the mean of
+    the last two nominal accelerations, so that a change of input is not taken for a
+    disturbance.
+    """
+    a_chi, a_omega = nominal_accelerations(thrust, torque, rotation, omega, s.mass_kg,
+                                           s.gravity_m_s2, s.inertia, s.inertia_inv)
+    held = a_chi
+    if s.velocity_is_interval_mean and m.has_a_chi_prev:
+        prev = m.a_chi_prev
+        held = (0.5 * (a_chi[0] + prev[0]), 0.5 * (a_chi[1] + prev[1]),
+                0.5 * (a_chi[2] + prev[2]))
+    return FtdoMemory(channel_input(m.chi, held), channel_input(m.omega, a_omega), a_chi, True)
+
+
 class FiniteTimeObserver:
     """One three-axis FTDO channel, (9)/(11)/(14) or (10)/(12)/(16).
 
@@ -179,21 +339,11 @@ class FiniteTimeObserver:
 
     def reset(self) -> None:
         """Forget everything; xi(0) = 0."""
-        self._xi: Vec3 = vec3.ZERO
-        self._delta: Vec3 = vec3.ZERO
-        self._e: Vec3 = vec3.ZERO
-        self._input: Vec3 = vec3.ZERO
-        self._step: Vec3 = vec3.ZERO
-        self.initialised = False
+        self.memory = channel_memory()
 
     def resync(self) -> None:
-        """Restart the measurement side after a gap, keeping the estimate xi.
-
-        delta and e only make sense along an unbroken stream of samples; the disturbance
-        they have estimated does not go away with a missing sample.
-        """
-        self.initialised = False
-        self._input = vec3.ZERO
+        """Restart the measurement side after a gap, keeping the estimate xi."""
+        self.memory = channel_resync(self.memory)
 
     def step(self, v: Vec3, dt: float) -> Vec3:
         """Take the rate v measured now, return the disturbance estimate xi (acceleration units).
@@ -201,25 +351,16 @@ class FiniteTimeObserver:
         The nominal acceleration that acted since the previous call is the one given to
         :meth:`set_input` after that call.
         """
-        if not self.initialised:
-            self._delta = v
-            self._e = vec3.ZERO
-            self.initialised = True
-            return self._xi
-        if not dt > 0.0:
+        if self.memory.started and not dt > 0.0:
             raise ValueError(f'observer step must be positive, got {dt}')
-        xi, delta, e, step = observer_channel_step(
-            vec3.vec(v), self._delta, self._e, self._input, self._xi, self._step, dt,
-            self.c_alpha, self.c_beta, self.alpha, self.beta, self.eta_kappa,
-            self.switching_gain, self.switching is Switching.SGN)
-        self._xi, self._delta, self._e = xi, delta, e
-        if self.switching is not Switching.SGN:
-            self._step = step
-        return self._xi
+        self.memory = channel_step(self.memory, vec3.vec(v), dt, self.c_alpha, self.c_beta,
+                                   self.alpha, self.beta, self.eta_kappa, self.switching_gain,
+                                   self.switching is Switching.SGN)
+        return self.memory.xi
 
     def set_input(self, nominal_acceleration: np.ndarray | Vec3) -> None:
         """The nominal acceleration held from now until the next :meth:`step`."""
-        self._input = vec3.vec(nominal_acceleration)
+        self.memory = channel_input(self.memory, vec3.vec(nominal_acceleration))
 
 
 class Ftdo:
@@ -228,6 +369,8 @@ class Ftdo:
     :meth:`step` takes the estimated state and returns (a_dis_hat [m/s^2, world],
     tau_dis_hat [N m, body]); :meth:`set_input` records the nominal wrench the controller
     applies. Both work on floats (:mod:`fts_aerial.core.vec3`); ``set_input`` also takes arrays.
+    The memory is an :class:`FtdoMemory` advanced by :func:`ftdo_step` and
+    :func:`ftdo_set_input` (those the campaign's kernel compiles).
 
     The translational loop observes the virtual signal of Sec. III-A,
     chi = gamma + m/(M+m) l (p + e3) with the payload offset p of
@@ -237,31 +380,17 @@ class Ftdo:
     def __init__(self, vehicle: VehicleParams, gains: ObserverGains, *,
                  velocity_is_interval_mean: bool = True) -> None:
         self.vehicle = vehicle
-        self.velocity_is_interval_mean = velocity_is_interval_mean
-        self._a_chi_prev: Vec3 | None = None
-        self._chi_gain = vehicle.mass_payload_kg / vehicle.total_mass_kg * vehicle.cable_length_m
-        self._j = vec3.mat(vehicle.inertia)
-        self._jinv = vec3.mat(np.linalg.inv(vehicle.inertia))
-        self.translational = FiniteTimeObserver(
-            c_alpha=gains.c_alpha_chi, c_beta=gains.c_beta_chi, alpha=gains.alpha_chi,
-            beta=gains.beta_chi, eta_kappa=gains.eta_kappa_chi, switching=gains.switching,
-            switching_gain=gains.switching_gain)
-        self.rotational = FiniteTimeObserver(
-            c_alpha=gains.c_alpha_omega, c_beta=gains.c_beta_omega, alpha=gains.alpha_omega,
-            beta=gains.beta_omega, eta_kappa=gains.eta_kappa_omega, switching=gains.switching,
-            switching_gain=gains.switching_gain)
+        self.settings = ftdo_settings(vehicle, gains,
+                                      velocity_is_interval_mean=velocity_is_interval_mean)
+        self.memory = ftdo_memory()
 
     def reset(self) -> None:
         """Restart both loops from xi = 0."""
-        self._a_chi_prev = None
-        self.translational.reset()
-        self.rotational.reset()
+        self.memory = ftdo_memory()
 
     def resync(self) -> None:
         """After a gap in the state stream: restart both loops' integrators, keep the estimates."""
-        self._a_chi_prev = None
-        self.translational.resync()
-        self.rotational.resync()
+        self.memory = ftdo_resync(self.memory)
 
     def step(self, velocity: Vec3, swing: Sequence[float], swing_rate: Sequence[float],
              angular_velocity: Vec3, dt: float) -> tuple[Vec3, Vec3]:
@@ -269,31 +398,20 @@ class Ftdo:
 
         gamma' [m/s] world, Theta [rad], Theta' [rad/s], Omega [rad/s] body; dt [s].
         """
-        chi_rate = vec3.axpy(self._chi_gain, payload_offset_rate(swing, swing_rate), velocity)
-        xi_chi = self.translational.step(chi_rate, dt)
-        xi_omega = self.rotational.step(angular_velocity, dt)
-        return xi_chi, vec3.mul(self._j, xi_omega)
+        if not dt > 0.0 and (self.memory.chi.started or self.memory.omega.started):
+            raise ValueError(f'observer step must be positive, got {dt}')
+        self.memory, a_dis, tau_dis = ftdo_step(
+            self.memory, self.settings, vec3.vec(velocity), (float(swing[0]), float(swing[1])),
+            (float(swing_rate[0]), float(swing_rate[1])), vec3.vec(angular_velocity), dt)
+        return a_dis, tau_dis
 
     def set_input(self, thrust: float, torque: np.ndarray | Vec3, rotation: np.ndarray | Mat3,
                   angular_velocity: np.ndarray | Vec3) -> None:
         """Record the nominal wrench (f [N], tau [N m]) applied from now on.
 
-        ``rotation`` is R (body -> world), as a (3, 3) array or a :data:`vec3.Mat3`.
-
-        With ``velocity_is_interval_mean`` (velocities from backward differences of mocap
-        positions, as the estimator makes them) the measured velocity change between two samples
-        is produced by the inputs of the two periods before, half each; the translational channel
-        then takes the mean of the last two nominal accelerations, so that a change of input is
-        not mistaken for a disturbance.
+        ``rotation`` is R (body -> world), as a (3, 3) array or a :data:`vec3.Mat3`
+        (:func:`ftdo_set_input`).
         """
-        a_chi, a_omega = nominal_accelerations(
-            float(thrust), vec3.vec(torque), vec3.mat(rotation), vec3.vec(angular_velocity),
-            self.vehicle.total_mass_kg, self.vehicle.gravity_m_s2, self._j, self._jinv)
-        held = a_chi
-        if self.velocity_is_interval_mean and self._a_chi_prev is not None:
-            prev = self._a_chi_prev
-            held = (0.5 * (a_chi[0] + prev[0]), 0.5 * (a_chi[1] + prev[1]),
-                    0.5 * (a_chi[2] + prev[2]))
-        self._a_chi_prev = a_chi
-        self.translational.set_input(held)
-        self.rotational.set_input(a_omega)
+        self.memory = ftdo_set_input(self.memory, self.settings, float(thrust),
+                                     vec3.vec(torque), vec3.mat(rotation),
+                                     vec3.vec(angular_velocity))
