@@ -29,9 +29,9 @@ from fts_aerial.core.plant import payload_offset_rate
 from fts_aerial.core.vec3 import Mat3, Vec3
 
 __all__ = ['FiniteTimeObserver', 'Ftdo', 'observer_channel_step', 'nominal_accelerations',
-           'ChannelMemory', 'channel_memory', 'channel_resync', 'channel_step', 'channel_input',
-           'FtdoSettings', 'ftdo_settings', 'FtdoMemory', 'ftdo_memory', 'ftdo_resync',
-           'ftdo_step', 'ftdo_set_input']
+           'ChannelGains', 'ChannelMemory', 'channel_memory', 'channel_resync', 'channel_step',
+           'channel_input', 'FtdoSettings', 'ftdo_settings', 'FtdoMemory', 'ftdo_memory',
+           'ftdo_resync', 'ftdo_step', 'ftdo_set_input']
 
 
 #: what :func:`_solve_increasing` solves: e + dt c(e) = |r| of (9)/(10) ...
@@ -147,6 +147,16 @@ def nominal_accelerations(thrust: float, torque: Vec3, rotation: Mat3, omega: Ve
     return a_chi, vec3.mul(jinv, vec3.sub(torque, vec3.cross(omega, vec3.mul(j, omega))))
 
 
+class ChannelGains(NamedTuple):
+    """One channel's gains: c_alpha, c_beta (per axis), alpha, beta, eta + kappa (per axis)."""
+
+    c_alpha: Vec3
+    c_beta: Vec3
+    alpha: float
+    beta: float
+    eta_kappa: Vec3
+
+
 class ChannelMemory(NamedTuple):
     """One FTDO channel's memory between periods, per axis (rate units: m/s or rad/s).
 
@@ -181,14 +191,17 @@ def channel_resync(c: ChannelMemory) -> ChannelMemory:
 
 
 @jitable
-def channel_step(c: ChannelMemory, v: Vec3, dt: float, c_alpha: Vec3, c_beta: Vec3,
-                 alpha: float, beta: float, eta_kappa: Vec3, k: float, sgn: bool
+def channel_step(c: ChannelMemory, g: ChannelGains, v: Vec3, dt: float, k: float, sgn: bool
                  ) -> ChannelMemory:
-    """The channel after the rate ``v`` measured now, ``dt`` [s] after the previous one."""
+    """The channel after the rate ``v`` measured now, ``dt`` [s] after the previous one.
+
+    ``k`` the tanh gain, ``sgn`` whether sw is sgn.
+    """
     if not c.started:
         return ChannelMemory(c.xi, v, (0.0, 0.0, 0.0), c.held, c.step, True)
     xi, delta, e, step = observer_channel_step(v, c.delta, c.e, c.held, c.xi, c.step, dt,
-                                               c_alpha, c_beta, alpha, beta, eta_kappa, k, sgn)
+                                               g.c_alpha, g.c_beta, g.alpha, g.beta,
+                                               g.eta_kappa, k, sgn)
     return ChannelMemory(xi, delta, e, c.held, c.step if sgn else step, True)
 
 
@@ -201,22 +214,14 @@ def channel_input(c: ChannelMemory, held: Vec3) -> ChannelMemory:
 class FtdoSettings(NamedTuple):
     """The constants of both loops.
 
-    From :class:`~fts_aerial.core.params.ObserverGains` and the vehicle: per channel c_alpha,
-    c_beta, alpha, beta, eta + kappa; the tanh gain k and whether sw is sgn; chi's gain
-    m/(M+m) l [m]; M+m [kg]; g [m/s^2]; J and J^-1 (row-major); whether velocities are
-    interval means (:func:`ftdo_set_input`).
+    From :class:`~fts_aerial.core.params.ObserverGains` and the vehicle: the gains of the chi
+    and the Omega channel; the tanh gain k and whether sw is sgn; chi's gain m/(M+m) l [m];
+    M+m [kg]; g [m/s^2]; J and J^-1 (row-major); whether velocities are interval means
+    (:func:`ftdo_set_input`).
     """
 
-    c_alpha_chi: Vec3
-    c_beta_chi: Vec3
-    alpha_chi: float
-    beta_chi: float
-    eta_kappa_chi: Vec3
-    c_alpha_omega: Vec3
-    c_beta_omega: Vec3
-    alpha_omega: float
-    beta_omega: float
-    eta_kappa_omega: Vec3
+    chi: ChannelGains
+    omega: ChannelGains
     switching_gain: float
     sgn: bool
     chi_gain_m: float
@@ -232,9 +237,10 @@ def ftdo_settings(vehicle: VehicleParams, gains: ObserverGains, *,
     """The settings of ``vehicle``'s observer with ``gains``."""
     g = gains
     return FtdoSettings(
-        vec3.vec(g.c_alpha_chi), vec3.vec(g.c_beta_chi), float(g.alpha_chi), float(g.beta_chi),
-        vec3.vec(g.eta_kappa_chi), vec3.vec(g.c_alpha_omega), vec3.vec(g.c_beta_omega),
-        float(g.alpha_omega), float(g.beta_omega), vec3.vec(g.eta_kappa_omega),
+        ChannelGains(vec3.vec(g.c_alpha_chi), vec3.vec(g.c_beta_chi), float(g.alpha_chi),
+                     float(g.beta_chi), vec3.vec(g.eta_kappa_chi)),
+        ChannelGains(vec3.vec(g.c_alpha_omega), vec3.vec(g.c_beta_omega), float(g.alpha_omega),
+                     float(g.beta_omega), vec3.vec(g.eta_kappa_omega)),
         float(g.switching_gain), Switching(g.switching) is Switching.SGN,
         vehicle.mass_payload_kg / vehicle.total_mass_kg * vehicle.cable_length_m,
         float(vehicle.total_mass_kg), float(vehicle.gravity_m_s2), vec3.mat(vehicle.inertia),
@@ -276,10 +282,8 @@ def ftdo_step(m: FtdoMemory, s: FtdoSettings, velocity: Vec3, swing: tuple[float
     channel observes chi' = gamma' + m/(M+m) l p' (Sec. III-A).
     """
     chi_rate = vec3.axpy(s.chi_gain_m, payload_offset_rate(swing, swing_rate), velocity)
-    chi = channel_step(m.chi, chi_rate, dt, s.c_alpha_chi, s.c_beta_chi, s.alpha_chi,
-                       s.beta_chi, s.eta_kappa_chi, s.switching_gain, s.sgn)
-    om = channel_step(m.omega, omega, dt, s.c_alpha_omega, s.c_beta_omega, s.alpha_omega,
-                      s.beta_omega, s.eta_kappa_omega, s.switching_gain, s.sgn)
+    chi = channel_step(m.chi, s.chi, chi_rate, dt, s.switching_gain, s.sgn)
+    om = channel_step(m.omega, s.omega, omega, dt, s.switching_gain, s.sgn)
     return FtdoMemory(chi, om, m.a_chi_prev, m.has_a_chi_prev), chi.xi, \
         vec3.mul(s.inertia, om.xi)
 
@@ -329,11 +333,8 @@ class FiniteTimeObserver:
                  eta_kappa: Vec3, switching: Switching | str = Switching.TANH,
                  switching_gain: float = 10.0) -> None:
         self.switching = Switching(switching)
-        self.c_alpha = vec3.vec(c_alpha)
-        self.c_beta = vec3.vec(c_beta)
-        self.alpha = float(alpha)
-        self.beta = float(beta)
-        self.eta_kappa = vec3.vec(eta_kappa)
+        self.gains = ChannelGains(vec3.vec(c_alpha), vec3.vec(c_beta), float(alpha),
+                                  float(beta), vec3.vec(eta_kappa))
         self.switching_gain = float(switching_gain)
         self.reset()
 
@@ -353,9 +354,8 @@ class FiniteTimeObserver:
         """
         if self.memory.started and not dt > 0.0:
             raise ValueError(f'observer step must be positive, got {dt}')
-        self.memory = channel_step(self.memory, vec3.vec(v), dt, self.c_alpha, self.c_beta,
-                                   self.alpha, self.beta, self.eta_kappa, self.switching_gain,
-                                   self.switching is Switching.SGN)
+        self.memory = channel_step(self.memory, self.gains, vec3.vec(v), dt,
+                                   self.switching_gain, self.switching is Switching.SGN)
         return self.memory.xi
 
     def set_input(self, nominal_acceleration: np.ndarray | Vec3) -> None:
