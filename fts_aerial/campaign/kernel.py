@@ -122,11 +122,6 @@ def _in_windows(t_ns, windows):
 
 
 @_njit
-def _finite3(a):
-    return math.isfinite(a[0]) and math.isfinite(a[1]) and math.isfinite(a[2])
-
-
-@_njit
 def _finite(a, n):
     """Whether the first ``n`` entries of ``a`` are finite."""
     for i in range(n):

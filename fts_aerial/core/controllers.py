@@ -33,7 +33,7 @@ from fts_aerial.core.plant import PlantState, payload_offset, payload_offset_rat
 from fts_aerial.core.vec3 import Mat3, Vec3
 
 __all__ = ['ControlOutput', 'ControlStep', 'GeometricController', 'inner_loop_torque',
-           'level_hold', 'hover_thrust_estimate', 'ProposedController', 'PdFtdoController',
+           'ProposedController', 'PdFtdoController',
            'EnhancedCouplingController', 'CONTROLLERS', 'make_controller', 'desired_rotation',
            'OUTER_LAWS', 'outer_force', 'geometric_step', 'level_hold_step',
            'GeometricSettings', 'ControllerMemory', 'controller_memory', 'controller_resync',
@@ -163,33 +163,18 @@ def _attitude_error(r: Mat3, r_d: Mat3) -> Vec3:
     return vec3.vex(vec3.matmul_t(r_d, r))
 
 
-def hover_thrust_estimate(vehicle: VehicleParams, force_disturbance_hat_n: np.ndarray) -> float:
-    """(M+m)(g - a_dis_hat_z) [N]: the thrust that holds the vehicle with the estimated loss."""
-    return vehicle.hover_thrust_n - float(force_disturbance_hat_n[2])
-
-
-def level_hold(vehicle: VehicleParams, gains: ControllerGains, rotation: np.ndarray,
-               angular_velocity: np.ndarray, thrust_n: float, tau_dis_hat: np.ndarray
-               ) -> tuple[float, np.ndarray, np.ndarray]:
-    """The failsafe command without a position: level attitude at the current yaw.
-
-    Returns (thrust [N], torque (37) towards R_d = Rz(yaw) with Omega_d = 0 [N m], R_d).
-    """
-    mixer = Mixer(vehicle)
-    f, tau, r_d = level_hold_step(vec3.mat(vehicle.inertia), gains.k_r, gains.k_omega,
-                                  vec3.mat(rotation), vec3.vec(angular_velocity),
-                                  float(thrust_n), vec3.vec(tau_dis_hat),
-                                  mixer._nominal_inv_rows, mixer._nominal_rows, mixer._sq_min,
-                                  mixer._sq_max)
-    return f, np.array(tau), vec3.matrix(r_d)
-
-
 @jitable
 def level_hold_step(inertia: Mat3, k_r: float, k_w: float, rotation: Mat3, omega: Vec3,
                     thrust_n: float, tau_dis_hat: Vec3, mixer_inv: tuple[float, ...],
                     mixer_rows: tuple[float, ...], sq_min: float, sq_max: float
                     ) -> tuple[float, Vec3, Mat3]:
-    """:func:`level_hold` on floats: (f [N], tau [N m], R_d), the wrench nominally feasible."""
+    """The failsafe command without a position: level attitude at the current yaw.
+
+    Returns (thrust [N], torque (37) towards R_d = Rz(yaw) with Omega_d = 0 [N m], R_d), the
+    wrench nominally feasible; the thrust ``thrust_n`` [N] comes from the caller
+    (:func:`~fts_aerial.core.supervisor.supervisor_tick_step`: (M+m)(g - a_dis_hat_z) less the
+    descent fraction).
+    """
     r_d = vec3.rot_z(vec3.yaw_of(rotation))
     torque = _inner_loop_torque(inertia, k_r, k_w, rotation, omega, r_d, vec3.ZERO, vec3.ZERO,
                                 tau_dis_hat)
