@@ -317,8 +317,9 @@ ACCEPTED, REJECTED_NON_FINITE, REJECTED_NON_UNIT, REJECTED_NOT_INCREASING, NO_OU
     0, 1, 2, 3, 4
 #: :class:`SwingStatus` as the step functions return it
 SWING_MEASURED, SWING_PREDICTED, SWING_LOST = 0, 1, 2
-_REJECTIONS = {REJECTED_NON_FINITE: 'NON_FINITE', REJECTED_NON_UNIT: 'NON_UNIT_QUATERNION',
-               REJECTED_NOT_INCREASING: 'STAMP_NOT_INCREASING'}
+_REJECTIONS = {REJECTED_NON_FINITE: Rejection.NON_FINITE,
+               REJECTED_NON_UNIT: Rejection.NON_UNIT_QUATERNION,
+               REJECTED_NOT_INCREASING: Rejection.STAMP_NOT_INCREASING}
 _SWING_STATUS = {SWING_MEASURED: SwingStatus.MEASURED, SWING_PREDICTED: SwingStatus.PREDICTED,
                  SWING_LOST: SwingStatus.LOST}
 
@@ -487,7 +488,7 @@ class Estimator:
 
     def _count(self, code: int) -> bool:
         if code in _REJECTIONS:
-            self.rejections[Rejection[_REJECTIONS[code]]] += 1
+            self.rejections[_REJECTIONS[code]] += 1
             return False
         return True
 
