@@ -35,7 +35,8 @@ def test_taut_branch_is_the_papers_plant_bit_for_bit(f450):
         y, w = y_ref, (0.0,) * 8
         for _ in range(200):
             u = (f450.hover_thrust_n * rng.uniform(0.8, 1.2), *rng.normal(size=3) * 0.01,
-                 *rng.normal(size=3) * 0.1, *rng.normal(size=3) * 0.001)
+                 *rng.normal(size=3) * 0.1, *rng.normal(size=3) * 0.001,
+                 *rng.normal(size=3) * 0.05)  # F_p: a force on the payload
             dt = rng.uniform(0.0005, 0.012)
             y_ref = rk4_advance(c, y_ref, u, dt)
             y, w, events = hybrid_advance(c, gc, y, w, u, dt)
@@ -53,7 +54,12 @@ def test_tension_closed_form(f450):
     y = Plant(f450, PlantState(position=np.array([0, 0, 2.0]), swing_rate=np.array([0, 2.0]))
               ).hybrid_state[0]
     mu = f450.mass_quad_kg * m / f450.total_mass_kg
-    assert cable_tension(c, y, (0.0,) * 10) == pytest.approx(mu * f450.cable_length_m * 4.0)
+    assert cable_tension(c, y, (0.0,) * 13) == pytest.approx(mu * f450.cable_length_m * 4.0)
+    # a force P pulling the payload down, the vehicle in free fall: M/(M+m) P
+    y0 = Plant(f450, PlantState(position=np.array([0, 0, 2.0]))).hybrid_state[0]
+    pull = (0.0,) * 10 + (0.0, 0.0, -3.0)
+    assert cable_tension(c, y0, pull) == pytest.approx(
+        f450.mass_quad_kg / f450.total_mass_kg * 3.0, rel=1e-12)
 
 
 def test_a_push_towards_the_payload_slackens_the_cable(f450):

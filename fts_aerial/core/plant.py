@@ -231,7 +231,7 @@ class Plant:
         self._ground = ground_constants(ground)
         self._y: tuple[float, ...] = ()
         self._w: tuple[float, ...] = ()
-        self._u: tuple[float, ...] = (0.0,) * 10
+        self._u: tuple[float, ...] = (0.0,) * 13
         self.time_s = 0.0
         #: (time [s], what) of every switch of the cable's or the vehicle's mode
         self.transitions: list[tuple[float, str]] = []
@@ -374,19 +374,39 @@ class Plant:
         u = (float(thrust), *map(float, torque),
              *self._disturbances(force_disturbance_world, torque_disturbance_body))
         y, w, events = hybrid_advance(self._consts, self._ground, self._y, self._w, u, dt)
+        self.commit(y, w, u, dt, events)
+        return self.state
+
+    @property
+    def constants(self) -> tuple[float, ...]:
+        """:func:`plant_constants` of the vehicle."""
+        return self._consts
+
+    @property
+    def ground_consts(self) -> tuple[float, ...]:
+        """:func:`ground_constants` of the floor."""
+        return self._ground
+
+    def commit(self, y: tuple[float, ...], w: tuple[float, ...], u: tuple[float, ...],
+               dt: float, events: int) -> None:
+        """Take the state (y, w) reached ``dt`` [s] later under u, with its switches.
+
+        Raises:
+            FloatingPointError: the state is not finite (kept as it was).
+        """
         if not all(map(math.isfinite, y)) or not all(map(math.isfinite, w)):
             raise FloatingPointError('plant state became non-finite')
         self._y, self._w, self._u = y, w, u
         self.time_s += dt
         if events:
             self.transitions.extend((self.time_s, name) for bit, name in EVENTS if events & bit)
-        return self.state
 
     @staticmethod
     def _disturbances(force: np.ndarray | None, torque: np.ndarray | None) -> tuple[float, ...]:
+        """u's F_dis (world), tau_dis (body) and payload force (none here; world.py's)."""
         f = (0.0, 0.0, 0.0) if force is None else tuple(map(float, force))
         t = (0.0, 0.0, 0.0) if torque is None else tuple(map(float, torque))
-        return f + t
+        return f + t + (0.0, 0.0, 0.0)
 
 
 def plant_constants(vehicle: VehicleParams) -> tuple[float, ...]:
@@ -404,10 +424,12 @@ def plant_deriv(c: tuple[float, ...], y: tuple[float, ...], k: tuple[float, ...]
     """The state derivative of (1)-(8) at the RK4 stage y + h k (h = 0: at y; positions unused).
 
     y = (gamma (3), gamma' (3), Theta (2), Theta' (2), q (w, x, y, z), Omega (3)); c of
-    :func:`plant_constants`; u = (f, tau (3), F_dis world (3), tau_dis body (3)).
+    :func:`plant_constants`; u = (f, tau (3), F_dis world (3), tau_dis body (3), F_p (3)),
+    F_p a force on the payload (world, N; its drag), whose generalised force of (1) is
+    J_p^T F_p = (F_p, l B^T F_p) with gamma_p = gamma + l p(Theta).
     """
     big_m, m, l, g, mt, mlh, ml2 = c[0], c[1], c[2], c[3], c[4], c[5], c[6]  # noqa: E741
-    f, t1, t2, t3, dx, dy, dz, e1, e2, e3 = u
+    f, t1, t2, t3, dx, dy, dz, e1, e2, e3, px, py, pz = u
     (_, _, _, vx, vy, vz, thx, thy, dtx, dty, qw, qx, qy, qz, w1, w2, w3) = y
     (_, _, _, kvx, kvy, kvz, kthx, kthy, kdtx, kdty, kqw, kqx, kqy, kqz, kw1, kw2,
      kw3) = k
@@ -437,11 +459,13 @@ def plant_deriv(c: tuple[float, ...], y: tuple[float, ...], k: tuple[float, ...]
     hy = -dty2 * sy
     hz = (dtx2 + dty2) * cx * cy - dtxy * sx * sy
     # right-hand side r = u + F - V q' - G
-    rx = f * r13 + dx - mlh * hx
-    ry = f * r23 + dy - mlh * hy
-    rz = f * r33 + dz - mlh * hz - mt * g
-    rtx = 2.0 * ml2 * cy * sy * dtx * dty - m * g * l * sx * cy  # (7)
-    rty = -ml2 * cy * sy * dtx2 - m * g * l * cx * sy  # (8)
+    rx = f * r13 + dx + px - mlh * hx
+    ry = f * r23 + dy + py - mlh * hy
+    rz = f * r33 + dz + pz - mlh * hz - mt * g
+    rtx = 2.0 * ml2 * cy * sy * dtx * dty - m * g * l * sx * cy \
+        + l * (cx * cy * px + sx * cy * pz)  # (7)
+    rty = -ml2 * cy * sy * dtx2 - m * g * l * cx * sy \
+        + l * (-sx * sy * px + cy * py + cx * sy * pz)  # (8)
     # Schur complement of the (M+m) I3 block: (m l^2 - m^2 l^2/(M+m)) D Theta'' = ...
     b1r = cx * cy * rx + sx * cy * rz
     b2r = -sx * sy * rx + cy * ry + cx * sy * rz
@@ -561,7 +585,8 @@ def cable_tension(c: tuple[float, ...], y: tuple[float, ...], u: tuple[float, ..
     From the payload's m a_p = -m g e3 - T p and the vehicle's M gamma'' = F - M g e3 + T p
     with F = f R e3 + F_dis, and p . p'' = -|p'|^2 of the unit offset p:
     T = M m / (M + m) (l |p'|^2 - F . p / M), with |p'|^2 = Cy^2 thx'^2 + thy'^2
-    (B^T B = diag(Cy^2, 1)). Negative: the cable cannot hold, it goes slack.
+    (B^T B = diag(Cy^2, 1)); a force F_p on the payload (u[10:13]) adds M m / (M + m)
+    F_p . p / m. Negative: the cable cannot hold, it goes slack.
     """
     big_m, m, l = c[0], c[1], c[2]  # noqa: E741
     sx, cx = math.sin(y[6]), math.cos(y[6])
@@ -573,7 +598,8 @@ def cable_tension(c: tuple[float, ...], y: tuple[float, ...], u: tuple[float, ..
     fz = f * (1.0 - 2.0 * (qx * qx + qy * qy)) + u[6]
     rate2 = cy * cy * y[8] * y[8] + y[9] * y[9]
     f_along = fx * sx * cy + fy * sy - fz * cx * cy
-    return big_m * m / (big_m + m) * (l * rate2 - f_along / big_m)
+    p_along = u[10] * sx * cy + u[11] * sy - u[12] * cx * cy
+    return big_m * m / (big_m + m) * (l * rate2 - f_along / big_m + p_along / m)
 
 
 @jitable
@@ -840,9 +866,11 @@ def _loose_substep(c: tuple[float, ...], gc: tuple[float, ...], y: tuple[float, 
         y = _body_rk4(c, y, u, pull, h)
     # the payload
     px, py, pz, vx, vy, vz = w[1], w[2], w[3], w[4], w[5], w[6]
-    if mode == CABLE_FREE:
-        px, py, pz = px + vx * h, py + vy * h, pz + (vz - 0.5 * g * h) * h
-        vz -= g * h
+    if mode == CABLE_FREE:  # ballistic, with the force u[10:13] on it held (its drag)
+        apx, apy, apz = u[10] / c[1], u[11] / c[1], u[12] / c[1] - g
+        px, py, pz = px + (vx + 0.5 * apx * h) * h, py + (vy + 0.5 * apy * h) * h, \
+            pz + (vz + 0.5 * apz * h) * h
+        vx, vy, vz = vx + apx * h, vy + apy * h, vz + apz * h
         if floor and pz < gc[1]:
             pz, vz = gc[1], 0.0
             mode = float(CABLE_RESTING)
