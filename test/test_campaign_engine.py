@@ -154,6 +154,7 @@ def test_summary_keys_and_totals(clean, campaign):
     assert summary['kernel'] == 'scalar'
     assert summary['attitude_chain'] == "direct: the controller's thrust and torque straight " \
         'to the mixer'  # short_spec leaves the PX4 loop out
+    assert summary['world'] == 'world: ideal (the model (1)-(8))'
     assert "controller to rotors: direct: the controller's thrust" in stderr
     durations = [campaign.scenario(r).duration_s for r in campaign.runs[:LIMIT]]
     assert summary['scenario_seconds'] == pytest.approx(sum(durations))

@@ -229,3 +229,52 @@ def test_a_process_waits_for_the_one_compiling_the_kernel_then_loads_it():
             time.sleep(0.05)
     out = proc.communicate(timeout=300)[0]
     assert proc.returncode == 0 and out.startswith('ready '), out
+
+
+def rough_world_effects():
+    """Every effect of the world at once, strong enough to matter in a 6 s flight."""
+    from fts_aerial.core.effects import (Battery, BladeImbalance, DragModel, GroundEffect, Gust,
+                                         MotorModel, PayloadDrag, Turbulence, WindModel,
+                                         WorldEffects)
+    return WorldEffects(
+        motors=MotorModel(0.0125, 0.025),
+        drag=DragModel(1.75e-4, 1e-6, 0.05),
+        payload_drag=PayloadDrag(0.01),
+        wind=WindModel(velocity_m_s=(0.8, -0.3, 0.0),
+                       gusts=(Gust(2.5, 1.0, (1.0, 0.5, 0.0)),),
+                       turbulence=Turbulence((0.3, 0.3, 0.2), (2.0, 2.0, 1.0), 1.0, 'indoor')),
+        ground_effect=GroundEffect(0.127),
+        blade_imbalance=BladeImbalance((2,), (2e-4,), (0.11,), (1.0,)),
+        battery=Battery((0.0, 600.0), (16.8, 14.8)))
+
+
+def test_compiled_flight_in_the_rough_world_is_the_runner_log():
+    """Every effect on (motors, drags, wind with a gust and turbulence, ground effect near the
+    floor, an imbalance after the cut, battery sag): the kernel's rows are the runner's."""
+    from dataclasses import replace
+
+    from fts_aerial.campaign.batch import fly_scenario_compiled
+    from fts_aerial.core.plant import GroundParams
+    from fts_aerial.core.world import DamageEvent
+    from fts_aerial.sim.runner import run_closed_loop
+    from fts_aerial.core.scenario import load_scenario
+    base = load_scenario('flight_mocap_faults')
+    scenario = replace(base, effects=rough_world_effects(), ground=GroundParams(floor_z_m=0.0),
+                       initial_position_m=(0.0, 0.0, 1.3), goal_m=(0.5, 0.0, 1.3),
+                       duration_s=6.0, damage=(DamageEvent(1.0, 2, 0.15),))
+    ideal = replace(scenario, effects=replace(scenario.effects, motors=None, drag=None,
+                                              payload_drag=None, wind=None, ground_effect=None,
+                                              blade_imbalance=None, battery=None))
+    for controller in ('proposed', 'pd_ftdo'):
+        log = run_closed_loop(scenario, controller).arrays()
+        flight = fly_scenario_compiled(scenario, controller)
+        rows = flight.rows
+        assert np.array_equal(rows[:, 0].astype(np.int64), log['stamp_ns'])
+        assert np.abs(rows[:, 1:4] - log['position_m']).max() < 1e-9
+        assert np.abs(rows[:, 7:9] - log['swing_rad']).max() < 1e-9
+        assert np.abs(rows[:, 13:16] - log['force_hat_n']).max() < 1e-9
+        assert not flight.diverged
+    # and the effects are there: the same flight in the ideal world differs
+    calm = fly_scenario_compiled(ideal, 'proposed').rows
+    n = min(len(calm), len(rows))
+    assert np.abs(calm[:n, 1:4] - rows[:n, 1:4]).max() > 0.01

@@ -72,7 +72,9 @@ def _pack(scenario: Any, controller: str) -> tuple:
         raise NotImplementedError(f'scenario {scenario.name!r} flies a sortie: the compiled '
                                   'kernel has no flight phases (fly it with --scalar)')
     rate_ns = int(round(NS / gains.rate_hz))
-    y0, w0 = scenario.world.plant(veh).hybrid_state
+    world = scenario.world.dynamics(veh)
+    y0, w0 = world.plant.hybrid_state
+    fx = world.pack
     est_f = np.array([*estimator_settings(est), est.cable_length_m])
     # the actual mixer rows after each damage event, as Mixer.set_damage builds them
     events = sorted(scenario.damage, key=lambda e: e.time_s)
@@ -98,8 +100,11 @@ def _pack(scenario: Any, controller: str) -> tuple:
     rows = 2 * duration_ns // rate_ns + 16
     out = np.zeros((rows, 26))
     box = float('inf') if scenario.stop_box_m is None else float(scenario.stop_box_m)
-    return (plant_constants(veh), ground_constants(scenario.ground), y0, w0, duration_ns,
-            box, ctrl.settings, supervisor_settings(sup, rate_ns), vec3.vec(scenario.goal_m),
+    air = fx.air_samples(duration_ns / NS + 1.0) if fx.air.wind is not None else \
+        np.zeros((2, 3))
+    return (plant_constants(veh), ground_constants(scenario.ground), fx.ec, air, fx.imbalance,
+            fx.battery, y0, w0, world.e, duration_ns, box, ctrl.settings,
+            supervisor_settings(sup, rate_ns), vec3.vec(scenario.goal_m),
             est_f, damage_ns, damage_rows, mc.period_ns, mc.latency_ns, mocap_f, normals,
             uniforms, windows[0], windows[1], ap_f, ap_v, out)
 

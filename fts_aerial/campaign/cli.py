@@ -220,7 +220,7 @@ def _campaign(args: argparse.Namespace) -> int:
     from fts_aerial.campaign.summary import attitude_chain
     _say(args.quiet, f'{campaign.name}: {len(runs)} runs ({len(runs) - len(todo)} already in '
          f'{out}), {engine.describe()}, {kernel} kernel; controller to rotors: '
-         f'{attitude_chain(campaign)}')
+         f'{attitude_chain(campaign)}; {campaign.base.effects.describe()}')
     progress = Progress(len(runs), len(runs) - len(todo), campaign.name, quiet=args.quiet)
 
     def persist(chunk: Any, rows: list[dict]) -> None:

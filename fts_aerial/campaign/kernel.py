@@ -7,7 +7,8 @@ watchdog's failsafe on its half-period grid, the zero-order hold, RK4 plant step
 only what the campaign's metrics read. Every equation it evaluates is a core function marked
 ``@jitable`` (:mod:`fts_aerial.core.jit`), compiled here rather than copied:
 
-- plant (1)-(8), its slack cable and floor: :func:`~fts_aerial.core.plant.hybrid_advance`;
+- plant (1)-(8), its slack cable and floor, in the world's effects (motors, drag, wind, ground
+  effect, imbalance, battery): :func:`~fts_aerial.core.effects.world_advance`;
 - mocap: :func:`~fts_aerial.core.world.mocap_pose` on the rows of
   :meth:`~fts_aerial.core.world.MocapSimulator.frame_draws`;
 - the estimator, the supervisor with its failsafe, the controller with its FTDO, their memory
@@ -45,8 +46,8 @@ import numpy as np
 from numba.core import config as numba_config
 from numba.extending import register_jitable
 
-from fts_aerial.core import (autopilot, controllers, damage, estimator, ftdo, jit, plant,
-                             supervisor, vec3, world)
+from fts_aerial.core import (autopilot, controllers, damage, effects, estimator, ftdo, jit,
+                             plant, supervisor, vec3, world)
 from fts_aerial.core.jit import JITABLE
 
 __all__ = ['fly_compiled', 'ROW_FIELDS', 'STATUS_OK', 'STATUS_LEFT_BOX', 'STATUS_NON_FINITE',
@@ -57,8 +58,8 @@ for _fn, _inline in JITABLE:
 del _fn, _inline
 
 # the modules whose functions the kernel calls (imported for their @jitable marks)
-_MODULES = (autopilot, controllers, damage, estimator, ftdo, jit, plant, supervisor, vec3,
-            world)
+_MODULES = (autopilot, controllers, damage, effects, estimator, ftdo, jit, plant, supervisor,
+            vec3, world)
 
 
 def kernel_sources() -> list[Path]:
@@ -131,15 +132,18 @@ def _finite(a, n):
 
 
 @_njit
-def fly_compiled(c, gc, y0, w0, duration_ns, stop_box_m, cs, ss, goal, est_f,
+def fly_compiled(c, gc, ec, air, imb, batt, y0, w0, e0, duration_ns, stop_box_m, cs, ss, goal,
+                 est_f,
                  damage_ns, damage_rows, frame_ns, latency_ns, mocap_f, normals, uniforms,
                  dropouts_ns, occlusions_ns, ap_f, ap_v, out):
     """Fly one run; returns (rows recorded into ``out``, status, frames lost).
 
     Arguments (all SI, frames as in the runner; packed by :mod:`fts_aerial.campaign.batch`):
     ``c`` :func:`~fts_aerial.core.plant.plant_constants`, ``gc`` its
-    :func:`~fts_aerial.core.plant.ground_constants`, ``y0`` and ``w0`` the initial hybrid
-    state (:func:`~fts_aerial.core.plant.hybrid_advance`);
+    :func:`~fts_aerial.core.plant.ground_constants`, ``ec``, ``air``, ``imb``, ``batt`` the
+    world's effects (:func:`~fts_aerial.core.effects.effects_pack`; the air's samples cover
+    the run), ``y0``, ``w0`` and ``e0`` the initial hybrid state and effects' state
+    (:func:`~fts_aerial.core.effects.world_advance`);
     ``cs`` the controller's :class:`~fts_aerial.core.controllers.GeometricSettings` (its
     ``settings``), the supervision's
     :class:`~fts_aerial.core.supervisor.SupervisorSettings` and the goal gamma_d [m] (a
@@ -171,9 +175,9 @@ def fly_compiled(c, gc, y0, w0, duration_ns, stop_box_m, cs, ss, goal, est_f,
     start = (y0[0], y0[1], y0[2])
 
     # -- plant and world
-    y, w = y0, w0
+    y, w, e = y0, w0, e0
     t_ns = 0
-    applied_f, applied_tau = 0.0, zero3
+    applied_w = (0.0, 0.0, 0.0, 0.0)  # the rotor speeds the zero-order hold holds [rad/s]
     next_damage = 0
     next_frame = 0
     frame_k = 0
@@ -266,19 +270,18 @@ def fly_compiled(c, gc, y0, w0, duration_ns, stop_box_m, cs, ss, goal, est_f,
                 continue
             last_state_ns, has_last_state = t_ns, True
             # the runner's send: the rotors (or the autopilot's setpoint), and the record
-            applied_f, applied_tau, sp_r, sp_f, has_sp, mix = _send(
-                cmd, loop_on, applied_f, applied_tau, sp_r, sp_f, has_sp, has_mix, last_mix,
-                cs, actual, tilt_max, thrust_kind, hover_throttle, max_thrust)
+            applied_w, sp_r, sp_f, has_sp, mix = _send(
+                cmd, loop_on, applied_w, sp_r, sp_f, has_sp, has_mix, last_mix, cs, actual,
+                tilt_max, thrust_kind, hover_throttle, max_thrust)
             rows = _record(out, rows, has_est, t_ns, y, goal, cmd.force_disturbance_hat_n,
                            cmd.torque_disturbance_hat_nm, mix, False)
         if has_last_state and t_ns >= next_tick:
             if t_ns - last_state_ns > stale_s * _NS:
                 sm, ticked, cmd = supervisor.supervisor_tick_step(sm, ss, cs, t_ns * 1e-9)
                 if ticked == supervisor.TICK_FAILSAFE:
-                    applied_f, applied_tau, sp_r, sp_f, has_sp, mix = _send(
-                        cmd, loop_on, applied_f, applied_tau, sp_r, sp_f, has_sp, has_mix,
-                        last_mix, cs, actual, tilt_max, thrust_kind, hover_throttle,
-                        max_thrust)
+                    applied_w, sp_r, sp_f, has_sp, mix = _send(
+                        cmd, loop_on, applied_w, sp_r, sp_f, has_sp, has_mix, last_mix, cs,
+                        actual, tilt_max, thrust_kind, hover_throttle, max_thrust)
                     rows = _record(out, rows, has_est, t_ns, y, goal,
                                    cmd.force_disturbance_hat_n, cmd.torque_disturbance_hat_nm,
                                    mix, True)
@@ -292,8 +295,7 @@ def fly_compiled(c, gc, y0, w0, duration_ns, stop_box_m, cs, ss, goal, est_f,
                 ap_has_prev = True
                 last_mix, has_mix = _mix(sp_f, tau_ap, inv, nominal, actual, sq_min,
                                          sq_max), True
-                applied_f = last_mix[8]
-                applied_tau = (last_mix[9], last_mix[10], last_mix[11])
+                applied_w = (last_mix[0], last_mix[1], last_mix[2], last_mix[3])
             next_ap += ap_period_ns
         if t_ns >= duration_ns:
             break
@@ -307,9 +309,8 @@ def fly_compiled(c, gc, y0, w0, duration_ns, stop_box_m, cs, ss, goal, est_f,
         if loop_on:
             t_next = min(t_next, next_ap)
         t_next = max(t_next, t_ns + 1)
-        u = (applied_f, applied_tau[0], applied_tau[1], applied_tau[2], 0.0, 0.0, 0.0, 0.0,
-             0.0, 0.0)
-        y, w, _ = plant.hybrid_advance(c, gc, y, w, u, (t_next - t_ns) * 1e-9)
+        y, w, e, _ = effects.world_advance(c, gc, ec, air, imb, batt, y, w, e, applied_w,
+                                           actual, t_ns * 1e-9, (t_next - t_ns) * 1e-9)
         if not (_finite(y, 17) and _finite(w, 8)):
             status = STATUS_NON_FINITE
             break
@@ -336,9 +337,9 @@ def _mix(thrust, torque, inv, nominal, actual, sq_min, sq_max):
 
 
 @_njit
-def _send(cmd, loop_on, applied_f, applied_tau, sp_r, sp_f, has_sp, has_mix, last_mix, cs,
-          actual, tilt_max, thrust_kind, hover_throttle, max_thrust):
-    """The runner's send of ``cmd``: (applied f [N], tau [N m], setpoint R, f, set, the mix).
+def _send(cmd, loop_on, applied_w, sp_r, sp_f, has_sp, has_mix, last_mix, cs, actual,
+          tilt_max, thrust_kind, hover_throttle, max_thrust):
+    """The runner's send of ``cmd``: (applied rotor speeds [rad/s], setpoint R, f, set, mix).
 
     Without the attitude loop the command's wrench goes to the rotors through the mixer;
     with it, the command becomes the autopilot's setpoint and the rotors keep what its last
@@ -347,10 +348,10 @@ def _send(cmd, loop_on, applied_f, applied_tau, sp_r, sp_f, has_sp, has_mix, las
     mix = _mix(cmd.thrust_n, cmd.torque_nm, cs.mixer_inv, cs.mixer_rows, actual, cs.sq_min,
                cs.sq_max)
     if not loop_on:
-        return mix[8], (mix[9], mix[10], mix[11]), sp_r, sp_f, has_sp, mix
+        return (mix[0], mix[1], mix[2], mix[3]), sp_r, sp_f, has_sp, mix
     sp_r, sp_f, has_sp = _setpoint(cmd.rotation_desired, cmd.thrust_n, tilt_max, thrust_kind,
                                    cs.hover_n, hover_throttle, max_thrust)
-    return applied_f, applied_tau, sp_r, sp_f, has_sp, last_mix if has_mix else mix
+    return applied_w, sp_r, sp_f, has_sp, last_mix if has_mix else mix
 
 
 @_njit

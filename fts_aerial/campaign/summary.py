@@ -4,7 +4,9 @@ Top-level keys, exactly: ``campaign``, ``runs``, ``scenario_seconds``, ``wall_s`
 ``throughput_scenario_s_per_s`` (scenario seconds flown per wall-clock second), ``engine``
 (``local`` or ``dask``), ``workers``, ``kernel`` (``compiled`` or ``scalar``),
 ``attitude_chain`` (what stands between the controller and the rotors: ``px4: ...``, the PX4
-attitude loop of ``scenario.attitude_loop``, or ``direct: ...``) and ``cases``:
+attitude loop of ``scenario.attitude_loop``, or ``direct: ...``), ``world`` (the effects
+the world has beyond (1)-(8), :meth:`~fts_aerial.core.effects.WorldEffects.describe`) and
+``cases``:
 ``cases[case][controller]`` holds ``runs``,
 ``recovered_fraction``, ``recovered_alt_mae_fraction``, ``diverged_fraction`` and the
 ``median`` and ``p95`` (95th percentile, linear interpolation) of every metric column of
@@ -37,7 +39,7 @@ __all__ = ['SUMMARY_KEYS', 'TABLE_II', 'TABLE_II_CASE', 'PAPER_CAMPAIGN', 'summa
            'scenario_seconds', 'attitude_chain']
 
 SUMMARY_KEYS = ('campaign', 'runs', 'scenario_seconds', 'wall_s', 'throughput_scenario_s_per_s',
-                'engine', 'workers', 'kernel', 'attitude_chain', 'cases')
+                'engine', 'workers', 'kernel', 'attitude_chain', 'world', 'cases')
 
 PAPER_CAMPAIGN = 'paper_experiment'
 TABLE_II_CASE = 'fig7d_one'
@@ -191,6 +193,7 @@ def summarize(campaign: Any, rows: Sequence[Mapping[str, Any]], *, scenario_s: f
         'workers': int(workers),
         'kernel': str(kernel),
         'attitude_chain': attitude_chain(campaign),
+        'world': campaign.base.effects.describe(),
         'cases': cases,
     }
 

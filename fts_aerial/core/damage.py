@@ -104,6 +104,11 @@ class Mixer:
         """Per-rotor torque coefficient zeta_tau (1 = healthy)."""
         return self._zeta_tau.copy()
 
+    @property
+    def actual_rows(self) -> tuple[float, ...]:
+        """The damaged rotors' mixer matrix (16 entries, row by row) of squared speeds."""
+        return self._actual_rows
+
     def set_damage(self, rotor: int, fraction: float) -> None:
         """Rotor ``rotor`` (1..4) now has blades cut by ``fraction`` = Delta H / H."""
         if rotor not in (1, 2, 3, 4):

@@ -18,6 +18,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from fts_aerial.core.autopilot import AttitudeLoop, attitude_loop_from_fields
+from fts_aerial.core.effects import RotorWorld, WorldEffects, effects_from_fields
 from fts_aerial.core.estimator import EstimatorParams, estimator_params_from_mapping
 from fts_aerial.core.flight import (FlightParams, SortiePlan, flight_params_from_fields,
                                     sortie_from_fields)
@@ -74,12 +75,15 @@ class Scenario:
     flight: FlightParams | None = None
     #: the scenario's own file (``source`` also names the overlays)
     path: str = ''
+    #: the world's effects beyond (1)-(8) (:mod:`fts_aerial.core.effects`; default: none)
+    effects: WorldEffects = WorldEffects()
 
     @property
     def world(self) -> 'WorldSpec':
         """The world part: what the plant flies through."""
         return WorldSpec(self.initial_position_m, self.initial_yaw_rad, self.damage, self.mocap,
-                         self.ground, self.initial_payload_position_m, self.stop_box_m)
+                         self.ground, self.initial_payload_position_m, self.stop_box_m,
+                         self.effects)
 
     def with_duration(self, duration_s: float) -> 'Scenario':
         """Same scenario, another duration."""
@@ -104,6 +108,14 @@ class WorldSpec:
     ground: GroundParams | None = None
     initial_payload_position_m: tuple[float, float, float] | None = None
     stop_box_m: float | None = None
+    effects: WorldEffects = WorldEffects()
+
+    def dynamics(self, vehicle: VehicleParams) -> RotorWorld:
+        """The plant at this world's initial state in its effects, driven by rotor speeds.
+
+        The turbulence draws from the world's seed (``mocap.seed``), a stream of its own.
+        """
+        return RotorWorld(self.plant(vehicle), self.effects, self.mocap.seed)
 
     def plant(self, vehicle: VehicleParams) -> Plant:
         """The plant at this world's initial state (at rest).
@@ -122,12 +134,13 @@ FLIGHT_KEYS = ('name', 'vehicle_file', 'gains_file', 'estimator_file', 'controll
                'duration_s', 'goal_m', 'attitude_loop', 'sortie')
 
 
-def world_from_fields(f: Fields) -> WorldSpec:
-    """The world keys of a ``scenario`` mapping (strict): initial state, damage, mocap.
+def world_from_fields(f: Fields, vehicle: VehicleParams | None = None) -> WorldSpec:
+    """The world keys of a ``scenario`` mapping (strict): initial state, damage, mocap, effects.
 
     ``mocap`` may be left out (a perfect 100 Hz mocap, seed 0), as may ``ground``,
-    ``initial_payload_position_m`` and ``stop_box_m``; the plant node and ``fts-sim`` both read
-    a scenario through this.
+    ``initial_payload_position_m``, ``stop_box_m`` and each effect of
+    :data:`~fts_aerial.core.effects.WORLD_EFFECT_KEYS`; the plant node and ``fts-sim`` both
+    read a scenario through this (``vehicle``: for the ground effect's default rotor radius).
     """
     mocap = mocap_model_from_fields(f.sub('mocap')) if f.has('mocap') else MocapModel()
     ground = ground_params_from_fields(f.sub('ground')) if f.has('ground') else None
@@ -138,7 +151,9 @@ def world_from_fields(f: Fields) -> WorldSpec:
         initial_position_m=f.vector('initial_position_m', 3),  # type: ignore[arg-type]
         initial_yaw_rad=f.number('initial_yaw_rad'),
         damage=damage_events_from_fields(f.sub('damage')), mocap=mocap, ground=ground,
-        initial_payload_position_m=payload, stop_box_m=box)  # type: ignore[arg-type]
+        initial_payload_position_m=payload, stop_box_m=box,  # type: ignore[arg-type]
+        effects=effects_from_fields(f, None if vehicle is None else vehicle.propeller_radius_m,
+                                    ground))
 
 
 def _controller_mapping(path: Path, overlays: Sequence[str | Path]) -> dict[str, Any]:
@@ -254,7 +269,7 @@ def load_scenario(name_or_path: str | Path, overlays: Sequence[str | Path] = ())
                                               vehicle.cable_length_m,
                                               str(estimator_file or 'estimator defaults'))
     duration = f.number('duration_s', positive=True)
-    world = world_from_fields(f)
+    world = world_from_fields(f, vehicle)
     controller_file = path.parent / f.string('controller_file') if f.has('controller_file') \
         else find_params_file('controller.yaml')
     settings = controller_settings(controller_file, overlays)
@@ -272,7 +287,7 @@ def load_scenario(name_or_path: str | Path, overlays: Sequence[str | Path] = ())
         stop_box_m=world.stop_box_m, sortie=sortie,
         flight=None if sortie is None else _sortie_flight(controller_file, overlays, sortie,
                                                           vehicle.cable_length_m),
-        path=str(path))
+        path=str(path), effects=world.effects)
     try:
         world.plant(vehicle)
     except ValueError as exc:

@@ -112,7 +112,7 @@ def plant_config(params: NodeParameters) -> PlantConfig:
     for key in FLIGHT_KEYS:  # the flight's, not the world's: fts-sim reads them
         if sf.has(key):
             sf.raw(key)
-    world = world_from_fields(sf)
+    world = world_from_fields(sf, vehicle)
     sf.finish()
     try:
         world.plant(vehicle)
@@ -186,7 +186,8 @@ class PlantNode(Node):
         initial = world.initial_position_m
         self.mixer = Mixer(self.vehicle)
         self.trace = StageTrace('plant')
-        self.plant = world.plant(self.vehicle)
+        self.world = world.dynamics(self.vehicle)  # the plant in the world's effects
+        self.plant = self.world.plant
         self._stop_box = (world.initial_position_m, world.stop_box_m)
         self.diverged = False  # out of the scenario's stop box: the simulation has stopped
         self._switches_logged = 0  # of plant.transitions
@@ -253,8 +254,8 @@ class PlantNode(Node):
             f'{np.degrees(mc.orientation_noise_std_rad):.3f} deg, latency '
             f'{mc.latency_s * 1e3:.1f} ms, {len(mc.dropouts_s)} dropouts, '
             f'{len(mc.payload_occlusions_s)} payload occlusions, frame loss '
-            f'{mc.dropout_probability:.1%}, {len(world.damage)} damage events; waiting for the '
-            'first /fts/cmd')
+            f'{mc.dropout_probability:.1%}, {len(world.damage)} damage events; '
+            f'{world.effects.describe()}; waiting for the first /fts/cmd')
 
     def _setup_mavlink(self, cfg: PlantConfig) -> None:
         from fts_aerial.core.autopilot import AttitudeRateController
@@ -303,8 +304,7 @@ class PlantNode(Node):
             thrust = 0.0
         tau = self.autopilot.torque(st.rotation, st.angular_velocity, r_sp, w_ff, dt)
         self._set_wrench(thrust, tau)
-        f, tau_act = self._wrench
-        self.plant.step(f, tau_act, dt)
+        self._fly(dt)
 
     # simulation clock ---------------------------------------------------------------------------
     def _advance_to_now(self, grid_ns: int | None = None) -> int:
@@ -343,8 +343,7 @@ class PlantNode(Node):
                 self._autopilot_step((nxt - self._sim_ns) * 1e-9)
                 self._sim_ns = nxt
             elif nxt > self._sim_ns:
-                f, tau = self._wrench
-                self.plant.step(f, tau, (nxt - self._sim_ns) * 1e-9)
+                self._fly((nxt - self._sim_ns) * 1e-9)
                 self._sim_ns = nxt
             for event in self.damage.due(self._sim_ns):
                 self._apply_damage(event.rotor, event.fraction)
@@ -376,6 +375,11 @@ class PlantNode(Node):
             self._set_wrench(*self._last_cmd)
 
     _last_cmd: tuple[float, Sequence[float]] | None = None
+
+    def _fly(self, dt: float) -> None:
+        """The plant in its world for ``dt`` [s] from now, the rotors at the held speeds."""
+        self.world.advance(self._sim_ns * 1e-9, tuple(self._speeds.tolist()),  # type: ignore
+                           self.mixer.actual_rows, dt)
 
     def _set_wrench(self, thrust: float, torque: Sequence[float]) -> None:
         out = self.mixer.apply(thrust, torque)

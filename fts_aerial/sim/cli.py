@@ -62,6 +62,8 @@ def simulate(scenario_name: str, controllers: Sequence[str], *, duration: float 
     advice = noise_advice(scenario.mocap.position_noise_std_m, scenario.estimator)
     if progress and advice is not None:
         print(f'fts-sim: warning: {advice}', file=sys.stderr)
+    if progress:
+        print(f'  {scenario.effects.describe()}', file=sys.stderr)
     live = progress and sys.stderr.isatty()
     for name in controllers:
         def report(frac: float, name: str = name) -> None:

@@ -148,7 +148,8 @@ def run_closed_loop(scenario: Scenario, controller: str | GeometricController, *
                      on_event=lambda level, text: log.events.append((t_ns, level, text)))
     duration_ns = int(round((duration_s if duration_s is not None else scenario.duration_s) * NS))
     half_period_ns = sup.period_ns // 2
-    plant = scenario.world.plant(veh)
+    world = scenario.world.dynamics(veh)
+    plant = world.plant
     start = np.array(scenario.initial_position_m, dtype=float)
     mixer = Mixer(veh)
     estimator = Estimator(scenario.estimator)
@@ -160,7 +161,8 @@ def run_closed_loop(scenario: Scenario, controller: str | GeometricController, *
     pending: deque[MocapFrame] = deque()  # captured, not yet delivered
     queued: deque[tuple[int, ControlStep]] = deque()  # sent, not yet at the rotors
     cmd_latency_ns = int(round(command_latency_s * NS))
-    applied_thrust, applied_torque = 0.0, np.zeros(3)  # the wrench held by the zero-order hold
+    # the rotor speeds [rad/s] held by the zero-order hold (at rest until the first command)
+    applied_speeds: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
     est_out: EstimatorOutput | None = None
     last_state_ns: int | None = None
     next_frame = 0
@@ -215,10 +217,10 @@ def run_closed_loop(scenario: Scenario, controller: str | GeometricController, *
 
     def apply(cmd: ControlStep) -> MixerOutput:
         """A command reaches the vehicle: the rotors' wrench, or the autopilot's setpoint."""
-        nonlocal applied_thrust, applied_torque, setpoint
+        nonlocal applied_speeds, setpoint
         if loop is None or thrust_model is None:
             rotor = mixer.apply(cmd.thrust_n, cmd.torque_nm)
-            applied_thrust, applied_torque = rotor.thrust_n, rotor.torque_nm
+            applied_speeds = tuple(rotor.motor_speeds_rad_s.tolist())
             return rotor
         thrust = min(max(cmd.thrust_n, 0.0), veh.max_thrust_n)
         setpoint = (limit_tilt(cmd.rotation_desired, loop.tilt_max_rad),
@@ -294,7 +296,7 @@ def run_closed_loop(scenario: Scenario, controller: str | GeometricController, *
                 tau = autopilot.torque(st.rotation, st.angular_velocity, vec3.matrix(setpoint[0]),
                                        np.zeros(3), loop.period_ns * 1e-9)
                 rotors = mixer.apply(setpoint[1], tau)
-                applied_thrust, applied_torque = rotors.thrust_n, rotors.torque_nm
+                applied_speeds = tuple(rotors.motor_speeds_rad_s.tolist())
             next_autopilot += loop.period_ns
         if t_ns >= duration_ns or not flying:
             break
@@ -312,7 +314,8 @@ def run_closed_loop(scenario: Scenario, controller: str | GeometricController, *
                 sup.params.stale_timeout_s * NS) + 1))
         t_next = max(t_next, t_ns + 1)
         switches = len(plant.transitions)
-        plant.step(applied_thrust, applied_torque, (t_next - t_ns) * 1e-9)
+        world.advance(t_ns * 1e-9, applied_speeds, mixer.actual_rows,  # type: ignore[arg-type]
+                      (t_next - t_ns) * 1e-9)
         t_ns = t_next
         if len(plant.transitions) > switches:
             for _, what in plant.transitions[switches:]:
