@@ -51,3 +51,28 @@ def test_the_noisy_flights_bag_is_whole_finite_and_gives_the_summary_again(fault
     assert BagReader(fault_flight.bag).open().finalised
     assert_bag_finite(fault_flight.bag)
     assert 'LOST' not in fault_flight.output  # the recorder's count: every message written
+
+
+@CONTROL_PATH_STALL
+def test_the_lab_world_flies_live_as_offline(tmp_path):
+    """params/world_lab_f450.yaml (motors, drags, indoor turbulence, lab mocap, PX4's loop) over
+    the F450's flight with a cut rotor: the sitl graph (the plant node behind the emulated PX4)
+    flies the same effects as fts-sim with its attitude loop, from the same seed."""
+    from live_helpers import Bringup, fresh_domain
+    from fts_aerial.sim.cli import simulate
+    from fts_aerial.core.scenario import load_scenario
+    from conftest import ROOT
+    world = str(ROOT / 'params' / 'world_lab_f450.yaml')
+    goal = np.array(load_scenario('flight_blade_damage').goal_m)
+    offline, _ = simulate('flight_blade_damage', ['proposed'], duration=10.0, overlays=[world])
+    run = Bringup(['--profile', 'sitl', '--scenario', 'flight_blade_damage', '--duration', '10',
+                   '--params', world], fresh_domain(), tmp_path / 'live')
+    assert run.wait(timeout=180) == 0, run.output()
+    assert 'world: motors, drag, payload_drag, wind;' in \
+        (tmp_path / 'live' / 'logs' / 'plant.log').read_text()
+    live = json.loads((tmp_path / 'live' / 'metrics.json').read_text())
+    off = offline[0]
+    assert np.linalg.norm(np.array(off['final_position_m']) - goal) < 0.02, off
+    assert np.linalg.norm(np.array(live['final_position_m']) - goal) < 0.02, live
+    assert np.linalg.norm(np.subtract(live['final_position_m'], off['final_position_m'])) < 0.01
+    assert abs(max(live['max_swing_deg']) - max(off['max_swing_deg'])) < 1.5, (live, off)

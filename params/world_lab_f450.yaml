@@ -1,0 +1,61 @@
+# The F450 lab of the paper's Sec. IV-B as a simulated world: give it to fts-sim, fts-campaign
+# (params_files) or fts-bringup with --params. Every number's source is beside it; docs/world.md
+# gives each effect's equation. The scenario's own keys (damage, goal, initial state, mocap seed)
+# stay the scenario's.
+/fts/plant:
+  ros__parameters:
+    scenario:
+      mocap:
+        # the paper's motion capture at 100 Hz; Qualisys publishes a frame under 6 ms after
+        # its capture at 160 Hz (the ETH flying machine arena measured 6-7 ms); white noise
+        # as params/mocap_noise_lab.yaml (0.5 mm, 0.1 deg, a lab system's residuals)
+        rate_hz: 100.0
+        latency_s: 0.006
+        position_noise_std_m: 0.0005
+        orientation_noise_std_rad: 0.001745
+      motors:
+        # PX4's Gazebo iris and x500, RotorS and the CTU MRS F450 model: 0.0125 s up, 0.025 s
+        # down (first-order lag of the rotor speed to its command)
+        time_constant_up_s: 0.0125
+        time_constant_down_s: 0.025
+      drag:
+        # PX4's Gazebo models: rotorDragCoefficient 8.06428e-5 (iris, x500) to 1.75e-4, and
+        # rollingMomentCoefficient 1e-6; 1e-4 sits in that range for a 10-inch F450 rotor
+        rotor_drag_coefficient: 1.0e-4
+        rolling_moment_coefficient: 1.0e-6
+        # 1/2 rho C_d A of the F450's frame and electronics: C_d ~ 1 on about 0.05 m^2 seen
+        # from the side (a bluff body), rho 1.204 kg/m^3 at 20 C
+        body_drag_n_s2_m2: 0.03
+      payload_drag:
+        # the 0.18 kg payload taken as a 6 cm sphere: C_d 0.47 on pi (0.03 m)^2
+        drag_area_m2: 0.00133
+      wind:
+        # a closed lab: no mean wind; the recirculation its walls and the vehicle's own wash
+        # make, in the indoor form. No source gives its intensity: it is the one number the
+        # lab world fits (on fig7d_one's proposed row of Table II, docs/world.md); until that
+        # fit, 0.05 m/s over 1 m, the order of a room's drafts
+        turbulence:
+          model: indoor
+          intensity_m_s: 0.05
+          length_m: 1.0
+      ground_effect: {}   # near the floor of a scenario with ground (the sortie's take-off)
+      attitude_loop:
+        # PX4's loop in the chain, as params/attitude_loop_px4.yaml (read by fts-sim; live, the
+        # sitl profile's PX4 is the loop)
+        rate_hz: 500.0
+        tilt_max_deg: 35.0
+        thrust_model: hover
+        hover_throttle: 0.5
+# With the mocap noise above the raw backward differences are too noisy for the derivative
+# terms and the observer: smoothing trackers and the slower R_d filter of mocap_noise_lab.yaml.
+/fts/estimator:
+  ros__parameters:
+    estimator:
+      position_alpha: 0.3
+      position_beta: 0.05
+      swing_alpha: 0.3
+      swing_beta: 0.05
+/fts/controller:
+  ros__parameters:
+    gains:
+      omega_d_filter_s: 0.1
