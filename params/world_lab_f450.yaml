@@ -39,6 +39,12 @@
           intensity_m_s: 0.05
           length_m: 1.0
       ground_effect: {}   # near the floor of a scenario with ground (the sortie's take-off)
+      imu:
+        # the flight controller's gyro: RotorS' ADIS16448 (noise density 0.0003394 rad/s/sqrt(Hz),
+        # bias random walk 3.8785e-5 rad/s^2/sqrt(Hz), turn-on bias 0.0087 rad/s)
+        gyro_noise_density: 0.0003394
+        gyro_random_walk: 3.8785e-5
+        gyro_turn_on_bias_sigma_rad_s: 0.0087
       attitude_loop:
         # PX4's loop in the chain, as params/attitude_loop_px4.yaml (read by fts-sim; live, the
         # sitl profile's PX4 is the loop)

@@ -258,11 +258,13 @@ def test_compiled_flight_in_the_rough_world_is_the_runner_log():
     from fts_aerial.core.world import DamageEvent
     from fts_aerial.sim.runner import run_closed_loop
     from fts_aerial.core.scenario import load_scenario
+    from fts_aerial.core.world import ImuModel
     base = load_scenario('flight_mocap_faults')
     scenario = replace(base, effects=rough_world_effects(), ground=GroundParams(floor_z_m=0.0),
+                       imu=ImuModel(),
                        initial_position_m=(0.0, 0.0, 1.3), goal_m=(0.5, 0.0, 1.3),
                        duration_s=6.0, damage=(DamageEvent(1.0, 2, 0.15),))
-    ideal = replace(scenario, effects=replace(scenario.effects, motors=None, drag=None,
+    ideal = replace(scenario, imu=None, effects=replace(scenario.effects, motors=None, drag=None,
                                               payload_drag=None, wind=None, ground_effect=None,
                                               blade_imbalance=None, battery=None))
     for controller in ('proposed', 'pd_ftdo'):

@@ -325,3 +325,27 @@ def test_a_scenario_overlay_flies_the_effects_in_fts_sim(tmp_path):
     # and it holds its place against it
     assert np.abs(log['position_m'][-100:, 0] - scenario.goal_m[0]).max() < 0.05
     assert veh.mass_quad_kg > 0
+
+
+def test_the_gyro_has_its_noise_density_and_walking_bias():
+    from fts_aerial.core.world import ImuModel, ImuSimulator
+    model = ImuModel(gyro_noise_density=0.001, gyro_random_walk=0.0, gyro_turn_on_bias_sigma_rad_s=0.01)
+    rate = 100.0
+    imu = ImuSimulator(model, seed=3, rate_hz=rate)
+    bias = np.array(imu.bias)
+    reports = np.array([imu.measure((0.1, 0.0, -0.2)) for _ in range(20000)])
+    # white noise of std density sqrt(rate) about the true rate plus the turn-on bias
+    assert reports.std(axis=0) == pytest.approx([0.001 * math.sqrt(rate)] * 3, rel=0.03)
+    assert reports.mean(axis=0) == pytest.approx(np.array([0.1, 0.0, -0.2]) + bias, abs=2e-4)
+    assert np.abs(bias).max() > 1e-4  # drawn, not zero
+    # the bias walks: its increments over n reports have the std sigma_w sqrt(n / rate)
+    walk = ImuSimulator(ImuModel(0.0, 0.01, 0.0), seed=4, rate_hz=rate)
+    ends = []
+    for _ in range(400):
+        walk.bias = (0.0, 0.0, 0.0)
+        for _ in range(100):
+            walk.measure((0.0, 0.0, 0.0))
+        ends.append(walk.bias)
+    assert np.std(ends) == pytest.approx(0.01 * math.sqrt(100 / rate), rel=0.1)
+    # no model: exact
+    assert ImuSimulator(None, 0, rate).measure((0.1, 0.2, 0.3)).tolist() == [0.1, 0.2, 0.3]

@@ -31,7 +31,7 @@ from fts_aerial.core.estimator import estimator_settings
 from fts_aerial.core.plant import ground_constants, plant_constants
 from fts_aerial.core.supervisor import supervisor_settings
 from fts_aerial.core.timing import NS
-from fts_aerial.core.world import MocapSimulator
+from fts_aerial.core.world import ImuSimulator, MocapSimulator
 
 __all__ = ['fly_chunk_compiled', 'fly_scenario_compiled', 'warm_up', 'CompiledFlight']
 
@@ -92,6 +92,10 @@ def _pack(scenario: Any, controller: str) -> tuple:
                (sim.dropouts_ns, sim.occlusions_ns)]
     mocap_f = np.array([mc.dropout_probability, mc.orientation_noise_std_rad,
                         mc.position_noise_std_m])
+    imu = ImuSimulator(scenario.imu, mc.seed, mc.rate_hz)
+    imu_f = np.array([0.0 if scenario.imu is None else 1.0, imu.white_std, imu.walk_std,
+                      *imu.bias])
+    imu_rows = imu.draws(frames) if scenario.imu is not None else np.zeros((1, 6))
     loop, ap = scenario.attitude_loop, AutopilotGains()
     ap_f = np.zeros(8) if loop is None else np.array([
         1.0, loop.period_ns, loop.tilt_max_rad, loop.thrust_model, loop.hover_throttle,
@@ -106,7 +110,7 @@ def _pack(scenario: Any, controller: str) -> tuple:
             fx.battery, y0, w0, world.e, duration_ns, box, ctrl.settings,
             supervisor_settings(sup, rate_ns), vec3.vec(scenario.goal_m),
             est_f, damage_ns, damage_rows, mc.period_ns, mc.latency_ns, mocap_f, normals,
-            uniforms, windows[0], windows[1], ap_f, ap_v, out)
+            uniforms, windows[0], windows[1], imu_f, imu_rows, ap_f, ap_v, out)
 
 
 _KERNEL_READY = [False]  # this process has the kernel, compiled or loaded

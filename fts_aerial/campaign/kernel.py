@@ -135,7 +135,7 @@ def _finite(a, n):
 def fly_compiled(c, gc, ec, air, imb, batt, y0, w0, e0, duration_ns, stop_box_m, cs, ss, goal,
                  est_f,
                  damage_ns, damage_rows, frame_ns, latency_ns, mocap_f, normals, uniforms,
-                 dropouts_ns, occlusions_ns, ap_f, ap_v, out):
+                 dropouts_ns, occlusions_ns, imu_f, imu_rows, ap_f, ap_v, out):
     """Fly one run; returns (rows recorded into ``out``, status, frames lost).
 
     Arguments (all SI, frames as in the runner; packed by :mod:`fts_aerial.campaign.batch`):
@@ -151,7 +151,9 @@ def fly_compiled(c, gc, ec, air, imb, batt, y0, w0, e0, duration_ns, stop_box_m,
     (:func:`~fts_aerial.core.estimator.estimator_settings`) and then the cable length l; the
     damage instants [ns] and the actual mixer rows after each; the mocap grid and latency
     [ns], ``mocap_f`` (dropout probability, orientation and position noise std), the frames'
-    draws, the dropout and occlusion windows [ns]; ``ap_f`` (attitude loop on, its period
+    draws, the dropout and occlusion windows [ns]; ``imu_f`` (gyro noise on, its white and
+    walk std per report, the turn-on bias (3)) and its rows of draws
+    (:class:`~fts_aerial.core.world.ImuSimulator`); ``ap_f`` (attitude loop on, its period
     [ns], tilt clamp [rad], thrust model kind, hover throttle, f_max [N], rate clamp,
     integral clamp) and ``ap_v`` (K_att, K_p, K_i, K_d) of the attitude loop; ``out``
     (rows, 26) receives :data:`ROW_FIELDS`.
@@ -173,6 +175,7 @@ def fly_compiled(c, gc, ec, air, imb, batt, y0, w0, e0, duration_ns, stop_box_m,
     ap_ki = (ap_v[2, 0], ap_v[2, 1], ap_v[2, 2])
     ap_kd = (ap_v[3, 0], ap_v[3, 1], ap_v[3, 2])
     start = (y0[0], y0[1], y0[2])
+    imu_on, gyro_bias = imu_f[0] > 0.5, (imu_f[3], imu_f[4], imu_f[5])
 
     # -- plant and world
     y, w, e = y0, w0, e0
@@ -221,11 +224,14 @@ def fly_compiled(c, gc, ec, air, imb, batt, y0, w0, e0, duration_ns, stop_box_m,
         if t_ns >= next_frame:
             q_true = (y[10], y[11], y[12], y[13])
             rot_true = vec3.quat_to_rot(q_true)
-            omega_true = (y[14], y[15], y[16])
+            omega_report = (y[14], y[15], y[16])
+            if imu_on:  # ImuSimulator.measure: the flight controller's gyro
+                omega_report, gyro_bias = world.imu_gyro(omega_report, gyro_bias, imu_rows[frame_k],
+                                                       imu_f[1], imu_f[2])
             # Supervisor.on_imu, Estimator.add_gyro
-            sm = supervisor.supervisor_imu_step(sm, t_ns * 1e-9, omega_true,
+            sm = supervisor.supervisor_imu_step(sm, t_ns * 1e-9, omega_report,
                                                 vec3.rot_to_quat(rot_true), True)
-            em, _ = estimator.estimator_gyro_step(em, t_ns, omega_true)
+            em, _ = estimator.estimator_gyro_step(em, t_ns, omega_report)
             # MocapSimulator.capture
             lost = _in_windows(t_ns, dropouts_ns) or uniforms[frame_k] < dropout_p
             if lost:

@@ -29,8 +29,9 @@ from fts_aerial.core.plant import GroundParams, Plant, PlantState
 from fts_aerial.core.so3 import rot_z
 from fts_aerial.core.supervisor import (ControllerSettings, SupervisorParams,
                                         controller_settings_from_mapping)
-from fts_aerial.core.world import (DamageEvent, MocapModel, damage_events_from_fields,
-                                   ground_params_from_fields, mocap_model_from_fields)
+from fts_aerial.core.world import (DamageEvent, ImuModel, MocapModel, damage_events_from_fields,
+                                   ground_params_from_fields, imu_model_from_fields,
+                                   mocap_model_from_fields)
 
 __all__ = ['DamageEvent', 'MocapModel', 'Scenario', 'SortiePlan', 'WorldSpec', 'load_scenario',
            'find_params_file', 'params_dirs', 'world_from_fields', 'controller_settings']
@@ -77,13 +78,15 @@ class Scenario:
     path: str = ''
     #: the world's effects beyond (1)-(8) (:mod:`fts_aerial.core.effects`; default: none)
     effects: WorldEffects = WorldEffects()
+    #: the flight controller's gyro (None: exact)
+    imu: ImuModel | None = None
 
     @property
     def world(self) -> 'WorldSpec':
         """The world part: what the plant flies through."""
         return WorldSpec(self.initial_position_m, self.initial_yaw_rad, self.damage, self.mocap,
                          self.ground, self.initial_payload_position_m, self.stop_box_m,
-                         self.effects)
+                         self.effects, self.imu)
 
     def with_duration(self, duration_s: float) -> 'Scenario':
         """Same scenario, another duration."""
@@ -109,6 +112,7 @@ class WorldSpec:
     initial_payload_position_m: tuple[float, float, float] | None = None
     stop_box_m: float | None = None
     effects: WorldEffects = WorldEffects()
+    imu: ImuModel | None = None
 
     def dynamics(self, vehicle: VehicleParams) -> RotorWorld:
         """The plant at this world's initial state in its effects, driven by rotor speeds.
@@ -138,7 +142,7 @@ def world_from_fields(f: Fields, vehicle: VehicleParams | None = None) -> WorldS
     """The world keys of a ``scenario`` mapping (strict): initial state, damage, mocap, effects.
 
     ``mocap`` may be left out (a perfect 100 Hz mocap, seed 0), as may ``ground``,
-    ``initial_payload_position_m``, ``stop_box_m`` and each effect of
+    ``initial_payload_position_m``, ``stop_box_m``, ``imu`` and each effect of
     :data:`~fts_aerial.core.effects.WORLD_EFFECT_KEYS`; the plant node and ``fts-sim`` both
     read a scenario through this (``vehicle``: for the ground effect's default rotor radius).
     """
@@ -153,7 +157,8 @@ def world_from_fields(f: Fields, vehicle: VehicleParams | None = None) -> WorldS
         damage=damage_events_from_fields(f.sub('damage')), mocap=mocap, ground=ground,
         initial_payload_position_m=payload, stop_box_m=box,  # type: ignore[arg-type]
         effects=effects_from_fields(f, None if vehicle is None else vehicle.propeller_radius_m,
-                                    ground))
+                                    ground),
+        imu=imu_model_from_fields(f.sub('imu')) if f.has('imu') else None)
 
 
 def _controller_mapping(path: Path, overlays: Sequence[str | Path]) -> dict[str, Any]:
@@ -287,7 +292,7 @@ def load_scenario(name_or_path: str | Path, overlays: Sequence[str | Path] = ())
         stop_box_m=world.stop_box_m, sortie=sortie,
         flight=None if sortie is None else _sortie_flight(controller_file, overlays, sortie,
                                                           vehicle.cable_length_m),
-        path=str(path), effects=world.effects)
+        path=str(path), effects=world.effects, imu=world.imu)
     try:
         world.plant(vehicle)
     except ValueError as exc:

@@ -31,7 +31,8 @@ from fts_aerial.core.params import ParamsError, Fields
 from fts_aerial.core.plant import GroundParams
 from fts_aerial.core.timing import NS
 
-__all__ = ['DamageEvent', 'MocapModel', 'MocapFrame', 'ImuSample', 'MocapSimulator',
+__all__ = ['DamageEvent', 'MocapModel', 'MocapFrame', 'ImuSample', 'MocapSimulator', 'ImuModel',
+           'ImuSimulator', 'imu_gyro', 'imu_model_from_fields',
            'DamageSchedule', 'true_disturbance', 'damage_events_from_fields',
            'mocap_model_from_fields', 'mocap_pose', 'DRAW_BLOCK', 'ground_params_from_fields',
            'left_box']
@@ -101,6 +102,85 @@ class ImuSample(NamedTuple):
     stamp_ns: int
     angular_velocity_rad_s: np.ndarray
     quaternion_wxyz: np.ndarray
+
+
+@dataclass(frozen=True)
+class ImuModel:
+    """The gyro of the flight controller's report (a scenario's ``imu``; default: exact).
+
+    White noise of density ``gyro_noise_density`` [rad/s/sqrt(Hz)], a bias that starts at a
+    draw of std ``gyro_turn_on_bias_sigma_rad_s`` and walks with density
+    ``gyro_random_walk`` [rad/s^2/sqrt(Hz)]: at a report rate r (the frame rate),
+    omega_meas,k = omega_k + b_k + sigma_d sqrt(r) n_k,  b_(k+1) = b_k + sigma_w sqrt(1/r) n'_k.
+    Defaults: RotorS' ADIS16448 (0.0003394, 3.8785e-5, 0.0087).
+    """
+
+    gyro_noise_density: float = 0.0003394
+    gyro_random_walk: float = 3.8785e-5
+    gyro_turn_on_bias_sigma_rad_s: float = 0.0087
+
+
+class ImuSimulator:
+    """The gyro reports of an :class:`ImuModel`, one per frame (the seed's fourth stream).
+
+    Report k takes row k of the draws (six standard normals: white noise, bias walk); the
+    turn-on bias is the stream's first three normals. Blocks or one draw give the same rows.
+    """
+
+    def __init__(self, model: ImuModel | None, seed: int, rate_hz: float) -> None:
+        self.model = model
+        self._rng = np.random.default_rng(np.random.SeedSequence(seed).spawn(4)[3])
+        sigma0 = 0.0 if model is None else model.gyro_turn_on_bias_sigma_rad_s
+        b = self._rng.standard_normal(3) * sigma0
+        self.bias: vec3.Vec3 = (float(b[0]), float(b[1]), float(b[2]))
+        self.white_std = 0.0 if model is None else model.gyro_noise_density * math.sqrt(rate_hz)
+        self.walk_std = 0.0 if model is None else model.gyro_random_walk / math.sqrt(rate_hz)
+        self._rows: list[list[float]] = []
+        self._next = 0
+
+    def draws(self, reports: int) -> np.ndarray:
+        """The next ``reports`` rows of standard normals, (reports, 6)."""
+        return self._rng.standard_normal((reports, 6))
+
+    def measure(self, omega: Sequence[float]) -> np.ndarray:
+        """The next report's body rate [rad/s] for the true ``omega`` (exact without a model)."""
+        if self.model is None:
+            return np.asarray(omega, dtype=float)
+        if self._next >= len(self._rows):
+            self._rows, self._next = self.draws(DRAW_BLOCK).tolist(), 0
+        row = self._rows[self._next]
+        self._next += 1
+        out, self.bias = imu_gyro(vec3.vec(omega), self.bias, row, self.white_std,
+                                  self.walk_std)
+        return np.array(out)
+
+
+@jitable
+def imu_gyro(omega: vec3.Vec3, bias: vec3.Vec3, normals: Sequence[float], white_std: float,
+             walk_std: float) -> tuple[vec3.Vec3, vec3.Vec3]:
+    """(measured body rate [rad/s], next bias): omega + b + sigma n[0:3]; b + sigma' n[3:6]."""
+    out = (omega[0] + bias[0] + white_std * normals[0],
+           omega[1] + bias[1] + white_std * normals[1],
+           omega[2] + bias[2] + white_std * normals[2])
+    return out, (bias[0] + walk_std * normals[3], bias[1] + walk_std * normals[4],
+                 bias[2] + walk_std * normals[5])
+
+
+def imu_model_from_fields(f: Fields) -> ImuModel:
+    """``scenario.imu: {gyro_noise_density, gyro_random_walk, gyro_turn_on_bias_sigma_rad_s}``.
+
+    Every key is optional (the ADIS16448 defaults of :class:`ImuModel`).
+    """
+    d = ImuModel()
+
+    def num(name: str, default: float) -> float:
+        return f.number(name, minimum=0.0, maximum=1.0) if f.has(name) else default
+
+    model = ImuModel(num('gyro_noise_density', d.gyro_noise_density),
+                     num('gyro_random_walk', d.gyro_random_walk),
+                     num('gyro_turn_on_bias_sigma_rad_s', d.gyro_turn_on_bias_sigma_rad_s))
+    f.finish()
+    return model
 
 
 def _in_windows(t_ns: int, windows: Sequence[tuple[int, int]]) -> bool:

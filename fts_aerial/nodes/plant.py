@@ -43,8 +43,8 @@ from fts_aerial.core.node_params import NodeParameters
 from fts_aerial.core.params import Fields, ParamsError, VehicleParams, vehicle_from_mapping
 from fts_aerial.core.so3 import rot_to_quat, rot_z, yaw_of
 from fts_aerial.core.timing import NS
-from fts_aerial.core.world import (DamageSchedule, MocapFrame, MocapSimulator, left_box,
-                                   true_disturbance)
+from fts_aerial.core.world import (DamageSchedule, ImuSimulator, MocapFrame, MocapSimulator,
+                                   left_box, true_disturbance)
 from fts_aerial.nodes.clock import Deadline, now_ns, poll_for
 from fts_aerial.nodes.diagnostics import Diagnostics, RateMeter, WindowStats
 from fts_aerial.nodes.entry import opened, run
@@ -179,6 +179,7 @@ class PlantNode(Node):
         world = cfg.world
         self.mocap_model = world.mocap
         self.mocap = MocapSimulator(world.mocap)
+        self.imu = ImuSimulator(world.imu, world.mocap.seed, world.mocap.rate_hz)
         self.latency_ns = world.mocap.latency_ns
         self.lead_ns = int(NS * cfg.frame_lead_s)
         self.spin_ns = int(NS * cfg.frame_spin_s)
@@ -484,10 +485,12 @@ class PlantNode(Node):
         st = self.plant.state
         if self._start_ns is None:
             # frozen before take-off: exact frames, so that the scenario's random stream
-            # (noise, losses) starts at t = 0 as it does offline
+            # (noise, losses, the gyro's noise) starts at t = 0 as it does offline
             frame = MocapFrame(stamp, st.position, rot_to_quat(st.rotation),
                                self.plant.payload_position)
+            gyro = st.angular_velocity
         else:
+            gyro = self.imu.measure(st.angular_velocity)  # the flight controller's report
             frame = self.mocap.capture(self._sim_ns, stamp, st.position, st.rotation,
                                        self.plant.payload_position)
         if frame is not None:
@@ -499,8 +502,7 @@ class PlantNode(Node):
         if self._start_ns is not None:
             self._release_at(stamp)
         if self._imu_pub is not None:
-            self._imu_pub.publish(cdr.imu_cdr(stamp, st.angular_velocity,
-                                              rot_to_quat(st.rotation)))
+            self._imu_pub.publish(cdr.imu_cdr(stamp, gyro, rot_to_quat(st.rotation)))
         while self._pending and self._pending[0][0] <= stamp:
             release_ns, payload_msg, quad_msg = self._pending.popleft()
             if payload_msg is not None:
@@ -509,11 +511,11 @@ class PlantNode(Node):
             self.trace.mark('frame_released', release_ns - self.latency_ns)  # its stamp
             self.frames.tick()
         if self.px4 is not None:
-            self.px4.send_attitude(st.rotation, st.angular_velocity)
+            self.px4.send_attitude(st.rotation, gyro)
             on_floor = self.plant.vehicle_mode != 'airborne'
             throttle = self.px4.model.normalise(self._wrench[0]) if self.px4.armed else 0.0
             self.px4.send_telemetry(time.monotonic(), rotation_enu=st.rotation,
-                                    omega_flu=st.angular_velocity, position_enu=st.position,
+                                    omega_flu=gyro, position_enu=st.position,
                                     velocity_enu=st.velocity, throttle=throttle,
                                     on_floor=on_floor)
         if self._start_ns is None:

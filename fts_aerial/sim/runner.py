@@ -37,8 +37,8 @@ from fts_aerial.core.plant import Plant, PlantState
 from fts_aerial.core.so3 import rot_to_quat, rot_z
 from fts_aerial.core.supervisor import Supervisor
 from fts_aerial.core.timing import NS
-from fts_aerial.core.world import (DamageSchedule, MocapFrame, MocapSimulator, left_box,
-                                   true_disturbance)
+from fts_aerial.core.world import (DamageSchedule, ImuSimulator, MocapFrame, MocapSimulator,
+                                   left_box, true_disturbance)
 from fts_aerial.core.scenario import Scenario
 
 __all__ = ['SimLog', 'run_closed_loop', 'initial_state', 'MocapSample']
@@ -154,6 +154,7 @@ def run_closed_loop(scenario: Scenario, controller: str | GeometricController, *
     mixer = Mixer(veh)
     estimator = Estimator(scenario.estimator)
     mocap = MocapSimulator(scenario.mocap)
+    imu = ImuSimulator(scenario.imu, scenario.mocap.seed, scenario.mocap.rate_hz)
     frame_ns, latency_ns = scenario.mocap.period_ns, scenario.mocap.latency_ns
     damage = DamageSchedule(scenario.damage)
     goal = np.array(scenario.goal_m, dtype=float)
@@ -245,7 +246,7 @@ def run_closed_loop(scenario: Scenario, controller: str | GeometricController, *
         if t_ns >= next_frame:
             st = plant.state
             # the flight controller's report (never lost), then the mocap frame
-            omega = st.angular_velocity
+            omega = imu.measure(st.angular_velocity)
             sup.on_imu(t_ns * 1e-9, omega, rot_to_quat(st.rotation))
             estimator.add_gyro(t_ns, omega)
             frame = mocap.capture(t_ns, t_ns, st.position, st.rotation, plant.payload_position)
