@@ -264,9 +264,8 @@ def test_compiled_flight_in_the_rough_world_is_the_runner_log():
                        imu=ImuModel(),
                        initial_position_m=(0.0, 0.0, 1.3), goal_m=(0.5, 0.0, 1.3),
                        duration_s=6.0, damage=(DamageEvent(1.0, 2, 0.15),))
-    ideal = replace(scenario, imu=None, effects=replace(scenario.effects, motors=None, drag=None,
-                                              payload_drag=None, wind=None, ground_effect=None,
-                                              blade_imbalance=None, battery=None))
+    from fts_aerial.core.effects import WorldEffects
+    ideal = replace(scenario, imu=None, effects=WorldEffects())
     for controller in ('proposed', 'pd_ftdo'):
         log = run_closed_loop(scenario, controller).arrays()
         flight = fly_scenario_compiled(scenario, controller)

@@ -329,7 +329,8 @@ def test_a_scenario_overlay_flies_the_effects_in_fts_sim(tmp_path):
 
 def test_the_gyro_has_its_noise_density_and_walking_bias():
     from fts_aerial.core.world import ImuModel, ImuSimulator
-    model = ImuModel(gyro_noise_density=0.001, gyro_random_walk=0.0, gyro_turn_on_bias_sigma_rad_s=0.01)
+    model = ImuModel(gyro_noise_density=0.001, gyro_random_walk=0.0,
+                     gyro_turn_on_bias_sigma_rad_s=0.01)
     rate = 100.0
     imu = ImuSimulator(model, seed=3, rate_hz=rate)
     bias = np.array(imu.bias)

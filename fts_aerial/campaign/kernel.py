@@ -226,8 +226,8 @@ def fly_compiled(c, gc, ec, air, imb, batt, y0, w0, e0, duration_ns, stop_box_m,
             rot_true = vec3.quat_to_rot(q_true)
             omega_report = (y[14], y[15], y[16])
             if imu_on:  # ImuSimulator.measure: the flight controller's gyro
-                omega_report, gyro_bias = world.imu_gyro(omega_report, gyro_bias, imu_rows[frame_k],
-                                                       imu_f[1], imu_f[2])
+                omega_report, gyro_bias = world.imu_gyro(
+                    omega_report, gyro_bias, imu_rows[frame_k], imu_f[1], imu_f[2])
             # Supervisor.on_imu, Estimator.add_gyro
             sm = supervisor.supervisor_imu_step(sm, t_ns * 1e-9, omega_report,
                                                 vec3.rot_to_quat(rot_true), True)
