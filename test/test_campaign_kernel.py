@@ -250,7 +250,9 @@ def rough_world_effects():
 
 def test_compiled_flight_in_the_rough_world_is_the_runner_log():
     """Every effect on (motors, drags, wind with a gust and turbulence, ground effect near the
-    floor, an imbalance after the cut, battery sag): the kernel's rows are the runner's."""
+    floor, an imbalance after the cut, battery sag), the gyro's noise and a vehicle as built
+    (heavier, stronger rotors, its centre of mass off centre): the kernel's rows are the
+    runner's."""
     from dataclasses import replace
 
     from fts_aerial.campaign.batch import fly_scenario_compiled
@@ -261,11 +263,15 @@ def test_compiled_flight_in_the_rough_world_is_the_runner_log():
     from fts_aerial.core.world import ImuModel
     base = load_scenario('flight_mocap_faults')
     scenario = replace(base, effects=rough_world_effects(), ground=GroundParams(floor_z_m=0.0),
-                       imu=ImuModel(),
+                       imu=ImuModel(), com_offset_m=(0.004, -0.003),
+                       true_vehicle=replace(base.vehicle, mass_quad_kg=1.52, thrust_coeff=1.25e-5,
+                                            inertia_kg_m2=((0.0125, 0.0, 0.0), (0.0, 0.0118, 0.0),
+                                                           (0.0, 0.0, 0.019))),
                        initial_position_m=(0.0, 0.0, 1.3), goal_m=(0.5, 0.0, 1.3),
                        duration_s=6.0, damage=(DamageEvent(1.0, 2, 0.15),))
     from fts_aerial.core.effects import WorldEffects
-    ideal = replace(scenario, imu=None, effects=WorldEffects())
+    ideal = replace(scenario, imu=None, effects=WorldEffects(), true_vehicle=None,
+                    com_offset_m=(0.0, 0.0))
     for controller in ('proposed', 'pd_ftdo'):
         log = run_closed_loop(scenario, controller).arrays()
         flight = fly_scenario_compiled(scenario, controller)

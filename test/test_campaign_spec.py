@@ -435,3 +435,67 @@ def test_export_keeps_the_floor_the_slack_start_and_the_sortie(tmp_path):
     original = c.scenario(run)
     assert original.ground is not None and original.sortie is not None
     assert _same_flight(back, original)
+
+
+# --------------------------------------------------------------------------------------------
+# the vehicle as built, and the lab's world, through a campaign
+
+
+SPREAD = {'relative': {'mass_quad_kg': 0.05, 'inertia_kg_m2': 0.1, 'thrust_coeff': 0.05,
+                       'cable_length_m': 0.02},
+          'com_offset_m': 0.004}
+
+
+def test_vehicle_spread_draws_one_vehicle_per_seed_and_records_it(tmp_path):
+    c = load_campaign(_write(tmp_path, vehicle_spread=SPREAD, seeds=3))
+    nominal = c.base.vehicle
+    by_seed: dict = {}
+    for run in c.runs:
+        truth = tuple(run.params[k] for k in c.runs[0].params if k.startswith('true_'))
+        by_seed.setdefault(run.seed, set()).add(truth)
+    # the same vehicle in every case and controller of a seed, another in each seed
+    assert all(len(v) == 1 for v in by_seed.values()) and \
+        len({next(iter(v)) for v in by_seed.values()}) == 3
+    run = c.runs[0]
+    sc = c.scenario(run)
+    p = run.params
+    assert sc.vehicle == replace(nominal, mass_payload_kg=p['payload_mass_kg'],
+                                 cable_length_m=p['cable_length_m'])  # the controllers' model
+    assert sc.true_vehicle.mass_quad_kg == p['true_mass_quad_kg'] != nominal.mass_quad_kg
+    assert sc.true_vehicle.inertia_kg_m2[1][1] == p['true_inertia_yy_kg_m2']
+    assert sc.true_vehicle.torque_coeff == nominal.torque_coeff  # not spread
+    assert sc.com_offset_m == (p['true_com_offset_x_m'], p['true_com_offset_y_m']) != (0, 0)
+    # within 3 sigma of the file's value
+    for run in c.runs:
+        assert abs(run.params['true_mass_quad_kg'] / nominal.mass_quad_kg - 1) <= 0.15 + 1e-12
+    # without a spread the truth columns are the file's values and the plant flies the file's
+    plain = load_campaign(_write(tmp_path, file_name='plain.yaml'))
+    assert plain.runs[0].params['true_mass_quad_kg'] == nominal.mass_quad_kg
+    assert plain.scenario(plain.runs[0]).true_vehicle is None
+    with pytest.raises(ParamsError) as err:
+        load_campaign(_write(tmp_path, file_name='bad.yaml',
+                             vehicle_spread={'relative': {'wingspan': 0.1}}))
+    assert err.value.key == 'campaign.vehicle_spread.relative.wingspan'
+
+
+def test_a_run_of_the_lab_world_with_spread_exports_and_flies_as_its_row(tmp_path):
+    """The export carries the effects, the gyro and the true vehicle: fts-sim of the file is
+    the campaign's row."""
+    from fts_aerial.sim.cli import simulate
+    c = load_campaign(_write(tmp_path, vehicle_spread=SPREAD,
+                             params_files=[str(PARAMS / 'world_lab_f450.yaml')]))
+    run = c.run('b/proposed/s001')
+    sc = c.scenario(run)
+    assert sc.effects.motors is not None and sc.imu is not None and sc.true_vehicle is not None
+    row = fly(c, run)
+    path = export_run(c, run.run_id, tmp_path / 'exported.yaml')
+    back = load_scenario(path)
+    assert _same_flight(back, sc)
+    records, _ = simulate(str(path), [run.controller])
+    for axis, value in zip('xyz', records[0]['final_position_m']):
+        assert row[f'final_position_m_{axis}'] == pytest.approx(value, abs=1e-9)
+    # and the truth differs from the model: the same run on the file's vehicle lands elsewhere
+    nominal = fly(load_campaign(_write(tmp_path, file_name='nominal.yaml', params_files=[
+        str(PARAMS / 'world_lab_f450.yaml')])), run)
+    assert any(abs(nominal[f'final_position_m_{a}'] - row[f'final_position_m_{a}']) > 1e-6
+               for a in 'xyz')

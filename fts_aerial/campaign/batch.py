@@ -72,18 +72,21 @@ def _pack(scenario: Any, controller: str) -> tuple:
         raise NotImplementedError(f'scenario {scenario.name!r} flies a sortie: the compiled '
                                   'kernel has no flight phases (fly it with --scalar)')
     rate_ns = int(round(NS / gains.rate_hz))
+    truth = scenario.plant_vehicle
     world = scenario.world.dynamics(veh)
     y0, w0 = world.plant.hybrid_state
     fx = world.pack
     est_f = np.array([*estimator_settings(est), est.cable_length_m])
-    # the actual mixer rows after each damage event, as Mixer.set_damage builds them
+    # the actual mixer rows after each damage event, as Mixer.set_damage builds them; first,
+    # at t = 0, the rotors as they are (a vehicle spread's)
     events = sorted(scenario.damage, key=lambda e: e.time_s)
     zeta_f, zeta_tau = np.ones(4), np.ones(4)
-    damage_ns = np.array([e.time_ns for e in events], dtype=np.int64)
-    damage_rows = np.zeros((len(events), 16))
+    damage_ns = np.array([0] + [e.time_ns for e in events], dtype=np.int64)
+    damage_rows = np.zeros((len(events) + 1, 16))
+    damage_rows[0] = np.array(scenario.world.mixer(veh).actual_rows)
     for i, e in enumerate(events):
         zeta_f[e.rotor - 1], zeta_tau[e.rotor - 1] = blade_damage_coefficients(e.fraction)
-        damage_rows[i] = mixer_matrix(veh, zeta_f, zeta_tau).ravel()
+        damage_rows[i + 1] = mixer_matrix(truth, zeta_f, zeta_tau, scenario.com_offset_m).ravel()
     duration_ns = int(round(scenario.duration_s * NS))
     frames = duration_ns // mc.period_ns + 2
     sim = MocapSimulator(mc)
@@ -106,7 +109,7 @@ def _pack(scenario: Any, controller: str) -> tuple:
     box = float('inf') if scenario.stop_box_m is None else float(scenario.stop_box_m)
     air = fx.air_samples(duration_ns / NS + 1.0) if fx.air.wind is not None else \
         np.zeros((2, 3))
-    return (plant_constants(veh), ground_constants(scenario.ground), fx.ec, air, fx.imbalance,
+    return (plant_constants(truth), ground_constants(scenario.ground), fx.ec, air, fx.imbalance,
             fx.battery, y0, w0, world.e, duration_ns, box, ctrl.settings,
             supervisor_settings(sup, rate_ns), vec3.vec(scenario.goal_m),
             est_f, damage_ns, damage_rows, mc.period_ns, mc.latency_ns, mocap_f, normals,

@@ -27,6 +27,9 @@ the key)::
           parameters:                       # optional: the vehicle and mocap of every run
             payload_mass_kg: [0.1, 0.18]
             mocap_latency_s: 0.006
+          vehicle_spread:                   # optional: the vehicle as built, drawn per seed
+            relative: {mass_quad_kg: 0.03, inertia_kg_m2: 0.1, thrust_coeff: 0.05}
+            com_offset_m: 0.005             # std of the centre of mass's x and y offset [m]
           recovery:                         # optional; the defaults shown
             window_s: 5.0                   # over the last window_s of the run:
             position_error_m: 0.1           #   |gamma - gamma_d| below this
@@ -40,6 +43,13 @@ the grid); an empty range is an error. A case's runs are the product of its roto
 (rotor 1 slowest), its times and the parameters (in :data:`PARAM_KEYS` order), and the
 campaign's runs are, in this order: the cases in file order, the controllers in file order,
 the grid points of the case, the seeds. The seed is the mocap noise's (the world model's RNG).
+
+``vehicle_spread`` draws the vehicle the plant flies around the vehicle file's (which the
+controllers keep as their model): each quantity of ``relative`` (:data:`SPREAD_KEYS`) times
+1 + s n, n standard normal held to +-3, and the centre of mass's x and y offset with std
+``com_offset_m``; one draw per seed (the same vehicle for every case and controller of a
+seed), recorded in the ``true_*`` columns of :data:`PARAM_KEYS` (the vehicle file's values
+without a spread).
 
 Run ids are ``CASE/CONTROLLER/sSEED``, with ``/gPOINT`` before the seed where a case has
 more than one grid point: the same for a file on every engine and every resume.
@@ -58,10 +68,12 @@ from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any, Mapping
 
+import numpy as np
 import yaml
 
 from fts_aerial.core.autopilot import THRUST_HOVER
 from fts_aerial.core.controllers import CONTROLLERS
+from fts_aerial.core.effects import effects_mapping
 from fts_aerial.core.params import ControllerGains, Fields, ParamsError, VehicleParams, \
     load_ros_parameters
 from fts_aerial.core.world import DamageEvent
@@ -69,7 +81,7 @@ from fts_aerial.core.scenario import Scenario, controller_settings, find_params_
     load_scenario, params_dirs
 
 __all__ = ['RunSpec', 'Recovery', 'Campaign', 'load_campaign', 'export_run',
-           'builtin_campaigns', 'PARAM_KEYS', 'ROTORS']
+           'builtin_campaigns', 'PARAM_KEYS', 'ROTORS', 'SPREAD_KEYS', 'TRUE_KEYS']
 
 ROTORS = (1, 2, 3, 4)
 
@@ -77,7 +89,15 @@ ROTORS = (1, 2, 3, 4)
 PARAM_KEYS = ('damage_fraction_1', 'damage_fraction_2', 'damage_fraction_3',
               'damage_fraction_4', 'event_time_s', 'payload_mass_kg', 'cable_length_m',
               'mocap_position_noise_std_m', 'mocap_orientation_noise_std_rad',
-              'mocap_latency_s')
+              'mocap_latency_s', 'true_mass_quad_kg', 'true_mass_payload_kg',
+              'true_cable_length_m', 'true_inertia_xx_kg_m2', 'true_inertia_yy_kg_m2',
+              'true_inertia_zz_kg_m2', 'true_thrust_coeff', 'true_torque_coeff',
+              'true_arm_length_m', 'true_com_offset_x_m', 'true_com_offset_y_m')
+
+#: the quantities a ``vehicle_spread`` may spread (``relative``), and the ``true_*`` keys
+SPREAD_KEYS = ('mass_quad_kg', 'mass_payload_kg', 'cable_length_m', 'inertia_kg_m2',
+               'thrust_coeff', 'torque_coeff', 'arm_length_m')
+TRUE_KEYS = tuple(k for k in PARAM_KEYS if k.startswith('true_'))
 
 #: the campaign's ``parameters`` (the keys of :data:`PARAM_KEYS` after the damage), with
 #: their ranges as :meth:`Fields.number` takes them
@@ -155,6 +175,9 @@ class Campaign:
     cases: tuple[str, ...]
     controllers: tuple[str, ...]
     seeds: tuple[int, ...]
+    #: the ``vehicle_spread``: relative std per quantity of :data:`SPREAD_KEYS`, and the
+    #: centre of mass's offset std [m]; None: the vehicle as its file says
+    spread: tuple[dict[str, float], float] | None = None
 
     @property
     def stop_box_m(self) -> float:
@@ -192,8 +215,18 @@ class Campaign:
                         position_noise_std_m=p['mocap_position_noise_std_m'],
                         orientation_noise_std_rad=p['mocap_orientation_noise_std_rad'],
                         latency_s=p['mocap_latency_s'])
+        truth = None if self.spread is None else replace(
+            vehicle, mass_quad_kg=p['true_mass_quad_kg'],
+            mass_payload_kg=p['true_mass_payload_kg'], cable_length_m=p['true_cable_length_m'],
+            inertia_kg_m2=_scaled_inertia(vehicle.inertia_kg_m2, (
+                p['true_inertia_xx_kg_m2'], p['true_inertia_yy_kg_m2'],
+                p['true_inertia_zz_kg_m2'])),
+            thrust_coeff=p['true_thrust_coeff'], torque_coeff=p['true_torque_coeff'],
+            arm_length_m=p['true_arm_length_m'])
+        com = (p['true_com_offset_x_m'], p['true_com_offset_y_m'])
         return replace(base, name=f'{self.name}/{run.run_id}', vehicle=vehicle, damage=damage,
-                       mocap=mocap,
+                       mocap=mocap, true_vehicle=truth,
+                       com_offset_m=com if self.spread is not None else (0.0, 0.0),
                        estimator=replace(base.estimator, cable_length_m=p['cable_length_m']))
 
     def fingerprint(self) -> str:
@@ -204,7 +237,7 @@ class Campaign:
             'name': self.name, 'base': repr(base), 'duration_s': self.duration_s,
             'stop_box_m': self.stop_box_m, 'recovery': repr(self.recovery),
             'runs': [[r.run_id, r.case, r.controller, r.seed, [r.params[k] for k in PARAM_KEYS]]
-                     for r in self.runs]}, sort_keys=True)
+                     for r in self.runs], 'spread': repr(self.spread)}, sort_keys=True)
         return hashlib.sha256(text.encode()).hexdigest()
 
 
@@ -403,6 +436,54 @@ def _parameter_axes(f: Fields, base: Scenario) -> list[tuple[str, tuple[float, .
     return axes
 
 
+def _spread(f: Fields, vehicle: VehicleParams) -> tuple[dict[str, float], float] | None:
+    """The campaign's ``vehicle_spread`` (None without one)."""
+    if not f.has('vehicle_spread'):
+        return None
+    s = f.sub('vehicle_spread')
+    relative: dict[str, float] = {}
+    if s.has('relative'):
+        r = s.sub('relative')
+        for key in SPREAD_KEYS:
+            if r.has(key):
+                relative[key] = r.number(key, minimum=0.0, maximum=0.3)
+        r.finish()
+    com = s.number('com_offset_m', minimum=0.0, maximum=0.1 * vehicle.arm_length_m) \
+        if s.has('com_offset_m') else 0.0
+    s.finish()
+    return relative, com
+
+
+def _truth(vehicle: VehicleParams, params: Mapping[str, float],
+           spread: tuple[dict[str, float], float] | None, seed: int) -> dict[str, float]:
+    """The ``true_*`` values of a run: the vehicle as built (one draw per seed)."""
+    nominal = {'mass_quad_kg': vehicle.mass_quad_kg, 'mass_payload_kg': params['payload_mass_kg'],
+               'cable_length_m': params['cable_length_m'],
+               'thrust_coeff': vehicle.thrust_coeff, 'torque_coeff': vehicle.torque_coeff,
+               'arm_length_m': vehicle.arm_length_m}
+    j = [vehicle.inertia_kg_m2[i][i] for i in range(3)]
+    relative, com_std = spread if spread is not None else ({}, 0.0)
+    # one stream per seed, drawn in a fixed order whatever the spread names
+    n = np.clip(np.random.default_rng(np.random.SeedSequence([int(seed), 0x5BEAD])
+                                      ).standard_normal(11), -3.0, 3.0)
+    out = {}
+    for i, key in enumerate(('mass_quad_kg', 'mass_payload_kg', 'cable_length_m', 'thrust_coeff',
+                             'torque_coeff', 'arm_length_m')):
+        out[f'true_{key}'] = nominal[key] * (1.0 + relative.get(key, 0.0) * n[i])
+    s = relative.get('inertia_kg_m2', 0.0)
+    for i, axis in enumerate('xyz'):
+        out[f'true_inertia_{axis}{axis}_kg_m2'] = j[i] * (1.0 + s * n[6 + i])
+    out['true_com_offset_x_m'] = com_std * n[9]
+    out['true_com_offset_y_m'] = com_std * n[10]
+    return {k: float(v) for k, v in out.items()}
+
+
+def _scaled_inertia(inertia: tuple, diagonal: tuple[float, float, float]) -> tuple:
+    """``inertia`` with its diagonal replaced (the off-diagonal terms kept) [kg m^2]."""
+    return tuple(tuple(diagonal[i] if i == k else float(inertia[i][k]) for k in range(3))
+                 for i in range(3))
+
+
 def _beside(path: Path, name: str) -> Path:
     """``name`` relative to the folder of ``path`` (``..`` folded away), or absolute."""
     return Path(os.path.normpath(path.parent / name))
@@ -437,6 +518,7 @@ def load_campaign(spec: str | Path) -> Campaign:
     seeds = _seeds(f)
     recovery = _recovery(f, duration)
     parameters = _parameter_axes(f, base)
+    spread = _spread(f, base.vehicle)
     raw_cases = f.raw('cases')
     if not isinstance(raw_cases, Mapping) or not raw_cases:
         raise ParamsError(source, f.key('cases'), 'expected a mapping of case names to damage')
@@ -459,6 +541,7 @@ def load_campaign(spec: str | Path) -> Campaign:
                 params = {key: float(params[key]) for key in PARAM_KEYS}
                 grid = f'/g{g:0{width}d}' if len(points) > 1 else ''
                 for seed in seeds:
+                    params.update(_truth(base.vehicle, params, spread, seed))
                     runs.append(RunSpec(run_id=f'{case}/{controller}{grid}/s{seed:03d}',
                                         index=len(runs), case=case, controller=controller,
                                         seed=seed, params=dict(params)))
@@ -467,7 +550,8 @@ def load_campaign(spec: str | Path) -> Campaign:
     root.finish()
     return Campaign(name=name, source=' + '.join([source, base.source]), runs=tuple(runs),
                     base=base, duration_s=duration, recovery=recovery,
-                    cases=tuple(case_names), controllers=controllers, seeds=seeds)
+                    cases=tuple(case_names), controllers=controllers, seeds=seeds,
+                    spread=spread)
 
 
 # --------------------------------------------------------------------------------------------
@@ -528,6 +612,17 @@ def _scenario_document(sc: Scenario, file_name: str) -> dict[str, Any]:
             'rate_hz': loop.rate_hz, 'tilt_max_deg': math.degrees(loop.tilt_max_rad),
             'thrust_model': 'hover' if loop.thrust_model == THRUST_HOVER else 'quadratic',
             'hover_throttle': loop.hover_throttle}
+    scenario.update(effects_mapping(sc.effects))
+    if sc.imu is not None:
+        scenario['imu'] = asdict(sc.imu)
+    if sc.true_vehicle is not None or sc.com_offset_m != (0.0, 0.0):
+        t = sc.plant_vehicle
+        scenario['true_vehicle'] = {
+            'mass_quad_kg': t.mass_quad_kg, 'mass_payload_kg': t.mass_payload_kg,
+            'cable_length_m': t.cable_length_m,
+            'inertia_diag_kg_m2': [t.inertia_kg_m2[i][i] for i in range(3)],
+            'thrust_coeff': t.thrust_coeff, 'torque_coeff': t.torque_coeff,
+            'arm_length_m': t.arm_length_m, 'com_offset_m': list(sc.com_offset_m)}
     if sc.initial_payload_position_m is not None:
         scenario['initial_payload_position_m'] = list(sc.initial_payload_position_m)
     if sc.stop_box_m is not None:

@@ -40,16 +40,23 @@ def blade_damage_coefficients(fraction: float) -> tuple[float, float]:
 
 
 def mixer_matrix(vehicle: VehicleParams, zeta_f: np.ndarray | None = None,
-                 zeta_tau: np.ndarray | None = None) -> np.ndarray:
-    """The 4x4 map from squared motor speeds [(rad/s)^2] to (f [N], tau [N m]) of Remark 2."""
+                 zeta_tau: np.ndarray | None = None,
+                 com_offset_m: tuple[float, float] = (0.0, 0.0)) -> np.ndarray:
+    """The 4x4 map from squared motor speeds [(rad/s)^2] to (f [N], tau [N m]) of Remark 2.
+
+    ``com_offset_m``: the centre of mass (x, y) [m] body FLU away from the rotors' centre; the
+    thrust of rotor i at (x_i, y_i) then rolls by (y_i - y_c) f_i and pitches by
+    -(x_i - x_c) f_i (Remark 2's matrix at (0, 0)).
+    """
     zf = np.ones(4) if zeta_f is None else np.asarray(zeta_f, dtype=float)
     zt = np.ones(4) if zeta_tau is None else np.asarray(zeta_tau, dtype=float)
     ct, cq, s = vehicle.thrust_coeff, vehicle.torque_coeff, math.sqrt(2.0) / 2.0
     arm = s * vehicle.arm_length_m
+    cx, cy = com_offset_m
     return np.array([
         zf * ct,
-        np.array([1.0, -1.0, -1.0, 1.0]) * arm * zf * ct,
-        np.array([1.0, 1.0, -1.0, -1.0]) * arm * zf * ct,
+        (np.array([1.0, -1.0, -1.0, 1.0]) * arm - cy) * zf * ct,
+        (np.array([1.0, 1.0, -1.0, -1.0]) * arm + cx) * zf * ct,
         np.array([1.0, -1.0, 1.0, -1.0]) * zt * cq,
     ])
 
@@ -82,12 +89,18 @@ class Mixer:
     runs on floats (four numbers each way); :meth:`apply` and :meth:`speeds_for` give arrays.
     """
 
-    def __init__(self, vehicle: VehicleParams) -> None:
+    def __init__(self, vehicle: VehicleParams, actual: VehicleParams | None = None,
+                 com_offset_m: tuple[float, float] = (0.0, 0.0)) -> None:
         self.vehicle = vehicle
+        #: the rotors as they are (a campaign's vehicle spread): their coefficients, arm and
+        #: the centre of mass's offset; the nominal inverse is the vehicle file's
+        self.actual_vehicle = actual if actual is not None else vehicle
+        self.com_offset_m = (float(com_offset_m[0]), float(com_offset_m[1]))
         nominal = mixer_matrix(vehicle)
         self._nominal_rows = _rows(nominal)
         self._nominal_inv_rows = _rows(np.linalg.inv(nominal))
-        self._actual_rows = self._nominal_rows
+        self._actual_rows = self._nominal_rows if actual is None and com_offset_m == (0.0, 0.0) \
+            else _rows(mixer_matrix(self.actual_vehicle, com_offset_m=self.com_offset_m))
         self._sq_min = vehicle.motor_speed_min_rad_s ** 2
         self._sq_max = vehicle.motor_speed_max_rad_s ** 2
         self.damage_fraction = np.zeros(4)
@@ -117,7 +130,8 @@ class Mixer:
         self.damage_fraction[rotor - 1] = fraction
         self._zeta_f[rotor - 1] = zeta_f
         self._zeta_tau[rotor - 1] = zeta_tau
-        self._actual_rows = _rows(mixer_matrix(self.vehicle, self._zeta_f, self._zeta_tau))
+        self._actual_rows = _rows(mixer_matrix(self.actual_vehicle, self._zeta_f, self._zeta_tau,
+                                               self.com_offset_m))
 
     def _speeds(self, thrust: float, torque: Sequence[float]) -> tuple[list[float], bool]:
         """Nominal inverse of Remark 2, clipped: motor speeds [rad/s] and whether any clipped."""

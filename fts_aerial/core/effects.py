@@ -49,7 +49,8 @@ __all__ = ['MotorModel', 'DragModel', 'PayloadDrag', 'Gust', 'Turbulence', 'Wind
            'GroundEffect', 'BladeImbalance', 'Battery', 'WorldEffects', 'effects_from_fields',
            'EffectsPack', 'effects_pack', 'AirField', 'world_advance', 'effects_state',
            'ROTOR_POSITIONS_UNIT', 'ROTOR_SPIN', 'dryden_parameters', 'WORLD_EFFECT_KEYS',
-           'air_velocity', 'motor_lag', 'ground_effect_ratio', 'battery_scale', 'RotorWorld']
+           'air_velocity', 'motor_lag', 'ground_effect_ratio', 'battery_scale', 'RotorWorld',
+           'effects_mapping']
 
 #: the scenario keys of the effects (the world's, beside ``mocap``, ``ground`` and ``damage``)
 WORLD_EFFECT_KEYS = ('motors', 'drag', 'payload_drag', 'wind', 'ground_effect',
@@ -125,6 +126,9 @@ class Turbulence:
     length_m: tuple[float, float, float]
     airspeed_m_s: float
     model: str = 'dryden'
+    #: the Dryden form's inputs (W20 [m/s], altitude [m]) that gave sigma and L
+    wind_speed_20ft_m_s: float | None = None
+    altitude_m: float | None = None
 
 
 @dataclass(frozen=True)
@@ -226,16 +230,18 @@ def _turbulence(t: Fields, mean_speed_m_s: float) -> Turbulence:
     model = t.string('model', ('dryden', 'indoor'))
     airspeed = t.number('airspeed_m_s', positive=True, maximum=100.0) \
         if t.has('airspeed_m_s') else max(mean_speed_m_s, 1.0)
+    w20 = altitude = None
     if model == 'dryden':
-        sigma, length = dryden_parameters(
-            t.number('wind_speed_20ft_m_s', minimum=0.0, maximum=50.0),
-            t.number('altitude_m', minimum=0.0, maximum=300.0))
+        w20 = t.number('wind_speed_20ft_m_s', minimum=0.0, maximum=50.0)
+        altitude = t.number('altitude_m', minimum=0.0, maximum=300.0)
+        sigma, length = dryden_parameters(w20, altitude)
     else:
         s = t.number('intensity_m_s', minimum=0.0, maximum=10.0)
         ell = t.number('length_m', positive=True, maximum=100.0)
         sigma, length = (s, s, s), (ell, ell, ell)
     t.finish()
-    return Turbulence(sigma_m_s=sigma, length_m=length, airspeed_m_s=airspeed, model=model)
+    return Turbulence(sigma_m_s=sigma, length_m=length, airspeed_m_s=airspeed, model=model,
+                      wind_speed_20ft_m_s=w20, altitude_m=altitude)
 
 
 def _wind(f: Fields) -> WindModel:
@@ -343,6 +349,49 @@ def effects_from_fields(f: Fields, vehicle_rotor_radius_m: float | None = None,
         battery = Battery(times_, volts)
         m.finish()
     return WorldEffects(motors, drag, payload, wind, ge, imbalance, battery)
+
+
+def effects_mapping(effects: WorldEffects) -> dict[str, Any]:
+    """The scenario keys that :func:`effects_from_fields` reads back as ``effects``."""
+    e, out = effects, {}  # type: ignore[var-annotated]
+    if e.motors is not None:
+        out['motors'] = {'time_constant_up_s': e.motors.time_constant_up_s,
+                         'time_constant_down_s': e.motors.time_constant_down_s}
+    if e.drag is not None:
+        out['drag'] = {'rotor_drag_coefficient': e.drag.rotor_drag_coefficient,
+                       'rolling_moment_coefficient': e.drag.rolling_moment_coefficient,
+                       'body_drag_n_s2_m2': e.drag.body_drag_n_s2_m2}
+    if e.payload_drag is not None:
+        out['payload_drag'] = {'drag_area_m2': e.payload_drag.drag_area_m2,
+                               'air_density_kg_m3': e.payload_drag.air_density_kg_m3}
+    if e.wind is not None:
+        w = e.wind
+        wind: dict[str, Any] = {'velocity_m_s': list(w.velocity_m_s),
+                                'sample_rate_hz': w.sample_rate_hz}
+        if w.gusts:
+            wind['gusts'] = {'start_s': [g.start_s for g in w.gusts],
+                             'duration_s': [g.duration_s for g in w.gusts],
+                             'velocity_m_s': [v for g in w.gusts for v in g.velocity_m_s]}
+        if w.turbulence is not None:
+            t = w.turbulence
+            if t.model == 'indoor':
+                wind['turbulence'] = {'model': 'indoor', 'intensity_m_s': t.sigma_m_s[0],
+                                      'length_m': t.length_m[0], 'airspeed_m_s': t.airspeed_m_s}
+            else:
+                wind['turbulence'] = {'model': 'dryden',
+                                      'wind_speed_20ft_m_s': t.wind_speed_20ft_m_s,
+                                      'altitude_m': t.altitude_m, 'airspeed_m_s': t.airspeed_m_s}
+        out['wind'] = wind
+    if e.ground_effect is not None:
+        out['ground_effect'] = {'rotor_radius_m': e.ground_effect.rotor_radius_m}
+    if e.blade_imbalance is not None:
+        b = e.blade_imbalance
+        out['blade_imbalance'] = {'rotor': list(b.rotor), 'mass_kg': list(b.mass_kg),
+                                  'radius_m': list(b.radius_m), 'time_s': list(b.time_s)}
+    if e.battery is not None:
+        out['battery'] = {'curve_time_s': list(e.battery.time_s),
+                          'curve_voltage_v': list(e.battery.voltage_v)}
+    return out
 
 
 # ------------------------------------------------------------------------------------------

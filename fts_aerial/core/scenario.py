@@ -18,6 +18,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from fts_aerial.core.autopilot import AttitudeLoop, attitude_loop_from_fields
+from fts_aerial.core.damage import Mixer
 from fts_aerial.core.effects import RotorWorld, WorldEffects, effects_from_fields
 from fts_aerial.core.estimator import EstimatorParams, estimator_params_from_mapping
 from fts_aerial.core.flight import (FlightParams, SortiePlan, flight_params_from_fields,
@@ -34,7 +35,8 @@ from fts_aerial.core.world import (DamageEvent, ImuModel, MocapModel, damage_eve
                                    mocap_model_from_fields)
 
 __all__ = ['DamageEvent', 'MocapModel', 'Scenario', 'SortiePlan', 'WorldSpec', 'load_scenario',
-           'find_params_file', 'params_dirs', 'world_from_fields', 'controller_settings']
+           'find_params_file', 'params_dirs', 'world_from_fields', 'controller_settings',
+           'true_vehicle_from_fields', 'TRUE_VEHICLE_KEYS']
 
 
 @dataclass(frozen=True)
@@ -80,13 +82,22 @@ class Scenario:
     effects: WorldEffects = WorldEffects()
     #: the flight controller's gyro (None: exact)
     imu: ImuModel | None = None
+    #: the vehicle as it is, when it differs from ``vehicle`` (the controller's model): a
+    #: campaign's vehicle spread; and its centre of mass's offset (x, y) [m] body
+    true_vehicle: VehicleParams | None = None
+    com_offset_m: tuple[float, float] = (0.0, 0.0)
+
+    @property
+    def plant_vehicle(self) -> VehicleParams:
+        """The vehicle the plant flies (``true_vehicle``, else ``vehicle``)."""
+        return self.true_vehicle if self.true_vehicle is not None else self.vehicle
 
     @property
     def world(self) -> 'WorldSpec':
         """The world part: what the plant flies through."""
         return WorldSpec(self.initial_position_m, self.initial_yaw_rad, self.damage, self.mocap,
                          self.ground, self.initial_payload_position_m, self.stop_box_m,
-                         self.effects, self.imu)
+                         self.effects, self.imu, self.true_vehicle, self.com_offset_m)
 
     def with_duration(self, duration_s: float) -> 'Scenario':
         """Same scenario, another duration."""
@@ -113,13 +124,22 @@ class WorldSpec:
     stop_box_m: float | None = None
     effects: WorldEffects = WorldEffects()
     imu: ImuModel | None = None
+    true_vehicle: VehicleParams | None = None
+    com_offset_m: tuple[float, float] = (0.0, 0.0)
 
     def dynamics(self, vehicle: VehicleParams) -> RotorWorld:
         """The plant at this world's initial state in its effects, driven by rotor speeds.
 
-        The turbulence draws from the world's seed (``mocap.seed``), a stream of its own.
+        ``vehicle``: the vehicle file's; the plant flies this world's ``true_vehicle`` when it
+        has one. The turbulence draws from the world's seed (``mocap.seed``), a stream of its
+        own.
         """
-        return RotorWorld(self.plant(vehicle), self.effects, self.mocap.seed)
+        truth = self.true_vehicle if self.true_vehicle is not None else vehicle
+        return RotorWorld(self.plant(truth), self.effects, self.mocap.seed)
+
+    def mixer(self, vehicle: VehicleParams) -> Mixer:
+        """The rotors: the nominal inverse of ``vehicle``, the actual rows of the truth."""
+        return Mixer(vehicle, self.true_vehicle, self.com_offset_m)
 
     def plant(self, vehicle: VehicleParams) -> Plant:
         """The plant at this world's initial state (at rest).
@@ -151,6 +171,8 @@ def world_from_fields(f: Fields, vehicle: VehicleParams | None = None) -> WorldS
     payload = f.vector('initial_payload_position_m', 3) if f.has('initial_payload_position_m') \
         else None
     box = f.number('stop_box_m', positive=True) if f.has('stop_box_m') else None
+    truth, com = (None, (0.0, 0.0)) if vehicle is None or not f.has('true_vehicle') else \
+        true_vehicle_from_fields(f.sub('true_vehicle'), vehicle)
     return WorldSpec(
         initial_position_m=f.vector('initial_position_m', 3),  # type: ignore[arg-type]
         initial_yaw_rad=f.number('initial_yaw_rad'),
@@ -158,7 +180,44 @@ def world_from_fields(f: Fields, vehicle: VehicleParams | None = None) -> WorldS
         initial_payload_position_m=payload, stop_box_m=box,  # type: ignore[arg-type]
         effects=effects_from_fields(f, None if vehicle is None else vehicle.propeller_radius_m,
                                     ground),
-        imu=imu_model_from_fields(f.sub('imu')) if f.has('imu') else None)
+        imu=imu_model_from_fields(f.sub('imu')) if f.has('imu') else None,
+        true_vehicle=truth, com_offset_m=com)
+
+
+#: the keys of ``scenario.true_vehicle``, each optional: the vehicle as it is where it differs
+#: from the vehicle file (the controller's model), e.g. one draw of a campaign's vehicle spread
+TRUE_VEHICLE_KEYS = ('mass_quad_kg', 'mass_payload_kg', 'cable_length_m',
+                     'inertia_diag_kg_m2', 'thrust_coeff', 'torque_coeff', 'arm_length_m',
+                     'com_offset_m')
+
+
+def true_vehicle_from_fields(f: Fields, vehicle: VehicleParams
+                             ) -> tuple[VehicleParams, tuple[float, float]]:
+    """``scenario.true_vehicle`` over ``vehicle``: (the plant's vehicle, centre of mass (x, y)).
+
+    Every key of :data:`TRUE_VEHICLE_KEYS` is optional (the vehicle file's value);
+    ``inertia_diag_kg_m2`` replaces the inertia by that diagonal; ``com_offset_m`` [x, y] (body
+    FLU, m) moves the centre of mass away from the rotors' centre.
+    """
+    from dataclasses import replace
+    changes: dict[str, Any] = {}
+    for key in ('mass_quad_kg', 'mass_payload_kg', 'cable_length_m', 'thrust_coeff',
+                'torque_coeff', 'arm_length_m'):
+        if f.has(key):
+            changes[key] = f.number(key, positive=True)
+    if f.has('inertia_diag_kg_m2'):
+        d = f.vector('inertia_diag_kg_m2', 3, positive=True)
+        changes['inertia_kg_m2'] = ((d[0], 0.0, 0.0), (0.0, d[1], 0.0), (0.0, 0.0, d[2]))
+    com = f.vector('com_offset_m', 2) if f.has('com_offset_m') else (0.0, 0.0)
+    if max(abs(com[0]), abs(com[1])) > 0.5 * (changes.get('arm_length_m') or vehicle.arm_length_m):
+        raise ParamsError(f.source, f.key('com_offset_m'),
+                          f'{list(com)} m: the centre of mass would sit beside the rotors')
+    f.finish()
+    truth = replace(vehicle, **changes)
+    if truth.max_thrust_n <= truth.hover_thrust_n:
+        raise ParamsError(f.source, f.key('').rstrip('.'), 'the true vehicle cannot hover: '
+                          f'{truth.max_thrust_n:.2f} N at full speed')
+    return truth, (float(com[0]), float(com[1]))
 
 
 def _controller_mapping(path: Path, overlays: Sequence[str | Path]) -> dict[str, Any]:
@@ -292,7 +351,8 @@ def load_scenario(name_or_path: str | Path, overlays: Sequence[str | Path] = ())
         stop_box_m=world.stop_box_m, sortie=sortie,
         flight=None if sortie is None else _sortie_flight(controller_file, overlays, sortie,
                                                           vehicle.cable_length_m),
-        path=str(path), effects=world.effects, imu=world.imu)
+        path=str(path), effects=world.effects, imu=world.imu, true_vehicle=world.true_vehicle,
+        com_offset_m=world.com_offset_m)
     try:
         world.plant(vehicle)
     except ValueError as exc:

@@ -38,7 +38,6 @@ from rclpy.node import Node
 from sensor_msgs.msg import Imu, JointState, MultiDOFJointState
 from std_msgs.msg import Float64MultiArray
 
-from fts_aerial.core.damage import Mixer
 from fts_aerial.core.node_params import NodeParameters
 from fts_aerial.core.params import Fields, ParamsError, VehicleParams, vehicle_from_mapping
 from fts_aerial.core.so3 import rot_to_quat, rot_z, yaw_of
@@ -185,7 +184,7 @@ class PlantNode(Node):
         self.spin_ns = int(NS * cfg.frame_spin_s)
         self.damage = DamageSchedule(world.damage)
         initial = world.initial_position_m
-        self.mixer = Mixer(self.vehicle)
+        self.mixer = world.mixer(self.vehicle)
         self.trace = StageTrace('plant')
         self.world = world.dynamics(self.vehicle)  # the plant in the world's effects
         self.plant = self.world.plant

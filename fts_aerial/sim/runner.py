@@ -151,7 +151,7 @@ def run_closed_loop(scenario: Scenario, controller: str | GeometricController, *
     world = scenario.world.dynamics(veh)
     plant = world.plant
     start = np.array(scenario.initial_position_m, dtype=float)
-    mixer = Mixer(veh)
+    mixer = scenario.world.mixer(veh)
     estimator = Estimator(scenario.estimator)
     mocap = MocapSimulator(scenario.mocap)
     imu = ImuSimulator(scenario.imu, scenario.mocap.seed, scenario.mocap.rate_hz)
