@@ -23,6 +23,12 @@
         # rollingMomentCoefficient 1e-6; 1e-4 sits in that range for a 10-inch F450 rotor
         rotor_drag_coefficient: 1.0e-4
         rolling_moment_coefficient: 1.0e-6
+        # the thrust an axial air speed takes (rotorpy's induced-inflow k_z): blade element and
+        # momentum theory at hover, dT/dv_z = -rho A w R (2 sigma a lambda_i)/(16 lambda_i +
+        # sigma a) = 0.24 N/(m/s) per rotor for a 10-inch two-blade rotor (solidity 0.1, lift
+        # slope 5.7 /rad) at 650 rad/s (lambda_i 0.069): k_z = 3.6e-4; Forster's identified
+        # Crazyflie has the same order of k_z / k_r (6.4)
+        axial_drag_coefficient: 3.6e-4
         # 1/2 rho C_d A of the F450's frame and electronics: C_d ~ 1 on about 0.05 m^2 seen
         # from the side (a bluff body), rho 1.204 kg/m^3 at 20 C
         body_drag_n_s2_m2: 0.03
@@ -31,20 +37,23 @@
         drag_area_m2: 0.00133
       wind:
         # a closed lab: no mean wind; the recirculation its walls and the vehicle's own wash
-        # make, in the indoor form. No source gives its intensity: it is the one number the
-        # lab world fits (on fig7d_one's proposed row of Table II, docs/world.md); until that
-        # fit, 0.05 m/s over 1 m, the order of a room's drafts
+        # make, in the indoor form over the room's 1 m. No source gives its intensity: it is
+        # the one number the lab world fits, on the proposed method's row of Table II
+        # (fig7d_one, its three steady-state errors) only: bench/fit_lab_turbulence.py gave
+        # 0.81 m/s (docs/world.md); the other rows and cases are the validation
         turbulence:
           model: indoor
-          intensity_m_s: 0.05
+          intensity_m_s: 0.8
           length_m: 1.0
       ground_effect: {}   # near the floor of a scenario with ground (the sortie's take-off)
       imu:
-        # the flight controller's gyro: RotorS' ADIS16448 (noise density 0.0003394 rad/s/sqrt(Hz),
-        # bias random walk 3.8785e-5 rad/s^2/sqrt(Hz), turn-on bias 0.0087 rad/s)
+        # the flight controller's gyro: RotorS' ADIS16448 noise density (0.0003394
+        # rad/s/sqrt(Hz)) and bias random walk (3.8785e-5 rad/s^2/sqrt(Hz)); PX4 reports its
+        # rates with EKF2's bias estimate taken out, so the raw sensor's turn-on bias (0.0087
+        # rad/s) is not in the reports (docs/world.md says what such a bias does)
         gyro_noise_density: 0.0003394
         gyro_random_walk: 3.8785e-5
-        gyro_turn_on_bias_sigma_rad_s: 0.0087
+        gyro_turn_on_bias_sigma_rad_s: 0.0
       attitude_loop:
         # PX4's loop in the chain, as params/attitude_loop_px4.yaml (read by fts-sim; live, the
         # sitl profile's PX4 is the loop)

@@ -218,7 +218,8 @@ def test_cut_needs_a_propeller_radius(tmp_path):
 
 
 def test_unknown_builtin_and_missing_file():
-    with pytest.raises(ParamsError, match='built-in: damage_envelope, paper_experiment') as err:
+    with pytest.raises(ParamsError, match='built-in: damage_envelope, damage_envelope_lab, '
+                       'paper_experiment, paper_experiment_ideal') as err:
         load_campaign('paper_experimant')
     assert err.value.key == '<file>' and err.value.source == 'paper_experimant'
     with pytest.raises(ParamsError, match='no such campaign file'):

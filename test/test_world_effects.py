@@ -116,6 +116,22 @@ def test_rotor_drag_and_flapping_moment_oppose_the_air_relative_velocity(f450):
     assert u[9] != 0.0
 
 
+def test_axial_inflow_takes_thrust_in_a_climb_and_damps_the_roll(f450):
+    kz = 7e-4
+    effects = fx.WorldEffects(drag=fx.DragModel(0.0, 0.0, 0.0, kz))
+    speeds = _hover_speeds(f450)
+    y, w = _y(f450, velocity=(0.0, 0.0, 0.8))
+    u, _ = _input(f450, effects, y, w, speeds)
+    assert u[6] == pytest.approx(-kz * sum(speeds) * 0.8, rel=1e-12)
+    # rolling at p: the hubs on +y climb, those on -y sink: a moment against the roll
+    p = 0.5
+    y, w = _y(f450, omega=(p, 0.0, 0.0))
+    u, _ = _input(f450, effects, y, w, speeds)
+    d = f450.arm_length_m * math.sqrt(2.0) / 2.0
+    assert u[7] == pytest.approx(-kz * speeds[0] * p * 4 * d * d, rel=1e-9)
+    assert abs(u[6]) < 1e-12  # the climbing and sinking hubs cancel
+
+
 def test_body_and_payload_drag_are_quadratic_in_the_air_relative_velocity(f450):
     kb, ap = 0.05, 0.02
     effects = fx.WorldEffects(drag=fx.DragModel(0.0, 0.0, kb), payload_drag=fx.PayloadDrag(ap),
@@ -218,8 +234,8 @@ def test_the_imbalance_force_carries_the_exact_impulse_of_the_rotating_mass(f450
     y, _ = _y(f450)
     rows = Mixer(f450).actual_rows
     phase, h = 0.3, 1e-3
-    out = fx._rotor_input(0, tuple(ec), imb, rows, f450.arm_length_m, y, 0.0, 0.0, 0.0, 0.0,
-                          omega, omega, phase, 0.0, h)
+    out = fx._rotor_input(0, tuple(ec), imb, rows, f450.arm_length_m, y, 0.0, 0.0,
+                          (0.0, 0.0, 0.0), omega, omega, phase, 0.0, h)
     spin = fx.ROTOR_SPIN[0]
     # impulse of m r w^2 (cos phi, sin phi) over phi = phase + spin w t, t in [0, h]
     p1 = phase + spin * omega * h

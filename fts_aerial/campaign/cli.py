@@ -44,7 +44,8 @@ def _parser() -> argparse.ArgumentParser:
     p = _Parser(prog='fts-campaign', description='Fly every run of a blade-damage campaign '
                 '(locally on a process pool, or on a Dask cluster) and summarise them.')
     p.add_argument('spec', metavar='SPEC', help='campaign YAML file or built-in name '
-                   '(paper_experiment, damage_envelope)')
+                   '(paper_experiment, paper_experiment_ideal, damage_envelope, '
+                   'damage_envelope_lab)')
     p.add_argument('--out', metavar='DIR', help='output folder (default '
                    'out/campaigns/<name>/)')
     p.add_argument('--workers', type=int, metavar='N',

@@ -17,8 +17,8 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from fts_aerial.campaign.summary import (PAPER_CAMPAIGN, TABLE_II, TABLE_II_CASE, damage_columns,
-                                         damage_level)
+from fts_aerial.campaign.summary import (TABLE_II, TABLE_II_CASE, damage_columns, damage_level,
+                                         is_paper_campaign)
 
 __all__ = ['write_figures', 'recovery_vs_damage', 'survivability_map', 'table_ii_figure']
 
@@ -198,6 +198,6 @@ def write_figures(campaign_name: str, rows: Sequence[Mapping[str, Any]],
     columns = damage_columns(rows)
     for case in _grid_cases(rows, columns):
         made.append(survivability_map(rows, case, directory / f'survivability_{case}.png'))
-    if campaign_name == PAPER_CAMPAIGN:
+    if is_paper_campaign(campaign_name):
         made.append(table_ii_figure(summary, directory / 'table_ii.png'))
     return [p for p in made if p is not None]

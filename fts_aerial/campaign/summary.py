@@ -14,7 +14,8 @@ runs.parquet, over the runs where it is defined (null where it never is).
 
 Two additions inside ``cases``:
 
-- ``paper_experiment``: for the comparison test (case ``fig7d_one``), ``table_ii`` puts each of
+- ``paper_experiment`` (and ``paper_experiment_*``, the same runs in another world): for the
+  comparison test (case ``fig7d_one``), ``table_ii`` puts each of
   the paper's Table II values next to the campaign's median (``{metric: {paper, median}}``).
 - a damage grid (a case whose runs have more than one damage vector):
   ``max_damage_recovered_every_seed``, the largest damage d of the grid such that every run
@@ -35,6 +36,7 @@ import numpy as np
 from fts_aerial.campaign.store import write_json_atomic
 
 __all__ = ['SUMMARY_KEYS', 'TABLE_II', 'TABLE_II_CASE', 'PAPER_CAMPAIGN', 'summarize',
+           'is_paper_campaign',
            'write_summary', 'metric_columns', 'damage_columns', 'damage_level',
            'scenario_seconds', 'attitude_chain']
 
@@ -42,6 +44,13 @@ SUMMARY_KEYS = ('campaign', 'runs', 'scenario_seconds', 'wall_s', 'throughput_sc
                 'engine', 'workers', 'kernel', 'attitude_chain', 'world', 'cases')
 
 PAPER_CAMPAIGN = 'paper_experiment'
+
+
+def is_paper_campaign(name: str) -> bool:
+    """Whether ``name`` is the paper's experiment (in any world: ``paper_experiment*``)."""
+    return name == PAPER_CAMPAIGN or name.startswith(PAPER_CAMPAIGN + '_')
+
+
 TABLE_II_CASE = 'fig7d_one'
 
 #: the paper's Table II (comparison test, one propeller cut 2 cm): steady-state error [m],
@@ -174,7 +183,7 @@ def summarize(campaign: Any, rows: Sequence[Mapping[str, Any]], *, scenario_s: f
                 'median': {key: _stat(arr, 50.0) for key, arr in columns.items()},
                 'p95': {key: _stat(arr, 95.0) for key, arr in columns.items()},
             }
-            if campaign.name == PAPER_CAMPAIGN and case == TABLE_II_CASE \
+            if is_paper_campaign(campaign.name) and case == TABLE_II_CASE \
                     and controller in TABLE_II:
                 entry['table_ii'] = {key: {'paper': value, 'median': entry['median'].get(key)}
                                      for key, value in TABLE_II[controller].items()}

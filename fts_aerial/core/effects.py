@@ -9,9 +9,10 @@ time, which the offline runner, the live plant node and the compiled campaign ke
   w' = (w_cmd - w) / tau, tau = ``time_constant_up_s`` while it speeds up and
   ``time_constant_down_s`` while it slows down (exact exponential over a substep);
 - ``drag``: the rotor-plane drag of each rotor F_i = -k_r |w_i| v_perp,i (body, the air-relative
-  velocity of its hub in the rotor plane), the blade-flapping moment
-  M_i = k_m |w_i| (v_perp,i x e3) that tilts the disc away from the air, and quadratic body drag
-  F_b = -k_b |v_rel| v_rel (world);
+  velocity of its hub in the rotor plane), the thrust the axial inflow takes,
+  F_i,z = -k_z |w_i| v_z,i (the hub's air-relative velocity along the rotor axis), the
+  blade-flapping moment M_i = k_m |w_i| (v_perp,i x e3) that tilts the disc away from the air,
+  and quadratic body drag F_b = -k_b |v_rel| v_rel (world);
 - ``payload_drag``: F_p = -k_p |v_p,rel| v_p,rel on the payload (k_p = 1/2 rho C_d A), through
   the payload's generalised force of (1) (J_p^T F_p);
 - ``wind``: moving air v_air(t) (world): a constant velocity, discrete gusts
@@ -90,6 +91,9 @@ class DragModel:
     rotor_drag_coefficient: float = 1.75e-4
     rolling_moment_coefficient: float = 1e-6
     body_drag_n_s2_m2: float = 0.0
+    #: k_z [N/(m/s)/(rad/s)]: the thrust lost per axial air speed (rotorpy's induced inflow
+    #: coefficient; 0: the thrust does not feel the axial air)
+    axial_drag_coefficient: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -297,7 +301,9 @@ def effects_from_fields(f: Fields, vehicle_rotor_radius_m: float | None = None,
             m.number('rolling_moment_coefficient', minimum=0.0, maximum=1e-3)
             if m.has('rolling_moment_coefficient') else d2.rolling_moment_coefficient,
             m.number('body_drag_n_s2_m2', minimum=0.0, maximum=10.0)
-            if m.has('body_drag_n_s2_m2') else d2.body_drag_n_s2_m2)
+            if m.has('body_drag_n_s2_m2') else d2.body_drag_n_s2_m2,
+            m.number('axial_drag_coefficient', minimum=0.0, maximum=0.01)
+            if m.has('axial_drag_coefficient') else d2.axial_drag_coefficient)
         m.finish()
     if f.has('payload_drag'):
         m = f.sub('payload_drag')
@@ -360,7 +366,8 @@ def effects_mapping(effects: WorldEffects) -> dict[str, Any]:
     if e.drag is not None:
         out['drag'] = {'rotor_drag_coefficient': e.drag.rotor_drag_coefficient,
                        'rolling_moment_coefficient': e.drag.rolling_moment_coefficient,
-                       'body_drag_n_s2_m2': e.drag.body_drag_n_s2_m2}
+                       'body_drag_n_s2_m2': e.drag.body_drag_n_s2_m2,
+                       'axial_drag_coefficient': e.drag.axial_drag_coefficient}
     if e.payload_drag is not None:
         out['payload_drag'] = {'drag_area_m2': e.payload_drag.drag_area_m2,
                                'air_density_kg_m3': e.payload_drag.air_density_kg_m3}
@@ -501,8 +508,8 @@ class EffectsPack:
 #: indices of ``ec``
 EC_ON, EC_MOTORS, EC_TAU_UP, EC_TAU_DOWN, EC_K_ROTOR, EC_K_ROLL, EC_K_BODY, EC_K_PAYLOAD, \
     EC_GROUND_EFFECT, EC_ROTOR_RADIUS, EC_FLOOR_Z, EC_IMBALANCE, EC_BATTERY, EC_AIR, \
-    EC_AIR_PERIOD, EC_ARM = range(16)
-EC_LENGTH = 16
+    EC_AIR_PERIOD, EC_ARM, EC_K_AXIAL = range(17)
+EC_LENGTH = 17
 
 
 def effects_pack(effects: WorldEffects, vehicle: VehicleParams, ground: GroundParams | None,
@@ -518,6 +525,7 @@ def effects_pack(effects: WorldEffects, vehicle: VehicleParams, ground: GroundPa
         ec[EC_K_ROTOR] = e.drag.rotor_drag_coefficient
         ec[EC_K_ROLL] = e.drag.rolling_moment_coefficient
         ec[EC_K_BODY] = e.drag.body_drag_n_s2_m2
+        ec[EC_K_AXIAL] = e.drag.axial_drag_coefficient
     if e.payload_drag is not None:
         ec[EC_K_PAYLOAD] = e.payload_drag.coefficient
     if e.ground_effect is not None and ground is not None:
@@ -670,13 +678,16 @@ def _effects_input(c: tuple[float, ...], ec: tuple[float, ...], air: Any, imb: A
     # body-frame air-relative velocity of the centre of mass
     bx = r00 * vrx + r10 * vry + r20 * vrz
     by = r01 * vrx + r11 * vry + r21 * vrz
-    a = _rotor_input(0, ec, imb, rows, arm, y, r20, r21, bx, by, w_old[0], w_new[0], e[4], t, h)
-    b = _rotor_input(1, ec, imb, rows, arm, y, r20, r21, bx, by, w_old[1], w_new[1], e[5], t, h)
-    d = _rotor_input(2, ec, imb, rows, arm, y, r20, r21, bx, by, w_old[2], w_new[2], e[6], t, h)
-    g = _rotor_input(3, ec, imb, rows, arm, y, r20, r21, bx, by, w_old[3], w_new[3], e[7], t, h)
+    bz = r02 * vrx + r12 * vry + r22 * vrz
+    v = (bx, by, bz)
+    a = _rotor_input(0, ec, imb, rows, arm, y, r20, r21, v, w_old[0], w_new[0], e[4], t, h)
+    b = _rotor_input(1, ec, imb, rows, arm, y, r20, r21, v, w_old[1], w_new[1], e[5], t, h)
+    d = _rotor_input(2, ec, imb, rows, arm, y, r20, r21, v, w_old[2], w_new[2], e[6], t, h)
+    g = _rotor_input(3, ec, imb, rows, arm, y, r20, r21, v, w_old[3], w_new[3], e[7], t, h)
     f, t1, t2, t3 = a[0] + b[0] + d[0] + g[0], a[1] + b[1] + d[1] + g[1], \
         a[2] + b[2] + d[2] + g[2], a[3] + b[3] + d[3] + g[3]
-    fbx, fby, fbz = a[4] + b[4] + d[4] + g[4], a[5] + b[5] + d[5] + g[5], 0.0
+    fbx, fby, fbz = a[4] + b[4] + d[4] + g[4], a[5] + b[5] + d[5] + g[5], \
+        a[10] + b[10] + d[10] + g[10]
     m1, m2, m3 = a[6] + b[6] + d[6] + g[6], a[7] + b[7] + d[7] + g[7], \
         a[8] + b[8] + d[8] + g[8]
     # rotor forces to world; body drag; the payload's drag
@@ -702,17 +713,17 @@ def _effects_input(c: tuple[float, ...], ec: tuple[float, ...], air: Any, imb: A
 
 @jitable
 def _rotor_input(i: int, ec: tuple[float, ...], imb: Any, rows: tuple[float, ...], arm: float,
-                 y: tuple[float, ...], r20: float, r21: float, bx: float, by: float,
+                 y: tuple[float, ...], r20: float, r21: float, v: tuple[float, float, float],
                  w_old: float, w_new: float, phase: float, t: float, h: float
                  ) -> tuple[float, float, float, float, float, float, float, float, float,
-                            float]:
-    """Rotor i's share over a substep: (f, tau (3), F body x, y, M body (3), new phase).
+                            float, float]:
+    """Rotor i's share over a substep: (f, tau (3), F body x, y, M body (3), phase, F body z).
 
     At its mean speed over the substep: the thrust and torque of its column of the actual
-    mixer matrix (thrust times the ground effect at its hub), its rotor-plane drag and
-    flapping moment at the hub's air-relative velocity (body (bx, by) plus Omega x r_i), the
-    imbalance's mean force over the substep's turn, and the yaw moment of the in-plane forces
-    at the hub.
+    mixer matrix (thrust times the ground effect at its hub), its rotor-plane drag, axial
+    inflow drag and flapping moment at the hub's air-relative velocity (the body's ``v`` plus
+    Omega x r_i), the imbalance's mean force over the substep's turn, and the moments of
+    those forces at the hub.
     """
     wm = 0.5 * (w_old + w_new)
     sq = wm * wm
@@ -720,10 +731,12 @@ def _rotor_input(i: int, ec: tuple[float, ...], imb: Any, rows: tuple[float, ...
     ratio = 1.0
     if ec[8] > 0.5:  # the hub's height above the floor
         ratio = ground_effect_ratio(ec[9], y[2] + r20 * px + r21 * py - ec[10])
-    hx = bx - y[16] * py
-    hy = by + y[16] * px
+    hx = v[0] - y[16] * py
+    hy = v[1] + y[16] * px
+    hz = v[2] + y[14] * py - y[15] * px
     kr = ec[4] * abs(wm)
     fx, fy = -kr * hx, -kr * hy
+    fz = -ec[16] * abs(wm) * hz
     km = ec[5] * abs(wm)
     dphi = ROTOR_SPIN[i] * wm * h
     if ec[11] > 0.5 and imb[i, 2] > 0.5 and t >= imb[i, 1] and abs(dphi) > 1e-12:
@@ -731,8 +744,8 @@ def _rotor_input(i: int, ec: tuple[float, ...], imb: Any, rows: tuple[float, ...
         fx += amp * (math.sin(phase + dphi) - math.sin(phase)) / dphi
         fy += amp * (math.cos(phase) - math.cos(phase + dphi)) / dphi
     return (rows[i] * ratio * sq, rows[4 + i] * ratio * sq, rows[8 + i] * ratio * sq,
-            rows[12 + i] * sq, fx, fy, km * hy, -km * hx, px * fy - py * fx,
-            _wrap(phase + dphi))
+            rows[12 + i] * sq, fx, fy, km * hy + py * fz, -km * hx - px * fz, px * fy - py * fx,
+            _wrap(phase + dphi), fz)
 
 
 @jitable

@@ -5,7 +5,9 @@
 # cut, in steps of 0.05. Every controller, 3 noise seeds per damage: 3 x 3 x (13 + 100 + 100)
 # = 1917 runs of 20 s. Rotors are numbered as the mixer of Remark 2 (1-2 adjacent, 1-3
 # opposite). The commands reach the rotors through PX4's attitude loop, as in the lab and in
-# paper_experiment.yaml (attitude_loop_px4.yaml; summary.json's attitude_chain says so).
+# paper_experiment.yaml (attitude_loop_px4.yaml; summary.json's attitude_chain says so). The
+# world is the ideal one of the paper's model (1)-(8); damage_envelope_lab.yaml flies the same
+# cases in the lab's world, on vehicles as built.
 /**:
   ros__parameters:
     campaign:

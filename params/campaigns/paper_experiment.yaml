@@ -4,7 +4,10 @@
 # capture: the noise of mocap_noise_lab.yaml (0.5 mm, 0.1 deg) and 6 ms from capture to
 # delivery (a Qualisys-class system at 100-200 Hz), and through PX4's attitude loop as in the
 # lab (attitude_loop_px4.yaml: the model the emulated PX4 of fts-bringup's sitl profile runs).
-# Every controller on every case, 20 noise seeds each.
+# The world is the lab's (world_lab_f450.yaml: motor lag, drags, the lab's turbulence, the
+# gyro's noise, with that mocap and PX4's loop; docs/world.md); paper_experiment_ideal.yaml
+# flies the same runs in the ideal world of the model (1)-(8). Every controller on every case,
+# 20 noise seeds each.
 #
 # Rotors are numbered as the mixer of Remark 2 (fts_aerial/core/damage.py): 1 rear left,
 # 2 rear right, 3 front right, 4 front left (x forward, y left), so 1-3 and 2-4 are the
@@ -18,8 +21,7 @@
     campaign:
       name: paper_experiment
       scenario_file: ../flight_blade_damage.yaml   # its damage is replaced by each case's
-      params_files: [../mocap_noise_lab.yaml, ../attitude_loop_px4.yaml]  # lab noise (and the
-                                                   # trackers it needs), PX4's attitude loop
+      params_files: [../world_lab_f450.yaml]       # the lab's world (docs/world.md)
       duration_s: 20.0
       controllers: [proposed, pd_ftdo, ec]
       seeds: 20
