@@ -55,11 +55,13 @@ def _group_rss_mb(pgid: int) -> float:
     return total / 1024.0
 
 
-def _campaign(name: str, out: Path, workers: int) -> tuple[dict, float]:
+def _campaign(name: str, out: Path, workers: int, limit: int | None = None
+              ) -> tuple[dict, float]:
     """fts-campaign NAME with ``workers``: (summary.json, peak memory of its processes [MB])."""
     shutil.rmtree(out, ignore_errors=True)
+    extra = [] if limit is None else ['--limit', str(limit)]
     proc = subprocess.Popen([sys.executable, '-m', 'fts_aerial.campaign.cli', name, '--out',
-                             str(out), '--workers', str(workers), '--quiet'], cwd=ROOT,
+                             str(out), '--workers', str(workers), '--quiet', *extra], cwd=ROOT,
                             start_new_session=True, stderr=subprocess.PIPE, text=True)
     peak = [0.0]
 
@@ -90,6 +92,7 @@ def main() -> None:
                         help='campaign name or file (default: damage_envelope and '
                         'paper_experiment)')
     parser.add_argument('--keep', metavar='DIR', help='keep the campaigns\' outputs in DIR')
+    parser.add_argument('--limit', type=int, help='fly only the first N runs of each campaign')
     args = parser.parse_args()
     names = args.campaign or ['damage_envelope', 'paper_experiment']
     cores = os.cpu_count() or 1
@@ -117,8 +120,8 @@ def main() -> None:
 
     results = []
     for name in names:
-        summary, peak = _campaign(name, base / name, cores)
-        one, one_peak = _campaign(name, base / f'{name}_1worker', 1)
+        summary, peak = _campaign(name, base / name, cores, args.limit)
+        one, one_peak = _campaign(name, base / f'{name}_1worker', 1, args.limit)
         results.append((name, summary, peak, one, one_peak))
     scalar += [_scalar_rt(main_job, 'proposed') for _ in range(3)]
     run_rt.append(_scalar_rt(scenario, run.controller))
@@ -127,9 +130,10 @@ def main() -> None:
     print(f'\none scalar fts-sim run (hover_blade_damage, proposed, 30 s): {rt:.1f}x real time '
           f'(median of {len(scalar)}: {min(scalar):.1f} .. {max(scalar):.1f}, before and after '
           'the campaigns)')
-    print(f'{first.name} {run.run_id}: scalar {statistics.mean(run_rt):.1f}x real time, '
+    run_scalar = statistics.mean(run_rt)
+    print(f'{first.name} {run.run_id}: scalar {run_scalar:.1f}x real time, '
           f'compiled kernel in process {statistics.median(compiled):.0f}x '
-          f'({statistics.median(compiled) / statistics.mean(run_rt):.0f}x the scalar run)')
+          f'({statistics.median(compiled) / run_scalar:.0f}x the scalar run)')
     print(f'\n{"campaign":18s} {"workers":>7s} {"runs":>6s} {"scen-s":>8s} {"wall s":>7s} '
           f'{"scen-s/s":>9s} {"x scalar":>8s} {"peak MB":>8s}')
     for name, summary, peak, one, one_peak in results:
@@ -139,6 +143,9 @@ def main() -> None:
                   f'{s["wall_s"]:7.1f} {tp:9.0f} {tp / rt:8.0f} {mem:8.0f}')
         scaling = summary['throughput_scenario_s_per_s'] / one['throughput_scenario_s_per_s']
         print(f'{"":18s} scaling over {summary["workers"]} workers: {scaling:.2f}x')
+        if name == first.name:
+            print(f'{"":18s} throughput / one scalar fts-sim run of its own scenario '
+                  f'({run.run_id}): {summary["throughput_scenario_s_per_s"] / run_scalar:.0f}x')
     if not args.keep:
         shutil.rmtree(base, ignore_errors=True)
 

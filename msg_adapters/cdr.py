@@ -215,7 +215,8 @@ _IMU = _Layout().num('i').num('I').text(ros.BODY_FRAME).num('d', 4 + 9 + 3 + 9 +
 
 
 def imu_cdr(stamp_ns: int, angular_velocity_rad_s: Sequence[float],
-            quaternion_wxyz: Sequence[float] | None = None) -> bytes:
+            quaternion_wxyz: Sequence[float] | None = None,
+            linear_acceleration_m_s2: Sequence[float] | None = None) -> bytes:
     """:func:`ros.imu_msg` as an Imu payload (unknown parts: covariance[0] = -1)."""
     if quaternion_wxyz is None:
         quat_xyzw: Sequence[float] = (0.0, 0.0, 0.0, 1.0)
@@ -223,9 +224,10 @@ def imu_cdr(stamp_ns: int, angular_velocity_rad_s: Sequence[float],
     else:
         w, x, y, z = quaternion_wxyz
         quat_xyzw, orientation_cov = (x, y, z, w), _ZERO_COV9
+    acc, acc_cov = ((0.0, 0.0, 0.0), _UNKNOWN_COV) if linear_acceleration_m_s2 is None else \
+        (tuple(linear_acceleration_m_s2), _ZERO_COV9)
     return _IMU.pack(CDR_LE, *_stamp_args(stamp_ns), *_text_args(ros.BODY_FRAME), *quat_xyzw,
-                     *orientation_cov, *angular_velocity_rad_s, *_ZERO_COV9, 0.0, 0.0, 0.0,
-                     *_UNKNOWN_COV)
+                     *orientation_cov, *angular_velocity_rad_s, *_ZERO_COV9, *acc, *acc_cov)
 
 
 def _read_imu(r: _Reader) -> tuple[int, Vec3, tuple[float, float, float, float] | None]:

@@ -42,6 +42,7 @@ __all__ = ['WORLD_FRAME', 'BODY_FRAME', 'SWING_JOINTS', 'CABLE_JOINTS', 'ns_to_t
            'cmd_from_msg', 'cmd_fields',
            'cmd_floats_from_fields', 'cmd_floats_from_msg',
            'vector3_msg', 'vector3_from_msg', 'imu_msg', 'imu_from_msg', 'float_array_msg',
+           'imu_acceleration_from_msg',
            'float_array_from_msg', 'diagnostics_msg', 'attitude_msg', 'attitude_from_msg',
            'AdapterError']
 
@@ -324,25 +325,38 @@ def vector3_from_msg(msg: Any) -> tuple[int, np.ndarray, str]:
 
 
 def imu_msg(stamp_ns: int, angular_velocity_rad_s: Sequence[float],
-            quaternion_wxyz: Sequence[float] | None = None) -> Imu:
-    """Body angular velocity (FLU) and, when known, the orientation.
+            quaternion_wxyz: Sequence[float] | None = None,
+            linear_acceleration_m_s2: Sequence[float] | None = None) -> Imu:
+    """Body angular velocity (FLU) and, when known, the orientation and the specific force.
 
-    Unknown parts carry covariance[0] = -1 as sensor_msgs/Imu prescribes.
+    ``linear_acceleration_m_s2``: what an accelerometer reads, body FLU [m/s^2] (g up at
+    rest). Unknown parts carry covariance[0] = -1 as sensor_msgs/Imu prescribes.
     """
     msg = Imu()
     msg.header.stamp = ns_to_time(stamp_ns)
     msg.header.frame_id = BODY_FRAME
     msg.angular_velocity = _vector3(angular_velocity_rad_s)
+    if linear_acceleration_m_s2 is None:
+        acc_cov = [0.0] * 9
+        acc_cov[0] = -1.0
+        msg.linear_acceleration_covariance = acc_cov
+    else:
+        msg.linear_acceleration = _vector3(linear_acceleration_m_s2)
     if quaternion_wxyz is None:
         cov = [0.0] * 9
         cov[0] = -1.0
         msg.orientation_covariance = cov
     else:
         msg.orientation = _quat_msg_from_wxyz(quaternion_wxyz)
-    acc = [0.0] * 9
-    acc[0] = -1.0
-    msg.linear_acceleration_covariance = acc
     return msg
+
+
+def imu_acceleration_from_msg(msg: Any) -> tuple[float, float, float] | None:
+    """An Imu's specific force (body FLU, m/s^2), None where it says it has none."""
+    if msg.linear_acceleration_covariance[0] == -1.0:
+        return None
+    a = msg.linear_acceleration
+    return float(a.x), float(a.y), float(a.z)
 
 
 def imu_from_msg(msg: Any

@@ -350,7 +350,7 @@ def test_the_gyro_has_its_noise_density_and_walking_bias():
     rate = 100.0
     imu = ImuSimulator(model, seed=3, rate_hz=rate)
     bias = np.array(imu.bias)
-    reports = np.array([imu.measure((0.1, 0.0, -0.2)) for _ in range(20000)])
+    reports = np.array([imu.measure((0.1, 0.0, -0.2))[0] for _ in range(20000)])
     # white noise of std density sqrt(rate) about the true rate plus the turn-on bias
     assert reports.std(axis=0) == pytest.approx([0.001 * math.sqrt(rate)] * 3, rel=0.03)
     assert reports.mean(axis=0) == pytest.approx(np.array([0.1, 0.0, -0.2]) + bias, abs=2e-4)
@@ -365,4 +365,29 @@ def test_the_gyro_has_its_noise_density_and_walking_bias():
         ends.append(walk.bias)
     assert np.std(ends) == pytest.approx(0.01 * math.sqrt(100 / rate), rel=0.1)
     # no model: exact
-    assert ImuSimulator(None, 0, rate).measure((0.1, 0.2, 0.3)).tolist() == [0.1, 0.2, 0.3]
+    assert ImuSimulator(None, 0, rate).measure((0.1, 0.2, 0.3))[0].tolist() == [0.1, 0.2, 0.3]
+    # the accelerometer: white noise of its density on the specific force
+    acc = ImuSimulator(ImuModel(0.0, 0.0, 0.0, 0.004), seed=5, rate_hz=rate)
+    forces = np.array([acc.measure((0.0, 0.0, 0.0), (0.0, 0.0, 9.8))[1] for _ in range(20000)])
+    assert forces.std(axis=0) == pytest.approx([0.004 * math.sqrt(rate)] * 3, rel=0.03)
+    assert forces.mean(axis=0) == pytest.approx([0.0, 0.0, 9.8], abs=1e-3)
+
+
+def test_the_accelerometer_reads_the_specific_force(f450):
+    """At hover on a taut cable: (M + m) g / (M + m) = g up; thrust f: f / (M + m) up; on the
+    floor: g up; level free fall with no thrust: nothing."""
+    world = _world(f450, fx.WorldEffects())
+    rows = Mixer(f450).actual_rows
+    speeds = _hover_speeds(f450)
+    world.advance(0.0, speeds, rows, 1e-3)
+    assert world.specific_force() == pytest.approx((0.0, 0.0, f450.gravity_m_s2), abs=1e-9)
+    world.advance(1e-3, _hover_speeds(f450, 1.1), rows, 1e-3)
+    assert world.specific_force()[2] == pytest.approx(
+        1.21 * f450.hover_thrust_n / f450.total_mass_kg, rel=1e-9)
+    world.advance(2e-3, (0.0, 0.0, 0.0, 0.0), rows, 1e-3)
+    assert world.specific_force() == pytest.approx((0.0, 0.0, 0.0), abs=1e-9)
+    plant = Plant(f450, PlantState(position=np.array([0.0, 0.0, 0.1])), ground=GroundParams(),
+                  payload_position_m=(0.5, 0.0, 0.0))
+    floor = fx.RotorWorld(plant, fx.WorldEffects(), 0)
+    assert floor.plant.vehicle_mode == 'landed'
+    assert floor.specific_force() == pytest.approx((0.0, 0.0, f450.gravity_m_s2))

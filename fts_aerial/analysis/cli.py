@@ -2,6 +2,12 @@
 
 Usage: fts-analyze BAG.mcap [BAG.mcap ...] [--json FILE] [--plot FILE.png]
        fts-analyze BAG.mcap --calibrate-thrust [--out FILE.yaml] [--vehicle FILE.yaml]
+       fts-analyze LOG --identify [--out FILE.yaml] [--vehicle FILE.yaml] [--json FILE]
+
+``--identify`` fits the world's parameters to one log, an MCAP bag or a PX4 ``.ulg``
+(:mod:`fts_aerial.analysis.identify`, docs/identification.md): each with a 95 % interval and
+its fit's figure, or why the log cannot give it; ``--out`` writes them as a parameter overlay
+for fts-sim, fts-campaign and fts-bringup.
 
 ``--calibrate-thrust`` fits the MAVLink bridge's thrust model to the bag
 (:mod:`fts_aerial.analysis.calibration`, docs/calibration.md), prints the old and the new hover
@@ -20,7 +26,7 @@ from typing import Any, Sequence
 from fts_aerial.bag.errors import BagError
 from fts_aerial.core.params import ParamsError
 
-__all__ = ['main', 'analyze_bag', 'calibrate_thrust']
+__all__ = ['main', 'analyze_bag', 'calibrate_thrust', 'identify_log']
 
 
 def analyze_bag(path: str | Path) -> tuple[dict[str, Any], Any]:
@@ -91,28 +97,77 @@ def calibrate_thrust(bag: str, out: str | None, vehicle_file: str | None,
     return 0
 
 
+def identify_log(log: str, out: str | None, vehicle_file: str | None, json_out: str | None,
+                 quiet: bool = False) -> int:
+    """``--identify``: fit, print, write the overlay (and the JSON); the exit code."""
+    import json
+    from dataclasses import asdict
+    from fts_aerial.analysis.identify import IdentifyError, identify, overlay_yaml, read_log
+    try:
+        vehicle = None
+        if not log.lower().endswith('.ulg'):
+            try:
+                vehicle = _vehicle(log, vehicle_file)
+            except BagError:
+                if vehicle_file:
+                    raise
+        estimates = identify(read_log(log, vehicle))
+    except (IdentifyError, BagError, ParamsError) as exc:
+        print(f'fts-analyze: {exc}', file=sys.stderr)
+        return 2
+    if not quiet:
+        print(f'world identified from {log}')
+        print(f'  {"parameter":34s} {"value":>11s} {"95 % interval":>25s}  fit')
+        for e in estimates:
+            if e.identified:
+                print(f'  {e.key:34s} {e.value:11.4g} {e.low:11.4g} .. {e.high:11.4g}  '
+                      f'{e.quality}')
+            else:
+                print(f'  {e.key:34s} {"-":>11s} {"":>25s}  not identified: {e.why_not}')
+    try:
+        if out:
+            Path(out).write_text(overlay_yaml(estimates, log))
+            if not quiet:
+                print(f'  overlay: {out} (give it with --params)')
+        if json_out:
+            Path(json_out).write_text(json.dumps([asdict(e) for e in estimates], indent=1))
+    except OSError as exc:
+        print(f'fts-analyze: cannot write: {exc}', file=sys.stderr)
+        return 2
+    return 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``fts-analyze``."""
     p = argparse.ArgumentParser(prog='fts-analyze', description='Metrics (Table II style) '
                                 'and a Fig. 4/5-style figure from recorded bags.')
     p.add_argument('bags', nargs='+', metavar='BAG.mcap')
+    p.add_argument('--identify', action='store_true', help='fit the world\'s parameters to '
+                   'one log (an MCAP bag or a PX4 .ulg)')
     p.add_argument('--json', metavar='FILE', help='write the metrics as JSON')
     p.add_argument('--plot', metavar='FILE.png', help='write the figure')
     p.add_argument('--quiet', action='store_true')
     p.add_argument('--calibrate-thrust', action='store_true',
                    help='fit the MAVLink bridge\'s thrust model to one bag')
     p.add_argument('--out', metavar='FILE.yaml',
-                   help='with --calibrate-thrust: write the bridge\'s parameter overlay')
+                   help='with --calibrate-thrust or --identify: write the parameter overlay')
     p.add_argument('--vehicle', metavar='FILE.yaml', help='with --calibrate-thrust: the '
                    'vehicle file (default: that of the bag\'s scenario)')
     args = p.parse_args(argv)
+    if args.identify:
+        if len(args.bags) != 1 or args.calibrate_thrust or args.plot:
+            print('fts-analyze: --identify takes one log (and --out, --vehicle, --json)',
+                  file=sys.stderr)
+            return 2
+        return identify_log(args.bags[0], args.out, args.vehicle, args.json, args.quiet)
     if args.calibrate_thrust:
         if len(args.bags) != 1:
             print('fts-analyze: --calibrate-thrust takes one bag', file=sys.stderr)
             return 2
         return calibrate_thrust(args.bags[0], args.out, args.vehicle, args.quiet)
     if args.out or args.vehicle:
-        print('fts-analyze: --out and --vehicle go with --calibrate-thrust', file=sys.stderr)
+        print('fts-analyze: --out and --vehicle go with --calibrate-thrust or --identify',
+              file=sys.stderr)
         return 2
     records, runs = [], []
     for bag in args.bags:

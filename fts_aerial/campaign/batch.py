@@ -20,7 +20,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from fts_aerial.analysis.series import RunSeries, marks_on_grid
-from fts_aerial.campaign.kernel import STATUS_OK, compile_lock_path, fly_compiled
+from fts_aerial.campaign.kernel import STATUS_OK, air_filter, compile_lock_path, fly_compiled
 from fts_aerial.campaign.rows import NAN, METRIC_COLUMNS, columns_from_series, damage_marks, \
     row_of
 from fts_aerial.core import vec3
@@ -107,7 +107,7 @@ def _pack(scenario: Any, controller: str) -> tuple:
     rows = 2 * duration_ns // rate_ns + 16
     out = np.zeros((rows, 26))
     box = float('inf') if scenario.stop_box_m is None else float(scenario.stop_box_m)
-    air = fx.air_samples(duration_ns / NS + 1.0) if fx.air.wind is not None else \
+    air = fx.air.cover(duration_ns / NS + 1.0, air_filter) if fx.air.wind is not None else \
         np.zeros((2, 3))
     return (plant_constants(truth), ground_constants(scenario.ground), fx.ec, air, fx.imbalance,
             fx.battery, y0, w0, world.e, duration_ns, box, ctrl.settings,
@@ -131,6 +131,7 @@ def _ensure_kernel() -> None:
             fcntl.flock(lock, fcntl.LOCK_EX)  # another process compiling: wait, then load
         scenario = load_scenario('hover_blade_damage').with_duration(0.05)
         fly_compiled(*_pack(scenario, 'proposed'))  # the dispatcher compiles on its first call
+        air_filter(np.zeros(20), np.zeros(5), np.zeros((1, 5)), np.zeros((1, 3)))
         _KERNEL_READY[0] = True
     finally:
         if lock is not None:

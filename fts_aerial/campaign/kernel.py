@@ -50,8 +50,9 @@ from fts_aerial.core import (autopilot, controllers, damage, effects, estimator,
                              plant, supervisor, vec3, world)
 from fts_aerial.core.jit import JITABLE
 
-__all__ = ['fly_compiled', 'ROW_FIELDS', 'STATUS_OK', 'STATUS_LEFT_BOX', 'STATUS_NON_FINITE',
-           'STATUS_CRASHED', 'cache_dir', 'kernel_sources', 'compile_lock_path']
+__all__ = ['fly_compiled', 'air_filter', 'ROW_FIELDS', 'STATUS_OK', 'STATUS_LEFT_BOX',
+           'STATUS_NON_FINITE', 'STATUS_CRASHED', 'cache_dir', 'kernel_sources',
+           'compile_lock_path']
 
 for _fn, _inline in JITABLE:
     register_jitable(inline='always' if _inline else 'never')(_fn)
@@ -112,6 +113,12 @@ STATUS_OK, STATUS_LEFT_BOX, STATUS_NON_FINITE, STATUS_CRASHED = 0, 1, 2, 3
 
 _NS = 1_000_000_000
 _RING = 64  # captured frames not yet delivered, at most (latency / frame period + 1)
+
+
+@_njit
+def air_filter(coef, x, normals, out):
+    """:func:`~fts_aerial.core.effects.dryden_run` compiled (the batch's air samples)."""
+    effects.dryden_run(coef, x, normals, out)
 
 
 @_njit
@@ -315,8 +322,8 @@ def fly_compiled(c, gc, ec, air, imb, batt, y0, w0, e0, duration_ns, stop_box_m,
         if loop_on:
             t_next = min(t_next, next_ap)
         t_next = max(t_next, t_ns + 1)
-        y, w, e, _ = effects.world_advance(c, gc, ec, air, imb, batt, y, w, e, applied_w,
-                                           actual, t_ns * 1e-9, (t_next - t_ns) * 1e-9)
+        y, w, e, _, _ = effects.world_advance(c, gc, ec, air, imb, batt, y, w, e, applied_w,
+                                              actual, t_ns * 1e-9, (t_next - t_ns) * 1e-9)
         if not (_finite(y, 17) and _finite(w, 8)):
             status = STATUS_NON_FINITE
             break

@@ -43,7 +43,7 @@ import numpy as np
 from fts_aerial.core.jit import jitable
 from fts_aerial.core.params import Fields, ParamsError, VehicleParams
 from fts_aerial.core.plant import (GroundParams, MAX_SUBSTEP_S, Plant, hybrid_advance,
-                                   payload_state)
+                                   payload_state, plant_deriv)
 from fts_aerial.core.damage import mixer_wrench
 
 __all__ = ['MotorModel', 'DragModel', 'PayloadDrag', 'Gust', 'Turbulence', 'WindModel',
@@ -51,7 +51,7 @@ __all__ = ['MotorModel', 'DragModel', 'PayloadDrag', 'Gust', 'Turbulence', 'Wind
            'EffectsPack', 'effects_pack', 'AirField', 'world_advance', 'effects_state',
            'ROTOR_POSITIONS_UNIT', 'ROTOR_SPIN', 'dryden_parameters', 'WORLD_EFFECT_KEYS',
            'air_velocity', 'motor_lag', 'ground_effect_ratio', 'battery_scale', 'RotorWorld',
-           'effects_mapping']
+           'effects_mapping', 'specific_force', 'dryden_run']
 
 #: the scenario keys of the effects (the world's, beside ``mocap``, ``ground`` and ``damage``)
 WORLD_EFFECT_KEYS = ('motors', 'drag', 'payload_drag', 'wind', 'ground_effect',
@@ -423,14 +423,18 @@ class AirField:
         self._filters = None if wind is None or wind.turbulence is None else \
             _dryden_filters(wind.turbulence, self.period_s)
 
-    def cover(self, t_end_s: float) -> np.ndarray:
-        """The samples up to at least ``t_end_s`` (and one beyond, for the interpolation)."""
+    def cover(self, t_end_s: float, run: Any = None) -> np.ndarray:
+        """The samples up to at least ``t_end_s`` (and one beyond, for the interpolation).
+
+        ``run``: :func:`dryden_run` compiled (the campaign's batch passes it); the same samples.
+        """
         need = int(math.ceil(t_end_s / self.period_s)) + 2
         while self.samples.shape[0] < need:
-            self.samples = np.vstack([self.samples, self._block(self.samples.shape[0])])
+            self.samples = np.vstack([self.samples,
+                                      self._block(self.samples.shape[0], run or dryden_run)])
         return self.samples
 
-    def _block(self, k0: int) -> np.ndarray:
+    def _block(self, k0: int, run: Any) -> np.ndarray:
         n = self.BLOCK
         t = (k0 + np.arange(n)) * self.period_s
         out = np.zeros((n, 3))
@@ -442,17 +446,7 @@ class AirField:
             shape = np.where((s >= 0.0) & (s <= 1.0), 0.5 * (1.0 - np.cos(2.0 * np.pi * s)), 0.0)
             out += shape[:, None] * np.asarray(g.velocity_m_s)
         if self._filters is not None:
-            a_u, b_u, phi, chol, c_lat = self._filters  # per axis y, z: phi, chol, c
-            normals = self._rng.standard_normal((n, 5))
-            x = self._x
-            for k in range(n):
-                out[k, 0] += x[0]
-                out[k, 1] += c_lat[0] @ x[1:3]
-                out[k, 2] += c_lat[1] @ x[3:5]
-                x[0] = a_u * x[0] + b_u * normals[k, 0]
-                x[1:3] = phi[0] @ x[1:3] + chol[0] @ normals[k, 1:3]
-                x[3:5] = phi[1] @ x[3:5] + chol[1] @ normals[k, 3:5]
-            self._x = x
+            run(self._filters, self._x, self._rng.standard_normal((n, 5)), out)
         return out
 
 
@@ -484,7 +478,30 @@ def _dryden_filters(t: Turbulence, dt: float) -> tuple:
         chols.append(np.linalg.cholesky(q))
         phis.append(phi)
         cs.append(sig[axis] * np.array([1.0, math.sqrt(3.0) * tt]) / tt ** 1.5)
-    return (a_u, b_u, phis, chols, cs)
+    return np.array([a_u, b_u] + [float(v) for axis in range(2) for v in (
+        *phis[axis].ravel(), chols[axis][0, 0], chols[axis][1, 0], chols[axis][1, 1],
+        *cs[axis])])
+
+
+@jitable
+def dryden_run(coef: Any, x: Any, normals: Any, out: Any) -> None:
+    """Add the turbulence of the filters ``coef`` to ``out`` (n, 3), advancing ``x`` (5,).
+
+    ``coef`` (20,) of :func:`_dryden_filters`: a_u, b_u, then per axis y, z the transition
+    (4, row by row), the noise's Cholesky factor (l11, l21, l22) and the output row (2);
+    ``normals`` (n, 5) the block's draws. Sample k is the filters' output before update k.
+    """
+    for k in range(out.shape[0]):
+        out[k, 0] += x[0]
+        x[0] = coef[0] * x[0] + coef[1] * normals[k, 0]
+        for axis in range(2):
+            o = 2 + 9 * axis
+            s = 1 + 2 * axis
+            x1, x2 = x[s], x[s + 1]
+            out[k, 1 + axis] += coef[o + 7] * x1 + coef[o + 8] * x2
+            n1, n2 = normals[k, s], normals[k, s + 1]
+            x[s] = coef[o] * x1 + coef[o + 1] * x2 + coef[o + 4] * n1
+            x[s + 1] = coef[o + 2] * x1 + coef[o + 3] * x2 + coef[o + 5] * n1 + coef[o + 6] * n2
 
 
 # ------------------------------------------------------------------------------------------
@@ -610,8 +627,11 @@ def world_advance(c: tuple[float, ...], gc: tuple[float, ...], ec: tuple[float, 
                   air: Any, imb: Any, batt: Any, y: tuple[float, ...], w: tuple[float, ...],
                   e: tuple[float, ...], speeds: tuple[float, float, float, float],
                   rows: tuple[float, ...], t_s: float, dt: float
-                  ) -> tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...], int]:
-    """(y, w, e, events) after ``dt`` [s] with the rotors commanded to ``speeds`` [rad/s].
+                  ) -> tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...], int,
+                             tuple[float, ...]]:
+    """(y, w, e, events, u) after ``dt`` [s] with the rotors commanded to ``speeds`` [rad/s].
+
+    u: the plant's input of the last substep (:func:`plant_deriv`'s), for the accelerometer.
 
     ``rows``: the rotors' actual mixer matrix (Remark 2, damaged; 16 entries row by row),
     mapping squared speeds to (f, tau); c, gc, y, w as :func:`~fts_aerial.core.plant.
@@ -631,11 +651,12 @@ def world_advance(c: tuple[float, ...], gc: tuple[float, ...], ec: tuple[float, 
         u = (f, t1, t2, t3, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
         y, w, events = hybrid_advance(c, gc, y, w, u, dt)
         return y, w, (speeds[0], speeds[1], speeds[2], speeds[3], e[4], e[5], e[6], e[7]), \
-            events
+            events, u
     n = max(1, math.ceil(dt / MAX_SUBSTEP_S - 1e-9))
     h = dt / n
     events = 0
     arm = ec[15]
+    u = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     for k in range(n):
         t = t_s + k * h
         scale = battery_scale(batt, t) if ec[12] > 0.5 else 1.0
@@ -651,7 +672,42 @@ def world_advance(c: tuple[float, ...], gc: tuple[float, ...], ec: tuple[float, 
         y, w, ev = hybrid_advance(c, gc, y, w, u, h)
         events |= ev
         e = (w_new[0], w_new[1], w_new[2], w_new[3], ph[0], ph[1], ph[2], ph[3])
-    return y, w, e, events
+    return y, w, e, events, u
+
+
+@jitable
+def specific_force(c: tuple[float, ...], y: tuple[float, ...], w: tuple[float, ...],
+                   u: tuple[float, ...]) -> tuple[float, float, float]:
+    """What an accelerometer on the vehicle reads: R^T (gamma'' + g e3), body FLU [m/s^2].
+
+    gamma'' of (1)-(8) under u with the cable taut, of the vehicle alone under thrust and F_dis
+    with it slack; g e3 (the floor's push) standing on the floor.
+    """
+    qw, qx, qy, qz = y[10], y[11], y[12], y[13]
+    g = c[3]
+    if w[7] != 0.0:  # on the floor (landed or crashed): at rest on it
+        ax, ay, az = 0.0, 0.0, 0.0
+    elif w[0] == 0.0:  # taut, airborne
+        d = plant_deriv(c, y, y, 0.0, u)
+        ax, ay, az = d[3], d[4], d[5]
+    else:
+        f, big_m = u[0], c[0]
+        ax = (f * 2.0 * (qx * qz + qw * qy) + u[4]) / big_m
+        ay = (f * 2.0 * (qy * qz - qw * qx) + u[5]) / big_m
+        az = (f * (1.0 - 2.0 * (qx * qx + qy * qy)) + u[6]) / big_m - g
+    az += g
+    # R^T a
+    r00 = 1.0 - 2.0 * (qy * qy + qz * qz)
+    r01 = 2.0 * (qx * qy - qw * qz)
+    r02 = 2.0 * (qx * qz + qw * qy)
+    r10 = 2.0 * (qx * qy + qw * qz)
+    r11 = 1.0 - 2.0 * (qx * qx + qz * qz)
+    r12 = 2.0 * (qy * qz - qw * qx)
+    r20 = 2.0 * (qx * qz - qw * qy)
+    r21 = 2.0 * (qy * qz + qw * qx)
+    r22 = 1.0 - 2.0 * (qx * qx + qy * qy)
+    return (r00 * ax + r10 * ay + r20 * az, r01 * ax + r11 * ay + r21 * az,
+            r02 * ax + r12 * ay + r22 * az)
 
 
 @jitable
@@ -793,9 +849,12 @@ class RotorWorld:
         speeds = (float(speeds_rad_s[0]), float(speeds_rad_s[1]), float(speeds_rad_s[2]),
                   float(speeds_rad_s[3]))
         y, w = self.plant.hybrid_state
-        y, w, self.e, events = world_advance(self.plant.constants, self.plant.ground_consts,
-                                             p.ec, air, p.imbalance, p.battery, y, w, self.e,
-                                             speeds, rows, t_s, dt)
-        s = [v * v for v in speeds]
-        f, t1, t2, t3 = mixer_wrench(rows, *s)
-        self.plant.commit(y, w, (f, t1, t2, t3) + (0.0,) * 9, dt, events)
+        y, w, self.e, events, u = world_advance(self.plant.constants, self.plant.ground_consts,
+                                                p.ec, air, p.imbalance, p.battery, y, w, self.e,
+                                                speeds, rows, t_s, dt)
+        self.plant.commit(y, w, u, dt, events)
+
+    def specific_force(self) -> np.ndarray:
+        """What the accelerometer reads now, body FLU [m/s^2] (:func:`specific_force`)."""
+        y, w = self.plant.hybrid_state
+        return np.array(specific_force(self.plant.constants, y, w, self.plant.last_input))

@@ -378,6 +378,11 @@ class Plant:
         return self.state
 
     @property
+    def last_input(self) -> tuple[float, ...]:
+        """u of the last step (:func:`plant_deriv`'s; zeros before the first)."""
+        return self._u
+
+    @property
     def constants(self) -> tuple[float, ...]:
         """:func:`plant_constants` of the vehicle."""
         return self._consts

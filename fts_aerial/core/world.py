@@ -111,20 +111,24 @@ class ImuModel:
     White noise of density ``gyro_noise_density`` [rad/s/sqrt(Hz)], a bias that starts at a
     draw of std ``gyro_turn_on_bias_sigma_rad_s`` and walks with density
     ``gyro_random_walk`` [rad/s^2/sqrt(Hz)]: at a report rate r (the frame rate),
-    omega_meas,k = omega_k + b_k + sigma_d sqrt(r) n_k,  b_(k+1) = b_k + sigma_w sqrt(1/r) n'_k.
-    Defaults: RotorS' ADIS16448 (0.0003394, 3.8785e-5, 0.0087).
+    omega_meas,k = omega_k + b_k + sigma_d sqrt(r) n_k,  b_(k+1) = b_k + sigma_w sqrt(1/r) n'_k;
+    the accelerometer's specific force with white noise of density
+    ``accel_noise_density`` [m/s^2/sqrt(Hz)]. Defaults: RotorS' ADIS16448 (0.0003394,
+    3.8785e-5, 0.0087; 0.004).
     """
 
     gyro_noise_density: float = 0.0003394
     gyro_random_walk: float = 3.8785e-5
     gyro_turn_on_bias_sigma_rad_s: float = 0.0087
+    accel_noise_density: float = 0.004
 
 
 class ImuSimulator:
     """The gyro reports of an :class:`ImuModel`, one per frame (the seed's fourth stream).
 
-    Report k takes row k of the draws (six standard normals: white noise, bias walk); the
-    turn-on bias is the stream's first three normals. Blocks or one draw give the same rows.
+    Report k takes row k of the draws (nine standard normals: the gyro's white noise and bias
+    walk, the accelerometer's white noise); the turn-on bias is the stream's first three
+    normals. Blocks or one draw give the same rows.
     """
 
     def __init__(self, model: ImuModel | None, seed: int, rate_hz: float) -> None:
@@ -135,24 +139,33 @@ class ImuSimulator:
         self.bias: vec3.Vec3 = (float(b[0]), float(b[1]), float(b[2]))
         self.white_std = 0.0 if model is None else model.gyro_noise_density * math.sqrt(rate_hz)
         self.walk_std = 0.0 if model is None else model.gyro_random_walk / math.sqrt(rate_hz)
+        self.accel_std = 0.0 if model is None else \
+            model.accel_noise_density * math.sqrt(rate_hz)
         self._rows: list[list[float]] = []
         self._next = 0
 
     def draws(self, reports: int) -> np.ndarray:
-        """The next ``reports`` rows of standard normals, (reports, 6)."""
-        return self._rng.standard_normal((reports, 6))
+        """The next ``reports`` rows of standard normals, (reports, 9)."""
+        return self._rng.standard_normal((reports, 9))
 
-    def measure(self, omega: Sequence[float]) -> np.ndarray:
-        """The next report's body rate [rad/s] for the true ``omega`` (exact without a model)."""
+    def measure(self, omega: Sequence[float], specific_force: Sequence[float] | None = None
+                ) -> tuple[np.ndarray, np.ndarray | None]:
+        """The next report: (body rate [rad/s], specific force [m/s^2] or None), body FLU.
+
+        For the true ``omega`` and ``specific_force``; exact without a model.
+        """
+        acc = None if specific_force is None else np.asarray(specific_force, dtype=float)
         if self.model is None:
-            return np.asarray(omega, dtype=float)
+            return np.asarray(omega, dtype=float), acc
         if self._next >= len(self._rows):
             self._rows, self._next = self.draws(DRAW_BLOCK).tolist(), 0
         row = self._rows[self._next]
         self._next += 1
         out, self.bias = imu_gyro(vec3.vec(omega), self.bias, row, self.white_std,
                                   self.walk_std)
-        return np.array(out)
+        if acc is not None:
+            acc = acc + self.accel_std * np.array(row[6:9])
+        return np.array(out), acc
 
 
 @jitable
@@ -167,9 +180,10 @@ def imu_gyro(omega: vec3.Vec3, bias: vec3.Vec3, normals: Sequence[float], white_
 
 
 def imu_model_from_fields(f: Fields) -> ImuModel:
-    """``scenario.imu: {gyro_noise_density, gyro_random_walk, gyro_turn_on_bias_sigma_rad_s}``.
+    """The ``scenario.imu`` mapping -> :class:`ImuModel` (checked).
 
-    Every key is optional (the ADIS16448 defaults of :class:`ImuModel`).
+    Keys ``gyro_noise_density``, ``gyro_random_walk``, ``gyro_turn_on_bias_sigma_rad_s``,
+    ``accel_noise_density``. Every key is optional (the ADIS16448 defaults of :class:`ImuModel`).
     """
     d = ImuModel()
 
@@ -178,7 +192,8 @@ def imu_model_from_fields(f: Fields) -> ImuModel:
 
     model = ImuModel(num('gyro_noise_density', d.gyro_noise_density),
                      num('gyro_random_walk', d.gyro_random_walk),
-                     num('gyro_turn_on_bias_sigma_rad_s', d.gyro_turn_on_bias_sigma_rad_s))
+                     num('gyro_turn_on_bias_sigma_rad_s', d.gyro_turn_on_bias_sigma_rad_s),
+                     num('accel_noise_density', d.accel_noise_density))
     f.finish()
     return model
 

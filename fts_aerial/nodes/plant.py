@@ -487,9 +487,9 @@ class PlantNode(Node):
             # (noise, losses, the gyro's noise) starts at t = 0 as it does offline
             frame = MocapFrame(stamp, st.position, rot_to_quat(st.rotation),
                                self.plant.payload_position)
-            gyro = st.angular_velocity
-        else:
-            gyro = self.imu.measure(st.angular_velocity)  # the flight controller's report
+            gyro, acc = st.angular_velocity, self.world.specific_force()
+        else:  # the flight controller's report
+            gyro, acc = self.imu.measure(st.angular_velocity, self.world.specific_force())
             frame = self.mocap.capture(self._sim_ns, stamp, st.position, st.rotation,
                                        self.plant.payload_position)
         if frame is not None:
@@ -501,7 +501,7 @@ class PlantNode(Node):
         if self._start_ns is not None:
             self._release_at(stamp)
         if self._imu_pub is not None:
-            self._imu_pub.publish(cdr.imu_cdr(stamp, gyro, rot_to_quat(st.rotation)))
+            self._imu_pub.publish(cdr.imu_cdr(stamp, gyro, rot_to_quat(st.rotation), acc))
         while self._pending and self._pending[0][0] <= stamp:
             release_ns, payload_msg, quad_msg = self._pending.popleft()
             if payload_msg is not None:

@@ -40,7 +40,12 @@ def write_sim_bag(path: str | Path, log: SimLog, scenario: Scenario,
         put('/fts/goal', ros.goal_msg(0, scenario.goal_m), 0)
         mocap = iter(log.mocap)
         pending = next(mocap, None)
+        imu = iter(log.imu)
+        report = next(imu, None)
         for k, t_ns in enumerate(log.stamp_ns):
+            while report is not None and report[0] <= t_ns:  # the reports at their frames
+                put('/fts/imu', ros.imu_msg(report[0], report[1], None, report[2]), report[0])
+                report = next(imu, None)
             while pending is not None and pending.stamp_ns + latency_ns <= t_ns:
                 at = pending.stamp_ns + latency_ns
                 put('/mocap/quad/pose', ros.pose_msg(pending.stamp_ns, pending.quad_position_m,
@@ -65,7 +70,6 @@ def write_sim_bag(path: str | Path, log: SimLog, scenario: Scenario,
                 angular_velocity_desired=a['angular_velocity_desired_rad_s'][k],
                 virtual_goal_m=a['virtual_goal_m'][k], force_disturbance_hat_n=a['force_hat_n'][k],
                 torque_disturbance_hat_nm=a['torque_hat_nm'][k], f_gamma_n=a['force_hat_n'][k])
-            put('/fts/imu', ros.imu_msg(t_ns, truth.angular_velocity), t_ns)
             put('/fts/state/odom', ros.odom_msg(est_ns, est), t_ns)
             # JointState through cdr.py, as the nodes publish it: rclpy's serializer pads it
             # with 4 bytes that rosbags refuses (msg_adapters/cdr.py's module doc)

@@ -93,6 +93,9 @@ class SimLog:
     failsafe: list[bool] = field(default_factory=list)
     wall_time_s: float = 0.0
     mocap: list[MocapFrame] = field(default_factory=list)
+    #: the flight controller's reports (stamp [ns], body rate [rad/s], specific force
+    #: [m/s^2], body FLU) at each frame, with ``keep_mocap``
+    imu: list[tuple[int, np.ndarray, np.ndarray | None]] = field(default_factory=list)
     events: list[tuple[int, str, str]] = field(default_factory=list)
     frames_lost: int = 0
     diverged: bool = False
@@ -105,7 +108,7 @@ class SimLog:
         """Every series as a stacked numpy array (time in s as ``t_s``)."""
         out: dict[str, np.ndarray] = {}
         for name, value in self.__dict__.items():
-            if isinstance(value, list) and name not in ('mocap', 'events', 'phases'):
+            if isinstance(value, list) and name not in ('mocap', 'events', 'phases', 'imu'):
                 out[name] = np.asarray(value)
         out['t_s'] = np.asarray(self.stamp_ns, dtype=np.int64) * 1e-9
         out['stamp_ns'] = np.asarray(self.stamp_ns, dtype=np.int64)
@@ -246,7 +249,9 @@ def run_closed_loop(scenario: Scenario, controller: str | GeometricController, *
         if t_ns >= next_frame:
             st = plant.state
             # the flight controller's report (never lost), then the mocap frame
-            omega = imu.measure(st.angular_velocity)
+            omega, acc = imu.measure(st.angular_velocity, world.specific_force())
+            if keep_mocap:
+                log.imu.append((t_ns, omega, acc))
             sup.on_imu(t_ns * 1e-9, omega, rot_to_quat(st.rotation))
             estimator.add_gyro(t_ns, omega)
             frame = mocap.capture(t_ns, t_ns, st.position, st.rotation, plant.payload_position)
