@@ -251,8 +251,11 @@ def rough_world_effects():
 def test_compiled_flight_in_the_rough_world_is_the_runner_log():
     """Every effect on (motors, drags, wind with a gust and turbulence, ground effect near the
     floor, an imbalance after the cut, battery sag), the gyro's noise and a vehicle as built
-    (heavier, stronger rotors, its centre of mass off centre): the kernel's rows are the
-    runner's."""
+    (heavier, stronger rotors, its centre of mass off centre), a 4 ms link: the kernel's rows
+    are the runner's, sample by sample. Then through PX4's attitude loop with the link's float32
+    setpoint: within 1e-6 m, as the loop's equivalence above (the runner's autopilot reads R
+    through so3.quat_to_rot, the kernel through vec3's: equal to 1e-16, which six seconds of
+    closed loop carry to nanometres)."""
     from dataclasses import replace
 
     from fts_aerial.campaign.batch import fly_scenario_compiled
@@ -260,10 +263,12 @@ def test_compiled_flight_in_the_rough_world_is_the_runner_log():
     from fts_aerial.core.world import DamageEvent
     from fts_aerial.sim.runner import run_closed_loop
     from fts_aerial.core.scenario import load_scenario
+    from fts_aerial.core.autopilot import AttitudeLoop, LinkModel
     from fts_aerial.core.world import ImuModel
     base = load_scenario('flight_mocap_faults')
     scenario = replace(base, effects=rough_world_effects(), ground=GroundParams(floor_z_m=0.0),
                        imu=ImuModel(), com_offset_m=(0.004, -0.003),
+                       link=LinkModel(command_latency_s=0.004),
                        true_vehicle=replace(base.vehicle, mass_quad_kg=1.52, thrust_coeff=1.25e-5,
                                             inertia_kg_m2=((0.0125, 0.0, 0.0), (0.0, 0.0118, 0.0),
                                                            (0.0, 0.0, 0.019))),
@@ -272,15 +277,19 @@ def test_compiled_flight_in_the_rough_world_is_the_runner_log():
     from fts_aerial.core.effects import WorldEffects
     ideal = replace(scenario, imu=None, effects=WorldEffects(), true_vehicle=None,
                     com_offset_m=(0.0, 0.0))
-    for controller in ('proposed', 'pd_ftdo'):
-        log = run_closed_loop(scenario, controller).arrays()
-        flight = fly_scenario_compiled(scenario, controller)
+    px4 = replace(scenario, attitude_loop=AttitudeLoop(),
+                  link=LinkModel(command_latency_s=0.004, float32=True))
+    for sc, controller, tol in ((scenario, 'proposed', 1e-9), (scenario, 'pd_ftdo', 1e-9),
+                                (px4, 'proposed', 1e-6)):
+        log = run_closed_loop(sc, controller).arrays()
+        flight = fly_scenario_compiled(sc, controller)
         rows = flight.rows
         assert np.array_equal(rows[:, 0].astype(np.int64), log['stamp_ns'])
-        assert np.abs(rows[:, 1:4] - log['position_m']).max() < 1e-9
-        assert np.abs(rows[:, 7:9] - log['swing_rad']).max() < 1e-9
-        assert np.abs(rows[:, 13:16] - log['force_hat_n']).max() < 1e-9
+        assert np.abs(rows[:, 1:4] - log['position_m']).max() < tol
+        assert np.abs(rows[:, 7:9] - log['swing_rad']).max() < tol
+        assert np.abs(rows[:, 13:16] - log['force_hat_n']).max() < tol
         assert not flight.diverged
+    rows = fly_scenario_compiled(scenario, 'proposed').rows
     # and the effects are there: the same flight in the ideal world differs
     calm = fly_scenario_compiled(ideal, 'proposed').rows
     n = min(len(calm), len(rows))

@@ -391,3 +391,25 @@ def test_the_accelerometer_reads_the_specific_force(f450):
     floor = fx.RotorWorld(plant, fx.WorldEffects(), 0)
     assert floor.plant.vehicle_mode == 'landed'
     assert floor.specific_force() == pytest.approx((0.0, 0.0, f450.gravity_m_s2))
+
+
+def test_the_link_delays_every_command_and_rounds_the_setpoint_to_float32():
+    """With command_latency_s L the rotors get nothing for the first L: the system falls
+    freely, z drops g L^2 / 2; MAVLink's float32 fields move R_sp and u by at most ~1e-7."""
+    from fts_aerial.core import vec3
+    from fts_aerial.core.autopilot import LinkModel, float32_setpoint
+    from fts_aerial.core.scenario import load_scenario
+    from fts_aerial.sim.runner import run_closed_loop
+    base = load_scenario('flight_blade_damage')
+    lat = 0.05
+    log = run_closed_loop(replace(base, link=LinkModel(lat)).with_duration(0.2),
+                          'proposed').arrays()
+    t, z = log['t_s'], log['position_m'][:, 2]
+    g = base.vehicle.gravity_m_s2
+    k = int(np.argmin(abs(t - (t[0] + 0.04))))  # before the first command arrives
+    assert z[0] - z[k] == pytest.approx(0.5 * g * (t[k] ** 2 - t[0] ** 2), rel=1e-6)
+    assert log['motor_speeds_rad_s'][0].min() > 100.0  # yet commands were sent from t = 0
+    r = vec3.exp_so3((0.1, -0.2, 0.3))
+    r32, u32 = float32_setpoint(r, 0.123456789)
+    assert max(abs(a - b) for a, b in zip(r32, r)) < 1e-6 and r32 != r
+    assert abs(u32 - 0.123456789) < 1e-8 and u32 == float(np.float32(0.123456789))

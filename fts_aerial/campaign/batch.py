@@ -113,7 +113,9 @@ def _pack(scenario: Any, controller: str) -> tuple:
             fx.battery, y0, w0, world.e, duration_ns, box, ctrl.settings,
             supervisor_settings(sup, rate_ns), vec3.vec(scenario.goal_m),
             est_f, damage_ns, damage_rows, mc.period_ns, mc.latency_ns, mocap_f, normals,
-            uniforms, windows[0], windows[1], imu_f, imu_rows, ap_f, ap_v, out)
+            uniforms, windows[0], windows[1], imu_f, imu_rows, ap_f, ap_v,
+            np.array([scenario.link.command_latency_ns, 1.0 if scenario.link.float32 else 0.0]),
+            out)
 
 
 _KERNEL_READY = [False]  # this process has the kernel, compiled or loaded

@@ -26,11 +26,12 @@ only what the campaign's metrics read. Every equation it evaluates is a core fun
   :func:`~fts_aerial.core.autopilot.rate_loop_torque`.
 
 What is written here is the runner's event loop around them (:mod:`fts_aerial.sim.runner`:
-capture, delivery after the latency, the watchdog's grid, the send, the zero-order hold) with
-the campaign's settings: the goal is known from t = 0, something applies the commands, no
-command latency. ``test/test_campaign_kernel.py`` holds the two together: the rows of both
-paths agree to 1e-6 m over runs with every controller, damage on one to three rotors, noise,
-dropouts, occlusions and frame loss.
+capture, delivery after the latency, the watchdog's grid, the send, the queue of the link's
+command latency, the zero-order hold) with the campaign's settings: the goal is known from
+t = 0, something applies the commands. ``test/test_campaign_kernel.py`` holds the two
+together: the rows of both paths agree to 1e-6 m over runs with every controller, damage on one
+to three rotors, noise, dropouts, occlusions and frame loss, and sample by sample in a world
+with every effect.
 """
 
 from __future__ import annotations
@@ -142,7 +143,7 @@ def _finite(a, n):
 def fly_compiled(c, gc, ec, air, imb, batt, y0, w0, e0, duration_ns, stop_box_m, cs, ss, goal,
                  est_f,
                  damage_ns, damage_rows, frame_ns, latency_ns, mocap_f, normals, uniforms,
-                 dropouts_ns, occlusions_ns, imu_f, imu_rows, ap_f, ap_v, out):
+                 dropouts_ns, occlusions_ns, imu_f, imu_rows, ap_f, ap_v, link_f, out):
     """Fly one run; returns (rows recorded into ``out``, status, frames lost).
 
     Arguments (all SI, frames as in the runner; packed by :mod:`fts_aerial.campaign.batch`):
@@ -162,7 +163,8 @@ def fly_compiled(c, gc, ec, air, imb, batt, y0, w0, e0, duration_ns, stop_box_m,
     walk std per report, the turn-on bias (3)) and its rows of draws
     (:class:`~fts_aerial.core.world.ImuSimulator`); ``ap_f`` (attitude loop on, its period
     [ns], tilt clamp [rad], thrust model kind, hover throttle, f_max [N], rate clamp,
-    integral clamp) and ``ap_v`` (K_att, K_p, K_i, K_d) of the attitude loop; ``out``
+    integral clamp) and ``ap_v`` (K_att, K_p, K_i, K_d) of the attitude loop; ``link_f``
+    (command latency [ns], float32 setpoint on) of the scenario's ``link``; ``out``
     (rows, 26) receives :data:`ROW_FIELDS`.
     """
     # -- settings
@@ -183,6 +185,11 @@ def fly_compiled(c, gc, ec, air, imb, batt, y0, w0, e0, duration_ns, stop_box_m,
     ap_kd = (ap_v[3, 0], ap_v[3, 1], ap_v[3, 2])
     start = (y0[0], y0[1], y0[2])
     imu_on, gyro_bias = imu_f[0] > 0.5, (imu_f[3], imu_f[4], imu_f[5])
+    cmd_lat_ns, f32 = int(link_f[0]), link_f[1] > 0.5
+    # commands sent, not yet at the rotors (the runner's queue): due [ns], f, tau, R_d
+    q_due = np.zeros(_RING, np.int64)
+    q_cmd = np.zeros((_RING, 13))
+    qh, qt = 0, 0
 
     # -- plant and world
     y, w, e = y0, w0, e0
@@ -283,22 +290,40 @@ def fly_compiled(c, gc, ec, air, imb, batt, y0, w0, e0, duration_ns, stop_box_m,
                 continue
             last_state_ns, has_last_state = t_ns, True
             # the runner's send: the rotors (or the autopilot's setpoint), and the record
-            applied_w, sp_r, sp_f, has_sp, mix = _send(
-                cmd, loop_on, applied_w, sp_r, sp_f, has_sp, has_mix, last_mix, cs, actual,
-                tilt_max, thrust_kind, hover_throttle, max_thrust)
+            if cmd_lat_ns > 0:
+                qt = _enqueue(q_due, q_cmd, qt, t_ns + cmd_lat_ns, cmd)
+                mix = _sent_mix(cmd, loop_on, has_mix, last_mix, cs, actual)
+            else:
+                applied_w, sp_r, sp_f, has_sp, mix = _send(
+                    cmd.thrust_n, cmd.torque_nm, cmd.rotation_desired, loop_on, applied_w, sp_r,
+                    sp_f, has_sp, has_mix, last_mix, cs, actual, tilt_max, thrust_kind,
+                    hover_throttle, max_thrust, f32)
             rows = _record(out, rows, has_est, t_ns, y, goal, cmd.force_disturbance_hat_n,
                            cmd.torque_disturbance_hat_nm, mix, False)
         if has_last_state and t_ns >= next_tick:
             if t_ns - last_state_ns > stale_s * _NS:
                 sm, ticked, cmd = supervisor.supervisor_tick_step(sm, ss, cs, t_ns * 1e-9)
                 if ticked == supervisor.TICK_FAILSAFE:
-                    applied_w, sp_r, sp_f, has_sp, mix = _send(
-                        cmd, loop_on, applied_w, sp_r, sp_f, has_sp, has_mix, last_mix, cs,
-                        actual, tilt_max, thrust_kind, hover_throttle, max_thrust)
+                    if cmd_lat_ns > 0:
+                        qt = _enqueue(q_due, q_cmd, qt, t_ns + cmd_lat_ns, cmd)
+                        mix = _sent_mix(cmd, loop_on, has_mix, last_mix, cs, actual)
+                    else:
+                        applied_w, sp_r, sp_f, has_sp, mix = _send(
+                            cmd.thrust_n, cmd.torque_nm, cmd.rotation_desired, loop_on,
+                            applied_w, sp_r, sp_f, has_sp, has_mix, last_mix, cs, actual,
+                            tilt_max, thrust_kind, hover_throttle, max_thrust, f32)
                     rows = _record(out, rows, has_est, t_ns, y, goal,
                                    cmd.force_disturbance_hat_n, cmd.torque_disturbance_hat_nm,
                                    mix, True)
             next_tick = t_ns + half_period_ns
+        while qh < qt and q_due[qh % _RING] <= t_ns:  # the queued commands reach the vehicle
+            c_ = q_cmd[qh % _RING]
+            qh += 1
+            r_d = (c_[4], c_[5], c_[6], c_[7], c_[8], c_[9], c_[10], c_[11], c_[12])
+            applied_w, sp_r, sp_f, has_sp, _ = _send(
+                c_[0], (c_[1], c_[2], c_[3]), r_d, loop_on, applied_w, sp_r, sp_f, has_sp,
+                has_mix, last_mix, cs, actual, tilt_max, thrust_kind, hover_throttle,
+                max_thrust, f32)
         if loop_on and t_ns >= next_ap:  # one period of the autopilot, on the true state
             if has_sp:
                 tau_ap, ap_int, ap_e_prev = autopilot.rate_loop_torque(
@@ -317,6 +342,8 @@ def fly_compiled(c, gc, ec, air, imb, batt, y0, w0, e0, duration_ns, stop_box_m,
             t_next = min(t_next, damage_ns[next_damage])
         if head < tail:
             t_next = min(t_next, ring_stamp[head % _RING] + latency_ns)
+        if qh < qt:
+            t_next = min(t_next, q_due[qh % _RING])
         if has_last_state:
             t_next = min(t_next, max(next_tick, last_state_ns + stale_ns_int + 1))
         if loop_on:
@@ -350,35 +377,57 @@ def _mix(thrust, torque, inv, nominal, actual, sq_min, sq_max):
 
 
 @_njit
-def _send(cmd, loop_on, applied_w, sp_r, sp_f, has_sp, has_mix, last_mix, cs, actual,
-          tilt_max, thrust_kind, hover_throttle, max_thrust):
-    """The runner's send of ``cmd``: (applied rotor speeds [rad/s], setpoint R, f, set, mix).
+def _enqueue(q_due, q_cmd, qt, due_ns, cmd):
+    """Queue ``cmd`` to reach the vehicle at ``due_ns``; the queue's new tail."""
+    slot = qt % _RING
+    q_due[slot] = due_ns
+    q_cmd[slot, 0] = cmd.thrust_n
+    for i in range(3):
+        q_cmd[slot, 1 + i] = cmd.torque_nm[i]
+    for i in range(9):
+        q_cmd[slot, 4 + i] = cmd.rotation_desired[i]
+    return qt + 1
+
+
+@_njit
+def _sent_mix(cmd, loop_on, has_mix, last_mix, cs, actual):
+    """What the runner records for a queued command: its mix, or the autopilot's last."""
+    if loop_on and has_mix:
+        return last_mix
+    return _mix(cmd.thrust_n, cmd.torque_nm, cs.mixer_inv, cs.mixer_rows, actual, cs.sq_min,
+                cs.sq_max)
+
+
+@_njit
+def _send(thrust, torque, r_d, loop_on, applied_w, sp_r, sp_f, has_sp, has_mix, last_mix, cs,
+          actual, tilt_max, thrust_kind, hover_throttle, max_thrust, f32):
+    """The runner's apply of a command: (applied rotor speeds [rad/s], setpoint R, f, set, mix).
 
     Without the attitude loop the command's wrench goes to the rotors through the mixer;
     with it, the command becomes the autopilot's setpoint and the rotors keep what its last
     period made them do.
     """
-    mix = _mix(cmd.thrust_n, cmd.torque_nm, cs.mixer_inv, cs.mixer_rows, actual, cs.sq_min,
-               cs.sq_max)
+    mix = _mix(thrust, torque, cs.mixer_inv, cs.mixer_rows, actual, cs.sq_min, cs.sq_max)
     if not loop_on:
         return (mix[0], mix[1], mix[2], mix[3]), sp_r, sp_f, has_sp, mix
-    sp_r, sp_f, has_sp = _setpoint(cmd.rotation_desired, cmd.thrust_n, tilt_max, thrust_kind,
-                                   cs.hover_n, hover_throttle, max_thrust)
+    sp_r, sp_f, has_sp = _setpoint(r_d, thrust, tilt_max, thrust_kind, cs.hover_n,
+                                   hover_throttle, max_thrust, f32)
     return applied_w, sp_r, sp_f, has_sp, last_mix if has_mix else mix
 
 
 @_njit
-def _setpoint(r_d, thrust, tilt_max, kind, hover_n, hover_throttle, max_thrust):
+def _setpoint(r_d, thrust, tilt_max, kind, hover_n, hover_throttle, max_thrust, f32):
     """The attitude target a command becomes: (R_sp, thrust [N], True).
 
     R_sp is R_d tilt-clamped, the thrust clamped to [0, f_max] and sent through the thrust
-    model both ways.
+    model both ways (through MAVLink's float32 fields with ``f32``).
     """
     f = min(max(thrust, 0.0), max_thrust)
-    f = autopilot.thrust_newtons(kind, hover_n, hover_throttle, max_thrust,
-                                 autopilot.thrust_normalise(kind, hover_n, hover_throttle,
-                                                            max_thrust, f))
-    return autopilot.limit_tilt(r_d, tilt_max), f, True
+    u = autopilot.thrust_normalise(kind, hover_n, hover_throttle, max_thrust, f)
+    r_sp = autopilot.limit_tilt(r_d, tilt_max)
+    if f32:
+        r_sp, u = autopilot.float32_setpoint(r_sp, u)
+    return r_sp, autopilot.thrust_newtons(kind, hover_n, hover_throttle, max_thrust, u), True
 
 
 @_njit

@@ -24,7 +24,7 @@ from fts_aerial.core.params import Fields, ParamsError
 from fts_aerial.core.vec3 import Mat3, Vec3
 
 __all__ = ['AutopilotGains', 'AttitudeRateController', 'AttitudeLoop', 'DIRECT_CHAIN',
-           'THRUST_HOVER',
+           'THRUST_HOVER', 'LinkModel', 'link_from_fields', 'float32_setpoint', 'to_float32',
            'THRUST_QUADRATIC', 'thrust_normalise', 'thrust_newtons', 'limit_tilt',
            'rate_loop_torque', 'attitude_loop_from_fields']
 
@@ -169,6 +169,58 @@ class AttitudeLoop:
         return (f'px4: attitude and rate loops at {self.rate_hz:g} Hz, tilt limit '
                 f'{math.degrees(self.tilt_max_rad):g} deg, {model} thrust model '
                 f'(hover throttle {self.hover_throttle:g})')
+
+
+@dataclass(frozen=True)
+class LinkModel:
+    """The transport from the controller to the vehicle (a scenario's ``link``).
+
+    ``command_latency_s``: a command reaches the rotors (or the autopilot) this long after the
+    state it was computed from was delivered: the DDS hop, the controller's compute and the
+    MAVLink link's delay together [s]. ``float32``: the setpoint crosses MAVLink in
+    SET_ATTITUDE_TARGET's float32 fields (the quaternion, the normalised thrust; with
+    ``attitude_loop``).
+    """
+
+    command_latency_s: float = 0.0
+    float32: bool = False
+
+    @property
+    def command_latency_ns(self) -> int:
+        """The command latency [ns]."""
+        return int(round(self.command_latency_s * 1e9))
+
+
+def link_from_fields(f: Fields) -> LinkModel:
+    """``scenario.link: {command_latency_s, float32}`` (each optional: none, false)."""
+    latency = f.number('command_latency_s', minimum=0.0, maximum=0.5) \
+        if f.has('command_latency_s') else 0.0
+    f32 = False
+    if f.has('float32'):
+        raw = f.raw('float32')
+        if not isinstance(raw, bool):
+            raise ParamsError(f.source, f.key('float32'), f'expected true or false, got {raw!r}')
+        f32 = raw
+    f.finish()
+    return LinkModel(latency, f32)
+
+
+@jitable
+def to_float32(x: float) -> float:
+    """``x`` rounded to the nearest float32 (a MAVLink float field)."""
+    return float(np.float32(x))
+
+
+@jitable
+def float32_setpoint(r_sp: Mat3, thrust_normalised: float) -> tuple[Mat3, float]:
+    """(R_sp, u) as they arrive through SET_ATTITUDE_TARGET's float32 fields.
+
+    The quaternion of R_sp rounded to float32 and renormalised by the receiver, u rounded.
+    """
+    q = vec3.rot_to_quat(r_sp)
+    w, x, y, z = to_float32(q[0]), to_float32(q[1]), to_float32(q[2]), to_float32(q[3])
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    return vec3.quat_to_rot((w / n, x / n, y / n, z / n)), to_float32(thrust_normalised)
 
 
 #: the chain of a scenario without ``attitude_loop``

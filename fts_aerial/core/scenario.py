@@ -17,7 +17,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from fts_aerial.core.autopilot import AttitudeLoop, attitude_loop_from_fields
+from fts_aerial.core.autopilot import (AttitudeLoop, LinkModel, attitude_loop_from_fields,
+                                       link_from_fields)
 from fts_aerial.core.damage import Mixer
 from fts_aerial.core.effects import RotorWorld, WorldEffects, effects_from_fields
 from fts_aerial.core.estimator import EstimatorParams, estimator_params_from_mapping
@@ -86,6 +87,8 @@ class Scenario:
     #: campaign's vehicle spread; and its centre of mass's offset (x, y) [m] body
     true_vehicle: VehicleParams | None = None
     com_offset_m: tuple[float, float] = (0.0, 0.0)
+    #: the transport from the controller to the vehicle offline (live: the real one)
+    link: LinkModel = LinkModel()
 
     @property
     def plant_vehicle(self) -> VehicleParams:
@@ -155,7 +158,7 @@ class WorldSpec:
 
 #: keys of the ``scenario`` mapping that name the flight rather than the world
 FLIGHT_KEYS = ('name', 'vehicle_file', 'gains_file', 'estimator_file', 'controller_file',
-               'duration_s', 'goal_m', 'attitude_loop', 'sortie')
+               'duration_s', 'goal_m', 'attitude_loop', 'sortie', 'link')
 
 
 def world_from_fields(f: Fields, vehicle: VehicleParams | None = None) -> WorldSpec:
@@ -338,6 +341,7 @@ def load_scenario(name_or_path: str | Path, overlays: Sequence[str | Path] = ())
         else find_params_file('controller.yaml')
     settings = controller_settings(controller_file, overlays)
     loop = attitude_loop_from_fields(f.sub('attitude_loop')) if f.has('attitude_loop') else None
+    link = link_from_fields(f.sub('link')) if f.has('link') else LinkModel()
     sortie = sortie_from_fields(f.sub('sortie')) if f.has('sortie') else None
     scenario = Scenario(
         name=f.string('name'), source=source, vehicle=vehicle, gains=gains, duration_s=duration,
@@ -352,7 +356,7 @@ def load_scenario(name_or_path: str | Path, overlays: Sequence[str | Path] = ())
         flight=None if sortie is None else _sortie_flight(controller_file, overlays, sortie,
                                                           vehicle.cable_length_m),
         path=str(path), effects=world.effects, imu=world.imu, true_vehicle=world.true_vehicle,
-        com_offset_m=world.com_offset_m)
+        com_offset_m=world.com_offset_m, link=link)
     try:
         world.plant(vehicle)
     except ValueError as exc:

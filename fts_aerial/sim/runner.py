@@ -26,8 +26,8 @@ from typing import Callable
 import numpy as np
 
 from fts_aerial.core import vec3
-from fts_aerial.core.autopilot import (AttitudeRateController, limit_tilt, thrust_newtons,
-                                       thrust_normalise)
+from fts_aerial.core.autopilot import (AttitudeRateController, float32_setpoint, limit_tilt,
+                                       thrust_newtons, thrust_normalise)
 from fts_aerial.core.controllers import ControlStep, GeometricController, make_controller
 from fts_aerial.core.damage import Mixer, MixerOutput
 from fts_aerial.core.estimator import Estimator, EstimatorOutput, SwingStatus
@@ -123,7 +123,6 @@ def initial_state(scenario: Scenario) -> PlantState:
 
 def run_closed_loop(scenario: Scenario, controller: str | GeometricController, *,
                     duration_s: float | None = None, keep_mocap: bool = False,
-                    command_latency_s: float = 0.0,
                     progress: Callable[[float], None] | None = None) -> SimLog:
     """Fly ``scenario`` with ``controller`` and return the log.
 
@@ -132,8 +131,6 @@ def run_closed_loop(scenario: Scenario, controller: str | GeometricController, *
         controller: a name (``proposed``, ``pd_ftdo``, ``ec``) or a controller object.
         duration_s: overrides the scenario's duration.
         keep_mocap: also keep every delivered mocap frame (for bag writing).
-        command_latency_s: the command reaches the rotors this long after the state sample it
-            was computed from (the live graph's transport and compute time).
         progress: called now and then with the fraction done.
 
     With ``scenario.stop_box_m`` the run stops early, ``log.diverged`` set, once the vehicle's
@@ -164,7 +161,7 @@ def run_closed_loop(scenario: Scenario, controller: str | GeometricController, *
     sup.set_goal(goal)
     pending: deque[MocapFrame] = deque()  # captured, not yet delivered
     queued: deque[tuple[int, ControlStep]] = deque()  # sent, not yet at the rotors
-    cmd_latency_ns = int(round(command_latency_s * NS))
+    cmd_latency_ns = scenario.link.command_latency_ns  # the transport to the vehicle
     # the rotor speeds [rad/s] held by the zero-order hold (at rest until the first command)
     applied_speeds: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
     est_out: EstimatorOutput | None = None
@@ -227,8 +224,11 @@ def run_closed_loop(scenario: Scenario, controller: str | GeometricController, *
             applied_speeds = tuple(rotor.motor_speeds_rad_s.tolist())
             return rotor
         thrust = min(max(cmd.thrust_n, 0.0), veh.max_thrust_n)
-        setpoint = (limit_tilt(cmd.rotation_desired, loop.tilt_max_rad),
-                    thrust_newtons(*thrust_model, thrust_normalise(*thrust_model, thrust)))
+        r_sp = limit_tilt(cmd.rotation_desired, loop.tilt_max_rad)
+        u = thrust_normalise(*thrust_model, thrust)
+        if scenario.link.float32:  # SET_ATTITUDE_TARGET's fields
+            r_sp, u = float32_setpoint(r_sp, u)
+        setpoint = (r_sp, thrust_newtons(*thrust_model, u))
         return rotors if rotors is not None else mixer.apply(cmd.thrust_n, cmd.torque_nm)
 
     def send(cmd: ControlStep, failsafe: bool) -> None:
