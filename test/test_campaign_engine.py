@@ -351,8 +351,9 @@ def test_summary_table_ii_and_damage_envelope():
     class Campaign:
         def __init__(self, name, runs):
             from types import SimpleNamespace
+            from fts_aerial.core.effects import WorldEffects
             self.name, self.runs = name, runs
-            self.base = SimpleNamespace(attitude_loop=None)
+            self.base = SimpleNamespace(attitude_loop=None, effects=WorldEffects())
 
     def row(case, controller, seed, d1, d2, recovered, e_z=0.01):
         return {'run_id': f'{case}/{controller}/{d1}/{d2}/s{seed}', 'case': case,

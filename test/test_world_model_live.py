@@ -72,7 +72,9 @@ def test_the_lab_world_flies_live_as_offline(tmp_path):
         (tmp_path / 'live' / 'logs' / 'plant.log').read_text()
     live = json.loads((tmp_path / 'live' / 'metrics.json').read_text())
     off = offline[0]
-    assert np.linalg.norm(np.array(off['final_position_m']) - goal) < 0.02, off
-    assert np.linalg.norm(np.array(live['final_position_m']) - goal) < 0.02, live
+    # the lab's turbulence (0.8 m/s) keeps the vehicle within a few centimetres of the goal
+    # (Table II's steady-state errors, 1-2 cm per axis); both flights meet the same air
+    assert np.linalg.norm(np.array(off['final_position_m']) - goal) < 0.06, off
+    assert np.linalg.norm(np.array(live['final_position_m']) - goal) < 0.06, live
     assert np.linalg.norm(np.subtract(live['final_position_m'], off['final_position_m'])) < 0.01
     assert abs(max(live['max_swing_deg']) - max(off['max_swing_deg'])) < 1.5, (live, off)

@@ -91,8 +91,7 @@ def _pack(scenario: Any, controller: str) -> tuple:
     frames = duration_ns // mc.period_ns + 2
     sim = MocapSimulator(mc)
     normals, uniforms = sim.frame_draws(frames)
-    windows = [np.array(w, dtype=np.int64).reshape(-1, 2) for w in
-               (sim.dropouts_ns, sim.occlusions_ns)]
+    windows = [sim.dropouts_ns, sim.occlusions_ns]
     mocap_f = np.array([mc.dropout_probability, mc.orientation_noise_std_rad,
                         mc.position_noise_std_m])
     imu = ImuSimulator(scenario.imu, mc.seed, mc.rate_hz)

@@ -48,7 +48,7 @@ from numba.core import config as numba_config
 from numba.extending import register_jitable
 
 from fts_aerial.core import (autopilot, controllers, damage, effects, estimator, ftdo, jit,
-                             plant, supervisor, vec3, world)
+                             loop, plant, supervisor, vec3, world)
 from fts_aerial.core.jit import JITABLE
 
 __all__ = ['fly_compiled', 'air_filter', 'ROW_FIELDS', 'STATUS_OK', 'STATUS_LEFT_BOX',
@@ -60,8 +60,8 @@ for _fn, _inline in JITABLE:
 del _fn, _inline
 
 # the modules whose functions the kernel calls (imported for their @jitable marks)
-_MODULES = (autopilot, controllers, damage, effects, estimator, ftdo, jit, plant, supervisor,
-            vec3, world)
+_MODULES = (autopilot, controllers, damage, effects, estimator, ftdo, jit, loop, plant,
+            supervisor, vec3, world)
 
 
 def kernel_sources() -> list[Path]:
@@ -120,14 +120,6 @@ _RING = 64  # captured frames not yet delivered, at most (latency / frame period
 def air_filter(coef, x, normals, out):
     """:func:`~fts_aerial.core.effects.dryden_run` compiled (the batch's air samples)."""
     effects.dryden_run(coef, x, normals, out)
-
-
-@_njit
-def _in_windows(t_ns, windows):
-    for i in range(windows.shape[0]):
-        if windows[i, 0] <= t_ns < windows[i, 1]:
-            return True
-    return False
 
 
 @_njit
@@ -247,7 +239,7 @@ def fly_compiled(c, gc, ec, air, imb, batt, y0, w0, e0, duration_ns, stop_box_m,
                                                 vec3.rot_to_quat(rot_true), True)
             em, _ = estimator.estimator_gyro_step(em, t_ns, omega_report)
             # MocapSimulator.capture
-            lost = _in_windows(t_ns, dropouts_ns) or uniforms[frame_k] < dropout_p
+            lost = world.frame_lost(t_ns, dropouts_ns, uniforms[frame_k], dropout_p)
             if lost:
                 frames_lost += 1
             else:
@@ -262,7 +254,7 @@ def fly_compiled(c, gc, ec, air, imb, batt, y0, w0, e0, duration_ns, stop_box_m,
                     ring_payload[slot, i] = payload[i]
                 for i in range(4):
                     ring_quat[slot, i] = quat[i]
-                ring_has_payload[slot] = not _in_windows(t_ns, occlusions_ns)
+                ring_has_payload[slot] = not world.in_windows(t_ns, occlusions_ns)
                 tail += 1
             frame_k += 1
             next_frame += frame_ns
@@ -337,18 +329,12 @@ def fly_compiled(c, gc, ec, air, imb, batt, y0, w0, e0, duration_ns, stop_box_m,
             next_ap += ap_period_ns
         if t_ns >= duration_ns:
             break
-        t_next = min(next_frame, duration_ns)
-        if next_damage < damage_ns.shape[0]:
-            t_next = min(t_next, damage_ns[next_damage])
-        if head < tail:
-            t_next = min(t_next, ring_stamp[head % _RING] + latency_ns)
-        if qh < qt:
-            t_next = min(t_next, q_due[qh % _RING])
-        if has_last_state:
-            t_next = min(t_next, max(next_tick, last_state_ns + stale_ns_int + 1))
-        if loop_on:
-            t_next = min(t_next, next_ap)
-        t_next = max(t_next, t_ns + 1)
+        t_next = loop.next_event_ns(
+            t_ns, duration_ns, next_frame,
+            damage_ns[next_damage] if next_damage < damage_ns.shape[0] else loop.NONE,
+            ring_stamp[head % _RING] + latency_ns if head < tail else loop.NONE,
+            q_due[qh % _RING] if qh < qt else loop.NONE, next_ap if loop_on else loop.NONE,
+            next_tick, last_state_ns + stale_ns_int + 1 if has_last_state else loop.NONE)
         y, w, e, _, _ = effects.world_advance(c, gc, ec, air, imb, batt, y, w, e, applied_w,
                                               actual, t_ns * 1e-9, (t_next - t_ns) * 1e-9)
         if not (_finite(y, 17) and _finite(w, 8)):

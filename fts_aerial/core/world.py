@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import NamedTuple, Sequence
+from typing import Any, NamedTuple, Sequence
 
 import numpy as np
 
@@ -198,8 +198,19 @@ def imu_model_from_fields(f: Fields) -> ImuModel:
     return model
 
 
-def _in_windows(t_ns: int, windows: Sequence[tuple[int, int]]) -> bool:
-    return any(a <= t_ns < b for a, b in windows)
+@jitable
+def in_windows(t_ns: int, windows: Any) -> bool:
+    """Whether ``t_ns`` lies in one of the (start, end) [ns] rows of ``windows`` (k, 2)."""
+    for i in range(windows.shape[0]):
+        if windows[i, 0] <= t_ns < windows[i, 1]:
+            return True
+    return False
+
+
+@jitable
+def frame_lost(t_ns: int, dropouts_ns: Any, uniform: float, dropout_probability: float) -> bool:
+    """Whether the frame captured at ``t_ns`` is lost: in a dropout, or by its uniform draw."""
+    return in_windows(t_ns, dropouts_ns) or uniform < dropout_probability
 
 
 @jitable
@@ -236,10 +247,12 @@ class MocapSimulator:
         self._normals: list[list[float]] = []
         self._uniforms: list[float] = []
         self._next = 0
-        self.dropouts_ns = tuple((int(round(a * NS)), int(round(b * NS)))
-                                 for a, b in model.dropouts_s)
-        self.occlusions_ns = tuple((int(round(a * NS)), int(round(b * NS)))
-                                   for a, b in model.payload_occlusions_s)
+        #: the loss windows (k, 2) [ns]
+        self.dropouts_ns = np.array([(int(round(a * NS)), int(round(b * NS)))
+                                     for a, b in model.dropouts_s], dtype=np.int64).reshape(-1, 2)
+        self.occlusions_ns = np.array([(int(round(a * NS)), int(round(b * NS)))
+                                       for a, b in model.payload_occlusions_s],
+                                      dtype=np.int64).reshape(-1, 2)
         self.frames_lost = 0
 
     def frame_draws(self, frames: int) -> tuple[np.ndarray, np.ndarray]:
@@ -262,7 +275,7 @@ class MocapSimulator:
             self._next = 0
         k = self._next
         self._next += 1
-        lost = _in_windows(t_ns, self.dropouts_ns) or self._uniforms[k] < m.dropout_probability
+        lost = frame_lost(t_ns, self.dropouts_ns, self._uniforms[k], m.dropout_probability)
         if lost:
             self.frames_lost += 1
             return None
@@ -270,7 +283,7 @@ class MocapSimulator:
             vec3.vec(position_m), vec3.mat(rotation), vec3.vec(payload_position_m),
             self._normals[k], m.orientation_noise_std_rad, m.position_noise_std_m)
         return MocapFrame(stamp_ns, np.array(quad), np.array(quat),
-                          None if _in_windows(t_ns, self.occlusions_ns) else np.array(payload))
+                          None if in_windows(t_ns, self.occlusions_ns) else np.array(payload))
 
 
 class DamageSchedule:

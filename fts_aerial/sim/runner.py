@@ -31,6 +31,7 @@ from fts_aerial.core.autopilot import (AttitudeRateController, float32_setpoint,
 from fts_aerial.core.controllers import ControlStep, GeometricController, make_controller
 from fts_aerial.core.damage import Mixer, MixerOutput
 from fts_aerial.core.estimator import Estimator, EstimatorOutput, SwingStatus
+from fts_aerial.core.loop import NONE, next_event_ns
 from fts_aerial.core.flight import (FlightCommand, FlightPhases, SortieAction, SortieSequencer,
                                     cut_thrust_step, supervise_phase)
 from fts_aerial.core.plant import Plant, PlantState
@@ -306,19 +307,13 @@ def run_closed_loop(scenario: Scenario, controller: str | GeometricController, *
             next_autopilot += loop.period_ns
         if t_ns >= duration_ns or not flying:
             break
-        t_next = min(next_frame, duration_ns)
-        if (t_event := damage.next_ns()) is not None:
-            t_next = min(t_next, t_event)
-        if pending:
-            t_next = min(t_next, pending[0].stamp_ns + latency_ns)
-        if queued:
-            t_next = min(t_next, queued[0][0])
-        if loop is not None:
-            t_next = min(t_next, next_autopilot)
-        if last_state_ns is not None:
-            t_next = min(t_next, max(next_tick, last_state_ns + int(
-                sup.params.stale_timeout_s * NS) + 1))
-        t_next = max(t_next, t_ns + 1)
+        t_event = damage.next_ns()
+        t_next = next_event_ns(
+            t_ns, duration_ns, next_frame, NONE if t_event is None else t_event,
+            pending[0].stamp_ns + latency_ns if pending else NONE,
+            queued[0][0] if queued else NONE, next_autopilot if loop is not None else NONE,
+            next_tick, NONE if last_state_ns is None else
+            last_state_ns + int(sup.params.stale_timeout_s * NS) + 1)
         switches = len(plant.transitions)
         world.advance(t_ns * 1e-9, applied_speeds, mixer.actual_rows,  # type: ignore[arg-type]
                       (t_next - t_ns) * 1e-9)
