@@ -141,3 +141,25 @@ def test_bad_logs_get_one_clear_line(tmp_path):
                                '--identify'], cwd=ROOT, capture_output=True, text=True,
                               timeout=120)
         assert proc.returncode == 2 and says in proc.stderr and 'Traceback' not in proc.stderr
+
+
+def test_a_bridge_bag_gives_the_hover_throttle_that_the_bridge_reads(tmp_path):
+    """The sitl/field graph's bag: the hover throttle is --calibrate-thrust's, written where the
+    bridge's strict loader takes it."""
+    from test_thrust_calibration import (BRIDGE_NODE, U_TRUE, VEHICLE, VEHICLE_FILE, _flight,
+                                         _write_bag)
+    from fts_aerial.analysis.identify import identify, overlay_yaml, read_log
+    from fts_aerial.core.node_params import NodeParameters
+    from fts_aerial.nodes.mavlink_bridge import bridge_config
+    bag = tmp_path / 'flight.mcap'
+    _write_bag(bag, _flight())
+    est = _by_key(identify(read_log(bag, VEHICLE)))
+    hover = est['mavlink_bridge.hover_throttle']
+    assert hover.identified and hover.value == pytest.approx(U_TRUE, abs=1e-3)
+    assert hover.low - 1e-9 <= U_TRUE <= hover.high + 1e-9  # an exact synthetic flight
+    assert est['mocap.latency_s'].why_not  # that bag has no mocap: said so
+    out = tmp_path / 'overlay.yaml'
+    out.write_text(overlay_yaml(list(est.values()), str(bag)))
+    cfg = bridge_config(NodeParameters.from_files(
+        BRIDGE_NODE, [VEHICLE_FILE, out], {'url': 'udpout:127.0.0.1:14580'}))
+    assert cfg.thrust.hover_throttle == pytest.approx(hover.value, abs=1e-4)

@@ -541,8 +541,9 @@ def record_from_bag(path: str | Path, vehicle: Any | None) -> FlightRecord:
         present = set(bag.topics())
         topics = [t for t in ('/mocap/quad/pose', '/fts/imu', '/fts/cmd', '/fts/state/odom',
                               '/fts/disturbance/force', '/mocap/payload/pose') if t in present]
-        if '/mocap/quad/pose' not in topics:
-            raise IdentifyError(f'{path}: the bag has no /mocap/quad/pose')
+        if not topics:
+            raise IdentifyError(f'{path}: the bag has none of the topics an identification '
+                                'reads (/mocap/quad/pose, /fts/imu, /fts/cmd, /fts/state/odom)')
         mocap, imu, cmd, odom, force, payload = [], [], [], [], [], []
         for m in bag.messages(topics):
             msg = m.message
@@ -752,7 +753,7 @@ def overlay_yaml(estimates: Sequence[Estimate], source: str) -> str:
                 lines.append(f'        {name}: {{{inner}}}')
             else:
                 lines.append(f'        {name}: {value!r}')
-    if bridge:
-        lines += ['/fts/mavlink_bridge:', '  ros__parameters:']
+    if bridge:  # the hover model's throttle (docs/calibration.md)
+        lines += ['/fts/mavlink_bridge:', '  ros__parameters:', '    thrust_model: hover']
         lines += [f'    {k}: {v!r}' for k, v in bridge.items()]
     return '\n'.join(lines) + '\n'
