@@ -364,8 +364,14 @@ def test_the_gyro_has_its_noise_density_and_walking_bias():
             walk.measure((0.0, 0.0, 0.0))
         ends.append(walk.bias)
     assert np.std(ends) == pytest.approx(0.01 * math.sqrt(100 / rate), rel=0.1)
+    # the autopilot reads the same gyro at its own rate: the density over sqrt(its period)
+    ap = ImuSimulator(ImuModel(0.001, 0.0, 0.0), seed=6, rate_hz=rate)
+    reads = np.array([ap.autopilot_rate((0.0, 0.0, 0.0), 0.002) for _ in range(20000)])
+    assert reads.std(axis=0) == pytest.approx([0.001 / math.sqrt(0.002)] * 3, rel=0.03)
     # no model: exact
     assert ImuSimulator(None, 0, rate).measure((0.1, 0.2, 0.3))[0].tolist() == [0.1, 0.2, 0.3]
+    assert ImuSimulator(None, 0, rate).autopilot_rate((0.1, 0.2, 0.3), 0.002).tolist() == \
+        [0.1, 0.2, 0.3]
     # the accelerometer: white noise of its density on the specific force
     acc = ImuSimulator(ImuModel(0.0, 0.0, 0.0, 0.004), seed=5, rate_hz=rate)
     forces = np.array([acc.measure((0.0, 0.0, 0.0), (0.0, 0.0, 9.8))[1] for _ in range(20000)])

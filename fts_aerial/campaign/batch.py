@@ -14,6 +14,7 @@ takes the cache's lock and compiles, the others wait for it and load what it wro
 from __future__ import annotations
 
 import fcntl
+import math
 import time
 from typing import Any, Sequence
 
@@ -95,10 +96,15 @@ def _pack(scenario: Any, controller: str) -> tuple:
     mocap_f = np.array([mc.dropout_probability, mc.orientation_noise_std_rad,
                         mc.position_noise_std_m])
     imu = ImuSimulator(scenario.imu, mc.seed, mc.rate_hz)
+    loop = scenario.attitude_loop
+    ap_std = 0.0 if scenario.imu is None or loop is None else \
+        scenario.imu.gyro_noise_density / math.sqrt(loop.period_ns * 1e-9)
     imu_f = np.array([0.0 if scenario.imu is None else 1.0, imu.white_std, imu.walk_std,
-                      *imu.bias])
-    imu_rows = imu.draws(frames) if scenario.imu is not None else np.zeros((1, 6))
-    loop, ap = scenario.attitude_loop, AutopilotGains()
+                      *imu.bias, ap_std])
+    imu_rows = imu.draws(frames) if scenario.imu is not None else np.zeros((1, 9))
+    imu_ap_rows = imu.autopilot_draws(duration_ns // loop.period_ns + 2) \
+        if scenario.imu is not None and loop is not None else np.zeros((1, 3))
+    ap = AutopilotGains()
     ap_f = np.zeros(8) if loop is None else np.array([
         1.0, loop.period_ns, loop.tilt_max_rad, loop.thrust_model, loop.hover_throttle,
         veh.max_thrust_n, ap.rate_max_rad_s, ap.integral_max])
@@ -112,7 +118,7 @@ def _pack(scenario: Any, controller: str) -> tuple:
             fx.battery, y0, w0, world.e, duration_ns, box, ctrl.settings,
             supervisor_settings(sup, rate_ns), vec3.vec(scenario.goal_m),
             est_f, damage_ns, damage_rows, mc.period_ns, mc.latency_ns, mocap_f, normals,
-            uniforms, windows[0], windows[1], imu_f, imu_rows, ap_f, ap_v,
+            uniforms, windows[0], windows[1], imu_f, imu_rows, imu_ap_rows, ap_f, ap_v,
             np.array([scenario.link.command_latency_ns, 1.0 if scenario.link.float32 else 0.0]),
             out)
 

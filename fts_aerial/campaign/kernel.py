@@ -135,7 +135,8 @@ def _finite(a, n):
 def fly_compiled(c, gc, ec, air, imb, batt, y0, w0, e0, duration_ns, stop_box_m, cs, ss, goal,
                  est_f,
                  damage_ns, damage_rows, frame_ns, latency_ns, mocap_f, normals, uniforms,
-                 dropouts_ns, occlusions_ns, imu_f, imu_rows, ap_f, ap_v, link_f, out):
+                 dropouts_ns, occlusions_ns, imu_f, imu_rows, imu_ap_rows, ap_f, ap_v, link_f,
+                 out):
     """Fly one run; returns (rows recorded into ``out``, status, frames lost).
 
     Arguments (all SI, frames as in the runner; packed by :mod:`fts_aerial.campaign.batch`):
@@ -152,8 +153,9 @@ def fly_compiled(c, gc, ec, air, imb, batt, y0, w0, e0, duration_ns, stop_box_m,
     damage instants [ns] and the actual mixer rows after each; the mocap grid and latency
     [ns], ``mocap_f`` (dropout probability, orientation and position noise std), the frames'
     draws, the dropout and occlusion windows [ns]; ``imu_f`` (gyro noise on, its white and
-    walk std per report, the turn-on bias (3)) and its rows of draws
-    (:class:`~fts_aerial.core.world.ImuSimulator`); ``ap_f`` (attitude loop on, its period
+    walk std per report, the turn-on bias (3), the autopilot's read's std) and its rows of
+    draws, the reports' and the autopilot's (:class:`~fts_aerial.core.world.ImuSimulator`);
+    ``ap_f`` (attitude loop on, its period
     [ns], tilt clamp [rad], thrust model kind, hover throttle, f_max [N], rate clamp,
     integral clamp) and ``ap_v`` (K_att, K_p, K_i, K_d) of the attitude loop; ``link_f``
     (command latency [ns], float32 setpoint on) of the scenario's ``link``; ``out``
@@ -177,6 +179,7 @@ def fly_compiled(c, gc, ec, air, imb, batt, y0, w0, e0, duration_ns, stop_box_m,
     ap_kd = (ap_v[3, 0], ap_v[3, 1], ap_v[3, 2])
     start = (y0[0], y0[1], y0[2])
     imu_on, gyro_bias = imu_f[0] > 0.5, (imu_f[3], imu_f[4], imu_f[5])
+    ap_k = 0  # the autopilot's reads of the gyro so far
     cmd_lat_ns, f32 = int(link_f[0]), link_f[1] > 0.5
     # commands sent, not yet at the rotors (the runner's queue): due [ns], f, tau, R_d
     q_due = np.zeros(_RING, np.int64)
@@ -316,11 +319,16 @@ def fly_compiled(c, gc, ec, air, imb, batt, y0, w0, e0, duration_ns, stop_box_m,
                 c_[0], (c_[1], c_[2], c_[3]), r_d, loop_on, applied_w, sp_r, sp_f, has_sp,
                 has_mix, last_mix, cs, actual, tilt_max, thrust_kind, hover_throttle,
                 max_thrust, f32)
-        if loop_on and t_ns >= next_ap:  # one period of the autopilot, on the true state
+        if loop_on and t_ns >= next_ap:  # one period of the autopilot, on the true attitude
             if has_sp:
+                omega_ap = (y[14], y[15], y[16])
+                if imu_on:  # ImuSimulator.autopilot_rate: its own read of the gyro
+                    omega_ap = world.autopilot_gyro(omega_ap, gyro_bias, imu_ap_rows[ap_k],
+                                                    imu_f[6])
+                    ap_k += 1
                 tau_ap, ap_int, ap_e_prev = autopilot.rate_loop_torque(
                     j, k_att, ap_kp, ap_ki, ap_kd, ap_rate_max, ap_i_max,
-                    vec3.quat_to_rot((y[10], y[11], y[12], y[13])), (y[14], y[15], y[16]), sp_r,
+                    vec3.quat_to_rot((y[10], y[11], y[12], y[13])), omega_ap, sp_r,
                     zero3, ap_int, ap_e_prev, ap_has_prev, ap_period_ns * 1e-9)
                 ap_has_prev = True
                 last_mix, has_mix = _mix(sp_f, tau_ap, inv, nominal, actual, sq_min,

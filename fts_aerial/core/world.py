@@ -143,6 +143,29 @@ class ImuSimulator:
             model.accel_noise_density * math.sqrt(rate_hz)
         self._rows: list[list[float]] = []
         self._next = 0
+        # the autopilot's own reads of the same gyro, one per period (the seed's fifth stream)
+        self._ap_rng = np.random.default_rng(np.random.SeedSequence(seed).spawn(5)[4])
+        self._ap_rows: list[list[float]] = []
+        self._ap_next = 0
+
+    def autopilot_draws(self, periods: int) -> np.ndarray:
+        """The next ``periods`` rows of the autopilot's gyro noise, (periods, 3)."""
+        return self._ap_rng.standard_normal((periods, 3))
+
+    def autopilot_rate(self, omega: Sequence[float], period_s: float) -> np.ndarray:
+        """The body rate [rad/s] the autopilot's rate loop reads in its next period.
+
+        The same gyro as the reports (their bias) with the white noise of the loop's rate,
+        sigma_d / sqrt(period); exact without a model.
+        """
+        if self.model is None:
+            return np.asarray(omega, dtype=float)
+        if self._ap_next >= len(self._ap_rows):
+            self._ap_rows, self._ap_next = self.autopilot_draws(DRAW_BLOCK).tolist(), 0
+        row = self._ap_rows[self._ap_next]
+        self._ap_next += 1
+        return np.array(autopilot_gyro(vec3.vec(omega), self.bias, row,
+                                       self.model.gyro_noise_density / math.sqrt(period_s)))
 
     def draws(self, reports: int) -> np.ndarray:
         """The next ``reports`` rows of standard normals, (reports, 9)."""
@@ -177,6 +200,14 @@ def imu_gyro(omega: vec3.Vec3, bias: vec3.Vec3, normals: Sequence[float], white_
            omega[2] + bias[2] + white_std * normals[2])
     return out, (bias[0] + walk_std * normals[3], bias[1] + walk_std * normals[4],
                  bias[2] + walk_std * normals[5])
+
+
+@jitable
+def autopilot_gyro(omega: vec3.Vec3, bias: vec3.Vec3, normals: Sequence[float], std: float
+                   ) -> vec3.Vec3:
+    """The autopilot's read of the gyro: omega + b + std n [rad/s]."""
+    return (omega[0] + bias[0] + std * normals[0], omega[1] + bias[1] + std * normals[1],
+            omega[2] + bias[2] + std * normals[2])
 
 
 def imu_model_from_fields(f: Fields) -> ImuModel:

@@ -302,7 +302,9 @@ class PlantNode(Node):
             thrust = sp.thrust_n
         if not self.px4.armed:
             thrust = 0.0
-        tau = self.autopilot.torque(st.rotation, st.angular_velocity, r_sp, w_ff, dt)
+        omega = st.angular_velocity if self._start_ns is None else \
+            self.imu.autopilot_rate(st.angular_velocity, dt)  # its own read of its gyro
+        tau = self.autopilot.torque(st.rotation, omega, r_sp, w_ff, dt)
         self._set_wrench(thrust, tau)
         self._fly(dt)
 

@@ -300,7 +300,8 @@ def run_closed_loop(scenario: Scenario, controller: str | GeometricController, *
         if autopilot is not None and loop is not None and t_ns >= next_autopilot:
             if setpoint is not None:
                 st = plant.state
-                tau = autopilot.torque(st.rotation, st.angular_velocity, vec3.matrix(setpoint[0]),
+                omega_ap = imu.autopilot_rate(st.angular_velocity, loop.period_ns * 1e-9)
+                tau = autopilot.torque(st.rotation, omega_ap, vec3.matrix(setpoint[0]),
                                        np.zeros(3), loop.period_ns * 1e-9)
                 rotors = mixer.apply(setpoint[1], tau)
                 applied_speeds = tuple(rotors.motor_speeds_rad_s.tolist())
