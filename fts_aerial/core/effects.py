@@ -644,7 +644,7 @@ def world_advance(c: tuple[float, ...], gc: tuple[float, ...], ec: tuple[float, 
     (ground effect on the thrust), the drags and the imbalance, then one
     :func:`hybrid_advance` substep with that input held.
     """
-    if ec[0] < 0.5:
+    if ec[EC_ON] < 0.5:
         s1, s2, s3, s4 = (speeds[0] * speeds[0], speeds[1] * speeds[1], speeds[2] * speeds[2],
                           speeds[3] * speeds[3])
         f, t1, t2, t3 = mixer_wrench(rows, s1, s2, s3, s4)
@@ -655,17 +655,17 @@ def world_advance(c: tuple[float, ...], gc: tuple[float, ...], ec: tuple[float, 
     n = max(1, math.ceil(dt / MAX_SUBSTEP_S - 1e-9))
     h = dt / n
     events = 0
-    arm = ec[15]
+    arm = ec[EC_ARM]
     u = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     for k in range(n):
         t = t_s + k * h
-        scale = battery_scale(batt, t) if ec[12] > 0.5 else 1.0
+        scale = battery_scale(batt, t) if ec[EC_BATTERY] > 0.5 else 1.0
         w_old = (e[0], e[1], e[2], e[3])
-        if ec[1] > 0.5:
-            w_new = (motor_lag(e[0], scale * speeds[0], ec[2], ec[3], h),
-                     motor_lag(e[1], scale * speeds[1], ec[2], ec[3], h),
-                     motor_lag(e[2], scale * speeds[2], ec[2], ec[3], h),
-                     motor_lag(e[3], scale * speeds[3], ec[2], ec[3], h))
+        if ec[EC_MOTORS] > 0.5:
+            w_new = (motor_lag(e[0], scale * speeds[0], ec[EC_TAU_UP], ec[EC_TAU_DOWN], h),
+                     motor_lag(e[1], scale * speeds[1], ec[EC_TAU_UP], ec[EC_TAU_DOWN], h),
+                     motor_lag(e[2], scale * speeds[2], ec[EC_TAU_UP], ec[EC_TAU_DOWN], h),
+                     motor_lag(e[3], scale * speeds[3], ec[EC_TAU_UP], ec[EC_TAU_DOWN], h))
         else:
             w_new = (scale * speeds[0], scale * speeds[1], scale * speeds[2], scale * speeds[3])
         u, ph = _effects_input(c, ec, air, imb, y, w, e, w_old, w_new, rows, arm, t, h)
@@ -729,7 +729,8 @@ def _effects_input(c: tuple[float, ...], ec: tuple[float, ...], air: Any, imb: A
     r20 = 2.0 * (qx * qz - qw * qy)
     r21 = 2.0 * (qy * qz + qw * qx)
     r22 = 1.0 - 2.0 * (qx * qx + qy * qy)
-    wind = air_velocity(air, ec[14], t + 0.5 * h) if ec[13] > 0.5 else (0.0, 0.0, 0.0)
+    wind = air_velocity(air, ec[EC_AIR_PERIOD], t + 0.5 * h) if ec[EC_AIR] > 0.5 else \
+        (0.0, 0.0, 0.0)
     vrx, vry, vrz = y[3] - wind[0], y[4] - wind[1], y[5] - wind[2]
     # body-frame air-relative velocity of the centre of mass
     bx = r00 * vrx + r10 * vry + r20 * vrz
@@ -750,14 +751,14 @@ def _effects_input(c: tuple[float, ...], ec: tuple[float, ...], air: Any, imb: A
     fdx = r00 * fbx + r01 * fby + r02 * fbz
     fdy = r10 * fbx + r11 * fby + r12 * fbz
     fdz = r20 * fbx + r21 * fby + r22 * fbz
-    kb = ec[6]
+    kb = ec[EC_K_BODY]
     if kb > 0.0:
         vr = math.sqrt(vrx * vrx + vry * vry + vrz * vrz)
         fdx -= kb * vr * vrx
         fdy -= kb * vr * vry
         fdz -= kb * vr * vrz
     fpx, fpy, fpz = 0.0, 0.0, 0.0
-    kp = ec[7]
+    kp = ec[EC_K_PAYLOAD]
     if kp > 0.0:
         vp = payload_state(c, y, w)[1]
         ux, uy, uz = vp[0] - wind[0], vp[1] - wind[1], vp[2] - wind[2]
@@ -785,17 +786,18 @@ def _rotor_input(i: int, ec: tuple[float, ...], imb: Any, rows: tuple[float, ...
     sq = wm * wm
     px, py = ROTOR_POSITIONS_UNIT[i][0] * arm, ROTOR_POSITIONS_UNIT[i][1] * arm
     ratio = 1.0
-    if ec[8] > 0.5:  # the hub's height above the floor
-        ratio = ground_effect_ratio(ec[9], y[2] + r20 * px + r21 * py - ec[10])
+    if ec[EC_GROUND_EFFECT] > 0.5:  # the hub's height above the floor
+        ratio = ground_effect_ratio(ec[EC_ROTOR_RADIUS],
+                                    y[2] + r20 * px + r21 * py - ec[EC_FLOOR_Z])
     hx = v[0] - y[16] * py
     hy = v[1] + y[16] * px
     hz = v[2] + y[14] * py - y[15] * px
-    kr = ec[4] * abs(wm)
+    kr = ec[EC_K_ROTOR] * abs(wm)
     fx, fy = -kr * hx, -kr * hy
-    fz = -ec[16] * abs(wm) * hz
-    km = ec[5] * abs(wm)
+    fz = -ec[EC_K_AXIAL] * abs(wm) * hz
+    km = ec[EC_K_ROLL] * abs(wm)
     dphi = ROTOR_SPIN[i] * wm * h
-    if ec[11] > 0.5 and imb[i, 2] > 0.5 and t >= imb[i, 1] and abs(dphi) > 1e-12:
+    if ec[EC_IMBALANCE] > 0.5 and imb[i, 2] > 0.5 and t >= imb[i, 1] and abs(dphi) > 1e-12:
         amp = imb[i, 0] * sq
         fx += amp * (math.sin(phase + dphi) - math.sin(phase)) / dphi
         fy += amp * (math.cos(phase) - math.cos(phase + dphi)) / dphi
