@@ -84,9 +84,9 @@ class FlightRecord:
     Mocap frames: capture stamps and receive (log) times, positions (world ENU, m) and
     quaternions (w, x, y, z); the IMU: stamps, body rates (FLU, rad/s), specific force (FLU,
     m/s^2, or None); commanded thrust [N, or PX4's normalised thrust for a .ulg]
-    with the time it was applied; the estimator's velocity; the FTDO's force estimate
-    (world, N); PX4's normalised thrust setpoint and own hover estimate (.ulg); windows
-    (start, end) [ns] where the vehicle rests on the floor.
+    with the time it was applied; the estimator's velocity (world, m/s); the payload's mocap
+    positions; the vehicle file's masses; PX4's hover samples and own hover estimate (.ulg);
+    windows (start, end) [ns] where the vehicle rests on the floor.
     """
 
     source: str
@@ -106,8 +106,6 @@ class FlightRecord:
     thrust_cmd: np.ndarray = field(default_factory=lambda: np.zeros(0))
     odom_ns: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     velocity_m_s: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
-    force_ns: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
-    force_hat_n: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     rest_windows_ns: list[tuple[int, int]] = field(default_factory=list)
     hover_throttle_px4: float | None = None
     hover_samples: np.ndarray | None = None  # PX4's normalised thrust in hover (.ulg)
@@ -522,6 +520,12 @@ def _rest_windows(t_ns: np.ndarray, position: np.ndarray, before_ns: int | None
     return out
 
 
+def _stamped(rows: list[tuple]) -> tuple[np.ndarray, np.ndarray]:
+    """(stamps [ns], values) of (stamp, value, ...) rows."""
+    return (np.array([r[0] for r in rows], dtype=np.int64),
+            np.array([r[1] for r in rows], dtype=float))
+
+
 def record_from_bag(path: str | Path, vehicle: Any | None) -> FlightRecord:
     """A field bag's record (mocap, IMU, commands, the estimator's odometry, the FTDO).
 
@@ -531,7 +535,7 @@ def record_from_bag(path: str | Path, vehicle: Any | None) -> FlightRecord:
     from fts_aerial.bag.errors import BagError
     from fts_aerial.bag.reader import BagReader
     from msg_adapters.ros import (imu_acceleration_from_msg, imu_from_msg, odom_from_msg,
-                                  pose_from_msg, vector3_from_msg)
+                                  pose_from_msg)
     path = str(path)
     try:
         reader = BagReader(path)
@@ -540,11 +544,11 @@ def record_from_bag(path: str | Path, vehicle: Any | None) -> FlightRecord:
     with reader as bag:
         present = set(bag.topics())
         topics = [t for t in ('/mocap/quad/pose', '/fts/imu', '/fts/cmd', '/fts/state/odom',
-                              '/fts/disturbance/force', '/mocap/payload/pose') if t in present]
+                              '/mocap/payload/pose') if t in present]
         if not topics:
             raise IdentifyError(f'{path}: the bag has none of the topics an identification '
                                 'reads (/mocap/quad/pose, /fts/imu, /fts/cmd, /fts/state/odom)')
-        mocap, imu, cmd, odom, force, payload = [], [], [], [], [], []
+        mocap, imu, cmd, odom, payload = [], [], [], [], []
         for m in bag.messages(topics):
             msg = m.message
             if m.topic == '/mocap/quad/pose':
@@ -558,12 +562,9 @@ def record_from_bag(path: str | Path, vehicle: Any | None) -> FlightRecord:
             elif m.topic == '/mocap/payload/pose':
                 stamp, p, _ = pose_from_msg(msg)
                 payload.append((stamp, p))
-            elif m.topic == '/fts/state/odom':
+            else:
                 stamp, state = odom_from_msg(msg)
                 odom.append((stamp, state.velocity))
-            else:
-                stamp, vec, _ = vector3_from_msg(msg)
-                force.append((int(m.log_time_ns), vec))
     rec = FlightRecord(source=path, kind='mcap')
     mocap.sort(key=lambda r: r[0])
     rec.mocap_stamp_ns = np.array([r[0] for r in mocap], dtype=np.int64)
@@ -571,22 +572,15 @@ def record_from_bag(path: str | Path, vehicle: Any | None) -> FlightRecord:
     rec.mocap_position_m = np.array([r[2] for r in mocap], dtype=float).reshape(-1, 3)
     rec.mocap_quaternion = np.array([r[3] for r in mocap], dtype=float).reshape(-1, 4)
     if imu:
-        rec.imu_ns = np.array([r[0] for r in imu], dtype=np.int64)
-        rec.gyro_rad_s = np.array([r[1] for r in imu], dtype=float)
+        rec.imu_ns, rec.gyro_rad_s = _stamped(imu)
         if all(r[2] is not None for r in imu):
             rec.accel_m_s2 = np.array([r[2] for r in imu], dtype=float)
     if cmd:
-        rec.cmd_ns = np.array([r[0] for r in cmd], dtype=np.int64)
-        rec.thrust_cmd = np.array([r[1] for r in cmd], dtype=float)
+        rec.cmd_ns, rec.thrust_cmd = _stamped(cmd)
     if odom:
-        rec.odom_ns = np.array([r[0] for r in odom], dtype=np.int64)
-        rec.velocity_m_s = np.array([r[1] for r in odom], dtype=float)
+        rec.odom_ns, rec.velocity_m_s = _stamped(odom)
     if payload:
-        rec.payload_ns = np.array([r[0] for r in payload], dtype=np.int64)
-        rec.payload_position_m = np.array([r[1] for r in payload], dtype=float)
-    if force:
-        rec.force_ns = np.array([r[0] for r in force], dtype=np.int64)
-        rec.force_hat_n = np.array([r[1] for r in force], dtype=float)
+        rec.payload_ns, rec.payload_position_m = _stamped(payload)
     lift = None  # the first command that could lift the vehicle: half the flight's thrust
     if len(rec.cmd_ns):
         strong = rec.cmd_ns[rec.thrust_cmd > 0.5 * float(np.median(rec.thrust_cmd))]

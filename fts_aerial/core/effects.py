@@ -40,6 +40,7 @@ from typing import Any
 
 import numpy as np
 
+from fts_aerial.core import vec3
 from fts_aerial.core.jit import jitable
 from fts_aerial.core.params import Fields, ParamsError, VehicleParams
 from fts_aerial.core.plant import (GroundParams, MAX_SUBSTEP_S, Plant, hybrid_advance,
@@ -697,15 +698,7 @@ def specific_force(c: tuple[float, ...], y: tuple[float, ...], w: tuple[float, .
         az = (f * (1.0 - 2.0 * (qx * qx + qy * qy)) + u[6]) / big_m - g
     az += g
     # R^T a
-    r00 = 1.0 - 2.0 * (qy * qy + qz * qz)
-    r01 = 2.0 * (qx * qy - qw * qz)
-    r02 = 2.0 * (qx * qz + qw * qy)
-    r10 = 2.0 * (qx * qy + qw * qz)
-    r11 = 1.0 - 2.0 * (qx * qx + qz * qz)
-    r12 = 2.0 * (qy * qz - qw * qx)
-    r20 = 2.0 * (qx * qz - qw * qy)
-    r21 = 2.0 * (qy * qz + qw * qx)
-    r22 = 1.0 - 2.0 * (qx * qx + qy * qy)
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = vec3.quat_to_rot((qw, qx, qy, qz))
     return (r00 * ax + r10 * ay + r20 * az, r01 * ax + r11 * ay + r21 * az,
             r02 * ax + r12 * ay + r22 * az)
 
@@ -720,15 +713,7 @@ def _effects_input(c: tuple[float, ...], ec: tuple[float, ...], air: Any, imb: A
     """The plant's input u (:func:`plant_deriv`) over one substep and the rotors' new phases."""
     qw, qx, qy, qz = y[10], y[11], y[12], y[13]
     # R (body -> world), row by row
-    r00 = 1.0 - 2.0 * (qy * qy + qz * qz)
-    r01 = 2.0 * (qx * qy - qw * qz)
-    r02 = 2.0 * (qx * qz + qw * qy)
-    r10 = 2.0 * (qx * qy + qw * qz)
-    r11 = 1.0 - 2.0 * (qx * qx + qz * qz)
-    r12 = 2.0 * (qy * qz - qw * qx)
-    r20 = 2.0 * (qx * qz - qw * qy)
-    r21 = 2.0 * (qy * qz + qw * qx)
-    r22 = 1.0 - 2.0 * (qx * qx + qy * qy)
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = vec3.quat_to_rot((qw, qx, qy, qz))
     wind = air_velocity(air, ec[EC_AIR_PERIOD], t + 0.5 * h) if ec[EC_AIR] > 0.5 else \
         (0.0, 0.0, 0.0)
     vrx, vry, vrz = y[3] - wind[0], y[4] - wind[1], y[5] - wind[2]
