@@ -527,7 +527,7 @@ def _stamped(rows: list[tuple]) -> tuple[np.ndarray, np.ndarray]:
 
 
 def record_from_bag(path: str | Path, vehicle: Any | None) -> FlightRecord:
-    """A field bag's record (mocap, IMU, commands, the estimator's odometry, the FTDO).
+    """A field bag's record (mocap, IMU, commands, the estimator's odometry).
 
     Never the simulator's truth topics. ``vehicle``: the vehicle file's parameters (the rotor
     speeds at hover, for the drag), or None.
