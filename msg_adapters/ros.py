@@ -336,16 +336,13 @@ def imu_msg(stamp_ns: int, angular_velocity_rad_s: Sequence[float],
     msg.header.stamp = ns_to_time(stamp_ns)
     msg.header.frame_id = BODY_FRAME
     msg.angular_velocity = _vector3(angular_velocity_rad_s)
+    unknown = [-1.0] + [0.0] * 8  # sensor_msgs/Imu: covariance[0] = -1 -> field unknown
     if linear_acceleration_m_s2 is None:
-        acc_cov = [0.0] * 9
-        acc_cov[0] = -1.0
-        msg.linear_acceleration_covariance = acc_cov
+        msg.linear_acceleration_covariance = unknown
     else:
         msg.linear_acceleration = _vector3(linear_acceleration_m_s2)
     if quaternion_wxyz is None:
-        cov = [0.0] * 9
-        cov[0] = -1.0
-        msg.orientation_covariance = cov
+        msg.orientation_covariance = list(unknown)
     else:
         msg.orientation = _quat_msg_from_wxyz(quaternion_wxyz)
     return msg

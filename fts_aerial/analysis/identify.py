@@ -206,7 +206,6 @@ def estimate_mocap_noise(rec: FlightRecord) -> list[Estimate]:
     p = rec.mocap_position_m
     d2 = p[k + 2] - 2.0 * p[k + 1] + p[k]
     pos.value, pos.low, pos.high = _robust_sigma(d2, rng)
-    motion = float(np.median(np.abs(d2))) if pos.value == 0.0 else 0.0
     pos.quality = f'{len(k)} second differences at {1.0 / period:.0f} Hz'
     q = rec.mocap_quaternion
     r1 = _rotvec_of_quats(_quat_rel(q[k], q[k + 1]))
@@ -217,7 +216,6 @@ def estimate_mocap_noise(rec: FlightRecord) -> list[Estimate]:
     for est in (pos, rot):
         if est.value is not None and est.value < floor:
             est.quality += f'; below {floor:g}: the frames carry no noise this log resolves'
-    del motion
     return [pos, rot]
 
 

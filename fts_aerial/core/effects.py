@@ -518,10 +518,6 @@ class EffectsPack:
     battery: np.ndarray  # (K, 2): time [s], V(t)/V(0)
     air: AirField
 
-    def air_samples(self, t_end_s: float) -> np.ndarray:
-        """The air's samples covering [0, t_end_s]."""
-        return self.air.cover(t_end_s)
-
 
 #: indices of ``ec``
 EC_ON, EC_MOTORS, EC_TAU_UP, EC_TAU_DOWN, EC_K_ROTOR, EC_K_ROLL, EC_K_BODY, EC_K_PAYLOAD, \
