@@ -129,6 +129,9 @@ class StatusBoard:
         self.truth = False
         self.phase = ''  # the controller's flight phase, with flight phases on
         self.scheduling: dict[str, str] = {}  # node -> its scheduling policy, as it reports
+        #: the recorder's last report: publishers matched per topic, and how many reports came
+        self.recorder_matched: dict[str, int] = {}
+        self.recorder_reports = 0
 
     @staticmethod
     def _floats(text: str | None) -> list[float] | None:
@@ -159,6 +162,15 @@ class StatusBoard:
                 damage = self._floats(values.get('rotor_damage'))
                 if damage is not None and len(damage) == 4:
                     self.damage = damage
+            elif st.name == '/fts/recorder' and 'matched_publishers' in values:
+                try:
+                    matched = json.loads(values['matched_publishers'])
+                except ValueError:
+                    matched = None
+                if isinstance(matched, dict):
+                    self.recorder_matched = {str(k): int(v) for k, v in matched.items()
+                                             if isinstance(v, int)}
+                    self.recorder_reports += 1
             elif st.name == '/fts/estimator':
                 position = self._floats(values.get('position_m'))
                 if position is not None and not self.truth:
@@ -261,7 +273,12 @@ class Status:
 
         Every subscriber the started nodes need on the main topics must be known to the graph:
         a flight that starts while endpoints are still being matched can lose its first
-        commands or bag them late.
+        commands or bag them late. With a recorder, discovery between two other nodes is not
+        seen from here: the recorder reports, per topic, the publishers matched to its
+        subscription, and the flight waits until a report made after the graph settled shows
+        every publisher of the started nodes matched (a busy machine matched the controller's
+        /fts/disturbance/force to the recorder 0.2 s into a flight: the bag lost the estimate's
+        first samples).
         """
         need = {'/fts/state/odom': int('controller' in nodes) + int('recorder' in nodes),
                 '/mocap/quad/pose': int('estimator' in nodes) + int('recorder' in nodes),
@@ -272,10 +289,36 @@ class Status:
         while time.monotonic() < end and not give_up():
             if all(len(self.node.get_subscriptions_info_by_topic(t)) >= n
                    for t, n in need.items()):
-                self.spin(0.5)  # and a little more for the matching itself
-                return True
+                break
             self.spin(0.1)
+        else:
+            return False
+        if 'recorder' not in nodes:
+            self.spin(0.5)  # a little more for the matching itself
+            return True
+        reports = self.board.recorder_reports
+        while time.monotonic() < end and not give_up():
+            self.spin(0.1)
+            if self.board.recorder_reports <= reports:
+                continue
+            missing = self.unmatched_by_recorder()
+            if not missing:
+                return True
+            reports = self.board.recorder_reports
+        print(f'fts-bringup: warning: the recorder has not matched {self.unmatched_by_recorder()}'
+              ': the bag may lack their first messages', file=sys.stderr, flush=True)
         return False
+
+    def unmatched_by_recorder(self) -> list[str]:
+        """Recorded topics with publishers (not this node) the recorder's last report lacks."""
+        own = self.node.get_name()
+        missing = []
+        for topic, matched in sorted(self.board.recorder_matched.items()):
+            publishers = [i for i in self.node.get_publishers_info_by_topic(topic)
+                          if i.node_name != own]
+            if matched < len(publishers):
+                missing.append(topic)
+        return missing
 
     def set_rotor_damage(self, fractions: Sequence[float], timeout: float = 5.0
                          ) -> tuple[bool, str]:

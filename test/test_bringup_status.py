@@ -37,3 +37,16 @@ def test_unparsable_values_are_ignored():
         ('/fts/controller', 0, 'x', {'cmd_rate_hz': 'fast'})]))
     assert status.position is None and status.max_swing_deg == 0.0
     assert 'error    nan m' in status.line(1.0)
+
+
+def test_the_recorders_matched_publishers_are_counted_per_report():
+    status = StatusBoard([0.0, 0.0, 1.0])
+    status.update(diagnostics_msg(0, [
+        ('/fts/recorder', 0, 'recording 2 topics',
+         {'matched_publishers': '{"/fts/cmd": 1, "/sim/truth/odom": 0}'})]))
+    assert status.recorder_matched == {'/fts/cmd': 1, '/sim/truth/odom': 0}
+    assert status.recorder_reports == 1
+    # a report that cannot be read changes nothing
+    status.update(diagnostics_msg(0, [
+        ('/fts/recorder', 0, 'recording 2 topics', {'matched_publishers': '{oops'})]))
+    assert status.recorder_reports == 1 and status.recorder_matched['/fts/cmd'] == 1

@@ -44,6 +44,14 @@ def test_live_graph_agrees_with_the_offline_simulator(tmp_path):
     assert run.wait(timeout=120) == 0, run.output()
     live = json.loads((tmp_path / 'live' / 'metrics.json').read_text())
     off = offline[0]
+    # the bag holds the estimates from the flight's first frame on (the bringup starts the
+    # flight once the recorder has matched every publisher)
+    first: dict[str, int] = {}
+    with BagReader(tmp_path / 'live' / 'run.mcap') as bag:
+        for m in bag.messages(['/sim/truth/odom', '/fts/disturbance/force',
+                               '/fts/disturbance/torque', '/sim/truth/disturbance/force']):
+            first.setdefault(m.topic, m.log_time_ns)
+    assert len(first) == 4 and max(first.values()) - first['/sim/truth/odom'] < 20_000_000, first
     assert np.linalg.norm(np.subtract(live['final_position_m'], off['final_position_m'])) < 0.01
     controller_log = (tmp_path / 'live' / 'logs' / 'controller.log').read_text()
     tolerance = 1.5 if 'SCHED_FIFO priority' in controller_log else 2.5

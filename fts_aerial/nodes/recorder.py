@@ -193,7 +193,11 @@ class RecorderNode(Node):
             'output': str(self.output), 'topics': len(self._subs),
             'received': sum(self.received.values()),
             'written': sum(self.bag.counts.values()), 'lost': lost,
-            'write_errors': self.write_errors}
+            'write_errors': self.write_errors,
+            # per topic, the publishers matched to this subscription (the bringup starts a
+            # flight only once every publisher it knows of has been matched here)
+            'matched_publishers': json.dumps(
+                {t: sub.get_publisher_count() for t, sub in sorted(self._subs.items())})}
 
     def close(self) -> None:
         """Finalise the bag and report what was recorded."""
