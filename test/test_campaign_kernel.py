@@ -126,10 +126,11 @@ def test_compiled_flight_is_the_runner_log_sample_by_sample(campaigns):
         flight = fly_scenario_compiled(scenario, controller)
         rows = flight.rows
         assert np.array_equal(rows[:, 0].astype(np.int64), log['stamp_ns'])
-        assert np.abs(rows[:, 1:4] - log['position_m']).max() < 1e-9
-        assert np.abs(rows[:, 7:9] - log['swing_rad']).max() < 1e-9
-        assert np.abs(rows[:, 9:13] - log['motor_speeds_rad_s']).max() < 1e-6
-        assert np.abs(rows[:, 13:16] - log['force_hat_n']).max() < 1e-9
+        # the one loop, compiled and interpreted: the same numbers
+        assert np.array_equal(rows[:, 1:4], log['position_m'])
+        assert np.array_equal(rows[:, 7:9], log['swing_rad'])
+        assert np.array_equal(rows[:, 9:13], log['motor_speeds_rad_s'])
+        assert np.array_equal(rows[:, 13:16], log['force_hat_n'])
         assert np.array_equal(rows[:, 25] > 0.5, log['failsafe'])
         assert log['failsafe'].sum() > 0  # the dropout's failsafe commands are there
         assert not flight.diverged and flight.frames_lost > 0
@@ -252,10 +253,10 @@ def test_compiled_flight_in_the_rough_world_is_the_runner_log():
     """Every effect on (motors, drags, wind with a gust and turbulence, ground effect near the
     floor, an imbalance after the cut, battery sag), the gyro's noise and a vehicle as built
     (heavier, stronger rotors, its centre of mass off centre), a 4 ms link: the kernel's rows
-    are the runner's, sample by sample. Then through PX4's attitude loop with the link's float32
-    setpoint: within 1e-6 m, as the loop's equivalence above (the runner's autopilot reads R
-    through so3.quat_to_rot, the kernel through vec3's: equal to 1e-16, which six seconds of
-    closed loop carry to nanometres)."""
+    are the runner's, sample by sample: bit for bit, both fly the one loop of
+    core.closed_loop. Then through PX4's attitude loop with the link's float32 setpoint:
+    within 1e-6 m (compiled and interpreted, the autopilot's maths round differently in the
+    last bit, which six seconds of closed loop carry to nanometres)."""
     from dataclasses import replace
 
     from fts_aerial.campaign.batch import fly_scenario_compiled
@@ -279,15 +280,15 @@ def test_compiled_flight_in_the_rough_world_is_the_runner_log():
                     com_offset_m=(0.0, 0.0))
     px4 = replace(scenario, attitude_loop=AttitudeLoop(),
                   link=LinkModel(command_latency_s=0.004, float32=True))
-    for sc, controller, tol in ((scenario, 'proposed', 1e-9), (scenario, 'pd_ftdo', 1e-9),
+    for sc, controller, tol in ((scenario, 'proposed', 0.0), (scenario, 'pd_ftdo', 0.0),
                                 (px4, 'proposed', 1e-6)):
         log = run_closed_loop(sc, controller).arrays()
         flight = fly_scenario_compiled(sc, controller)
         rows = flight.rows
         assert np.array_equal(rows[:, 0].astype(np.int64), log['stamp_ns'])
-        assert np.abs(rows[:, 1:4] - log['position_m']).max() < tol
-        assert np.abs(rows[:, 7:9] - log['swing_rad']).max() < tol
-        assert np.abs(rows[:, 13:16] - log['force_hat_n']).max() < tol
+        assert np.abs(rows[:, 1:4] - log['position_m']).max() <= tol
+        assert np.abs(rows[:, 7:9] - log['swing_rad']).max() <= tol
+        assert np.abs(rows[:, 13:16] - log['force_hat_n']).max() <= tol
         assert not flight.diverged
     rows = fly_scenario_compiled(scenario, 'proposed').rows
     # and the effects are there: the same flight in the ideal world differs

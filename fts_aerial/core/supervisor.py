@@ -43,7 +43,7 @@ from fts_aerial.core.vec3 import Vec3
 __all__ = ['Mode', 'SupervisorParams', 'Supervisor', 'supervisor_params_from_fields',
            'SupervisorMemory', 'SupervisorSettings', 'supervisor_settings', 'supervisor_memory',
            'supervisor_swing_step', 'supervisor_imu_step', 'supervisor_state_step',
-           'supervisor_tick_step']
+           'supervisor_tick_step', 'state_events', 'tick_events']
 
 WORLD_FRAME = 'world'
 
@@ -343,6 +343,35 @@ def supervisor_tick_step(m: SupervisorMemory, s: SupervisorSettings, cs: Geometr
                    m.swing_missing, m.non_finite_outputs, count), code, out
 
 
+def state_events(code: int, was_mode: int, resuming: bool) -> list[tuple[str, str]]:
+    """The log lines (level, text) of :func:`supervisor_state_step`'s ``code``.
+
+    ``was_mode`` the mode before the step, ``resuming`` whether a state had been used before.
+    """
+    out = []
+    if code in (STATE_SENT, STATE_NON_FINITE) and resuming and \
+            was_mode in (MODE_FAILSAFE, MODE_SILENT):
+        out.append(('info', 'state is back: control resumes (disturbance estimates kept)'))
+    if code == STATE_NON_FINITE:
+        out.append(('error', 'controller produced a non-finite command: not sent; observer '
+                    'restarted'))
+    return out
+
+
+def tick_events(code: int, was_mode: int, stale_for_s: float) -> list[tuple[str, str]]:
+    """The log lines (level, text) of :func:`supervisor_tick_step`'s ``code``.
+
+    ``was_mode`` the mode before the tick, ``stale_for_s`` the time since the last state [s].
+    """
+    out = []
+    if code == TICK_SILENT and was_mode != MODE_SILENT:
+        out.append(('error', 'state and IMU orientation stale: no command sent'))
+    if code in (TICK_FAILSAFE, TICK_NON_FINITE) and was_mode != MODE_FAILSAFE:
+        out.append(('error', f'no state for {1e3 * stale_for_s:.0f} ms: failsafe (level '
+                    'attitude, descending)'))
+    return out
+
+
 def _no_event(level: str, text: str) -> None:
     pass
 
@@ -462,12 +491,8 @@ class Supervisor:
             self._event('warning', 'nothing that applies /fts/cmd has subscribed yet: not '
                         'controlling')
             self._no_consumer_told = True
-        if code in (STATE_SENT, STATE_NON_FINITE) and resuming and \
-                was in (MODE_FAILSAFE, MODE_SILENT):
-            self._event('info', 'state is back: control resumes (disturbance estimates kept)')
-        if code == STATE_NON_FINITE:
-            self._event('error', 'controller produced a non-finite command: not sent; observer '
-                        'restarted')
+        for level, text in state_events(code, was, resuming):
+            self._event(level, text)
         return out if code == STATE_SENT else None
 
     @property
@@ -487,11 +512,8 @@ class Supervisor:
         stale_for_s = t_s - self.memory.last_state_t_s
         self.memory, code, out = supervisor_tick_step(self.memory, self.settings,
                                                       self.core.settings, float(t_s))
-        if code == TICK_SILENT and was != MODE_SILENT:
-            self._event('error', 'state and IMU orientation stale: no command sent')
-        if code in (TICK_FAILSAFE, TICK_NON_FINITE) and was != MODE_FAILSAFE:
-            self._event('error', f'no state for {1e3 * stale_for_s:.0f} ms: failsafe (level '
-                        'attitude, descending)')
+        for level, text in tick_events(code, was, stale_for_s):
+            self._event(level, text)
         return out if code == TICK_FAILSAFE else None
 
     def level(self) -> int:

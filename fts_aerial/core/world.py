@@ -232,8 +232,8 @@ def imu_model_from_fields(f: Fields) -> ImuModel:
 @jitable
 def in_windows(t_ns: int, windows: Any) -> bool:
     """Whether ``t_ns`` lies in one of the (start, end) [ns] rows of ``windows`` (k, 2)."""
-    for i in range(windows.shape[0]):
-        if windows[i, 0] <= t_ns < windows[i, 1]:
+    for i in range(len(windows)):
+        if windows[i][0] <= t_ns < windows[i][1]:
             return True
     return False
 

@@ -1,17 +1,16 @@
-"""Offline closed loop.
+"""Offline closed loop: :func:`run_closed_loop`, the flight fts-sim flies and logs.
 
-Plant at 1 kHz (RK4 substeps of 1 ms), the world model of :mod:`fts_aerial.core.world` (mocap
-with noise, latency, dropouts, occlusions and frame loss; the IMU; the damage events), the
-estimator the live node uses, the controller behind the live node's
-:class:`~fts_aerial.core.supervisor.Supervisor` (take-over, decimation, resync, the stale-state
-failsafe) on each delivered state, zero-order hold, the damaged mixer. With
+The loop is the core's :func:`~fts_aerial.core.closed_loop.fly_closed_loop`, the one the
+campaign's kernel compiles, run interpreted: plant at 1 kHz (RK4 substeps of 1 ms) in the
+world's effects, the world model of :mod:`fts_aerial.core.world` (mocap with noise, latency,
+dropouts, occlusions and frame loss; the IMU; the damage events), the estimator the live node
+uses, the controller behind the supervision the live node's
+:class:`~fts_aerial.core.supervisor.Supervisor` wraps (take-over, decimation, resync, the
+stale-state failsafe) on each delivered state, zero-order hold, the damaged mixer. With
 ``scenario.attitude_loop`` the commands reach the mixer through the autopilot model of
-:mod:`fts_aerial.core.autopilot` (tilt clamp, thrust model, attitude and rate loops on the true
-state at the autopilot's rate), as through the MAVLink chain. A scenario with a ``sortie``
-flies the flight phases in front of the supervisor, as the live controller does
-(:func:`~fts_aerial.core.flight.supervise_phase`), driven by the sortie plan as fts-bringup
-drives it (:class:`~fts_aerial.core.flight.SortieSequencer`: take-off, the goal in the
-mission, the damage in flight, landing); the run ends a second after landing.
+:mod:`fts_aerial.core.autopilot` (tilt clamp, thrust model, attitude and rate loops at the
+autopilot's rate), as through the MAVLink chain. A scenario with a ``sortie`` flies the flight
+phases in front of the supervisor (:class:`LogHooks`).
 
 All times are int nanoseconds on one grid so that logs, bags and metrics line up exactly.
 """
@@ -19,30 +18,28 @@ All times are int nanoseconds on one grid so that logs, bags and metrics line up
 from __future__ import annotations
 
 import time
-from collections import deque
 from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
 
 from fts_aerial.core import vec3
-from fts_aerial.core.autopilot import (AttitudeRateController, float32_setpoint, limit_tilt,
-                                       thrust_newtons, thrust_normalise)
+from fts_aerial.core.closed_loop import (OUT, STATUS_CRASHED, STATUS_LEFT_BOX, STATUS_NON_FINITE,
+                                         fly_closed_loop, pack)
 from fts_aerial.core.controllers import ControlStep, GeometricController, make_controller
-from fts_aerial.core.damage import Mixer, MixerOutput
-from fts_aerial.core.estimator import Estimator, EstimatorOutput, SwingStatus
-from fts_aerial.core.loop import NONE, next_event_ns
+from fts_aerial.core.effects import specific_force
+from fts_aerial.core.estimator import SWING_LOST, EstimatorMemory
 from fts_aerial.core.flight import (FlightCommand, FlightPhases, SortieAction, SortieSequencer,
                                     cut_thrust_step, supervise_phase)
-from fts_aerial.core.plant import Plant, PlantState
-from fts_aerial.core.so3 import rot_to_quat, rot_z
-from fts_aerial.core.supervisor import Supervisor
+from fts_aerial.core.plant import EVENTS, PlantState, StateFloats, payload_state
+from fts_aerial.core.so3 import rot_z
+from fts_aerial.core.supervisor import Supervisor, SupervisorMemory, state_events, tick_events
 from fts_aerial.core.timing import NS
-from fts_aerial.core.world import (DamageSchedule, ImuSimulator, MocapFrame, MocapSimulator,
-                                   left_box, true_disturbance)
+from fts_aerial.core.vec3 import Vec3
+from fts_aerial.core.world import ImuSimulator, MocapFrame
 from fts_aerial.core.scenario import Scenario
 
-__all__ = ['SimLog', 'run_closed_loop', 'initial_state', 'MocapSample']
+__all__ = ['SimLog', 'run_closed_loop', 'initial_state', 'MocapSample', 'LogHooks']
 
 
 #: one simulated mocap frame (world ENU, m; quaternion w, x, y, z; payload None: occluded)
@@ -129,247 +126,224 @@ def run_closed_loop(scenario: Scenario, controller: str | GeometricController, *
 
     Args:
         scenario: the loaded scenario.
-        controller: a name (``proposed``, ``pd_ftdo``, ``ec``) or a controller object.
+        controller: a name (``proposed``, ``pd_ftdo``, ``ec``) or a controller object (its
+            settings; the loop keeps its own memory).
         duration_s: overrides the scenario's duration.
-        keep_mocap: also keep every delivered mocap frame (for bag writing).
+        keep_mocap: also keep every delivered mocap frame and IMU report (for bag writing).
         progress: called now and then with the fraction done.
 
-    With ``scenario.stop_box_m`` the run stops early, ``log.diverged`` set, once the vehicle's
-    state is not finite or it is farther than that from its initial position along an axis.
+    The loop is :func:`~fts_aerial.core.closed_loop.fly_closed_loop`, interpreted, with
+    :class:`LogHooks`. With ``scenario.stop_box_m`` the run stops early, ``log.diverged`` set,
+    once the vehicle is farther than that from its initial position along an axis.
+
+    Raises:
+        FloatingPointError: the plant's state became non-finite.
     """
     veh = scenario.vehicle
     ctrl = controller if isinstance(controller, GeometricController) else \
         make_controller(controller, veh, scenario.gains)
-    log = SimLog(scenario=scenario.name, controller=ctrl.name)
-    t_ns = 0
     if scenario.supervisor is None:
         raise ValueError(f'scenario {scenario.name!r} has no supervision settings (load_scenario '
                          'reads them from its controller file)')
-    sup = Supervisor(ctrl, scenario.supervisor,
-                     on_event=lambda level, text: log.events.append((t_ns, level, text)))
-    duration_ns = int(round((duration_s if duration_s is not None else scenario.duration_s) * NS))
-    half_period_ns = sup.period_ns // 2
-    world = scenario.world.dynamics(veh)
-    plant = world.plant
-    start = np.array(scenario.initial_position_m, dtype=float)
-    mixer = scenario.world.mixer(veh)
-    estimator = Estimator(scenario.estimator)
-    mocap = MocapSimulator(scenario.mocap)
-    imu = ImuSimulator(scenario.imu, scenario.mocap.seed, scenario.mocap.rate_hz)
-    frame_ns, latency_ns = scenario.mocap.period_ns, scenario.mocap.latency_ns
-    damage = DamageSchedule(scenario.damage)
-    goal = np.array(scenario.goal_m, dtype=float)
-    sup.set_goal(goal)
-    pending: deque[MocapFrame] = deque()  # captured, not yet delivered
-    queued: deque[tuple[int, ControlStep]] = deque()  # sent, not yet at the rotors
-    cmd_latency_ns = scenario.link.command_latency_ns  # the transport to the vehicle
-    # the rotor speeds [rad/s] held by the zero-order hold (at rest until the first command)
-    applied_speeds: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
-    est_out: EstimatorOutput | None = None
-    last_state_ns: int | None = None
-    next_frame = 0
-    next_tick = 0
+    if duration_s is not None:
+        scenario = scenario.with_duration(duration_s)
+    log = SimLog(scenario=scenario.name, controller=ctrl.name)
+    args = list(pack(scenario, ctrl, interpreted=True))
+    hooks = LogHooks(scenario, ctrl, log, args, keep_mocap=keep_mocap, progress=progress)
     wall0 = time.perf_counter()
-    report_every = max(1, duration_ns // 20)
-    next_report = report_every
-
-    flight: FlightPhases | None = None
-    sortie: SortieSequencer | None = None
-    phase_cmd: FlightCommand | None = None
-    if scenario.sortie is not None and scenario.flight is not None:
-        flight = FlightPhases(scenario.flight, cable_length_m=veh.cable_length_m,
-                              max_height_m=scenario.supervisor.fence_max_m[2],
-                              on_event=lambda level, text: log.events.append(
-                                  (t_ns, level, f'flight: {text}')))
-        sortie = SortieSequencer(scenario.sortie, damage=True, disarm=False)
-        sup.goal = None  # the phases give the setpoints, the goal comes in the mission
-        log.phases.append((0, flight.phase.value))
-
-    def sortie_step(t_s: float) -> bool:
-        """Do what the sortie has due (as fts-bringup does over DDS); False once it is over."""
-        assert flight is not None and sortie is not None
-        action = sortie.next(t_s, flight.phase)
-        if action is None:
-            return True
-        why: str | None = None
-        if action is SortieAction.TAKEOFF:
-            why = flight.takeoff(t_s)
-        elif action is SortieAction.GOAL:
-            why = sup.set_goal(goal)
-            if why is None and sup.goal is not None:
-                why = flight.set_goal(sup.goal)
-        elif action is SortieAction.DAMAGE:
-            for rotor, fraction in enumerate(scenario.sortie.rotor_damage, start=1):
-                if fraction > 0.0:
-                    mixer.set_damage(rotor, fraction)
-            log.events.append((t_ns, 'info', 'sortie: rotor damage '
-                               f'{list(scenario.sortie.rotor_damage)}'))
-        elif action is SortieAction.LAND:
-            why = flight.land(t_s)
-        sortie.result(t_s, action, why is None, why or '')
-        return not sortie.finished
-
-    loop = scenario.attitude_loop
-    autopilot = AttitudeRateController(veh.inertia) if loop is not None else None
-    thrust_model = None if loop is None else (loop.thrust_model, veh.hover_thrust_n,
-                                              loop.hover_throttle, veh.max_thrust_n)
-    setpoint: tuple[vec3.Mat3, float] | None = None  # the autopilot's R_sp and thrust [N]
-    rotors: MixerOutput | None = None  # what the autopilot's last period made the rotors do
-    next_autopilot = 0
-
-    def apply(cmd: ControlStep) -> MixerOutput:
-        """A command reaches the vehicle: the rotors' wrench, or the autopilot's setpoint."""
-        nonlocal applied_speeds, setpoint
-        if loop is None or thrust_model is None:
-            rotor = mixer.apply(cmd.thrust_n, cmd.torque_nm)
-            applied_speeds = tuple(rotor.motor_speeds_rad_s.tolist())
-            return rotor
-        thrust = min(max(cmd.thrust_n, 0.0), veh.max_thrust_n)
-        r_sp = limit_tilt(cmd.rotation_desired, loop.tilt_max_rad)
-        u = thrust_normalise(*thrust_model, thrust)
-        if scenario.link.float32:  # SET_ATTITUDE_TARGET's fields
-            r_sp, u = float32_setpoint(r_sp, u)
-        setpoint = (r_sp, thrust_newtons(*thrust_model, u))
-        return rotors if rotors is not None else mixer.apply(cmd.thrust_n, cmd.torque_nm)
-
-    def send(cmd: ControlStep, failsafe: bool) -> None:
-        if cmd_latency_ns > 0:
-            queued.append((t_ns + cmd_latency_ns, cmd))
-            rotor = rotors if loop is not None and rotors is not None else \
-                mixer.apply(cmd.thrust_n, cmd.torque_nm)
-        else:
-            rotor = apply(cmd)
-        if est_out is not None:
-            _record(log, t_ns, plant, est_out, sup.goal or sup.hold_position, cmd, rotor, mixer,
-                    failsafe)
-
-    flying = True  # False once a sortie is over
-    while t_ns <= duration_ns:
-        for event in damage.due(t_ns):
-            mixer.set_damage(event.rotor, event.fraction)
-        if t_ns >= next_frame:
-            st = plant.state
-            # the flight controller's report (never lost), then the mocap frame
-            omega, acc = imu.measure(st.angular_velocity, world.specific_force())
-            if keep_mocap:
-                log.imu.append((t_ns, omega, acc))
-            sup.on_imu(t_ns * 1e-9, omega, rot_to_quat(st.rotation))
-            estimator.add_gyro(t_ns, omega)
-            frame = mocap.capture(t_ns, t_ns, st.position, st.rotation, plant.payload_position)
-            if frame is not None:
-                pending.append(frame)
-            next_frame += frame_ns
-        while pending and pending[0].stamp_ns + latency_ns <= t_ns:
-            frame = pending.popleft()
-            if keep_mocap:
-                log.mocap.append(frame)
-            if frame.payload_position_m is not None:
-                estimator.add_payload(frame.stamp_ns, frame.payload_position_m)
-            out = estimator.add_quad_pose(frame.stamp_ns, frame.quad_position_m,
-                                          frame.quad_quaternion_wxyz)
-            if out is None:
-                continue
-            est_out = out
-            swing = None if out.swing_status is SwingStatus.LOST else \
-                (out.stamp_ns, out.floats.swing, out.floats.swing_rate)
-            if flight is not None:
-                phase_cmd = supervise_phase(flight, sup, t_ns * 1e-9, out.floats, swing,
-                                            out.cable_length_measured_m, True)
-                if not sortie_step(t_ns * 1e-9):
-                    flying = False
-                if flight.phase.value != log.phases[-1][1]:
-                    log.phases.append((t_ns, flight.phase.value))
-            elif swing is not None:
-                sup.on_swing(*swing)
-            cut = phase_cmd is not None and phase_cmd.cut_thrust
-            cmd = sup.on_state(t_ns * 1e-9, out.stamp_ns, out.floats, offboard=not cut)
-            if cmd is not None and cut and phase_cmd is not None:
-                cmd = cut_thrust_step(out.floats, phase_cmd)
-            if cmd is not None:
-                last_state_ns = t_ns
-                send(cmd, False)
-        if last_state_ns is not None and t_ns >= next_tick:
-            if t_ns - last_state_ns > sup.params.stale_timeout_s * NS and not (
-                    phase_cmd is not None and phase_cmd.cut_thrust):  # no failsafe thrust
-                cmd = sup.on_tick(t_ns * 1e-9)
-                if cmd is not None:
-                    send(cmd, True)
-            next_tick = t_ns + half_period_ns
-        while queued and queued[0][0] <= t_ns:
-            apply(queued.popleft()[1])
-        if autopilot is not None and loop is not None and t_ns >= next_autopilot:
-            if setpoint is not None:
-                st = plant.state
-                omega_ap = imu.autopilot_rate(st.angular_velocity, loop.period_ns * 1e-9)
-                tau = autopilot.torque(st.rotation, omega_ap, vec3.matrix(setpoint[0]),
-                                       np.zeros(3), loop.period_ns * 1e-9)
-                rotors = mixer.apply(setpoint[1], tau)
-                applied_speeds = tuple(rotors.motor_speeds_rad_s.tolist())
-            next_autopilot += loop.period_ns
-        if t_ns >= duration_ns or not flying:
-            break
-        t_event = damage.next_ns()
-        t_next = next_event_ns(
-            t_ns, duration_ns, next_frame, NONE if t_event is None else t_event,
-            pending[0].stamp_ns + latency_ns if pending else NONE,
-            queued[0][0] if queued else NONE, next_autopilot if loop is not None else NONE,
-            next_tick, NONE if last_state_ns is None else
-            last_state_ns + int(sup.params.stale_timeout_s * NS) + 1)
-        switches = len(plant.transitions)
-        world.advance(t_ns * 1e-9, applied_speeds, mixer.actual_rows,  # type: ignore[arg-type]
-                      (t_next - t_ns) * 1e-9)
-        t_ns = t_next
-        if len(plant.transitions) > switches:
-            for _, what in plant.transitions[switches:]:
-                log.events.append((t_ns, 'error' if what == 'vehicle crashed' else 'info',
-                                   f'plant: {what}'))
-            if plant.crashed:
-                log.crashed = log.diverged = True
-                break
-        if scenario.stop_box_m is not None and left_box(
-                plant.state.position, plant.state.velocity, start, scenario.stop_box_m):
-            log.diverged = True
-            break
-        if progress is not None and t_ns >= next_report:
-            progress(t_ns / duration_ns)
-            next_report += report_every
+    rows, status, frames_lost = fly_closed_loop(*args, hooks)
     log.wall_time_s = time.perf_counter() - wall0
-    log.frames_lost = mocap.frames_lost
-    if sortie is not None:
-        log.sortie_failed = sortie.failed if sortie.finished else \
-            f'not landed within the time limit ({duration_ns / NS:g} s)'
+    if status == STATUS_NON_FINITE:
+        raise FloatingPointError('plant state became non-finite')
+    hooks.finish(args[OUT][:rows], status, frames_lost)
     return log
 
 
-def _record(log: SimLog, t_ns: int, plant: Plant, est_out: EstimatorOutput, goal: object,
-            cmd: ControlStep, rotor: MixerOutput, mixer: Mixer, failsafe: bool) -> None:
-    truth = plant.state
-    rot = truth.rotation
-    est = est_out.state
-    log.stamp_ns.append(t_ns)
-    log.est_stamp_ns.append(est_out.stamp_ns)
-    log.position_m.append(truth.position)
-    log.velocity_m_s.append(truth.velocity)
-    log.swing_rad.append(truth.swing)
-    log.swing_rate_rad_s.append(truth.swing_rate)
-    log.rotation.append(rot)
-    log.angular_velocity_rad_s.append(truth.angular_velocity)
-    log.payload_position_m.append(plant.payload_position)
-    log.est_position_m.append(est.position)
-    log.est_velocity_m_s.append(est.velocity)
-    log.est_swing_rad.append(est.swing)
-    log.est_swing_rate_rad_s.append(est.swing_rate)
-    log.goal_m.append(np.array(goal, dtype=float))
-    log.thrust_n.append(cmd.thrust_n)
-    log.torque_nm.append(np.array(cmd.torque_nm))
-    log.rotation_desired.append(vec3.matrix(cmd.rotation_desired))
-    log.angular_velocity_desired_rad_s.append(np.array(cmd.angular_velocity_desired))
-    log.virtual_goal_m.append(np.array(cmd.virtual_goal_m))
-    log.force_hat_n.append(np.array(cmd.force_disturbance_hat_n))
-    log.torque_hat_nm.append(np.array(cmd.torque_disturbance_hat_nm))
-    force_true, torque_true = true_disturbance(rotor, rot)
-    log.force_true_n.append(force_true)
-    log.torque_true_nm.append(torque_true)
-    log.motor_speeds_rad_s.append(rotor.motor_speeds_rad_s)
-    log.zeta_f.append(mixer.zeta_f.copy())
-    log.failsafe.append(failsafe)
+class LogHooks:
+    """What :func:`~fts_aerial.core.closed_loop.fly_closed_loop` tells the runner's log.
+
+    The log's rows: the loop's recorded rows (:data:`~fts_aerial.core.closed_loop.ROW_FIELDS`,
+    the campaign kernel's very columns) and the fields they do not hold. The supervisor's and
+    the plant's log lines, the delivered frames and IMU reports (``keep_mocap``), and a
+    sortie's flight phases in front of the supervisor, as the live controller flies them
+    (:func:`~fts_aerial.core.flight.supervise_phase`), driven by the sortie plan as
+    fts-bringup drives it (:class:`~fts_aerial.core.flight.SortieSequencer`: take-off, the
+    goal in the mission, the damage in flight, landing); the run ends a second after landing.
+    """
+
+    def __init__(self, scenario: Scenario, ctrl: GeometricController, log: SimLog,
+                 args: list, *, keep_mocap: bool,
+                 progress: Callable[[float], None] | None) -> None:
+        self.scenario, self.log, self.keep = scenario, log, keep_mocap
+        self.t_ns = 0
+        veh = scenario.vehicle
+        self.c = args[0]
+        self.mixer = scenario.world.mixer(veh)  # its damage, for the log's zeta_f
+        self.events = sorted(scenario.damage, key=lambda e: e.time_s)
+        self.sup = Supervisor(ctrl, scenario.supervisor,  # type: ignore[arg-type]
+                              on_event=lambda level, text: log.events.append(
+                                  (self.t_ns, level, text)))
+        self.goal = np.array(scenario.goal_m, dtype=float)
+        args[14] = self.sup.set_goal(self.goal) is None  # the goal's log line, at t = 0
+        imu = ImuSimulator(scenario.imu, scenario.mocap.seed, scenario.mocap.rate_hz)
+        self.accel_std = imu.accel_std if scenario.imu is not None else 0.0
+        self.imu_rows = args[26]
+        self.progress_fn = progress
+        self.duration_ns = int(args[9])
+        self.report_every = max(1, self.duration_ns // 20)
+        self.next_report = self.report_every
+        self.flight: FlightPhases | None = None
+        self.sortie: SortieSequencer | None = None
+        self.phase_cmd: FlightCommand | None = None
+        self.est: StateFloats | None = None  # the last accepted estimate, and its stamp [ns]
+        self.est_stamp_ns = 0
+        if scenario.sortie is not None and scenario.flight is not None:
+            self.flight = FlightPhases(scenario.flight, cable_length_m=veh.cable_length_m,
+                                       max_height_m=scenario.supervisor.fence_max_m[2],
+                                       on_event=lambda level, text: log.events.append(
+                                           (self.t_ns, level, f'flight: {text}')))
+            self.sortie = SortieSequencer(scenario.sortie, damage=True, disarm=False)
+            self.sup.goal = None  # the phases give the setpoints, the goal comes in the mission
+            args[14] = False
+            log.phases.append((0, self.flight.phase.value))
+
+    # the loop's hooks -----------------------------------------------------------------------
+    def damage(self, t_ns: int, k: int) -> None:
+        """Damage event ``k`` is applied (0: the rotors as they are at t = 0)."""
+        if k > 0:
+            event = self.events[k - 1]
+            self.mixer.set_damage(event.rotor, event.fraction)
+
+    def imu(self, t_ns: int, k: int, omega: Vec3, y: tuple, w: tuple, u: tuple) -> None:
+        """The flight controller's report ``k`` (kept with ``keep_mocap``)."""
+        if self.keep:
+            acc = np.array(specific_force(self.c, y, w, u))
+            if self.accel_std > 0.0:
+                acc = acc + self.accel_std * np.array(self.imu_rows[k][6:9])
+            self.log.imu.append((t_ns, np.array(omega), acc))
+
+    def frame(self, stamp_ns: int, p: Vec3, q: tuple, payload: Vec3, has_payload: bool
+              ) -> None:
+        """A mocap frame delivered (kept with ``keep_mocap``)."""
+        if self.keep:
+            self.log.mocap.append(MocapFrame(int(stamp_ns), np.array(p), np.array(q),
+                                             np.array(payload) if has_payload else None))
+
+    def before_state(self, t_ns: int, stamp_ns: int, sm: SupervisorMemory,
+                     em: EstimatorMemory, est: StateFloats, swing_status: int, goal: Vec3,
+                     has_goal: bool,
+                     cut: bool, flying: bool, actual: tuple
+                     ) -> tuple[SupervisorMemory, Vec3, bool, bool, bool, tuple, bool]:
+        """A sortie's phases and plan before the supervisor takes the state.
+
+        Returns (memory, goal, has goal, cut thrust, flying, actual mixer rows, swing taken).
+        """
+        self.t_ns = t_ns
+        self.est, self.est_stamp_ns = est, int(stamp_ns)  # the log's estimate from now on
+        flight, sortie = self.flight, self.sortie
+        if flight is None or sortie is None:
+            return sm, goal, has_goal, cut, flying, actual, False
+        t_s = t_ns * 1e-9
+        sup = self.sup
+        sup.memory = sm
+        swing = None if swing_status == SWING_LOST else \
+            (int(stamp_ns), est.swing, est.swing_rate)
+        self.phase_cmd = supervise_phase(flight, sup, t_s, est, swing, em.cable_m, True)
+        action = sortie.next(t_s, flight.phase)
+        if action is not None:
+            why: str | None = None
+            if action is SortieAction.TAKEOFF:
+                why = flight.takeoff(t_s)
+            elif action is SortieAction.GOAL:
+                why = sup.set_goal(self.goal)
+                if why is None and sup.goal is not None:
+                    why = flight.set_goal(sup.goal)
+            elif action is SortieAction.DAMAGE:
+                fractions = list(self.scenario.sortie.rotor_damage)  # type: ignore[union-attr]
+                for rotor, fraction in enumerate(fractions, start=1):
+                    if fraction > 0.0:
+                        self.mixer.set_damage(rotor, fraction)
+                actual = tuple(float(v) for v in self.mixer.actual_rows)
+                self.log.events.append((t_ns, 'info', f'sortie: rotor damage {fractions}'))
+            elif action is SortieAction.LAND:
+                why = flight.land(t_s)
+            sortie.result(t_s, action, why is None, why or '')
+            flying = not sortie.finished
+        if flight.phase.value != self.log.phases[-1][1]:
+            self.log.phases.append((t_ns, flight.phase.value))
+        g = sup.goal
+        return (sup.memory, vec3.vec(g) if g is not None else vec3.ZERO, g is not None,
+                self.phase_cmd.cut_thrust, flying, actual, True)
+
+    def cut_command(self, est: StateFloats) -> ControlStep:
+        """The level zero-thrust command of a phase that cuts the thrust."""
+        assert self.phase_cmd is not None
+        return cut_thrust_step(est, self.phase_cmd)
+
+    def state_event(self, t_ns: int, code: int, was_mode: int, resuming: bool) -> None:
+        """The supervisor's log lines of a state step."""
+        for level, text in state_events(code, was_mode, resuming):
+            self.log.events.append((t_ns, level, text))
+
+    def tick_event(self, t_ns: int, code: int, was_mode: int, stale_for_s: float) -> None:
+        """The supervisor's log lines of a watchdog tick."""
+        for level, text in tick_events(code, was_mode, stale_for_s):
+            self.log.events.append((t_ns, level, text))
+
+    def record(self, t_ns: int, y: tuple, w: tuple, cmd: ControlStep) -> None:
+        """The fields of a log row that the loop's recorded row does not hold.
+
+        The estimate is the last one accepted (a failsafe's row: from before the gap).
+        """
+        log, est = self.log, self.est
+        log.stamp_ns.append(int(t_ns))
+        log.est_stamp_ns.append(self.est_stamp_ns)
+        log.velocity_m_s.append(np.array(y[3:6]))
+        log.swing_rate_rad_s.append(np.array(y[8:10]))
+        log.rotation.append(vec3.matrix(vec3.quat_to_rot((y[10], y[11], y[12], y[13]))))
+        log.angular_velocity_rad_s.append(np.array(y[14:17]))
+        log.payload_position_m.append(np.array(payload_state(self.c, y, w)[0]))
+        log.est_position_m.append(np.array(est.position))
+        log.est_velocity_m_s.append(np.array(est.velocity))
+        log.est_swing_rad.append(np.array(est.swing))
+        log.est_swing_rate_rad_s.append(np.array(est.swing_rate))
+        log.thrust_n.append(float(cmd.thrust_n))
+        log.torque_nm.append(np.array(cmd.torque_nm))
+        log.rotation_desired.append(vec3.matrix(cmd.rotation_desired))
+        log.angular_velocity_desired_rad_s.append(np.array(cmd.angular_velocity_desired))
+        log.virtual_goal_m.append(np.array(cmd.virtual_goal_m))
+        log.zeta_f.append(self.mixer.zeta_f.copy())
+
+    def world_events(self, t_ns: int, events: int) -> None:
+        """The plant's switches (cable slack or taut, touchdowns, a crash) as log lines."""
+        for bit, name in EVENTS:
+            if events & bit:
+                self.log.events.append((t_ns, 'error' if name == 'vehicle crashed' else 'info',
+                                        f'plant: {name}'))
+
+    def progress(self, t_ns: int) -> None:
+        """Tell ``progress`` the fraction done, now and then."""
+        self.t_ns = t_ns
+        if self.progress_fn is not None and t_ns >= self.next_report:
+            self.progress_fn(t_ns / self.duration_ns)
+            self.next_report += self.report_every
+
+    # after the loop --------------------------------------------------------------------------
+    def finish(self, rows: np.ndarray, status: int, frames_lost: int) -> None:
+        """Take the loop's recorded rows and how it ended."""
+        log = self.log
+        log.position_m = list(rows[:, 1:4])
+        log.goal_m = list(rows[:, 4:7])
+        log.swing_rad = list(rows[:, 7:9])
+        log.motor_speeds_rad_s = list(rows[:, 9:13])
+        log.force_hat_n = list(rows[:, 13:16])
+        log.force_true_n = list(rows[:, 16:19])
+        log.torque_hat_nm = list(rows[:, 19:22])
+        log.torque_true_nm = list(rows[:, 22:25])
+        log.failsafe = [bool(v) for v in rows[:, 25]]
+        log.frames_lost = int(frames_lost)
+        log.crashed = status == STATUS_CRASHED
+        log.diverged = status in (STATUS_CRASHED, STATUS_LEFT_BOX)
+        if self.sortie is not None:
+            log.sortie_failed = self.sortie.failed if self.sortie.finished else \
+                f'not landed within the time limit ({self.duration_ns / NS:g} s)'
