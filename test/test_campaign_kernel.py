@@ -238,7 +238,7 @@ def rough_world_effects():
                                          MotorModel, PayloadDrag, Turbulence, WindModel,
                                          WorldEffects)
     return WorldEffects(
-        motors=MotorModel(0.0125, 0.025),
+        motors=MotorModel(0.0125, 0.025, speed_noise_std_rad_s=8.0),
         drag=DragModel(1.75e-4, 1e-6, 0.05),
         payload_drag=PayloadDrag(0.01),
         wind=WindModel(velocity_m_s=(0.8, -0.3, 0.0),
@@ -250,13 +250,16 @@ def rough_world_effects():
 
 
 def test_compiled_flight_in_the_rough_world_is_the_runner_log():
-    """Every effect on (motors, drags, wind with a gust and turbulence, ground effect near the
-    floor, an imbalance after the cut, battery sag), the gyro's noise and a vehicle as built
-    (heavier, stronger rotors, its centre of mass off centre), a 4 ms link: the kernel's rows
-    are the runner's, sample by sample: bit for bit, both fly the one loop of
-    core.closed_loop. Then through PX4's attitude loop with the link's float32 setpoint:
-    within 1e-6 m (compiled and interpreted, the autopilot's maths round differently in the
-    last bit, which six seconds of closed loop carry to nanometres)."""
+    """Every effect on (motors with their speed noise, drags, wind with a gust and turbulence,
+    ground effect near the floor, an imbalance after the cut, battery sag), the gyro's noise
+    and a vehicle as built (heavier, stronger rotors, its centre of mass off centre), a 4 ms
+    link: the kernel's rows
+    are the runner's, sample by sample: both fly the one loop of core.closed_loop, to 1e-12
+    (the motors' speed noise is drawn by its filter compiled for the kernel, interpreted for
+    fts-sim: they round the last bit differently). Then through PX4's attitude loop with the
+    link's float32 setpoint: within 1e-6 m (compiled and interpreted, the autopilot's maths
+    round differently in the last bit, which six seconds of closed loop carry to
+    nanometres)."""
     from dataclasses import replace
 
     from fts_aerial.campaign.batch import fly_scenario_compiled
@@ -280,7 +283,7 @@ def test_compiled_flight_in_the_rough_world_is_the_runner_log():
                     com_offset_m=(0.0, 0.0))
     px4 = replace(scenario, attitude_loop=AttitudeLoop(),
                   link=LinkModel(command_latency_s=0.004, float32=True))
-    for sc, controller, tol in ((scenario, 'proposed', 0.0), (scenario, 'pd_ftdo', 0.0),
+    for sc, controller, tol in ((scenario, 'proposed', 1e-12), (scenario, 'pd_ftdo', 1e-12),
                                 (px4, 'proposed', 1e-6)):
         log = run_closed_loop(sc, controller).arrays()
         flight = fly_scenario_compiled(sc, controller)

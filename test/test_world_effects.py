@@ -75,6 +75,49 @@ def test_motor_lag_is_the_exact_exponential_up_and_down(f450):
     assert fx.motor_lag(100.0, 200.0, 0.01, 0.02, 0.01) == pytest.approx(200 - 100 / math.e)
 
 
+def test_motor_speed_noise_is_a_gauss_markov_process_from_the_seed(f450):
+    """Each rotor's own process: the stationary std, e^-1 one correlation time later, the four
+    rotors independent; blocks as time goes on or one long draw give the same samples."""
+    motors = fx.MotorModel(speed_noise_std_rad_s=20.0, speed_noise_time_constant_s=0.01)
+    noise = fx.MotorNoise(motors, seed=3)
+    samples = noise.cover(400.0)
+    assert samples.shape[1] == 4
+    assert samples.std(axis=0) == pytest.approx([20.0] * 4, rel=0.05)
+    lag = int(round(0.01 / noise.period_s))
+    for i in range(4):
+        x = samples[:, i] - samples[:, i].mean()
+        assert np.mean(x[:-lag] * x[lag:]) / x.var() == pytest.approx(math.exp(-1.0), abs=0.03)
+    assert np.abs(np.corrcoef(samples.T) - np.eye(4)).max() < 0.05
+    again = fx.MotorNoise(motors, seed=3)
+    again.cover(1.0)
+    assert np.array_equal(again.cover(400.0), samples)
+    assert fx.motor_noise_at(samples, 0.0105) == pytest.approx(
+        tuple(0.5 * (samples[10] + samples[11])), rel=1e-12)
+    # without a std there is no noise, and the world is what it was
+    assert fx.MotorNoise(fx.MotorModel(), seed=3).motors is None
+    assert fx.effects_pack(fx.WorldEffects(motors=fx.MotorModel()), f450, None,
+                           0).ec[fx.EC_MOTOR_NOISE] == 0.0
+
+
+def test_motor_speed_noise_shakes_the_thrust_by_its_linearisation(f450):
+    """At hover speed w each rotor's noise n moves its thrust by 2 k_T w n: the collective
+    thrust's std is 2 k_T w sigma sqrt(4); the lag's own state stays noise free."""
+    sigma = 10.0
+    motors = fx.MotorModel(speed_noise_std_rad_s=sigma, speed_noise_time_constant_s=0.02)
+    world = _world(f450, fx.WorldEffects(motors=motors), seed=4)
+    speeds = _hover_speeds(f450)
+    rows = Mixer(f450).actual_rows
+    thrust = []
+    for k in range(20000):  # 20 s of 1 ms steps
+        world.advance(k * 1e-3, speeds, rows, 1e-3)
+        thrust.append(world.plant.last_input[0])
+        world.plant.reset(PlantState(position=np.array([0.0, 0.0, 2.0])))
+    expected = 2.0 * f450.thrust_coeff * speeds[0] * sigma * 2.0
+    assert np.std(thrust) == pytest.approx(expected, rel=0.1)
+    assert np.mean(thrust) == pytest.approx(f450.hover_thrust_n, rel=2e-3)
+    assert world.e[:4] == pytest.approx(speeds, rel=1e-9)
+
+
 def _input(vehicle, effects, y, w, speeds, t=0.0, h=1e-3, ground=None, air=None):
     plant = Plant(vehicle, PlantState(position=np.array([0.0, 0.0, 2.0])), ground=ground)
     pack = fx.effects_pack(effects, vehicle, ground, 0)
@@ -291,6 +334,9 @@ def test_the_keys_are_strict_and_say_what_is_wrong():
         'battery': {'voltage_full_v': 16.8, 'voltage_empty_v': 14.0, 'endurance_s': 600.0},
     }, GroundParams())
     assert full.motors == fx.MotorModel(0.02, 0.025)
+    noisy = _load({'motors': {'speed_noise_std_rad_s': 15.0, 'speed_noise_time_constant_s': 0.05}})
+    assert noisy.motors == fx.MotorModel(0.0125, 0.025, 15.0, 0.05)
+    assert fx.effects_mapping(noisy)['motors']['speed_noise_std_rad_s'] == 15.0
     assert full.drag == fx.DragModel(1.75e-4, 1e-6, 0.03)
     assert full.ground_effect == fx.GroundEffect(0.127)
     assert full.wind.turbulence.model == 'dryden' and full.wind.gusts[0].velocity_m_s == \
@@ -298,6 +344,8 @@ def test_the_keys_are_strict_and_say_what_is_wrong():
     assert not full.ideal and _load({}).ideal
     cases = [
         ({'motors': {'tau': 0.1}}, 'scenario.motors.tau', 'unknown key'),
+        ({'motors': {'speed_noise_std_rad_s': -1.0}}, 'scenario.motors.speed_noise_std_rad_s',
+         '>= 0'),
         ({'wind': {'turbulence': {'model': 'storm'}}}, 'scenario.wind.turbulence.model',
          'must be one of'),
         ({'wind': {'gusts': {'start_s': [1.0], 'duration_s': [0.5], 'velocity_m_s': [1.0]}}},

@@ -20,7 +20,8 @@ from typing import Any, Sequence
 import numpy as np
 
 from fts_aerial.analysis.series import RunSeries, marks_on_grid
-from fts_aerial.campaign.kernel import STATUS_OK, air_filter, compile_lock_path, fly_compiled
+from fts_aerial.campaign.kernel import STATUS_OK, air_filter, compile_lock_path, fly_compiled, \
+    noise_filter
 from fts_aerial.campaign.rows import NAN, METRIC_COLUMNS, columns_from_series, damage_marks, \
     row_of
 from fts_aerial.core.closed_loop import OUT, pack
@@ -58,7 +59,7 @@ def _pack(scenario: Any, controller: str) -> tuple:
     if scenario.sortie is not None:
         raise NotImplementedError(f'scenario {scenario.name!r} flies a sortie: the compiled '
                                   'kernel has no flight phases (fly it with --scalar)')
-    return pack(scenario, controller, air_filter=air_filter)
+    return pack(scenario, controller, air_filter=air_filter, noise_filter=noise_filter)
 
 
 _KERNEL_READY = [False]  # this process has the kernel, compiled or loaded
@@ -77,6 +78,7 @@ def _ensure_kernel() -> None:
         scenario = load_scenario('hover_blade_damage').with_duration(0.05)
         fly_compiled(*_pack(scenario, 'proposed'))  # the dispatcher compiles on its first call
         air_filter(np.zeros(20), np.zeros(5), np.zeros((1, 5)), np.zeros((1, 3)))
+        noise_filter(np.zeros(2), np.zeros(4), np.zeros((1, 4)), np.zeros((1, 4)))
         _KERNEL_READY[0] = True
     finally:
         if lock is not None:

@@ -27,8 +27,8 @@ from fts_aerial.core.closed_loop import (ROW_FIELDS, STATUS_CRASHED, STATUS_LEFT
                                          STATUS_NON_FINITE, STATUS_OK)
 from fts_aerial.core.jit import JITABLE
 
-__all__ = ['fly_compiled', 'air_filter', 'ROW_FIELDS', 'STATUS_OK', 'STATUS_LEFT_BOX',
-           'STATUS_NON_FINITE', 'STATUS_CRASHED', 'cache_dir', 'kernel_sources',
+__all__ = ['fly_compiled', 'air_filter', 'noise_filter', 'ROW_FIELDS', 'STATUS_OK',
+           'STATUS_LEFT_BOX', 'STATUS_NON_FINITE', 'STATUS_CRASHED', 'cache_dir', 'kernel_sources',
            'compile_lock_path']
 
 for _fn, _inline in JITABLE:
@@ -87,7 +87,14 @@ def air_filter(coef, x, normals, out):
 
 
 @_njit
-def fly_compiled(c, gc, ec, air, imb, batt, y0, w0, e0, duration_ns, stop_box_m, cs, ss, goal,
+def noise_filter(coef, x, normals, out):
+    """:func:`~fts_aerial.core.effects.gauss_markov_run` compiled (the motors' noise samples)."""
+    effects.gauss_markov_run(coef, x, normals, out)
+
+
+@_njit
+def fly_compiled(c, gc, ec, air, noise, imb, batt, y0, w0, e0, duration_ns, stop_box_m, cs, ss,
+                 goal,
                  goal_set, est_f, damage_ns, damage_rows, frame_ns, latency_ns, mocap_f,
                  normals, uniforms, dropouts_ns, occlusions_ns, imu_f, imu_rows, imu_ap_rows,
                  ap_f, ap_v, link_f, out):
@@ -96,7 +103,7 @@ def fly_compiled(c, gc, ec, air, imb, batt, y0, w0, e0, duration_ns, stop_box_m,
     The arguments of :func:`~fts_aerial.core.closed_loop.pack`, as
     :func:`~fts_aerial.core.closed_loop.fly_closed_loop` takes them (without hooks).
     """
-    return closed_loop.fly_closed_loop(c, gc, ec, air, imb, batt, y0, w0, e0, duration_ns,
+    return closed_loop.fly_closed_loop(c, gc, ec, air, noise, imb, batt, y0, w0, e0, duration_ns,
                                        stop_box_m, cs, ss, goal, goal_set, est_f, damage_ns,
                                        damage_rows, frame_ns, latency_ns, mocap_f, normals,
                                        uniforms, dropouts_ns, occlusions_ns, imu_f, imu_rows,

@@ -41,7 +41,8 @@ from fts_aerial.core.jit import jitable
 from fts_aerial.core.timing import NS
 
 __all__ = ['fly_closed_loop', 'pack', 'ROW_FIELDS', 'STATUS_OK', 'STATUS_LEFT_BOX',
-           'STATUS_NON_FINITE', 'STATUS_CRASHED', 'record_row', 'OUT']
+           'STATUS_NON_FINITE', 'STATUS_CRASHED', 'record_row', 'OUT', 'ARG_C', 'ARG_DURATION',
+           'ARG_GOAL_SET', 'ARG_IMU_ROWS']
 
 #: the columns of the recorded rows (one per command sent)
 ROW_FIELDS = ('t_ns', 'x', 'y', 'z', 'goal_x', 'goal_y', 'goal_z', 'theta_x', 'theta_y',
@@ -49,8 +50,9 @@ ROW_FIELDS = ('t_ns', 'x', 'y', 'z', 'goal_x', 'goal_y', 'goal_z', 'theta_x', 't
               'ftrue_z', 'that_x', 'that_y', 'that_z', 'ttrue_x', 'ttrue_y', 'ttrue_z',
               'failsafe')
 
-#: the index of ``out`` among :func:`pack`'s arguments (the last)
-OUT = 31
+#: indices of :func:`pack`'s arguments: the constants, the run's duration [ns], whether the
+#: goal is set, the IMU's draws, ``out`` (the last)
+ARG_C, ARG_DURATION, ARG_GOAL_SET, ARG_IMU_ROWS, OUT = 0, 10, 15, 27, 32
 
 #: how a flight ended
 STATUS_OK, STATUS_LEFT_BOX, STATUS_NON_FINITE, STATUS_CRASHED = 0, 1, 2, 3
@@ -59,20 +61,21 @@ _RING = 64  # captured frames not yet delivered, and commands not yet at the rot
 
 
 @jitable
-def fly_closed_loop(c, gc, ec, air, imb, batt, y0, w0, e0, duration_ns, stop_box_m, cs, ss,
-                    goal0, goal_set, est_f, damage_ns, damage_rows, frame_ns, latency_ns,
+def fly_closed_loop(c, gc, ec, air, noise, imb, batt, y0, w0, e0, duration_ns, stop_box_m, cs,
+                    ss, goal0, goal_set, est_f, damage_ns, damage_rows, frame_ns, latency_ns,
                     mocap_f, normals, uniforms, dropouts_ns, occlusions_ns, imu_f, imu_rows,
                     imu_ap_rows, ap_f, ap_v, link_f, out, hooks):
     """Fly one run; returns (rows recorded into ``out``, status, frames lost).
 
     Arguments (all SI, frames as in the module docstring; :func:`pack` builds them):
     ``c`` :func:`~fts_aerial.core.plant.plant_constants`, ``gc`` its
-    :func:`~fts_aerial.core.plant.ground_constants`, ``ec``, ``air``, ``imb``, ``batt`` the
-    world's effects (:func:`~fts_aerial.core.effects.effects_pack`; the air's samples cover
-    the run), ``y0``, ``w0`` and ``e0`` the initial hybrid state and effects' state;
-    ``cs`` the controller's :class:`~fts_aerial.core.controllers.GeometricSettings`, ``ss``
-    the supervision's :class:`~fts_aerial.core.supervisor.SupervisorSettings`, the goal
-    gamma_d [m] and whether it is set; ``est_f`` the estimator's settings
+    :func:`~fts_aerial.core.plant.ground_constants`, ``ec``, ``air``, ``noise``, ``imb``,
+    ``batt`` the world's effects (:func:`~fts_aerial.core.effects.effects_pack`; the air's and
+    the motors' noise samples cover the run), ``y0``, ``w0`` and ``e0`` the initial hybrid
+    state and effects' state; ``cs`` the controller's
+    :class:`~fts_aerial.core.controllers.GeometricSettings`, ``ss`` the supervision's
+    :class:`~fts_aerial.core.supervisor.SupervisorSettings`, the goal gamma_d [m] and whether
+    it is set; ``est_f`` the estimator's settings
     (:func:`~fts_aerial.core.estimator.estimator_settings`) and then the cable length l; the
     damage instants [ns] and the actual mixer rows after each; the mocap grid and latency
     [ns], ``mocap_f`` (dropout probability, orientation and position noise std), the frames'
@@ -299,7 +302,7 @@ def fly_closed_loop(c, gc, ec, air, imb, batt, y0, w0, e0, duration_ns, stop_box
             q_due[qh % _RING] if qh < qt else loop.NONE, next_ap if loop_on else loop.NONE,
             next_tick, last_state_ns + stale_ns_int + 1 if has_last_state else loop.NONE)
         t_next = int(t_next)
-        y, w, e, events, u = effects.world_advance(c, gc, ec, air, imb, batt, y, w, e,
+        y, w, e, events, u = effects.world_advance(c, gc, ec, air, noise, imb, batt, y, w, e,
                                                    applied_w, actual, t_ns * 1e-9,
                                                    (t_next - t_ns) * 1e-9)
         if not (_finite(y, 17) and _finite(w, 8)):
@@ -420,14 +423,17 @@ def record_row(out, rows, t_ns, y, goal, fhat, that, mix, failsafe):
 
 
 def pack(scenario: Any, controller: str | Any, *, rows: int | None = None,
-         air_filter: Callable[..., None] | None = None, interpreted: bool = False) -> tuple:
+         air_filter: Callable[..., None] | None = None,
+         noise_filter: Callable[..., None] | None = None, interpreted: bool = False) -> tuple:
     """The arguments of :func:`fly_closed_loop` (without ``hooks``) for ``scenario``.
 
     ``controller`` a name (``proposed``, ``pd_ftdo``, ``ec``) or a controller object;
     ``rows`` the capacity of ``out`` (None: two per control period of the run);
     ``air_filter`` the Dryden filter run (:func:`~fts_aerial.core.effects.dryden_run`, or the
-    kernel's compiled one); ``interpreted``: the random rows and settings as Python lists,
-    so that the interpreted loop computes in Python floats, not numpy scalars.
+    kernel's compiled one), ``noise_filter`` the motors' noise run
+    (:func:`~fts_aerial.core.effects.gauss_markov_run`, or compiled); ``interpreted``: the
+    random rows and settings as Python lists, so that the interpreted loop computes in Python
+    floats, not numpy scalars.
     """
     from fts_aerial.core.autopilot import AutopilotGains
     from fts_aerial.core.controllers import GeometricController, make_controller
@@ -485,6 +491,8 @@ def pack(scenario: Any, controller: str | Any, *, rows: int | None = None,
     box = float('inf') if scenario.stop_box_m is None else float(scenario.stop_box_m)
     air = fx.air.cover(duration_ns / NS + 1.0, air_filter or effects.dryden_run) \
         if fx.air.wind is not None else np.zeros((2, 3))
+    noise = fx.noise.cover(duration_ns / NS + 1.0, noise_filter or effects.gauss_markov_run) \
+        if fx.noise.motors is not None else np.zeros((2, 4))
     link_f = np.array([scenario.link.command_latency_ns, 1.0 if scenario.link.float32 else 0.0])
     goal = vec3.vec(scenario.goal_m)
     goal_set = _goal_inside(goal, sup)
@@ -494,8 +502,8 @@ def pack(scenario: Any, controller: str | Any, *, rows: int | None = None,
         draws = [a.tolist() for a in draws]
     (est_f, damage_ns, damage_rows, mocap_f, normals, uniforms, dropouts, occlusions, imu_f,
      imu_rows, imu_ap_rows, ap_f, ap_v, link_f) = draws
-    return (plant_constants(truth), ground_constants(scenario.ground), fx.ec, air, fx.imbalance,
-            fx.battery, y0, w0, dyn.e, duration_ns, box, ctrl.settings,
+    return (plant_constants(truth), ground_constants(scenario.ground), fx.ec, air, noise,
+            fx.imbalance, fx.battery, y0, w0, dyn.e, duration_ns, box, ctrl.settings,
             supervisor_settings(sup, rate_ns), goal, goal_set, est_f, damage_ns, damage_rows,
             mc.period_ns, mc.latency_ns, mocap_f, normals, uniforms, dropouts, occlusions,
             imu_f, imu_rows, imu_ap_rows, ap_f, ap_v, link_f, out)

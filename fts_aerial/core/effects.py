@@ -7,7 +7,9 @@ time, which the offline runner, the live plant node and the compiled campaign ke
 
 - ``motors``: each rotor's speed follows its command through a first-order lag,
   w' = (w_cmd - w) / tau, tau = ``time_constant_up_s`` while it speeds up and
-  ``time_constant_down_s`` while it slows down (exact exponential over a substep);
+  ``time_constant_down_s`` while it slows down (exact exponential over a substep), and, with
+  ``speed_noise_std_rad_s``, a speed noise on top: each rotor's Gauss-Markov process
+  (:class:`MotorNoise`);
 - ``drag``: the rotor-plane drag of each rotor F_i = -k_r |w_i| v_perp,i (body, the air-relative
   velocity of its hub in the rotor plane), the thrust the axial inflow takes,
   F_i,z = -k_z |w_i| v_z,i (the hub's air-relative velocity along the rotor axis), the
@@ -52,7 +54,8 @@ __all__ = ['MotorModel', 'DragModel', 'PayloadDrag', 'Gust', 'Turbulence', 'Wind
            'EffectsPack', 'effects_pack', 'AirField', 'world_advance', 'effects_state',
            'ROTOR_POSITIONS_UNIT', 'ROTOR_SPIN', 'dryden_parameters', 'WORLD_EFFECT_KEYS',
            'air_velocity', 'motor_lag', 'ground_effect_ratio', 'battery_scale', 'RotorWorld',
-           'effects_mapping', 'specific_force', 'dryden_run']
+           'effects_mapping', 'specific_force', 'dryden_run', 'MotorNoise', 'gauss_markov_run',
+           'motor_noise_at', 'MOTOR_NOISE_PERIOD_S']
 
 #: the scenario keys of the effects (the world's, beside ``mocap``, ``ground`` and ``damage``)
 WORLD_EFFECT_KEYS = ('motors', 'drag', 'payload_drag', 'wind', 'ground_effect',
@@ -75,10 +78,18 @@ _FT_PER_M = 1.0 / 0.3048
 
 @dataclass(frozen=True)
 class MotorModel:
-    """First-order motor lag [s] up and down (PX4 Gazebo iris, RotorS, CTU MRS F450)."""
+    """First-order motor lag [s] up and down (PX4 Gazebo iris, RotorS, CTU MRS F450).
+
+    ``speed_noise_std_rad_s``: the rotors' speed noise, each rotor's own Gauss-Markov process
+    of that stationary std [rad/s] and correlation time ``speed_noise_time_constant_s``
+    (rotorpy's ``motor_noise_std``, 0 by default there and here; its correlation by default
+    the motor's own time constant up).
+    """
 
     time_constant_up_s: float = 0.0125
     time_constant_down_s: float = 0.025
+    speed_noise_std_rad_s: float = 0.0
+    speed_noise_time_constant_s: float = 0.0125
 
 
 @dataclass(frozen=True)
@@ -291,7 +302,11 @@ def effects_from_fields(f: Fields, vehicle_rotor_radius_m: float | None = None,
             m.number('time_constant_up_s', positive=True, maximum=1.0)
             if m.has('time_constant_up_s') else d.time_constant_up_s,
             m.number('time_constant_down_s', positive=True, maximum=1.0)
-            if m.has('time_constant_down_s') else d.time_constant_down_s)
+            if m.has('time_constant_down_s') else d.time_constant_down_s,
+            m.number('speed_noise_std_rad_s', minimum=0.0, maximum=500.0)
+            if m.has('speed_noise_std_rad_s') else d.speed_noise_std_rad_s,
+            m.number('speed_noise_time_constant_s', minimum=0.002, maximum=10.0)
+            if m.has('speed_noise_time_constant_s') else d.speed_noise_time_constant_s)
         m.finish()
     if f.has('drag'):
         m = f.sub('drag')
@@ -364,6 +379,10 @@ def effects_mapping(effects: WorldEffects) -> dict[str, Any]:
     if e.motors is not None:
         out['motors'] = {'time_constant_up_s': e.motors.time_constant_up_s,
                          'time_constant_down_s': e.motors.time_constant_down_s}
+        if e.motors.speed_noise_std_rad_s > 0.0:
+            out['motors']['speed_noise_std_rad_s'] = e.motors.speed_noise_std_rad_s
+            out['motors']['speed_noise_time_constant_s'] = \
+                e.motors.speed_noise_time_constant_s
     if e.drag is not None:
         out['drag'] = {'rotor_drag_coefficient': e.drag.rotor_drag_coefficient,
                        'rolling_moment_coefficient': e.drag.rolling_moment_coefficient,
@@ -451,6 +470,80 @@ class AirField:
         return out
 
 
+#: the motors' speed noise sample period [s]
+MOTOR_NOISE_PERIOD_S = 1e-3
+
+
+class MotorNoise:
+    """The rotors' speed noise n_i(k / 1 kHz) [rad/s] of a :class:`MotorModel`, (n, 4).
+
+    Each rotor's a first-order Gauss-Markov process, exact on the 1 ms grid:
+    n(k+1) = a n(k) + sigma sqrt(1 - a^2) xi, a = e^(-dt / tau), from its stationary state; drawn
+    from the world's seed (its own stream) in blocks as time goes on (blocks or one long draw
+    give the same samples), interpolated linearly between samples.
+    """
+
+    BLOCK = 4096
+    PERIOD_S = MOTOR_NOISE_PERIOD_S
+
+    def __init__(self, motors: MotorModel | None, seed: int) -> None:
+        on = motors is not None and motors.speed_noise_std_rad_s > 0.0
+        self.motors = motors if on else None
+        self.period_s = self.PERIOD_S
+        self._rng = np.random.default_rng(np.random.SeedSequence(seed).spawn(6)[5])
+        self.coef = np.zeros(2)
+        self._x = np.zeros(4)
+        if self.motors is not None:
+            a = math.exp(-self.period_s / self.motors.speed_noise_time_constant_s)
+            sigma = self.motors.speed_noise_std_rad_s
+            self.coef = np.array([a, sigma * math.sqrt(1.0 - a * a)])
+            self._x = sigma * self._rng.standard_normal(4)  # stationary at t = 0
+        self.samples = np.zeros((0, 4))
+
+    def cover(self, t_end_s: float, run: Any = None) -> np.ndarray:
+        """The samples up to at least ``t_end_s`` (and one beyond, for the interpolation).
+
+        ``run``: :func:`gauss_markov_run` compiled (the campaign's batch passes it).
+        """
+        need = int(math.ceil(t_end_s / self.period_s)) + 2
+        while self.samples.shape[0] < need:
+            out = np.zeros((self.BLOCK, 4))
+            if self.motors is not None:
+                (run or gauss_markov_run)(self.coef, self._x,
+                                          self._rng.standard_normal((self.BLOCK, 4)), out)
+            self.samples = np.vstack([self.samples, out])
+        return self.samples
+
+
+@jitable
+def gauss_markov_run(coef: Any, x: Any, normals: Any, out: Any) -> None:
+    """Write the first-order Gauss-Markov processes ``x`` (m,) into ``out`` (n, m), advancing x.
+
+    ``coef`` = (a, b): x(k+1) = a x(k) + b n(k); sample k is x before update k.
+    """
+    for k in range(out.shape[0]):
+        for i in range(out.shape[1]):
+            out[k, i] = x[i]
+            x[i] = coef[0] * x[i] + coef[1] * normals[k, i]
+
+
+@jitable
+def motor_noise_at(noise: Any, t_s: float) -> tuple[float, float, float, float]:
+    """n(t) [rad/s] of the four rotors: the samples ``noise`` (n, 4) on the 1 ms grid, linear."""
+    n = noise.shape[0]
+    x = t_s / MOTOR_NOISE_PERIOD_S
+    k = int(math.floor(x))
+    if k < 0:
+        k, x = 0, 0.0
+    if k >= n - 1:
+        return noise[n - 1, 0], noise[n - 1, 1], noise[n - 1, 2], noise[n - 1, 3]
+    a = x - k
+    return ((1.0 - a) * noise[k, 0] + a * noise[k + 1, 0],
+            (1.0 - a) * noise[k, 1] + a * noise[k + 1, 1],
+            (1.0 - a) * noise[k, 2] + a * noise[k + 1, 2],
+            (1.0 - a) * noise[k, 3] + a * noise[k + 1, 3])
+
+
 def _dryden_filters(t: Turbulence, dt: float) -> tuple:
     """The turbulence filters discretised exactly on the sample period ``dt`` [s].
 
@@ -517,13 +610,14 @@ class EffectsPack:
     imbalance: np.ndarray  # (4, 3): m r [kg m], start [s], on
     battery: np.ndarray  # (K, 2): time [s], V(t)/V(0)
     air: AirField
+    noise: MotorNoise
 
 
 #: indices of ``ec``
 EC_ON, EC_MOTORS, EC_TAU_UP, EC_TAU_DOWN, EC_K_ROTOR, EC_K_ROLL, EC_K_BODY, EC_K_PAYLOAD, \
     EC_GROUND_EFFECT, EC_ROTOR_RADIUS, EC_FLOOR_Z, EC_IMBALANCE, EC_BATTERY, EC_AIR, \
-    EC_AIR_PERIOD, EC_ARM, EC_K_AXIAL = range(17)
-EC_LENGTH = 17
+    EC_AIR_PERIOD, EC_ARM, EC_K_AXIAL, EC_MOTOR_NOISE = range(18)
+EC_LENGTH = 18
 
 
 def effects_pack(effects: WorldEffects, vehicle: VehicleParams, ground: GroundParams | None,
@@ -562,7 +656,10 @@ def effects_pack(effects: WorldEffects, vehicle: VehicleParams, ground: GroundPa
     else:
         ec[EC_AIR_PERIOD] = air.period_s
     ec[EC_ARM] = vehicle.arm_length_m
-    return EffectsPack(tuple(ec), imbalance, battery, air)
+    noise = MotorNoise(e.motors, seed)
+    if noise.motors is not None:
+        ec[EC_MOTOR_NOISE] = 1.0
+    return EffectsPack(tuple(ec), imbalance, battery, air, noise)
 
 
 def effects_state(speeds_rad_s: tuple[float, float, float, float]
@@ -621,7 +718,8 @@ def ground_effect_ratio(radius_m: float, height_m: float) -> float:
 
 @jitable
 def world_advance(c: tuple[float, ...], gc: tuple[float, ...], ec: tuple[float, ...],
-                  air: Any, imb: Any, batt: Any, y: tuple[float, ...], w: tuple[float, ...],
+                  air: Any, noise: Any, imb: Any, batt: Any, y: tuple[float, ...],
+                  w: tuple[float, ...],
                   e: tuple[float, ...], speeds: tuple[float, float, float, float],
                   rows: tuple[float, ...], t_s: float, dt: float
                   ) -> tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...], int,
@@ -632,13 +730,15 @@ def world_advance(c: tuple[float, ...], gc: tuple[float, ...], ec: tuple[float, 
 
     ``rows``: the rotors' actual mixer matrix (Remark 2, damaged; 16 entries row by row),
     mapping squared speeds to (f, tau); c, gc, y, w as :func:`~fts_aerial.core.plant.
-    hybrid_advance`; ``ec``, ``air``, ``imb``, ``batt`` of :func:`effects_pack`; e the effects'
-    state (:func:`effects_state`); t_s the time at the start [s].
+    hybrid_advance`; ``ec``, ``air``, ``noise`` (the motors' speed noise samples), ``imb``,
+    ``batt`` of :func:`effects_pack`; e the effects' state (:func:`effects_state`); t_s the time
+    at the start [s].
 
     The ideal world (``ec`` all off) is exactly :func:`hybrid_advance` with the wrench of the
     commanded speeds held. Otherwise each substep of at most 1 ms: the battery scales the
-    targets, the motors lag towards them, the wrench of their mean speed over the substep
-    (ground effect on the thrust), the drags and the imbalance, then one
+    targets, the motors lag towards them (their speed noise on top, outside the lag's state),
+    the wrench of their mean speed over the substep (ground effect on the thrust), the drags and
+    the imbalance, then one
     :func:`hybrid_advance` substep with that input held.
     """
     if ec[EC_ON] < 0.5:
@@ -665,7 +765,15 @@ def world_advance(c: tuple[float, ...], gc: tuple[float, ...], ec: tuple[float, 
                      motor_lag(e[3], scale * speeds[3], ec[EC_TAU_UP], ec[EC_TAU_DOWN], h))
         else:
             w_new = (scale * speeds[0], scale * speeds[1], scale * speeds[2], scale * speeds[3])
-        u, ph = _effects_input(c, ec, air, imb, y, w, e, w_old, w_new, rows, arm, t, h)
+        if ec[EC_MOTOR_NOISE] > 0.5:
+            n0, n1 = motor_noise_at(noise, t), motor_noise_at(noise, t + h)
+            u, ph = _effects_input(c, ec, air, imb, y, w, e,
+                                   (w_old[0] + n0[0], w_old[1] + n0[1], w_old[2] + n0[2],
+                                    w_old[3] + n0[3]),
+                                   (w_new[0] + n1[0], w_new[1] + n1[1], w_new[2] + n1[2],
+                                    w_new[3] + n1[3]), rows, arm, t, h)
+        else:
+            u, ph = _effects_input(c, ec, air, imb, y, w, e, w_old, w_new, rows, arm, t, h)
         y, w, ev = hybrid_advance(c, gc, y, w, u, h)
         events |= ev
         e = (w_new[0], w_new[1], w_new[2], w_new[3], ph[0], ph[1], ph[2], ph[3])
@@ -813,6 +921,7 @@ class RotorWorld:
         start = 0.0 if plant.vehicle_mode != 'airborne' else hover
         self.e = effects_state((start, start, start, start))
         self._still_air = np.zeros((2, 3))
+        self._no_noise = np.zeros((2, 4))
 
     @property
     def motor_speeds_rad_s(self) -> np.ndarray:
@@ -829,11 +938,13 @@ class RotorWorld:
             raise ValueError(f'dt must be a positive finite duration, got {dt}')
         p = self.pack
         air = p.air.cover(t_s + dt) if p.ec[EC_AIR] > 0.5 else self._still_air
+        noise = p.noise.cover(t_s + dt) if p.ec[EC_MOTOR_NOISE] > 0.5 else self._no_noise
         speeds = (float(speeds_rad_s[0]), float(speeds_rad_s[1]), float(speeds_rad_s[2]),
                   float(speeds_rad_s[3]))
         y, w = self.plant.hybrid_state
         y, w, self.e, events, u = world_advance(self.plant.constants, self.plant.ground_consts,
-                                                p.ec, air, p.imbalance, p.battery, y, w, self.e,
+                                                p.ec, air, noise, p.imbalance, p.battery, y, w,
+                                                self.e,
                                                 speeds, rows, t_s, dt)
         self.plant.commit(y, w, u, dt, events)
 

@@ -24,7 +24,8 @@ from typing import Callable
 import numpy as np
 
 from fts_aerial.core import vec3
-from fts_aerial.core.closed_loop import (OUT, STATUS_CRASHED, STATUS_LEFT_BOX, STATUS_NON_FINITE,
+from fts_aerial.core.closed_loop import (ARG_C, ARG_DURATION, ARG_GOAL_SET, ARG_IMU_ROWS, OUT,
+                                         STATUS_CRASHED, STATUS_LEFT_BOX, STATUS_NON_FINITE,
                                          fly_closed_loop, pack)
 from fts_aerial.core.controllers import ControlStep, GeometricController, make_controller
 from fts_aerial.core.effects import specific_force
@@ -177,19 +178,19 @@ class LogHooks:
         self.scenario, self.log, self.keep = scenario, log, keep_mocap
         self.t_ns = 0
         veh = scenario.vehicle
-        self.c = args[0]
+        self.c = args[ARG_C]
         self.mixer = scenario.world.mixer(veh)  # its damage, for the log's zeta_f
         self.events = sorted(scenario.damage, key=lambda e: e.time_s)
         self.sup = Supervisor(ctrl, scenario.supervisor,  # type: ignore[arg-type]
                               on_event=lambda level, text: log.events.append(
                                   (self.t_ns, level, text)))
         self.goal = np.array(scenario.goal_m, dtype=float)
-        args[14] = self.sup.set_goal(self.goal) is None  # the goal's log line, at t = 0
+        args[ARG_GOAL_SET] = self.sup.set_goal(self.goal) is None  # its log line, at t = 0
         imu = ImuSimulator(scenario.imu, scenario.mocap.seed, scenario.mocap.rate_hz)
         self.accel_std = imu.accel_std if scenario.imu is not None else 0.0
-        self.imu_rows = args[26]
+        self.imu_rows = args[ARG_IMU_ROWS]
         self.progress_fn = progress
-        self.duration_ns = int(args[9])
+        self.duration_ns = int(args[ARG_DURATION])
         self.report_every = max(1, self.duration_ns // 20)
         self.next_report = self.report_every
         self.flight: FlightPhases | None = None
@@ -204,7 +205,7 @@ class LogHooks:
                                            (self.t_ns, level, f'flight: {text}')))
             self.sortie = SortieSequencer(scenario.sortie, damage=True, disarm=False)
             self.sup.goal = None  # the phases give the setpoints, the goal comes in the mission
-            args[14] = False
+            args[ARG_GOAL_SET] = False
             log.phases.append((0, self.flight.phase.value))
 
     # the loop's hooks -----------------------------------------------------------------------
