@@ -13,12 +13,34 @@ export ROS_DOMAIN_ID ?= 61
 
 venv: $(STAMP)
 
-$(STAMP): requirements.txt setup.py
+$(STAMP): requirements.txt setup.py vendor/tf2_msgs/msg/TFMessage.msg vendor/tf2_msgs/CMakeLists.txt
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -r requirements.txt
 	$(PY) -m pip install --quiet --no-deps -e .
+	$(MAKE) --no-print-directory tf2-msgs
 	touch $(STAMP)
+
+# /tf's message: from the ROS installation where there is one, else built into .venv from
+# vendor/tf2_msgs (the PyPI wheels have no tf2_msgs); its log in build/tf2_msgs.log
+TF2_BUILD := build/tf2_msgs
+VENV_ABS = $(abspath $(VENV))
+.PHONY: tf2-msgs
+tf2-msgs:
+	@if $(PY) -c "import tf2_msgs.msg" 2>/dev/null; then echo "tf2_msgs: importable"; else \
+	  echo "tf2_msgs: building vendor/tf2_msgs into $(VENV) (log: $(TF2_BUILD).log)"; \
+	  $(PY) -m pip install --quiet -r vendor/tf2_msgs/requirements.txt && \
+	  { command -v cmake >/dev/null || $(PY) -m pip install --quiet cmake; } && \
+	  mkdir -p build && rm -rf $(TF2_BUILD) && \
+	  { PATH="$(VENV_ABS)/bin:$$PATH" AMENT_PREFIX_PATH="$(VENV_ABS)" \
+	    cmake -S vendor/tf2_msgs -B $(TF2_BUILD) -DCMAKE_INSTALL_PREFIX="$(VENV_ABS)" \
+	      -DCMAKE_PREFIX_PATH="$(VENV_ABS)" -DPython3_EXECUTABLE="$(VENV_ABS)/bin/python" \
+	      -DBUILD_TESTING=OFF && \
+	    PATH="$(VENV_ABS)/bin:$$PATH" AMENT_PREFIX_PATH="$(VENV_ABS)" \
+	      cmake --build $(TF2_BUILD) -j 2 && cmake --install $(TF2_BUILD); } \
+	    > $(TF2_BUILD).log 2>&1 && $(PY) -c "import tf2_msgs.msg" || \
+	  { tail -30 $(TF2_BUILD).log; echo "tf2_msgs: the build failed (it needs cmake, gcc, g++" \
+	    "and Python's headers; log: $(TF2_BUILD).log)" >&2; exit 1; }; fi
 
 # The main job: hover with blade damage. First the three controllers offline (Table II-style
 # comparison, Fig. 4-style figure), then the proposed one through the live ROS 2 graph (plant,

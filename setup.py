@@ -52,6 +52,7 @@ setup(
             'recorder = fts_aerial.nodes.recorder:main',
             'replay = fts_aerial.nodes.replay:main',
             'mavlink_bridge = fts_aerial.nodes.mavlink_bridge:main',
+            'viz = fts_aerial.nodes.viz:main',
         ],
     },
 )

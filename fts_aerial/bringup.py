@@ -82,7 +82,7 @@ __all__ = ['main', 'StatusBoard']
 # SCHED_FIFO priorities under --realtime: the simulated vehicle (mocap hardware) first
 RT_PRIORITY = {'plant': 60, 'estimator': 50, 'controller': 50, 'mavlink_bridge': 50}
 # the sources stop first, so the bag ends with the flight; the recorder stops last
-STOP_ORDER = ['plant', 'replay', 'estimator', 'controller', 'mavlink_bridge', 'recorder']
+STOP_ORDER = ['plant', 'replay', 'estimator', 'controller', 'mavlink_bridge', 'viz', 'recorder']
 #: the profiles whose flight starts with the pre-flight check (fts-preflight), before arming
 PREFLIGHT_PROFILES = ('field', 'sitl')
 #: the check waits at most this long for every stream and node to be heard first [s]
@@ -537,6 +537,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                    help='field and sitl: arm without the pre-flight check (warned)')
     p.add_argument('--preflight-duration', type=float, default=3.0, metavar='S',
                    help='how long the pre-flight check watches the graph (default 3 s)')
+    p.add_argument('--viz', action=argparse.BooleanOptionalAction, default=True,
+                   help='start the viz node: /tf, /fts/viz/markers and the tracks for RViz 2, '
+                   'Foxglove or Lichtblick (default: on)')
     p.add_argument('--quiet', action='store_true', help='no live status line')
     args = p.parse_args(argv)
 
@@ -575,6 +578,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     mavlink_url, plant_url = mavlink_urls(args.profile, args.mavlink_url)
     specs = plan_nodes(args.profile, scenario, args.controller, bag, args.params, only, meta,
                        mavlink_url, plant_url)
+    if not args.viz:
+        specs = [s for s in specs if s.name != 'viz']
     preflight_plan = None
     try:
         check_node_parameters(specs)

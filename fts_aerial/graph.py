@@ -16,9 +16,9 @@ from typing import Any, Sequence
 
 __all__ = ['PROFILES', 'NodeSpec', 'plan_nodes', 'mavlink_urls', 'check_node_parameters']
 
-PROFILES = {'sim': ['recorder', 'plant', 'estimator', 'controller'],
-            'field': ['recorder', 'estimator', 'controller'],
-            'sitl': ['recorder', 'plant', 'estimator', 'controller', 'mavlink_bridge']}
+PROFILES = {'sim': ['recorder', 'plant', 'estimator', 'controller', 'viz'],
+            'field': ['recorder', 'estimator', 'controller', 'viz'],
+            'sitl': ['recorder', 'plant', 'estimator', 'controller', 'mavlink_bridge', 'viz']}
 
 
 @dataclass
@@ -65,6 +65,8 @@ def plan_nodes(profile: str, scenario: Any, controller: str, bag: Path | None,
                                 else '0.0'}),
         'mavlink_bridge': NodeSpec('mavlink_bridge', 'fts_aerial.nodes.mavlink_bridge',
                                    [vehicle, *extra], {'url': mavlink_url or ''}),
+        # the viewer's topics, with the controller's geofence drawn
+        'viz': NodeSpec('viz', 'fts_aerial.nodes.viz', [vehicle, *extra], _fence(scenario)),
         'recorder': NodeSpec('recorder', 'fts_aerial.nodes.recorder', [*extra], {
             'output': str(bag) if bag is not None else '/dev/null',
             'metadata_json': json.dumps(json.dumps(metadata))}),
@@ -95,6 +97,15 @@ def plan_nodes(profile: str, scenario: Any, controller: str, bag: Path | None,
     return [specs[n] for n in names]
 
 
+def _fence(scenario: Any) -> dict[str, str]:
+    """The viz node's overrides: the scenario's geofence (its controller file's), if known."""
+    sup = getattr(scenario, 'supervisor', None)
+    if sup is None:
+        return {}
+    return {'fence_min_m': repr([float(v) for v in sup.fence_min_m]),
+            'fence_max_m': repr([float(v) for v in sup.fence_max_m])}
+
+
 def mavlink_urls(profile: str, mavlink_url: str | None) -> tuple[str | None, str | None]:
     """(the bridge's URL, the emulated PX4's) for ``profile``.
 
@@ -119,8 +130,10 @@ def check_node_parameters(specs: Sequence[NodeSpec]) -> None:
     from fts_aerial.nodes.estimator import estimator_config
     from fts_aerial.nodes.mavlink_bridge import bridge_config
     from fts_aerial.nodes.plant import plant_config
+    from fts_aerial.nodes.viz import viz_config
     builders = {'plant': plant_config, 'estimator': estimator_config,
-                'controller': controller_config, 'mavlink_bridge': bridge_config}
+                'controller': controller_config, 'mavlink_bridge': bridge_config,
+                'viz': viz_config}
     for spec in specs:
         build = builders.get(spec.name)
         if build is not None:

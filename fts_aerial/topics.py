@@ -10,8 +10,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from enum import StrEnum
 
-__all__ = ['Reliability', 'Durability', 'QosSpec', 'SENSOR_DATA', 'RELIABLE', 'LATCHED', 'Topic',
-           'TOPICS']
+__all__ = ['Reliability', 'Durability', 'QosSpec', 'SENSOR_DATA', 'RELIABLE', 'LATCHED', 'TF',
+           'Topic', 'TOPICS']
 
 
 class Reliability(StrEnum):
@@ -50,6 +50,8 @@ SENSOR_DATA = QosSpec(Reliability.BEST_EFFORT, Durability.VOLATILE, 5)
 RELIABLE = QosSpec(Reliability.RELIABLE, Durability.VOLATILE, 10)
 #: Goals: reliable, transient local, depth 1 (a late subscriber gets the last goal).
 LATCHED = QosSpec(Reliability.RELIABLE, Durability.TRANSIENT_LOCAL, 1)
+#: /tf as tf2's broadcasters offer it (reliable, volatile, keep last 100).
+TF = QosSpec(Reliability.RELIABLE, Durability.VOLATILE, 100)
 
 
 @dataclass(frozen=True)
@@ -78,6 +80,11 @@ TOPICS: dict[str, Topic] = {t.name: t for t in [
     Topic('/sim/rotor_health', 'std_msgs/msg/Float64MultiArray', RELIABLE),
     # internal: the four motor speeds the mixer commands [rad/s]
     Topic('/sim/motor_speeds', 'std_msgs/msg/Float64MultiArray', RELIABLE),
+    # what 3D viewers draw (the viz node; fts-sim --mcap writes the same)
+    Topic('/tf', 'tf2_msgs/msg/TFMessage', TF),
+    Topic('/fts/viz/markers', 'visualization_msgs/msg/MarkerArray', RELIABLE),
+    Topic('/fts/viz/path', 'nav_msgs/msg/Path', RELIABLE),
+    Topic('/fts/viz/payload_path', 'nav_msgs/msg/Path', RELIABLE),
     Topic('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray', RELIABLE),
     # internal: the MAVLink bridge says whether the vehicle is armed and in OFFBOARD
     Topic('/fts/vehicle/offboard_active', 'std_msgs/msg/Bool', RELIABLE),

@@ -21,7 +21,7 @@ from catkin_pkg.package import parse_package
 from conftest import ROOT
 
 PACKAGE = 'fts_aerial'
-NODES = {'estimator', 'controller', 'plant', 'recorder', 'replay', 'mavlink_bridge'}
+NODES = {'estimator', 'controller', 'plant', 'recorder', 'replay', 'mavlink_bridge', 'viz'}
 TOOLS = {'fts-sim', 'fts-analyze', 'fts-bringup', 'fts-goal'}
 SOURCES = ['fts_aerial', 'msg_adapters', 'params', 'resource', 'package.xml', 'setup.py',
            'setup.cfg', 'LICENSE']

@@ -40,11 +40,12 @@ def _node_files(node: str, vehicle: Path, tmp: Path) -> list[Path]:
     return {'plant': [vehicle, PARAMS / 'flight_blade_damage.yaml'],
             'estimator': [vehicle, PARAMS / 'estimator.yaml'],
             'controller': [vehicle, PARAMS / 'gains_flight.yaml', PARAMS / 'controller.yaml'],
-            'mavlink_bridge': [vehicle]}[node]
+            'mavlink_bridge': [vehicle], 'viz': [vehicle]}[node]
 
 
 #: what bringup gives a node on its command line besides the files
-OVERRIDES = {'mavlink_bridge': {'url': 'udpout:127.0.0.1:14999'}}
+OVERRIDES = {'mavlink_bridge': {'url': 'udpout:127.0.0.1:14999'},
+             'viz': {'fence_min_m': '[-5.0, -5.0, 0.0]', 'fence_max_m': '[5.0, 5.0, 4.0]'}}
 
 
 def _builder(node: str):
@@ -52,11 +53,13 @@ def _builder(node: str):
     from fts_aerial.nodes.estimator import estimator_config
     from fts_aerial.nodes.mavlink_bridge import bridge_config
     from fts_aerial.nodes.plant import plant_config
+    from fts_aerial.nodes.viz import viz_config
     return {'plant': plant_config, 'estimator': estimator_config,
-            'controller': controller_config, 'mavlink_bridge': bridge_config}[node]
+            'controller': controller_config, 'mavlink_bridge': bridge_config,
+            'viz': viz_config}[node]
 
 
-@pytest.mark.parametrize('node', ['plant', 'estimator', 'controller', 'mavlink_bridge'])
+@pytest.mark.parametrize('node', ['plant', 'estimator', 'controller', 'mavlink_bridge', 'viz'])
 @pytest.mark.parametrize('key', ['cable_length_m', 'mass_payload_kg', 'gravity_m_s2'])
 def test_each_node_refuses_a_vehicle_file_without_a_required_key(tmp_path, node, key):
     bad = _without(PARAMS / 'vehicle_f450.yaml', tmp_path / 'vehicle.yaml', f'vehicle.{key}')
@@ -123,7 +126,7 @@ def _env(domain: int) -> dict[str, str]:
 
 
 @pytest.mark.live
-@pytest.mark.parametrize('node', ['plant', 'estimator', 'controller', 'mavlink_bridge'])
+@pytest.mark.parametrize('node', ['plant', 'estimator', 'controller', 'mavlink_bridge', 'viz'])
 def test_a_node_started_with_an_incomplete_file_exits_2_naming_file_and_key(tmp_path, node):
     bad = _without(PARAMS / 'vehicle_f450.yaml', tmp_path / 'vehicle.yaml',
                    'vehicle.cable_length_m')

@@ -10,14 +10,34 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from fts_aerial.bag.writer import BagWriter
+from fts_aerial.core import vec3
 from fts_aerial.core.controllers import ControlOutput
 from fts_aerial.core.plant import PlantState
 from fts_aerial.core.scenario import Scenario
+from fts_aerial.core.vec3 import rot_to_quat
+from fts_aerial.core.viz import VizParams, VizScene
 from fts_aerial.sim.runner import SimLog
 from fts_aerial.topics import TOPICS
 
-__all__ = ['write_sim_bag']
+__all__ = ['write_sim_bag', 'VIZ_PERIOD_NS']
+
+#: the viz topics' period in an offline bag, as the viz node's default rate (30 Hz) [ns]
+VIZ_PERIOD_NS = 33_333_333
+
+
+def _scene(scenario: Scenario) -> VizScene:
+    """The viz node's scene for ``scenario``'s vehicle, fence and goal."""
+    veh, sup = scenario.vehicle, scenario.supervisor
+    lo = sup.fence_min_m if sup is not None else (-5.0, -5.0, 0.0)
+    hi = sup.fence_max_m if sup is not None else (5.0, 5.0, 4.0)
+    radius = veh.propeller_radius_m if veh.propeller_radius_m is not None else 0.12
+    scene = VizScene(VizParams(veh.arm_length_m, radius, veh.cable_length_m, vec3.vec(lo),
+                               vec3.vec(hi)))
+    scene.goal_m = vec3.vec(scenario.goal_m)
+    return scene
 
 
 def write_sim_bag(path: str | Path, log: SimLog, scenario: Scenario,
@@ -26,7 +46,10 @@ def write_sim_bag(path: str | Path, log: SimLog, scenario: Scenario,
     from rclpy.serialization import serialize_message
 
     from msg_adapters import cdr, ros
+    from msg_adapters.viz import viz_messages
     latency_ns = int(round(scenario.mocap.latency_s * 1e9))
+    scene = _scene(scenario)
+    next_viz = 0
     with BagWriter(path) as bag:
         for t in TOPICS.values():
             if t.name != '/diagnostics':
@@ -88,6 +111,25 @@ def write_sim_bag(path: str | Path, log: SimLog, scenario: Scenario,
             put('/sim/rotor_health', ros.float_array_msg(a['zeta_f'][k], 'zeta_f'), t_ns)
             put('/sim/motor_speeds', ros.float_array_msg(a['motor_speeds_rad_s'][k],
                                                          'motor_speed_rad_s'), t_ns)
+            # what the viz node draws, at its rate, from the same state
+            quat = rot_to_quat(vec3.mat(a['rotation'][k]))
+            scene.set_pose(est_ns, est.position, quat)
+            scene.set_swing(est.swing, None)
+            scene.set_pose(t_ns, truth.position, quat, truth=True)
+            payload = a['payload_position_m'][k]
+            scene.set_swing(truth.swing, (float(np.linalg.norm(payload - truth.position)),
+                                          float(payload[2])), truth=True)
+            scene.force_hat_n = vec3.vec(a['force_hat_n'][k])
+            scene.force_true_n = vec3.vec(a['force_true_n'][k])
+            zeta = a['zeta_f'][k]
+            scene.health = (float(zeta[0]), float(zeta[1]), float(zeta[2]), float(zeta[3]))
+            if t_ns >= next_viz:
+                frame = scene.frame()
+                if frame is not None:
+                    for name, msg in viz_messages(frame):
+                        put(name, msg, t_ns)
+                while next_viz <= t_ns:  # on the viewer's grid: 30 Hz on average
+                    next_viz += VIZ_PERIOD_NS
         meta: dict[str, Any] = {
             'scenario': scenario.name, 'controller': log.controller,
             'source': 'fts-sim', 'scenario_file': scenario.source, 'start_ns': 0,

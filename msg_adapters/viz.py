@@ -1,0 +1,93 @@
+"""A :class:`~fts_aerial.core.viz.VizFrame` as the messages 3D viewers draw.
+
+``/tf`` (``tf2_msgs/msg/TFMessage``), ``/fts/viz/markers``
+(``visualization_msgs/msg/MarkerArray``), ``/fts/viz/path`` and ``/fts/viz/payload_path``
+(``nav_msgs/msg/Path``), all in the contract's ``world`` frame (world ENU, m). The live ``viz``
+node and ``fts-sim --mcap`` both build them here.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from geometry_msgs.msg import Point, PoseStamped, TransformStamped
+from nav_msgs.msg import Path
+from std_msgs.msg import ColorRGBA
+from visualization_msgs.msg import Marker, MarkerArray
+
+from fts_aerial.core.viz import WORLD, MarkerSpec, VizFrame
+from msg_adapters.ros import ns_to_time
+
+__all__ = ['tf_msg', 'markers_msg', 'path_msg', 'viz_messages', 'VIZ_TOPICS']
+
+#: the topics :func:`viz_messages` fills, in its order
+VIZ_TOPICS = ('/tf', '/fts/viz/markers', '/fts/viz/path', '/fts/viz/payload_path')
+
+_KIND = {'arrow': Marker.ARROW, 'sphere': Marker.SPHERE, 'cylinder': Marker.CYLINDER,
+         'line_strip': Marker.LINE_STRIP, 'line_list': Marker.LINE_LIST,
+         'text': Marker.TEXT_VIEW_FACING}
+
+
+def tf_msg(frame: VizFrame) -> Any:
+    """The frame's transforms as one TFMessage, each stamped with the pose it draws."""
+    from tf2_msgs.msg import TFMessage  # the ROS installation's, or vendor/tf2_msgs's build
+    out = []
+    for t in frame.transforms:
+        m = TransformStamped()
+        m.header.stamp = ns_to_time(t.stamp_ns)
+        m.header.frame_id = t.parent
+        m.child_frame_id = t.child
+        m.transform.translation.x, m.transform.translation.y, m.transform.translation.z = \
+            (float(v) for v in t.translation_m)
+        q = m.transform.rotation
+        q.w, q.x, q.y, q.z = (float(v) for v in t.rotation_wxyz)
+        out.append(m)
+    return TFMessage(transforms=out)
+
+
+def _marker(spec: MarkerSpec, stamp: Any) -> Marker:
+    m = Marker()
+    m.header.stamp = stamp
+    m.header.frame_id = WORLD
+    m.ns, m.id, m.type, m.action = spec.ns, spec.id, _KIND[spec.kind], Marker.ADD
+    m.pose.position.x, m.pose.position.y, m.pose.position.z = (float(v) for v in spec.position)
+    q = m.pose.orientation
+    q.w, q.x, q.y, q.z = (float(v) for v in spec.orientation_wxyz)
+    m.scale.x, m.scale.y, m.scale.z = (float(v) for v in spec.scale)
+    m.color = ColorRGBA(r=spec.color[0], g=spec.color[1], b=spec.color[2], a=spec.color[3])
+    m.points = [Point(x=float(p[0]), y=float(p[1]), z=float(p[2])) for p in spec.points]
+    m.text = spec.text
+    m.frame_locked = False
+    return m
+
+
+def markers_msg(frame: VizFrame) -> MarkerArray:
+    """The frame's markers (each replaces its namespace and id's previous one)."""
+    stamp = ns_to_time(frame.stamp_ns)
+    return MarkerArray(markers=[_marker(s, stamp) for s in frame.markers])
+
+
+def path_msg(frame: VizFrame, track: tuple) -> Path:
+    """A track (world, m) as a Path stamped with the frame."""
+    stamp = ns_to_time(frame.stamp_ns)
+    msg = Path()
+    msg.header.stamp = stamp
+    msg.header.frame_id = WORLD
+    poses = []
+    for p in track:
+        pose = PoseStamped()
+        pose.header.stamp = stamp
+        pose.header.frame_id = WORLD
+        pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = \
+            float(p[0]), float(p[1]), float(p[2])
+        pose.pose.orientation.w = 1.0
+        poses.append(pose)
+    msg.poses = poses
+    return msg
+
+
+def viz_messages(frame: VizFrame) -> list[tuple[str, Any]]:
+    """(topic, message) of every viz topic for ``frame``, in :data:`VIZ_TOPICS`'s order."""
+    return [('/tf', tf_msg(frame)), ('/fts/viz/markers', markers_msg(frame)),
+            ('/fts/viz/path', path_msg(frame, frame.vehicle_track)),
+            ('/fts/viz/payload_path', path_msg(frame, frame.payload_track))]

@@ -1,0 +1,145 @@
+"""What 3D viewers draw (core/viz.py, msg_adapters/viz.py), offline: geometry and messages.
+
+The scene against its closed forms (the payload at gamma + l p(Theta), the hubs at the arm's
+length in the body's attitude, the arrow's tip at gamma + k F, a slack cable as long as the
+cable), and its messages decoded by rclpy and by rosbags' Jazzy typestore alike, from a
+fts-sim bag whose transforms are the truth topics' poses at the same stamps.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fts_aerial.core import vec3
+from fts_aerial.core.flight import payload_position
+from fts_aerial.core.viz import (VizParams, VizScene, cable_points, fence_edges,
+                                 health_color)
+
+PARAMS = VizParams(arm_length_m=0.225, propeller_radius_m=0.127, cable_length_m=0.6,
+                   fence_min_m=(-5.0, -5.0, 0.0), fence_max_m=(5.0, 5.0, 4.0),
+                   force_scale_m_per_n=0.1, track_poses=5, track_step_m=0.01)
+
+
+def _length(points) -> float:
+    return sum(math.dist(a, b) for a, b in zip(points, points[1:]))
+
+
+def test_a_taut_cable_is_straight_and_a_slack_one_sags_with_its_length():
+    top, bottom = (0.0, 0.0, 1.0), (0.0, 0.0, 0.4)
+    assert cable_points(top, bottom, 0.6) == (top, bottom)
+    near = (0.1, 0.0, 0.7)  # 0.316 m apart: 0.6 m of cable hangs
+    pts = cable_points(top, near, 0.6)
+    assert pts[0] == top and pts[-1] == pytest.approx(near)
+    assert _length(pts) == pytest.approx(0.6, rel=1e-3)
+    mid = pts[len(pts) // 2]
+    assert mid[2] < 0.5 * (top[2] + near[2]) - 0.05
+
+
+def test_fence_box_and_health_colours():
+    edges = fence_edges((-1.0, -2.0, 0.0), (1.0, 2.0, 3.0))
+    assert len(edges) == 24
+    lengths = sorted(round(math.dist(a, b), 9) for a, b in zip(edges[::2], edges[1::2]))
+    assert lengths == [2.0] * 4 + [3.0] * 4 + [4.0] * 4
+    assert health_color(1.0) == (0.0, 1.0, 0.0, 1.0)
+    assert health_color(0.5) == (1.0, 0.0, 0.0, 1.0)
+    assert health_color(0.9) == pytest.approx((0.2, 0.8, 0.0, 1.0))
+
+
+def test_the_scene_draws_the_state_it_was_given():
+    scene = VizScene(PARAMS)
+    assert scene.frame() is None  # nothing before the first pose
+    yaw = 0.4
+    q = vec3.rot_to_quat(vec3.rot_z(yaw))
+    scene.set_pose(10, (1.0, 2.0, 1.5), q)
+    scene.set_swing((0.1, -0.05), None)
+    scene.goal_m = (1.0, 1.2, 1.8)
+    scene.force_hat_n = (0.0, 0.0, -2.0)
+    scene.health = (1.0, 0.8, 1.0, 1.0)
+    frame = scene.frame()
+    tf = {t.child: t for t in frame.transforms}
+    assert set(tf) == {'world', 'base_link', 'payload'}  # no truth without a simulated plant
+    assert tf['world'].parent == 'map' and tf['base_link'].translation_m == (1.0, 2.0, 1.5)
+    assert tf['payload'].translation_m == pytest.approx(
+        payload_position((1.0, 2.0, 1.5), (0.1, -0.05), 0.6))
+    by = {(m.ns, m.id): m for m in frame.markers}
+    assert by[('cable', 0)].points[-1] == pytest.approx(tf['payload'].translation_m)
+    for i in range(4):
+        hub = by[('rotors', i)]
+        assert math.dist(hub.position, (1.0, 2.0, 1.5)) == pytest.approx(0.225)
+        assert hub.position[2] == pytest.approx(1.5)  # level: the hubs in the body's plane
+    assert by[('rotors', 1)].color == pytest.approx(health_color(0.8))
+    assert by[('disturbance', 0)].points[1] == pytest.approx((1.0, 2.0, 1.3))
+    assert by[('goal', 0)].position == (1.0, 1.2, 1.8)
+    # the truth beside the estimate once a simulated plant reports it
+    scene.set_pose(12, (1.01, 2.0, 1.5), q, truth=True)
+    scene.set_swing((0.0, 0.0), (0.6, 0.9), truth=True)
+    assert {t.child for t in scene.frame().transforms} >= {'truth/base_link', 'truth/payload'}
+    # the tracks keep their last poses, a pose at least a step from the previous
+    for k in range(10):
+        scene.set_pose(20 + k, (1.0 + 0.05 * k, 2.0, 1.5), q)
+        track = scene.frame().vehicle_track
+    assert len(track) == 5 and track[-1] == (1.45, 2.0, 1.5)
+
+
+def check_viz_bag(bag: Path) -> dict[str, int]:
+    """The viz topics of ``bag`` decode in rclpy and in rosbags' Jazzy typestore alike, and
+    every transform of the vehicle is the odometry pose of its stamp (``base_link``:
+    /fts/state/odom; ``truth/base_link``: /sim/truth/odom); the message count per topic."""
+    from rclpy.serialization import deserialize_message
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+    from tf2_msgs.msg import TFMessage
+    from visualization_msgs.msg import MarkerArray
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    poses: dict[str, dict[int, tuple]] = {'/sim/truth/odom': {}, '/fts/state/odom': {}}
+    tf: list = []
+    counts: dict[str, int] = {}
+    with AnyReader([Path(bag)], default_typestore=store) as reader:
+        for conn, _, raw in reader.messages():
+            counts[conn.topic] = counts.get(conn.topic, 0) + 1
+            if conn.topic in poses:
+                m = reader.deserialize(raw, conn.msgtype)
+                stamp = m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
+                p, q = m.pose.pose.position, m.pose.pose.orientation
+                poses[conn.topic][stamp] = (p.x, p.y, p.z, q.w, q.x, q.y, q.z)
+            elif conn.topic == '/tf':
+                ours = deserialize_message(raw, TFMessage)
+                theirs = reader.deserialize(raw, conn.msgtype)
+                assert [t.child_frame_id for t in ours.transforms] == \
+                    [t.child_frame_id for t in theirs.transforms]
+                tf.append(ours)
+            elif conn.topic == '/fts/viz/markers':
+                ours = deserialize_message(raw, MarkerArray)
+                theirs = reader.deserialize(raw, conn.msgtype)
+                assert [(m.ns, m.id, len(m.points)) for m in ours.markers] == \
+                    [(m.ns, m.id, len(m.points)) for m in theirs.markers]
+    source = {'base_link': '/fts/state/odom', 'truth/base_link': '/sim/truth/odom'}
+    checked = {'base_link': 0, 'truth/base_link': 0}
+    for msg in tf:
+        for t in msg.transforms:
+            if t.child_frame_id not in source:
+                continue
+            stamp = t.header.stamp.sec * 10**9 + t.header.stamp.nanosec
+            tr, r = t.transform.translation, t.transform.rotation
+            assert np.allclose((tr.x, tr.y, tr.z, r.w, r.x, r.y, r.z),
+                               poses[source[t.child_frame_id]][stamp], atol=1e-9)
+            checked[t.child_frame_id] += 1
+    # every message draws the estimate; the truth from the simulated plant's take-off on
+    assert tf and checked['base_link'] == len(tf) and checked['truth/base_link'] > 0.9 * len(tf)
+    return counts
+
+
+def test_an_offline_bag_holds_the_viz_topics_that_rclpy_and_rosbags_decode(tmp_path):
+    """fts-sim --mcap: /tf, markers and paths at 30 Hz (:func:`check_viz_bag`)."""
+    from fts_aerial.sim.cli import simulate
+    bag = tmp_path / 'run.mcap'
+    simulate('flight_blade_damage', ['proposed'], duration=3.0, mcap=str(bag))
+    counts = check_viz_bag(bag)
+    assert counts['/tf'] == pytest.approx(30 * 3, abs=2)
+    assert counts['/fts/viz/markers'] == counts['/fts/viz/path'] == \
+        counts['/fts/viz/payload_path'] == counts['/tf']
