@@ -414,3 +414,45 @@ def float_array_cdr(values: Sequence[float], label: str = '') -> bytes:
     n = len(values)
     return _float_array_struct(label, n).pack(CDR_LE, 1, *_text_args(label), n, n, 0, n,
                                               *values)
+
+
+def path_cdr(stamp_ns: int, frame_id: str, points: Sequence[Sequence[float]]) -> bytes:
+    """A nav_msgs/Path payload: the header, then one PoseStamped per point (identity orientation).
+
+    Every pose takes the path's stamp and frame. The poses are packed at once (a 600-pose track
+    through rclpy messages took 5 ms): each is a fixed-size record when the first one starts at
+    a multiple of 8 (so for the frame ``world``); otherwise rclpy's serializer packs the path.
+    """
+    sec, nsec = _stamp_args(stamp_ns)
+    length, raw = _text_args(frame_id)
+    head = struct.pack(f'<4siII{length}s', CDR_LE, sec, nsec, length, raw)
+    at = len(head) - 4
+    at += -at % 4
+    first = at + 4  # after the poses' count
+    h = 8 + 4 + length  # a pose's stamp and frame
+    pad = -(first + h) % 8
+    size = h + pad + 56
+    if first % 8 or size % 8:
+        from geometry_msgs.msg import PoseStamped as _Pose
+        from nav_msgs.msg import Path
+        from msg_adapters.ros import ns_to_time
+        msg = Path()
+        msg.header.stamp, msg.header.frame_id = ns_to_time(stamp_ns), frame_id
+        for p in points:
+            pose = _Pose()
+            pose.header = msg.header
+            pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = \
+                float(p[0]), float(p[1]), float(p[2])
+            pose.pose.orientation.w = 1.0
+            msg.poses.append(pose)
+        from rclpy.serialization import serialize_message
+        return serialize_message(msg)
+    dtype = np.dtype({'names': ['sec', 'nsec', 'len', 'frame', 'xyz', 'xyzw'],
+                      'formats': ['<i4', '<u4', '<u4', f'S{length}', ('<f8', 3), ('<f8', 4)],
+                      'offsets': [0, 4, 8, 12, h + pad, h + pad + 24], 'itemsize': size})
+    poses = np.zeros(len(points), dtype)
+    poses['sec'], poses['nsec'], poses['len'], poses['frame'] = sec, nsec, length, raw
+    if len(points):
+        poses['xyz'] = np.asarray(points, dtype=float).reshape(-1, 3)
+    poses['xyzw'][:, 3] = 1.0  # geometry_msgs/Quaternion: x, y, z, w
+    return head + bytes(-(len(head) - 4) % 4) + struct.pack('<I', len(points)) + poses.tobytes()

@@ -2,23 +2,24 @@
 
 ``/tf`` (``tf2_msgs/msg/TFMessage``), ``/fts/viz/markers``
 (``visualization_msgs/msg/MarkerArray``), ``/fts/viz/path`` and ``/fts/viz/payload_path``
-(``nav_msgs/msg/Path``), all in the contract's ``world`` frame (world ENU, m). The live ``viz``
-node and ``fts-sim --mcap`` both build them here.
+(``nav_msgs/msg/Path``, packed by :func:`msg_adapters.cdr.path_cdr`), all in the contract's
+``world`` frame (world ENU, m). The live ``viz`` node and ``fts-sim --mcap`` both build them
+here.
 """
 
 from __future__ import annotations
 
 from typing import Any
 
-from geometry_msgs.msg import Point, PoseStamped, TransformStamped
-from nav_msgs.msg import Path
+from geometry_msgs.msg import Point, TransformStamped
 from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker, MarkerArray
 
 from fts_aerial.core.viz import WORLD, MarkerSpec, VizFrame
+from msg_adapters.cdr import path_cdr
 from msg_adapters.ros import ns_to_time
 
-__all__ = ['tf_msg', 'markers_msg', 'path_msg', 'viz_messages', 'VIZ_TOPICS']
+__all__ = ['tf_msg', 'markers_msg', 'viz_payloads', 'VIZ_TOPICS']
 
 #: the topics :func:`viz_messages` fills, in its order
 VIZ_TOPICS = ('/tf', '/fts/viz/markers', '/fts/viz/path', '/fts/viz/payload_path')
@@ -67,27 +68,15 @@ def markers_msg(frame: VizFrame) -> MarkerArray:
     return MarkerArray(markers=[_marker(s, stamp) for s in frame.markers])
 
 
-def path_msg(frame: VizFrame, track: tuple) -> Path:
-    """A track (world, m) as a Path stamped with the frame."""
-    stamp = ns_to_time(frame.stamp_ns)
-    msg = Path()
-    msg.header.stamp = stamp
-    msg.header.frame_id = WORLD
-    poses = []
-    for p in track:
-        pose = PoseStamped()
-        pose.header.stamp = stamp
-        pose.header.frame_id = WORLD
-        pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = \
-            float(p[0]), float(p[1]), float(p[2])
-        pose.pose.orientation.w = 1.0
-        poses.append(pose)
-    msg.poses = poses
-    return msg
+def viz_payloads(frame: VizFrame, *, paths: bool = True) -> list[tuple[str, bytes]]:
+    """(topic, CDR payload) of the viz topics for ``frame``, in :data:`VIZ_TOPICS`'s order.
 
-
-def viz_messages(frame: VizFrame) -> list[tuple[str, Any]]:
-    """(topic, message) of every viz topic for ``frame``, in :data:`VIZ_TOPICS`'s order."""
-    return [('/tf', tf_msg(frame)), ('/fts/viz/markers', markers_msg(frame)),
-            ('/fts/viz/path', path_msg(frame, frame.vehicle_track)),
-            ('/fts/viz/payload_path', path_msg(frame, frame.payload_track))]
+    ``paths`` False leaves the two tracks out (the node sends them at a lower rate).
+    """
+    from rclpy.serialization import serialize_message
+    out = [('/tf', serialize_message(tf_msg(frame))),
+           ('/fts/viz/markers', serialize_message(markers_msg(frame)))]
+    if paths:
+        out += [('/fts/viz/path', path_cdr(frame.stamp_ns, WORLD, frame.vehicle_track)),
+                ('/fts/viz/payload_path', path_cdr(frame.stamp_ns, WORLD, frame.payload_track))]
+    return out

@@ -53,9 +53,10 @@ def test_live_graph_agrees_with_the_offline_simulator(tmp_path):
                                '/fts/disturbance/torque', '/sim/truth/disturbance/force']):
             first.setdefault(m.topic, m.log_time_ns)
     assert len(first) == 4 and max(first.values()) - first['/sim/truth/odom'] < 20_000_000, first
-    # the viz node's topics: decoded by rclpy and rosbags, the state topics' poses, ~30 Hz
+    # the viz node's topics: decoded by rclpy and rosbags, the state topics' poses, 30 Hz
     counts = check_viz_bag(tmp_path / 'live' / 'run.mcap')
     assert counts['/tf'] > 20 * 15 and counts['/fts/viz/markers'] > 20 * 15, counts
+    assert counts['/fts/viz/path'] > 3 * 15, counts  # the tracks at 5 Hz
     assert np.linalg.norm(np.subtract(live['final_position_m'], off['final_position_m'])) < 0.01
     controller_log = (tmp_path / 'live' / 'logs' / 'controller.log').read_text()
     tolerance = 1.5 if 'SCHED_FIFO priority' in controller_log else 2.5

@@ -49,6 +49,23 @@ def test_fence_box_and_health_colours():
     assert health_color(0.9) == pytest.approx((0.2, 0.8, 0.0, 1.0))
 
 
+def test_a_path_packed_at_once_reads_as_rclpy_writes_it():
+    from nav_msgs.msg import Path as PathMsg
+    from rclpy.serialization import deserialize_message
+
+    from msg_adapters.cdr import path_cdr
+    pts = [(0.01 * k, -0.02 * k, 1.5 + 0.001 * k) for k in range(50)]
+    for frame in ('world', 'map_x', 'm'):  # a fixed-size record, or rclpy's packing
+        msg = deserialize_message(path_cdr(7_000_000_123, frame, pts), PathMsg)
+        assert msg.header.frame_id == frame and len(msg.poses) == 50
+        assert msg.poses[0].header.stamp.sec == 7 and msg.poses[0].header.stamp.nanosec == 123
+        assert [(p.pose.position.x, p.pose.position.y, p.pose.position.z) for p in msg.poses] \
+            == pts
+        assert all(p.pose.orientation.w == 1.0 and p.header.frame_id == frame
+                   for p in msg.poses)
+    assert deserialize_message(path_cdr(5, 'world', []), PathMsg).poses == []
+
+
 def test_the_scene_draws_the_state_it_was_given():
     scene = VizScene(PARAMS)
     assert scene.frame() is None  # nothing before the first pose
@@ -92,6 +109,7 @@ def check_viz_bag(bag: Path) -> dict[str, int]:
     from rclpy.serialization import deserialize_message
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore
+    from nav_msgs.msg import Path as PathMsg
     from tf2_msgs.msg import TFMessage
     from visualization_msgs.msg import MarkerArray
 
@@ -113,6 +131,13 @@ def check_viz_bag(bag: Path) -> dict[str, int]:
                 assert [t.child_frame_id for t in ours.transforms] == \
                     [t.child_frame_id for t in theirs.transforms]
                 tf.append(ours)
+            elif conn.topic in ('/fts/viz/path', '/fts/viz/payload_path'):
+                ours = deserialize_message(raw, PathMsg)
+                theirs = reader.deserialize(raw, conn.msgtype)
+                assert [(p.pose.position.x, p.pose.position.z, p.pose.orientation.w)
+                        for p in ours.poses] == \
+                    [(p.pose.position.x, p.pose.position.z, p.pose.orientation.w)
+                     for p in theirs.poses]
             elif conn.topic == '/fts/viz/markers':
                 ours = deserialize_message(raw, MarkerArray)
                 theirs = reader.deserialize(raw, conn.msgtype)
@@ -135,11 +160,13 @@ def check_viz_bag(bag: Path) -> dict[str, int]:
 
 
 def test_an_offline_bag_holds_the_viz_topics_that_rclpy_and_rosbags_decode(tmp_path):
-    """fts-sim --mcap: /tf, markers and paths at 30 Hz (:func:`check_viz_bag`)."""
+    """fts-sim --mcap: /tf and markers at 30 Hz, the tracks at 5 Hz (:func:`check_viz_bag`)."""
     from fts_aerial.sim.cli import simulate
     bag = tmp_path / 'run.mcap'
     simulate('flight_blade_damage', ['proposed'], duration=3.0, mcap=str(bag))
     counts = check_viz_bag(bag)
-    assert counts['/tf'] == pytest.approx(30 * 3, abs=2)
-    assert counts['/fts/viz/markers'] == counts['/fts/viz/path'] == \
-        counts['/fts/viz/payload_path'] == counts['/tf']
+    assert counts['/tf'] == pytest.approx(30 * 3, abs=2) and \
+        counts['/fts/viz/markers'] == counts['/tf']
+    # the tracks at 5 Hz
+    assert counts['/fts/viz/path'] == counts['/fts/viz/payload_path'] == \
+        pytest.approx(5 * 3, abs=1)

@@ -11,12 +11,14 @@ state's rate and publishes at the viewer's, so the control path's processes do n
 nothing is published before the first pose.
 
 Parameters: the vehicle file's ``vehicle`` section (arm, propeller radius, cable length) and
-``rate_hz``, ``fence_min_m``, ``fence_max_m`` (fts-bringup passes the controller's geofence),
+``rate_hz``, ``path_rate_hz`` (5: the tracks change slowly and are the largest messages),
+``fence_min_m``, ``fence_max_m`` (fts-bringup passes the controller's geofence),
 ``track_poses``, ``force_scale_m_per_n``; strict, like every node's.
 """
 
 from __future__ import annotations
 
+import math
 from typing import Any, Sequence
 
 from geometry_msgs.msg import PointStamped, Vector3Stamped
@@ -31,21 +33,24 @@ from fts_aerial.core.vec3 import rot_to_quat
 from fts_aerial.core.viz import VizParams, VizScene
 from fts_aerial.nodes.diagnostics import Diagnostics, RateMeter
 from fts_aerial.nodes.entry import run
+from fts_aerial.nodes.inputs import CdrInputs
 from fts_aerial.nodes.params import node_parameters
 from fts_aerial.nodes.qos import topic_qos
-from msg_adapters import ros
-from msg_adapters.viz import VIZ_TOPICS, viz_messages
+from msg_adapters import cdr, ros
+from msg_adapters.viz import VIZ_TOPICS, viz_payloads
 
 __all__ = ['VizNode', 'viz_config', 'main']
 
 
-def viz_config(params: NodeParameters) -> tuple[VizParams, float]:
-    """(what the scene is drawn with, the publishing rate [Hz]) (strict; ParamsError)."""
+def viz_config(params: NodeParameters) -> tuple[VizParams, float, float]:
+    """(what the scene is drawn with, the publishing rate, the tracks' rate [Hz]) (strict)."""
     source = params.source
     vehicle = vehicle_from_mapping(params.section('vehicle'), source)
-    f = params.fields(('rate_hz', 'fence_min_m', 'fence_max_m', 'track_poses',
+    f = params.fields(('rate_hz', 'path_rate_hz', 'fence_min_m', 'fence_max_m', 'track_poses',
                        'force_scale_m_per_n'))
     rate = f.number('rate_hz', positive=True, maximum=200.0) if f.has('rate_hz') else 30.0
+    path_rate = f.number('path_rate_hz', positive=True, maximum=rate) \
+        if f.has('path_rate_hz') else min(5.0, rate)
     lo = tuple(f.vector('fence_min_m', 3)) if f.has('fence_min_m') else (-5.0, -5.0, 0.0)
     hi = tuple(f.vector('fence_max_m', 3)) if f.has('fence_max_m') else (5.0, 5.0, 4.0)
     if any(a >= b for a, b in zip(lo, hi)):
@@ -60,100 +65,105 @@ def viz_config(params: NodeParameters) -> tuple[VizParams, float]:
     return VizParams(vehicle.arm_length_m, radius, vehicle.cable_length_m,
                      (float(lo[0]), float(lo[1]), float(lo[2])),
                      (float(hi[0]), float(hi[1]), float(hi[2])),
-                     force_scale_m_per_n=scale, track_poses=poses), rate
+                     force_scale_m_per_n=scale, track_poses=poses), rate, path_rate
 
 
 class VizNode(Node):
-    """State topics in, the viewer's topics out at ``rate_hz``."""
+    """State topics in (polled at the viewer's rate), the viewer's topics out at ``rate_hz``."""
 
     def __init__(self, args: Sequence[str] = ()) -> None:
         super().__init__('viz', namespace='/fts')
-        params, rate = viz_config(node_parameters(self, args))
+        params, rate, path_rate = viz_config(node_parameters(self, args))
         self.scene = VizScene(params)
-        self.rate_hz = rate
-        self.rejected = 0
+        self.rate_hz, self.path_rate_hz = rate, path_rate
         self.frames = RateMeter()
         self._pubs = {t: self.create_publisher(_type(t), t, topic_qos(t)) for t in VIZ_TOPICS}
-        sub = self.create_subscription
-        sub(Odometry, '/fts/state/odom', lambda m: self._odom(m, False),
-            topic_qos('/fts/state/odom'))
-        sub(Odometry, '/sim/truth/odom', lambda m: self._odom(m, True),
-            topic_qos('/sim/truth/odom'))
-        sub(JointState, '/fts/state/swing', lambda m: self._swing(m, False),
-            topic_qos('/fts/state/swing'))
-        sub(JointState, '/sim/truth/swing', lambda m: self._swing(m, True),
-            topic_qos('/sim/truth/swing'))
-        sub(PointStamped, '/fts/goal', self._goal, topic_qos('/fts/goal'))
-        sub(Vector3Stamped, '/fts/disturbance/force', lambda m: self._force(m, False),
-            topic_qos('/fts/disturbance/force'))
-        sub(Vector3Stamped, '/sim/truth/disturbance/force', lambda m: self._force(m, True),
-            topic_qos('/sim/truth/disturbance/force'))
-        sub(Float64MultiArray, '/sim/rotor_health', self._health, topic_qos('/sim/rotor_health'))
+        # polled, never waking the node: each topic is read when a frame is drawn, its newest
+        # message used (a 100 Hz stream costs a decode, not a wake-up)
+        self.inputs = CdrInputs(self)
+        polled = self.inputs.polled
+        self._polled = [
+            (polled(Odometry, t, cdr.odom_parts_from_cdr, topic_qos(t)), fn)
+            for t, fn in (('/fts/state/odom', self._pose(False)),
+                          ('/sim/truth/odom', self._pose(True)))] + [
+            (polled(JointState, t, cdr.swing_cable_from_cdr, topic_qos(t)), fn)
+            for t, fn in (('/fts/state/swing', self._swing(False)),
+                          ('/sim/truth/swing', self._swing(True)))] + [
+            (polled(Vector3Stamped, t, cdr.vector3_from_cdr, topic_qos(t)), fn)
+            for t, fn in (('/fts/disturbance/force', self._force(False)),
+                          ('/sim/truth/disturbance/force', self._force(True)))] + [
+            (polled(Float64MultiArray, '/sim/rotor_health', _float_array,
+                    topic_qos('/sim/rotor_health')), self._health)]
+        self.create_subscription(PointStamped, '/fts/goal', self._goal, topic_qos('/fts/goal'))
         self.create_timer(1.0 / rate, self._publish)
+        self._path_every = max(1, round(rate / path_rate))
+        self._drawn = 0
         Diagnostics(self, self._diagnostics)
-        self.get_logger().info(f'drawing at {rate:g} Hz on {", ".join(VIZ_TOPICS)}')
+        self.get_logger().info(f'drawing at {rate:g} Hz (the tracks at {path_rate:g} Hz) on '
+                               f'{", ".join(VIZ_TOPICS)}')
 
-    # inputs (a message that does not convert is counted and dropped) ----------------------------
-    def _take(self, fn: Any) -> None:
-        try:
-            fn()
-        except (ros.AdapterError, ValueError, IndexError) as exc:
-            self.rejected += 1
-            if self.rejected == 1:
-                self.get_logger().warning(f'a message was rejected: {exc}')
-
-    def _odom(self, msg: Odometry, truth: bool) -> None:
-        def take() -> None:
-            stamp, state = ros.odom_parts_from_msg(msg)
+    # inputs -------------------------------------------------------------------------------------
+    def _pose(self, truth: bool) -> Any:
+        def take(value: Any) -> None:
+            stamp, state = value
             self.scene.set_pose(stamp, state.position, rot_to_quat(state.rotation),
                                 truth=truth)
-        self._take(take)
+        return take
 
-    def _swing(self, msg: JointState, truth: bool) -> None:
-        def take() -> None:
-            _, swing, _, cable = ros.swing_cable_from_msg(msg)
-            self.scene.set_swing(swing, cable, truth=truth)
-        self._take(take)
+    def _swing(self, truth: bool) -> Any:
+        def take(value: Any) -> None:
+            self.scene.set_swing(value[1], value[3], truth=truth)
+        return take
+
+    def _force(self, truth: bool) -> Any:
+        def take(value: Any) -> None:
+            vec = (float(value[1][0]), float(value[1][1]), float(value[1][2]))
+            if truth:
+                self.scene.force_true_n = vec
+            else:
+                self.scene.force_hat_n = vec
+        return take
+
+    def _health(self, zeta: Any) -> None:
+        if len(zeta) == 4:
+            self.scene.health = (float(zeta[0]), float(zeta[1]), float(zeta[2]), float(zeta[3]))
 
     def _goal(self, msg: PointStamped) -> None:
-        def take() -> None:
+        try:
             _, goal, _ = ros.goal_from_msg(msg)
-            if all(v == v for v in goal):  # a NaN goal is the controller's to refuse
-                self.scene.goal_m = (float(goal[0]), float(goal[1]), float(goal[2]))
-        self._take(take)
-
-    def _force(self, msg: Vector3Stamped, truth: bool) -> None:
-        def take() -> None:
-            _, vec, _ = ros.vector3_from_msg(msg)
-            value = (float(vec[0]), float(vec[1]), float(vec[2]))
-            if truth:
-                self.scene.force_true_n = value
-            else:
-                self.scene.force_hat_n = value
-        self._take(take)
-
-    def _health(self, msg: Float64MultiArray) -> None:
-        def take() -> None:
-            zeta = ros.float_array_from_msg(msg)
-            if len(zeta) == 4:
-                self.scene.health = (float(zeta[0]), float(zeta[1]), float(zeta[2]),
-                                     float(zeta[3]))
-        self._take(take)
+        except ros.AdapterError:
+            return  # the controller refuses it and says why
+        if all(math.isfinite(v) for v in goal):
+            self.scene.goal_m = (float(goal[0]), float(goal[1]), float(goal[2]))
 
     # output -------------------------------------------------------------------------------------
     def _publish(self) -> None:
+        for sub, take in self._polled:
+            values = sub.take_all()
+            if values:
+                take(values[-1])
         frame = self.scene.frame()
         if frame is None:
             return
-        for topic, msg in viz_messages(frame):
-            self._pubs[topic].publish(msg)
+        paths = self._drawn % self._path_every == 0
+        self._drawn += 1
+        for topic, payload in viz_payloads(frame, paths=paths):
+            self._pubs[topic].publish(payload)
         self.frames.tick()
 
     def _diagnostics(self) -> tuple[int, str, dict[str, Any]]:
         drawing = self.scene.has_pose
         return (0 if drawing else 1, 'drawing' if drawing else 'waiting for the first pose',
                 {'rate_hz': self.rate_hz, 'frame_rate_hz': round(self.frames.rate_hz(), 1),
-                 'frames': self.frames.total, 'rejected': self.rejected})
+                 'frames': self.frames.total, 'rejected': self.inputs.total_rejected})
+
+
+def _float_array(data: bytes) -> Any:
+    from rclpy.serialization import deserialize_message
+    try:
+        return ros.float_array_from_msg(deserialize_message(data, Float64MultiArray))
+    except Exception as exc:  # noqa: BLE001 - a payload rclpy cannot read
+        raise ros.AdapterError(f'not a Float64MultiArray: {exc}') from None
 
 
 def _type(topic: str) -> Any:

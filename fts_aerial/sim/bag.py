@@ -46,10 +46,10 @@ def write_sim_bag(path: str | Path, log: SimLog, scenario: Scenario,
     from rclpy.serialization import serialize_message
 
     from msg_adapters import cdr, ros
-    from msg_adapters.viz import viz_messages
+    from msg_adapters.viz import viz_payloads
     latency_ns = int(round(scenario.mocap.latency_s * 1e9))
     scene = _scene(scenario)
-    next_viz = 0
+    next_viz, viz_k = 0, 0
     with BagWriter(path) as bag:
         for t in TOPICS.values():
             if t.name != '/diagnostics':
@@ -125,9 +125,10 @@ def write_sim_bag(path: str | Path, log: SimLog, scenario: Scenario,
             scene.health = (float(zeta[0]), float(zeta[1]), float(zeta[2]), float(zeta[3]))
             if t_ns >= next_viz:
                 frame = scene.frame()
-                if frame is not None:
-                    for name, msg in viz_messages(frame):
-                        put(name, msg, t_ns)
+                if frame is not None:  # the tracks at the node's default 5 Hz
+                    for name, payload in viz_payloads(frame, paths=viz_k % 6 == 0):
+                        bag.write(name, payload, t_ns)
+                    viz_k += 1
                 while next_viz <= t_ns:  # on the viewer's grid: 30 Hz on average
                     next_viz += VIZ_PERIOD_NS
         meta: dict[str, Any] = {
