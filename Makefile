@@ -53,8 +53,20 @@ demo: venv
 	@echo "offline: $(OUT)/offline/  live run: $(OUT)/live/run.mcap, metrics.json, run.png"
 
 # the live tier and, beside it under nice 19, the fast tier (test/suite.py)
-test: venv
+test: venv browser
 	$(PY) test/suite.py -q
+
+# the station's browser tests drive Debian's chromium (Playwright's own download is not used)
+.PHONY: browser
+browser:
+	@if [ -x /usr/bin/chromium ]; then :; \
+	elif [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
+	  echo "chromium: installing Debian's chromium for the browser tests"; \
+	  { apt-get install -y -q chromium >/dev/null 2>&1 || \
+	    { apt-get update -q >/dev/null 2>&1 && apt-get install -y -q chromium >/dev/null 2>&1; }; } \
+	  || { echo "make: chromium could not be installed: run apt-get install chromium" >&2; exit 1; }; \
+	else echo "make: the browser tests need Chromium at /usr/bin/chromium: run (as root)" \
+	  "apt-get install chromium" >&2; exit 1; fi
 
 bench: venv
 	$(PY) bench/bench_closed_loop.py

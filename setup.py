@@ -23,14 +23,17 @@ setup(
     version='0.1.0',
     packages=find_packages(include=['fts_aerial', 'fts_aerial.*', 'msg_adapters',
                                     'msg_adapters.*']),
-    package_data={'fts_aerial': ['py.typed']},
+    package_data={'fts_aerial': ['py.typed'],
+                  # the ground station's page and its vendored scripts, with their licences
+                  'fts_aerial.station': ['web/*.html', 'web/*.js', 'web/*.css',
+                                         'web/vendor/*']},
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml', 'LICENSE']),
         *share_tree('params', '.yaml'),
     ],
     install_requires=['setuptools'],
-    zip_safe=True,
+    zip_safe=False,  # the station serves its page from the package's folder
     maintainer='fts_aerial maintainers',
     maintainer_email='maintainers@fts-aerial.invalid',
     description='Fault-tolerant control of a quadrotor with a cable-suspended payload and '
@@ -53,6 +56,7 @@ setup(
             'replay = fts_aerial.nodes.replay:main',
             'mavlink_bridge = fts_aerial.nodes.mavlink_bridge:main',
             'viz = fts_aerial.nodes.viz:main',
+            'fts-station = fts_aerial.station.server:main',
         ],
     },
 )

@@ -75,14 +75,15 @@ from typing import IO, Any, Sequence
 
 from fts_aerial import realtime
 from fts_aerial.graph import (PROFILES, NodeSpec, check_node_parameters, mavlink_urls,
-                              plan_nodes)
+                              plan_nodes, station_spec)
 
 __all__ = ['main', 'StatusBoard']
 
 # SCHED_FIFO priorities under --realtime: the simulated vehicle (mocap hardware) first
 RT_PRIORITY = {'plant': 60, 'estimator': 50, 'controller': 50, 'mavlink_bridge': 50}
 # the sources stop first, so the bag ends with the flight; the recorder stops last
-STOP_ORDER = ['plant', 'replay', 'estimator', 'controller', 'mavlink_bridge', 'viz', 'recorder']
+STOP_ORDER = ['plant', 'replay', 'estimator', 'controller', 'mavlink_bridge', 'viz', 'station',
+              'recorder']
 #: the profiles whose flight starts with the pre-flight check (fts-preflight), before arming
 PREFLIGHT_PROFILES = ('field', 'sitl')
 #: the check waits at most this long for every stream and node to be heard first [s]
@@ -540,6 +541,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument('--viz', action=argparse.BooleanOptionalAction, default=True,
                    help='start the viz node: /tf, /fts/viz/markers and the tracks for RViz 2, '
                    'Foxglove or Lichtblick (default: on)')
+    p.add_argument('--station', action='store_true',
+                   help='start fts-station, the web ground station (docs/station.md); a '
+                   'sortie is then flown from its page, not by bringup')
+    p.add_argument('--station-port', type=int, default=8080, metavar='PORT',
+                   help='the station page\'s port (default 8080; its WebSocket the next one)')
+    p.add_argument('--station-host', default='127.0.0.1', metavar='HOST',
+                   help='the address the station binds (default 127.0.0.1)')
+    p.add_argument('--station-token', default=None, metavar='TOKEN',
+                   help='the token the station\'s commands must carry')
     p.add_argument('--quiet', action='store_true', help='no live status line')
     args = p.parse_args(argv)
 
@@ -580,6 +590,13 @@ def main(argv: Sequence[str] | None = None) -> int:
                        mavlink_url, plant_url)
     if not args.viz:
         specs = [s for s in specs if s.name != 'viz']
+    if args.station:
+        host = args.station_host
+        if host not in ('127.0.0.1', 'localhost', '::1') and not args.station_token:
+            print(f'fts-bringup: --station-host {host} needs --station-token (commands '
+                  'would be open to the network)', file=sys.stderr)
+            return 2
+        specs.append(station_spec(scenario, host, args.station_port, args.station_token))
     preflight_plan = None
     try:
         check_node_parameters(specs)
@@ -677,7 +694,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                     return 1
         names = {s.name for s in specs}
         if failed is None and not interrupted and scenario.sortie is not None and \
-                'controller' in names:
+                'controller' in names and 'station' not in names:
             driver = SortieDriver(status, scenario.sortie, goal,
                                   disarm='mavlink_bridge' in names, damage='plant' in names)
         if failed is None and not interrupted:

@@ -14,7 +14,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Sequence
 
-__all__ = ['PROFILES', 'NodeSpec', 'plan_nodes', 'mavlink_urls', 'check_node_parameters']
+__all__ = ['PROFILES', 'NodeSpec', 'plan_nodes', 'mavlink_urls', 'check_node_parameters',
+           'station_spec']
 
 PROFILES = {'sim': ['recorder', 'plant', 'estimator', 'controller', 'viz'],
             'field': ['recorder', 'estimator', 'controller', 'viz'],
@@ -29,10 +30,12 @@ class NodeSpec:
     module: str
     params_files: list[Path]
     overrides: dict[str, str] = field(default_factory=dict)
+    #: the module's own arguments, before ``--ros-args`` (fts-station's options)
+    argv: list[str] = field(default_factory=list)
 
     def command(self) -> list[str]:
         """The command line that starts it."""
-        cmd = [sys.executable, '-u', '-m', self.module, '--ros-args']
+        cmd = [sys.executable, '-u', '-m', self.module, *self.argv, '--ros-args']
         for f in self.params_files:
             cmd += ['--params-file', str(f)]
         for k, v in self.overrides.items():
@@ -95,6 +98,18 @@ def plan_nodes(profile: str, scenario: Any, controller: str, bag: Path | None,
                              f'(known: {", ".join(specs)})')
         names = [n for n in names if n in only]
     return [specs[n] for n in names]
+
+
+def station_spec(scenario: Any, host: str, port: int, token: str | None) -> NodeSpec:
+    """fts-station for fts-bringup --station, with the scenario's geofence."""
+    argv = ['--host', host, '--port', str(port)]
+    if token:
+        argv += ['--token', token]
+    fence = _fence(scenario)
+    if fence:
+        lo, hi = (json.loads(fence[k]) for k in ('fence_min_m', 'fence_max_m'))
+        argv += ['--fence-min', *map(repr, lo), '--fence-max', *map(repr, hi)]
+    return NodeSpec('station', 'fts_aerial.station.server', [], argv=argv)
 
 
 def _fence(scenario: Any) -> dict[str, str]:

@@ -1,0 +1,1 @@
+"""fts-station: the web ground station (docs/station.md)."""

@@ -1,0 +1,175 @@
+"""fts-station, the web ground station: its page in a real browser against a live sim graph.
+
+Headless Chromium (Debian's ``/usr/bin/chromium``, driven by Playwright, WebGL through
+SwiftShader) loads the page from the station of a live ``ground_sortie`` graph started by
+``fts-bringup --station`` with a token: the 3D view renders and changes as the vehicle moves;
+the phase reads idle on the floor; a command with a wrong token is refused and nothing moves;
+take-off moves the phase through take-off to the mission; a goal outside the fence is refused
+with the controller side's reason; a goal moves the vehicle there; land brings it down to
+``landed``; stopping the graph makes the page say it lost the connection within a second.
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+import re
+import socket
+import time
+from pathlib import Path
+
+import pytest
+
+from fts_aerial.station.server import WEB_DIR, check_command, main
+
+from live_helpers import Bringup, fresh_domain, wait_for
+
+CHROMIUM = Path('/usr/bin/chromium')
+
+
+def test_a_command_needs_the_stations_token():
+    assert check_command({}, None) is None
+    assert check_command({'token': 's3'}, 's3') is None
+    assert 'wrong token' in check_command({'token': 'x'}, 's3')
+    assert 'wrong token' in check_command({}, 's3')
+    assert 'wrong token' in check_command({'token': 3}, 's3')
+
+
+def test_it_refuses_a_network_address_without_a_token(capsys):
+    assert main(['--host', '0.0.0.0', '--port', '18080']) == 2
+    assert 'without --token' in capsys.readouterr().err
+
+
+def test_the_page_loads_nothing_from_outside_the_station():
+    """Every script, style and import is a relative path of the package; the vendored
+    library carries its licence."""
+    page = (WEB_DIR / 'index.html').read_text()
+    app = (WEB_DIR / 'app.js').read_text()
+    for text in (page, app):
+        assert not re.search(r'https?://', text), 'an absolute URL'
+    imports = re.findall(r"from '([^']+)'", app) + re.findall(r'src="([^"]+)"', page) + \
+        list(json.loads(re.search(r'type="importmap">(.*?)</script>', page).group(1))
+             ['imports'].values())
+    for target in imports:
+        if target == 'three':
+            continue  # the import map's name
+        assert target.startswith('./'), target
+        assert (WEB_DIR / target).is_file(), target
+    assert 'MIT License' in (WEB_DIR / 'vendor' / 'THREE_LICENSE').read_text()
+
+
+def _free_port_pair() -> int:
+    """A port p with p and p + 1 free on 127.0.0.1."""
+    for _ in range(50):
+        with socket.socket() as a:
+            a.bind(('127.0.0.1', 0))
+            port = a.getsockname()[1]
+        if port >= 65534:
+            continue
+        with socket.socket() as b:
+            try:
+                b.bind(('127.0.0.1', port + 1))
+            except OSError:
+                continue
+        return port
+    raise AssertionError('no two free ports next to each other')
+
+
+def _press(page, selector: str) -> None:
+    """Click a button through the DOM: headless Chromium's input pipeline stalls for seconds
+    while the software renderer draws (the page's handlers run as for a real click)."""
+    page.locator(selector).dispatch_event('click')
+
+
+def _type(page, selector: str, text: str) -> None:
+    """Set an input's text, as typing it would."""
+    page.locator(selector).evaluate('(e, t) => { e.value = t; }', text)
+
+
+def _canvas_png(page) -> bytes:
+    """The 3D view's pixels as the page drew them (PNG)."""
+    url = page.evaluate("document.querySelector('#view canvas').toDataURL('image/png')")
+    return base64.b64decode(url.split(',', 1)[1])
+
+
+@pytest.mark.live
+def test_the_station_flies_a_sortie_from_a_real_browser(tmp_path):
+    assert CHROMIUM.exists(), ('Chromium is not installed: apt-get install chromium (make test '
+                               'installs it where it may)')
+    from playwright.sync_api import sync_playwright
+    port = _free_port_pair()
+    run = Bringup(['--scenario', 'ground_sortie', '--duration', '0', '--station',
+                   '--station-port', str(port), '--station-token', 's3cret'],
+                  fresh_domain(), tmp_path / 'run')
+    run.wait_up()
+    with sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=[
+            '--enable-unsafe-swiftshader', '--use-gl=angle', '--use-angle=swiftshader'])
+        try:
+            page = browser.new_page(viewport={'width': 1280, 'height': 800})
+            page.goto(f'http://127.0.0.1:{port}/')
+            phase = page.locator('#phase')
+
+            def answer() -> str:
+                return page.locator('#answer').inner_text()
+
+            page.wait_for_function("document.querySelector('#phase').textContent === 'idle'",
+                                   timeout=60_000)
+            first = _canvas_png(page)
+            blank = page.evaluate("""() => { const c = document.createElement('canvas');
+                const v = document.querySelector('#view canvas');
+                c.width = v.width; c.height = v.height; return c.toDataURL('image/png'); }""")
+            assert first != base64.b64decode(blank.split(',', 1)[1])  # drawn, not blank
+            # a wrong token: refused, counted, and the vehicle stays on the floor
+            _type(page, '#token', 'guess')
+            _press(page, '#takeoff')
+            page.wait_for_function("document.querySelector('#answer').className === 'refused'")
+            assert 'wrong token' in answer()
+            time.sleep(1.0)  # long enough for a take-off to begin, were it accepted
+            assert phase.inner_text() == 'idle'
+            assert page.locator('#v_commands').inner_text() == '1'
+            # take-off with the token: through take-off to the mission
+            _type(page, '#token', 's3cret')
+            _press(page, '#takeoff')
+            page.wait_for_function("document.querySelector('#answer').className === 'ok'")
+            page.wait_for_function("document.querySelector('#phase').textContent === 'takeoff'"
+                                   " || document.querySelector('#phase').textContent === "
+                                   "'mission'", timeout=30_000)
+            page.wait_for_function("document.querySelector('#phase').textContent === "
+                                   "'mission'", timeout=90_000)
+            # a goal outside the fence: refused with the reason
+            _type(page, '#gx', '50')
+            _press(page, '#goal')
+            page.wait_for_function("document.querySelector('#answer').textContent"
+                                   ".includes('geofence')")
+            assert 'refused' in page.locator('#answer').get_attribute('class')
+            # a goal: the vehicle flies there (the page's own reading of it)
+            _type(page, '#gx', '1.0')
+            _type(page, '#gy', '0.5')
+            _type(page, '#gz', '1.5')
+            _press(page, '#goal')
+            page.wait_for_function("document.querySelector('#answer').className === 'ok'")
+            page.wait_for_function(
+                "parseFloat(document.querySelector('#v_error').textContent) < 0.1",
+                timeout=60_000)
+            moved = _canvas_png(page)
+            assert moved != first  # the view follows the vehicle
+            page.screenshot(path=str(tmp_path / 'station.png'))
+            # land: down to landed
+            _press(page, '#land')
+            page.wait_for_function("document.querySelector('#phase').textContent === "
+                                   "'landed'", timeout=90_000)
+            # the graph stops: the page says so within a second
+            assert run.stop() == 0, run.output()
+            t0 = time.monotonic()
+            page.wait_for_function(
+                "getComputedStyle(document.querySelector('#banner')).display === 'block'",
+                timeout=5_000)
+            assert time.monotonic() - t0 < 1.5
+            assert 'lost' in page.locator('#banner').inner_text()
+            assert page.locator('#takeoff').is_disabled()  # nothing stale is sent
+        finally:
+            browser.close()
+            if run.proc.poll() is None:
+                run.kill()
+    wait_for(lambda: run.proc.poll() is not None, 30, 'bringup to end')
