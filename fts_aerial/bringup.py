@@ -217,6 +217,7 @@ class Status:
                                       topic_qos('/diagnostics'))
         self.phase = ''
         self.phases: list[tuple[float, str]] = []
+        self.preflight_pub: Any = None  # the pre-flight report, latched while bringup runs
 
     def spin(self, seconds: float) -> None:
         """Process callbacks for about ``seconds``."""
@@ -778,9 +779,10 @@ def main(argv: Sequence[str] | None = None) -> int:
 def _preflight(status: Status, plan: Any, duration_s: float) -> bool:
     """Run the pre-flight check on bringup's own node, print its table; whether it is go."""
     from fts_aerial.core.preflight import Verdict, overall, table
-    from fts_aerial.preflight import run_check, title
+    from fts_aerial.preflight import publish_report, run_check, title
     rows = run_check(status.node, status.spin, plan, duration_s, PREFLIGHT_DISCOVERY_S)
     print(table(rows, title(plan, duration_s)), flush=True)
+    status.preflight_pub = publish_report(status.node, rows, duration_s=duration_s)
     return overall(rows) is Verdict.GO
 
 

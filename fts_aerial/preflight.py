@@ -242,6 +242,20 @@ def run_check(node: Any, spin: Callable[[float], None], plan: PreflightPlan,
         watch.close()
 
 
+def publish_report(node: Any, rows: Sequence[Row], **meta: Any) -> Any:
+    """Publish the table on ``/fts/preflight/report`` (latched JSON, as ``--json`` prints it).
+
+    The ground station shows it; returns the publisher (the report lives as long as it).
+    """
+    from std_msgs.msg import String
+
+    from fts_aerial.nodes.qos import topic_qos
+    pub = node.create_publisher(String, '/fts/preflight/report',
+                                topic_qos('/fts/preflight/report'))
+    pub.publish(String(data=report_json(rows, **meta)))
+    return pub
+
+
 def title(plan: PreflightPlan, duration_s: float) -> str:
     """The table's first line."""
     return (f'pre-flight check, profile {plan.profile}: {duration_s:.1f} s of /mocap and '
@@ -308,6 +322,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         rows = run_check(node, lambda s: rclpy.spin_once(node, timeout_sec=s), plan,
                          args.duration, args.discovery_timeout)
+        publish_report(node, rows, profile=args.profile, duration_s=args.duration)
     except (KeyboardInterrupt, ExternalShutdownException):
         return 1
     finally:

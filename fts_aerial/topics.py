@@ -92,4 +92,6 @@ TOPICS: dict[str, Topic] = {t.name: t for t in [
     Topic('/fts/vehicle/attitude', 'geometry_msgs/msg/QuaternionStamped', SENSOR_DATA),
     # the flight phase of the controller (idle, takeoff, mission, landing, landed, abort)
     Topic('/fts/flight/phase', 'std_msgs/msg/String', LATCHED),
+    # the last pre-flight check's table as JSON (fts-bringup's and fts-preflight's)
+    Topic('/fts/preflight/report', 'std_msgs/msg/String', LATCHED),
 ]}

@@ -173,3 +173,36 @@ def test_the_station_flies_a_sortie_from_a_real_browser(tmp_path):
             if run.proc.poll() is None:
                 run.kill()
     wait_for(lambda: run.proc.poll() is not None, 30, 'bringup to end')
+
+
+@pytest.mark.live
+def test_the_preflight_table_reaches_the_station_latched(monkeypatch):
+    """A check's rows published before the station subscribed (latched) show in its state."""
+    import rclpy
+
+    from fts_aerial.core.preflight import Row, Verdict
+    from fts_aerial.preflight import publish_report
+    from fts_aerial.station.server import StationNode
+    monkeypatch.setenv('ROS_DOMAIN_ID', str(fresh_domain()))
+    rclpy.init()
+    try:
+        checker = rclpy.create_node('preflight_test', namespace='/fts')
+        rows = [Row('mocap rate', Verdict.GO, '100.0 Hz'),
+                Row('MAVLink link', Verdict.NO_GO, 'no heartbeat', 'check the URL')]
+        pub = publish_report(checker, rows, profile='sitl', duration_s=3.0)
+        station = StationNode(((-5.0, -5.0, 0.0), (5.0, 5.0, 4.0)), None)
+
+        def arrived() -> bool:
+            rclpy.spin_once(station.node, timeout_sec=0.05)
+            rclpy.spin_once(checker, timeout_sec=0.0)
+            return station.snapshot()['preflight'] is not None
+        wait_for(arrived, 30, 'the latched report')
+        report = station.snapshot()['preflight']
+        assert report['verdict'] == 'no-go'
+        assert [(r['check'], r['verdict'], r['fix']) for r in report['rows']] == [
+            ('mocap rate', 'go', ''), ('MAVLink link', 'no-go', 'check the URL')]
+        checker.destroy_publisher(pub)
+        station.node.destroy_node()
+        checker.destroy_node()
+    finally:
+        rclpy.try_shutdown()

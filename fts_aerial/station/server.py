@@ -12,8 +12,8 @@ Channels (JSON): ``/station/state`` at ``--rate`` (10 Hz): the vehicle's pose an
 payload's (the truth's when the plant is simulated, else the estimate's), the cable's length
 and whether it is slack, the rotors' health, the goal, the fence, the flight phase, the swing,
 the position error, the FTDO's force and torque estimates beside the truth, the controller's
-mode, the MAVLink link and every node's last report (``/diagnostics``), and the commands
-refused so far.
+mode, the MAVLink link, every node's last report (``/diagnostics``), the last pre-flight
+check's rows (``/fts/preflight/report``), and the commands refused so far.
 
 Services (JSON request, JSON response ``{"ok": bool, "message": str}``): ``/station/takeoff``,
 ``/station/land``, ``/station/abort`` call the controller's ``/fts/flight/*`` (std_srvs/Trigger)
@@ -111,6 +111,7 @@ class StationNode:
         sub(String, '/fts/flight/phase', self._phase, topic_qos('/fts/flight/phase'))
         sub(PointStamped, '/fts/goal', self._goal, topic_qos('/fts/goal'))
         sub(DiagnosticArray, '/diagnostics', self._diagnostics, topic_qos('/diagnostics'))
+        sub(String, '/fts/preflight/report', self._preflight, topic_qos('/fts/preflight/report'))
         self.goal_pub = self.node.create_publisher(PointStamped, '/fts/goal',
                                                    topic_qos('/fts/goal'))
         self.clients = {c: self.node.create_client(Trigger, s)
@@ -159,6 +160,17 @@ class StationNode:
             with self.lock:
                 self.state['goal_m'] = [g.x, g.y, g.z]
 
+    def _preflight(self, msg: Any) -> None:
+        try:
+            report = json.loads(msg.data)
+        except ValueError:
+            return
+        if isinstance(report, dict) and isinstance(report.get('rows'), list):
+            with self.lock:
+                self.state['preflight'] = {'verdict': report.get('verdict'), 'rows': [
+                    {k: str(r.get(k, '')) for k in ('check', 'verdict', 'seen', 'fix')}
+                    for r in report['rows'] if isinstance(r, dict)]}
+
     def _diagnostics(self, msg: Any) -> None:
         with self.lock:
             for st in msg.status:
@@ -202,6 +214,7 @@ class StationNode:
         out['link'] = bridge['message'] if bridge else None
         out['nodes'] = {name: {'level': v['level'], 'message': v['message']}
                         for name, v in sorted(s['nodes'].items())}
+        out['preflight'] = s.get('preflight')
         return out
 
     # commands -------------------------------------------------------------------------------

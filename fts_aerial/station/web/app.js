@@ -289,6 +289,13 @@ function onState(s) {
     ['commands refused', String(s.commands_refused)],
     ['source', s.truth ? 'simulated plant (truth)' : 'estimate']]
     .map(([k, v]) => `<tr><td>${k}</td><td id="v_${k.split(' ')[0]}">${v}</td></tr>`).join('');
+  if (s.preflight) {
+    const level = { go: 0, warn: 1, 'no-go': 2, 'n/a': 1 };
+    el('preflight_verdict').textContent = s.preflight.verdict;
+    el('preflight').innerHTML = s.preflight.rows.map((r) =>
+      `<tr><td>${r.check}</td><td class="l${level[r.verdict] ?? 1}">${r.verdict}</td>` +
+      `<td>${r.seen}${r.fix ? ' - ' + r.fix : ''}</td></tr>`).join('');
+  }
   el('nodes').innerHTML = Object.entries(s.nodes)
     .map(([n, v]) => `<tr><td>${n}</td><td class="l${v.level}">${v.message}</td></tr>`).join('');
 }
