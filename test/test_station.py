@@ -5,15 +5,18 @@ SwiftShader) loads the page from the station of a live ``ground_sortie`` graph s
 ``fts-bringup --station`` with a token: the 3D view renders and changes as the vehicle moves;
 the phase reads idle on the floor; a command with a wrong token is refused and nothing moves;
 take-off moves the phase through take-off to the mission; a goal outside the fence is refused
-with the controller side's reason; a goal moves the vehicle there; land brings it down to
-``landed``; stopping the graph makes the page say it lost the connection within a second.
+with its reason; a goal moves the vehicle there and it holds it; land brings it down to
+``landed``; when the plant stops, the page says it lost the vehicle within a second and greys
+its flight buttons; when the graph is gone, that the connection is.
 """
 
 from __future__ import annotations
 
 import base64
 import json
+import os
 import re
+import signal
 import socket
 import time
 from pathlib import Path
@@ -75,9 +78,17 @@ def _free_port_pair() -> int:
     raise AssertionError('no two free ports next to each other')
 
 
+def _wait(page, condition: str, timeout_ms: float = 30_000) -> None:
+    """Wait until the JavaScript ``condition`` holds, polled every 100 ms (not at animation
+    frames, which a software renderer on a busy machine draws few of)."""
+    page.wait_for_function(condition, timeout=timeout_ms, polling=100)
+
+
 def _press(page, selector: str) -> None:
-    """Click a button through the DOM: headless Chromium's input pipeline stalls for seconds
-    while the software renderer draws (the page's handlers run as for a real click)."""
+    """Click a button through the DOM once it is enabled: headless Chromium's input pipeline
+    stalls for seconds while the software renderer draws (the page's handlers run as for a
+    real click; a disabled button takes no click, as for a user)."""
+    _wait(page, f"!document.querySelector('{selector}').disabled")
     page.locator(selector).dispatch_event('click')
 
 
@@ -93,6 +104,7 @@ def _canvas_png(page) -> bytes:
 
 
 @pytest.mark.live
+@pytest.mark.stall_tolerance(0.3, why="the page's lost-vehicle timeout (app.js STALE_S)")
 def test_the_station_flies_a_sortie_from_a_real_browser(tmp_path):
     assert CHROMIUM.exists(), ('Chromium is not installed: apt-get install chromium (make test '
                                'installs it where it may)')
@@ -106,15 +118,16 @@ def test_the_station_flies_a_sortie_from_a_real_browser(tmp_path):
         browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=[
             '--enable-unsafe-swiftshader', '--use-gl=angle', '--use-angle=swiftshader'])
         try:
-            page = browser.new_page(viewport={'width': 1280, 'height': 800})
+            # a small window: the software renderer draws each state on the CPU
+            page = browser.new_page(viewport={'width': 960, 'height': 600})
             page.goto(f'http://127.0.0.1:{port}/')
             phase = page.locator('#phase')
+            start = time.monotonic()
 
             def answer() -> str:
                 return page.locator('#answer').inner_text()
 
-            page.wait_for_function("document.querySelector('#phase').textContent === 'idle'",
-                                   timeout=60_000)
+            _wait(page, "document.querySelector('#phase').textContent === 'idle'", 60_000)
             first = _canvas_png(page)
             blank = page.evaluate("""() => { const c = document.createElement('canvas');
                 const v = document.querySelector('#view canvas');
@@ -123,51 +136,57 @@ def test_the_station_flies_a_sortie_from_a_real_browser(tmp_path):
             # a wrong token: refused, counted, and the vehicle stays on the floor
             _type(page, '#token', 'guess')
             _press(page, '#takeoff')
-            page.wait_for_function("document.querySelector('#answer').className === 'refused'")
+            _wait(page, "document.querySelector('#answer').className === 'refused'")
             assert 'wrong token' in answer()
+            before = page.locator('#v_position').inner_text()
             time.sleep(1.0)  # long enough for a take-off to begin, were it accepted
             assert phase.inner_text() == 'idle'
+            assert page.locator('#v_position').inner_text() == before  # nothing moved
             assert page.locator('#v_commands').inner_text() == '1'
             # take-off with the token: through take-off to the mission
             _type(page, '#token', 's3cret')
             _press(page, '#takeoff')
-            page.wait_for_function("document.querySelector('#answer').className === 'ok'")
-            page.wait_for_function("document.querySelector('#phase').textContent === 'takeoff'"
-                                   " || document.querySelector('#phase').textContent === "
-                                   "'mission'", timeout=30_000)
-            page.wait_for_function("document.querySelector('#phase').textContent === "
-                                   "'mission'", timeout=90_000)
+            _wait(page, "document.querySelector('#answer').className === 'ok'")
+            _wait(page, "document.querySelector('#phase').textContent === 'mission'", 90_000)
+            print(f'in the mission after {time.monotonic() - start:.1f} s')
             # a goal outside the fence: refused with the reason
             _type(page, '#gx', '50')
             _press(page, '#goal')
-            page.wait_for_function("document.querySelector('#answer').textContent"
-                                   ".includes('geofence')")
+            _wait(page, "document.querySelector('#answer').textContent.includes('geofence')")
             assert 'refused' in page.locator('#answer').get_attribute('class')
             # a goal: the vehicle flies there (the page's own reading of it)
             _type(page, '#gx', '1.0')
             _type(page, '#gy', '0.5')
             _type(page, '#gz', '1.5')
             _press(page, '#goal')
-            page.wait_for_function("document.querySelector('#answer').className === 'ok'")
-            page.wait_for_function(
-                "parseFloat(document.querySelector('#v_error').textContent) < 0.1",
-                timeout=60_000)
+            _wait(page, "document.querySelector('#answer').className === 'ok'")
+            _wait(page, "parseFloat(document.querySelector('#v_error').textContent) < 0.1",
+                  60_000)
             moved = _canvas_png(page)
             assert moved != first  # the view follows the vehicle
-            page.screenshot(path=str(tmp_path / 'station.png'))
-            # land: down to landed
+            # the recovery state: whole rotors, and the vehicle settles on its goal
+            _wait(page, "document.querySelector('#v_recovery').textContent === "
+                  "'rotors whole: holding the goal'")
+            # land: down to landed, through every phase on the way, as the page showed them
             _press(page, '#land')
-            page.wait_for_function("document.querySelector('#phase').textContent === "
-                                   "'landed'", timeout=90_000)
-            # the graph stops: the page says so within a second
-            assert run.stop() == 0, run.output()
-            t0 = time.monotonic()
-            page.wait_for_function(
-                "getComputedStyle(document.querySelector('#banner')).display === 'block'",
-                timeout=5_000)
-            assert time.monotonic() - t0 < 1.5
-            assert 'lost' in page.locator('#banner').inner_text()
-            assert page.locator('#takeoff').is_disabled()  # nothing stale is sent
+            _wait(page, "document.querySelector('#phase').textContent === 'landed'", 90_000)
+            print(f'landed after {time.monotonic() - start:.1f} s')
+            assert page.evaluate('window.fts.phasesSeen') == [
+                'idle', 'takeoff', 'mission', 'landing', 'landed']
+            # the vehicle's data stops (the plant first, as bringup stops the graph; bringup
+            # then stops the rest, the station with it): the page says it lost the vehicle
+            # (or the station) within a second, and sends nothing stale
+            os.kill(run.pid_of('plant'), signal.SIGINT)
+            _wait(page, "document.querySelector('#banner').textContent.includes('lost')",
+                  5_000)
+            # the page's own reading: the state's age when it first said so
+            assert page.evaluate('window.fts.lostAtAgeS') < 1.0
+            assert page.locator('#takeoff').is_disabled() and page.locator('#goal').is_disabled()
+            # and when the whole graph (the station with it) is gone, that the link is (bringup
+            # ends as after any node's death: it says which, exit 1)
+            assert run.stop() in (0, 1), run.output()
+            _wait(page, "document.querySelector('#banner').textContent.includes('connection')",
+                  10_000)
         finally:
             browser.close()
             if run.proc.poll() is None:

@@ -208,6 +208,7 @@ class StationNode:
                 out['cable_m'] = length
             if s['goal_m'] is not None:
                 out['error_m'] = math.dist(shown['position_m'], s['goal_m'])
+            out['recovery'] = _recovery(out.get('error_m'), out['swing_deg'], s['health'])
         ctrl = s['nodes'].get('/fts/controller')
         out['controller_mode'] = ctrl['message'] if ctrl else None
         bridge = s['nodes'].get('/fts/mavlink_bridge')
@@ -259,6 +260,22 @@ class StationNode:
                     'mission)'}
         self.goal_pub.publish(goal_msg(time.time_ns(), goal, WORLD_FRAME))
         return {'ok': True, 'message': f'goal ({goal[0]:g}, {goal[1]:g}, {goal[2]:g}) m sent'}
+
+
+#: within these of the goal and of hanging still, the vehicle holds its goal [m], [deg]
+HOLD_ERROR_M, HOLD_SWING_DEG = 0.1, 5.0
+
+
+def _recovery(error_m: float | None, swing_deg: list[float] | None,
+              health: list[float]) -> str:
+    """The damage and whether the vehicle holds its goal, in words."""
+    damaged = [i + 1 for i, h in enumerate(health) if h < 0.999]
+    what = 'rotors whole' if not damaged else \
+        'rotor ' + ', '.join(map(str, damaged)) + ' damaged'
+    if error_m is None or swing_deg is None:
+        return what
+    holding = error_m < HOLD_ERROR_M and max(abs(a) for a in swing_deg) < HOLD_SWING_DEG
+    return what + (': holding the goal' if holding else ': recovering')
 
 
 def _float(text: Any) -> float | None:

@@ -4,7 +4,8 @@
 import * as THREE from 'three';
 import { OrbitControls } from './vendor/OrbitControls.js';
 
-const STALE_MS = 1000;   // no state this long: the page says the vehicle is lost
+const STALE_S = 0.3;     // no vehicle state this long: the page says the vehicle is lost
+const SILENT_MS = 1000;  // no message from the station this long: the connection is lost
 const PLOT_S = 20;       // the plots' window [s]
 const HINTS = {
   idle: 'on the floor: Take off lifts it (the cable slack first)',
@@ -246,26 +247,36 @@ function keep(name, row) {
 
 // -- the panel --------------------------------------------------------------------------------
 const el = (id) => document.getElementById(id);
-let lastState = 0, connected = false, phase = null;
+let lastState = 0, stateAge = null, connected = false, phase = null;
 function setBanner(text) {
   const b = el('banner');
   b.textContent = text;
   b.style.display = text ? 'block' : 'none';
 }
 function enable() {
-  const live = connected && performance.now() - lastState < STALE_MS;
+  // the station's snapshots arrive at its rate; the vehicle's state may stop within them
+  const silent = performance.now() - lastState > SILENT_MS;
+  const age = stateAge === null ? Infinity : stateAge + (performance.now() - lastState) / 1000;
+  const live = connected && !silent && age < STALE_S;
   for (const id of ['takeoff', 'land', 'goal']) el(id).disabled = !live;
-  el('abort').disabled = !connected;  // abort stays at hand while connected
-  if (!connected) setBanner('connection to the station lost');
-  else if (!live) setBanner('vehicle lost: no state for ' +
-                            ((performance.now() - lastState) / 1000).toFixed(1) + ' s');
+  el('abort').disabled = !connected || silent;  // abort stays at hand while connected
+  if (!connected || silent) setBanner('connection to the station lost');
+  else if (!live) setBanner(stateAge === null ? 'no vehicle state yet'
+                            : 'vehicle lost: no state for ' + age.toFixed(1) + ' s');
   else setBanner('');
+  // how old the vehicle's state was when the page first said it was lost [s]
+  if (!live && stateAge !== null && lostAtAgeS === null) lostAtAgeS = Math.min(age, 1e9);
+  if (live) lostAtAgeS = null;
 }
+let lostAtAgeS = null;
 setInterval(enable, 100);
 
+const phasesSeen = [];
 function onState(s) {
   lastState = performance.now();
+  stateAge = s.state_age_s;
   phase = s.phase;
+  if (s.phase && phasesSeen[phasesSeen.length - 1] !== s.phase) phasesSeen.push(s.phase);
   el('phase').textContent = s.phase || '(no flight phases)';
   el('hint').textContent = HINTS[s.phase] || 'goals go to the controller directly';
   draw(s);
@@ -285,6 +296,7 @@ function onState(s) {
     ['position [m]', fmt(s.position_m)], ['goal [m]', fmt(s.goal_m)],
     ['error [m]', s.error_m === undefined ? '-' : s.error_m.toFixed(3)],
     ['rotor health', s.health.map((h) => h.toFixed(2)).join(' ')],
+    ['recovery', s.recovery || '-'],
     ['controller', s.controller_mode || '-'], ['MAVLink link', s.link || '- (no bridge)'],
     ['commands refused', String(s.commands_refused)],
     ['source', s.truth ? 'simulated plant (truth)' : 'estimate']]
@@ -318,4 +330,6 @@ el('land').onclick = () => command('land', {});
 el('abort').onclick = () => command('abort', {});
 el('goal').onclick = () => command('goal', { x: Number(el('gx').value), y: Number(el('gy').value),
                                              z: Number(el('gz').value) });
-window.fts = { station, get phase() { return phase; } };  // for the browser tests
+// for the browser tests
+window.fts = { station, phasesSeen, get phase() { return phase; },
+               get lostAtAgeS() { return lostAtAgeS; } };
