@@ -93,21 +93,29 @@ class StationNode:
         self.state: dict[str, Any] = {'phase': None, 'goal_m': None, 'health': [1.0] * 4,
                                       'nodes': {}, 'estimate': None, 'truth': None}
         self.last_rx = 0.0
-        sub = self.node.create_subscription
-        sub(Odometry, '/fts/state/odom', lambda m: self._odom(m, 'estimate'),
-            topic_qos('/fts/state/odom'))
-        sub(Odometry, '/sim/truth/odom', lambda m: self._odom(m, 'truth'),
-            topic_qos('/sim/truth/odom'))
-        sub(JointState, '/fts/state/swing', lambda m: self._swing(m, 'estimate'),
-            topic_qos('/fts/state/swing'))
-        sub(JointState, '/sim/truth/swing', lambda m: self._swing(m, 'truth'),
-            topic_qos('/sim/truth/swing'))
+        # the 100 Hz streams polled at the snapshot's rate, raw (CDR), the newest message used:
+        # taken one by one as rclpy messages they cost the station a third of a core
+        from fts_aerial.nodes.inputs import CdrInputs
+        from msg_adapters import cdr
+        polled = CdrInputs(self.node).polled
+        self._polled = [
+            (polled(Odometry, '/fts/state/odom', cdr.odom_parts_from_cdr,
+                    topic_qos('/fts/state/odom')), functools.partial(self._odom, 'estimate')),
+            (polled(Odometry, '/sim/truth/odom', cdr.odom_parts_from_cdr,
+                    topic_qos('/sim/truth/odom')), functools.partial(self._odom, 'truth')),
+            (polled(JointState, '/fts/state/swing', cdr.swing_cable_from_cdr,
+                    topic_qos('/fts/state/swing')), functools.partial(self._swing, 'estimate')),
+            (polled(JointState, '/sim/truth/swing', cdr.swing_cable_from_cdr,
+                    topic_qos('/sim/truth/swing')), functools.partial(self._swing, 'truth')),
+            (polled(Float64MultiArray, '/sim/rotor_health', _float_array,
+                    topic_qos('/sim/rotor_health')), self._health)]
         for topic, key in (('/fts/disturbance/force', 'force_hat_n'),
                            ('/fts/disturbance/torque', 'torque_hat_nm'),
                            ('/sim/truth/disturbance/force', 'force_true_n'),
                            ('/sim/truth/disturbance/torque', 'torque_true_nm')):
-            sub(Vector3Stamped, topic, functools.partial(self._vector, key), topic_qos(topic))
-        sub(Float64MultiArray, '/sim/rotor_health', self._health, topic_qos('/sim/rotor_health'))
+            self._polled.append((polled(Vector3Stamped, topic, cdr.vector3_from_cdr,
+                                        topic_qos(topic)), functools.partial(self._vector, key)))
+        sub = self.node.create_subscription
         sub(String, '/fts/flight/phase', self._phase, topic_qos('/fts/flight/phase'))
         sub(PointStamped, '/fts/goal', self._goal, topic_qos('/fts/goal'))
         sub(DiagnosticArray, '/diagnostics', self._diagnostics, topic_qos('/diagnostics'))
@@ -118,21 +126,25 @@ class StationNode:
                         for c, s in FLIGHT_SERVICES.items()}
 
     # inputs ---------------------------------------------------------------------------------
-    def _odom(self, msg: Any, which: str) -> None:
-        p, q = msg.pose.pose.position, msg.pose.pose.orientation
+    def poll(self) -> None:
+        """Take the newest message of each polled stream."""
+        for sub, take in self._polled:
+            values = sub.take_all()
+            if values:
+                take(values[-1])
+
+    def _odom(self, which: str, value: Any) -> None:
+        from fts_aerial.core.vec3 import rot_to_quat
+        stamp, state = value
         with self.lock:
             body = self.state.get(which) or {}
-            body.update(position_m=[p.x, p.y, p.z], quaternion_wxyz=[q.w, q.x, q.y, q.z],
-                        stamp_ns=msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)
+            body.update(position_m=list(state.position),
+                        quaternion_wxyz=list(rot_to_quat(state.rotation)), stamp_ns=stamp)
             self.state[which] = body
             self.last_rx = time.monotonic()
 
-    def _swing(self, msg: Any, which: str) -> None:
-        from msg_adapters import ros
-        try:
-            _, swing, _, cable = ros.swing_cable_from_msg(msg)
-        except ros.AdapterError:
-            return
+    def _swing(self, which: str, value: Any) -> None:
+        _, swing, _, cable = value
         with self.lock:
             body = self.state.get(which) or {}
             body['swing_rad'] = list(swing)
@@ -140,15 +152,14 @@ class StationNode:
                 body['cable_m'] = cable[0]
             self.state[which] = body
 
-    def _vector(self, key: str, msg: Any) -> None:
-        v = msg.vector
+    def _vector(self, key: str, value: Any) -> None:
         with self.lock:
-            self.state[key] = [v.x, v.y, v.z]
+            self.state[key] = [float(v) for v in value[1]]
 
-    def _health(self, msg: Any) -> None:
-        if len(msg.data) == 4:
+    def _health(self, zeta: Any) -> None:
+        if len(zeta) == 4:
             with self.lock:
-                self.state['health'] = [float(v) for v in msg.data]
+                self.state['health'] = [float(v) for v in zeta]
 
     def _phase(self, msg: Any) -> None:
         with self.lock:
@@ -181,8 +192,9 @@ class StationNode:
 
     # the snapshot -----------------------------------------------------------------------------
     def snapshot(self) -> dict[str, Any]:
-        """What the page shows now (JSON-ready)."""
+        """What the page shows now (JSON-ready), after taking the newest messages."""
         from fts_aerial.core.flight import payload_position
+        self.poll()
         with self.lock:
             s = json.loads(json.dumps(self.state))
             age = time.monotonic() - self.last_rx if self.last_rx else None
@@ -276,6 +288,17 @@ def _recovery(error_m: float | None, swing_deg: list[float] | None,
         return what
     holding = error_m < HOLD_ERROR_M and max(abs(a) for a in swing_deg) < HOLD_SWING_DEG
     return what + (': holding the goal' if holding else ': recovering')
+
+
+def _float_array(data: bytes) -> Any:
+    from rclpy.serialization import deserialize_message
+    from std_msgs.msg import Float64MultiArray
+
+    from msg_adapters import ros
+    try:
+        return ros.float_array_from_msg(deserialize_message(data, Float64MultiArray))
+    except Exception as exc:  # noqa: BLE001 - a payload rclpy cannot read
+        raise ros.AdapterError(f'not a Float64MultiArray: {exc}') from None
 
 
 def _float(text: Any) -> float | None:
