@@ -9,7 +9,7 @@ OUT := out
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 export ROS_DOMAIN_ID ?= 61
 
-.PHONY: venv demo test bench lint clean
+.PHONY: venv demo test test-browser bench lint clean
 
 venv: $(STAMP)
 
@@ -53,8 +53,13 @@ demo: venv
 	@echo "offline: $(OUT)/offline/  live run: $(OUT)/live/run.mcap, metrics.json, run.png"
 
 # the live tier and, beside it under nice 19, the fast tier (test/suite.py)
-test: venv browser
+test: venv
 	$(PY) test/suite.py -q
+
+# the station's page in headless Chromium against a live sortie (test/test_station.py): not
+# in `make test` yet, for with one core kept busy it fails one run in three (docs/station.md)
+test-browser: venv browser
+	$(PY) -m pytest -q -m browser test
 
 # the station's browser tests drive Debian's chromium (Playwright's own download is not used)
 .PHONY: browser

@@ -104,6 +104,7 @@ def _canvas_png(page) -> bytes:
 
 
 @pytest.mark.live
+@pytest.mark.browser
 @pytest.mark.stall_tolerance(0.3, why="the page's lost-vehicle timeout (app.js STALE_S)")
 def test_the_station_flies_a_sortie_from_a_real_browser(tmp_path):
     assert CHROMIUM.exists(), ('Chromium is not installed: apt-get install chromium (make test '
@@ -116,10 +117,11 @@ def test_the_station_flies_a_sortie_from_a_real_browser(tmp_path):
     run.wait_up()
     with sync_playwright() as pw:
         browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=[
-            '--enable-unsafe-swiftshader', '--use-gl=angle', '--use-angle=swiftshader'])
+            '--enable-unsafe-swiftshader', '--use-gl=angle', '--use-angle=swiftshader',
+            '--num-raster-threads=1'])
         try:
             # a small window: the software renderer draws each state on the CPU
-            page = browser.new_page(viewport={'width': 960, 'height': 600})
+            page = browser.new_page(viewport={'width': 800, 'height': 500})
             page.goto(f'http://127.0.0.1:{port}/')
             phase = page.locator('#phase')
             start = time.monotonic()

@@ -96,7 +96,14 @@ class Station {
 // -- the 3D view (world ENU: z up) -------------------------------------------------------------
 const view = document.getElementById('view');
 const renderer = new THREE.WebGLRenderer({ antialias: false, preserveDrawingBuffer: true });
-renderer.setPixelRatio(1);
+// a machine without a GPU renders WebGL on its CPU (SwiftShader, llvmpipe): half the pixels,
+// at most 5 frames a second, so the page keeps time for its timers and the operator
+const gl = renderer.getContext();
+const info = gl.getExtension('WEBGL_debug_renderer_info');
+const glName = info ? String(gl.getParameter(info.UNMASKED_RENDERER_WEBGL)) : '';
+const SOFTWARE = /swiftshader|llvmpipe|software/i.test(glName);
+renderer.setPixelRatio(SOFTWARE ? 0.5 : 1);
+const MIN_FRAME_MS = SOFTWARE ? 200 : 0;
 view.appendChild(renderer.domElement);
 const scene = new THREE.Scene();
 scene.background = new THREE.Color(0x101418);
@@ -164,10 +171,16 @@ function resize() {
 window.addEventListener('resize', resize);
 resize();
 controls.addEventListener('change', () => { dirty = true; });
+// and at most as often as drawing takes (a software renderer's frame may take 100 ms: the
+// page keeps time for its timers, its plots and the operator's input)
+let nextRender = 0;
 renderer.setAnimationLoop(() => {
-  if (!dirty) return;
+  const now = performance.now();
+  if (!dirty || now < nextRender) return;
   dirty = false;
   renderer.render(scene, camera);
+  const took = performance.now() - now;
+  nextRender = performance.now() + Math.max(MIN_FRAME_MS, 2 * took);
 });
 
 function healthColor(h) {
@@ -331,5 +344,5 @@ el('abort').onclick = () => command('abort', {});
 el('goal').onclick = () => command('goal', { x: Number(el('gx').value), y: Number(el('gy').value),
                                              z: Number(el('gz').value) });
 // for the browser tests
-window.fts = { station, phasesSeen, get phase() { return phase; },
+window.fts = { station, phasesSeen, software: SOFTWARE, get phase() { return phase; },
                get lostAtAgeS() { return lostAtAgeS; } };
