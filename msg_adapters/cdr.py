@@ -416,6 +416,18 @@ def float_array_cdr(values: Sequence[float], label: str = '') -> bytes:
                                               *values)
 
 
+def float_array_from_cdr(data: bytes) -> np.ndarray:
+    """:func:`ros.float_array_from_msg` of a Float64MultiArray payload (through rclpy: a
+    stream read at a viewer's rate, not on the control path)."""
+    from std_msgs.msg import Float64MultiArray
+
+    from msg_adapters import ros
+    try:
+        return ros.float_array_from_msg(deserialize_message(data, Float64MultiArray))
+    except Exception as exc:  # noqa: BLE001 - a payload rclpy cannot read
+        raise ros.AdapterError(f'not a Float64MultiArray: {exc}') from None
+
+
 def path_cdr(stamp_ns: int, frame_id: str, points: Sequence[Sequence[float]]) -> bytes:
     """A nav_msgs/Path payload: the header, then one PoseStamped per point (identity orientation).
 

@@ -57,6 +57,8 @@ def test_live_graph_agrees_with_the_offline_simulator(tmp_path):
     counts = check_viz_bag(tmp_path / 'live' / 'run.mcap')
     assert counts['/tf'] > 20 * 15 and counts['/fts/viz/markers'] > 20 * 15, counts
     assert counts['/fts/viz/path'] > 3 * 15, counts  # the tracks at 5 Hz
+    colors = counts['rotor_colors']  # the plant's rotor health: rotor 2 cut
+    assert colors[1][0] > 0.05 and colors[0] == (0.0, 1.0), colors
     assert np.linalg.norm(np.subtract(live['final_position_m'], off['final_position_m'])) < 0.01
     controller_log = (tmp_path / 'live' / 'logs' / 'controller.log').read_text()
     tolerance = 1.5 if 'SCHED_FIFO priority' in controller_log else 2.5

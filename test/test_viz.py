@@ -117,6 +117,7 @@ def check_viz_bag(bag: Path) -> dict[str, int]:
     poses: dict[str, dict[int, tuple]] = {'/sim/truth/odom': {}, '/fts/state/odom': {}}
     tf: list = []
     counts: dict[str, int] = {}
+    last_markers: list = []
     with AnyReader([Path(bag)], default_typestore=store) as reader:
         for conn, _, raw in reader.messages():
             counts[conn.topic] = counts.get(conn.topic, 0) + 1
@@ -140,6 +141,7 @@ def check_viz_bag(bag: Path) -> dict[str, int]:
                      for p in theirs.poses]
             elif conn.topic == '/fts/viz/markers':
                 ours = deserialize_message(raw, MarkerArray)
+                last_markers[:] = ours.markers
                 theirs = reader.deserialize(raw, conn.msgtype)
                 assert [(m.ns, m.id, len(m.points)) for m in ours.markers] == \
                     [(m.ns, m.id, len(m.points)) for m in theirs.markers]
@@ -156,6 +158,8 @@ def check_viz_bag(bag: Path) -> dict[str, int]:
             checked[t.child_frame_id] += 1
     # every message draws the estimate; the truth from the simulated plant's take-off on
     assert tf and checked['base_link'] == len(tf) and checked['truth/base_link'] > 0.9 * len(tf)
+    counts['rotor_colors'] = [(m.color.r, m.color.g) for m in last_markers  # type: ignore
+                              if m.ns == 'rotors']
     return counts
 
 
@@ -170,3 +174,17 @@ def test_an_offline_bag_holds_the_viz_topics_that_rclpy_and_rosbags_decode(tmp_p
     # the tracks at 5 Hz
     assert counts['/fts/viz/path'] == counts['/fts/viz/payload_path'] == \
         pytest.approx(5 * 3, abs=1)
+    # rotor 2 lost 10 % of its blades (zeta_f 0.9ish): drawn with red in it, the others green
+    colors = counts['rotor_colors']
+    assert colors[1][0] > 0.05 and all(c == (0.0, 1.0) for i, c in enumerate(colors) if i != 1)
+
+
+def test_a_float_array_payload_reads_as_rclpy_writes_it():
+    from rclpy.serialization import serialize_message
+
+    from msg_adapters.cdr import float_array_from_cdr
+    from msg_adapters.ros import AdapterError, float_array_msg
+    data = serialize_message(float_array_msg([1.0, 0.9, 1.0, 0.75], 'zeta_f'))
+    assert float_array_from_cdr(data).tolist() == [1.0, 0.9, 1.0, 0.75]
+    with pytest.raises(AdapterError):
+        float_array_from_cdr(b'\x00\x01')

@@ -92,7 +92,7 @@ class VizNode(Node):
             (polled(Vector3Stamped, t, cdr.vector3_from_cdr, topic_qos(t)), fn)
             for t, fn in (('/fts/disturbance/force', self._force(False)),
                           ('/sim/truth/disturbance/force', self._force(True)))] + [
-            (polled(Float64MultiArray, '/sim/rotor_health', _float_array,
+            (polled(Float64MultiArray, '/sim/rotor_health', cdr.float_array_from_cdr,
                     topic_qos('/sim/rotor_health')), self._health)]
         self.create_subscription(PointStamped, '/fts/goal', self._goal, topic_qos('/fts/goal'))
         self.create_timer(1.0 / rate, self._publish)
@@ -156,14 +156,6 @@ class VizNode(Node):
         return (0 if drawing else 1, 'drawing' if drawing else 'waiting for the first pose',
                 {'rate_hz': self.rate_hz, 'frame_rate_hz': round(self.frames.rate_hz(), 1),
                  'frames': self.frames.total, 'rejected': self.inputs.total_rejected})
-
-
-def _float_array(data: bytes) -> Any:
-    from rclpy.serialization import deserialize_message
-    try:
-        return ros.float_array_from_msg(deserialize_message(data, Float64MultiArray))
-    except Exception as exc:  # noqa: BLE001 - a payload rclpy cannot read
-        raise ros.AdapterError(f'not a Float64MultiArray: {exc}') from None
 
 
 def _type(topic: str) -> Any:

@@ -107,7 +107,7 @@ class StationNode:
                     topic_qos('/fts/state/swing')), functools.partial(self._swing, 'estimate')),
             (polled(JointState, '/sim/truth/swing', cdr.swing_cable_from_cdr,
                     topic_qos('/sim/truth/swing')), functools.partial(self._swing, 'truth')),
-            (polled(Float64MultiArray, '/sim/rotor_health', _float_array,
+            (polled(Float64MultiArray, '/sim/rotor_health', cdr.float_array_from_cdr,
                     topic_qos('/sim/rotor_health')), self._health)]
         for topic, key in (('/fts/disturbance/force', 'force_hat_n'),
                            ('/fts/disturbance/torque', 'torque_hat_nm'),
@@ -288,17 +288,6 @@ def _recovery(error_m: float | None, swing_deg: list[float] | None,
         return what
     holding = error_m < HOLD_ERROR_M and max(abs(a) for a in swing_deg) < HOLD_SWING_DEG
     return what + (': holding the goal' if holding else ': recovering')
-
-
-def _float_array(data: bytes) -> Any:
-    from rclpy.serialization import deserialize_message
-    from std_msgs.msg import Float64MultiArray
-
-    from msg_adapters import ros
-    try:
-        return ros.float_array_from_msg(deserialize_message(data, Float64MultiArray))
-    except Exception as exc:  # noqa: BLE001 - a payload rclpy cannot read
-        raise ros.AdapterError(f'not a Float64MultiArray: {exc}') from None
 
 
 def _float(text: Any) -> float | None:
