@@ -417,8 +417,10 @@ def float_array_cdr(values: Sequence[float], label: str = '') -> bytes:
 
 
 def float_array_from_cdr(data: bytes) -> np.ndarray:
-    """:func:`ros.float_array_from_msg` of a Float64MultiArray payload (through rclpy: a
-    stream read at a viewer's rate, not on the control path)."""
+    """:func:`ros.float_array_from_msg` of a Float64MultiArray payload.
+
+    Through rclpy's deserializer: a stream read at a viewer's rate, not on the control path.
+    """
     from std_msgs.msg import Float64MultiArray
 
     from msg_adapters import ros
