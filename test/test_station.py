@@ -141,7 +141,10 @@ def test_the_station_flies_a_sortie_from_a_real_browser(tmp_path):
             _wait(page, "document.querySelector('#answer').className === 'refused'")
             assert 'wrong token' in answer()
             before = page.locator('#v_position').inner_text()
-            time.sleep(1.0)  # long enough for a take-off to begin, were it accepted
+            # ten more states (1 s of them): long enough for a take-off to begin, were it
+            # accepted
+            seen = page.evaluate('window.fts.statesSeen')
+            _wait(page, f'window.fts.statesSeen >= {seen + 10}')
             assert phase.inner_text() == 'idle'
             assert page.locator('#v_position').inner_text() == before  # nothing moved
             assert page.locator('#v_commands').inner_text() == '1'

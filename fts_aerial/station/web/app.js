@@ -285,7 +285,9 @@ let lostAtAgeS = null;
 setInterval(enable, 100);
 
 const phasesSeen = [];
+let statesSeen = 0;
 function onState(s) {
+  statesSeen += 1;
   lastState = performance.now();
   stateAge = s.state_age_s;
   phase = s.phase;
@@ -345,4 +347,4 @@ el('goal').onclick = () => command('goal', { x: Number(el('gx').value), y: Numbe
                                              z: Number(el('gz').value) });
 // for the browser tests
 window.fts = { station, phasesSeen, software: SOFTWARE, get phase() { return phase; },
-               get lostAtAgeS() { return lostAtAgeS; } };
+               get lostAtAgeS() { return lostAtAgeS; }, get statesSeen() { return statesSeen; } };
