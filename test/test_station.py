@@ -28,6 +28,11 @@ from fts_aerial.station.server import WEB_DIR, check_command, main
 from live_helpers import Bringup, fresh_domain, wait_for
 
 CHROMIUM = Path('/usr/bin/chromium')
+#: Chromium as on a ground station without a GPU: WebGL drawn by SwiftShader, the page
+#: composited in software (as Chromium does where it has no GPU; headless, it would composite
+#: through SwiftShader as well, which took its GPU process from 4 % to 35 % of a core)
+SOFTWARE_GPU = ['--enable-unsafe-swiftshader', '--use-gl=angle', '--use-angle=swiftshader',
+                '--disable-gpu-compositing', '--num-raster-threads=1']
 
 
 def test_a_command_needs_the_stations_token():
@@ -116,9 +121,7 @@ def test_the_station_flies_a_sortie_from_a_real_browser(tmp_path):
                   fresh_domain(), tmp_path / 'run')
     run.wait_up()
     with sync_playwright() as pw:
-        browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=[
-            '--enable-unsafe-swiftshader', '--use-gl=angle', '--use-angle=swiftshader',
-            '--num-raster-threads=1'])
+        browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=SOFTWARE_GPU)
         try:
             # a small window: the software renderer draws each state on the CPU
             page = browser.new_page(viewport={'width': 800, 'height': 500})
@@ -176,6 +179,7 @@ def test_the_station_flies_a_sortie_from_a_real_browser(tmp_path):
             _press(page, '#land')
             _wait(page, "document.querySelector('#phase').textContent === 'landed'", 90_000)
             print(f'landed after {time.monotonic() - start:.1f} s')
+            print('page timing', page.evaluate('window.fts.timing'))
             assert page.evaluate('window.fts.phasesSeen') == [
                 'idle', 'takeoff', 'mission', 'landing', 'landed']
             # the vehicle's data stops (the plant first, as bringup stops the graph; bringup
@@ -197,6 +201,49 @@ def test_the_station_flies_a_sortie_from_a_real_browser(tmp_path):
             if run.proc.poll() is None:
                 run.kill()
     wait_for(lambda: run.proc.poll() is not None, 30, 'bringup to end')
+
+
+@pytest.mark.live
+@pytest.mark.browser
+def test_a_browser_without_webgl_keeps_the_panel_and_the_commands(tmp_path):
+    """No WebGL (no GPU, no software fallback): the view says so, the rest of the page works:
+    it connects, says it has no vehicle state yet, keeps the flight buttons grey and ABORT at
+    hand, and a command gets the station's answer (here: no controller to carry it out)."""
+    assert CHROMIUM.exists(), 'Chromium is not installed: apt-get install chromium'
+    import subprocess
+    import sys
+
+    from playwright.sync_api import sync_playwright
+
+    from live_helpers import ROOT, live_env
+    port = _free_port_pair()
+    out = open(tmp_path / 'station.out', 'wb')
+    station = subprocess.Popen([sys.executable, '-m', 'fts_aerial.station.server', '--port',
+                                str(port)], cwd=ROOT, env=live_env(fresh_domain()),
+                               stdout=out, stderr=subprocess.STDOUT)
+    try:
+        wait_for(lambda: b'fts-station: http' in (tmp_path / 'station.out').read_bytes(), 60,
+                 'the station to serve its page')
+        with sync_playwright() as pw:
+            browser = pw.chromium.launch(executable_path=str(CHROMIUM),
+                                         args=['--disable-webgl', '--disable-gpu'])
+            try:
+                page = browser.new_page(viewport={'width': 800, 'height': 500})
+                page.goto(f'http://127.0.0.1:{port}/')
+                _wait(page, "document.querySelector('#banner').textContent === "
+                      "'no vehicle state yet'")
+                assert page.evaluate('window.fts.webgl') is False
+                assert 'no WebGL' in page.locator('#no3d').inner_text()
+                assert page.locator('#takeoff').is_disabled()
+                _press(page, '#abort')
+                _wait(page, "document.querySelector('#answer').className === 'refused'")
+                assert 'is not available' in page.locator('#answer').inner_text()
+            finally:
+                browser.close()
+    finally:
+        station.send_signal(signal.SIGINT)
+        assert station.wait(30) == 0, (tmp_path / 'station.out').read_text()
+        out.close()
 
 
 @pytest.mark.live

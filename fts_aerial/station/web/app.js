@@ -95,23 +95,35 @@ class Station {
 
 // -- the 3D view (world ENU: z up) -------------------------------------------------------------
 const view = document.getElementById('view');
-const renderer = new THREE.WebGLRenderer({ antialias: false, preserveDrawingBuffer: true });
+// a browser that gives no WebGL (no GPU and no software fallback) still has the panel, the
+// plots and the commands: the view says why it is empty
+let renderer = null;
+try {
+  renderer = new THREE.WebGLRenderer({ antialias: false, preserveDrawingBuffer: true });
+} catch (err) {
+  const note = document.createElement('div');
+  note.id = 'no3d';
+  note.textContent = 'no 3D view: this browser gives the page no WebGL (' + err.message + ')';
+  view.appendChild(note);
+}
 // a machine without a GPU renders WebGL on its CPU (SwiftShader, llvmpipe): half the pixels,
 // at most 5 frames a second, so the page keeps time for its timers and the operator
-const gl = renderer.getContext();
-const info = gl.getExtension('WEBGL_debug_renderer_info');
+const gl = renderer ? renderer.getContext() : null;
+const info = gl ? gl.getExtension('WEBGL_debug_renderer_info') : null;
 const glName = info ? String(gl.getParameter(info.UNMASKED_RENDERER_WEBGL)) : '';
 const SOFTWARE = /swiftshader|llvmpipe|software/i.test(glName);
-renderer.setPixelRatio(SOFTWARE ? 0.5 : 1);
 const MIN_FRAME_MS = SOFTWARE ? 200 : 0;
-view.appendChild(renderer.domElement);
+if (renderer) {
+  renderer.setPixelRatio(SOFTWARE ? 0.5 : 1);
+  view.appendChild(renderer.domElement);
+}
 const scene = new THREE.Scene();
 scene.background = new THREE.Color(0x101418);
 const camera = new THREE.PerspectiveCamera(50, 1, 0.05, 200);
 camera.up.set(0, 0, 1);
 camera.position.set(-4, -5, 3.5);
-const controls = new OrbitControls(camera, renderer.domElement);
-controls.target.set(0, 0, 1);
+const controls = renderer ? new OrbitControls(camera, renderer.domElement) : null;
+if (controls) controls.target.set(0, 0, 1);
 scene.add(new THREE.AmbientLight(0xffffff, 0.6));
 const sun = new THREE.DirectionalLight(0xffffff, 1.2);
 sun.position.set(3, -2, 6);
@@ -158,30 +170,41 @@ trackGeom.setDrawRange(0, 0);
 scene.add(new THREE.Line(trackGeom, new THREE.LineBasicMaterial({ color: 0xffaa33 })));
 const track = [];
 
-// drawn when something changed (a state, the camera, the size), not at every animation
-// frame: a software-rendered WebGL (a ground station without a GPU) keeps up
-let dirty = true;
+// drawn when something changed (a state, the camera, the size), at one animation frame
+// asked for then and no more often than drawing takes: no frame is asked for while nothing
+// changes, so a page without a GPU (WebGL and compositing in software: SwiftShader,
+// llvmpipe) leaves the CPU to its timers, its plots and the operator's input
+let frameAsked = false, nextRender = 0;
+// what the page spent drawing, and its longest wait for its 100 ms timer [ms]: window.fts.timing
+const timing = { renders: 0, renderMs: 0, renderMaxMs: 0, plotMs: 0, tickGapMaxMs: 0 };
+function frame() {
+  frameAsked = false;
+  if (!renderer) return;
+  const now = performance.now();
+  renderer.render(scene, camera);
+  const took = performance.now() - now;
+  timing.renders += 1;
+  timing.renderMs += took;
+  timing.renderMaxMs = Math.max(timing.renderMaxMs, took);
+  nextRender = performance.now() + Math.max(MIN_FRAME_MS, 2 * took);
+}
+function redraw() {
+  if (frameAsked) return;
+  frameAsked = true;
+  const wait = nextRender - performance.now();
+  if (wait > 0) setTimeout(() => requestAnimationFrame(frame), wait);
+  else requestAnimationFrame(frame);
+}
 function resize() {
   const w = view.clientWidth, h = view.clientHeight;
-  renderer.setSize(w, h, false);
+  if (renderer) renderer.setSize(w, h, false);
   camera.aspect = w / Math.max(h, 1);
   camera.updateProjectionMatrix();
-  dirty = true;
+  redraw();
 }
 window.addEventListener('resize', resize);
 resize();
-controls.addEventListener('change', () => { dirty = true; });
-// and at most as often as drawing takes (a software renderer's frame may take 100 ms: the
-// page keeps time for its timers, its plots and the operator's input)
-let nextRender = 0;
-renderer.setAnimationLoop(() => {
-  const now = performance.now();
-  if (!dirty || now < nextRender) return;
-  dirty = false;
-  renderer.render(scene, camera);
-  const took = performance.now() - now;
-  nextRender = performance.now() + Math.max(MIN_FRAME_MS, 2 * took);
-});
+if (controls) controls.addEventListener('change', redraw);
 
 function healthColor(h) {
   const lost = Math.min(1, Math.max(0, (1 - h) / 0.5));
@@ -189,7 +212,7 @@ function healthColor(h) {
 }
 
 function draw(s) {
-  dirty = true;
+  redraw();
   if (s.position_m) {
     const [x, y, z] = s.position_m;
     const [qw, qx, qy, qz] = s.quaternion_wxyz;
@@ -229,8 +252,11 @@ const series = { swing: [], error: [], force: [], torque: [] };
 const COLORS = ['#f66', '#6f6', '#69f'];
 function plot(id, rows, dashedFrom) {
   const c = document.getElementById(id);
-  const w = c.width = c.clientWidth, h = c.height = c.clientHeight;
-  const g = c.getContext('2d');
+  const w = c.clientWidth, h = c.clientHeight;
+  if (c.width !== w || c.height !== h) { c.width = w; c.height = h; }
+  // drawn by the CPU (willReadFrequently keeps the canvas out of the GPU): a few lines a
+  // state, which a software GPU (SwiftShader) would take far longer to draw and composite
+  const g = c.getContext('2d', { willReadFrequently: true });
   g.clearRect(0, 0, w, h);
   if (rows.length < 2) return;
   const t1 = rows[rows.length - 1][0], t0 = t1 - PLOT_S;
@@ -282,7 +308,13 @@ function enable() {
   if (live) lostAtAgeS = null;
 }
 let lostAtAgeS = null;
-setInterval(enable, 100);
+let lastTick = performance.now();
+setInterval(() => {
+  const now = performance.now();
+  timing.tickGapMaxMs = Math.max(timing.tickGapMaxMs, now - lastTick);
+  lastTick = now;
+  enable();
+}, 100);
 
 const phasesSeen = [];
 let statesSeen = 0;
@@ -302,10 +334,12 @@ function onState(s) {
   keep('force', [t, f[2], ft[2], f[0]]);
   const q = s.torque_hat_nm || [null, null, null], qt = s.torque_true_nm || [null, null, null];
   keep('torque', [t, q[0], q[1], q[2], qt[0], qt[1], qt[2]]);
+  const p0 = performance.now();
   plot('plot_swing', series.swing);
   plot('plot_error', series.error);
   plot('plot_force', series.force, 1);
   plot('plot_torque', series.torque, 3);
+  timing.plotMs += performance.now() - p0;
   const fmt = (v) => (v === null || v === undefined ? '-' : v.map((x) => x.toFixed(3)).join(', '));
   el('vehicle').innerHTML = [
     ['position [m]', fmt(s.position_m)], ['goal [m]', fmt(s.goal_m)],
@@ -346,5 +380,7 @@ el('abort').onclick = () => command('abort', {});
 el('goal').onclick = () => command('goal', { x: Number(el('gx').value), y: Number(el('gy').value),
                                              z: Number(el('gz').value) });
 // for the browser tests
-window.fts = { station, phasesSeen, software: SOFTWARE, get phase() { return phase; },
-               get lostAtAgeS() { return lostAtAgeS; }, get statesSeen() { return statesSeen; } };
+window.fts = { station, phasesSeen, software: SOFTWARE, webgl: renderer !== null,
+               get phase() { return phase; },
+               get lostAtAgeS() { return lostAtAgeS; }, get statesSeen() { return statesSeen; },
+               timing };
