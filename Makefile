@@ -52,12 +52,12 @@ demo: venv
 	$(PY) -m fts_aerial.bringup --scenario hover_blade_damage --record $(OUT)/live
 	@echo "offline: $(OUT)/offline/  live run: $(OUT)/live/run.mcap, metrics.json, run.png"
 
-# the live tier and, beside it under nice 19, the fast tier (test/suite.py)
-test: venv
+# the live tier (the station's page in headless Chromium among it) and, beside it under
+# nice 19, the fast tier (test/suite.py)
+test: venv browser
 	$(PY) test/suite.py -q
 
-# the station's page in headless Chromium against a live sortie (test/test_station.py): not
-# in `make test` yet, for with one core kept busy it fails one run in three (docs/station.md)
+# the station's page alone, in headless Chromium against a live sortie (test/test_station.py)
 test-browser: venv browser
 	$(PY) -m pytest -q -m browser test
 

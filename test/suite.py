@@ -51,7 +51,7 @@ def main(argv: list[str]) -> int:
                                     stderr=subprocess.STDOUT)
             print(f'live tier (-m live), the fast tier (-m "not live") beside it under nice '
                   f'{FAST_NICE}', flush=True)
-            live = subprocess.Popen([*base, '-m', 'live and not browser'], cwd=ROOT)
+            live = subprocess.Popen([*base, '-m', 'live'], cwd=ROOT)
             ended: dict[str, tuple[int, float]] = {}  # tier -> (exit code, wall time [s])
             try:
                 while len(ended) < 2:
