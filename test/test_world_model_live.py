@@ -58,15 +58,18 @@ def test_the_lab_world_flies_live_as_offline(tmp_path):
     """params/world_lab_f450.yaml (motors, drags, indoor turbulence, lab mocap, PX4's loop) over
     the F450's flight with a cut rotor: the sitl graph (the plant node behind the emulated PX4)
     flies the same effects as fts-sim with its attitude loop, from the same seed."""
-    from live_helpers import Bringup, fresh_domain
+    from live_helpers import Bringup, fresh_domain, loaded_host_preflight
     from fts_aerial.sim.cli import simulate
     from fts_aerial.core.scenario import load_scenario
     from conftest import ROOT
     world = str(ROOT / 'params' / 'world_lab_f450.yaml')
     goal = np.array(load_scenario('flight_blade_damage').goal_m)
     offline, _ = simulate('flight_blade_damage', ['proposed'], duration=10.0, overlays=[world])
+    # the pre-flight check's lab thresholds have tests of their own: on a loaded host a
+    # stall's stale-state failsafe command would stop this flight before it starts
     run = Bringup(['--profile', 'sitl', '--scenario', 'flight_blade_damage', '--duration', '10',
-                   '--params', world], fresh_domain(), tmp_path / 'live')
+                   '--params', world, str(loaded_host_preflight(tmp_path))], fresh_domain(),
+                  tmp_path / 'live')
     assert run.wait(timeout=180) == 0, run.output()
     assert 'world: motors, drag, payload_drag, wind;' in \
         (tmp_path / 'live' / 'logs' / 'plant.log').read_text()
