@@ -9,6 +9,7 @@ import copy
 import json
 import math
 import pickle
+import re
 import subprocess
 import sys
 from dataclasses import replace
@@ -219,7 +220,7 @@ def test_cut_needs_a_propeller_radius(tmp_path):
 
 def test_unknown_builtin_and_missing_file():
     with pytest.raises(ParamsError, match='built-in: damage_envelope, damage_envelope_lab, '
-                       'paper_experiment, paper_experiment_ideal') as err:
+                       'feedback_envelope, paper_experiment, paper_experiment_ideal') as err:
         load_campaign('paper_experimant')
     assert err.value.key == '<file>' and err.value.source == 'paper_experimant'
     with pytest.raises(ParamsError, match='no such campaign file'):
@@ -284,8 +285,8 @@ def test_exported_sections_rebuild_the_run(tmp_path):
     params = load_ros_parameters(path)  # every section
     assert vehicle_from_mapping(params['vehicle']) == sc.vehicle
     assert gains_from_mapping(params['gains']) == sc.gains
-    assert estimator_params_from_mapping(params['estimator'], sc.vehicle.cable_length_m) == \
-        sc.estimator
+    assert estimator_params_from_mapping(params['estimator'], sc.vehicle.cable_length_m,
+                                         str(path), sc.vehicle.gravity_m_s2) == sc.estimator
     f = Fields(params['scenario'], str(path), 'scenario.')
     world = world_from_fields(f)
     assert world == sc.world
@@ -500,3 +501,53 @@ def test_a_run_of_the_lab_world_with_spread_exports_and_flies_as_its_row(tmp_pat
         str(PARAMS / 'world_lab_f450.yaml')])), run)
     assert any(abs(nominal[f'final_position_m_{a}'] - row[f'final_position_m_{a}']) > 1e-6
                for a in 'xyz')
+
+
+def test_the_feedback_envelope_campaign_and_its_summary():
+    """feedback_envelope: both estimators over mocap rate x latency; the summary's feedback
+    grid and, per latency, the slowest rate recovered in every seed (closed form on rows
+    made up to recover above a rate that falls with the latency)."""
+    from fts_aerial.campaign.summary import summarize
+    c = load_campaign('feedback_envelope')
+    assert c.estimators == ('alpha_beta', 'fusing')
+    assert len(c.runs) == 2 * 2 * 2 * 5 * 4 * 5
+    rates = {r.params['mocap_rate_hz'] for r in c.runs}
+    assert rates == {100.0, 60.0, 30.0, 20.0, 10.0}
+    run = next(r for r in c.runs if r.estimator == 'fusing' and r.params['mocap_rate_hz'] == 30.0
+               and r.params['mocap_latency_s'] == 0.04)
+    sc = c.scenario(run)
+    assert (sc.estimator.kind, sc.mocap.rate_hz, sc.mocap.latency_s) == ('fusing', 30.0, 0.04)
+    assert sc.attitude_loop is not None and sc.mocap.position_noise_std_m == 0.0005
+    # made-up rows: at latency L recovered at rates >= 20 Hz + 250 L
+    rows = []
+    for r in c.runs:
+        p = r.params
+        ok = p['mocap_rate_hz'] >= 20.0 + 250.0 * p['mocap_latency_s']
+        rows.append({'run_id': r.run_id, 'case': r.case, 'controller': r.controller,
+                     'estimator': r.estimator, 'seed': r.seed, **p,
+                     'max_swing_deg_x': 5.0, 'max_swing_deg_y': 7.0,
+                     'steady_state_error_m_x': 0.03, 'steady_state_error_m_y': 0.04,
+                     'steady_state_error_m_z': 0.0, 'recovered': ok, 'recovered_alt_mae': ok,
+                     'diverged': False, 'wall_s': 1.0})
+    summary = summarize(c, rows, scenario_s=1.0, wall_s=1.0, engine='local', workers=1)
+    group = summary['cases']['fig7d_one']['pd_ftdo/fusing']
+    assert group['slowest_rate_recovered_every_seed'] == {'6': 30.0, '20': 30.0, '40': 30.0,
+                                                          '80': 60.0}
+    cell = next(x for x in group['feedback'] if x['mocap_rate_hz'] == 10.0)
+    assert cell['recovered_fraction'] == 0.0 and cell['runs'] == 5
+    assert cell['median_max_swing_deg'] == 7.0
+    assert cell['median_steady_state_error_m'] == pytest.approx(0.05)
+    with pytest.raises(ParamsError, match='estimators'):
+        _campaign_with(c, 'estimators: [alpha_beta, kalman]')
+
+
+def _campaign_with(c, line):
+    """feedback_envelope's file with its ``estimators`` line replaced, loaded."""
+    import tempfile
+    text = Path(c.source.split(' + ')[0]).read_text()
+    text = re.sub(r'estimators: \[.*\]', line, text)
+    text = text.replace('../', str(Path(c.source.split(' + ')[0]).parent.parent) + '/')
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / 'feedback.yaml'
+        path.write_text(text)
+        return load_campaign(path)

@@ -20,8 +20,8 @@ objects (:class:`~fts_aerial.core.flight.FlightPhases`). Both take their argumen
 :func:`pack`, so a scenario file means the same flight in both, by construction.
 
 The hooks object (see :class:`~fts_aerial.sim.runner.LogHooks`) has ``damage(t_ns, k)``,
-``imu(t_ns, k, omega, y, w, u)``, ``frame(stamp_ns, p, q, payload, has_payload)``,
-``before_state(t_ns, stamp_ns, sm, em, est, swing_status, goal, has_goal, cut, flying,
+``imu(t_ns, k, omega, specific_force)``, ``frame(stamp_ns, p, q, payload, has_payload)``,
+``before_state(t_ns, stamp_ns, sm, cable_m, est, swing_status, goal, has_goal, cut, flying,
 actual)``, ``cut_command(est)``,
 ``state_event(t_ns, code, was_mode, resuming)``, ``tick_event(t_ns, code, was_mode,
 stale_for_s)``, ``record(t_ns, y, w, cmd)`` (the fields of a log row that ``out`` does not
@@ -35,8 +35,8 @@ from typing import Any, Callable
 
 import numpy as np
 
-from fts_aerial.core import (autopilot, controllers, damage, effects, estimator, loop, plant,
-                             supervisor, vec3, world)
+from fts_aerial.core import (autopilot, controllers, damage, effects, estimator, fusion, loop,
+                             plant, supervisor, vec3, world)
 from fts_aerial.core.jit import jitable
 from fts_aerial.core.timing import NS
 
@@ -80,8 +80,9 @@ def fly_closed_loop(c, gc, ec, air, noise, imb, batt, y0, w0, e0, duration_ns, s
     damage instants [ns] and the actual mixer rows after each; the mocap grid and latency
     [ns], ``mocap_f`` (dropout probability, orientation and position noise std), the frames'
     draws, the dropout and occlusion windows [ns]; ``imu_f`` (gyro noise on, its white and
-    walk std per report, the turn-on bias (3), the autopilot's read's std) and its rows of
-    draws, the reports' and the autopilot's (:class:`~fts_aerial.core.world.ImuSimulator`);
+    walk std per report, the turn-on bias (3), the autopilot's read's std, the reports' period
+    [ns], the accelerometer's white std per report) and its rows of draws, the reports' and
+    the autopilot's (:class:`~fts_aerial.core.world.ImuSimulator`);
     ``ap_f`` (attitude loop on, its period [ns], tilt clamp [rad], thrust model kind, hover
     throttle, f_max [N], rate clamp, integral clamp) and ``ap_v`` (K_att, K_p, K_i, K_d) of the
     attitude loop; ``link_f`` (command latency [ns], float32 setpoint on); ``out`` (rows, 26)
@@ -93,6 +94,10 @@ def fly_closed_loop(c, gc, ec, air, noise, imb, batt, y0, w0, e0, duration_ns, s
     period_ns, stale_s = ss.period_ns, ss.stale_timeout_s
     est_s = (est_f[0], est_f[1], est_f[2], est_f[3], est_f[4], est_f[5], est_f[6], est_f[7],
              est_f[8], est_f[9], est_f[10])
+    fusing = est_f[12] > 0.5
+    fs = np.zeros(fusion.SETTINGS_N)
+    for i in range(fusion.SETTINGS_N):
+        fs[i] = est_f[13 + i]
     actual = nominal
     dropout_p, s_rot, s_pos = mocap_f[0], mocap_f[1], mocap_f[2]
     zero3 = (0.0, 0.0, 0.0)
@@ -105,6 +110,7 @@ def fly_closed_loop(c, gc, ec, air, noise, imb, batt, y0, w0, e0, duration_ns, s
     ap_kd = (ap_v[3][0], ap_v[3][1], ap_v[3][2])
     start = (y0[0], y0[1], y0[2])
     imu_on, gyro_bias = imu_f[0] > 0.5, (imu_f[3], imu_f[4], imu_f[5])
+    imu_ns, accel_std = int(imu_f[7]), imu_f[8]
     ap_k = 0  # the autopilot's reads of the gyro so far
     cmd_lat_ns, f32 = int(link_f[0]), link_f[1] > 0.5
     goal, has_goal = goal0, goal_set
@@ -130,9 +136,14 @@ def fly_closed_loop(c, gc, ec, air, noise, imb, batt, y0, w0, e0, duration_ns, s
     ring_has_payload = np.zeros(_RING, np.bool_)
     head, tail = 0, 0
 
-    # -- estimator (core.estimator.Estimator's memory)
+    # -- estimator (core.estimator.Estimator's memory, or core.fusion's)
     em = estimator.estimator_memory(est_f[11])
+    fm = fusion.fusion_memory()
     has_est = False
+    next_imu = 0
+    imu_k = 0
+    imu_prev_v, imu_prev_ns = (0.0, 0.0, 0.0), 0  # the vehicle's velocity at the last report
+    imu_state = False  # the fusing estimator has a state for the IMU report of this instant
 
     # -- supervisor (core.supervisor.Supervisor) and the controller's memory
     sm = supervisor.supervisor_memory()
@@ -163,19 +174,40 @@ def fly_closed_loop(c, gc, ec, air, noise, imb, batt, y0, w0, e0, duration_ns, s
             if hooks is not None:
                 hooks.damage(t_ns, next_damage)
             next_damage += 1
-        if t_ns >= next_frame:
+        imu_state = False
+        if t_ns >= next_imu:
             q_true = (y[10], y[11], y[12], y[13])
-            rot_true = vec3.quat_to_rot(q_true)
             omega_report = (y[14], y[15], y[16])
             if imu_on:  # ImuSimulator.measure: the flight controller's gyro
                 omega_report, gyro_bias = world.imu_gyro(
-                    omega_report, gyro_bias, imu_rows[frame_k], imu_f[1], imu_f[2])
+                    omega_report, gyro_bias, imu_rows[imu_k], imu_f[1], imu_f[2])
+            # the accelerometer: the mean specific force since the last report
+            v_now = (y[3], y[4], y[5])
+            if imu_k > 0 and t_ns > imu_prev_ns:
+                acc = world.imu_specific_force(imu_prev_v, v_now, (t_ns - imu_prev_ns) * 1e-9,
+                                               vec3.quat_to_rot(q_true), c[3])
+            else:
+                acc = effects.specific_force(c, y, w, u)
+            if imu_on:
+                r_ = imu_rows[imu_k]
+                acc = (acc[0] + accel_std * r_[6], acc[1] + accel_std * r_[7],
+                       acc[2] + accel_std * r_[8])
+            imu_prev_v, imu_prev_ns = v_now, t_ns
             if hooks is not None:
-                hooks.imu(t_ns, frame_k, omega_report, y, w, u)
-            # Supervisor.on_imu, Estimator.add_gyro
+                hooks.imu(t_ns, imu_k, omega_report, acc)
+            # Supervisor.on_imu, Estimator.add_gyro (or the fusing estimator's report)
             sm = supervisor.supervisor_imu_step(sm, t_ns * 1e-9, omega_report,
-                                                vec3.rot_to_quat(rot_true), True)
-            em, _ = estimator.estimator_gyro_step(em, t_ns, omega_report)
+                                                vec3.rot_to_quat(vec3.quat_to_rot(q_true)),
+                                                True)
+            if fusing:
+                imu_state = fusion.fusion_imu_step(fm, fs, t_ns, omega_report, acc,
+                                                   True) == fusion.OUTPUT
+            else:
+                em, _ = estimator.estimator_gyro_step(em, t_ns, omega_report)
+            imu_k += 1
+            next_imu += imu_ns
+        if t_ns >= next_frame:
+            rot_true = vec3.quat_to_rot((y[10], y[11], y[12], y[13]))
             # MocapSimulator.capture
             if world.frame_lost(t_ns, dropouts_ns, uniforms[frame_k], dropout_p):
                 frames_lost += 1
@@ -195,29 +227,48 @@ def fly_closed_loop(c, gc, ec, air, noise, imb, batt, y0, w0, e0, duration_ns, s
                 tail += 1
             frame_k += 1
             next_frame += frame_ns
-        while head < tail and ring_stamp[head % _RING] + latency_ns <= t_ns:
-            slot = head % _RING
-            head += 1
-            stamp = int(ring_stamp[slot])
-            p = (float(ring_quad[slot, 0]), float(ring_quad[slot, 1]),
-                 float(ring_quad[slot, 2]))
-            q = (float(ring_quat[slot, 0]), float(ring_quat[slot, 1]),
-                 float(ring_quat[slot, 2]), float(ring_quat[slot, 3]))
-            pp = (float(ring_payload[slot, 0]), float(ring_payload[slot, 1]),
-                  float(ring_payload[slot, 2]))
-            if hooks is not None:
-                hooks.frame(stamp, p, q, pp, ring_has_payload[slot])
-            # Estimator.add_payload, Estimator.add_quad_pose
-            if ring_has_payload[slot]:
-                em, _ = estimator.estimator_payload_step(em, stamp, pp)
-            em, done, est, swing_status, _ = estimator.estimator_pose_step(em, est_s, stamp, p, q)
-            if done != estimator.ACCEPTED:
-                continue
+        # the frames delivered now, then (fusing) the state of this instant's IMU report
+        while True:
+            if head < tail and ring_stamp[head % _RING] + latency_ns <= t_ns:
+                slot = head % _RING
+                head += 1
+                stamp = int(ring_stamp[slot])
+                p = (float(ring_quad[slot, 0]), float(ring_quad[slot, 1]),
+                     float(ring_quad[slot, 2]))
+                q = (float(ring_quat[slot, 0]), float(ring_quat[slot, 1]),
+                     float(ring_quat[slot, 2]), float(ring_quat[slot, 3]))
+                pp = (float(ring_payload[slot, 0]), float(ring_payload[slot, 1]),
+                      float(ring_payload[slot, 2]))
+                if hooks is not None:
+                    hooks.frame(stamp, p, q, pp, ring_has_payload[slot])
+                if fusing:  # fused at its capture; a state here only without an IMU stream
+                    if fusion.fusion_frame_step(fm, fs, stamp, p, q, pp, ring_has_payload[slot]
+                                                ) != fusion.OUTPUT:
+                        continue
+                    est, swing_status, _ = fusion.fusion_output(fm, fs, stamp)
+                    cable_m = fm.rows[fm.k[fusion.K_ROWS] - 1][fusion.X_CABLE]
+                else:
+                    # Estimator.add_payload, Estimator.add_quad_pose
+                    if ring_has_payload[slot]:
+                        em, _ = estimator.estimator_payload_step(em, stamp, pp)
+                    em, done, est, swing_status, _ = estimator.estimator_pose_step(
+                        em, est_s, stamp, p, q)
+                    if done != estimator.ACCEPTED:
+                        continue
+                    cable_m = em.cable_m
+            elif imu_state:
+                imu_state = False
+                stamp = int(fm.stamps_ns[fm.k[fusion.K_ROWS] - 1])  # the report's instant
+                est, swing_status, _ = fusion.fusion_output(fm, fs, stamp)
+                cable_m = fm.rows[fm.k[fusion.K_ROWS] - 1][fusion.X_CABLE]
+            else:
+                break
             has_est = True
             swing_taken = False
             if hooks is not None:  # a sortie's flight phases in front of the supervisor
                 sm, goal, has_goal, cut, flying, actual, swing_taken = hooks.before_state(
-                    t_ns, stamp, sm, em, est, swing_status, goal, has_goal, cut, flying, actual)
+                    t_ns, stamp, sm, cable_m, est, swing_status, goal, has_goal, cut, flying,
+                    actual)
             if not swing_taken and swing_status != estimator.SWING_LOST:
                 sm = supervisor.supervisor_swing_step(sm, stamp, est.swing, est.swing_rate)
             was, resuming = sm.mode, sm.has_last_stamp
@@ -296,7 +347,7 @@ def fly_closed_loop(c, gc, ec, air, noise, imb, batt, y0, w0, e0, duration_ns, s
         if t_ns >= duration_ns or not flying:
             break
         t_next = loop.next_event_ns(
-            t_ns, duration_ns, next_frame,
+            t_ns, duration_ns, min(next_frame, next_imu),
             damage_ns[next_damage] if next_damage < n_damage else loop.NONE,
             ring_stamp[head % _RING] + latency_ns if head < tail else loop.NONE,
             q_due[qh % _RING] if qh < qt else loop.NONE, next_ap if loop_on else loop.NONE,
@@ -438,7 +489,7 @@ def pack(scenario: Any, controller: str | Any, *, rows: int | None = None,
     from fts_aerial.core.autopilot import AutopilotGains
     from fts_aerial.core.controllers import GeometricController, make_controller
     from fts_aerial.core.damage import blade_damage_coefficients, mixer_matrix
-    from fts_aerial.core.estimator import estimator_settings
+    from fts_aerial.core.estimator import estimator_settings, fusion_settings
     from fts_aerial.core.plant import ground_constants, plant_constants
     from fts_aerial.core.supervisor import supervisor_settings
     from fts_aerial.core.world import ImuSimulator, MocapSimulator
@@ -455,7 +506,9 @@ def pack(scenario: Any, controller: str | Any, *, rows: int | None = None,
     dyn = scenario.world.dynamics(veh)
     y0, w0 = dyn.plant.hybrid_state
     fx = dyn.pack
-    est_f = np.array([*estimator_settings(est), est.cable_length_m])
+    est_f = np.array([*estimator_settings(est), est.cable_length_m,
+                      1.0 if est.kind == 'fusing' else 0.0,
+                      *fusion_settings(est)])
     # the actual mixer rows after each damage event, as Mixer.set_damage builds them; first,
     # at t = 0, the rotors as they are (a vehicle spread's)
     events = sorted(scenario.damage, key=lambda ev: ev.time_s)
@@ -472,13 +525,16 @@ def pack(scenario: Any, controller: str | Any, *, rows: int | None = None,
     normals, uniforms = sim.frame_draws(frames)
     mocap_f = np.array([mc.dropout_probability, mc.orientation_noise_std_rad,
                         mc.position_noise_std_m])
-    imu = ImuSimulator(scenario.imu, mc.seed, mc.rate_hz)
+    imu_hz = scenario.imu_rate_hz or mc.rate_hz
+    imu_ns = int(round(NS / imu_hz))
+    imu = ImuSimulator(scenario.imu, mc.seed, imu_hz)
     ap_loop = scenario.attitude_loop
     ap_std = 0.0 if scenario.imu is None or ap_loop is None else \
         scenario.imu.gyro_noise_density / math.sqrt(ap_loop.period_ns * 1e-9)
     imu_f = np.array([0.0 if scenario.imu is None else 1.0, imu.white_std, imu.walk_std,
-                      *imu.bias, ap_std])
-    imu_rows = imu.draws(frames) if scenario.imu is not None else np.zeros((1, 9))
+                      *imu.bias, ap_std, imu_ns, imu.accel_std])
+    imu_rows = imu.draws(duration_ns // imu_ns + 2) if scenario.imu is not None \
+        else np.zeros((1, 9))
     imu_ap_rows = imu.autopilot_draws(duration_ns // ap_loop.period_ns + 2) \
         if scenario.imu is not None and ap_loop is not None else np.zeros((1, 3))
     ap = AutopilotGains()

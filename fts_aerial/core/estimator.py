@@ -33,7 +33,7 @@ __all__ = ['estimator_params_from_mapping', 'swing_from_positions', 'swing_angle
            'alpha_beta_step', 'AlphaBetaTracker',
            'EstimatorParams', 'Estimator', 'EstimatorMemory', 'estimator_memory',
            'estimator_settings', 'estimator_payload_step', 'estimator_gyro_step',
-           'estimator_pose_step',
+           'estimator_pose_step', 'FusionParams', 'ESTIMATOR_KINDS', 'fusion_settings',
            'SwingStatus', 'Rejection', 'EstimatorOutput', 'NOISE_FREE_LIMIT_M',
            'position_noise_std_m', 'differences_plainly', 'noise_advice']
 
@@ -120,6 +120,52 @@ class Rejection(Enum):
 
 
 @dataclass(frozen=True)
+class FusionParams:
+    """The fusing estimator's settings (``estimator.fusion``; :mod:`fts_aerial.core.fusion`).
+
+    Attributes:
+        position_std_m: the mocap position fix's noise [m, one standard deviation].
+        accel_noise_m_s2: the acceleration's white process noise [m/s^2/sqrt(Hz)] (the
+            accelerometer's noise and what the model leaves out: vibration, the cable's jerk).
+        accel_bias_walk_m_s2: the accelerometer bias's random walk [m/s^2/sqrt(s)].
+        swing_std_rad: a frame's swing fix's noise [rad].
+        swing_noise_rad_s2: the pendulum model's white process noise [rad/s^2/sqrt(Hz)].
+        gate_position_chi2: squared Mahalanobis distance (3 dof) above which a position fix
+            is an outlier (16.3: one in a thousand good fixes).
+        gate_swing_chi2: the same for a swing fix (2 dof; 13.8).
+        orientation_gate_rad: an orientation further than this from the propagated one is an
+            outlier [rad].
+        reset_after: this many outliers in a row restart that part from the measurement.
+        history_s: how far back a late frame is still fused [s].
+        swing_trust_std_rad: above this standard deviation the predicted swing is lost [rad].
+        coast_timeout_s: with no frame for this long the output stops [s].
+        imu_timeout_s: with no IMU report for this long frames are propagated without it [s].
+        initial_velocity_std_m_s: the velocity's standard deviation at a (re)start [m/s].
+        initial_bias_std_m_s2: the accelerometer bias's at a (re)start [m/s^2].
+    """
+
+    position_std_m: float = 5e-4
+    accel_noise_m_s2: float = 0.05
+    accel_bias_walk_m_s2: float = 0.02
+    swing_std_rad: float = 0.001
+    swing_noise_rad_s2: float = 0.05
+    gate_position_chi2: float = 16.3
+    gate_swing_chi2: float = 13.8
+    orientation_gate_rad: float = 0.35
+    reset_after: int = 5
+    history_s: float = 0.25
+    swing_trust_std_rad: float = 0.05
+    coast_timeout_s: float = 0.5
+    imu_timeout_s: float = 0.05
+    initial_velocity_std_m_s: float = 1.0
+    initial_bias_std_m_s2: float = 0.5
+
+
+#: the estimators ``estimator.kind`` names
+ESTIMATOR_KINDS = ('alpha_beta', 'fusing')
+
+
+@dataclass(frozen=True)
 class EstimatorParams:
     """Estimator settings.
 
@@ -136,6 +182,9 @@ class EstimatorParams:
         pairing_tolerance_s: a payload sample pairs with a quad pose of a stamp at most this
             far away (both bodies of one mocap frame); otherwise the swing is predicted, never
             computed from positions of different instants.
+        kind: ``alpha_beta`` (the trackers above, the paper's: a state per mocap frame) or
+            ``fusing`` (:mod:`fts_aerial.core.fusion`: a state per IMU report, frames fused
+            at their capture time); ``fusion`` the latter's settings.
     """
 
     cable_length_m: float
@@ -150,6 +199,10 @@ class EstimatorParams:
     gyro_timeout_s: float = 0.05
     angular_velocity_filter_s: float = 0.01
     pairing_tolerance_s: float = 0.004
+    kind: str = 'alpha_beta'
+    fusion: FusionParams = FusionParams()
+    #: g [m/s^2], the vehicle file's (the fusing estimator's specific force holds it)
+    gravity_m_s2: float = 9.81
 
 
 def position_noise_std_m(stamps_ns: Sequence[int], positions_m: Sequence[Vec3]
@@ -206,20 +259,45 @@ def noise_advice(noise_std_m: float, params: 'EstimatorParams') -> str | None:
 
 
 def estimator_params_from_mapping(mapping: dict, cable_length_m: float,
-                                  source: str = '<mapping>') -> EstimatorParams:
+                                  source: str = '<mapping>',
+                                  gravity_m_s2: float = 9.81) -> EstimatorParams:
     """Build :class:`EstimatorParams` from the ``estimator`` mapping of a parameter file.
 
     Keys are the field names; every key is optional, unknown keys are refused.
     """
     f = Fields(mapping, source, 'estimator.')
-    values = {}
+    values: dict = {}
     for name in ('position_alpha', 'position_beta', 'swing_alpha', 'swing_beta',
                  'occlusion_timeout_s', 'stale_timeout_s', 'slack_ratio', 'quaternion_tolerance',
                  'gyro_timeout_s', 'angular_velocity_filter_s', 'pairing_tolerance_s'):
         if f.has(name):
             values[name] = f.number(name, positive=True)
+    if f.has('kind'):
+        values['kind'] = f.string('kind', ESTIMATOR_KINDS)
+    if f.has('fusion'):
+        g = f.sub('fusion')
+        fusion: dict = {}
+        for name in ('position_std_m', 'accel_noise_m_s2', 'accel_bias_walk_m_s2',
+                     'swing_std_rad', 'swing_noise_rad_s2', 'gate_position_chi2',
+                     'gate_swing_chi2', 'orientation_gate_rad', 'history_s',
+                     'swing_trust_std_rad', 'coast_timeout_s', 'imu_timeout_s',
+                     'initial_velocity_std_m_s', 'initial_bias_std_m_s2'):
+            if g.has(name):
+                fusion[name] = g.number(name, positive=True)
+        if g.has('reset_after'):
+            n = g.number('reset_after', minimum=1.0, maximum=1000.0)
+            if n != int(n):
+                raise ParamsError(source, 'estimator.fusion.reset_after',
+                                  f'expected a whole number, got {n}')
+            fusion['reset_after'] = int(n)
+        if g.has('history_s') and fusion['history_s'] > 2.0:
+            raise ParamsError(source, 'estimator.fusion.history_s',
+                              f'{fusion["history_s"]} s: at most 2 s')
+        g.finish()
+        values['fusion'] = FusionParams(**fusion)
     f.finish()
-    params = EstimatorParams(cable_length_m=cable_length_m, **values)
+    params = EstimatorParams(cable_length_m=cable_length_m, gravity_m_s2=gravity_m_s2,
+                             **values)
     try:
         AlphaBetaTracker(1, params.position_alpha, params.position_beta)
         AlphaBetaTracker(1, params.swing_alpha, params.swing_beta)
@@ -310,6 +388,17 @@ def estimator_settings(params: EstimatorParams) -> tuple[float, ...]:
             p.occlusion_timeout_s, p.stale_timeout_s, p.quaternion_tolerance, p.gyro_timeout_s,
             p.angular_velocity_filter_s, p.pairing_tolerance_s,
             p.slack_ratio * p.cable_length_m)
+
+
+def fusion_settings(params: EstimatorParams) -> tuple[float, ...]:
+    """``params`` as the settings :mod:`fts_aerial.core.fusion`'s steps read (``S_*``)."""
+    u = params.fusion
+    return (u.position_std_m, u.accel_noise_m_s2, u.accel_bias_walk_m_s2, u.swing_std_rad,
+            u.swing_noise_rad_s2, u.gate_position_chi2, u.gate_swing_chi2,
+            u.orientation_gate_rad, float(u.reset_after), u.history_s, u.swing_trust_std_rad,
+            u.coast_timeout_s, u.imu_timeout_s, params.cable_length_m,
+            params.slack_ratio * params.cable_length_m, params.gravity_m_s2,
+            params.quaternion_tolerance, u.initial_velocity_std_m_s, u.initial_bias_std_m_s2)
 
 
 #: what a step did with its sample (:class:`Rejection` for the codes 1-3)

@@ -87,6 +87,8 @@ class Scenario:
     #: campaign's vehicle spread; and its centre of mass's offset (x, y) [m] body
     true_vehicle: VehicleParams | None = None
     com_offset_m: tuple[float, float] = (0.0, 0.0)
+    #: the rate of the vehicle's IMU stream, /fts/imu [Hz] (None: with each mocap frame)
+    imu_rate_hz: float | None = None
     #: the transport from the controller to the vehicle offline (live: the real one)
     link: LinkModel = LinkModel()
 
@@ -100,7 +102,8 @@ class Scenario:
         """The world part: what the plant flies through."""
         return WorldSpec(self.initial_position_m, self.initial_yaw_rad, self.damage, self.mocap,
                          self.ground, self.initial_payload_position_m, self.stop_box_m,
-                         self.effects, self.imu, self.true_vehicle, self.com_offset_m)
+                         self.effects, self.imu, self.true_vehicle, self.com_offset_m,
+                         self.imu_rate_hz)
 
     def with_duration(self, duration_s: float) -> 'Scenario':
         """Same scenario, another duration."""
@@ -129,6 +132,8 @@ class WorldSpec:
     imu: ImuModel | None = None
     true_vehicle: VehicleParams | None = None
     com_offset_m: tuple[float, float] = (0.0, 0.0)
+    #: the rate of the vehicle's IMU stream [Hz] (None: one report with each mocap frame)
+    imu_rate_hz: float | None = None
 
     def dynamics(self, vehicle: VehicleParams) -> RotorWorld:
         """The plant at this world's initial state in its effects, driven by rotor speeds.
@@ -165,7 +170,7 @@ def world_from_fields(f: Fields, vehicle: VehicleParams | None = None) -> WorldS
     """The world keys of a ``scenario`` mapping (strict): initial state, damage, mocap, effects.
 
     ``mocap`` may be left out (a perfect 100 Hz mocap, seed 0), as may ``ground``,
-    ``initial_payload_position_m``, ``stop_box_m``, ``imu`` and each effect of
+    ``initial_payload_position_m``, ``stop_box_m``, ``imu``, ``imu_rate_hz`` and each effect of
     :data:`~fts_aerial.core.effects.WORLD_EFFECT_KEYS`; the plant node and ``fts-sim`` both
     read a scenario through this (``vehicle``: for the ground effect's default rotor radius).
     """
@@ -184,7 +189,9 @@ def world_from_fields(f: Fields, vehicle: VehicleParams | None = None) -> WorldS
         effects=effects_from_fields(f, None if vehicle is None else vehicle.propeller_radius_m,
                                     ground),
         imu=imu_model_from_fields(f.sub('imu')) if f.has('imu') else None,
-        true_vehicle=truth, com_offset_m=com)
+        true_vehicle=truth, com_offset_m=com,
+        imu_rate_hz=f.number('imu_rate_hz', minimum=10.0, maximum=1000.0)
+        if f.has('imu_rate_hz') else None)
 
 
 #: the keys of ``scenario.true_vehicle``, each optional: the vehicle as it is where it differs
@@ -334,7 +341,8 @@ def load_scenario(name_or_path: str | Path, overlays: Sequence[str | Path] = ())
         load_ros_parameters(estimator_file, '/fts/estimator').get('estimator', {})
     estimator = estimator_params_from_mapping(_overlay(est_map, overlays, 'estimator'),
                                               vehicle.cable_length_m,
-                                              str(estimator_file or 'estimator defaults'))
+                                              str(estimator_file or 'estimator defaults'),
+                                              vehicle.gravity_m_s2)
     duration = f.number('duration_s', positive=True)
     world = world_from_fields(f, vehicle)
     controller_file = path.parent / f.string('controller_file') if f.has('controller_file') \
@@ -356,7 +364,7 @@ def load_scenario(name_or_path: str | Path, overlays: Sequence[str | Path] = ())
         flight=None if sortie is None else _sortie_flight(controller_file, overlays, sortie,
                                                           vehicle.cable_length_m),
         path=str(path), effects=world.effects, imu=world.imu, true_vehicle=world.true_vehicle,
-        com_offset_m=world.com_offset_m, link=link)
+        com_offset_m=world.com_offset_m, link=link, imu_rate_hz=world.imu_rate_hz)
     try:
         world.plant(vehicle)
     except ValueError as exc:

@@ -32,7 +32,7 @@ from fts_aerial.core.plant import GroundParams
 from fts_aerial.core.timing import NS
 
 __all__ = ['DamageEvent', 'MocapModel', 'MocapFrame', 'ImuSample', 'MocapSimulator', 'ImuModel',
-           'ImuSimulator', 'imu_gyro', 'imu_model_from_fields',
+           'ImuSimulator', 'imu_gyro', 'imu_specific_force', 'imu_model_from_fields',
            'DamageSchedule', 'true_disturbance', 'damage_events_from_fields',
            'mocap_model_from_fields', 'mocap_pose', 'DRAW_BLOCK', 'ground_params_from_fields',
            'left_box']
@@ -200,6 +200,24 @@ def imu_gyro(omega: vec3.Vec3, bias: vec3.Vec3, normals: Sequence[float], white_
            omega[2] + bias[2] + white_std * normals[2])
     return out, (bias[0] + walk_std * normals[3], bias[1] + walk_std * normals[4],
                  bias[2] + walk_std * normals[5])
+
+
+@jitable
+def imu_specific_force(v_prev: vec3.Vec3, v_now: vec3.Vec3, dt_s: float, rot: vec3.Mat3,
+                       g: float) -> vec3.Vec3:
+    """What an accelerometer reports over one IMU period: R^T (dv / dt + g e3), body FLU.
+
+    The mean of the specific force over the period (a sensor's delta velocity over its
+    interval, as the flight controller's IMU driver integrates it), from the vehicle's world
+    velocity [m/s] at the period's start and end, ``dt_s`` apart, and its attitude ``rot``
+    (body -> world) at the end; not one instant's sample, which the attitude loop's torque
+    steps (and a cut rotor's thrust with them) would alias into a bias.
+    """
+    ax = (v_now[0] - v_prev[0]) / dt_s
+    ay = (v_now[1] - v_prev[1]) / dt_s
+    az = (v_now[2] - v_prev[2]) / dt_s + g
+    return (rot[0] * ax + rot[3] * ay + rot[6] * az, rot[1] * ax + rot[4] * ay + rot[7] * az,
+            rot[2] * ax + rot[5] * ay + rot[8] * az)
 
 
 @jitable

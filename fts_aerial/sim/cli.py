@@ -59,11 +59,16 @@ def simulate(scenario_name: str, controllers: Sequence[str], *, duration: float 
         scenario = scenario.with_duration(duration)
     records, runs = [], []
     from fts_aerial.core.estimator import noise_advice
-    advice = noise_advice(scenario.mocap.position_noise_std_m, scenario.estimator)
+    advice = None if scenario.estimator.kind == 'fusing' else \
+        noise_advice(scenario.mocap.position_noise_std_m, scenario.estimator)
     if progress and advice is not None:
         print(f'fts-sim: warning: {advice}', file=sys.stderr)
     if progress:
         print(f'  {scenario.effects.describe()}', file=sys.stderr)
+        mc = scenario.mocap
+        imu = f'{scenario.imu_rate_hz:g} Hz' if scenario.imu_rate_hz else 'with each frame'
+        print(f'  estimator: {scenario.estimator.kind}; mocap {mc.rate_hz:g} Hz, '
+              f'{mc.latency_s * 1e3:g} ms late; IMU {imu}', file=sys.stderr)
     live = progress and sys.stderr.isatty()
     for name in controllers:
         def report(frac: float, name: str = name) -> None:

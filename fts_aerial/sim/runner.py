@@ -24,12 +24,11 @@ from typing import Callable
 import numpy as np
 
 from fts_aerial.core import vec3
-from fts_aerial.core.closed_loop import (ARG_C, ARG_DURATION, ARG_GOAL_SET, ARG_IMU_ROWS, OUT,
+from fts_aerial.core.closed_loop import (ARG_C, ARG_DURATION, ARG_GOAL_SET, OUT,
                                          STATUS_CRASHED, STATUS_LEFT_BOX, STATUS_NON_FINITE,
                                          fly_closed_loop, pack)
 from fts_aerial.core.controllers import ControlStep, GeometricController, make_controller
-from fts_aerial.core.effects import specific_force
-from fts_aerial.core.estimator import SWING_LOST, EstimatorMemory
+from fts_aerial.core.estimator import SWING_LOST
 from fts_aerial.core.flight import (FlightCommand, FlightPhases, SortieAction, SortieSequencer,
                                     cut_thrust_step, supervise_phase)
 from fts_aerial.core.plant import EVENTS, PlantState, StateFloats, payload_state
@@ -37,7 +36,7 @@ from fts_aerial.core.so3 import rot_z
 from fts_aerial.core.supervisor import Supervisor, SupervisorMemory, state_events, tick_events
 from fts_aerial.core.timing import NS
 from fts_aerial.core.vec3 import Vec3
-from fts_aerial.core.world import ImuSimulator, MocapFrame
+from fts_aerial.core.world import MocapFrame
 from fts_aerial.core.scenario import Scenario
 
 __all__ = ['SimLog', 'run_closed_loop', 'initial_state', 'MocapSample', 'LogHooks']
@@ -186,9 +185,6 @@ class LogHooks:
                                   (self.t_ns, level, text)))
         self.goal = np.array(scenario.goal_m, dtype=float)
         args[ARG_GOAL_SET] = self.sup.set_goal(self.goal) is None  # its log line, at t = 0
-        imu = ImuSimulator(scenario.imu, scenario.mocap.seed, scenario.mocap.rate_hz)
-        self.accel_std = imu.accel_std if scenario.imu is not None else 0.0
-        self.imu_rows = args[ARG_IMU_ROWS]
         self.progress_fn = progress
         self.duration_ns = int(args[ARG_DURATION])
         self.report_every = max(1, self.duration_ns // 20)
@@ -215,13 +211,10 @@ class LogHooks:
             event = self.events[k - 1]
             self.mixer.set_damage(event.rotor, event.fraction)
 
-    def imu(self, t_ns: int, k: int, omega: Vec3, y: tuple, w: tuple, u: tuple) -> None:
+    def imu(self, t_ns: int, k: int, omega: Vec3, specific_force: Vec3) -> None:
         """The flight controller's report ``k`` (kept with ``keep_mocap``)."""
         if self.keep:
-            acc = np.array(specific_force(self.c, y, w, u))
-            if self.accel_std > 0.0:
-                acc = acc + self.accel_std * np.array(self.imu_rows[k][6:9])
-            self.log.imu.append((t_ns, np.array(omega), acc))
+            self.log.imu.append((t_ns, np.array(omega), np.array(specific_force)))
 
     def frame(self, stamp_ns: int, p: Vec3, q: tuple, payload: Vec3, has_payload: bool
               ) -> None:
@@ -231,7 +224,7 @@ class LogHooks:
                                              np.array(payload) if has_payload else None))
 
     def before_state(self, t_ns: int, stamp_ns: int, sm: SupervisorMemory,
-                     em: EstimatorMemory, est: StateFloats, swing_status: int, goal: Vec3,
+                     cable_m: float, est: StateFloats, swing_status: int, goal: Vec3,
                      has_goal: bool,
                      cut: bool, flying: bool, actual: tuple
                      ) -> tuple[SupervisorMemory, Vec3, bool, bool, bool, tuple, bool]:
@@ -249,7 +242,7 @@ class LogHooks:
         sup.memory = sm
         swing = None if swing_status == SWING_LOST else \
             (int(stamp_ns), est.swing, est.swing_rate)
-        self.phase_cmd = supervise_phase(flight, sup, t_s, est, swing, em.cable_m, True)
+        self.phase_cmd = supervise_phase(flight, sup, t_s, est, swing, cable_m, True)
         action = sortie.next(t_s, flight.phase)
         if action is not None:
             why: str | None = None
