@@ -42,7 +42,8 @@ from fts_aerial.core.vec3 import Vec3
 from msg_adapters import ros
 from msg_adapters.ros import AdapterError
 
-__all__ = ['CDR_LE', 'pose_cdr', 'pose_from_cdr', 'imu_cdr', 'imu_from_cdr', 'odom_cdr',
+__all__ = ['CDR_LE', 'pose_cdr', 'pose_from_cdr', 'imu_cdr', 'imu_from_cdr', 'imu_force_from_cdr',
+           'odom_cdr',
            'odom_from_cdr', 'odom_parts_from_cdr', 'swing_cdr', 'swing_from_cdr',
            'swing_cable_from_cdr', 'cmd_cdr',
            'cmd_from_cdr', 'cmd_floats_from_cdr',
@@ -243,17 +244,48 @@ def imu_from_cdr(data: bytes) -> tuple[int, Vec3, tuple[float, float, float, flo
     return _decode(data, Imu, _read_imu, ros.imu_from_msg)
 
 
+def _read_imu_force(r: _Reader) -> tuple[int, Vec3, Vec3 | None]:
+    stamp = r.stamp_ns()
+    r.text()
+    v = r.f64(4 + 9 + 3 + 9 + 3 + 9)
+    force = None if v[28] == -1.0 else (v[25], v[26], v[27])
+    return stamp, (v[13], v[14], v[15]), force
+
+
+def _imu_force_from_msg(msg: Any) -> tuple[int, Vec3, Vec3 | None]:
+    stamp, omega, _ = ros.imu_from_msg(msg)
+    return stamp, omega, ros.imu_acceleration_from_msg(msg)
+
+
+def imu_force_from_cdr(data: bytes) -> tuple[int, Vec3, Vec3 | None]:
+    """Imu payload -> (stamp_ns, body rate [rad/s], specific force [m/s^2] or None), body FLU.
+
+    The specific force is None where the message says it has none (covariance[0] = -1).
+    """
+    return _decode(data, Imu, _read_imu_force, _imu_force_from_msg)
+
+
 # state ------------------------------------------------------------------------------------------
 _ODOM = _Layout().num('i').num('I').text(ros.WORLD_FRAME).text(ros.BODY_FRAME) \
     .num('d', 7 + 36 + 6 + 36).build()
 
 
-def odom_cdr(stamp_ns: int, state: PlantState | StateFloats) -> bytes:
-    """:func:`ros.odom_msg` as an Odometry payload (pose in world, twist in base_link)."""
+def odom_cdr(stamp_ns: int, state: PlantState | StateFloats,
+             pose_covariance: Sequence[float] | None = None,
+             twist_covariance: Sequence[float] | None = None) -> bytes:
+    """:func:`ros.odom_msg` as an Odometry payload (pose in world, twist in base_link).
+
+    The covariances (36 each, row-major 6x6: x, y, z, rotation about x, y, z) are zero unless
+    given.
+    """
     position, (w, x, y, z), linear_body, angular = ros.odom_fields(state)
+    pose_cov = _ZERO_COV36 if pose_covariance is None else tuple(pose_covariance)
+    twist_cov = _ZERO_COV36 if twist_covariance is None else tuple(twist_covariance)
+    if len(pose_cov) != 36 or len(twist_cov) != 36:
+        raise AdapterError('an odometry covariance has 36 entries')
     return _ODOM.pack(CDR_LE, *_stamp_args(stamp_ns), *_text_args(ros.WORLD_FRAME),
-                      *_text_args(ros.BODY_FRAME), *position, x, y, z, w, *_ZERO_COV36,
-                      *linear_body, *angular, *_ZERO_COV36)
+                      *_text_args(ros.BODY_FRAME), *position, x, y, z, w, *pose_cov,
+                      *linear_body, *angular, *twist_cov)
 
 
 def _read_odom_parts(r: _Reader) -> tuple[int, StateFloats]:

@@ -162,6 +162,28 @@ def test_estimator_row():
     assert estimator_row([slack], 3.0).verdict is Verdict.WARN
 
 
+def test_the_rows_of_a_fusing_estimator():
+    """Its IMU stream, its late frames, and noise against what it assumes."""
+    def fusing(imu_hz, too_old, gated=0):
+        return _report(0, 'ok', state_rate_hz=100.0, estimator_kind='fusing',
+                       imu_rate_hz=imu_hz, dropped_too_old=too_old, gated_position=gated,
+                       fusion_position_std_m=5e-4)
+    row = estimator_row([fusing(100.0, 0), fusing(100.0, 0, 2)], 3.0)
+    assert row.verdict is Verdict.GO
+    assert 'IMU 100 Hz, 0 frames too old, 2 position fixes gated' in row.seen
+    late = estimator_row([fusing(100.0, 0), fusing(100.0, 7)], 3.0)
+    assert late.verdict is Verdict.WARN and 'history_s' in late.fix
+    blind = estimator_row([fusing(0.0, 0), fusing(0.0, 0)], 3.0)
+    assert blind.verdict is Verdict.WARN and '/fts/imu' in blind.fix
+    quiet = _stream()
+    assert noise_row(quiet, [fusing(100.0, 0)]).verdict is Verdict.GO
+    rng = np.random.default_rng(3)
+    noisy = [s._replace(position_m=tuple(np.add(s.position_m, rng.normal(0.0, 3e-3, 3))))
+             for s in quiet]
+    row = noise_row(noisy, [fusing(100.0, 0)])
+    assert row.verdict is Verdict.WARN and 'position_std_m' in row.fix, row
+
+
 def test_noise_row_warns_where_plain_differences_meet_real_noise():
     plain = [_report(0, 'ok', position_alpha=1.0, position_beta=1.0)]
     quiet = _stream()

@@ -396,7 +396,8 @@ def noise_row(quad: Sequence[PoseSample], reports: Sequence[NodeReport]) -> Row:
     """The quad's position noise against the estimator's tracker.
 
     The tracker is the last report's ``position_alpha`` and ``position_beta``: warn where plain
-    differences meet real noise.
+    differences meet real noise. A fusing estimator (``estimator_kind``) takes noise by its
+    ``fusion_position_std_m``: warn where the noise is three times that.
     """
     check = 'mocap noise'
     noise = position_noise_std_m([s.stamp_ns for s in quad], [s.position_m for s in quad])
@@ -404,6 +405,15 @@ def noise_row(quad: Sequence[PoseSample], reports: Sequence[NodeReport]) -> Row:
         return Row(check, Verdict.NOT_CHECKED, 'too few consecutive quad poses to measure it')
     seen = f'position noise {noise * 1e3:.3f} mm'
     values = reports[-1].values if reports else {}
+    if values.get('estimator_kind') == 'fusing':
+        assumed = _number(values, 'fusion_position_std_m')
+        if assumed is not None and noise > 3.0 * assumed:
+            return Row(check, Verdict.WARN, f'{seen}, fusing estimator assuming '
+                       f'{assumed * 1e3:.3f} mm',
+                       'the fixes are noisier than the fusing estimator takes them to be: set '
+                       'estimator.fusion.position_std_m to the measured noise')
+        return Row(check, Verdict.GO, f'{seen}, fusing estimator' +
+                   ('' if assumed is None else f' assuming {assumed * 1e3:.3f} mm'))
     alpha, beta = _number(values, 'position_alpha'), _number(values, 'position_beta')
     if alpha is None or beta is None:
         return Row(check, Verdict.NOT_CHECKED, f'{seen}; the estimator did not report its '
@@ -434,10 +444,24 @@ def estimator_row(reports: Sequence[NodeReport], window_s: float) -> Row:
                    'the estimator drops these mocap samples: fix the mocap rows above (a '
                    'non-unit quaternion, repeated stamps, NaN)')
     verdict = _level_verdict(last.level)
+    fusing = last.values.get('estimator_kind') == 'fusing'
+    if fusing:
+        too_old, gated = _delta(reports, 'dropped_too_old'), _delta(reports, 'gated_position')
+        imu = _number(last.values, 'imu_rate_hz')
+        seen += f', fusing: IMU {imu if imu is not None else float("nan"):.0f} Hz, ' \
+            f'{too_old} frames too old, {gated} position fixes gated'
     if verdict is Verdict.NO_GO:
         return Row('estimator', verdict, seen,
                    'no state reaches the controller: the quad pose is missing or stale (see '
                    'the mocap rows); read the estimator\'s log')
+    if fusing and (imu is None or imu < 1.0):
+        return Row('estimator', Verdict.WARN, seen,
+                   'the fusing estimator has no /fts/imu stream: it propagates at each frame '
+                   'without it (a constant velocity); check the bridge or the plant')
+    if fusing and too_old > 0:
+        return Row('estimator', Verdict.WARN, seen,
+                   'frames arrive later than the estimator keeps its history: raise '
+                   'estimator.fusion.history_s above the mocap latency')
     if verdict is Verdict.WARN:
         return Row('estimator', verdict, seen,
                    'the swing is not measured (payload lost or cable slack): fine on the '

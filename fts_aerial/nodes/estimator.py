@@ -1,10 +1,18 @@
 """``estimator`` node: mocap (quad pose, payload marker) and gyro -> /fts/state/odom, swing.
 
 Thin: messages in through ``msg_adapters`` (taken and published as CDR, ``msg_adapters.cdr``),
-:class:`fts_aerial.core.estimator.Estimator`, messages out. It publishes on each accepted quad
-pose, with that pose's stamp, so it stops by itself when the quad pose goes stale; the swing is
-published while it is measured or bridged through a short occlusion and withheld once it is
-lost. The swing carries the cable status too (joints ``cable_length``, the measured
+the core's estimator, messages out. ``estimator.kind`` chooses it (docs/estimation.md):
+
+- ``alpha_beta`` (:class:`fts_aerial.core.estimator.Estimator`): it publishes on each accepted
+  quad pose, with that pose's stamp, so it stops by itself when the quad pose goes stale;
+- ``fusing`` (:class:`fts_aerial.core.fusion.FusingEstimator`): it publishes on each
+  ``/fts/imu`` report, with the report's stamp (the state propagated from the IMU), fuses
+  each mocap frame (the quad pose with the payload marker of its stamp) at its capture time,
+  and stops while no frame was fused for the coast timeout; the odometry carries the
+  position's and velocity's covariance.
+
+The swing is published while it is measured or predicted (through an occlusion) and withheld
+once it is lost. The swing carries the cable status too (joints ``cable_length``, the measured
 |gamma_p - gamma| [m], and ``payload_height``, the payload's z [m], both of the last paired
 payload sample): the controller's flight phases read it; a slack cable is flagged, not rejected.
 """
@@ -19,8 +27,9 @@ from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from sensor_msgs.msg import Imu, JointState
 
-from fts_aerial.core.estimator import (Estimator, EstimatorParams, Rejection, SwingStatus,
-                                       estimator_params_from_mapping)
+from fts_aerial.core.estimator import (Estimator, EstimatorOutput, EstimatorParams, Rejection,
+                                       SwingStatus, estimator_params_from_mapping)
+from fts_aerial.core.fusion import FusingEstimator
 from fts_aerial.core.node_params import NodeParameters
 from fts_aerial.core.params import vehicle_from_mapping
 from fts_aerial.nodes.clock import now_ns
@@ -44,7 +53,8 @@ def estimator_config(params: NodeParameters) -> EstimatorParams:
     """
     vehicle = vehicle_from_mapping(params.section('vehicle'), params.source)
     mapping = params.section('estimator') if params.has('estimator') else {}
-    out = estimator_params_from_mapping(mapping, vehicle.cable_length_m, params.source)
+    out = estimator_params_from_mapping(mapping, vehicle.cable_length_m, params.source,
+                                        vehicle.gravity_m_s2)
     params.finish()
     return out
 
@@ -58,6 +68,7 @@ class EstimatorNode(Node):
         super().__init__('estimator', namespace='/fts', start_parameter_services=False)
         params = estimator_config(node_parameters(self, args))
         self.core = Estimator(params)
+        self.fusing = FusingEstimator(params) if params.kind == 'fusing' else None
         self.trace = StageTrace('estimator')
         self._odom_pub = self.create_publisher(Odometry, '/fts/state/odom',
                                                topic_qos('/fts/state/odom'))
@@ -68,8 +79,17 @@ class EstimatorNode(Node):
         # ready together, the executor takes the payload before the quad pose that triggers
         # the output
         self._inputs = CdrInputs(self)
-        self._imu_sub = self._inputs.polled(Imu, '/fts/imu', cdr.imu_from_cdr,
-                                            topic_qos('/fts/imu'))
+        self._imu_in = RateMeter()
+        # fusing: the payload sample waiting for the quad pose of its frame (stamp, position)
+        self._payload_wait: tuple[int, Any] | None = None
+        self._unpaired_payload = 0
+        self._last_out_ns = -1  # fusing: the stamp of the last state published
+        if self.fusing is None:
+            self._imu_sub = self._inputs.polled(Imu, '/fts/imu', cdr.imu_from_cdr,
+                                                topic_qos('/fts/imu'))
+        else:  # each report gives a state
+            self._inputs.subscribe(Imu, '/fts/imu', cdr.imu_force_from_cdr, self._on_imu,
+                                   topic_qos('/fts/imu'))
         self._inputs.subscribe(PoseStamped, '/mocap/payload/pose', cdr.pose_from_cdr,
                                self._on_payload, topic_qos('/mocap/payload/pose'))
         self._inputs.subscribe(PoseStamped, '/mocap/quad/pose', cdr.pose_from_cdr,
@@ -91,18 +111,52 @@ class EstimatorNode(Node):
     def _on_payload(self, pose: tuple[int, Any, Any]) -> None:
         stamp, position, _ = pose
         self.trace.mark('payload_rx', stamp)
+        if self.fusing is not None:
+            if self._payload_wait is not None:
+                self._unpaired_payload += 1  # no quad pose came for the one before
+            self._payload_wait = (stamp, position)
+            return
         self.core.add_payload(stamp, position)
 
+    def _on_imu(self, report: tuple[int, Any, Any]) -> None:
+        """Fusing: an IMU report gives the state at its stamp."""
+        assert self.fusing is not None
+        stamp, omega, force = report
+        self.trace.mark('imu_rx', stamp)
+        self._imu_in.tick()
+        out = self.fusing.add_imu(stamp, omega, force)
+        if out is not None and out.stamp_ns > self._last_out_ns:
+            self._last_out_ns = out.stamp_ns
+            self._publish(out.stamp_ns, out)
+
     def _on_quad(self, pose: tuple[int, Any, Any]) -> None:
-        for stamp, omega, _ in self._imu_sub.take_all():
-            self.trace.mark('imu_rx', stamp)
-            self.core.add_gyro(stamp, omega)
         self._in.tick()
         stamp, position, quat = pose
         self.trace.mark('quad_rx', stamp)
+        if self.fusing is not None:
+            payload = None
+            wait = self._payload_wait
+            if wait is not None and abs(wait[0] - stamp) * 1e-9 <= \
+                    self.core.params.pairing_tolerance_s:
+                payload, self._payload_wait = wait[1], None
+            elif wait is not None and wait[0] < stamp:
+                self._payload_wait = None
+                self._unpaired_payload += 1
+            out = self.fusing.add_frame(stamp, position, quat, payload)
+            if out is not None:  # no IMU stream: a state at each frame
+                self._publish(stamp, out)
+            return
+        for t_imu, omega, _ in self._imu_sub.take_all():
+            self.trace.mark('imu_rx', t_imu)
+            self._imu_in.tick()
+            self.core.add_gyro(t_imu, omega)
         out = self.core.add_quad_pose(stamp, position, quat)
         if out is None:
             return
+        self._publish(stamp, out)
+
+    def _publish(self, stamp: int, out: EstimatorOutput) -> None:
+        """Publish a state (the swing while not lost, then the odometry) and keep its figures."""
         self._status = out.swing_status
         # both payloads first, then the two publications back to back: the controller, woken
         # by the swing, finds the odometry that triggers its update already there
@@ -112,7 +166,11 @@ class EstimatorNode(Node):
         cable = None if payload is None else (out.cable_length_measured_m, payload[2])
         swing = cdr.swing_cdr(stamp, state.swing, state.swing_rate, cable) if measured \
             else None
-        odom = cdr.odom_cdr(stamp, state)
+        if self.fusing is not None:
+            pose_cov, twist_cov = self.fusing.covariances()
+            odom = cdr.odom_cdr(stamp, state, pose_cov, twist_cov)
+        else:
+            odom = cdr.odom_cdr(stamp, state)
         if swing is not None:
             self._swing_pub.publish(swing)
         self._odom_pub.publish(odom)
@@ -145,10 +203,32 @@ class EstimatorNode(Node):
             level, text = 1, 'swing lost'
         if self._slack:
             level, text = 1, 'slack cable'
-        if self.core.is_stale(now_ns(self)):
+        stale = self.core.is_stale(now_ns(self)) if self.fusing is None else \
+            self.fusing.is_stale(now_ns(self))
+        if stale:
             level, text = 2, 'quad pose stale: no state published'
         swing_max, self._swing_max_deg = self._swing_max_deg, [0.0, 0.0]
+        extra: dict[str, Any] = {'estimator_kind': self.core.params.kind,
+                                 'imu_rate_hz': self._imu_in.rate_hz()}
+        if self.fusing is not None:
+            counts = self.fusing.counters
+            rej = {Rejection.NON_FINITE: counts['rejected_non_finite'],
+                   Rejection.NON_UNIT_QUATERNION: counts['rejected_non_unit_quaternion'],
+                   Rejection.STAMP_NOT_INCREASING: counts['rejected_stamp_not_increasing']}
+            pose_cov, twist_cov = self.fusing.covariances()
+            extra.update({k: v for k, v in counts.items() if not k.startswith('rejected_')
+                          and k != 'restarts_after_dropout'})
+            extra['payload_unpaired'] = self._unpaired_payload
+            extra['position_std_m'] = [round(math.sqrt(max(pose_cov[7 * i], 0.0)), 6)
+                                       for i in range(3)]
+            extra['velocity_std_m_s'] = [round(math.sqrt(max(twist_cov[7 * i], 0.0)), 6)
+                                         for i in range(3)]
+            extra['swing_std_deg'] = round(math.degrees(self.fusing.swing_std_rad()), 4)
+            extra['fusion_position_std_m'] = self.core.params.fusion.position_std_m
+        restarts = self.core.restarts if self.fusing is None else \
+            self.fusing.counters['restarts_after_dropout']
         return level, text, {
+            **extra,
             'position_m': [round(v, 4) for v in self._position],
             'swing_deg': [round(v, 3) for v in self._swing_deg],
             'swing_max_deg': [round(v, 3) for v in swing_max],
@@ -164,7 +244,7 @@ class EstimatorNode(Node):
             'rejected_non_unit_quaternion': rej[Rejection.NON_UNIT_QUATERNION],
             'rejected_stamp_not_increasing': rej[Rejection.STAMP_NOT_INCREASING],
             'rejected_malformed': self._inputs.total_rejected,
-            'restarts_after_dropout': self.core.restarts,
+            'restarts_after_dropout': restarts,
             # the tracker, for the pre-flight check's mocap noise row
             'position_alpha': self.core.params.position_alpha,
             'position_beta': self.core.params.position_beta}

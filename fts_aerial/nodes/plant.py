@@ -24,6 +24,7 @@ events and can be set at runtime: ``rotor_damage`` = four fractions Delta H / H,
 
 from __future__ import annotations
 
+import threading
 import time
 from collections import deque
 from dataclasses import dataclass
@@ -43,7 +44,7 @@ from fts_aerial.core.params import Fields, ParamsError, VehicleParams, vehicle_f
 from fts_aerial.core.so3 import rot_to_quat, rot_z, yaw_of
 from fts_aerial.core.timing import NS
 from fts_aerial.core.world import (DamageSchedule, ImuSimulator, MocapFrame, MocapSimulator,
-                                   left_box, true_disturbance)
+                                   imu_specific_force, left_box, true_disturbance)
 from fts_aerial.nodes.clock import Deadline, now_ns, poll_for
 from fts_aerial.nodes.diagnostics import Diagnostics, RateMeter, WindowStats
 from fts_aerial.nodes.entry import opened, run
@@ -178,7 +179,12 @@ class PlantNode(Node):
         world = cfg.world
         self.mocap_model = world.mocap
         self.mocap = MocapSimulator(world.mocap)
-        self.imu = ImuSimulator(world.imu, world.mocap.seed, world.mocap.rate_hz)
+        # the IMU stream: with each frame, or at the scenario's imu_rate_hz on a grid of its own
+        self._imu_ns = None if world.imu_rate_hz is None else int(round(NS / world.imu_rate_hz))
+        self.imu = ImuSimulator(world.imu, world.mocap.seed,
+                                world.imu_rate_hz or world.mocap.rate_hz)
+        self._last_imu_ns = -1  # sim time of the last IMU report in flight [ns]
+        self._last_gyro: Any = np.zeros(3)  # its body rate [rad/s]
         self.latency_ns = world.mocap.latency_ns
         self.lead_ns = int(NS * cfg.frame_lead_s)
         self.spin_ns = int(NS * cfg.frame_spin_s)
@@ -200,7 +206,11 @@ class PlantNode(Node):
         self._start_ns: int | None = None
         self._last_frame_ns = -1  # sim time of the last frame sent in flight [ns]
         self._sim_ns = 0
+        # captured frames not yet released: (due [ns], payload, quad pose); a frame due
+        # between two ticks (a latency that is no multiple of the tick) leaves from the
+        # release thread at its instant, the others from the tick
         self._pending: deque[tuple[int, Any, Any]] = deque()
+        self._pending_cv = threading.Condition()
         # commands not yet applied: (sim time of arrival [ns], thrust [N], torque [N m])
         self._cmds: deque[tuple[int, float, tuple[float, float, float]]] = deque()
         self._truth_out: list[tuple[Any, Any]] = []  # (publisher, message) of the last frame
@@ -241,7 +251,13 @@ class PlantNode(Node):
         self.context.on_shutdown(self._on_shutdown)
         self._frame_ns = world.mocap.period_ns
         self._frame_timer = self.create_timer(self._frame_ns * 1e-9, self._on_frame)
+        if self.latency_ns > 0:
+            threading.Thread(target=self._release_loop, name='plant-release',
+                             daemon=True).start()
         self._phase_timer: Any = None
+        self._imu_timer = None if self._imu_ns is None else \
+            self.create_timer(self._imu_ns * 1e-9, self._on_imu)
+        self._imu_phase_timer: Any = None
         self._release_late_ms = WindowStats()  # release time - frame instant
         # a frame's ground truth leaves this long after its command came (the controller has
         # finished publishing by then), or at the next frame if no command comes
@@ -434,6 +450,10 @@ class PlantNode(Node):
         self._frame_timer.cancel()
         self._phase_timer = self.create_timer(
             (self._frame_ns - self.lead_ns) * 1e-9, self._phase_frames)
+        if self._imu_timer is not None and self._imu_ns is not None:
+            self._imu_timer.cancel()
+            self._imu_phase_timer = self.create_timer(
+                (self._imu_ns - self.lead_ns) * 1e-9, self._phase_imu)
         self.get_logger().info(why)
         for event in self.damage.due(0):
             self._apply_damage(event.rotor, event.fraction)
@@ -444,6 +464,96 @@ class PlantNode(Node):
             self._phase_timer = None
         self._frame_timer.reset()
         self._on_frame()
+
+    def _phase_imu(self) -> None:
+        if self._imu_phase_timer is not None:
+            self.destroy_timer(self._imu_phase_timer)
+            self._imu_phase_timer = None
+        assert self._imu_timer is not None
+        self._imu_timer.reset()
+        self._on_imu()
+
+    def _on_imu(self) -> None:
+        """One report of the vehicle's IMU on its own grid (with ``imu_rate_hz``).
+
+        As a frame: integrated up to the grid instant, released at it; the frames whose
+        latency has passed leave with it too.
+        """
+        if self._closing:
+            return
+        st = self.plant.state
+        if self._start_ns is None:  # frozen before take-off: exact reports
+            stamp = now_ns(self)
+            gyro, acc = st.angular_velocity, self._at_rest_force()
+        else:
+            assert self._imu_ns is not None
+            grid = round((now_ns(self) + self.lead_ns - self._start_ns) / self._imu_ns) * \
+                self._imu_ns
+            if grid <= self._last_imu_ns:
+                return  # a timer's catch-up after a stall: that report is out already
+            grid = max(grid, self._sim_ns)
+            self._last_imu_ns = grid
+            self._advance_to_now(grid)
+            stamp = self._start_ns + self._sim_ns
+            st = self.plant.state
+            gyro, acc = self.imu.measure(st.angular_velocity, self._period_force())
+            self._last_gyro = gyro
+            self._release_at(stamp)
+        if self._imu_pub is not None:
+            self._imu_pub.publish(cdr.imu_cdr(stamp, gyro, rot_to_quat(st.rotation), acc))
+        if self.px4 is not None:
+            self.px4.send_attitude(st.rotation, gyro, acc, stamp)
+        self._release_frames(stamp)
+
+    def _period_force(self) -> Any:
+        """The accelerometer's report now: the mean specific force since the last report.
+
+        :func:`~fts_aerial.core.world.imu_specific_force`; the instant's at the first report.
+        """
+        st = self.plant.state
+        prev, self._imu_prev = self._imu_prev, (self._sim_ns, st.velocity.copy())
+        if prev is None or self._sim_ns <= prev[0]:
+            return self.world.specific_force()
+        return np.array(imu_specific_force(tuple(prev[1]), tuple(st.velocity),
+                                           (self._sim_ns - prev[0]) * 1e-9,
+                                           tuple(st.rotation.ravel()),
+                                           self.vehicle.gravity_m_s2))
+
+    _imu_prev: tuple[int, Any] | None = None  # (sim time [ns], velocity [m/s]) of the last
+
+    def _at_rest_force(self) -> Any:
+        """What the accelerometer of the frozen vehicle reads: R^T g e3 (it does not move)."""
+        return self.plant.state.rotation.T @ np.array([0.0, 0.0, self.vehicle.gravity_m_s2])
+
+    def _release_frames(self, now_stamp_ns: int) -> None:
+        """Publish the captured frames due by ``now_stamp_ns`` (capture + latency)."""
+        with self._pending_cv:
+            while self._pending and self._pending[0][0] <= now_stamp_ns:
+                release_ns, payload_msg, quad_msg = self._pending.popleft()
+                if payload_msg is not None:
+                    self._payload_pub.publish(payload_msg)
+                self._quad_pub.publish(quad_msg)
+                self.trace.mark('frame_released', release_ns - self.latency_ns)  # its stamp
+                self.frames.tick()
+
+    def _queue_frame(self, due_ns: int, payload_msg: Any, quad_msg: Any) -> None:
+        with self._pending_cv:
+            self._pending.append((due_ns, payload_msg, quad_msg))
+            self._pending_cv.notify()
+
+    def _release_loop(self) -> None:
+        """The release thread (with a latency): each frame leaves at capture + latency."""
+        while not self._closing:
+            with self._pending_cv:
+                if not self._pending:
+                    self._pending_cv.wait(0.05)
+                    continue
+                due = self._pending[0][0]
+            wait = due - now_ns(self)
+            if wait > self.spin_ns:
+                time.sleep((wait - self.spin_ns) * 1e-9)
+            poll_for(due - now_ns(self))
+            self._release_frames(due)
 
     def _release_at(self, t_ns: int) -> None:
         """Wait until the wall-clock instant ``t_ns`` (at most the frame lead).
@@ -489,30 +599,28 @@ class PlantNode(Node):
             # (noise, losses, the gyro's noise) starts at t = 0 as it does offline
             frame = MocapFrame(stamp, st.position, rot_to_quat(st.rotation),
                                self.plant.payload_position)
-            gyro, acc = st.angular_velocity, self.world.specific_force()
-        else:  # the flight controller's report
-            gyro, acc = self.imu.measure(st.angular_velocity, self.world.specific_force())
+            gyro, acc = st.angular_velocity, self._at_rest_force()
+        else:  # the flight controller's report (with imu_rate_hz: on its own grid)
+            if self._imu_ns is None:
+                gyro, acc = self.imu.measure(st.angular_velocity, self._period_force())
             frame = self.mocap.capture(self._sim_ns, stamp, st.position, st.rotation,
                                        self.plant.payload_position)
         if frame is not None:
             payload = None if frame.payload_position_m is None else \
                 cdr.pose_cdr(stamp, frame.payload_position_m, (1.0, 0.0, 0.0, 0.0))
-            self._pending.append((stamp + self.latency_ns, payload,
-                                  cdr.pose_cdr(stamp, frame.quad_position_m,
-                                               frame.quad_quaternion_wxyz)))
+            self._queue_frame(stamp + self.latency_ns, payload,
+                              cdr.pose_cdr(stamp, frame.quad_position_m,
+                                           frame.quad_quaternion_wxyz))
         if self._start_ns is not None:
             self._release_at(stamp)
-        if self._imu_pub is not None:
+        if self._imu_pub is not None and self._imu_ns is None:
             self._imu_pub.publish(cdr.imu_cdr(stamp, gyro, rot_to_quat(st.rotation), acc))
-        while self._pending and self._pending[0][0] <= stamp:
-            release_ns, payload_msg, quad_msg = self._pending.popleft()
-            if payload_msg is not None:
-                self._payload_pub.publish(payload_msg)
-            self._quad_pub.publish(quad_msg)
-            self.trace.mark('frame_released', release_ns - self.latency_ns)  # its stamp
-            self.frames.tick()
+        self._release_frames(stamp)
         if self.px4 is not None:
-            self.px4.send_attitude(st.rotation, gyro)
+            if self._imu_ns is None:
+                self.px4.send_attitude(st.rotation, gyro, acc, stamp)
+            elif self._start_ns is not None:
+                gyro = self._last_gyro  # the IMU's last report
             on_floor = self.plant.vehicle_mode != 'airborne'
             throttle = self.px4.model.normalise(self._wrench[0]) if self.px4.armed else 0.0
             self.px4.send_telemetry(time.monotonic(), rotation_enu=st.rotation,
