@@ -93,6 +93,35 @@ def rates_frd_to_flu(omega_frd: np.ndarray) -> np.ndarray:
     return F_FLU_FRD @ np.asarray(omega_frd, dtype=float)
 
 
+#: HIGHRES_IMU's fields_updated bits of the accelerometer and the gyro (HIGHRES_IMU_UPDATED_*)
+HIGHRES_IMU_ACC_GYRO = 0b111111
+
+
+def highres_imu_fields(omega_flu: np.ndarray, specific_force_flu: np.ndarray
+                       ) -> tuple[list[float], list[float]]:
+    """Body rate [rad/s] and specific force [m/s^2], FLU -> HIGHRES_IMU's FRD x/y/z acc, gyro.
+
+    The accelerometer reads the specific force: at rest, level, FLU (0, 0, +g), FRD z -g.
+    """
+    acc = F_FLU_FRD @ np.asarray(specific_force_flu, dtype=float)
+    return [float(v) for v in acc], [float(v) for v in rates_flu_to_frd(omega_flu)]
+
+
+def highres_imu_from_msg(msg: Any) -> tuple[int, np.ndarray, np.ndarray] | None:
+    """HIGHRES_IMU -> (time_usec [us], body rate FLU [rad/s], specific force FLU [m/s^2]).
+
+    None when the accelerometer or gyro bits of ``fields_updated`` are not set or a value is
+    not finite.
+    """
+    if int(msg.fields_updated) & HIGHRES_IMU_ACC_GYRO != HIGHRES_IMU_ACC_GYRO:
+        return None
+    acc = np.array([msg.xacc, msg.yacc, msg.zacc], dtype=float)
+    gyro = np.array([msg.xgyro, msg.ygyro, msg.zgyro], dtype=float)
+    if not (np.all(np.isfinite(acc)) and np.all(np.isfinite(gyro))):
+        return None
+    return int(msg.time_usec), rates_frd_to_flu(gyro), F_FLU_FRD @ acc
+
+
 class ThrustKind(str, Enum):
     """How newtons map to PX4's normalised thrust (the ``thrust_model`` parameter)."""
 

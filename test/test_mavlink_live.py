@@ -319,7 +319,12 @@ def test_sitl_flight_end_to_end_and_the_failsafes(tmp_path):
     with BagReader(tmp_path / 'sitl' / 'run.mcap') as bag:
         att = [(m.log_time_ns, *ros.attitude_from_msg(m.message)) for m in bag.messages(
             ['/fts/vehicle/attitude'])]
-        imu = [ros.time_to_ns(m.message.header.stamp) for m in bag.messages(['/fts/imu'])]
+        imu_msgs = [m.message for m in bag.messages(['/fts/imu'])]
+        frames = [ros.time_to_ns(m.message.header.stamp) for m in bag.messages(
+            ['/mocap/quad/pose'])]
+        diags = [{kv.key: kv.value for kv in st.values} for m in bag.messages(['/diagnostics'])
+                 for st in m.message.status if 'mavlink_bridge' in st.name]
+    imu = [ros.time_to_ns(m.header.stamp) for m in imu_msgs]
     assert len(att) > 1000
     # /fts/imu has one publisher, the bridge (an emulated PX4, like a real one, is not on
     # DDS): its samples are the ATTITUDE_QUATERNIONs (stamps shared with the attitude, a
@@ -333,6 +338,22 @@ def test_sitl_flight_end_to_end_and_the_failsafes(tmp_path):
     # recorder received it, and not long before (not the vehicle's boot time, nor a stale one)
     age_s = np.array([(received - stamp) * 1e-9 for received, stamp, _ in att])
     assert np.all((age_s >= 0.0) & (age_s < 1.0)), (age_s.min(), age_s.max())
+    # at their capture: the autopilot's time_usec on this clock through TIMESYNC, so each
+    # report sits on the plant's frame grid (the mocap stamps) to within a millisecond, and
+    # it carries the accelerometer (HIGHRES_IMU)
+    assert diags[-1]['clock_offset_source'] == 'timesync', diags[-1]
+    assert diags[-1]['imu_source'] == 'highres_imu', diags[-1]
+    grid = np.array(sorted(frames))
+    flying = [t for t in imu if grid[0] <= t <= grid[-1]]
+    nearest = np.abs(grid[np.clip(np.searchsorted(grid, flying), 1, len(grid) - 1)] -
+                     np.array(flying))
+    nearest = np.minimum(nearest, np.abs(grid[np.clip(np.searchsorted(grid, flying) - 1, 0,
+                                                      len(grid) - 1)] - np.array(flying)))
+    assert np.mean(nearest < 1_000_000) > 0.95, np.percentile(nearest, [50, 95])
+    force = np.array([[m.linear_acceleration.x, m.linear_acceleration.y,
+                       m.linear_acceleration.z] for m in imu_msgs[len(imu_msgs) // 2:]])
+    assert all(m.linear_acceleration_covariance[0] != -1.0 for m in imu_msgs[-100:])
+    assert 8.0 < np.median(force[:, 2]) < 12.0  # hovering: about g, up in FLU
 
 
 #: PX4's onboard-link rates (mavlink_main.cpp, MAVLINK_MODE_ONBOARD) and the frame rate [Hz]

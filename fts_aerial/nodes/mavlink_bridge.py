@@ -21,12 +21,19 @@ thrust clamps); a command that cannot be made so is dropped and counted. HEARTBE
 onboard controller.
 
 In: HEARTBEAT (armed, mode; /fts/vehicle/offboard_active on every change and at 1 Hz),
-ATTITUDE_QUATERNION (-> /fts/imu and /fts/vehicle/attitude, ENU/FLU), COMMAND_ACK, SYS_STATUS
-(battery), STATUSTEXT (-> the ROS log). /diagnostics carries the link's health and what the
-pre-flight check (``fts-preflight``) reads: the target's HEARTBEAT count, age, component id and
-PX4 mode, every system/component heard sending HEARTBEAT in the last 5 s (``heard_heartbeats``,
-other systems included: a wrong ``target_system`` shows there), the battery, the configured
-target ids and the thrust model in use.
+ATTITUDE_QUATERNION and, where the autopilot streams it, HIGHRES_IMU (-> /fts/imu with the
+accelerometer's specific force, and /fts/vehicle/attitude, ENU/FLU: one report per HIGHRES_IMU
+with the attitude of its instant, else one per ATTITUDE_QUATERNION), COMMAND_ACK, SYS_STATUS
+(battery), STATUSTEXT (-> the ROS log). The reports are stamped at their capture on this
+machine's clock: the autopilot's ``time_usec`` / ``time_boot_ms`` plus the clock offset
+TIMESYNC measures (:mod:`fts_aerial.core.clock_sync`; requested every 0.25 s until answered,
+then every 2 s), else the offset the messages' arrivals bound, never later than the arrival;
+/diagnostics says which (``clock_offset_source``) and warns while there is no TIMESYNC.
+/diagnostics carries the link's health and what the pre-flight check (``fts-preflight``) reads:
+the target's HEARTBEAT count, age, component id and PX4 mode, every system/component heard
+sending HEARTBEAT in the last 5 s (``heard_heartbeats``, other systems included: a wrong
+``target_system`` shows there), the battery, the configured target ids and the thrust model in
+use.
 
 Threads: the link's receive thread reads the vehicle and publishes what it reports; everything
 else (/fts/cmd, timers, services) runs on one executor thread (rclpy's multi-threaded executor
@@ -58,6 +65,7 @@ from __future__ import annotations
 import math
 import threading
 import time
+from collections import deque
 from dataclasses import dataclass
 from enum import Enum
 from typing import Any, Sequence
@@ -68,6 +76,7 @@ from sensor_msgs.msg import Imu, MultiDOFJointState
 from std_msgs.msg import Bool
 from std_srvs.srv import SetBool
 
+from fts_aerial.core.clock_sync import TIMESYNC, ClockOffset
 from fts_aerial.core.node_params import NodeParameters
 from fts_aerial.core.params import ParamsError, VehicleParams, vehicle_from_mapping
 from fts_aerial.core.so3 import rot_to_quat, yaw_of
@@ -101,6 +110,8 @@ PX4_AUTO_MODES = {1: 'READY', 2: 'TAKEOFF', 3: 'LOITER', 4: 'MISSION', 5: 'RTL',
 HEARD_WINDOW_S = 5.0
 #: how often a stale /fts/cmd is looked at again (and the hover failsafe streams) [s]
 STALE_CHECK_S = 0.01
+#: TIMESYNC requests every this often until one is answered, then every TIMESYNC_SLOW_S [s]
+TIMESYNC_FAST_S, TIMESYNC_SLOW_S = 0.25, 2.0
 
 
 def px4_mode_name(custom_mode: int) -> str:
@@ -296,6 +307,14 @@ class MavlinkBridgeNode(Node):
         self._yaw = 0.0
         self._latency_ms = WindowStats()
         self.trace = StageTrace('mavlink_bridge')
+        # the autopilot's clock on this machine's (TIMESYNC, else the messages' arrival), for
+        # /fts/imu and /fts/vehicle/attitude at their capture time
+        self.clock = ClockOffset()
+        self._timesync_sent: deque[int] = deque(maxlen=16)  # our ts1 [ns] awaiting answers
+        self._last_timesync = 0.0  # monotonic [s]
+        self._last_att: tuple[int, Any, Any] | None = None  # (time_boot_ms, R, Omega)
+        self._highres = 0  # HIGHRES_IMU reports taken: /fts/imu follows them then
+        self.imu_out = RateMeter()
         self._imu_pub = self.create_publisher(Imu, '/fts/imu', topic_qos('/fts/imu'))
         self._att_pub = self.create_publisher(QuaternionStamped, '/fts/vehicle/attitude',
                                               topic_qos('/fts/vehicle/attitude'))
@@ -306,6 +325,7 @@ class MavlinkBridgeNode(Node):
         # restarted by every command; once /fts/cmd is stale, every 10 ms
         self._watchdog = Deadline(self, self.stale_timeout_s, STALE_CHECK_S, self._on_stale)
         self.create_timer(1.0, self._heartbeat)
+        self.create_timer(TIMESYNC_FAST_S, self._timesync)
         self.create_service(SetBool, '/fts/mavlink/arm', self._on_arm)
         self.create_service(SetBool, '/fts/mavlink/offboard', self._on_offboard)
         Diagnostics(self, self._diagnostics)
@@ -418,9 +438,30 @@ class MavlinkBridgeNode(Node):
             if got is not None:
                 r, w = got
                 self._yaw = yaw_of(r)
-                stamp, q = now_ns(self), rot_to_quat(r)
-                self._imu_pub.publish(cdr.imu_cdr(stamp, w, q))
-                self._att_pub.publish(ros.attitude_msg(stamp, q))
+                arrival = now_ns(self)
+                remote = int(msg.time_boot_ms) * 1_000_000
+                self.clock.arrival(remote, arrival)
+                self._last_att = (int(msg.time_boot_ms), r, w)
+                if not self._highres:  # no raw IMU streams: the attitude's rates alone
+                    self._publish_imu(min(self.clock.local_ns(remote, arrival), arrival), w, r,
+                                      None)
+        elif kind == 'HIGHRES_IMU':
+            got = mav_adapter.highres_imu_from_msg(msg)
+            if got is not None:
+                t_us, gyro, force = got
+                arrival = now_ns(self)
+                remote = t_us * 1000
+                self.clock.arrival(remote, arrival)
+                self._highres += 1
+                att = self._last_att
+                # the attitude of the same instant gives the orientation and the rates (PX4's,
+                # its gyro bias taken out); the raw gyro without one
+                r, w = (att[1], att[2]) if att is not None and att[0] == t_us // 1000 else \
+                    (None, gyro)
+                self._publish_imu(min(self.clock.local_ns(remote, arrival), arrival), w, r,
+                                  force)
+        elif kind == 'TIMESYNC' and msg.tc1 != 0 and msg.ts1 in self._timesync_sent:
+            self.clock.timesync(int(msg.ts1), int(msg.tc1), time.time_ns())
         elif kind == 'COMMAND_ACK':
             entry = self._acks.get(int(msg.command))
             if entry is not None:
@@ -433,6 +474,25 @@ class MavlinkBridgeNode(Node):
             self._battery = (voltage, remaining, now)
         elif kind == 'STATUSTEXT':
             self.get_logger().info(f'vehicle: {msg.text}')
+
+    def _publish_imu(self, stamp: int, omega: Any, rotation: Any, force: Any) -> None:
+        """/fts/imu (and the attitude, when known) of one autopilot instant at ``stamp``."""
+        q = None if rotation is None else rot_to_quat(rotation)
+        self._imu_pub.publish(cdr.imu_cdr(stamp, omega, q, force))
+        if q is not None:
+            self._att_pub.publish(ros.attitude_msg(stamp, q))
+        self.imu_out.tick()
+
+    def _timesync(self) -> None:
+        """A TIMESYNC request: often until one is answered, then every TIMESYNC_SLOW_S."""
+        now = time.monotonic()
+        every = TIMESYNC_SLOW_S if self.clock.source == TIMESYNC else TIMESYNC_FAST_S
+        if now - self._last_timesync < every - 1e-3:
+            return
+        self._last_timesync = now
+        ts1 = time.time_ns()
+        self._timesync_sent.append(ts1)
+        self.link.send(lambda m: m.timesync_send(0, ts1))
 
     async def _command(self, command: int, params: Sequence[float], what: str
                        ) -> tuple[bool, str]:
@@ -477,7 +537,19 @@ class MavlinkBridgeNode(Node):
         level = 0 if up else 2
         text = ('link up' if up else 'link down: vehicle not heard for 2 s') + \
             (', streaming' if streaming else ', not streaming')
+        offset, source = self.clock.offset_ns, self.clock.source
+        if up and source != TIMESYNC:
+            level = max(level, 1)
+            text += (', autopilot clock offset unknown: /fts/imu stamped on arrival'
+                     if offset is None else ', no TIMESYNC answer: /fts/imu stamped by the '
+                     'arrival bound')
+        spread = self.clock.uncertainty_ns
         return level, text, {
+            'clock_offset_source': source,
+            'clock_offset_ms': None if offset is None else offset * 1e-6,
+            'clock_offset_uncertainty_ms': None if spread is None else spread * 1e-6,
+            'imu_source': 'highres_imu' if self._highres else 'attitude_quaternion',
+            'imu_rate_hz': self.imu_out.rate_hz(),
             'link_up': up, 'last_heard_s': None if self._last_heard is None
             else now - self._last_heard, 'setpoint_rate_hz': self.sent.rate_hz(),
             'setpoints_sent': self.sent.total, 'commands_dropped': self.dropped,

@@ -7,9 +7,11 @@ PX4 quadrotor with its armed state and mode, ATTITUDE_QUATERNION and ATTITUDE wi
 owner's frames, and the telemetry a ground station shows at the rates PX4 streams it on an
 onboard link (:data:`TELEMETRY_RATES_HZ`): SYS_STATUS (sensors, pre-arm check, battery),
 EXTENDED_SYS_STATE (landed state), BATTERY_STATUS, LOCAL_POSITION_NED and VFR_HUD. So
-QGroundControl or MAVSDK show it as they show a PX4. Like PX4 it refuses OFFBOARD unless
-setpoints are streaming, and after ``loss_timeout_s`` without setpoints in OFFBOARD it fails safe
-(level attitude, descending; reported as AUTO.LAND).
+QGroundControl or MAVSDK show it as they show a PX4. With each IMU report it sends
+HIGHRES_IMU (the accelerometer and the gyro), and it answers TIMESYNC with its clock (ns since
+its boot: the messages' time_boot_ms and time_usec count on it), as PX4 does. Like PX4 it
+refuses OFFBOARD unless setpoints are streaming, and after ``loss_timeout_s`` without
+setpoints in OFFBOARD it fails safe (level attitude, descending; reported as AUTO.LAND).
 
 With a signing key every outgoing message is signed and unsigned, wrongly signed and replayed
 incoming messages are rejected (pymavlink's MAVLink 2 signing: signature and per-stream
@@ -142,7 +144,16 @@ class Px4Emulator:
     def open(self) -> Px4Emulator:
         """Open the link and start listening; returns the emulator."""
         self.link.open()
+        # its clock: since boot, as the wall clock minus this (what TIMESYNC answers with,
+        # and what its messages' time_boot_ms and time_usec count)
+        self._boot_wall_ns = time.time_ns() - self.link.time_boot_ms() * 1_000_000
         return self
+
+    _boot_wall_ns = 0
+
+    def boot_ns(self, wall_ns: int | None = None) -> int:
+        """The autopilot's clock [ns since boot] at the wall-clock instant ``wall_ns`` (now)."""
+        return (time.time_ns() if wall_ns is None else wall_ns) - self._boot_wall_ns
 
     def close(self) -> None:
         """Stop listening and close the link."""
@@ -194,13 +205,26 @@ class Px4Emulator:
         self._send(lambda m: m.heartbeat_send(MAV_TYPE_QUADROTOR, MAV_AUTOPILOT_PX4, base,
                                               self._custom_mode(), 4 if self.armed else 3))
 
-    def send_attitude(self, rotation_enu: np.ndarray, omega_flu: np.ndarray) -> None:
-        """ATTITUDE_QUATERNION and ATTITUDE (NED/FRD) of one instant."""
+    def send_attitude(self, rotation_enu: np.ndarray, omega_flu: np.ndarray,
+                      specific_force_flu: np.ndarray | None = None,
+                      stamp_ns: int | None = None) -> None:
+        """ATTITUDE_QUATERNION and ATTITUDE (NED/FRD) of one instant, and HIGHRES_IMU.
+
+        HIGHRES_IMU carries the accelerometer's specific force when given (PX4 streams it on
+        request). ``stamp_ns``: the instant on the wall clock (None: now), sent on the
+        autopilot's clock.
+        """
         q, w = mav_adapter.attitude_quaternion_fields(rotation_enu, omega_flu)
         euler = mav_adapter.attitude_euler_fields(rotation_enu)
-        t = self.link.time_boot_ms()
+        boot_ns = self.boot_ns(stamp_ns)
+        t = (boot_ns // 1_000_000) & 0xFFFFFFFF
         self._send(lambda m: m.attitude_quaternion_send(t, *q, *w))
         self._send(lambda m: m.attitude_send(t, *euler, *w))
+        if specific_force_flu is not None:
+            acc, gyro = mav_adapter.highres_imu_fields(omega_flu, specific_force_flu)
+            bits = mav_adapter.HIGHRES_IMU_ACC_GYRO
+            self._send(lambda m: m.highres_imu_send(
+                boot_ns // 1000, *acc, *gyro, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, bits))
 
     def landed_state(self, on_floor: bool) -> int:
         """EXTENDED_SYS_STATE's landed state (MAV_LANDED_STATE).
@@ -270,6 +294,9 @@ class Px4Emulator:
             self._on_target(msg)
         elif kind == 'COMMAND_LONG':
             self._on_command(msg)
+        elif kind == 'TIMESYNC' and msg.tc1 == 0:  # a request: answer with our clock, as PX4
+            now = self.boot_ns()
+            self._send(lambda m: m.timesync_send(now, msg.ts1))
 
     def _on_target(self, msg: Any) -> None:
         got = mav_adapter.decode_attitude_target(msg, self.model)
