@@ -298,3 +298,93 @@ def test_compiled_flight_in_the_rough_world_is_the_runner_log():
     calm = fly_scenario_compiled(ideal, 'proposed').rows
     n = min(len(calm), len(rows))
     assert np.abs(calm[:n, 1:4] - rows[:n, 1:4]).max() > 0.01
+
+
+def test_compiled_flight_with_the_fusing_estimator_on_slow_late_mocap_is_the_runner_log():
+    """params/mocap_30hz.yaml over the fault scenario (its noise, dropout, occlusion, frame
+    loss): 30 Hz frames 40 ms late, the IMU at 100 Hz, the fusing estimator. The kernel's
+    rows are the runner's sample by sample, and a state reached the controller at every IMU
+    report (one command per control period), not at every frame."""
+    from fts_aerial.campaign.batch import fly_scenario_compiled
+    from fts_aerial.core.scenario import load_scenario
+    from fts_aerial.sim.runner import run_closed_loop
+    scenario = load_scenario('flight_mocap_faults', [ROOT / 'params' / 'mocap_30hz.yaml'])
+    assert scenario.estimator.kind == 'fusing'
+    log = run_closed_loop(scenario, 'proposed').arrays()
+    flight = fly_scenario_compiled(scenario, 'proposed')
+    rows = flight.rows
+    assert np.array_equal(rows[:, 0].astype(np.int64), log['stamp_ns'])
+    assert np.array_equal(rows[:, 1:4], log['position_m'])
+    assert np.array_equal(rows[:, 7:9], log['swing_rad'])
+    assert np.array_equal(rows[:, 13:16], log['force_hat_n'])
+    sent = rows[rows[:, 25] < 0.5, 0].astype(np.int64)
+    assert np.median(np.diff(sent)) == 10_000_000  # the control rate, on 30 Hz frames
+    assert not flight.diverged
+
+
+FEEDBACK_CAMPAIGN = """\
+/**:
+  ros__parameters:
+    campaign:
+      name: feedback_small
+      scenario_file: {root}/params/flight_blade_damage.yaml
+      params_files: [{root}/params/mocap_noise_lab.yaml, {root}/params/mocap_30hz.yaml]
+      duration_s: 10.0
+      initial_position_m: [0.0, 0.0, 1.5]
+      goal_m: [0.0, 0.0, 1.5]
+      controllers: [proposed]
+      estimators: [alpha_beta, fusing]
+      seeds: 1
+      recovery: {{window_s: 2.0}}
+      parameters:
+        mocap_rate_hz: [100.0, 10.0]
+        mocap_latency_s: [0.006, 0.08]
+      cases:
+        one:
+          time_s: 1.0
+          fraction: {{rotor_1: 0.2}}
+"""
+
+
+def test_a_feedback_campaign_flies_each_estimator_at_each_rate_and_latency(tmp_path):
+    """fts-campaign on a rate x latency grid with both estimators: each run flies its own
+    mocap and estimator in the compiled kernel (its rows are the scalar runner's), and the
+    summary and the figure say where each estimator stops."""
+    from fts_aerial.campaign.rows import fly
+    from fts_aerial.campaign.spec import load_campaign
+    from fts_aerial.campaign.store import read_rows
+    spec = tmp_path / 'feedback.yaml'
+    spec.write_text(FEEDBACK_CAMPAIGN.format(root=ROOT))
+    campaign = load_campaign(spec)
+    assert [r.run_id for r in campaign.runs[:5]] == [
+        'one/proposed/alpha_beta/g000/s000', 'one/proposed/alpha_beta/g001/s000',
+        'one/proposed/alpha_beta/g002/s000', 'one/proposed/alpha_beta/g003/s000',
+        'one/proposed/fusing/g000/s000']
+    sc = campaign.scenario(campaign.runs[7])
+    assert (sc.estimator.kind, sc.mocap.rate_hz, sc.mocap.latency_s, sc.imu_rate_hz) == \
+        ('fusing', 10.0, 0.08, 100.0)
+    out = tmp_path / 'out'
+    proc = subprocess.run([sys.executable, '-m', 'fts_aerial.campaign.cli', str(spec), '--out',
+                           str(out), '--workers', '2'], cwd=ROOT, capture_output=True,
+                          text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    rows = {r['run_id']: r for r in read_rows(out / 'runs.parquet')}
+    assert {r['estimator'] for r in rows.values()} == {'alpha_beta', 'fusing'}
+    slowest = campaign.runs[7]  # fusing, 10 Hz, 80 ms: as the scalar runner flies it
+    scalar = fly(campaign, slowest)
+    for key in ('final_position_m_x', 'final_position_m_z', 'max_swing_deg_x'):
+        assert math.isclose(rows[slowest.run_id][key], scalar[key], rel_tol=1e-6, abs_tol=1e-9)
+    summary = json.loads((out / 'summary.json').read_text())
+    groups = summary['cases']['one']
+    assert set(groups) == {'proposed/alpha_beta', 'proposed/fusing'}
+    fused = groups['proposed/fusing']
+    assert [(c['mocap_rate_hz'], c['mocap_latency_s']) for c in fused['feedback']] == [
+        (10.0, 0.006), (10.0, 0.08), (100.0, 0.006), (100.0, 0.08)]
+    assert set(fused['slowest_rate_recovered_every_seed']) == {'6', '80'}
+    # the fusing estimator holds the hover at 10 Hz and 80 ms: every run recovered; the
+    # alpha-beta trackers, holding the last state between frames and taking a late frame as
+    # new, do not
+    assert fused['slowest_rate_recovered_every_seed'] == {'6': 10.0, '80': 10.0}, fused
+    plain = groups['proposed/alpha_beta']
+    assert plain['slowest_rate_recovered_every_seed']['80'] != 10.0, plain
+    assert (out / 'feedback_one.png').stat().st_size > 10_000

@@ -45,7 +45,7 @@ def _parser() -> argparse.ArgumentParser:
                 '(locally on a process pool, or on a Dask cluster) and summarise them.')
     p.add_argument('spec', metavar='SPEC', help='campaign YAML file or built-in name '
                    '(paper_experiment, paper_experiment_ideal, damage_envelope, '
-                   'damage_envelope_lab)')
+                   'damage_envelope_lab, feedback_envelope)')
     p.add_argument('--out', metavar='DIR', help='output folder (default '
                    'out/campaigns/<name>/)')
     p.add_argument('--workers', type=int, metavar='N',

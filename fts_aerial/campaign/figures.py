@@ -6,7 +6,10 @@
 - ``survivability_<case>.png``: for a case that cuts two rotors on a grid, a map per
   controller of the fraction of seeds recovered at each pair of damage fractions;
 - ``table_ii.png`` for ``paper_experiment``: the comparison test's medians (bars, with the
-  95th percentile as whisker) next to the paper's Table II values (black marks).
+  95th percentile as whisker) next to the paper's Table II values (black marks);
+- ``feedback_<case>.png``: for a case flown over a grid of mocap rates and latencies, a map
+  per controller and estimator of the fraction of seeds recovered at each (rate, latency),
+  each cell marked with the median of the maximum swing [deg].
 """
 
 from __future__ import annotations
@@ -20,7 +23,8 @@ import numpy as np
 from fts_aerial.campaign.summary import (TABLE_II, TABLE_II_CASE, damage_columns, damage_level,
                                          is_paper_campaign)
 
-__all__ = ['write_figures', 'recovery_vs_damage', 'survivability_map', 'table_ii_figure']
+__all__ = ['write_figures', 'recovery_vs_damage', 'survivability_map', 'table_ii_figure',
+           'feedback_map']
 
 _COLORS = {'proposed': 'tab:blue', 'pd_ftdo': 'tab:orange', 'ec': 'tab:green'}
 #: marker and line style per controller: equal curves stay visible on top of each other
@@ -129,6 +133,56 @@ def survivability_map(rows: Sequence[Mapping[str, Any]], case: str, path: str | 
     return Path(path)
 
 
+def _feedback_cases(rows: Sequence[Mapping[str, Any]]) -> list[str]:
+    """Cases flown over more than one (mocap rate, latency), in row order."""
+    return [case for case, group in _by(rows, 'case').items()
+            if len({(float(r['mocap_rate_hz']), float(r['mocap_latency_s'])) for r in group}) > 1]
+
+
+def feedback_map(rows: Sequence[Mapping[str, Any]], case: str, path: str | Path) -> Path | None:
+    """Recovered fraction over mocap rate x latency, a panel per controller and estimator.
+
+    Each cell carries the median maximum swing [deg].
+    """
+    group = [r for r in rows if r['case'] == case]
+    rates = sorted({float(r['mocap_rate_hz']) for r in group}, reverse=True)
+    latencies = sorted({float(r['mocap_latency_s']) for r in group})
+    if len(rates) * len(latencies) < 2:
+        return None
+    panels = list(_by(group, 'controller', 'estimator'))
+    plt = _pyplot()
+    cols = min(len(panels), 4)
+    rows_n = (len(panels) + cols - 1) // cols
+    fig, axes = plt.subplots(rows_n, cols, figsize=(3.3 * cols + 1.2, 3.0 * rows_n + 0.6),
+                             squeeze=False, layout='constrained')
+    image = None
+    for ax in axes.flat[len(panels):]:
+        ax.set_visible(False)
+    for ax, (controller, estimator) in zip(axes.flat, panels):
+        grid = np.full((len(latencies), len(rates)), np.nan)
+        mine = [r for r in group if r['controller'] == controller and
+                r['estimator'] == estimator]
+        for (rate, latency), cell in _by(mine, 'mocap_rate_hz', 'mocap_latency_s').items():
+            i, j = latencies.index(float(latency)), rates.index(float(rate))
+            grid[i, j] = np.mean([bool(r['recovered']) for r in cell])
+            swing = [max(_num(r['max_swing_deg_x']), _num(r['max_swing_deg_y'])) for r in cell]
+            swing = [v for v in swing if np.isfinite(v)]
+            if swing:
+                ax.text(j, i, f'{np.median(swing):.0f}', ha='center', va='center', fontsize=8)
+        image = ax.imshow(grid, cmap='RdYlGn', vmin=0.0, vmax=1.0, aspect='auto',
+                          origin='lower')
+        ax.set_xticks(range(len(rates)), [f'{r:g}' for r in rates])
+        ax.set_yticks(range(len(latencies)), [f'{v * 1e3:g}' for v in latencies])
+        ax.set_title(f'{_LABELS.get(controller, controller)}\n{estimator}', fontsize=9)
+        ax.set_xlabel('mocap rate [Hz]')
+        ax.set_ylabel('latency [ms]')
+    fig.suptitle(f'{case}: fraction of seeds recovered (cells: median max swing, deg)')
+    fig.colorbar(image, ax=list(axes.flat[:len(panels)]), shrink=0.85, label='recovered')
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)
+
+
 def _edges(values: Sequence[float]) -> np.ndarray:
     """Cell edges around grid values (half-way between neighbours)."""
     v = np.asarray(values, dtype=float)
@@ -200,4 +254,7 @@ def write_figures(campaign_name: str, rows: Sequence[Mapping[str, Any]],
         made.append(survivability_map(rows, case, directory / f'survivability_{case}.png'))
     if is_paper_campaign(campaign_name):
         made.append(table_ii_figure(summary, directory / 'table_ii.png'))
+    if rows and 'mocap_rate_hz' in rows[0]:
+        for case in _feedback_cases(rows):
+            made.append(feedback_map(rows, case, directory / f'feedback_{case}.png'))
     return [p for p in made if p is not None]

@@ -56,7 +56,7 @@ def _metric_columns() -> tuple[str, ...]:
 METRIC_COLUMNS = _metric_columns() + WINDOW_COLUMNS
 
 #: the columns of runs.parquet, in order (the same for every campaign)
-ROW_KEYS = ('run_id', 'case', 'controller', 'seed', *PARAM_KEYS, *METRIC_COLUMNS,
+ROW_KEYS = ('run_id', 'case', 'controller', 'estimator', 'seed', *PARAM_KEYS, *METRIC_COLUMNS,
             'recovered', 'recovered_alt_mae', 'diverged', 'wall_s')
 
 NAN = float('nan')
@@ -164,7 +164,7 @@ def row_of(campaign: Campaign, run: RunSpec, columns: dict[str, float], diverged
     """The row of ``run``, keyed by :data:`ROW_KEYS` in that order."""
     ok, ok_mae = recovered(columns, campaign.recovery, diverged)
     row: dict[str, Any] = {'run_id': run.run_id, 'case': run.case, 'controller': run.controller,
-                           'seed': int(run.seed)}
+                           'estimator': run.estimator, 'seed': int(run.seed)}
     row.update((key, float(run.params[key])) for key in PARAM_KEYS)
     row.update((key, columns[key]) for key in METRIC_COLUMNS)
     row.update(recovered=ok, recovered_alt_mae=ok_mae, diverged=bool(diverged), wall_s=wall_s)

@@ -24,9 +24,11 @@ the key)::
             opposite_cut:
               time_s: 0.0
               cut_m: {rotor_1: 0.01, rotor_3: 0.01}   # Delta H [m]: / vehicle.propeller_radius_m
+          estimators: [alpha_beta, fusing]  # optional: each run with each (docs/estimation.md)
           parameters:                       # optional: the vehicle and mocap of every run
             payload_mass_kg: [0.1, 0.18]
             mocap_latency_s: 0.006
+            mocap_rate_hz: [100.0, 30.0]
           vehicle_spread:                   # optional: the vehicle as built, drawn per seed
             relative: {mass_quad_kg: 0.03, inertia_kg_m2: 0.1, thrust_coeff: 0.05}
             com_offset_m: 0.005             # std of the centre of mass's x and y offset [m]
@@ -42,7 +44,9 @@ number, a list of numbers, or a grid ``{start, stop, step}`` (``stop`` included 
 the grid); an empty range is an error. A case's runs are the product of its rotors' values
 (rotor 1 slowest), its times and the parameters (in :data:`PARAM_KEYS` order), and the
 campaign's runs are, in this order: the cases in file order, the controllers in file order,
-the grid points of the case, the seeds. The seed is the mocap noise's (the world model's RNG).
+the estimators in file order (with ``estimators``; else the base scenario's estimator flies
+every run), the grid points of the case, the seeds. The seed is the mocap noise's (the world
+model's RNG).
 
 ``vehicle_spread`` draws the vehicle the plant flies around the vehicle file's (which the
 controllers keep as their model): each quantity of ``relative`` (:data:`SPREAD_KEYS`) times
@@ -51,8 +55,9 @@ controllers keep as their model): each quantity of ``relative`` (:data:`SPREAD_K
 seed), recorded in the ``true_*`` columns of :data:`PARAM_KEYS` (the vehicle file's values
 without a spread).
 
-Run ids are ``CASE/CONTROLLER/sSEED``, with ``/gPOINT`` before the seed where a case has
-more than one grid point: the same for a file on every engine and every resume.
+Run ids are ``CASE/CONTROLLER/sSEED``, with ``/ESTIMATOR`` after the controller where the
+campaign lists ``estimators`` and ``/gPOINT`` before the seed where a case has more than one
+grid point: the same for a file on every engine and every resume.
 """
 
 from __future__ import annotations
@@ -92,7 +97,8 @@ PARAM_KEYS = ('damage_fraction_1', 'damage_fraction_2', 'damage_fraction_3',
               'mocap_latency_s', 'true_mass_quad_kg', 'true_mass_payload_kg',
               'true_cable_length_m', 'true_inertia_xx_kg_m2', 'true_inertia_yy_kg_m2',
               'true_inertia_zz_kg_m2', 'true_thrust_coeff', 'true_torque_coeff',
-              'true_arm_length_m', 'true_com_offset_x_m', 'true_com_offset_y_m')
+              'true_arm_length_m', 'true_com_offset_x_m', 'true_com_offset_y_m',
+              'mocap_rate_hz')
 
 #: the quantities a ``vehicle_spread`` may spread (``relative``), and the ``true_*`` keys
 SPREAD_KEYS = ('mass_quad_kg', 'mass_payload_kg', 'cable_length_m', 'inertia_kg_m2',
@@ -107,6 +113,7 @@ _PARAMETERS: dict[str, dict[str, Any]] = {
     'mocap_position_noise_std_m': {'minimum': 0.0, 'maximum': 1.0},
     'mocap_orientation_noise_std_rad': {'minimum': 0.0, 'maximum': 1.0},
     'mocap_latency_s': {'minimum': 0.0, 'maximum': 1.0},
+    'mocap_rate_hz': {'minimum': 1.0, 'maximum': 1000.0},
 }
 
 _NAME = re.compile(r'^[A-Za-z0-9_.-]+$')
@@ -128,7 +135,7 @@ class RunSpec:
         params: every sampled value, keyed by :data:`PARAM_KEYS` (the same keys for every run):
             the damage fraction Delta H / H of each rotor (0: not damaged), the damage instant
             [s], payload mass [kg], cable length [m], mocap noise (position [m], orientation
-            [rad]) and latency [s].
+            [rad]), latency [s] and rate [Hz].
     """
 
     run_id: str
@@ -137,6 +144,8 @@ class RunSpec:
     controller: str
     seed: int
     params: dict[str, float]
+    #: ``alpha_beta`` or ``fusing`` (the campaign's ``estimators``; else the base scenario's)
+    estimator: str = 'alpha_beta'
 
 
 @dataclass(frozen=True)
@@ -175,6 +184,8 @@ class Campaign:
     cases: tuple[str, ...]
     controllers: tuple[str, ...]
     seeds: tuple[int, ...]
+    #: the ``estimators`` the campaign lists (empty: the base scenario's flies every run)
+    estimators: tuple[str, ...] = ()
     #: the ``vehicle_spread``: relative std per quantity of :data:`SPREAD_KEYS`, and the
     #: centre of mass's offset std [m]; None: the vehicle as its file says
     spread: tuple[dict[str, float], float] | None = None
@@ -214,7 +225,7 @@ class Campaign:
         mocap = replace(base.mocap, seed=run.seed,
                         position_noise_std_m=p['mocap_position_noise_std_m'],
                         orientation_noise_std_rad=p['mocap_orientation_noise_std_rad'],
-                        latency_s=p['mocap_latency_s'])
+                        latency_s=p['mocap_latency_s'], rate_hz=p['mocap_rate_hz'])
         truth = None if self.spread is None else replace(
             vehicle, mass_quad_kg=p['true_mass_quad_kg'],
             mass_payload_kg=p['true_mass_payload_kg'], cable_length_m=p['true_cable_length_m'],
@@ -227,7 +238,8 @@ class Campaign:
         return replace(base, name=f'{self.name}/{run.run_id}', vehicle=vehicle, damage=damage,
                        mocap=mocap, true_vehicle=truth,
                        com_offset_m=com if self.spread is not None else (0.0, 0.0),
-                       estimator=replace(base.estimator, cable_length_m=p['cable_length_m']))
+                       estimator=replace(base.estimator, cable_length_m=p['cable_length_m'],
+                                         kind=run.estimator))
 
     def fingerprint(self) -> str:
         """SHA-256 of what the rows depend on (not of file names): equal campaigns, equal rows."""
@@ -236,7 +248,8 @@ class Campaign:
         text = json.dumps({
             'name': self.name, 'base': repr(base), 'duration_s': self.duration_s,
             'stop_box_m': self.stop_box_m, 'recovery': repr(self.recovery),
-            'runs': [[r.run_id, r.case, r.controller, r.seed, [r.params[k] for k in PARAM_KEYS]]
+            'runs': [[r.run_id, r.case, r.controller, r.estimator, r.seed,
+                      [r.params[k] for k in PARAM_KEYS]]
                      for r in self.runs], 'spread': repr(self.spread)}, sort_keys=True)
         return hashlib.sha256(text.encode()).hexdigest()
 
@@ -342,6 +355,22 @@ def _controllers(f: Fields) -> tuple[str, ...]:
     return names
 
 
+def _estimators(f: Fields) -> tuple[str, ...]:
+    """The campaign's ``estimators`` (empty without the key)."""
+    from fts_aerial.core.estimator import ESTIMATOR_KINDS
+    if not f.has('estimators'):
+        return ()
+    names = _strings(f, 'estimators')
+    for i, name in enumerate(names):
+        if name not in ESTIMATOR_KINDS:
+            raise ParamsError(f.source, f'{f.key("estimators")}[{i}]',
+                              f'must be one of {", ".join(ESTIMATOR_KINDS)}, got {name!r}')
+    if len(set(names)) != len(names):
+        raise ParamsError(f.source, f.key('estimators'), f'lists an estimator twice: '
+                          f'{list(names)}')
+    return names
+
+
 def _seeds(f: Fields) -> tuple[int, ...]:
     raw = f.raw('seeds')
     key = f.key('seeds')
@@ -420,7 +449,8 @@ def _parameter_axes(f: Fields, base: Scenario) -> list[tuple[str, tuple[float, .
                 'cable_length_m': base.vehicle.cable_length_m,
                 'mocap_position_noise_std_m': base.mocap.position_noise_std_m,
                 'mocap_orientation_noise_std_rad': base.mocap.orientation_noise_std_rad,
-                'mocap_latency_s': base.mocap.latency_s}
+                'mocap_latency_s': base.mocap.latency_s,
+                'mocap_rate_hz': base.mocap.rate_hz}
     axes = []
     for key, rule in _PARAMETERS.items():
         values = _values(given, key, **rule) if given.has(key) else (defaults[key],)
@@ -515,6 +545,7 @@ def load_campaign(spec: str | Path) -> Campaign:
             changes[key] = f.vector(key, 3)
     base = replace(base, **changes)
     controllers = _controllers(f)
+    estimators = _estimators(f)
     seeds = _seeds(f)
     recovery = _recovery(f, duration)
     parameters = _parameter_axes(f, base)
@@ -530,28 +561,31 @@ def load_campaign(spec: str | Path) -> Campaign:
         axes = _case_axes(cases_f, case, base.vehicle, duration) + parameters
         fixed = {key: 0.0 for key in PARAM_KEYS}
         keys = [key for key, _ in axes]
-        total = len(runs) + math.prod(len(v) for _, v in axes) * len(controllers) * len(seeds)
+        kinds = estimators or (base.estimator.kind,)
+        total = len(runs) + math.prod(len(v) for _, v in axes) * len(controllers) * \
+            len(kinds) * len(seeds)
         if total > MAX_RUNS:
             raise ParamsError(source, cases_f.key(case), f'{total} runs: more than {MAX_RUNS}')
         points = list(itertools.product(*(values for _, values in axes)))
         width = max(3, len(str(len(points) - 1)))
-        for controller in controllers:
+        for controller, kind in itertools.product(controllers, kinds):
+            named = f'{controller}/{kind}' if estimators else controller
             for g, point in enumerate(points):
                 params = {**fixed, **dict(zip(keys, point))}
                 params = {key: float(params[key]) for key in PARAM_KEYS}
                 grid = f'/g{g:0{width}d}' if len(points) > 1 else ''
                 for seed in seeds:
                     params.update(_truth(base.vehicle, params, spread, seed))
-                    runs.append(RunSpec(run_id=f'{case}/{controller}{grid}/s{seed:03d}',
+                    runs.append(RunSpec(run_id=f'{case}/{named}{grid}/s{seed:03d}',
                                         index=len(runs), case=case, controller=controller,
-                                        seed=seed, params=dict(params)))
+                                        seed=seed, params=dict(params), estimator=kind))
     cases_f.finish()
     f.finish()
     root.finish()
     return Campaign(name=name, source=' + '.join([source, base.source]), runs=tuple(runs),
                     base=base, duration_s=duration, recovery=recovery,
                     cases=tuple(case_names), controllers=controllers, seeds=seeds,
-                    spread=spread)
+                    spread=spread, estimators=estimators)
 
 
 # --------------------------------------------------------------------------------------------
@@ -596,8 +630,9 @@ def _scenario_document(sc: Scenario, file_name: str) -> dict[str, Any]:
         mocap['dropouts_s'] = [float(t) for window in m.dropouts_s for t in window]
     if m.payload_occlusions_s:
         mocap['payload_occlusions_s'] = [float(t) for w in m.payload_occlusions_s for t in w]
+    # the estimator's keys (the cable and g are the vehicle's)
     est = {key: value for key, value in asdict(sc.estimator).items()
-           if key != 'cable_length_m'}
+           if key not in ('cable_length_m', 'gravity_m_s2')}
     scenario = {
         'name': sc.name, 'vehicle_file': file_name, 'gains_file': file_name,
         'estimator_file': file_name, 'duration_s': sc.duration_s,

@@ -12,7 +12,10 @@ the world has beyond (1)-(8), :meth:`~fts_aerial.core.effects.WorldEffects.descr
 ``median`` and ``p95`` (95th percentile, linear interpolation) of every metric column of
 runs.parquet, over the runs where it is defined (null where it never is).
 
-Two additions inside ``cases``:
+A campaign that lists ``estimators`` groups its runs by controller and estimator:
+``cases[case]["CONTROLLER/ESTIMATOR"]`` (e.g. ``proposed/fusing``).
+
+Three additions inside ``cases``:
 
 - ``paper_experiment`` (and ``paper_experiment_*``, the same runs in another world): for the
   comparison test (case ``fig7d_one``), ``table_ii`` puts each of
@@ -22,6 +25,12 @@ Two additions inside ``cases``:
   whose largest rotor damage fraction is at most d recovered, in every seed (null if the
   smallest damage already fails); ``damage_levels`` lists the levels and the recovered
   fraction at each.
+- a feedback grid (a case whose runs fly more than one mocap rate or latency):
+  ``feedback`` lists, per (``mocap_rate_hz``, ``mocap_latency_s``) point, the runs, the
+  recovered fraction, the medians of the maximum swing (the larger axis) [deg] and of the
+  steady-state error's norm [m], and ``slowest_rate_recovered_every_seed`` gives, per
+  latency [ms], the lowest rate [Hz] at and above which every run of every seed recovered
+  (null if the fastest already fails).
 """
 
 from __future__ import annotations
@@ -74,8 +83,8 @@ TABLE_II: dict[str, dict[str, float]] = {
 }
 
 #: columns that name a run or flag its outcome rather than measure it
-_NOT_METRICS = {'run_id', 'case', 'controller', 'seed', 'recovered', 'recovered_alt_mae',
-                'diverged', 'wall_s'}
+_NOT_METRICS = {'run_id', 'case', 'controller', 'estimator', 'seed', 'recovered',
+                'recovered_alt_mae', 'diverged', 'wall_s'}
 _DAMAGE_PREFIX = 'damage_fraction_'
 
 
@@ -144,6 +153,49 @@ def _damage_envelope(rows: Sequence[Mapping[str, Any]], columns: Sequence[str]
                               for level in levels]}
 
 
+def _norm(row: Mapping[str, Any], prefix: str, axes: str) -> float:
+    values = [row.get(prefix + a) for a in axes]
+    if any(v is None for v in values):
+        return math.nan
+    return float(math.sqrt(sum(float(v) ** 2 for v in values)))
+
+
+def _feedback_envelope(rows: Sequence[Mapping[str, Any]]) -> dict[str, Any] | None:
+    """Recovery and medians over the mocap rate x latency grid of one group of runs."""
+    if not rows or any(k not in rows[0] for k in ('mocap_rate_hz', 'mocap_latency_s')):
+        return None
+    points = sorted({(float(r['mocap_rate_hz']), float(r['mocap_latency_s'])) for r in rows})
+    if len(points) < 2:
+        return None
+    cells = []
+    ok: dict[tuple[float, float], bool] = {}
+    for rate, latency in points:
+        group = [r for r in rows if float(r['mocap_rate_hz']) == rate and
+                 float(r['mocap_latency_s']) == latency]
+        swing = _finite([max(_num(r.get('max_swing_deg_x')), _num(r.get('max_swing_deg_y')))
+                         for r in group])
+        error = _finite([_norm(r, 'steady_state_error_m_', 'xyz') for r in group])
+        ok[(rate, latency)] = all(bool(r['recovered']) for r in group)
+        cells.append({'mocap_rate_hz': rate, 'mocap_latency_s': latency, 'runs': len(group),
+                      'recovered_fraction': _fraction(group, 'recovered'),
+                      'median_max_swing_deg': _stat(swing, 50.0),
+                      'median_steady_state_error_m': _stat(error, 50.0)})
+    slowest: dict[str, float | None] = {}
+    for latency in sorted({p[1] for p in points}):
+        rates = sorted((p[0] for p in points if p[1] == latency), reverse=True)
+        lowest = None
+        for rate in rates:
+            if not ok[(rate, latency)]:
+                break
+            lowest = rate
+        slowest[f'{latency * 1e3:g}'] = lowest
+    return {'feedback': cells, 'slowest_rate_recovered_every_seed': slowest}
+
+
+def _num(value: Any) -> float:
+    return math.nan if value is None else float(value)
+
+
 def attitude_chain(campaign: Any) -> str:
     """What flies between the controller and the rotors in every run of ``campaign``."""
     from fts_aerial.core.autopilot import DIRECT_CHAIN
@@ -168,8 +220,10 @@ def summarize(campaign: Any, rows: Sequence[Mapping[str, Any]], *, scenario_s: f
     metrics = metric_columns(rows, params)
     damage = damage_columns(rows)
     groups: dict[str, dict[str, list[Mapping[str, Any]]]] = {}
+    by_estimator = bool(getattr(campaign, 'estimators', ()))
     for row in rows:
-        groups.setdefault(row['case'], {}).setdefault(row['controller'], []).append(row)
+        name = f'{row["controller"]}/{row["estimator"]}' if by_estimator else row['controller']
+        groups.setdefault(row['case'], {}).setdefault(name, []).append(row)
     cases: dict[str, dict[str, Any]] = {}
     for case, by_controller in groups.items():
         cases[case] = {}
@@ -190,6 +244,9 @@ def summarize(campaign: Any, rows: Sequence[Mapping[str, Any]], *, scenario_s: f
             envelope = _damage_envelope(group, damage) if damage else None
             if envelope is not None:
                 entry.update(envelope)
+            feedback = _feedback_envelope(group)
+            if feedback is not None:
+                entry.update(feedback)
             cases[case][controller] = entry
     throughput = scenario_s / wall_s if wall_s > 0 and math.isfinite(wall_s) else None
     return {
