@@ -17,8 +17,10 @@ a fit-quality figure, or says why the log cannot give it:
   tau down = 2 tau up while falling, the sources' ratio: the collective thrust mixes rotors
   speeding up and slowing down, so a log fixes the scale, not the two apart), both high-passed
   (less their 0.15 s moving average: the payload's slow swing drops out, the lag's tens of
-  milliseconds stay), the scale by least squares on a grid of tau; the interval where the
-  residual rises by chi-square(1, 95 %) / n_eff;
+  milliseconds stay), the model's response averaged over each report's period (an
+  accelerometer reports its period's mean), the scale by least squares on a grid of tau; the
+  interval where the residual rises by chi-square(1, 95 %) / n_eff, widened to the fits on six
+  stretches of the flight, mean +- t(0.975) standard errors (the one-lag model's misfit);
 - ``drag.rotor_drag_coefficient``: the accelerometer across the thrust axis against the
   estimated velocity in the body frame, M s_xy = -k v_xy + T d_xy (the cable's pull from the
   mocap payload, T = m g; k = k_r sum w at hover), and what the fit leaves, slow, as
@@ -284,7 +286,14 @@ def _lag_fit(rec: FlightRecord, sel: np.ndarray, tau_up: float, tau_down: float
     tens of milliseconds stay).
     """
     at = rec.imu_ns[sel]
-    f = first_order_response(rec.cmd_ns, rec.thrust_cmd, at, tau_up, tau_down)
+    # an accelerometer report is the mean over its period (a sensor's delta velocity: PX4's
+    # sensor_combined, the simulated IMU's core.world.imu_specific_force): the lag's response
+    # averaged over the period before each report
+    period = float(np.median(np.diff(rec.imu_ns))) if len(rec.imu_ns) > 1 else 0.0
+    offsets = (np.arange(_PERIOD_POINTS)[::-1] + 0.5) * period / _PERIOD_POINTS  # ascending
+    points = (at[:, None] - offsets[None, :].astype(np.int64)).ravel()
+    f = first_order_response(rec.cmd_ns, rec.thrust_cmd, points, tau_up, tau_down
+                             ).reshape(len(at), _PERIOD_POINTS).mean(axis=1)
     a = rec.accel_m_s2[sel, 2]  # type: ignore[index]
     x, y = _highpass(f), _highpass(a)
     xm, ym = x - x.mean(), y - y.mean()
@@ -316,6 +325,14 @@ def _airborne(rec: FlightRecord, at_ns: np.ndarray) -> np.ndarray:
         ok &= z > float(rec.mocap_position_m[:, 2].min()) + 0.05
     return ok
 
+
+#: points per IMU period over which the lag's response is averaged (a report is the period's
+#: mean)
+_PERIOD_POINTS = 8
+#: stretches of the flight the lag is also fitted on alone (its interval's spread), and
+#: Student's t(0.975) by degrees of freedom
+_LAG_BLOCKS = 6
+_T_975 = {5: 2.571}
 
 #: tau_down / tau_up of the motors: 2 in PX4's Gazebo models, RotorS and the CTU MRS F450 model
 #: (0.025 / 0.0125). The collective thrust mixes rotors that speed up with rotors that slow down
@@ -357,6 +374,15 @@ def estimate_motor_lag(rec: FlightRecord) -> list[Estimate]:
     taus = np.concatenate([grid, fine])
     inside = taus[np.concatenate([sse, sse_f]) <= limit]
     lo, hi = (float(inside.min()), float(inside.max())) if len(inside) else (best, best)
+    # the model's own misfit (one lag for four rotors' collective) varies over the flight:
+    # the fit on each of _LAG_BLOCKS stretches of it, mean +- t(0.975) standard errors,
+    # widens the interval where the residual's chi-square is too sure of itself
+    blocks = [b for b in np.array_split(sel, _LAG_BLOCKS) if len(b) >= 50]
+    if len(blocks) == _LAG_BLOCKS:
+        each = np.array([grid[int(np.argmin([_lag_fit(rec, b, t, k * t)[0] for t in grid]))]
+                         for b in blocks])
+        half = _T_975[_LAG_BLOCKS - 1] * float(each.std(ddof=1)) / math.sqrt(_LAG_BLOCKS)
+        lo, hi = min(lo, float(each.mean()) - half), max(hi, float(each.mean()) + half)
     y = _highpass(rec.accel_m_s2[sel, 2])  # type: ignore[index]
     r2 = 1.0 - sse_min / float(((y - y.mean()) ** 2).sum())
     for est, scale in ((up, 1.0), (down, k)):
