@@ -55,6 +55,8 @@ def _overlay(folder: Path, rate_hz: float, latency_s: float, seed: int, kind: st
 
 
 def flights(seeds: int, duration_s: float) -> None:
+    import warnings
+    warnings.simplefilter('ignore', RuntimeWarning)  # a diverging flight's overflow, counted
     print(f'flight_blade_damage, lab world, proposed, IMU 100 Hz, {seeds} seeds, '
           f'{duration_s:g} s (medians)')
     print(f'{"mocap":>14} {"estimator":>10} {"in air":>7} {"error (cm)":>11} '

@@ -9,7 +9,8 @@
   95th percentile as whisker) next to the paper's Table II values (black marks);
 - ``feedback_<case>.png``: for a case flown over a grid of mocap rates and latencies, a map
   per controller and estimator of the fraction of seeds recovered at each (rate, latency),
-  each cell marked with the median of the maximum swing [deg].
+  each cell marked with the median of the maximum swing [deg] of its runs that did not
+  diverge.
 """
 
 from __future__ import annotations
@@ -165,7 +166,8 @@ def feedback_map(rows: Sequence[Mapping[str, Any]], case: str, path: str | Path)
         for (rate, latency), cell in _by(mine, 'mocap_rate_hz', 'mocap_latency_s').items():
             i, j = latencies.index(float(latency)), rates.index(float(rate))
             grid[i, j] = np.mean([bool(r['recovered']) for r in cell])
-            swing = [max(_num(r['max_swing_deg_x']), _num(r['max_swing_deg_y'])) for r in cell]
+            swing = [max(_num(r['max_swing_deg_x']), _num(r['max_swing_deg_y'])) for r in cell
+                     if not r['diverged']]
             swing = [v for v in swing if np.isfinite(v)]
             if swing:
                 ax.text(j, i, f'{np.median(swing):.0f}', ha='center', va='center', fontsize=8)
@@ -176,7 +178,8 @@ def feedback_map(rows: Sequence[Mapping[str, Any]], case: str, path: str | Path)
         ax.set_title(f'{_LABELS.get(controller, controller)}\n{estimator}', fontsize=9)
         ax.set_xlabel('mocap rate [Hz]')
         ax.set_ylabel('latency [ms]')
-    fig.suptitle(f'{case}: fraction of seeds recovered (cells: median max swing, deg)')
+    fig.suptitle(f'{case}: fraction of seeds recovered (cells: median max swing of the runs '
+                 'that did not diverge, deg)')
     fig.colorbar(image, ax=list(axes.flat[:len(panels)]), shrink=0.85, label='recovered')
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -27,10 +27,10 @@ Three additions inside ``cases``:
   fraction at each.
 - a feedback grid (a case whose runs fly more than one mocap rate or latency):
   ``feedback`` lists, per (``mocap_rate_hz``, ``mocap_latency_s``) point, the runs, the
-  recovered fraction, the medians of the maximum swing (the larger axis) [deg] and of the
-  steady-state error's norm [m], and ``slowest_rate_recovered_every_seed`` gives, per
-  latency [ms], the lowest rate [Hz] at and above which every run of every seed recovered
-  (null if the fastest already fails).
+  recovered fraction, the medians over the runs that did not diverge of the maximum swing
+  (the larger axis) [deg] and of the steady-state error's norm [m] (null if all diverged),
+  and ``slowest_rate_recovered_every_seed`` gives, per latency [ms], the lowest rate [Hz] at
+  which every run of every seed recovered (null at none; ``feedback`` shows the rates between).
 """
 
 from __future__ import annotations
@@ -172,9 +172,10 @@ def _feedback_envelope(rows: Sequence[Mapping[str, Any]]) -> dict[str, Any] | No
     for rate, latency in points:
         group = [r for r in rows if float(r['mocap_rate_hz']) == rate and
                  float(r['mocap_latency_s']) == latency]
+        flew = [r for r in group if not r['diverged']]
         swing = _finite([max(_num(r.get('max_swing_deg_x')), _num(r.get('max_swing_deg_y')))
-                         for r in group])
-        error = _finite([_norm(r, 'steady_state_error_m_', 'xyz') for r in group])
+                         for r in flew])
+        error = _finite([_norm(r, 'steady_state_error_m_', 'xyz') for r in flew])
         ok[(rate, latency)] = all(bool(r['recovered']) for r in group)
         cells.append({'mocap_rate_hz': rate, 'mocap_latency_s': latency, 'runs': len(group),
                       'recovered_fraction': _fraction(group, 'recovered'),
@@ -182,13 +183,8 @@ def _feedback_envelope(rows: Sequence[Mapping[str, Any]]) -> dict[str, Any] | No
                       'median_steady_state_error_m': _stat(error, 50.0)})
     slowest: dict[str, float | None] = {}
     for latency in sorted({p[1] for p in points}):
-        rates = sorted((p[0] for p in points if p[1] == latency), reverse=True)
-        lowest = None
-        for rate in rates:
-            if not ok[(rate, latency)]:
-                break
-            lowest = rate
-        slowest[f'{latency * 1e3:g}'] = lowest
+        good = [p[0] for p in points if p[1] == latency and ok[p]]
+        slowest[f'{latency * 1e3:g}'] = min(good) if good else None
     return {'feedback': cells, 'slowest_rate_recovered_every_seed': slowest}
 
 
