@@ -156,8 +156,14 @@ def check_viz_bag(bag: Path) -> dict[str, int]:
             assert np.allclose((tr.x, tr.y, tr.z, r.w, r.x, r.y, r.z),
                                poses[source[t.child_frame_id]][stamp], atol=1e-9)
             checked[t.child_frame_id] += 1
-    # every message draws the estimate; the truth from the simulated plant's take-off on
-    assert tf and checked['base_link'] == len(tf) and checked['truth/base_link'] > 0.9 * len(tf)
+    # every message draws the estimate; the truth from the simulated plant's take-off on: in
+    # every message after the first that has it (how many come before depends on how long the
+    # graph took to start flying, not on the viz node), and in most of a flight's
+    has_truth = ['truth/base_link' in [t.child_frame_id for t in msg.transforms] for msg in tf]
+    assert tf and checked['base_link'] == len(tf) and True in has_truth
+    first = has_truth.index(True)
+    assert all(has_truth[first:]) and checked['truth/base_link'] == len(tf) - first
+    assert len(tf) - first > 0.5 * len(tf)
     counts['rotor_colors'] = [(m.color.r, m.color.g) for m in last_markers  # type: ignore
                               if m.ns == 'rotors']
     return counts
