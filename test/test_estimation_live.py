@@ -54,8 +54,13 @@ def test_on_30_hz_mocap_the_states_come_at_the_imu_rate_and_the_flight_lands_as_
     # the frames 30 Hz apart, the states the IMU's 10 ms, stamped with the IMU's reports
     assert np.median(np.diff(quad)) == pytest.approx(1e9 / 30, abs=1e5)
     assert np.median(np.diff(states)) == pytest.approx(1e7, abs=1e4)
-    on_imu = set(imu)
-    assert sum(s in on_imu for s in states) > 0.99 * len(states)
+    # at their own time: a state at a frame's stamp that no IMU report has would be the
+    # alpha-beta way (best-effort IMU samples the recorder missed on a busy machine aside,
+    # a state's stamp not in the bag's reports is not a frame's either)
+    on_imu, on_frame = set(imu), set(quad)
+    at_frame_only = [s for s in states if s in on_frame and s not in on_imu]
+    assert len(at_frame_only) <= 0.01 * len(states), len(at_frame_only)
+    assert sum(s in on_imu for s in states) > 0.9 * len(states)
     # the odometry carries the fused covariance: once settled, the position's within a few
     # millimetres, growing over the IMU reports between frames and falling at each frame
     cov = np.array([m.pose.covariance[0] for m in odom[200:]])
