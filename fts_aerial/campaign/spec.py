@@ -343,32 +343,27 @@ def _strings(f: Fields, name: str) -> tuple[str, ...]:
     return tuple(raw)
 
 
-def _controllers(f: Fields) -> tuple[str, ...]:
-    names = _strings(f, 'controllers')
+def _choices(f: Fields, key: str, allowed: tuple[str, ...], what: str) -> tuple[str, ...]:
+    """The list ``key`` of names, each one of ``allowed`` and none twice."""
+    names = _strings(f, key)
     for i, name in enumerate(names):
-        if name not in CONTROLLERS:
-            raise ParamsError(f.source, f'{f.key("controllers")}[{i}]',
-                              f'must be one of {", ".join(CONTROLLERS)}, got {name!r}')
+        if name not in allowed:
+            raise ParamsError(f.source, f'{f.key(key)}[{i}]',
+                              f'must be one of {", ".join(allowed)}, got {name!r}')
     if len(set(names)) != len(names):
-        raise ParamsError(f.source, f.key('controllers'), f'lists a controller twice: '
-                          f'{list(names)}')
+        raise ParamsError(f.source, f.key(key), f'lists {what} twice: {list(names)}')
     return names
+
+
+def _controllers(f: Fields) -> tuple[str, ...]:
+    return _choices(f, 'controllers', tuple(CONTROLLERS), 'a controller')
 
 
 def _estimators(f: Fields) -> tuple[str, ...]:
     """The campaign's ``estimators`` (empty without the key)."""
     from fts_aerial.core.estimator import ESTIMATOR_KINDS
-    if not f.has('estimators'):
-        return ()
-    names = _strings(f, 'estimators')
-    for i, name in enumerate(names):
-        if name not in ESTIMATOR_KINDS:
-            raise ParamsError(f.source, f'{f.key("estimators")}[{i}]',
-                              f'must be one of {", ".join(ESTIMATOR_KINDS)}, got {name!r}')
-    if len(set(names)) != len(names):
-        raise ParamsError(f.source, f.key('estimators'), f'lists an estimator twice: '
-                          f'{list(names)}')
-    return names
+    return _choices(f, 'estimators', ESTIMATOR_KINDS, 'an estimator') \
+        if f.has('estimators') else ()
 
 
 def _seeds(f: Fields) -> tuple[int, ...]:
