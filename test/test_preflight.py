@@ -175,6 +175,13 @@ def test_the_rows_of_a_fusing_estimator():
     assert late.verdict is Verdict.WARN and 'history_s' in late.fix
     blind = estimator_row([fusing(0.0, 0), fusing(0.0, 0)], 3.0)
     assert blind.verdict is Verdict.WARN and '/fts/imu' in blind.fix
+    sure = _report(0, 'ok', state_rate_hz=100.0, estimator_kind='fusing', imu_rate_hz=100.0,
+                   position_std_max_m=0.0012)
+    assert estimator_row([sure, sure], 3.0).verdict is Verdict.GO
+    unsure = _report(0, 'ok', state_rate_hz=100.0, estimator_kind='fusing', imu_rate_hz=100.0,
+                     position_std_max_m=0.02)
+    row = estimator_row([unsure, unsure], 3.0)
+    assert row.verdict is Verdict.WARN and 'position std 20.0 mm' in row.seen, row
     quiet = _stream()
     assert noise_row(quiet, [fusing(100.0, 0)]).verdict is Verdict.GO
     rng = np.random.default_rng(3)

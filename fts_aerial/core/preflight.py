@@ -427,6 +427,11 @@ def noise_row(quad: Sequence[PoseSample], reports: Sequence[NodeReport]) -> Row:
     return Row(check, Verdict.GO, f'{seen}, {tracker}')
 
 
+#: the fusing estimator's position standard deviation above which its state is doubtful [m]:
+#: ten times a lab mocap's noise; on 30 Hz frames 40 ms late it stays near 1 mm between frames
+FUSED_POSITION_STD_LIMIT_M = 0.005
+
+
 def estimator_row(reports: Sequence[NodeReport], window_s: float) -> Row:
     """The estimator's health: reports, level, inputs rejected during the check."""
     node = '/fts/estimator'
@@ -462,6 +467,12 @@ def estimator_row(reports: Sequence[NodeReport], window_s: float) -> Row:
         return Row('estimator', Verdict.WARN, seen,
                    'frames arrive later than the estimator keeps its history: raise '
                    'estimator.fusion.history_s above the mocap latency')
+    std = _number(last.values, 'position_std_max_m') if fusing else None
+    if std is not None and std > FUSED_POSITION_STD_LIMIT_M:
+        return Row('estimator', Verdict.WARN, seen + f', position std {std * 1e3:.1f} mm',
+                   f'the fused position is uncertain (above {FUSED_POSITION_STD_LIMIT_M * 1e3:g}'
+                   ' mm): frames too few, too noisy or gated as outliers; see the mocap rows '
+                   'and the estimator\'s gated counts')
     if verdict is Verdict.WARN:
         return Row('estimator', verdict, seen,
                    'the swing is not measured (payload lost or cable slack): fine on the '

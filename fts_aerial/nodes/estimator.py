@@ -221,6 +221,7 @@ class EstimatorNode(Node):
             extra['payload_unpaired'] = self._unpaired_payload
             extra['position_std_m'] = [round(math.sqrt(max(pose_cov[7 * i], 0.0)), 6)
                                        for i in range(3)]
+            extra['position_std_max_m'] = max(extra['position_std_m'])
             extra['velocity_std_m_s'] = [round(math.sqrt(max(twist_cov[7 * i], 0.0)), 6)
                                          for i in range(3)]
             extra['swing_std_deg'] = round(math.degrees(self.fusing.swing_std_rad()), 4)
