@@ -123,13 +123,15 @@ def loaded_host_preflight(folder: Path) -> Path:
 
     A loaded machine's receive latencies (p95 up to 30 ms seen), the Python plant's stalls
     (frames up to 160 ms apart, once 333 ms, which took the rate over the 3 s check to
-    89 Hz) and the stale-state failsafe commands a stall brings are not the failures under
-    test; the lab thresholds are tested on their own (test_preflight.py).
+    89 Hz; once 666 ms in a busy CI run, the frames and the IMU stopped together while the
+    SCHED_FIFO probe woke within 1 ms: 78 Hz over the check) and the stale-state failsafe
+    commands a stall brings are not the failures under test; the lab thresholds are tested on
+    their own (test_preflight.py).
     """
     path = Path(folder) / 'preflight_loaded_host.yaml'
     path.write_text('/fts/preflight:\n  ros__parameters:\n    preflight:\n'
-                    '      max_latency_s: 0.1\n      max_gap_periods: 40.0\n'
-                    '      rate_tolerance: 0.2\n      max_failsafe_commands: 40\n')
+                    '      max_latency_s: 0.1\n      max_gap_periods: 80.0\n'
+                    '      rate_tolerance: 0.3\n      max_failsafe_commands: 40\n')
     return path
 
 
