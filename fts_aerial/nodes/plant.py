@@ -487,11 +487,9 @@ class PlantNode(Node):
             gyro, acc = st.angular_velocity, self._at_rest_force()
         else:
             assert self._imu_ns is not None
-            grid = round((now_ns(self) + self.lead_ns - self._start_ns) / self._imu_ns) * \
-                self._imu_ns
-            if grid <= self._last_imu_ns:
+            grid = self._grid_instant(self._imu_ns, self._last_imu_ns)
+            if grid is None:
                 return  # a timer's catch-up after a stall: that report is out already
-            grid = max(grid, self._sim_ns)
             self._last_imu_ns = grid
             self._advance_to_now(grid)
             stamp = self._start_ns + self._sim_ns
@@ -524,6 +522,16 @@ class PlantNode(Node):
     def _at_rest_force(self) -> Any:
         """What the accelerometer of the frozen vehicle reads: R^T g e3 (it does not move)."""
         return self.plant.state.rotation.T @ np.array([0.0, 0.0, self.vehicle.gravity_m_s2])
+
+    def _grid_instant(self, period_ns: int, last_ns: int) -> int | None:
+        """The sim time [ns] of the grid instant a timer firing now (its lead ahead) is for.
+
+        The nearest multiple of ``period_ns`` since take-off, not before the simulation's own
+        time; None if it is not after ``last_ns`` (the one already sent).
+        """
+        assert self._start_ns is not None
+        grid = round((now_ns(self) + self.lead_ns - self._start_ns) / period_ns) * period_ns
+        return None if grid <= last_ns else max(grid, self._sim_ns)
 
     def _release_frames(self, now_stamp_ns: int) -> None:
         """Publish the captured frames due by ``now_stamp_ns`` (capture + latency)."""
@@ -585,11 +593,9 @@ class PlantNode(Node):
         # and the frame leaves at the instant
         grid = None
         if self._start_ns is not None:
-            grid = round((now_ns(self) + self.lead_ns - self._start_ns) / self._frame_ns) * \
-                self._frame_ns
-            if grid <= self._last_frame_ns:
+            grid = self._grid_instant(self._frame_ns, self._last_frame_ns)
+            if grid is None:
                 return  # a timer's catch-up after a stall: that frame is out already
-            grid = max(grid, self._sim_ns)
             self._last_frame_ns = grid
         now = self._advance_to_now(grid)
         stamp = now if self._start_ns is None else self._start_ns + self._sim_ns
