@@ -24,7 +24,7 @@ from fts_aerial.campaign.kernel import STATUS_OK, air_filter, compile_lock_path,
     noise_filter
 from fts_aerial.campaign.rows import NAN, METRIC_COLUMNS, columns_from_series, damage_marks, \
     row_of
-from fts_aerial.core.closed_loop import OUT, pack
+from fts_aerial.core.closed_loop import LoopArgs, pack
 
 __all__ = ['fly_chunk_compiled', 'fly_scenario_compiled', 'warm_up', 'CompiledFlight']
 
@@ -54,7 +54,7 @@ class CompiledFlight:
             damage=marks_on_grid(damage_marks(scenario)), wall_time_s=self.wall_s, start_ns=0)
 
 
-def _pack(scenario: Any, controller: str) -> tuple:
+def _pack(scenario: Any, controller: str) -> LoopArgs:
     """The kernel's arguments for ``scenario`` flown by ``controller`` (the runner's own)."""
     if scenario.sortie is not None:
         raise NotImplementedError(f'scenario {scenario.name!r} flies a sortie: the compiled '
@@ -94,7 +94,7 @@ def fly_scenario_compiled(scenario: Any, controller: str) -> CompiledFlight:
     args = _pack(scenario, controller)
     wall0 = time.perf_counter()
     rows, status, lost = fly_compiled(*args)
-    return CompiledFlight(args[OUT][:rows], int(status), int(lost),
+    return CompiledFlight(args.out[:rows], int(status), int(lost),
                           time.perf_counter() - wall0)
 
 

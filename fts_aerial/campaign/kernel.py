@@ -22,7 +22,8 @@ from numba.core import config as numba_config
 from numba.extending import register_jitable
 
 from fts_aerial.core import (autopilot, closed_loop, controllers, damage, effects, estimator,
-                             ftdo, jit, loop, plant, supervisor, vec3, world)
+                             ftdo, fusion, jit, loop, plant, supervisor, vec3, world,
+                             world_loop)
 from fts_aerial.core.closed_loop import (ROW_FIELDS, STATUS_CRASHED, STATUS_LEFT_BOX,
                                          STATUS_NON_FINITE, STATUS_OK)
 from fts_aerial.core.jit import JITABLE
@@ -36,8 +37,8 @@ for _fn, _inline in JITABLE:
 del _fn, _inline
 
 # the modules whose functions the kernel calls (imported for their @jitable marks)
-_MODULES = (autopilot, closed_loop, controllers, damage, effects, estimator, ftdo, jit, loop,
-            plant, supervisor, vec3, world)
+_MODULES = (autopilot, closed_loop, controllers, damage, effects, estimator, ftdo, fusion, jit,
+            loop, plant, supervisor, vec3, world, world_loop)
 
 
 def kernel_sources() -> list[Path]:
@@ -93,21 +94,14 @@ def noise_filter(coef, x, normals, out):
 
 
 @_njit
-def fly_compiled(c, gc, ec, air, noise, imb, batt, y0, w0, e0, duration_ns, stop_box_m, cs, ss,
-                 goal,
-                 goal_set, est_f, damage_ns, damage_rows, frame_ns, latency_ns, mocap_f,
-                 normals, uniforms, dropouts_ns, occlusions_ns, imu_f, imu_rows, imu_ap_rows,
-                 ap_f, ap_v, link_f, out):
+def fly_compiled(world, control, duration_ns, out):
     """Fly one run; returns (rows recorded into ``out``, status, frames lost).
 
-    The arguments of :func:`~fts_aerial.core.closed_loop.pack`, as
+    The arguments of :func:`~fts_aerial.core.closed_loop.pack` (a
+    :class:`~fts_aerial.core.closed_loop.LoopArgs`), as
     :func:`~fts_aerial.core.closed_loop.fly_closed_loop` takes them (without hooks).
     """
-    return closed_loop.fly_closed_loop(c, gc, ec, air, noise, imb, batt, y0, w0, e0, duration_ns,
-                                       stop_box_m, cs, ss, goal, goal_set, est_f, damage_ns,
-                                       damage_rows, frame_ns, latency_ns, mocap_f, normals,
-                                       uniforms, dropouts_ns, occlusions_ns, imu_f, imu_rows,
-                                       imu_ap_rows, ap_f, ap_v, link_f, out, None)
+    return closed_loop.fly_closed_loop(world, control, duration_ns, out, None)
 
 
 numba_config.CACHE_DIR = _USER_CACHE_DIR

@@ -24,9 +24,8 @@ from typing import Callable
 import numpy as np
 
 from fts_aerial.core import vec3
-from fts_aerial.core.closed_loop import (ARG_C, ARG_DURATION, ARG_GOAL_SET, OUT,
-                                         STATUS_CRASHED, STATUS_LEFT_BOX, STATUS_NON_FINITE,
-                                         fly_closed_loop, pack)
+from fts_aerial.core.closed_loop import (STATUS_CRASHED, STATUS_LEFT_BOX, STATUS_NON_FINITE,
+                                         LoopArgs, fly_closed_loop, pack)
 from fts_aerial.core.controllers import ControlStep, GeometricController, make_controller
 from fts_aerial.core.estimator import SWING_LOST
 from fts_aerial.core.flight import (FlightCommand, FlightPhases, SortieAction, SortieSequencer,
@@ -148,14 +147,15 @@ def run_closed_loop(scenario: Scenario, controller: str | GeometricController, *
     if duration_s is not None:
         scenario = scenario.with_duration(duration_s)
     log = SimLog(scenario=scenario.name, controller=ctrl.name)
-    args = list(pack(scenario, ctrl, interpreted=True))
-    hooks = LogHooks(scenario, ctrl, log, args, keep_mocap=keep_mocap, progress=progress)
+    hooks = LogHooks(scenario, ctrl, log, pack(scenario, ctrl, interpreted=True),
+                     keep_mocap=keep_mocap, progress=progress)
+    args = hooks.args
     wall0 = time.perf_counter()
     rows, status, frames_lost = fly_closed_loop(*args, hooks)
     log.wall_time_s = time.perf_counter() - wall0
     if status == STATUS_NON_FINITE:
         raise FloatingPointError('plant state became non-finite')
-    hooks.finish(args[OUT][:rows], status, frames_lost)
+    hooks.finish(args.out[:rows], status, frames_lost)
     return log
 
 
@@ -172,21 +172,21 @@ class LogHooks:
     """
 
     def __init__(self, scenario: Scenario, ctrl: GeometricController, log: SimLog,
-                 args: list, *, keep_mocap: bool,
+                 args: LoopArgs, *, keep_mocap: bool,
                  progress: Callable[[float], None] | None) -> None:
         self.scenario, self.log, self.keep = scenario, log, keep_mocap
         self.t_ns = 0
         veh = scenario.vehicle
-        self.c = args[ARG_C]
+        self.c = args.world.plant
         self.mixer = scenario.world.mixer(veh)  # its damage, for the log's zeta_f
         self.events = sorted(scenario.damage, key=lambda e: e.time_s)
         self.sup = Supervisor(ctrl, scenario.supervisor,  # type: ignore[arg-type]
                               on_event=lambda level, text: log.events.append(
                                   (self.t_ns, level, text)))
         self.goal = np.array(scenario.goal_m, dtype=float)
-        args[ARG_GOAL_SET] = self.sup.set_goal(self.goal) is None  # its log line, at t = 0
+        goal_set = self.sup.set_goal(self.goal) is None  # its log line, at t = 0
         self.progress_fn = progress
-        self.duration_ns = int(args[ARG_DURATION])
+        self.duration_ns = int(args.duration_ns)
         self.report_every = max(1, self.duration_ns // 20)
         self.next_report = self.report_every
         self.flight: FlightPhases | None = None
@@ -201,8 +201,10 @@ class LogHooks:
                                            (self.t_ns, level, f'flight: {text}')))
             self.sortie = SortieSequencer(scenario.sortie, damage=True, disarm=False)
             self.sup.goal = None  # the phases give the setpoints, the goal comes in the mission
-            args[ARG_GOAL_SET] = False
+            goal_set = False
             log.phases.append((0, self.flight.phase.value))
+        #: the loop's arguments, with the goal as the supervisor took it
+        self.args = args._replace(control=args.control._replace(goal_set=goal_set))
 
     # the loop's hooks -----------------------------------------------------------------------
     def damage(self, t_ns: int, k: int) -> None:
