@@ -11,12 +11,23 @@ never cause).
 from __future__ import annotations
 
 import math
+import random
+import time
+from types import SimpleNamespace
 
+import numpy as np
 import pytest
 
 from fts_aerial.core.estimator import swing_from_positions
-from fts_aerial.core.flight import (CableStatus, FLIGHT_DEFAULTS, FlightParams, FlightPhases,
-                                    Phase, Step, flight_params_from_fields, payload_position)
+from fts_aerial.core.fence import (FENCE_INSIDE, FENCE_NON_FINITE, FENCE_OUTSIDE, fence_check,
+                                   fence_clamp)
+from fts_aerial.core.flight import (
+    ACTION_GOAL, ACTION_LAND, ACTION_NONE, ACTION_TAKEOFF, _PHASES, CableStatus,
+    FLIGHT_DEFAULTS, FlightMemory, FlightParams, FlightPhases, Phase, Step, flight_abort_step,
+    flight_cuts_thrust,
+    flight_goal_step, flight_land_step, flight_memory, flight_params_from_fields,
+    flight_swing_feedback, flight_takeoff_step, flight_update_step, payload_position, phase_code,
+    sortie_memory, sortie_next_step, sortie_result_step, supervise_phase)
 from fts_aerial.core.params import Fields, ParamsError
 
 L = 0.5  # cable length [m]
@@ -540,3 +551,319 @@ def test_an_abort_whose_descent_stalls_in_the_air_holds_instead_of_dropping_the_
             assert not w.cmd.cut_thrust
             assert any(level == 'error' and 'does not come down: holding' in text
                        for level, text in w.events), w.events
+
+
+# the phases as data: the fence, the step functions, compiled ------------------------------------
+FENCE = ((-5.0, -5.0, 0.0), (5.0, 5.0, 4.0))  # params/controller.yaml's geofence
+
+
+class FencedWorld(World):
+    """The phases driven through :func:`supervise_phase`, as the node and the runner drive them,
+    in front of a stand-in supervisor with the geofence ``fence`` (the swing from the positions
+    as the estimator measures it)."""
+
+    def __init__(self, fence, **kw) -> None:
+        from fts_aerial.core.supervisor import SupervisorParams
+        self.sup = SimpleNamespace(
+            params=SupervisorParams(fence_min_m=fence[0], fence_max_m=fence[1],
+                                    stale_timeout_s=0.05, swing_timeout_s=0.05,
+                                    descent_fraction=0.1, imu_timeout_s=0.1),
+            goal=None, on_swing=lambda *swing: None)
+        self.goals: list = []
+        super().__init__(**kw)
+
+    def update(self):
+        state = SimpleNamespace(position=tuple(self.x), velocity=tuple(self.v))
+        swing = None
+        length = None
+        if self.seen:
+            theta, length = swing_from_positions(tuple(self.x), tuple(self.p))
+            swing = (int(round(self.t * 1e9)), theta, (0.0, 0.0))
+        self.cmd = supervise_phase(self.fp, self.sup, self.t, state, swing, length, self.armed)
+        self.goals.append(self.sup.goal)
+        return self.cmd
+
+
+def _inside(point, fence) -> bool:
+    return all(lo <= v <= hi for v, lo, hi in zip(point, *fence))
+
+
+def test_the_codes_are_the_enums_and_the_ramps_hypot_is_pythons():
+    from fts_aerial.core.flight import _STEPS, _hypot
+    assert _PHASES == tuple(Phase) and _STEPS == tuple(Step)
+    assert [phase_code(p) for p in Phase] == list(range(6)) and phase_code('') == -1
+    rng = random.Random(7)
+    for _ in range(20000):
+        x, y = (rng.uniform(-3.0, 3.0) * rng.choice([1.0, 1e-3, 1e-9, 1e-310, 1e300, 0.0])
+                for _ in range(2))
+        assert _hypot(x, y) == math.hypot(x, y), (x, y)
+    for x, y in ((math.nan, 1.0), (math.inf, math.nan), (-0.0, 0.0)):
+        assert repr(_hypot(x, y)) == repr(math.hypot(x, y))
+
+
+def test_fence_check_is_the_one_decision_of_the_fence():
+    lo, hi = FENCE
+    assert fence_check((0.0, 0.0, 1.0), lo, hi) == FENCE_INSIDE
+    assert fence_check((5.0, -5.0, 0.0), lo, hi) == FENCE_INSIDE  # the bounds belong to it
+    assert fence_check((0.0, 5.000001, 1.0), lo, hi) == FENCE_OUTSIDE
+    assert fence_check((0.0, 0.0, -0.1), lo, hi) == FENCE_OUTSIDE
+    for bad in (math.nan, math.inf, -math.inf):
+        assert fence_check((0.0, bad, 1.0), lo, hi) == FENCE_NON_FINITE
+    assert fence_clamp((6.0, -7.0, 1.0), (0.0, 0.0, 1.0), lo, hi) == (5.0, -5.0, 1.0)
+    assert fence_clamp((0.5, math.nan, 9.0), (1.0, 2.0, 3.0), lo, hi) == (1.0, 2.0, 3.0)
+
+
+def test_supervisor_set_goal_takes_the_decision_of_fence_check(flight_scenario, monkeypatch):
+    from fts_aerial.core import supervisor as supervisor_module
+    from fts_aerial.core.controllers import make_controller
+    from fts_aerial.core.supervisor import Supervisor, SupervisorParams
+    params = SupervisorParams(fence_min_m=FENCE[0], fence_max_m=FENCE[1], stale_timeout_s=0.05,
+                              swing_timeout_s=0.05, descent_fraction=0.1, imu_timeout_s=0.1)
+    sup = Supervisor(make_controller('proposed', flight_scenario.vehicle,
+                                     flight_scenario.gains), params)
+    rng = random.Random(3)
+    for _ in range(300):
+        goal = tuple(rng.choice([rng.uniform(-6.0, 6.0), 5.0, 0.0, -5.0, 4.0, math.nan])
+                     for _ in range(3))
+        code = fence_check(goal, *FENCE)
+        why = sup.set_goal(goal)
+        assert (why is None) is (code == FENCE_INSIDE), (goal, why)
+        if code == FENCE_NON_FINITE:
+            assert why == 'non-finite coordinate'
+    seen = []
+    monkeypatch.setattr(supervisor_module, 'fence_check',
+                        lambda *args: seen.append(args) or FENCE_OUTSIDE)
+    assert 'outside the geofence' in sup.set_goal((0.0, 0.0, 1.0))
+    assert seen == [((0.0, 0.0, 1.0), FENCE[0], FENCE[1])]
+
+
+def test_a_phase_setpoint_outside_the_fence_is_clamped_counted_and_logged():
+    """The supervisor's fence ends 0.2 m below the take-off height (the phases were told of no
+    top): the climb's setpoint is clamped to the fence, a ramp still, and never reaches the
+    supervisor outside it; the climb's condition then times out and the abort descends."""
+    params = FlightParams(enabled=True, condition_timeout_s=2.0)
+    fence = (FENCE[0], (5.0, 5.0, 1.3))
+    w = FencedWorld(fence, params=params)
+    assert w.fp.takeoff(w.t) is None
+    w.run_until(_in(Phase.ABORT), limit_s=60.0)
+    w.run_until(_in(Phase.LANDED))
+    assert all(g is not None and _inside(g, fence) for g in w.goals)
+    assert [r['sp'] for r in w.log] == w.goals[1:]
+    assert max(g[2] for g in w.goals) == 1.3
+    z = [g[2] for g in w.goals]
+    assert max(abs(b - a) for a, b in zip(z, z[1:])) <= params.climb_speed_m_s * DT + 1e-12
+    assert w.fp.memory.setpoint_m[2] <= 1.3  # the abort's own setpoint: from the vehicle
+    fenced = w.fp.memory.setpoints_fenced
+    assert fenced > 0 and w.fp.status()['flight_setpoints_fenced'] == fenced
+    warnings = [text for level, text in w.events if 'outside the geofence' in text]
+    assert len(warnings) == 1 and warnings[0].startswith(
+        'flight phase takeoff: climbing to the take-off height: setpoint [')
+    assert 'clamped to [' in warnings[0]
+    assert any('setpoint back inside the geofence' in text for _, text in w.events)
+    assert any(level == 'error' and 'climbing to the take-off height not done 2 s' in text
+               for level, text in w.events)
+
+
+def test_a_non_finite_phase_setpoint_holds_the_last_one_sent():
+    w = FencedWorld(FENCE)
+    held = w.cmd.setpoint_m
+    w.x = [math.nan, 0.0, REST]  # a broken estimate: the idle setpoint is where it says
+    w.update()
+    assert w.cmd.setpoint_m == held and w.sup.goal == held
+    assert any('not finite: holding' in text for _, text in w.events)
+    w.x = [0.0, 0.0, REST]
+    w.update()
+    assert w.cmd.setpoint_m == (0.0, 0.0, REST)
+    assert w.fp.memory.setpoints_fenced == 1
+
+
+def test_a_sortie_inside_the_fence_is_the_sortie_without_it():
+    unbounded = ((-math.inf, -math.inf, -math.inf), (math.inf, math.inf, math.inf))
+    free, fenced = FencedWorld(unbounded), FencedWorld(FENCE)
+    for w in (free, fenced):
+        w.fp.takeoff(w.t)
+        w.run_until(_in(Phase.MISSION))
+        w.fp.set_goal((0.5, -0.2, 1.2))
+        w.run_for(2.0)
+        w.fp.land(w.t)
+        w.run_until(_in(Phase.LANDED))
+    assert free.log == fenced.log and free.events == fenced.events
+    assert fenced.fp.memory.setpoints_fenced == 0
+
+
+class StepCheckedWorld(World):
+    """Every call of the wrapper held against its step function called on the memory before,
+    twice with the same inputs: the steps are pure, and the wrapper's memory is theirs."""
+
+    def __init__(self, **kw) -> None:
+        self.checked = 0
+        super().__init__(**kw)
+
+    def _check(self, step, was, *args):
+        once, twice = step(was, *args), step(was, *args)
+        assert once == twice
+        memory = once[0] if isinstance(once, tuple) and isinstance(once[0], FlightMemory) \
+            else once
+        assert self.fp.memory == memory
+        self.checked += 1
+
+    def update(self):
+        was = self.fp.memory
+        cmd = super().update()
+        c = self.cable()
+        self._check(flight_update_step, was, self.fp.settings, self.t, tuple(self.x),
+                    tuple(self.v), 0.0 if c is None else c.length_m,
+                    (0.0, 0.0, 0.0) if c is None else c.payload_position_m, c is not None,
+                    self.armed, *self.fp.fence_m)
+        return cmd
+
+    def command(self, name, *args):
+        was = self.fp.memory
+        why = getattr(self.fp, name)(self.t, *args)
+        step = {'takeoff': flight_takeoff_step, 'land': flight_land_step,
+                'abort': flight_abort_step}[name]
+        extra = (self.fp.settings.takeoff_height_m,) if name == 'takeoff' else ()
+        self._check(step, was, self.fp.settings, self.t, *extra)
+        return why
+
+
+def test_the_steps_are_pure_and_the_wrapper_holds_what_they_return():
+    w = StepCheckedWorld()
+    assert w.command('land') is not None and w.command('takeoff') is None
+    w.run_until(_in(Phase.MISSION))
+    was = w.fp.memory
+    assert w.fp.set_goal((0.5, -0.2, 1.2)) is None
+    assert flight_goal_step(was, (0.5, -0.2, 1.2)) == (w.fp.memory, 0)
+    w.run_for(2.0)
+    assert w.command('abort') is None and w.command('abort') is not None
+    w.run_until(_in(Phase.LANDED))
+    assert w.checked > 1000
+    plain = [isinstance(v, (bool, int, float)) or
+             (isinstance(v, tuple) and all(isinstance(x, float) for x in v))
+             for v in w.fp.memory]
+    assert isinstance(w.fp.memory, FlightMemory) and all(plain)
+
+
+def test_the_sequencer_is_its_steps():
+    from fts_aerial.core.flight import SortieSequencer, SortiePlan, sortie_next_step
+    plan = SortiePlan(mission_s=3.0, damage_after_s=1.0)
+    seq = SortieSequencer(plan, damage=True, disarm=True)
+    phases = ['idle'] * 3 + ['takeoff'] * 5 + ['mission'] * 40 + ['landing'] * 5 + \
+        ['landed'] * 20
+    for k, phase in enumerate(phases):
+        t = 0.1 * k
+        was = seq.memory
+        action = seq.next(t, phase)
+        assert seq.memory == sortie_next_step(was, seq.settings, t, phase_code(phase))[0]
+        if action is not None:
+            seq.result(t, action, True)
+    assert seq.finished and seq.failed is None and seq.stage == 'tail'
+
+
+# the same steps compiled by numba: a scripted sortie over a closed-form vehicle and payload
+def _fly(s, qs, fence_min, fence_max, abort_at_s, out):
+    """A sortie by the plan ``qs`` (goal (0.5, -0.2, 1.2)), aborted at ``abort_at_s`` (< 0:
+    not), over :class:`World`'s vehicle and payload, in plain arithmetic (numba compiles it as
+    it is): one row of ``out`` a control period; returns the rows written."""
+    m = flight_memory(s)
+    q = sortie_memory(qs)
+    cable = s.cable_length_m
+    floor, rest = s.floor_z_m, s.floor_z_m + s.vehicle_rest_height_m
+    x0, x1, x2, v0, v1, v2 = 0.0, 0.0, rest, 0.0, 0.0, 0.0
+    p0, p1, p2 = 0.3, 0.1, floor
+    aborted = abort_at_s < 0.0
+    for k in range(out.shape[0]):
+        t = k * DT
+        length = math.sqrt((x0 - p0) * (x0 - p0) + (x1 - p1) * (x1 - p1) + (x2 - p2) * (x2 - p2))
+        m, code = flight_update_step(m, s, t, (x0, x1, x2), (v0, v1, v2), length, (p0, p1, p2),
+                                     True, True, fence_min, fence_max)
+        q, action = sortie_next_step(q, qs, t, m.phase)
+        answer = 0
+        if action == ACTION_TAKEOFF:
+            m, answer = flight_takeoff_step(m, s, t, s.takeoff_height_m)
+        elif action == ACTION_GOAL:
+            m, answer = flight_goal_step(m, (0.5, -0.2, 1.2))
+        elif action == ACTION_LAND:
+            m, answer = flight_land_step(m, s, t)
+        if action != ACTION_NONE:
+            q = sortie_result_step(q, qs, t, action, answer == 0)
+        if not aborted and t >= abort_at_s:
+            m, answer = flight_abort_step(m, s, t)
+            aborted = True
+        cut = flight_cuts_thrust(m)
+        c, sp = m.command_m, m.setpoint_m
+        row = (t, float(m.phase), float(m.step), c[0], c[1], c[2], sp[0], sp[1], sp[2],
+               float(code), float(action), float(answer), float(q.stage), float(q.failed),
+               1.0 if cut else 0.0, 1.0 if flight_swing_feedback(m, s) else 0.0, x0, x1, x2,
+               p0, p1, p2, float(m.refusals), float(m.setpoints_fenced), m.wait_since_s,
+               m.aside_z_m)
+        for j in range(len(row)):
+            out[k, j] = row[j]
+        if q.finished:
+            return k + 1
+        if cut:  # the vehicle: a lag behind the setpoint, on the floor with the thrust cut
+            v0, v1, v2, x2 = 0.0, 0.0, 0.0, rest
+        else:
+            v0, v1, v2 = (c[0] - x0) / TAU, (c[1] - x1) / TAU, (c[2] - x2) / TAU
+            x0, x1, x2 = x0 + v0 * DT, x1 + v1 * DT, x2 + v2 * DT
+            if x2 < rest:
+                x2, v2 = rest, 0.0
+        d = math.sqrt((x0 - p0) * (x0 - p0) + (x1 - p1) * (x1 - p1) + (x2 - p2) * (x2 - p2))
+        if d <= cable:  # slack: it falls to the floor
+            p2 = min(p2, floor)
+        elif x2 - cable > floor:  # taut: hanging below the vehicle
+            p0, p1, p2 = x0, x1, x2 - cable
+        else:  # taut and low: dragged along the floor
+            dx, dy = p0 - x0, p1 - x1
+            h = math.sqrt(dx * dx + dy * dy)
+            r = math.sqrt(max(cable * cable - (x2 - floor) * (x2 - floor), 0.0))
+            p0, p1, p2 = x0 + dx / h * r, x1 + dy / h * r, floor
+    return out.shape[0]
+
+
+def test_the_flight_and_sortie_steps_compile_and_fly_the_interpreted_sortie_bit_for_bit():
+    """numba compiles the steps as the campaign kernel would (every ``@jitable`` registered,
+    as fts_aerial/campaign/kernel.py does); the compiled sortie's every number is the
+    interpreted one: a sortie from the floor, aborts in take-off and in the mission, and a
+    fence below the take-off height (clamped, then the climb's timeout aborts)."""
+    numba = pytest.importorskip('numba')
+    from numba.extending import register_jitable
+    from fts_aerial.core.flight import SortiePlan, flight_settings, sortie_settings
+    from fts_aerial.core.jit import JITABLE
+    for fn, inline in JITABLE:
+        register_jitable(inline='always' if inline else 'never')(fn)
+    compiled = numba.njit(_fly)
+    qs = sortie_settings(SortiePlan(mission_s=6.0, damage_after_s=2.0), True, False, 30.0,
+                         90.0, 0.5, 1.0)
+    runs = {'sortie': (PARAMS, FENCE, -1.0), 'abort in takeoff': (PARAMS, FENCE, 3.0),
+            'abort in mission': (PARAMS, FENCE, 10.0),
+            'fence below the take-off height': (FlightParams(enabled=True,
+                                                             condition_timeout_s=3.0),
+                                                (FENCE[0], (5.0, 5.0, 1.3)), -1.0)}
+    compile_s = None
+    for name, (params, fence, abort_at_s) in runs.items():
+        s = flight_settings(params, L)
+        rows = []
+        for fly in (_fly, compiled):
+            out = np.zeros((12000, 26))
+            t0 = time.perf_counter()
+            n = fly(s, qs, fence[0], fence[1], abort_at_s, out)
+            if fly is compiled and compile_s is None:
+                compile_s = time.perf_counter() - t0
+            rows.append(out[:n])
+        interpreted, native = rows
+        assert interpreted.shape == native.shape and np.array_equal(interpreted, native), name
+        phases = [int(v) for v in interpreted[:, 1]]
+        order = [p for i, p in enumerate(phases) if i == 0 or phases[i - 1] != p]
+        words = [_PHASES[p].value for p in order]
+        if name == 'sortie':
+            # taken off from the floor in the first control period
+            assert words == ['takeoff', 'mission', 'landing', 'landed'], words
+            assert interpreted[0, 18] == REST and interpreted[-1, 18] == REST
+            assert interpreted[-1, 13] == 0  # not failed
+        else:
+            assert words[-2:] == ['abort', 'landed'], (name, words)
+            assert interpreted[-1, 13] != 0
+        fenced = interpreted[-1, 23]
+        assert bool(fenced > 0) == (name == 'fence below the take-off height'), name
+    print(f'compiled the flight and sortie steps in {compile_s:.1f} s')

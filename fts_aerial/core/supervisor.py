@@ -34,6 +34,7 @@ from fts_aerial.core import vec3
 from fts_aerial.core.controllers import (ControllerMemory, ControlStep, GeometricController,
                                          GeometricSettings, controller_memory,
                                          controller_resync, controller_step, level_hold_step)
+from fts_aerial.core.fence import FENCE_NON_FINITE, FENCE_OUTSIDE, fence_check
 from fts_aerial.core.jit import jitable
 from fts_aerial.core.params import ParamsError, Fields
 from fts_aerial.core.plant import StateFloats
@@ -439,11 +440,14 @@ class Supervisor:
         goal = [float(v) for v in goal_m]
         p = self.params
         why = None
-        if len(goal) != 3 or not all(math.isfinite(v) for v in goal):
+        # the fence's one decision, as for the flight phases' setpoints (core.flight)
+        fence = FENCE_NON_FINITE if len(goal) != 3 else \
+            fence_check(vec3.vec(goal), p.fence_min_m, p.fence_max_m)
+        if fence == FENCE_NON_FINITE:
             why = 'non-finite coordinate'
         elif frame not in ('', WORLD_FRAME):
             why = f'frame {frame!r} is not {WORLD_FRAME!r}'
-        elif any(v < lo or v > hi for v, lo, hi in zip(goal, p.fence_min_m, p.fence_max_m)):
+        elif fence == FENCE_OUTSIDE:
             why = f'outside the geofence {list(p.fence_min_m)} .. {list(p.fence_max_m)}'
         if why is not None:
             self.goals_rejected += 1
