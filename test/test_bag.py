@@ -54,7 +54,9 @@ def test_layout_is_what_rosbag2_writes(hover_bag):
     per_topic = {t['topic_metadata']['name']: t['message_count']
                  for t in info['topics_with_message_count']}
     assert per_topic == counts
-    assert counts['/fts/cmd'] == 3000 and counts['/mocap/quad/pose'] == 3001
+    # 30 s at 100 Hz: a command at t = 0 (the first, which starts the flight) and one at each
+    # period to 30 s; a frame at each too
+    assert counts['/fts/cmd'] == 3001 and counts['/mocap/quad/pose'] == 3001
 
 
 def test_dynamic_decoder_and_rclpy_agree(hover_bag):

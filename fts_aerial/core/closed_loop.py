@@ -39,7 +39,7 @@ from typing import Any, Callable, NamedTuple
 
 import numpy as np
 
-from fts_aerial.core import (controllers, estimator, fusion, loop, supervisor, vec3,
+from fts_aerial.core import (controllers, estimator, fusion, loop, plant, supervisor, vec3,
                              world_loop)
 from fts_aerial.core.jit import jitable
 from fts_aerial.core.timing import NS
@@ -102,6 +102,145 @@ class LoopArgs(NamedTuple):
     out: Any
 
 
+#: the longest the vehicle waits at rest for the controller's first command past the goal
+#: wait [ns]: past it the flight starts without one
+WAIT_LIMIT_NS = 10 * NS
+
+
+@jitable
+def _no_command() -> Any:
+    z = (0.0, 0.0, 0.0)
+    return controllers.ControlStep(0.0, z, vec3.IDENTITY, z, z, z, z, z)
+
+
+@jitable
+def _no_state() -> Any:
+    z = (0.0, 0.0, 0.0)
+    return plant.StateFloats(z, z, (0.0, 0.0), (0.0, 0.0), vec3.IDENTITY, z)
+
+
+@jitable
+def _imu_report(es, em, fm, sm, t_ns, omega, quat, acc):
+    """The flight controller's report at ``t_ns`` to the supervisor and the estimator.
+
+    Supervisor.on_imu and Estimator.add_gyro, or the fusing estimator's report: (estimator
+    memory, supervisor memory, whether the fusing estimator has a state at it).
+    """
+    sm = supervisor.supervisor_imu_step(sm, t_ns * 1e-9, omega, quat, True)
+    if es.fusing:
+        return em, sm, fusion.fusion_imu_step(fm, es.fusion, t_ns, omega, acc,
+                                              True) == fusion.OUTPUT
+    em, _ = estimator.estimator_gyro_step(em, t_ns, omega)
+    return em, sm, False
+
+
+@jitable
+def _frame_estimate(es, em, fm, stamp, p, q, pp, has_payload):
+    """A delivered frame through the estimator: (memory, a state?, state, swing status, cable).
+
+    Estimator.add_payload and Estimator.add_quad_pose, or the fusing estimator's frame (fused
+    at its capture; a state here only without an IMU stream).
+    """
+    if es.fusing:
+        if fusion.fusion_frame_step(fm, es.fusion, stamp, p, q, pp, has_payload) != \
+                fusion.OUTPUT:
+            return em, False, _no_state(), estimator.SWING_LOST, 0.0
+        est, swing_status, _ = fusion.fusion_output(fm, es.fusion, stamp)
+        return em, True, est, swing_status, fm.rows[fm.k[fusion.K_ROWS] - 1][fusion.X_CABLE]
+    if has_payload:
+        em, _ = estimator.estimator_payload_step(em, stamp, pp)
+    em, done, est, swing_status, _ = estimator.estimator_pose_step(em, es.alpha_beta, stamp, p, q)
+    return em, done == estimator.ACCEPTED, est, swing_status, em.cable_m
+
+
+@jitable
+def _imu_estimate(es, fm):
+    """The fusing estimator's state at its newest report: (state, swing status, cable, stamp)."""
+    stamp = int(fm.stamps_ns[fm.k[fusion.K_ROWS] - 1])
+    est, swing_status, _ = fusion.fusion_output(fm, es.fusion, stamp)
+    return est, swing_status, fm.rows[fm.k[fusion.K_ROWS] - 1][fusion.X_CABLE], stamp
+
+
+@jitable
+def _state(ctl, sm, cm, t_ns, stamp, est, swing_status, cable_m, goal, has_goal, cut, flying,
+           actual, hooks):
+    """A state to the supervisor (a sortie's phases in front of it, through the hooks).
+
+    Returns (sm, cm, what the supervisor did, command, goal, has goal, cut, flying, actual
+    mixer rows); the command, the flight phases' own when they cut the thrust, is meaningful
+    for STATE_SENT only.
+    """
+    swing_taken = False
+    if hooks is not None:  # a sortie's flight phases in front of the supervisor
+        sm, goal, has_goal, cut, flying, actual, swing_taken = hooks.before_state(
+            t_ns, stamp, sm, cable_m, est, swing_status, goal, has_goal, cut, flying, actual)
+    if not swing_taken and swing_status != estimator.SWING_LOST:
+        sm = supervisor.supervisor_swing_step(sm, stamp, est.swing, est.swing_rate)
+    was, resuming = sm.mode, sm.has_last_stamp
+    sm, cm, done, cmd = supervisor.supervisor_state_step(
+        sm, ctl.supervisor, cm, ctl.controller, t_ns * 1e-9, stamp, est, goal, has_goal, True,
+        not cut)
+    if hooks is not None:
+        hooks.state_event(t_ns, done, was, resuming)
+        if done == supervisor.STATE_SENT and cut:
+            cmd = hooks.cut_command(est)
+    return sm, cm, done, cmd, goal, has_goal, cut, flying, actual
+
+
+@jitable
+def _wait_at_rest(ws, ctl, offset_ns, hooks):
+    """Before its flight the vehicle rests where it starts, until the controller's first command.
+
+    The mocap and the IMU report it as the world's instant 0 gives them (their first noise
+    rows; the frame never lost), each on its grid, delivered after the mocap's latency; the
+    estimator and the supervisor take them as in flight. Instants count from the first report
+    and carry ``offset_ns`` in their stamps and times. Returns (whether a command came, its
+    instant [ns, without the offset], the estimator's, fusing estimator's, supervisor's and
+    controller's memories, the command, goal, has goal, cut, flying, actual mixer rows).
+    """
+    es = ctl.estimator
+    em = estimator.estimator_memory(es.cable_length_m)
+    fm = fusion.fusion_memory()
+    sm = supervisor.supervisor_memory()
+    cm = controllers.controller_memory()
+    goal, has_goal, cut, flying = ctl.goal_m, ctl.goal_set, False, True
+    rest = world_loop.world_at_rest(ws)
+    actual = rest.actual
+    omega, quat, acc, p, q, pp, has_payload = rest.omega_rad_s, rest.imu_quat_wxyz, \
+        rest.specific_force_m_s2, rest.quad_position_m, rest.quad_quat_wxyz, \
+        rest.payload_position_m, rest.has_payload
+    imu_ns, frame_ns, latency_ns = ws.imu.period_ns, ws.mocap.period_ns, ws.mocap.latency_ns
+    limit_ns = int(ctl.supervisor.goal_wait_s * NS) + WAIT_LIMIT_NS
+    next_imu, next_frame = 0, 0  # the next report, and the next frame to deliver, captured
+    w = 0
+    cmd = _no_command()
+    while w <= limit_ns:
+        imu_state = False
+        if w >= next_imu:
+            em, sm, imu_state = _imu_report(es, em, fm, sm, w + offset_ns, omega, quat, acc)
+            next_imu += imu_ns
+        while True:
+            if next_frame + latency_ns <= w:
+                stamp = next_frame + offset_ns
+                next_frame += frame_ns
+                em, has, est, swing_status, cable_m = _frame_estimate(es, em, fm, stamp, p, q,
+                                                                      pp, has_payload)
+                if not has:
+                    continue
+            elif imu_state:
+                imu_state = False
+                est, swing_status, cable_m, stamp = _imu_estimate(es, fm)
+            else:
+                break
+            sm, cm, done, cmd, goal, has_goal, cut, flying, actual = _state(
+                ctl, sm, cm, w + offset_ns, stamp, est, swing_status, cable_m, goal, has_goal,
+                cut, flying, actual, hooks)
+            if done == supervisor.STATE_SENT:
+                return True, w, em, fm, sm, cm, cmd, goal, has_goal, cut, flying, actual
+        w = min(next_imu, next_frame + latency_ns)
+    return False, limit_ns, em, fm, sm, cm, cmd, goal, has_goal, cut, flying, actual
+
+
 @jitable
 def fly_closed_loop(ws, ctl, duration_ns, out, hooks):
     """Fly one run; returns (rows recorded into ``out``, status, frames lost).
@@ -109,35 +248,30 @@ def fly_closed_loop(ws, ctl, duration_ns, out, hooks):
     ``ws`` the world's :class:`~fts_aerial.core.world_loop.WorldSettings`, ``ctl`` the
     :class:`ControlSettings`, ``duration_ns`` the run's length; ``out`` (rows, 26) receives
     :data:`ROW_FIELDS`; ``hooks`` None, or the interpreted caller's hooks. :func:`pack` builds
-    the arguments. The world's events come from the steps of :mod:`fts_aerial.core.world_loop`
-    in their order; between its first half (damage, IMU, capture, deliveries) and its second
-    (the queue, the autopilot) the controller's side of an instant runs here: the estimator on
-    each IMU report and delivered frame, the supervisor with the control law on each state,
-    the watchdog's failsafe on its half-period grid.
+    the arguments.
+
+    First the vehicle waits at rest for the controller's first command, as the live plant
+    does (:func:`_wait_at_rest`; its instants are placed before 0, so that the first command
+    is sent at t = 0, where the world starts: its instant 0's report and frame are the ones
+    seen at rest). Then the world's events come from the steps of
+    :mod:`fts_aerial.core.world_loop` in their order; between its first half of an instant
+    (damage, IMU, capture, deliveries) and its second (the queue, the autopilot) the
+    controller's side runs here: the estimator on each IMU report and delivered frame, the
+    supervisor with the control law on each state, the watchdog's failsafe on its half-period
+    grid.
     """
-    # -- settings
+    # -- the vehicle waits at rest: first where the first command comes, then for real with
+    #    that instant at 0 (the estimator and supervisor see only time differences)
+    (sent0, t_first, _, _, _, _, _, _, _, _, _, _) = _wait_at_rest(ws, ctl, 0, None)
+    (sent0, _, em, fm, sm, cm, cmd0, goal, has_goal, cut, flying,
+     actual0) = _wait_at_rest(ws, ctl, -t_first, hooks)
     cs, ss, es = ctl.controller, ctl.supervisor, ctl.estimator
     period_ns, stale_s = ss.period_ns, ss.stale_timeout_s
-    est_s = es.alpha_beta
-    fusing = es.fusing
-    fs = es.fusion
-    goal, has_goal = ctl.goal_m, ctl.goal_set
+    has_est = sent0
 
-    # -- the world
+    # -- the world, from take-off
     buf = world_loop.world_buffers()
     wm = world_loop.world_memory(ws)
-
-    # -- estimator (core.estimator.Estimator's memory, or core.fusion's)
-    em = estimator.estimator_memory(es.cable_length_m)
-    fm = fusion.fusion_memory()
-    has_est = False
-    imu_state = False  # the fusing estimator has a state for the IMU report of this instant
-
-    # -- supervisor (core.supervisor.Supervisor) and the controller's memory
-    sm = supervisor.supervisor_memory()
-    cm = controllers.controller_memory()
-    cut = False  # a sortie's phase cuts the thrust (on the floor): no control, no failsafe
-    flying = True  # False once a sortie is over
 
     # -- the watchdog
     last_state_ns, has_last_state = 0, False
@@ -149,27 +283,24 @@ def fly_closed_loop(ws, ctl, duration_ns, out, hooks):
 
     while wm.t_ns <= duration_ns:
         t_ns = wm.t_ns
+        seen = t_ns == 0  # instant 0's report and frame were seen at rest
         while True:
             wm, k = world_loop.world_damage_due(ws, wm)
             if k < 0:
                 break
             if hooks is not None:
                 hooks.damage(t_ns, k)
+        if seen:
+            wm = world_loop.world_set_rotors(wm, actual0)  # as a sortie's phases left them
         imu_state = False
         wm, imu_due, omega_report, acc = world_loop.world_imu_due(ws, wm)
-        if imu_due:
+        if imu_due and hooks is not None:
+            hooks.imu(t_ns, wm.imu.k - 1, omega_report, acc)
+        if imu_due and not seen:
             y = wm.y
-            if hooks is not None:
-                hooks.imu(t_ns, wm.imu.k - 1, omega_report, acc)
-            # Supervisor.on_imu, Estimator.add_gyro (or the fusing estimator's report)
-            sm = supervisor.supervisor_imu_step(
-                sm, t_ns * 1e-9, omega_report,
-                vec3.rot_to_quat(vec3.quat_to_rot((y[10], y[11], y[12], y[13]))), True)
-            if fusing:
-                imu_state = fusion.fusion_imu_step(fm, fs, t_ns, omega_report, acc,
-                                                   True) == fusion.OUTPUT
-            else:
-                em, _ = estimator.estimator_gyro_step(em, t_ns, omega_report)
+            em, sm, imu_state = _imu_report(
+                es, em, fm, sm, t_ns, omega_report,
+                vec3.rot_to_quat(vec3.quat_to_rot((y[10], y[11], y[12], y[13]))), acc)
         wm = world_loop.world_capture_due(ws, wm, buf)
         # the frames delivered now, then (fusing) the state of this instant's IMU report
         while True:
@@ -177,47 +308,24 @@ def fly_closed_loop(ws, ctl, duration_ns, out, hooks):
             if delivered:
                 if hooks is not None:
                     hooks.frame(stamp, p, q, pp, has_payload)
-                if fusing:  # fused at its capture; a state here only without an IMU stream
-                    if fusion.fusion_frame_step(fm, fs, stamp, p, q, pp, has_payload
-                                                ) != fusion.OUTPUT:
-                        continue
-                    est, swing_status, _ = fusion.fusion_output(fm, fs, stamp)
-                    cable_m = fm.rows[fm.k[fusion.K_ROWS] - 1][fusion.X_CABLE]
-                else:
-                    # Estimator.add_payload, Estimator.add_quad_pose
-                    if has_payload:
-                        em, _ = estimator.estimator_payload_step(em, stamp, pp)
-                    em, done, est, swing_status, _ = estimator.estimator_pose_step(
-                        em, est_s, stamp, p, q)
-                    if done != estimator.ACCEPTED:
-                        continue
-                    cable_m = em.cable_m
+                if seen:
+                    continue  # frame 0, seen at rest
+                em, has, est, swing_status, cable_m = _frame_estimate(es, em, fm, stamp, p, q,
+                                                                      pp, has_payload)
+                if not has:
+                    continue
             elif imu_state:
                 imu_state = False
-                stamp = int(fm.stamps_ns[fm.k[fusion.K_ROWS] - 1])  # the report's instant
-                est, swing_status, _ = fusion.fusion_output(fm, fs, stamp)
-                cable_m = fm.rows[fm.k[fusion.K_ROWS] - 1][fusion.X_CABLE]
+                est, swing_status, cable_m, stamp = _imu_estimate(es, fm)
             else:
                 break
             has_est = True
-            swing_taken = False
-            if hooks is not None:  # a sortie's flight phases in front of the supervisor
-                sm, goal, has_goal, cut, flying, actual, swing_taken = hooks.before_state(
-                    t_ns, stamp, sm, cable_m, est, swing_status, goal, has_goal, cut, flying,
-                    wm.rotors.actual)
-                wm = world_loop.world_set_rotors(wm, actual)
-            if not swing_taken and swing_status != estimator.SWING_LOST:
-                sm = supervisor.supervisor_swing_step(sm, stamp, est.swing, est.swing_rate)
-            was, resuming = sm.mode, sm.has_last_stamp
-            sm, cm, done, cmd = supervisor.supervisor_state_step(
-                sm, ss, cm, cs, t_ns * 1e-9, stamp, est, goal, has_goal, True, not cut)
-            if hooks is not None:
-                hooks.state_event(t_ns, done, was, resuming)
+            sm, cm, done, cmd, goal, has_goal, cut, flying, actual = _state(
+                ctl, sm, cm, t_ns, stamp, est, swing_status, cable_m, goal, has_goal, cut,
+                flying, wm.rotors.actual, hooks)
+            wm = world_loop.world_set_rotors(wm, actual)
             if done != supervisor.STATE_SENT:
                 continue
-            if hooks is not None:
-                if cut:
-                    cmd = hooks.cut_command(est)
             last_state_ns, has_last_state = t_ns, True
             # the send: the rotors (or the autopilot's setpoint), and the record
             wm, mix = world_loop.world_send(ws, wm, buf, cmd.thrust_n, cmd.torque_nm,
@@ -227,6 +335,15 @@ def fly_closed_loop(ws, ctl, duration_ns, out, hooks):
                               False)
             if hooks is not None:
                 hooks.record(t_ns, wm.y, wm.w, cmd)
+        if seen and sent0:  # the first command, at take-off
+            last_state_ns, has_last_state = 0, True
+            wm, mix = world_loop.world_send(ws, wm, buf, cmd0.thrust_n, cmd0.torque_nm,
+                                            cmd0.rotation_desired)
+            rows = record_row(out, rows, 0, wm.y, goal if has_goal else sm.hold_m,
+                              cmd0.force_disturbance_hat_n, cmd0.torque_disturbance_hat_nm, mix,
+                              False)
+            if hooks is not None:
+                hooks.record(0, wm.y, wm.w, cmd0)
         if has_last_state and t_ns >= next_tick:
             if t_ns - last_state_ns > stale_s * NS and not cut:  # no failsafe thrust on cut
                 was = sm.mode
@@ -319,7 +436,8 @@ def pack(scenario: Any, controller: str | Any, *, rows: int | None = None,
         raise ValueError(f'scenario {scenario.name!r} has no supervision settings (load_scenario '
                          'reads them from its controller file)')
     rate_ns = int(round(NS / gains.rate_hz))
-    ws, _ = world_loop.world_settings(scenario, duration_s=scenario.duration_s,
+    ws, _ = world_loop.world_settings(veh, scenario.world, duration_s=scenario.duration_s,
+                                      attitude_loop=scenario.attitude_loop, link=scenario.link,
                                       air_filter=air_filter, noise_filter=noise_filter,
                                       interpreted=interpreted)
     duration_ns = int(round(scenario.duration_s * NS))

@@ -52,6 +52,7 @@ __all__ = ['RotorSettings', 'MocapSettings', 'ImuSettings', 'AutopilotSettings',
            'world_set_rotors', 'world_imu_due', 'world_capture_due', 'world_delivery',
            'world_send', 'world_queue_due', 'world_autopilot_due', 'world_next_ns',
            'world_advance', 'mix_disturbance', 'world_settings', 'WorldRun', 'ImuReport',
+           'RestOutputs', 'world_at_rest',
            'FrameOut', 'STATUS_OK', 'STATUS_LEFT_BOX', 'STATUS_NON_FINITE', 'STATUS_CRASHED',
            'RING', 'NONE']
 
@@ -362,7 +363,8 @@ def world_imu_due(ws: WorldSettings, wm: WorldMemory
     The gyro (:func:`~fts_aerial.core.world.imu_gyro`: the true body rate, the bias, white
     noise; the bias walks) and the accelerometer's specific force [m/s^2] body FLU: its mean
     over the period since the last report (:func:`~fts_aerial.core.world.imu_specific_force`),
-    the instant's at the first report, with white noise. Not affected by mocap losses.
+    at the first report the vehicle's at rest, R^T g e3 (a flight starts at rest), with white
+    noise. Not affected by mocap losses.
     """
     m, s = wm.imu, ws.imu
     if wm.t_ns < m.next_ns:
@@ -374,10 +376,12 @@ def world_imu_due(ws: WorldSettings, wm: WorldMemory
         omega, bias = world.imu_gyro(omega, bias, s.rows[m.k], s.gyro_white_std,
                                      s.gyro_walk_std)
     v_now = (y[3], y[4], y[5])
+    rot = vec3.quat_to_rot((y[10], y[11], y[12], y[13]))
     if m.k > 0 and wm.t_ns > m.prev_ns:
         acc = world.imu_specific_force(m.prev_velocity, v_now, (wm.t_ns - m.prev_ns) * 1e-9,
-                                       vec3.quat_to_rot((y[10], y[11], y[12], y[13])),
-                                       ws.plant[3])
+                                       rot, ws.plant[3])
+    elif m.k == 0:  # the first: the vehicle as it starts, at rest (hovering, or on the floor)
+        acc = world.imu_specific_force(v_now, v_now, 1.0, rot, ws.plant[3])
     else:
         acc = effects.specific_force(ws.plant, y, wm.w, wm.u)
     if s.on:
@@ -633,6 +637,47 @@ def world_advance(ws: WorldSettings, wm: WorldMemory, t_next_ns: int
                        wm.queue_head, wm.queue_tail, status), events
 
 
+class RestOutputs(NamedTuple):
+    """What the vehicle gives while it waits at rest for its flight (:func:`world_at_rest`).
+
+    The rotors' actual mixer rows at take-off; the IMU's first report (body rate [rad/s],
+    attitude (w, x, y, z), specific force [m/s^2] body FLU) and the first frame (quad
+    position [m], quaternion, payload position [m], whether the payload is in it).
+    """
+
+    actual: Any
+    omega_rad_s: Vec3
+    imu_quat_wxyz: tuple[float, float, float, float]
+    specific_force_m_s2: Vec3
+    quad_position_m: Vec3
+    quad_quat_wxyz: tuple[float, float, float, float]
+    payload_position_m: Vec3
+    has_payload: bool
+
+
+@jitable
+def world_at_rest(ws: WorldSettings) -> RestOutputs:
+    """What the world gives at take-off, not moved on: the vehicle waiting for its flight.
+
+    Instant 0's damage, the IMU's first report and the first frame with their noise rows (the
+    frame never lost, its payload missing inside an occlusion window at 0): before its flight
+    the vehicle rests where it starts and is seen as its flight's first instant sees it.
+    """
+    wm = world_memory(ws)
+    while True:
+        wm, k = world_damage_due(ws, wm)
+        if k < 0:
+            break
+    wm, _, omega, acc = world_imu_due(ws, wm)
+    y, m = wm.y, ws.mocap
+    rot = vec3.quat_to_rot((y[10], y[11], y[12], y[13]))
+    quad, quat, payload = world.mocap_pose(
+        (y[0], y[1], y[2]), rot, plant.payload_state(ws.plant, y, wm.w)[0], m.normals[0],
+        m.orientation_std_rad, m.position_std_m)
+    return RestOutputs(wm.rotors.actual, omega, vec3.rot_to_quat(rot), acc, quad, quat, payload,
+                       not world.in_windows(0, m.occlusions_ns))
+
+
 @jitable
 def mix_disturbance(mix: Any, rot: Mat3) -> tuple[Vec3, Vec3]:
     """The true lumped disturbance of a mix: (force world [N], torque body [N m]).
@@ -649,46 +694,54 @@ def mix_disturbance(mix: Any, rot: Mat3) -> tuple[Vec3, Vec3]:
 # building the settings of a scenario's world
 
 
-def world_settings(scenario: Any, *, duration_s: float | None,
+def world_settings(vehicle: Any, spec: Any, *, duration_s: float | None,
+                   attitude_loop: Any = None, link: Any = None,
                    air_filter: Callable[..., None] | None = None,
                    noise_filter: Callable[..., None] | None = None,
                    interpreted: bool = False, autopilot_rate_hz: float | None = None
                    ) -> tuple[WorldSettings, Any]:
-    """The :class:`WorldSettings` of ``scenario``'s world, and its mocap simulator's draws' source.
+    """The :class:`WorldSettings` of a world, and the source of its further random draws.
 
+    ``vehicle``: the vehicle file's (the nominal mixer; the plant flies ``spec.true_vehicle``
+    where there is one); ``spec``: the :class:`~fts_aerial.core.scenario.WorldSpec`;
+    ``attitude_loop``: fly the commands through the autopilot model of
+    :class:`~fts_aerial.core.autopilot.AttitudeLoop` (None: to the mixer);
+    ``autopilot_rate_hz``: an emulated PX4's loop at that rate instead, whose setpoints its
+    link decodes (the plant node's MAVLink input); ``link``: the
+    :class:`~fts_aerial.core.autopilot.LinkModel` of an offline run (None: none).
     ``duration_s``: the run's length (its random draws cover it); None: an open-ended run (a
     live flight), whose draws :class:`WorldRun` extends as it goes. ``air_filter``,
     ``noise_filter``: the Dryden and the motors' noise filter runs (the kernel's compiled
     ones, or the interpreted). ``interpreted``: the draws and rows as Python lists, so that an
-    interpreted caller computes in Python floats. ``autopilot_rate_hz``: the attitude loop of
-    an emulated PX4 (the plant node's MAVLink input) instead of the scenario's.
+    interpreted caller computes in Python floats.
 
     Returns (settings, the source of more draws: a :class:`_Draws`).
     """
-    from fts_aerial.core.autopilot import AutopilotGains
+    from fts_aerial.core.autopilot import AutopilotGains, LinkModel
     from fts_aerial.core.damage import Mixer, blade_damage_coefficients, mixer_matrix
     from fts_aerial.core.plant import ground_constants, plant_constants
 
-    veh = scenario.vehicle
-    mc = scenario.mocap
-    truth = scenario.plant_vehicle
-    draws = _Draws(scenario, autopilot_rate_hz)
+    veh = vehicle
+    mc = spec.mocap
+    truth = spec.true_vehicle if spec.true_vehicle is not None else vehicle
+    link = LinkModel() if link is None else link
+    draws = _Draws(vehicle, spec, attitude_loop, autopilot_rate_hz)
     dyn = draws.dynamics
     y0, w0 = dyn.plant.hybrid_state
     fx = dyn.pack
     # the flight controller mixes as the controller's model does (GeometricSettings' mixer)
     nominal = Mixer(veh)
-    events = sorted(scenario.damage, key=lambda ev: ev.time_s)
+    events = sorted(spec.damage, key=lambda ev: ev.time_s)
     zeta_f, zeta_tau = np.ones(4), np.ones(4)
     damage_ns = np.array([0] + [ev.time_ns for ev in events], dtype=np.int64)
     damage_rows = np.zeros((len(events) + 1, 16))
-    damage_rows[0] = np.array(scenario.world.mixer(veh).actual_rows)
+    damage_rows[0] = np.array(spec.mixer(veh).actual_rows)
     for i, ev in enumerate(events):
         zeta_f[ev.rotor - 1], zeta_tau[ev.rotor - 1] = blade_damage_coefficients(ev.fraction)
-        damage_rows[i + 1] = mixer_matrix(truth, zeta_f, zeta_tau, scenario.com_offset_m).ravel()
+        damage_rows[i + 1] = mixer_matrix(truth, zeta_f, zeta_tau, spec.com_offset_m).ravel()
     horizon_ns = None if duration_s is None else int(round(duration_s * NS))
     normals, uniforms, imu_rows, ap_rows = draws.initial(horizon_ns)
-    ap_loop = scenario.attitude_loop
+    ap_loop = attitude_loop
     ap = AutopilotGains()
     if autopilot_rate_hz is not None:  # an emulated PX4: its link decodes the setpoint
         ap_on, ap_period, tilt, kind, hover_thr = True, draws.ap_period_ns, math.pi, \
@@ -703,10 +756,10 @@ def world_settings(scenario: Any, *, duration_s: float | None,
         if fx.air.wind is not None else np.zeros((2, 3))
     noise = fx.noise.cover(cover_s, noise_filter or effects.gauss_markov_run) \
         if fx.noise.motors is not None else np.zeros((2, 4))
-    imu, sim, link = draws.imu, draws.mocap, scenario.link
+    imu, sim = draws.imu, draws.mocap
     lists = (lambda a: a.tolist()) if interpreted else (lambda a: a)
     ws = WorldSettings(
-        plant=plant_constants(truth), ground=ground_constants(scenario.ground),
+        plant=plant_constants(truth), ground=ground_constants(spec.ground),
         effects=fx.ec, air=air, motor_noise=noise, imbalance=fx.imbalance,
         battery=fx.battery, y0=y0, w0=w0, e0=dyn.e,
         rotors=RotorSettings(nominal._nominal_inv_rows, nominal._nominal_rows,
@@ -716,7 +769,7 @@ def world_settings(scenario: Any, *, duration_s: float | None,
                             mc.orientation_noise_std_rad, mc.position_noise_std_m,
                             lists(normals), lists(uniforms), lists(sim.dropouts_ns),
                             lists(sim.occlusions_ns)),
-        imu=ImuSettings(scenario.imu is not None, draws.imu_ns, imu.white_std, imu.walk_std,
+        imu=ImuSettings(spec.imu is not None, draws.imu_ns, imu.white_std, imu.walk_std,
                         imu.accel_std, draws.autopilot_std, imu.bias, lists(imu_rows),
                         lists(ap_rows)),
         autopilot=AutopilotSettings(ap_on, ap_period, tilt, kind, hover_thr,
@@ -726,7 +779,7 @@ def world_settings(scenario: Any, *, duration_s: float | None,
                                     ap.integral_max),
         link=LinkSettings(link.command_latency_ns, bool(link.float32)),
         start_m=(y0[0], y0[1], y0[2]),
-        stop_box_m=float('inf') if scenario.stop_box_m is None else float(scenario.stop_box_m))
+        stop_box_m=float('inf') if spec.stop_box_m is None else float(spec.stop_box_m))
     return ws, draws
 
 
@@ -736,24 +789,24 @@ class _Draws:
     The same rows whether drawn for a whole run at once or block by block (the live plant).
     """
 
-    def __init__(self, scenario: Any, autopilot_rate_hz: float | None) -> None:
+    def __init__(self, vehicle: Any, spec: Any, ap_loop: Any,
+                 autopilot_rate_hz: float | None) -> None:
         from fts_aerial.core.world import ImuSimulator, MocapSimulator
-        mc = scenario.mocap
+        mc = spec.mocap
         self.mocap = MocapSimulator(mc)
-        imu_hz = scenario.imu_rate_hz or mc.rate_hz
+        imu_hz = spec.imu_rate_hz or mc.rate_hz
         self.imu_ns = int(round(NS / imu_hz))
-        self.imu = ImuSimulator(scenario.imu, mc.seed, imu_hz)
-        ap_loop = scenario.attitude_loop
+        self.imu = ImuSimulator(spec.imu, mc.seed, imu_hz)
         period_ns = int(round(NS / autopilot_rate_hz)) if autopilot_rate_hz is not None else \
             None if ap_loop is None else ap_loop.period_ns
         self.ap_period_ns = period_ns
-        self.autopilot_std = 0.0 if scenario.imu is None or period_ns is None else \
-            scenario.imu.gyro_noise_density / math.sqrt(period_ns * 1e-9)
-        self.has_imu_model = scenario.imu is not None
+        self.autopilot_std = 0.0 if spec.imu is None or period_ns is None else \
+            spec.imu.gyro_noise_density / math.sqrt(period_ns * 1e-9)
+        self.has_imu_model = spec.imu is not None
         self.frame_ns = mc.period_ns
         #: the plant in the world's effects at take-off (its effects' pack: the air's and the
         #: motors' noise samples, drawn from the seed as they are needed)
-        self.dynamics = scenario.world.dynamics(scenario.vehicle)
+        self.dynamics = spec.dynamics(vehicle)
 
     def initial(self, horizon_ns: int | None) -> tuple[Any, Any, Any, Any]:
         """The rows for a run of ``horizon_ns`` (None: the first block of an open-ended one)."""
@@ -813,8 +866,10 @@ class WorldRun:
     run).
     """
 
-    def __init__(self, scenario: Any, *, autopilot_rate_hz: float | None = None) -> None:
-        self.settings, self._draws = world_settings(scenario, duration_s=None, interpreted=True,
+    def __init__(self, vehicle: Any, spec: Any, *,
+                 autopilot_rate_hz: float | None = None) -> None:
+        self.settings, self._draws = world_settings(vehicle, spec, duration_s=None,
+                                                    interpreted=True,
                                                     autopilot_rate_hz=autopilot_rate_hz)
         self._fx = self._draws.dynamics.pack
         self.buffers = world_buffers()
@@ -830,6 +885,34 @@ class WorldRun:
     def status(self) -> int:
         """How the flight stands (``STATUS_*``)."""
         return self.memory.status
+
+    def at_rest(self) -> tuple[ImuReport, FrameOut]:
+        """What the vehicle gives while it waits for its flight (:func:`world_at_rest`)."""
+        r = world_at_rest(self.settings)
+        return (ImuReport(0, r.omega_rad_s, r.imu_quat_wxyz, r.specific_force_m_s2),
+                FrameOut(0, r.quad_position_m, r.quad_quat_wxyz,
+                         r.payload_position_m if r.has_payload else None))
+
+    def take_off(self) -> list[int]:
+        """The flight starts: instant 0's damage, IMU report and frame taken as given.
+
+        They were seen before the flight (:meth:`at_rest`): the report and, without a latency,
+        the frame are not given again; a frame with a latency is delivered after it. Returns
+        the damage events applied (as :meth:`begin`).
+        """
+        return self.begin()[0]
+
+    def outputs_due(self, t_ns: int) -> bool:
+        """Whether the instant ``t_ns`` gives something out.
+
+        An IMU report, a frame captured or one delivered.
+        """
+        m, ws = self.memory, self.settings
+        if t_ns >= m.imu.next_ns or t_ns >= m.mocap.next_ns:
+            return True
+        mc = m.mocap
+        return mc.head < mc.tail and \
+            self.buffers.ring_stamp[mc.head % RING] + ws.mocap.latency_ns <= t_ns
 
     def set_rotors(self, actual_rows: Any) -> None:
         """The rotors' actual mixer rows (16) from now on (a damage set in flight)."""
