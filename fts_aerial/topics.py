@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from enum import StrEnum
 
 __all__ = ['Reliability', 'Durability', 'QosSpec', 'SENSOR_DATA', 'RELIABLE', 'LATCHED', 'TF',
+           'LOCKSTEP',
            'Topic', 'TOPICS']
 
 
@@ -52,6 +53,9 @@ RELIABLE = QosSpec(Reliability.RELIABLE, Durability.VOLATILE, 10)
 LATCHED = QosSpec(Reliability.RELIABLE, Durability.TRANSIENT_LOCAL, 1)
 #: /tf as tf2's broadcasters offer it (reliable, volatile, keep last 100).
 TF = QosSpec(Reliability.RELIABLE, Durability.VOLATILE, 100)
+#: lockstep reports: reliable, keep last 100 (every node's reports share the topic's one
+#: instance in a reader's history, so it must hold a burst of them until the plant takes them)
+LOCKSTEP = QosSpec(Reliability.RELIABLE, Durability.VOLATILE, 100)
 
 
 @dataclass(frozen=True)
@@ -94,4 +98,8 @@ TOPICS: dict[str, Topic] = {t.name: t for t in [
     Topic('/fts/flight/phase', 'std_msgs/msg/String', LATCHED),
     # the last pre-flight check's table as JSON (fts-bringup's and fts-preflight's)
     Topic('/fts/preflight/report', 'std_msgs/msg/String', LATCHED),
+    # simulated time: the simulated plant publishes it instant by instant (``--clock sim``)
+    Topic('/clock', 'rosgraph_msgs/msg/Clock', RELIABLE),
+    # internal: each node's lockstep report (core/lockstep.py): the time it took, its counts
+    Topic('/fts/lockstep', 'diagnostic_msgs/msg/DiagnosticStatus', LOCKSTEP),
 ]}

@@ -47,7 +47,8 @@ __all__ = ['CDR_LE', 'pose_cdr', 'pose_from_cdr', 'imu_cdr', 'imu_from_cdr', 'im
            'odom_from_cdr', 'odom_parts_from_cdr', 'swing_cdr', 'swing_from_cdr',
            'swing_cable_from_cdr', 'cmd_cdr',
            'cmd_from_cdr', 'cmd_floats_from_cdr',
-           'vector3_cdr', 'vector3_from_cdr', 'float_array_cdr']
+           'vector3_cdr', 'vector3_from_cdr', 'float_array_cdr', 'lockstep_report_cdr',
+           'lockstep_report_from_cdr', 'clock_cdr', 'clock_from_cdr']
 
 CDR_LE = b'\x00\x01\x00\x00'  # encapsulation: plain CDR, little-endian, no options
 _UNKNOWN_COV = (-1.0,) + (0.0,) * 8  # sensor_msgs/Imu: covariance[0] = -1 -> field unknown
@@ -502,3 +503,97 @@ def path_cdr(stamp_ns: int, frame_id: str, points: Sequence[Sequence[float]]) ->
         poses['xyz'] = np.asarray(points, dtype=float).reshape(-1, 3)
     poses['xyzw'][:, 3] = 1.0  # geometry_msgs/Quaternion: x, y, z, w
     return head + bytes(-(len(head) - 4) % 4) + struct.pack('<I', len(points)) + poses.tobytes()
+
+
+# lockstep -------------------------------------------------------------------------------------
+#: a lockstep report's own keys (the counters are ``rx:CHANNEL`` and ``tx:CHANNEL``)
+_REPORT_KEYS = ('seq', 'clock_ns', 'next_timer_ns')
+
+
+def lockstep_report_cdr(report: Any) -> bytes:
+    """A :class:`~fts_aerial.core.lockstep.Report` as a diagnostic_msgs/DiagnosticStatus payload.
+
+    ``name`` the node, ``message`` 'lockstep', the values ``seq``, ``clock_ns``,
+    ``next_timer_ns`` and one ``rx:CHANNEL`` / ``tx:CHANNEL`` per counter (decimal integers),
+    so ``ros2 topic echo /fts/lockstep`` reads as it is.
+    """
+    values = [('seq', report.seq), ('clock_ns', report.clock_ns),
+              ('next_timer_ns', report.next_timer_ns)]
+    values += [(f'rx:{k}', n) for k, n in report.rx.items()]
+    values += [(f'tx:{k}', n) for k, n in report.tx.items()]
+    out = bytearray(CDR_LE)
+    out.append(0)  # level OK
+
+    def text(value: str) -> None:
+        raw = value.encode() + b'\0'
+        out.extend(bytes(-(len(out) - 4) % 4))
+        out.extend(_U32.pack(len(raw)))
+        out.extend(raw)
+    text(report.node)
+    text('lockstep')
+    text('')
+    out.extend(bytes(-(len(out) - 4) % 4))
+    out.extend(_U32.pack(len(values)))
+    for key, value in values:
+        text(key)
+        text(str(int(value)))
+    return bytes(out)
+
+
+def lockstep_report_from_cdr(data: bytes) -> Any:
+    """:func:`lockstep_report_cdr`'s inverse: the :class:`~fts_aerial.core.lockstep.Report`.
+
+    Raises :class:`~msg_adapters.ros.AdapterError` for a payload that is no report (another
+    encapsulation, a missing key, a value that is not an integer).
+    """
+    from fts_aerial.core.lockstep import RX, TX, Report
+    data = bytes(data)
+    if data[:2] != CDR_LE[:2] or len(data) < 5:
+        raise AdapterError('a lockstep report must be plain CDR, little-endian')
+    try:
+        r = _Reader(data)
+        r._at = 1  # after the level byte
+        node = r.text()
+        r.text(), r.text()  # its message and hardware id
+        n = r.u32()
+        if n > len(data):
+            raise AdapterError(f'{n} values do not fit the payload')
+        values = [(r.text(), r.text()) for _ in range(n)]
+    except (struct.error, UnicodeError) as exc:
+        raise AdapterError(f'lockstep report of {len(data)} bytes is malformed: {exc}') from None
+    own: dict[str, int] = {}
+    rx: dict[str, int] = {}
+    tx: dict[str, int] = {}
+    for key, value in values:
+        try:
+            number = int(value)
+        except ValueError:
+            raise AdapterError(f'lockstep report of {node}: {key} = {value!r} is no integer') \
+                from None
+        if key.startswith(RX):
+            rx[key[len(RX):]] = number
+        elif key.startswith(TX):
+            tx[key[len(TX):]] = number
+        else:
+            own[key] = number
+    missing = [k for k in _REPORT_KEYS if k not in own]
+    if missing:
+        raise AdapterError(f'lockstep report of {node!r} lacks {", ".join(missing)}')
+    return Report(node, own['seq'], own['clock_ns'], own['next_timer_ns'], rx, tx)
+
+
+_CLOCK = struct.Struct('<4siI')
+
+
+def clock_cdr(t_ns: int) -> bytes:
+    """A rosgraph_msgs/Clock payload: simulated time ``t_ns`` [ns of the ROS clock]."""
+    return _CLOCK.pack(CDR_LE, *_stamp_args(t_ns))
+
+
+def clock_from_cdr(data: bytes) -> int:
+    """:func:`clock_cdr`'s inverse [ns]; AdapterError for a payload that is no Clock."""
+    from rosgraph_msgs.msg import Clock
+
+    def read(r: _Reader) -> int:
+        return r.stamp_ns()
+    return _decode(data, Clock, read, lambda msg: ros.time_to_ns(msg.clock))

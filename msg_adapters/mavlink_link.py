@@ -104,6 +104,12 @@ class MavlinkLink:
             (unsigned ones included) are still taken.
         source, url_key, key_file_key: how errors name the parameters (file or node, keys).
         name: the receive thread's name.
+        clock_ns: the clock its ``time_boot_ms`` counts on [ns] (default: the monotonic
+            clock; a node passes its own, which follows simulated time with ``use_sim_time``).
+
+    It counts the messages it has sent to a peer and the ones it has handed to
+    ``on_message`` (once that returned), per sender (:meth:`lockstep_counters`: the channels
+    of a lockstep report).
     """
 
     def __init__(self, url: str, *, system_id: int, component_id: int,
@@ -111,7 +117,8 @@ class MavlinkLink:
                  on_error: Callable[[Exception], None] | None = None, baud: int = 57600,
                  signing_key_file: str | Path | None = None, accept_unsigned: bool = True,
                  source: str = 'url', url_key: str = 'url',
-                 key_file_key: str = 'signing_key_file', name: str = 'mavlink-rx') -> None:
+                 key_file_key: str = 'signing_key_file', name: str = 'mavlink-rx',
+                 clock_ns: Callable[[], int] = time.monotonic_ns) -> None:
         self.url = check_url(url, source=source, key=url_key)
         self.system_id = system_id
         self.component_id = component_id
@@ -127,7 +134,11 @@ class MavlinkLink:
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
         self._lock = threading.Lock()
-        self._boot = time.monotonic()
+        self._clock_ns = clock_ns
+        self._boot_ns = clock_ns()
+        self._sent = 0  # messages written to a peer
+        self._received: dict[str, int] = {}  # per sender 'SYS/COMP': handed to on_message
+        self._count_lock = threading.Lock()
 
     @property
     def signing(self) -> bool:
@@ -162,7 +173,7 @@ class MavlinkLink:
             with self._lock:
                 return read(n)
         conn.recv = locked_read
-        self._boot = time.monotonic()
+        self._boot_ns = self._clock_ns()
         self._stop.clear()
         self._conn = conn
         self._thread = threading.Thread(target=self._receive, args=(conn,), name=self.name,
@@ -193,21 +204,36 @@ class MavlinkLink:
         """Call ``write(mav)`` on pymavlink's MAVLink object (``lambda m: m.ping_send(..)``).
 
         False when the connection refused it (an OSError, counted in ``send_errors``). A udpin
-        link that has heard nobody yet sends nothing and still returns True.
+        link that has heard nobody yet sends nothing and still returns True (the message is
+        not counted as sent).
         """
         with self._lock:
-            if self._conn is None:
+            conn = self._conn
+            if conn is None:
                 raise RuntimeError(f'MAVLink link {self.url!r} is not open')
             try:
-                write(self._conn.mav)
+                write(conn.mav)
             except OSError:
                 self.send_errors += 1
                 return False
+            if not (getattr(conn, 'udp_server', False) and not conn.clients):
+                with self._count_lock:
+                    self._sent += 1
         return True
 
     def time_boot_ms(self) -> int:
         """Milliseconds since :meth:`open`, as MAVLink's uint32 ``time_boot_ms`` (wraps)."""
-        return int((time.monotonic() - self._boot) * 1000.0) & 0xFFFFFFFF
+        return ((self._clock_ns() - self._boot_ns) // 1_000_000) & 0xFFFFFFFF
+
+    def lockstep_counters(self) -> tuple[dict[str, int], dict[str, int]]:
+        """(taken, sent) per channel ``mavlink:SYS/COMP`` (the sender's ids), as counted."""
+        with self._count_lock:
+            rx = {f'mavlink:{k}': n for k, n in self._received.items()}
+            tx = {f'mavlink:{self.system_id}/{self.component_id}': self._sent}
+        return rx, tx
+
+    #: called on the receive thread after each message is counted (a lockstep report)
+    on_received: Callable[[], None] | None = None
 
     def signing_counters(self) -> dict[str, int]:
         """Incoming messages pymavlink dropped: unsigned (refused) and with a bad signature."""
@@ -224,7 +250,14 @@ class MavlinkLink:
                 msg = conn.recv_match(blocking=True, timeout=RECEIVE_POLL_S)
                 if msg is None or msg.get_type() == 'BAD_DATA':
                     continue
-                self._on_message(msg)
+                try:
+                    self._on_message(msg)
+                finally:
+                    sender = f'{msg.get_srcSystem()}/{msg.get_srcComponent()}'
+                    with self._count_lock:
+                        self._received[sender] = self._received.get(sender, 0) + 1
+                    if self.on_received is not None:
+                        self.on_received()
             except Exception as exc:  # noqa: BLE001 -- a broken link or message must not end it
                 if self._stop.is_set():
                     return

@@ -20,11 +20,13 @@ import yaml
 
 from fts_aerial.core.params import ParamsError, deep_merge, Fields, load_ros_parameters
 
-__all__ = ['NodeParameters', 'SHARED_SECTIONS']
+__all__ = ['NodeParameters', 'SHARED_SECTIONS', 'ROS_KEYS']
 
 #: sections the shipped files give to several nodes (``/**``): a node that does not read one
 #: of them ignores it; any other key it does not read is refused
 SHARED_SECTIONS = frozenset({'vehicle', 'gains', 'estimator', 'scenario'})
+#: rclpy's own parameters, which every node takes (``use_sim_time``: follow /clock)
+ROS_KEYS = frozenset({'use_sim_time'})
 
 
 def _ros_args(argv: Sequence[str]) -> tuple[list[str], list[tuple[str, str]]]:
@@ -139,8 +141,21 @@ class NodeParameters:
         self._read.update(names)
         return Fields({k: v for k, v in self.values.items() if k in names}, self.source, '')
 
+    @property
+    def use_sim_time(self) -> bool:
+        """rclpy's ``use_sim_time`` as given (False when not): a bool, else a ParamsError."""
+        value = self.values.get('use_sim_time', False)
+        if not isinstance(value, bool):
+            raise ParamsError(self.source, 'use_sim_time', f'expected true or false, got '
+                              f'{value!r}')
+        return value
+
     def finish(self) -> None:
-        """Refuse any top-level key the node did not read (shared sections excepted)."""
-        unknown = sorted(set(self.values) - self._read - SHARED_SECTIONS)
+        """Refuse any top-level key the node did not read (shared sections excepted).
+
+        rclpy's own keys (:data:`ROS_KEYS`) are the node's; ``use_sim_time`` must be a bool.
+        """
+        self.use_sim_time  # noqa: B018 -- checked
+        unknown = sorted(set(self.values) - self._read - SHARED_SECTIONS - ROS_KEYS)
         if unknown:
             raise ParamsError(self.source, unknown[0], f'unknown key for {self.node}')

@@ -9,12 +9,18 @@ from rclpy.node import Node
 
 from fts_aerial.core.timing import NS
 
-__all__ = ['now_ns', 'poll_for', 'Deadline']
+__all__ = ['now_ns', 'clock_s', 'poll_for', 'Deadline']
 
 
 def now_ns(node: Node) -> int:
     """The node clock now [ns]."""
     return node.get_clock().now().nanoseconds
+
+
+def clock_s(node: Node) -> Callable[[], float]:
+    """The node clock as a function giving seconds (simulated time with ``use_sim_time``)."""
+    clock = node.get_clock()
+    return lambda: clock.now().nanoseconds * 1e-9
 
 
 def poll_for(wait_ns: int) -> None:

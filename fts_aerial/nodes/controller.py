@@ -45,7 +45,6 @@ parameter services (started only with the phases) before it calls the take-off.
 
 from __future__ import annotations
 
-import time
 from typing import Any, Sequence
 
 from geometry_msgs.msg import PointStamped, Vector3Stamped
@@ -61,17 +60,18 @@ from std_srvs.srv import Trigger
 from fts_aerial.core.controllers import CONTROLLERS, ControlStep, make_controller
 from fts_aerial.core.flight import (FlightCommand, FlightParams, FlightPhases, Phase,
                                     cut_thrust_step, flight_params_from_fields, supervise_phase)
-from fts_aerial.core.node_params import NodeParameters
+from fts_aerial.core.node_params import ROS_KEYS, NodeParameters
 from fts_aerial.core.params import (ControllerGains, Fields, VehicleParams, gains_from_mapping,
                                     vehicle_from_mapping)
 from fts_aerial.core.plant import StateFloats
 from fts_aerial.core.supervisor import (ControllerSettings, Mode, Supervisor,
                                         controller_settings_from_mapping)
 from fts_aerial.core.timing import NS, ReleaseClock
-from fts_aerial.nodes.clock import Deadline, now_ns, poll_for
+from fts_aerial.nodes.clock import Deadline, clock_s, now_ns, poll_for
 from fts_aerial.nodes.diagnostics import Diagnostics, RateMeter, WindowStats
 from fts_aerial.nodes.entry import run
 from fts_aerial.nodes.inputs import CdrInputs
+from fts_aerial.nodes.lockstep import sim_time
 from fts_aerial.nodes.params import declare, node_parameters
 from fts_aerial.nodes.qos import topic_qos
 from fts_aerial.nodes.trace import StageTrace
@@ -90,7 +90,8 @@ def controller_config(params: NodeParameters
     source = params.source
     vehicle = vehicle_from_mapping(params.section('vehicle'), source)
     gains = gains_from_mapping(params.section('gains'), source)
-    own = params.mapping(k for k in params.values if k not in ('vehicle', 'gains', 'flight'))
+    own = params.mapping(k for k in params.values
+                         if k not in ('vehicle', 'gains', 'flight', *ROS_KEYS))
     settings = controller_settings_from_mapping(own, source, controllers=tuple(CONTROLLERS))
     section = params.section('flight') if params.has('flight') else {}
     flight = flight_params_from_fields(Fields(section, source, 'flight.'),
@@ -101,6 +102,9 @@ def controller_config(params: NodeParameters
 
 class ControllerNode(Node):
     """FTDO + proposed / pd_ftdo / ec control."""
+
+    #: on simulated time it answers in lockstep (fts_aerial.nodes.lockstep)
+    LOCKSTEP = True
 
     def __init__(self, args: Sequence[str] = ()) -> None:
         # no parameter services: parameters come from the files at start, and six fewer
@@ -114,7 +118,11 @@ class ControllerNode(Node):
         self._cmd_matched = -1  # /fts/cmd subscriptions when the consumers were last counted
         self._cmd_consumers = 0
         self.offboard_active = False
-        self._release = ReleaseClock(settings.release_percentile, window=200,
+        # on simulated time a command leaves when it is ready: holding the wall clock would
+        # only slow the graph, and the release's phase is the wall clock's
+        self.sim = sim_time(self)
+        self._release = ReleaseClock(0.0 if self.sim else settings.release_percentile,
+                                     window=200,
                                      max_hold_ns=int(NS * settings.release_max_hold_s))
         self._offboard_sub = self.create_subscription(
             Bool, '/fts/vehicle/offboard_active', self._on_offboard,
@@ -130,7 +138,7 @@ class ControllerNode(Node):
         self._torque_pub = self.create_publisher(Vector3Stamped, '/fts/disturbance/torque',
                                                  topic_qos('/fts/disturbance/torque'))
         # the control path is taken and published as CDR (msg_adapters.cdr)
-        self._inputs = CdrInputs(self)
+        self._inputs = CdrInputs(self, buffered=self.sim)
         # swing before odom: when both of a frame are ready together, the executor takes them
         # in creation order, and the odometry that triggers the update must find its swing
         self.flight: FlightPhases | None = None
@@ -159,7 +167,7 @@ class ControllerNode(Node):
         sp = settings.supervisor
         self._watchdog = Deadline(self, sp.stale_timeout_s, self.period_ns * 1e-9 / 2.0,
                                   self._on_stale)
-        self._rate = RateMeter()
+        self._rate = RateMeter(clock_s(self))
         self._latency_ms = WindowStats()
         self._compute_ms = WindowStats()
         self._period_error_ms = WindowStats()
@@ -218,16 +226,23 @@ class ControllerNode(Node):
     def _on_takeoff(self, request: Any, response: Any) -> Any:
         assert self.flight is not None
         height = self._takeoff_height_m()
-        return self._answer(response, self.flight.takeoff(time.monotonic(), height),
+        return self._answer(response, self.flight.takeoff(self._now_s(), height),
                             f'takeoff to {height:g} m above the floor')
 
     def _on_land(self, request: Any, response: Any) -> Any:
         assert self.flight is not None
-        return self._answer(response, self.flight.land(time.monotonic()), 'landing')
+        return self._answer(response, self.flight.land(self._now_s()), 'landing')
 
     def _on_abort(self, request: Any, response: Any) -> Any:
         assert self.flight is not None
-        return self._answer(response, self.flight.abort(time.monotonic()), 'aborting')
+        return self._answer(response, self.flight.abort(self._now_s()), 'aborting')
+
+    def _now_s(self) -> float:
+        """The node clock [s]: the supervisor's and the phases' time.
+
+        Simulated with ``use_sim_time``.
+        """
+        return now_ns(self) * 1e-9
 
     def _publish_phase(self) -> None:
         assert self.flight is not None
@@ -300,14 +315,17 @@ class ControllerNode(Node):
         return cmd, armed and not cmd.cut_thrust
 
     def _read_imu(self) -> None:
-        """Hand the IMU samples that came to the supervisor (their age from their stamps)."""
+        """Hand the IMU samples that came to the supervisor, each at its stamp.
+
+        Not later than now, on the node clock.
+        """
+        now = now_ns(self)
         for stamp, omega, quat in self._imu_sub.take_all():
-            age_s = max(0.0, (now_ns(self) - stamp) * 1e-9)
-            self.supervisor.on_imu(time.monotonic() - age_s, omega, quat)
+            self.supervisor.on_imu(min(stamp, now) * 1e-9, omega, quat)
 
     def _on_odom(self, odom: tuple[int, StateFloats]) -> None:
-        t_rx = time.monotonic()
         t_rx_ns = now_ns(self)
+        t_rx = t_rx_ns * 1e-9
         stamp, state = odom
         self.trace.mark('odom_rx', stamp)
         sup = self.supervisor
@@ -367,7 +385,7 @@ class ControllerNode(Node):
                 self.flight.last.cut_thrust:
             return  # on the ground with the thrust cut: no failsafe thrust
         self._read_imu()
-        out = self.supervisor.on_tick(time.monotonic())
+        out = self.supervisor.on_tick(self._now_s())
         if out is not None:
             self._publish(now_ns(self), out)
 

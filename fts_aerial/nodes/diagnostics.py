@@ -17,12 +17,17 @@ __all__ = ['RateMeter', 'WindowStats', 'Diagnostics']
 
 
 class RateMeter:
-    """Counts events and reports the rate over the last report period."""
+    """Counts events and reports the rate over the last report period.
 
-    def __init__(self) -> None:
+    ``clock_s``: the clock the rate counts on [s] (a node's: simulated time with
+    ``use_sim_time``, so that 100 Hz of simulated time reads 100 Hz however fast it runs).
+    """
+
+    def __init__(self, clock_s: Callable[[], float] = time.monotonic) -> None:
         self.total = 0
         self._since = 0
-        self._t0 = time.monotonic()
+        self._clock_s = clock_s
+        self._t0 = clock_s()
 
     def tick(self, n: int = 1) -> None:
         """Count ``n`` events."""
@@ -31,7 +36,7 @@ class RateMeter:
 
     def rate_hz(self) -> float:
         """Events per second since the last call."""
-        t = time.monotonic()
+        t = self._clock_s()
         rate = self._since / max(t - self._t0, 1e-9)
         self._since = 0
         self._t0 = t

@@ -66,6 +66,7 @@ def run(node_factory: Callable[[Sequence[str]], Node], argv: Sequence[str] | Non
         executor = MultiThreadedExecutor(num_threads=3) if multithreaded else \
             make_executor(logger=node.get_logger())
         executor.add_node(node)
+        _lockstep(node, executor)
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
@@ -83,6 +84,29 @@ def run(node_factory: Callable[[Sequence[str]], Node], argv: Sequence[str] | Non
             trace = getattr(node, 'trace', None)
             if trace is not None:
                 trace.close()
+            code = code or int(getattr(node, 'exit_code', 0))
             node.destroy_node()
         rclpy.try_shutdown()
     return code
+
+
+def _lockstep(node: Node, executor: Any) -> None:
+    """A node of the control path on simulated time answers in lockstep (its reports).
+
+    The node's class says it is one (``LOCKSTEP = True``); its executor must be the lean one,
+    which reports the node idle (:mod:`fts_aerial.nodes.lockstep`). ``on_lockstep(reporter)``
+    lets the node count channels of its own (a MAVLink link).
+    """
+    from fts_aerial.nodes.executor import LeanExecutor
+    from fts_aerial.nodes.lockstep import LockstepReporter, sim_time
+    if not getattr(node, 'LOCKSTEP', False) or not sim_time(node):
+        return
+    if not isinstance(executor, LeanExecutor):
+        raise ParamsError(f'node {node.get_fully_qualified_name()}', 'use_sim_time',
+                          'lockstep needs the lean executor (FTS_EXECUTOR=lean), which '
+                          'reports the node idle; this rclpy fell back to another')
+    reporter = LockstepReporter(node)
+    executor.lockstep = reporter
+    hook = getattr(node, 'on_lockstep', None)
+    if hook is not None:
+        hook(reporter)

@@ -32,10 +32,11 @@ from fts_aerial.core.estimator import (Estimator, EstimatorOutput, EstimatorPara
 from fts_aerial.core.fusion import FusingEstimator
 from fts_aerial.core.node_params import NodeParameters
 from fts_aerial.core.params import vehicle_from_mapping
-from fts_aerial.nodes.clock import now_ns
+from fts_aerial.nodes.clock import clock_s, now_ns
 from fts_aerial.nodes.diagnostics import Diagnostics, RateMeter, WindowStats
 from fts_aerial.nodes.entry import run
 from fts_aerial.nodes.inputs import CdrInputs
+from fts_aerial.nodes.lockstep import sim_time
 from fts_aerial.nodes.params import node_parameters
 from fts_aerial.nodes.qos import topic_qos
 from fts_aerial.nodes.trace import StageTrace
@@ -62,6 +63,9 @@ def estimator_config(params: NodeParameters) -> EstimatorParams:
 class EstimatorNode(Node):
     """Mocap-to-state estimator."""
 
+    #: on simulated time it answers in lockstep (fts_aerial.nodes.lockstep)
+    LOCKSTEP = True
+
     def __init__(self, args: Sequence[str] = ()) -> None:
         # no parameter services: parameters come from the files at start, and six fewer
         # entities in the wait set take a millisecond off the p99 latency of this hop
@@ -78,8 +82,8 @@ class EstimatorNode(Node):
         # the node; created in this order so that, when a frame's payload and quad pose are
         # ready together, the executor takes the payload before the quad pose that triggers
         # the output
-        self._inputs = CdrInputs(self)
-        self._imu_in = RateMeter()
+        self._inputs = CdrInputs(self, buffered=sim_time(self))
+        self._imu_in = RateMeter(clock_s(self))
         # fusing: the payload sample waiting for the quad pose of its frame (stamp, position)
         self._payload_wait: tuple[int, Any] | None = None
         self._unpaired_payload = 0
@@ -94,8 +98,8 @@ class EstimatorNode(Node):
                                self._on_payload, topic_qos('/mocap/payload/pose'))
         self._inputs.subscribe(PoseStamped, '/mocap/quad/pose', cdr.pose_from_cdr,
                                self._on_quad, topic_qos('/mocap/quad/pose'))
-        self._in = RateMeter()
-        self._out = RateMeter()
+        self._in = RateMeter(clock_s(self))
+        self._out = RateMeter(clock_s(self))
         self._status = SwingStatus.LOST
         self._slack = False
         self._slack_reported = False

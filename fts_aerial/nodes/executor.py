@@ -137,8 +137,43 @@ class LeanExecutor(Executor):
             self._plan = (subs, timers, clients, services, guards, waitables)
         return self._plan
 
+    #: the node's lockstep reports (:class:`~fts_aerial.nodes.lockstep.LockstepReporter`),
+    #: when it runs on simulated time: after a round that ran anything, one that finds nothing
+    #: ready reports the node idle
+    lockstep: Any = None
+
     def spin_once(self, timeout_sec: Optional[float] = None) -> None:
-        """Wait for work (at most ``timeout_sec``; None: forever) and execute what is ready."""
+        """Wait for work (at most ``timeout_sec``; None: forever) and execute what is ready.
+
+        In lockstep, once something ran, the next call looks without waiting and, finding
+        nothing, reports the node idle (then waits as asked the time after).
+        """
+        if self.lockstep is not None and self._worked:
+            if not self._round(0.0):
+                self._worked = False
+                self.lockstep.report(self._next_timer_ns())
+            return
+        if self._round(timeout_sec) and self.lockstep is not None:
+            self._worked = True
+
+    _worked = True  # lockstep: report once at the start too
+
+    def _next_timer_ns(self) -> int:
+        """When the next of the nodes' timers is due [ns of their clock], -1 for none."""
+        soonest = None
+        for tmr in self._entities()[1]:
+            try:
+                left = tmr.time_until_next_call()
+            except InvalidHandle:
+                continue
+            if left is not None and (soonest is None or left < soonest[0]):
+                soonest = (left, tmr)
+        if soonest is None:
+            return -1
+        return soonest[1].clock.now().nanoseconds + max(0, soonest[0])
+
+    def _round(self, timeout_sec: Optional[float]) -> bool:
+        """One wait (at most ``timeout_sec``) and everything it found ready; whether any ran."""
         self._run_tasks()
         if self._is_shutdown:
             raise ShutdownException()
@@ -210,11 +245,13 @@ class LeanExecutor(Executor):
             ready_waitables = [w for w in waitables if w.is_ready(wait_set)]
             del wait_set
 
+            ran = False
             for tmr in ready_timers:
                 # is_timer_ready: rclpy's workaround for a cancelled timer reported ready
                 if tmr.handle.is_timer_ready():
                     tmr.handle.call_timer()
                     self._call(tmr.callback)
+                    ran = True
             for sub in ready_subs:
                 taken = sub.handle.take_message(sub.msg_type, sub.raw)
                 if taken is None:
@@ -223,10 +260,14 @@ class LeanExecutor(Executor):
                     self._call(sub.callback, taken[0])
                 else:
                     self._call(sub.callback, *taken)
+                ran = True
+                if self.lockstep is not None:  # taken once its callback has returned
+                    self.lockstep.received(sub.topic_name)
             for gc in ready_guards:
                 if gc is not self._guard and gc is not self._sigint_gc and \
                         gc.callback is not None:
                     self._call(gc.callback)
+                    ran = True
             for client in ready_clients:
                 header, response = client.handle.take_response(client.srv_type.Response)
                 if header is None:
@@ -237,6 +278,7 @@ class LeanExecutor(Executor):
                     continue  # the request was cancelled
                 future._set_executor(self)
                 future.set_result(response)
+                ran = True
             for srv in ready_services:
                 request, header = srv.handle.service_take_request(srv.srv_type.Request)
                 if header is None:
@@ -245,6 +287,7 @@ class LeanExecutor(Executor):
                     self.create_task(self._serve_async, srv, request, header)
                 else:
                     srv.send_response(srv.callback(request, srv.srv_type.Response()), header)
+                ran = True
             for w in ready_waitables:
                 data = w.take_data()
                 self.create_task(w.execute, data)
@@ -252,6 +295,7 @@ class LeanExecutor(Executor):
             for h in reversed(entered):
                 h.__exit__(None, None, None)
         self._run_tasks()
+        return ran
 
     def spin_once_until_future_complete(self, future: Any, timeout_sec: Any = None) -> None:
         """As :meth:`spin_once` (the future's done-callback wakes the wait)."""

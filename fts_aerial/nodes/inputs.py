@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections import deque
 from typing import Any, Callable
 
 from rclpy.node import Node
@@ -10,7 +11,7 @@ from rclpy.qos import QoSProfile
 from fts_aerial.nodes.executor import NeverExecutes
 from msg_adapters.ros import AdapterError
 
-__all__ = ['CdrInputs', 'PolledSubscription']
+__all__ = ['CdrInputs', 'PolledSubscription', 'BufferedSubscription']
 
 
 class CdrInputs:
@@ -22,9 +23,12 @@ class CdrInputs:
     :attr:`rejected`, for the node's diagnostics.
     """
 
-    def __init__(self, node: Node) -> None:
+    def __init__(self, node: Node, *, buffered: bool = False) -> None:
         self.node = node
         self.rejected: dict[str, int] = {}
+        #: polled subscriptions taken at once into a buffer instead (lockstep: every message
+        #: a node takes is counted once its callback returns, and the wake-up costs nothing)
+        self.buffered = buffered
 
     def subscribe(self, msg_type: Any, topic: str, decode: Callable[[bytes], Any],
                   callback: Callable[[Any], None], qos: QoSProfile) -> Any:
@@ -37,7 +41,12 @@ class CdrInputs:
 
     def polled(self, msg_type: Any, topic: str, decode: Callable[[bytes], Any],
                qos: QoSProfile) -> 'PolledSubscription':
-        """A :class:`PolledSubscription` whose :meth:`~PolledSubscription.take_all` decodes."""
+        """A :class:`PolledSubscription` whose :meth:`~PolledSubscription.take_all` decodes.
+
+        With ``buffered``: one that takes each message as it comes (same :meth:`take_all`).
+        """
+        if self.buffered:
+            return BufferedSubscription(self, msg_type, topic, decode, qos)
         return PolledSubscription(self.node, msg_type, topic, qos,
                                   lambda data: self.decode(topic, decode, data))
 
@@ -88,3 +97,23 @@ class PolledSubscription:
                 value = self._decode(taken[0])
                 if value is not None:
                     out.append(value)
+
+
+class BufferedSubscription:
+    """A :class:`PolledSubscription`'s interface on a subscription taken as messages come.
+
+    For lockstep, where every message a node is sent must be taken before simulated time moves
+    on: the decoded messages wait in a buffer until :meth:`take_all`, the last ``depth`` of
+    them as the middleware would keep them.
+    """
+
+    def __init__(self, inputs: CdrInputs, msg_type: Any, topic: str,
+                 decode: Callable[[bytes], Any], qos: QoSProfile) -> None:
+        self._buffer: deque[Any] = deque(maxlen=max(1, int(qos.depth)))
+        inputs.subscribe(msg_type, topic, decode, self._buffer.append, qos)
+
+    def take_all(self) -> list[Any]:
+        """The decoded messages that came since the last call, oldest first."""
+        out = list(self._buffer)
+        self._buffer.clear()
+        return out

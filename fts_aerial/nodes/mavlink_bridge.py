@@ -64,7 +64,6 @@ from __future__ import annotations
 
 import math
 import threading
-import time
 from collections import deque
 from dataclasses import dataclass
 from enum import Enum
@@ -80,7 +79,7 @@ from fts_aerial.core.clock_sync import TIMESYNC, ClockOffset
 from fts_aerial.core.node_params import NodeParameters
 from fts_aerial.core.params import ParamsError, VehicleParams, vehicle_from_mapping
 from fts_aerial.core.so3 import rot_to_quat, yaw_of
-from fts_aerial.nodes.clock import Deadline, now_ns
+from fts_aerial.nodes.clock import Deadline, clock_s, now_ns
 from fts_aerial.nodes.diagnostics import Diagnostics, RateMeter, WindowStats
 from fts_aerial.nodes.entry import opened, run
 from fts_aerial.nodes.params import node_parameters
@@ -266,6 +265,10 @@ class _NextWakeUp:
 class MavlinkBridgeNode(Node):
     """ROS 2 <-> PX4 over MAVLink."""
 
+    #: on simulated time it answers in lockstep (fts_aerial.nodes.lockstep), its link's
+    #: messages counted as channels of its own
+    LOCKSTEP = True
+
     def __init__(self, args: Sequence[str] = ()) -> None:
         # no parameter services: the parameters come from the files at start
         super().__init__('mavlink_bridge', namespace='/fts', start_parameter_services=False)
@@ -286,14 +289,15 @@ class MavlinkBridgeNode(Node):
         self.link = MavlinkLink(cfg.url, system_id=self.sysid, component_id=self.compid,
                                 on_message=self._on_message, on_error=self._on_link_error,
                                 baud=cfg.baud, signing_key_file=cfg.signing_key_file or None,
-                                accept_unsigned=cfg.accept_unsigned, source=cfg.source)
+                                accept_unsigned=cfg.accept_unsigned, source=cfg.source,
+                                clock_ns=lambda: now_ns(self))
         self.signing = self.link.signing
         self._stream_start: float | None = None
         self._last_cmd_rx: float | None = None
         self._stale_since: float | None = None
-        self.sent = RateMeter()
+        self.sent = RateMeter(clock_s(self))
         self.dropped = 0
-        self.heard = RateMeter()
+        self.heard = RateMeter(clock_s(self))
         self._last_heard: float | None = None
         self.armed = False
         self.custom_mode = 0
@@ -311,10 +315,10 @@ class MavlinkBridgeNode(Node):
         # /fts/imu and /fts/vehicle/attitude at their capture time
         self.clock = ClockOffset()
         self._timesync_sent: deque[int] = deque(maxlen=16)  # our ts1 [ns] awaiting answers
-        self._last_timesync = 0.0  # monotonic [s]
+        self._last_timesync = -math.inf  # node clock [s]
         self._last_att: tuple[int, Any, Any] | None = None  # (time_boot_ms, R, Omega)
         self._highres = 0  # HIGHRES_IMU reports taken: /fts/imu follows them then
-        self.imu_out = RateMeter()
+        self.imu_out = RateMeter(clock_s(self))
         self._imu_pub = self.create_publisher(Imu, '/fts/imu', topic_qos('/fts/imu'))
         self._att_pub = self.create_publisher(QuaternionStamped, '/fts/vehicle/attitude',
                                               topic_qos('/fts/vehicle/attitude'))
@@ -344,6 +348,18 @@ class MavlinkBridgeNode(Node):
         """Stop the receive thread and close the link."""
         self.link.close()
 
+    def on_lockstep(self, reporter: Any) -> None:
+        """Lockstep: the link's messages are channels of the reports.
+
+        The receive thread reports each message it has finished.
+        """
+        reporter.add_counters(self.link.lockstep_counters)
+        self.link.on_received = reporter.report_from_thread
+
+    def _now_s(self) -> float:
+        """The node clock [s] (simulated time with ``use_sim_time``)."""
+        return now_ns(self) * 1e-9
+
     # out ------------------------------------------------------------------------------------
     def _send_target(self, target: mav_adapter.AttitudeTarget, stamp_ns: int) -> None:
         self.link.send(lambda m: m.set_attitude_target_send(
@@ -366,7 +382,7 @@ class MavlinkBridgeNode(Node):
         if target is None:
             self.dropped += 1
             return
-        now = time.monotonic()
+        now = self._now_s()
         if self._last_cmd_rx is None or now - self._last_cmd_rx > self.stale_timeout_s:
             self._stream_start = now
         self._last_cmd_rx = now
@@ -376,7 +392,7 @@ class MavlinkBridgeNode(Node):
         self._latency_ms.add((now_ns(self) - cmd.stamp_ns) * 1e-6)
 
     def _on_stale(self) -> None:
-        now = time.monotonic()
+        now = self._now_s()
         if self._last_cmd_rx is None or now - self._last_cmd_rx <= self.stale_timeout_s:
             return
         if self._stale_since is None:
@@ -415,7 +431,7 @@ class MavlinkBridgeNode(Node):
 
     def _on_message(self, msg: Any) -> None:
         kind = msg.get_type()
-        now = time.monotonic()
+        now = self._now_s()
         if kind == 'HEARTBEAT':
             self._heard[(msg.get_srcSystem(), msg.get_srcComponent())] = now
         if msg.get_srcSystem() != self.target_sys:
@@ -461,7 +477,7 @@ class MavlinkBridgeNode(Node):
                 self._publish_imu(min(self.clock.local_ns(remote, arrival), arrival), w, r,
                                   force)
         elif kind == 'TIMESYNC' and msg.tc1 != 0 and msg.ts1 in self._timesync_sent:
-            self.clock.timesync(int(msg.ts1), int(msg.tc1), time.time_ns())
+            self.clock.timesync(int(msg.ts1), int(msg.tc1), now_ns(self))
         elif kind == 'COMMAND_ACK':
             entry = self._acks.get(int(msg.command))
             if entry is not None:
@@ -485,18 +501,18 @@ class MavlinkBridgeNode(Node):
 
     def _timesync(self) -> None:
         """A TIMESYNC request: often until one is answered, then every TIMESYNC_SLOW_S."""
-        now = time.monotonic()
+        now = self._now_s()
         every = TIMESYNC_SLOW_S if self.clock.source == TIMESYNC else TIMESYNC_FAST_S
         if now - self._last_timesync < every - 1e-3:
             return
         self._last_timesync = now
-        ts1 = time.time_ns()
+        ts1 = now_ns(self)
         self._timesync_sent.append(ts1)
         self.link.send(lambda m: m.timesync_send(0, ts1))
 
     async def _command(self, command: int, params: Sequence[float], what: str
                        ) -> tuple[bool, str]:
-        streamed = 0.0 if self._stream_start is None else time.monotonic() - self._stream_start
+        streamed = 0.0 if self._stream_start is None else self._now_s() - self._stream_start
         if streamed < self.stream_before_mode_s:
             return False, (f'refused: the setpoint stream has run {streamed:.2f} s, '
                            f'{self.stream_before_mode_s:.1f} s needed first')
@@ -505,9 +521,9 @@ class MavlinkBridgeNode(Node):
         p = list(params) + [0.0] * (7 - len(params))
         self.link.send(lambda m: m.command_long_send(self.target_sys, self.target_comp, command,
                                                      0, *p))
-        deadline = time.monotonic() + self.ack_timeout_s
+        deadline = self._now_s() + self.ack_timeout_s
         while not event.is_set():
-            if time.monotonic() > deadline:
+            if self._now_s() > deadline:
                 return False, (f'{what}: no COMMAND_ACK from the vehicle within '
                                f'{self.ack_timeout_s:.1f} s')
             await _NextWakeUp()  # the executor serves /fts/cmd meanwhile
@@ -530,7 +546,7 @@ class MavlinkBridgeNode(Node):
         return response
 
     def _diagnostics(self) -> tuple[int, str, dict[str, Any]]:
-        now = time.monotonic()
+        now = self._now_s()
         up = self._last_heard is not None and now - self._last_heard < 2.0
         streaming = self._last_cmd_rx is not None and now - self._last_cmd_rx <= \
             self.stale_timeout_s

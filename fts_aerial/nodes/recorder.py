@@ -1,8 +1,14 @@
 """``recorder`` node: every named topic (or every topic it discovers) into one MCAP bag.
 
 Messages are taken raw (CDR bytes, never deserialised) with log_time = receive time and
-publish_time = the DDS source timestamp. The contract topics (docs/design.md section 4) are
-subscribed at start with their contract QoS, so the first messages of a node are not missed; any
+publish_time = the DDS source timestamp. On simulated time (``use_sim_time``) the receive time
+is simulated too: a message's log_time is the ``/clock`` that had arrived when it arrived (the
+receive timestamps of both are the machine's), so a lockstep flight's bag plays back in its own
+time; the recorder then answers in lockstep as the control path does (``/fts/lockstep``: the
+simulated plant moves on once the bag has every message of the contract's topics sent so far,
+so a lockstep flight's bag is complete whatever the machine does). The contract topics
+(docs/design.md section 4) are subscribed at start with their contract QoS, so the first
+messages of a node are not missed; any
 other topic is picked up by discovery, with a QoS that follows what its publishers offer (best
 effort if any publisher is, transient local if all are). The bag is written in rosbag2's
 layout by :class:`fts_aerial.bag.writer.BagWriter`, chunked and compressed, flushed to disk at
@@ -16,9 +22,11 @@ wake and rebuild its wait set for every message, which at ~1600 messages/s cost 
 
 from __future__ import annotations
 
+import bisect
 import json
 import threading
 import time
+from collections import deque
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -30,13 +38,19 @@ from fts_aerial.bag.writer import BagWriter
 from fts_aerial.nodes.clock import now_ns
 from fts_aerial.nodes.diagnostics import Diagnostics
 from fts_aerial.nodes.entry import opened, run
+from fts_aerial.nodes.lockstep import LockstepReporter, sim_time
 from fts_aerial.nodes.params import declare, refuse_unknown_parameters
 from fts_aerial.nodes.qos import message_type, qos_profile
 from fts_aerial.topics import TOPICS, QosSpec
+from msg_adapters import cdr
+from msg_adapters.ros import AdapterError
 
 __all__ = ['RecorderNode', 'main']
 
-_IGNORED = {'/rosout', '/parameter_events'}
+_IGNORED = {'/rosout', '/parameter_events', '/fts/lockstep'}
+CLOCK = '/clock'
+#: the /clock samples kept to give the messages their simulated receive time
+_CLOCK_KEPT = 4096
 
 
 class RecorderNode(Node):
@@ -78,6 +92,9 @@ class RecorderNode(Node):
                           start_parameter_services=False)
         self._lock = threading.Lock()
         self._stop = threading.Event()
+        self.sim = sim_time(self)
+        self._clock_map: deque[tuple[int, int]] = deque(maxlen=_CLOCK_KEPT)  # (rx wall, sim)
+        self._reporter: LockstepReporter | None = None
         self._thread = threading.Thread(target=self._poll, name='recorder-poll', daemon=True)
 
     def open(self) -> 'RecorderNode':
@@ -90,6 +107,8 @@ class RecorderNode(Node):
                                f'to {self.output}')
         self._subscribe_contract()
         self._discover()
+        if self.sim:
+            self._reporter = LockstepReporter(self)
         self._thread.start()
         return self
 
@@ -154,7 +173,12 @@ class RecorderNode(Node):
         """
         while not self._stop.is_set():
             got = 0
+            if self.sim:
+                while self._take_clock():
+                    got += 1
             for topic, sub in list(self._subs.items()):
+                if self.sim and topic == CLOCK:
+                    continue
                 while True:
                     with sub.handle:
                         taken = sub.handle.take_message(sub.msg_type, True)
@@ -162,16 +186,54 @@ class RecorderNode(Node):
                         break
                     self._on_message(topic, taken[0], taken[1])
                     got += 1
+            if self._reporter is not None and self._clock_map:
+                self._reporter.report(clock_ns=self._clock_map[-1][1])
             if not got:
                 time.sleep(0.001)
 
+    def _take_clock(self) -> bool:
+        """Take one /clock sample (recorded at its own time); whether there was one."""
+        sub = self._subs.get(CLOCK)
+        if sub is None:
+            return False
+        with sub.handle:
+            taken = sub.handle.take_message(sub.msg_type, True)
+        if taken is None:
+            return False
+        data, info = taken
+        try:
+            t = cdr.clock_from_cdr(data)
+        except AdapterError:
+            t = self._clock_map[-1][1] if self._clock_map else 0
+        rx = info.get('received_timestamp') if isinstance(info, dict) else None
+        self._clock_map.append((int(rx or time.time_ns()), t))
+        self._write(CLOCK, data, t, info)
+        return True
+
+    def _sim_log_time(self, received_ns: int) -> int:
+        """The simulated time when a message arrived at ``received_ns`` (machine clock).
+
+        The last /clock that had arrived by then; the samples not taken yet are taken until
+        one arrived after it.
+        """
+        while (not self._clock_map or self._clock_map[-1][0] <= received_ns) and \
+                self._take_clock():
+            pass
+        i = bisect.bisect_right(self._clock_map, (received_ns, 2 ** 63)) - 1
+        return self._clock_map[max(i, 0)][1] if self._clock_map else 0
+
     def _on_message(self, topic: str, data: bytes, info: Any) -> None:
-        log_time = publish_time = None
+        log_time = None
         if isinstance(info, dict):
             log_time = info.get('received_timestamp') or None
-            publish_time = info.get('source_timestamp') or None
         if log_time is None:
             log_time = time.time_ns()
+        if self.sim:
+            log_time = self._sim_log_time(log_time)
+        self._write(topic, data, log_time, info)
+
+    def _write(self, topic: str, data: bytes, log_time: int, info: Any) -> None:
+        publish_time = info.get('source_timestamp') or None if isinstance(info, dict) else None
         self.received[topic] += 1
         with self._lock:
             try:
@@ -180,6 +242,10 @@ class RecorderNode(Node):
                 self.write_errors += 1
                 if self.write_errors == 1:
                     self.get_logger().error(f'write failed: {exc}')
+        if self._reporter is not None and topic in TOPICS:
+            # the contract's topics, subscribed before the flight, are the ones the plant
+            # counts it in on (a topic found later may have sent before it was found)
+            self._reporter.received(topic)
 
     def _flush(self) -> None:
         with self._lock:

@@ -31,6 +31,7 @@ from fts_aerial.core.node_params import NodeParameters
 from fts_aerial.core.params import ParamsError, vehicle_from_mapping
 from fts_aerial.core.vec3 import rot_to_quat
 from fts_aerial.core.viz import VizParams, VizScene
+from fts_aerial.nodes.clock import clock_s
 from fts_aerial.nodes.diagnostics import Diagnostics, RateMeter
 from fts_aerial.nodes.entry import run
 from fts_aerial.nodes.inputs import CdrInputs
@@ -76,7 +77,7 @@ class VizNode(Node):
         params, rate, path_rate = viz_config(node_parameters(self, args))
         self.scene = VizScene(params)
         self.rate_hz, self.path_rate_hz = rate, path_rate
-        self.frames = RateMeter()
+        self.frames = RateMeter(clock_s(self))
         self._pubs = {t: self.create_publisher(_type(t), t, topic_qos(t)) for t in VIZ_TOPICS}
         # polled, never waking the node: each topic is read when a frame is drawn, its newest
         # message used (a 100 Hz stream costs a decode, not a wake-up)

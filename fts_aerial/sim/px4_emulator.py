@@ -17,10 +17,13 @@ With a signing key every outgoing message is signed and unsigned, wrongly signed
 incoming messages are rejected (pymavlink's MAVLink 2 signing: signature and per-stream
 timestamp checks), and counted.
 
-No ROS here: the plant node drives it (heartbeat timer, attitude and telemetry at its mocap
-rate, the autopilot reading :meth:`Px4Emulator.setpoint`), and a test can drive it directly. The
-constructor opens nothing; :meth:`Px4Emulator.open` opens the link and starts its receive
-thread, which only records what arrives.
+No ROS here: the plant node drives it (the heartbeat, attitude and telemetry at its instants,
+the autopilot reading :meth:`Px4Emulator.setpoint`), and a test can drive it directly. Its time
+is its owner's clock (``clock_ns``: the plant node's, simulated time in lockstep, as PX4 SITL's
+lockstep gives PX4 the simulator's time): the autopilot's boot clock, the setpoints' receive
+times, the offboard-loss timeout and the telemetry's rates all count on it. The constructor
+opens nothing; :meth:`Px4Emulator.open` opens the link and starts its receive thread, which only
+records what arrives.
 """
 
 from __future__ import annotations
@@ -28,7 +31,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, NamedTuple, Protocol
+from typing import Any, Callable, NamedTuple, Protocol
 
 import numpy as np
 
@@ -116,20 +119,23 @@ class Px4Emulator:
         signing_key_file: the 32-byte key; with it unsigned messages are refused.
         logger: where arming, mode changes and the failsafe are told.
         source, url_key, key_file_key: how a bad URL or key file is named in the error.
+        clock_ns: its time [ns] (default: the system clock).
     """
 
     def __init__(self, url: str, model: mav_adapter.ThrustModel, *, system_id: int,
                  loss_timeout_s: float, signing_key_file: str | Path | None, logger: Logger,
                  battery_voltage_v: float = 16.0, battery_remaining_pct: float = 85.0,
                  source: str = 'url', url_key: str = 'url',
-                 key_file_key: str = 'signing_key_file') -> None:
+                 key_file_key: str = 'signing_key_file',
+                 clock_ns: Callable[[], int] = time.time_ns) -> None:
         self.model = model
+        self._clock_ns = clock_ns
         self.loss_timeout_s = loss_timeout_s
         self.log = logger
         self.link = MavlinkLink(url, system_id=system_id, component_id=1,
                                 on_message=self._on_message, signing_key_file=signing_key_file,
                                 accept_unsigned=False, source=source, url_key=url_key,
-                                key_file_key=key_file_key, name='px4-rx')
+                                key_file_key=key_file_key, name='px4-rx', clock_ns=clock_ns)
         self.signing = self.link.signing
         self.armed = False
         self.offboard = False
@@ -139,21 +145,25 @@ class Px4Emulator:
         self.invalid = 0
         self.battery_voltage_v = battery_voltage_v
         self.battery_remaining_pct = battery_remaining_pct
-        self._due: dict[str, float] = {}  # stream -> when it is next due [monotonic s]
+        self._due: dict[str, float] = {}  # stream -> when it is next due [s of its clock]
 
     def open(self) -> Px4Emulator:
         """Open the link and start listening; returns the emulator."""
         self.link.open()
-        # its clock: since boot, as the wall clock minus this (what TIMESYNC answers with,
-        # and what its messages' time_boot_ms and time_usec count)
-        self._boot_wall_ns = time.time_ns() - self.link.time_boot_ms() * 1_000_000
+        # its clock since boot: its owner's clock minus this (what TIMESYNC answers with, and
+        # what its messages' time_boot_ms and time_usec count)
+        self._boot_at_ns = self._clock_ns() - self.link.time_boot_ms() * 1_000_000
         return self
 
-    _boot_wall_ns = 0
+    _boot_at_ns = 0
 
-    def boot_ns(self, wall_ns: int | None = None) -> int:
-        """The autopilot's clock [ns since boot] at the wall-clock instant ``wall_ns`` (now)."""
-        return (time.time_ns() if wall_ns is None else wall_ns) - self._boot_wall_ns
+    def now_s(self) -> float:
+        """Its clock now [s]."""
+        return self._clock_ns() * 1e-9
+
+    def boot_ns(self, at_ns: int | None = None) -> int:
+        """The autopilot's clock [ns since boot] at the instant ``at_ns`` of its clock (now)."""
+        return (self._clock_ns() if at_ns is None else at_ns) - self._boot_at_ns
 
     def close(self) -> None:
         """Stop listening and close the link."""
@@ -173,13 +183,16 @@ class Px4Emulator:
     def streaming(self, now: float | None = None, window_s: float = 0.5) -> bool:
         """Whether setpoints arrived within ``window_s``."""
         sp = self._setpoint
-        now = time.monotonic() if now is None else now
+        now = self.now_s() if now is None else now
         return sp is not None and now - sp.rx_time <= window_s
 
-    def check_loss(self) -> bool:
-        """Enter the failsafe when OFFBOARD has had no setpoint for the loss timeout."""
+    def check_loss(self, now_s: float | None = None) -> bool:
+        """Enter the failsafe when OFFBOARD has had no setpoint for the loss timeout.
+
+        ``now_s``: the instant [s of its clock] (None: now).
+        """
         if self.armed and self.offboard and not self.failsafe and \
-                not self.streaming(window_s=self.loss_timeout_s):
+                not self.streaming(now_s, window_s=self.loss_timeout_s):
             self.failsafe = True
             self.log.warning(f'no setpoint for {self.loss_timeout_s:.1f} s in OFFBOARD: '
                              'failsafe, holding level and descending')
@@ -211,8 +224,8 @@ class Px4Emulator:
         """ATTITUDE_QUATERNION and ATTITUDE (NED/FRD) of one instant, and HIGHRES_IMU.
 
         HIGHRES_IMU carries the accelerometer's specific force when given (PX4 streams it on
-        request). ``stamp_ns``: the instant on the wall clock (None: now), sent on the
-        autopilot's clock.
+        request). ``stamp_ns``: the instant on its clock (None: now), sent on the
+        autopilot's boot clock.
         """
         q, w = mav_adapter.attitude_quaternion_fields(rotation_enu, omega_flu)
         euler = mav_adapter.attitude_euler_fields(rotation_enu)
@@ -239,7 +252,7 @@ class Px4Emulator:
     def send_telemetry(self, now_s: float, **vehicle: Any) -> list[str]:
         """Send each stream of :data:`TELEMETRY_RATES_HZ` that is due; the streams sent.
 
-        ``now_s``: monotonic [s]; call it at least at the fastest stream's rate. ``vehicle``:
+        ``now_s``: its clock [s]; call it at least at the fastest stream's rate. ``vehicle``:
         the fields of :class:`VehicleReport`.
         """
         report = VehicleReport(**vehicle)
@@ -305,7 +318,7 @@ class Px4Emulator:
             return
         rotation, rates, thrust, mask = got
         self._setpoint = Setpoint(rotation, rates, thrust, use_rates=not (mask & 7),
-                                  use_attitude=not (mask & 128), rx_time=time.monotonic())
+                                  use_attitude=not (mask & 128), rx_time=self.now_s())
         self.accepted += 1
 
     def _on_command(self, msg: Any) -> None:

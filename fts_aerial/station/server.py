@@ -270,7 +270,7 @@ class StationNode:
         if phase is not None and phase != 'mission':
             return {'ok': False, 'message': f'goal refused: phase is {phase} (goals only in '
                     'mission)'}
-        self.goal_pub.publish(goal_msg(time.time_ns(), goal, WORLD_FRAME))
+        self.goal_pub.publish(goal_msg(self.node.get_clock().now().nanoseconds, goal, WORLD_FRAME))
         return {'ok': True, 'message': f'goal ({goal[0]:g}, {goal[1]:g}, {goal[2]:g}) m sent'}
 
 
