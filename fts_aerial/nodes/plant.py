@@ -1,64 +1,100 @@
-"""``plant`` node: the simulated vehicle in real time.
+"""``plant`` node: the simulated vehicle, in wall-clock time or driving simulated time.
 
-It takes /fts/cmd (thrust and torque through the damaged mixer; each command acts from the
-instant it arrived), integrates the plant (2)-(8) in RK4 substeps of at most 1 ms up to each
-mocap frame's instant (and when the damage is changed), and publishes what a mocap system would
-(/mocap/quad/pose, /mocap/payload/pose at ``scenario.mocap.rate_hz`` with noise, latency,
-dropouts and payload occlusions), /fts/imu (body rate and attitude, as a flight controller
-reports them; with the MAVLink input the emulated PX4 sends them as ATTITUDE_QUATERNION and the
-bridge publishes /fts/imu) and ground truth on /sim/truth/..., /sim/rotor_health and
-/sim/motor_speeds.
+It flies the world of :mod:`fts_aerial.core.world_loop` (the steps the offline loop flies):
+the plant (2)-(8) in the world's effects, the damage events, the mocap frames
+(``/mocap/quad/pose``, ``/mocap/payload/pose``: noise, latency, dropouts, payload occlusions,
+frame loss), the flight controller's IMU (``/fts/imu``; with the MAVLink input the emulated PX4
+sends it as ATTITUDE_QUATERNION and HIGHRES_IMU and the bridge publishes ``/fts/imu``) and the
+ground truth (``/sim/truth/...``, ``/sim/rotor_health``, ``/sim/motor_speeds``). Commands come
+from ``/fts/cmd`` (thrust and torque through the nominal mixer to the damaged rotors) or, with
+``input: mavlink``, from the emulated PX4's attitude loop on the setpoints its link decodes.
+The node keeps the threads, the timers and the publishing; the world's timing (the command
+queue, the damage schedule, the autopilot's periods, the accelerometer's mean, the stop box,
+the floor) is the core's.
 
-A real mocap system stamps a frame when it is captured and delivers it ``latency_s`` later. So
-that a latency of 0 means 0, the plant computes each frame ``frame_lead_s`` ahead of its instant
-(integrating to the instant with the command then held) and releases it at the instant; without
-the lead the frame would leave as late as the timer wakes up plus the integration takes
-(0.7 ms p50 here). The last ``frame_spin_s`` (0.3 ms) of that wait polls the clock: a sleep
-alone ends 0.1-0.5 ms late on a virtual machine.
+Before its flight the vehicle rests where it starts and is seen as its first instant sees it
+(:meth:`~fts_aerial.core.world_loop.WorldRun.at_rest`), once a frame period, until the first
+command (``input: ros``) or until the emulated PX4 is armed and in OFFBOARD (``mavlink``):
+that instant is t = 0 of the scenario (its damage times count from it).
 
-The vehicle waits, frozen at its initial state, until the first command arrives: that instant is
-t = 0 of the scenario (damage event times count from it). Blade damage comes from the scenario's
-events and can be set at runtime: ``rotor_damage`` = four fractions Delta H / H, e.g.
-``ros2 param set /fts/plant rotor_damage "[0.3, 0.0, 0.0, 0.0]"``.
+``clock`` (default ``wall``):
+
+- ``wall``: the flight runs in real time. Frames sit on an exact grid of the mocap period
+  from take-off; each is computed ``frame_lead_s`` ahead of its instant (with the commands
+  known then; a command acts from the instant it arrived, or at once where the simulation is
+  already past it) and released at its instant, the last ``frame_spin_s`` of the wait
+  polling the clock (a sleep ends 0.1-0.5 ms late on a virtual machine); a frame's ground
+  truth leaves 1 ms after the command that answers it (or before the next frame).
+- ``sim``: the plant drives simulated time in lockstep (:mod:`fts_aerial.core.lockstep`). Its
+  own clock is the simulated one (starting at 1 s: 0 means "no clock yet" to a ROS 2 node), it
+  publishes ``/clock`` at each instant something happens, waits until every node of
+  ``lockstep.nodes`` has taken that time, publishes what the world gives then, waits until
+  the graph has answered (the commands of that instant are in), then moves on. So a flight is
+  a function of its scenario and seed, as fast as the graph answers (``lockstep.pace``: at most
+  that many times real time; before take-off always real time). A node that does not answer
+  within ``lockstep.timeout_s`` of the wall clock is named in the log and the plant stops with
+  exit code 3; an observer (``lockstep.observers``, the recorder) that falls more than
+  ``lockstep.observer_lag_s`` of simulated time behind holds the flight until it catches up.
+  With ``flight_duration_s`` the flight ends there (``flight_over`` in /diagnostics), as it
+  ends on a crash or out of the stop box.
+
+Blade damage comes from the scenario's events and can be set at runtime: ``rotor_damage`` =
+four fractions Delta H / H, e.g. ``ros2 param set /fts/plant rotor_damage "[0.3, 0.0, 0.0,
+0.0]"`` (taken at the next instant).
 """
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 from collections import deque
 from dataclasses import dataclass
 from enum import StrEnum
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 from geometry_msgs.msg import PoseStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import SetParametersResult
+from diagnostic_msgs.msg import DiagnosticStatus
+from rclpy.clock_type import ClockType
 from rclpy.node import Node
+from rclpy.time import Time
+from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState, MultiDOFJointState
 from std_msgs.msg import Float64MultiArray
 
+from fts_aerial.core import vec3
+from fts_aerial.core.lockstep import Ledger
 from fts_aerial.core.node_params import NodeParameters
 from fts_aerial.core.params import Fields, ParamsError, VehicleParams, vehicle_from_mapping
-from fts_aerial.core.so3 import rot_to_quat, rot_z, yaw_of
+from fts_aerial.core.plant import CABLE_MODES, EVENTS, VEHICLE_MODES, StateFloats, payload_state
+from fts_aerial.core.scenario import FLIGHT_KEYS, WorldSpec, world_from_fields
 from fts_aerial.core.timing import NS
-from fts_aerial.core.world import (DamageSchedule, ImuSimulator, MocapFrame, MocapSimulator,
-                                   imu_specific_force, left_box, true_disturbance)
-from fts_aerial.nodes.clock import Deadline, now_ns, poll_for
+from fts_aerial.core.world_loop import (STATUS_CRASHED, STATUS_LEFT_BOX, STATUS_OK, FrameOut,
+                                        ImuReport, WorldRun, mix_disturbance)
+from fts_aerial.nodes.clock import now_ns, poll_for
 from fts_aerial.nodes.diagnostics import Diagnostics, RateMeter, WindowStats
 from fts_aerial.nodes.entry import opened, run
+from fts_aerial.nodes.lockstep import LOCKSTEP_TOPIC, PublishCounts
 from fts_aerial.nodes.params import declare, node_parameters
 from fts_aerial.nodes.qos import topic_qos
 from fts_aerial.nodes.trace import StageTrace
-from fts_aerial.core.scenario import FLIGHT_KEYS, WorldSpec, world_from_fields
 from msg_adapters import cdr, ros
 from msg_adapters.mavlink import ThrustKind
 
-__all__ = ['PlantNode', 'PlantConfig', 'PlantInput', 'plant_config', 'main']
+__all__ = ['PlantNode', 'PlantConfig', 'PlantInput', 'ClockKind', 'LockstepSettings',
+           'plant_config', 'main', 'EXIT_NO_ANSWER', 'SIM_START_NS']
 
-#: a frame's ground truth is published this long after its command arrived [s]
+#: a frame's ground truth is published this long after its command arrived (wall clock) [s]
 TRUTH_DELAY_S = 0.001
+#: the simulated clock's start [ns]: 0 means "no clock yet" to a ROS 2 node
+SIM_START_NS = NS
+#: the plant's exit code when a node stopped answering in lockstep
+EXIT_NO_ANSWER = 3
+#: while waiting for the graph, /clock goes out again this often [s] (a lost sample)
+CLOCK_AGAIN_S = 0.25
 
 
 class PlantInput(StrEnum):
@@ -66,6 +102,13 @@ class PlantInput(StrEnum):
 
     ROS = 'ros'  # /fts/cmd
     MAVLINK = 'mavlink'  # SET_ATTITUDE_TARGET through the emulated PX4
+
+
+class ClockKind(StrEnum):
+    """Whose time the flight runs on (the plant's ``clock``)."""
+
+    WALL = 'wall'  #: real time: the system clock
+    SIM = 'sim'  #: simulated time, which the plant drives in lockstep with the graph
 
 
 @dataclass(frozen=True)
@@ -85,6 +128,23 @@ class EmulatorSettings:
 
 
 @dataclass(frozen=True)
+class LockstepSettings:
+    """Lockstep's knobs (``lockstep.*``), read with ``clock: sim``.
+
+    ``nodes``: the nodes that must answer every instant (fully qualified names);
+    ``observers``: nodes that may fall behind by ``observer_lag_s`` of simulated time [s];
+    ``timeout_s``: how long a node may take to answer, wall clock [s]; ``pace``: at most this
+    many times real time after take-off (0: as fast as the graph answers).
+    """
+
+    nodes: tuple[str, ...] = ('/fts/estimator', '/fts/controller')
+    observers: tuple[str, ...] = ('/fts/recorder',)
+    timeout_s: float = 10.0
+    pace: float = 0.0
+    observer_lag_s: float = 1.0
+
+
+@dataclass(frozen=True)
 class PlantConfig:
     """The plant node's parameters: the vehicle, the scenario's world, the knobs."""
 
@@ -94,7 +154,36 @@ class PlantConfig:
     frame_lead_s: float = 0.0015
     frame_spin_s: float = 0.0003
     mavlink: EmulatorSettings = EmulatorSettings()
+    clock: ClockKind = ClockKind.WALL
+    lockstep: LockstepSettings = LockstepSettings()
+    flight_duration_s: float = 0.0
     source: str = ''
+
+
+def _names(f: Fields, key: str) -> tuple[str, ...]:
+    value = f.raw(key)
+    if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+        raise ParamsError(f.source, f.key(key), f'expected a list of node names, got {value!r}')
+    names = tuple(v for v in value if v)
+    bad = [v for v in names if not v.startswith('/')]
+    if bad:
+        raise ParamsError(f.source, f.key(key), f'{bad[0]!r}: a node is named fully, '
+                          'e.g. /fts/controller')
+    return names
+
+
+def _lockstep(f: Fields) -> LockstepSettings:
+    d = LockstepSettings()
+    out = LockstepSettings(
+        nodes=_names(f, 'nodes') if f.has('nodes') else d.nodes,
+        observers=_names(f, 'observers') if f.has('observers') else d.observers,
+        timeout_s=f.number('timeout_s', minimum=0.5, maximum=600.0) if f.has('timeout_s')
+        else d.timeout_s,
+        pace=f.number('pace', minimum=0.0, maximum=1000.0) if f.has('pace') else d.pace,
+        observer_lag_s=f.number('observer_lag_s', minimum=0.05, maximum=60.0)
+        if f.has('observer_lag_s') else d.observer_lag_s)
+    f.finish()
+    return out
 
 
 def plant_config(params: NodeParameters) -> PlantConfig:
@@ -102,9 +191,11 @@ def plant_config(params: NodeParameters) -> PlantConfig:
 
     Required: ``vehicle.*`` and the scenario's world keys (``scenario.initial_position_m``,
     ``initial_yaw_rad``, ``damage``, ``mocap``:
-    :func:`fts_aerial.core.scenario.world_from_fields`);
-    the knobs ``input`` (ros or mavlink), ``frame_lead_s``, ``frame_spin_s`` and ``mavlink.*``
-    have the defaults of :class:`PlantConfig` and :class:`EmulatorSettings`.
+    :func:`fts_aerial.core.scenario.world_from_fields`); the knobs ``input`` (ros or
+    mavlink), ``frame_lead_s``, ``frame_spin_s``, ``mavlink.*``, ``clock`` (wall or sim),
+    ``lockstep.*`` and ``flight_duration_s`` have the defaults of :class:`PlantConfig`,
+    :class:`EmulatorSettings` and :class:`LockstepSettings`. With ``clock: sim`` the plant
+    drives the clock: ``use_sim_time`` must not be set.
     """
     source = params.source
     vehicle = vehicle_from_mapping(params.section('vehicle'), source)
@@ -118,7 +209,8 @@ def plant_config(params: NodeParameters) -> PlantConfig:
         world.plant(vehicle)
     except ValueError as exc:
         raise ParamsError(source, 'scenario', f'initial state: {exc}') from None
-    f = params.fields(('input', 'frame_lead_s', 'frame_spin_s', 'mavlink', 'rotor_damage'))
+    f = params.fields(('input', 'frame_lead_s', 'frame_spin_s', 'mavlink', 'rotor_damage',
+                       'clock', 'lockstep', 'flight_duration_s'))
     kind = f.string('input', tuple(i.value for i in PlantInput)) if f.has('input') else 'ros'
     lead = f.number('frame_lead_s', minimum=0.0, maximum=0.005) if f.has('frame_lead_s') \
         else PlantConfig.frame_lead_s
@@ -126,6 +218,14 @@ def plant_config(params: NodeParameters) -> PlantConfig:
         else PlantConfig.frame_spin_s
     if lead * world.mocap.rate_hz >= 0.5:
         raise ParamsError(source, 'frame_lead_s', 'must be below half the mocap period')
+    clock = ClockKind(f.string('clock', tuple(c.value for c in ClockKind))) \
+        if f.has('clock') else ClockKind.WALL
+    if clock is ClockKind.SIM and params.use_sim_time:
+        raise ParamsError(source, 'use_sim_time', 'the plant drives the clock with clock: sim '
+                          '(it publishes /clock): leave use_sim_time out for it')
+    lockstep = _lockstep(f.sub('lockstep')) if f.has('lockstep') else LockstepSettings()
+    duration = f.number('flight_duration_s', minimum=0.0) if f.has('flight_duration_s') \
+        else 0.0
     mavlink = EmulatorSettings()
     if f.has('mavlink'):
         m = f.sub('mavlink')
@@ -165,11 +265,31 @@ def plant_config(params: NodeParameters) -> PlantConfig:
     f.finish()
     params.finish()
     return PlantConfig(vehicle=vehicle, world=world, input=PlantInput(kind), frame_lead_s=lead,
-                       frame_spin_s=spin, mavlink=mavlink, source=source)
+                       frame_spin_s=spin, mavlink=mavlink, clock=clock, lockstep=lockstep,
+                       flight_duration_s=duration, source=source)
+
+
+class _Stop(Exception):
+    """The node is shutting down: the driver ends."""
+
+
+class _Inbox:
+    """What the executor's callbacks hand the driver thread, under one condition."""
+
+    def __init__(self) -> None:
+        self.cond = threading.Condition()
+        self.commands: deque[tuple[int, Any]] = deque()  # (arrival [ns, node clock], cmd)
+        self.damage: deque[list[float]] = deque()  # rotor_damage requests
+        self.cmd_rx = 0  # /fts/cmd messages taken (counted once handled)
+
+    def notify(self) -> None:
+        """Wake the driver."""
+        with self.cond:
+            self.cond.notify_all()
 
 
 class PlantNode(Node):
-    """Real-time simulated vehicle with blade damage."""
+    """The simulated vehicle with blade damage (module docstring)."""
 
     def __init__(self, args: Sequence[str] = ()) -> None:
         super().__init__('plant', namespace='/fts')
@@ -178,56 +298,48 @@ class PlantNode(Node):
         self.vehicle = cfg.vehicle
         world = cfg.world
         self.mocap_model = world.mocap
-        self.mocap = MocapSimulator(world.mocap)
-        # the IMU stream: with each frame, or at the scenario's imu_rate_hz on a grid of its own
-        self._imu_ns = None if world.imu_rate_hz is None else int(round(NS / world.imu_rate_hz))
-        self.imu = ImuSimulator(world.imu, world.mocap.seed,
-                                world.imu_rate_hz or world.mocap.rate_hz)
-        self._last_imu_ns = -1  # sim time of the last IMU report in flight [ns]
-        self._last_gyro: Any = np.zeros(3)  # its body rate [rad/s]
+        self.sim = cfg.clock is ClockKind.SIM
+        mav = cfg.input is PlantInput.MAVLINK
+        # the live ROS input has no attitude loop between /fts/cmd and the rotors (fts-sim's
+        # attitude_loop models PX4's, which the emulated PX4 of the MAVLink input runs)
+        self.run = WorldRun(self.vehicle, world,
+                            autopilot_rate_hz=cfg.mavlink.autopilot_rate_hz if mav else None)
+        self.mixer = world.mixer(self.vehicle)  # the damage, for rotor_health and the parameter
+        self._events = sorted(world.damage, key=lambda e: e.time_s)
+        self._rest_imu, self._rest_frame = self.run.at_rest()
         self.latency_ns = world.mocap.latency_ns
+        self.frame_ns = world.mocap.period_ns
+        self.imu_ns = self.run.settings.imu.period_ns
         self.lead_ns = int(NS * cfg.frame_lead_s)
         self.spin_ns = int(NS * cfg.frame_spin_s)
-        self.damage = DamageSchedule(world.damage)
-        initial = world.initial_position_m
-        self.mixer = world.mixer(self.vehicle)
         self.trace = StageTrace('plant')
-        self.world = world.dynamics(self.vehicle)  # the plant in the world's effects
-        self.plant = self.world.plant
-        self._stop_box = (world.initial_position_m, world.stop_box_m)
-        self.diverged = False  # out of the scenario's stop box: the simulation has stopped
-        self._switches_logged = 0  # of plant.transitions
         declare(self, 'rotor_damage', [0.0, 0.0, 0.0, 0.0],
                 'blade damage fraction Delta H / H of each rotor; set it to damage in flight')
         self.add_on_set_parameters_callback(self._on_set_parameters)
-        self._wrench = (0.0, np.zeros(3))
-        self._truth_dis = (np.zeros(3), np.zeros(3))
-        self._speeds = np.zeros(4)
-        self._start_ns: int | None = None
-        self._last_frame_ns = -1  # sim time of the last frame sent in flight [ns]
-        self._sim_ns = 0
-        # captured frames not yet released: (due [ns], payload, quad pose); a frame due
-        # between two ticks (a latency that is no multiple of the tick) leaves from the
-        # release thread at its instant, the others from the tick
-        self._pending: deque[tuple[int, Any, Any]] = deque()
-        self._pending_cv = threading.Condition()
-        # commands not yet applied: (sim time of arrival [ns], thrust [N], torque [N m])
-        self._cmds: deque[tuple[int, float, tuple[float, float, float]]] = deque()
-        self._truth_out: list[tuple[Any, Any]] = []  # (publisher, message) of the last frame
-        self.frames = RateMeter()
-        self.cmds = RateMeter()
+        self._inbox = _Inbox()
+        self._start_ns: int | None = None  # the node clock at take-off [ns]
+        self._takeoff_wall_ns = 0
+        self.flight_over = ''  # why the flight ended ('' while it goes on)
+        self.exit_code = 0
+        self.frames = RateMeter(self._clock_s)
+        self.cmds = RateMeter(self._clock_s)
         self.rejected_cmds = 0
         self.damage_log: list[dict[str, Any]] = []
+        self._release_late_ms = WindowStats()  # release time - frame instant (wall clock)
+        self.frames_late = 0  # wall clock: frames not sent, their instant long past
+        self._truth_out: list[tuple[Any, Any]] = []  # (publisher, payload) of the last frame
+        self._truth_due_wall_ns: int | None = None
+        self._waited_s = 0.0  # lockstep: wall time spent waiting for the graph
+        self._status_told = STATUS_OK
         q = topic_qos
         self._quad_pub = self.create_publisher(PoseStamped, '/mocap/quad/pose',
                                                q('/mocap/quad/pose'))
         self._payload_pub = self.create_publisher(PoseStamped, '/mocap/payload/pose',
                                                   q('/mocap/payload/pose'))
         # with the MAVLink input the emulated PX4 reports its attitude over MAVLink and the
-        # bridge is /fts/imu's one publisher, as with a real vehicle: two publishers would
-        # interleave their stamps, and the estimator drops a gyro sample that is not later
-        self._imu_pub = self.create_publisher(Imu, '/fts/imu', q('/fts/imu')) \
-            if cfg.input is PlantInput.ROS else None
+        # bridge is /fts/imu's one publisher, as with a real vehicle
+        self._imu_pub = self.create_publisher(Imu, '/fts/imu', q('/fts/imu')) if not mav \
+            else None
         self._odom_pub = self.create_publisher(Odometry, '/sim/truth/odom', q('/sim/truth/odom'))
         self._swing_pub = self.create_publisher(JointState, '/sim/truth/swing',
                                                 q('/sim/truth/swing'))
@@ -239,42 +351,43 @@ class PlantNode(Node):
                                                  q('/sim/rotor_health'))
         self._speed_pub = self.create_publisher(Float64MultiArray, '/sim/motor_speeds',
                                                 q('/sim/motor_speeds'))
+        self._clock_pub = self.create_publisher(Clock, '/clock', q('/clock')) if self.sim \
+            else None
         self.px4: Any = None
-        if cfg.input is PlantInput.ROS:
+        if not mav:
             self.create_subscription(MultiDOFJointState, '/fts/cmd', self._on_cmd,
                                      q('/fts/cmd'), raw=True)
         else:
             self._setup_mavlink(cfg)
-        # from the moment shutdown starts no more frames: a frame the timer delivers late during
-        # shutdown would carry a state integrated through a stale command into the bag
+        self._ledger = Ledger(cfg.lockstep.nodes)
+        self._counts = PublishCounts(self)
+        if self.sim:
+            self.create_subscription(DiagnosticStatus, LOCKSTEP_TOPIC, self._on_report,
+                                     q(LOCKSTEP_TOPIC), raw=True)
+            clock = self.get_clock()
+            clock._set_ros_time_is_active(True)  # rclpy's own switch (TimeSource calls it)
+            self._set_clock(SIM_START_NS)
+        self._counts.count()
         self._closing = False
-        self.context.on_shutdown(self._on_shutdown)
-        self._frame_ns = world.mocap.period_ns
-        self._frame_timer = self.create_timer(self._frame_ns * 1e-9, self._on_frame)
-        if self.latency_ns > 0:
-            threading.Thread(target=self._release_loop, name='plant-release',
-                             daemon=True).start()
-        self._phase_timer: Any = None
-        self._imu_timer = None if self._imu_ns is None else \
-            self.create_timer(self._imu_ns * 1e-9, self._on_imu)
-        self._imu_phase_timer: Any = None
-        self._release_late_ms = WindowStats()  # release time - frame instant
-        # a frame's ground truth leaves this long after its command came (the controller has
-        # finished publishing by then), or at the next frame if no command comes
-        self._truth_due = Deadline(self, TRUTH_DELAY_S, 1.0, self._on_truth_due)
-        Diagnostics(self, self._diagnostics)
+        self._driver = threading.Thread(target=self._drive, name='plant-driver', daemon=True)
+        self._diag = Diagnostics(self, self._diagnostics)
+        if self.px4 is not None and not self.sim:
+            self.create_timer(1.0, self.px4.send_heartbeat)
         mc = world.mocap
         self.get_logger().info(
-            f'plant at {list(initial)} m, mocap {mc.rate_hz:.0f} Hz, noise '
+            f'plant at {list(world.initial_position_m)} m, mocap {mc.rate_hz:.0f} Hz, noise '
             f'{mc.position_noise_std_m * 1e3:.2f} mm / '
             f'{np.degrees(mc.orientation_noise_std_rad):.3f} deg, latency '
             f'{mc.latency_s * 1e3:.1f} ms, {len(mc.dropouts_s)} dropouts, '
             f'{len(mc.payload_occlusions_s)} payload occlusions, frame loss '
             f'{mc.dropout_probability:.1%}, {len(world.damage)} damage events; '
-            f'{world.effects.describe()}; waiting for the first /fts/cmd')
+            f'{world.effects.describe()}; clock {cfg.clock}'
+            + (f' (lockstep with {", ".join(cfg.lockstep.nodes) or "no node"})' if self.sim
+               else '') + '; waiting for the '
+            + ('first /fts/cmd' if not mav else 'vehicle to be armed and in OFFBOARD'))
 
+    # set-up -------------------------------------------------------------------------------------
     def _setup_mavlink(self, cfg: PlantConfig) -> None:
-        from fts_aerial.core.autopilot import AttitudeRateController
         from fts_aerial.sim.px4_emulator import Px4Emulator
         from msg_adapters.mavlink import ThrustModel
         m = cfg.mavlink
@@ -284,126 +397,72 @@ class PlantNode(Node):
         except ValueError as exc:
             raise ParamsError(cfg.source, 'mavlink.thrust_model', str(exc)) from exc
         self.failsafe_descent = m.failsafe_descent_fraction
-        self.autopilot_dt = 1.0 / m.autopilot_rate_hz
         self.px4 = Px4Emulator(m.url, model, system_id=m.system_id,
                                loss_timeout_s=m.loss_timeout_s,
                                battery_voltage_v=m.battery_voltage_v,
                                battery_remaining_pct=m.battery_remaining_pct,
                                signing_key_file=m.signing_key_file or None,
                                logger=self.get_logger(), source=cfg.source,
-                               url_key='mavlink.url', key_file_key='mavlink.signing_key_file')
-        self.autopilot = AttitudeRateController(self.vehicle.inertia)
+                               url_key='mavlink.url', key_file_key='mavlink.signing_key_file',
+                               clock_ns=lambda: now_ns(self))
+        self.px4.link.on_received = self._inbox.notify
+        self._next_heartbeat_ns = 0
 
     def open(self) -> 'PlantNode':
-        """Open the emulated PX4's link (MAVLink input); returns the node."""
+        """Open the emulated PX4's link (MAVLink input) and start the driver; returns the node."""
         if self.px4 is not None:
             self.px4.open()  # the link's socket and receive thread (closed in close())
-            self.create_timer(1.0, self.px4.send_heartbeat)
             m = self.config.mavlink
             self.get_logger().info(f'MAVLink input on {m.url} (system {m.system_id}), thrust '
                                    f'model {m.thrust_model}')
+        self.context.on_shutdown(self._on_shutdown)
+        self._driver.start()
         return self
 
-    def _autopilot_step(self, dt: float) -> None:
-        """One autopilot period: setpoint (or failsafe) -> torque -> damaged rotors -> plant."""
-        assert self.px4 is not None
-        st = self.plant.state
-        sp = self.px4.setpoint()
-        if self.px4.check_loss() or sp is None:
-            r_sp, w_ff = rot_z(yaw_of(st.rotation)), np.zeros(3)
-            thrust = self.vehicle.hover_thrust_n * (1.0 - self.failsafe_descent)
-        else:
-            r_sp = sp.rotation if sp.use_attitude else st.rotation
-            w_ff = sp.rates if sp.use_rates else np.zeros(3)
-            thrust = sp.thrust_n
-        if not self.px4.armed:
-            thrust = 0.0
-        omega = st.angular_velocity if self._start_ns is None else \
-            self.imu.autopilot_rate(st.angular_velocity, dt)  # its own read of its gyro
-        tau = self.autopilot.torque(st.rotation, omega, r_sp, w_ff, dt)
-        self._set_wrench(thrust, tau)
-        self._fly(dt)
+    def close(self) -> None:
+        """Stop the driver and close the MAVLink link."""
+        self._on_shutdown()
+        if self._driver.ident is not None:
+            self._driver.join(timeout=5.0)
+        if self.px4 is not None:
+            self.px4.close()
 
-    # simulation clock ---------------------------------------------------------------------------
-    def _advance_to_now(self, grid_ns: int | None = None) -> int:
-        """Integrate up to the wall clock and return now [ns].
+    def _on_shutdown(self) -> None:
+        self._closing = True
+        self._truth_out = []  # a frame's truth after a stale command: not for the bag
+        self._inbox.notify()
 
-        With ``grid_ns`` integrate only up to that sim time if it is earlier.
-        """
-        now = now_ns(self)
-        if self._start_ns is None:
-            return now
-        target = now - self._start_ns
-        if grid_ns is not None:
-            target = grid_ns
-        while True:
-            if self.diverged:  # as offline, a flight out of its stop box ends: time goes on,
-                self._sim_ns = max(self._sim_ns, target)  # the vehicle stays where it left
-                break
-            # a command takes effect at the sim time it arrived (at once if the simulation is
-            # already past it: a frame is integrated ahead of its instant)
-            while self._cmds and self._cmds[0][0] <= self._sim_ns:
-                _, thrust, torque = self._cmds.popleft()
-                self._last_cmd = (thrust, torque)
-                self._set_wrench(thrust, torque)
-            if self._sim_ns >= target:
-                break
-            nxt = target
-            if self._cmds:
-                nxt = min(nxt, self._cmds[0][0])
-            t_event = self.damage.next_ns()
-            if t_event is not None and t_event <= nxt:
-                nxt = max(t_event, self._sim_ns)
-            if nxt > self._sim_ns and self.px4 is not None:
-                # autopilot in the loop: step in its periods
-                step_ns = int(self.autopilot_dt * 1e9)
-                nxt = min(nxt, self._sim_ns + step_ns)
-                self._autopilot_step((nxt - self._sim_ns) * 1e-9)
-                self._sim_ns = nxt
-            elif nxt > self._sim_ns:
-                self._fly((nxt - self._sim_ns) * 1e-9)
-                self._sim_ns = nxt
-            for event in self.damage.due(self._sim_ns):
-                self._apply_damage(event.rotor, event.fraction)
-            self._check_box()
-        return now
+    # inputs (executor thread) -------------------------------------------------------------------
+    def _on_cmd(self, data: bytes) -> None:
+        try:
+            try:
+                cmd = cdr.cmd_floats_from_cdr(data)
+            except ros.AdapterError as exc:
+                self.rejected_cmds += 1
+                self.get_logger().warning(f'/fts/cmd rejected: {exc}')
+                return
+            if not cmd.is_finite():
+                self.rejected_cmds += 1
+                self.get_logger().warning('/fts/cmd with a non-finite field rejected')
+                return
+            self.trace.mark('cmd_rx', cmd.stamp_ns)
+            self.cmds.tick()
+            with self._inbox.cond:
+                self._inbox.commands.append((now_ns(self), cmd))
+        finally:
+            with self._inbox.cond:
+                self._inbox.cmd_rx += 1  # handled (the lockstep count of what was taken)
+                self._inbox.cond.notify_all()
 
-    def _check_box(self) -> None:
-        """Stop the simulation once the vehicle is out of the scenario's ``stop_box_m``."""
-        start, box = self._stop_box
-        st = self.plant.state
-        if box is not None and not self.diverged and left_box(st.position, st.velocity, start,
-                                                              box):
-            self.diverged = True
-            self.get_logger().error(
-                f'the vehicle left the stop box ({box:g} m around {list(start)}) at '
-                f'{self._sim_ns * 1e-9:.2f} s, at {np.round(st.position, 2).tolist()} m: the '
-                'simulated flight has diverged and stops there')
-
-    def _apply_damage(self, rotor: int, fraction: float) -> None:
-        self.mixer.set_damage(rotor, fraction)
-        stamp = (self._start_ns or now_ns(self)) + self._sim_ns
-        self.damage_log.append({'stamp_ns': stamp, 'rotor': rotor, 'fraction': fraction})
-        self.get_logger().warning(f'rotor {rotor} blades cut by {fraction * 100:.0f}% '
-                                  f'at t = {self._sim_ns * 1e-9:.2f} s')
-        self._reapply()
-
-    def _reapply(self) -> None:
-        if self._last_cmd is not None:
-            self._set_wrench(*self._last_cmd)
-
-    _last_cmd: tuple[float, Sequence[float]] | None = None
-
-    def _fly(self, dt: float) -> None:
-        """The plant in its world for ``dt`` [s] from now, the rotors at the held speeds."""
-        self.world.advance(self._sim_ns * 1e-9, tuple(self._speeds.tolist()),  # type: ignore
-                           self.mixer.actual_rows, dt)
-
-    def _set_wrench(self, thrust: float, torque: Sequence[float]) -> None:
-        out = self.mixer.apply(thrust, torque)
-        self._wrench = (out.thrust_n, out.torque_nm)
-        self._truth_dis = true_disturbance(out, self.plant.state.rotation)
-        self._speeds = out.motor_speeds_rad_s
+    def _on_report(self, data: bytes) -> None:
+        try:
+            report = cdr.lockstep_report_from_cdr(data)
+        except ros.AdapterError as exc:
+            self.get_logger().warning(f'{LOCKSTEP_TOPIC}: {exc}', throttle_duration_sec=5)
+            return
+        with self._inbox.cond:
+            if self._ledger.take(report):
+                self._inbox.cond.notify_all()
 
     def _on_set_parameters(self, params: list[Any]) -> SetParametersResult:
         for p in params:
@@ -414,160 +473,303 @@ class PlantNode(Node):
                     return SetParametersResult(successful=False,
                                                reason='rotor_damage needs four fractions in '
                                                '[0, 1)')
-                self._advance_to_now()
-                for rotor, frac in enumerate(values, start=1):
-                    if frac != self.mixer.damage_fraction[rotor - 1]:
-                        self._apply_damage(rotor, frac)
+                with self._inbox.cond:
+                    self._inbox.damage.append(values)
+                    self._inbox.cond.notify_all()
         return SetParametersResult(successful=True)
 
-    # inputs and outputs -------------------------------------------------------------------------
-    def _on_cmd(self, data: bytes) -> None:
+    # the clock ----------------------------------------------------------------------------------
+    def _clock_s(self) -> float:
+        return now_ns(self) * 1e-9
+
+    def _set_clock(self, t_ns: int) -> None:
+        """Simulated time: the plant's own clock (its timers, the emulated PX4) is ``t_ns``."""
+        self.get_clock().set_ros_time_override(Time(nanoseconds=int(t_ns),
+                                                    clock_type=ClockType.ROS_TIME))
+
+    # the driver ---------------------------------------------------------------------------------
+    def _drive(self) -> None:
         try:
-            cmd = cdr.cmd_floats_from_cdr(data)
-        except ros.AdapterError as exc:
-            self.rejected_cmds += 1
-            self.get_logger().warning(f'/fts/cmd rejected: {exc}')
-            return
-        if not cmd.is_finite():
-            self.rejected_cmds += 1
-            self.get_logger().warning('/fts/cmd with a non-finite field rejected')
-            return
-        self.trace.mark('cmd_rx', cmd.stamp_ns)
-        if self._start_ns is None:
-            self._take_off('first command: flying')
-        # applied from its arrival on when the simulation next integrates (at the next frame,
-        # or a damage change): this callback runs at the plant's priority in the middle of the
-        # controller's publication, and integrating here delayed the command's other
-        # subscribers
-        self._cmds.append((now_ns(self) - self._start_ns, cmd.thrust_n, cmd.torque_nm))
-        self.cmds.tick()
-        self._truth_due.restart()
+            if self.sim:
+                self._drive_lockstep()
+            else:
+                self._drive_wall()
+        except _Stop:
+            pass
+        except Exception as exc:  # noqa: BLE001 -- told, and the node stops
+            if not self._closing:
+                self.get_logger().error(f'the simulation stopped: {type(exc).__name__}: {exc}')
+                self.exit_code = 1
+                self.context.try_shutdown()
 
-    def _take_off(self, why: str) -> None:
-        self._start_ns = now_ns(self)
-        # frames at take-off + k periods, each computed frame_lead_s ahead: a one-shot timer
-        # phases the frame timer to that lead
-        self._frame_timer.cancel()
-        self._phase_timer = self.create_timer(
-            (self._frame_ns - self.lead_ns) * 1e-9, self._phase_frames)
-        if self._imu_timer is not None and self._imu_ns is not None:
-            self._imu_timer.cancel()
-            self._imu_phase_timer = self.create_timer(
-                (self._imu_ns - self.lead_ns) * 1e-9, self._phase_imu)
-        self.get_logger().info(why)
-        for event in self.damage.due(0):
-            self._apply_damage(event.rotor, event.fraction)
+    # -- lockstep
+    def _drive_lockstep(self) -> None:
+        t = SIM_START_NS
+        next_imu = next_frame = t
+        while True:  # at rest until the flight starts
+            self._set_clock(t)
+            imu = self._rest_imu if t == next_imu else None
+            frame = self._rest_frame if t == next_frame else None
+            self._instant(t, lambda: self._publish(t, imu, [frame] if frame else [],
+                                                   rest=True))
+            commands = self._take_commands()
+            if (self.px4 is None and commands) or (self.px4 is not None and self.px4.flying):
+                break
+            if t == next_imu:
+                next_imu += self.imu_ns
+            if t == next_frame:
+                next_frame += self.frame_ns
+            t_next = min(next_imu, next_frame)
+            self._pace(t_next, 1.0, t)
+            t = t_next
+        self._take_off(t, 'first command: flying' if self.px4 is None else
+                       'armed and in OFFBOARD: flying')
+        self._damage_events(self.run.take_off())
+        first = True
+        while True:
+            run = self.run
+            t = self._start_ns + run.t_ns
+            self._set_clock(t)
+            if first:
+                applied, imu, frames = [], None, []  # instant 0 was seen at rest
+            else:
+                applied, imu, frames = run.begin()
+            self._damage_events(applied)
+            captured = run.t_ns == 0 or run.memory.mocap.next_ns != self._next_capture
+            self._next_capture = run.memory.mocap.next_ns
+            with self._inbox.cond:
+                due_timer = self._ledger.next_timer_ns(t - 1) == t
+            if not first and (imu is not None or frames or captured or due_timer):
+                self._instant(t, lambda: self._publish(t, imu, frames))
+                commands = self._take_commands()
+            self._apply_damage_requests()
+            for _, cmd in commands:
+                run.send(cmd.thrust_n, cmd.torque_nm, vec3.IDENTITY)
+            commands = []
+            run.end(self._setpoint if self.px4 is not None else None)
+            if captured:
+                self._hold_truth(t)
+                self._flush_truth()
+            first = False
+            if self._flight_ends(t):
+                break
+            t_next = run.next_ns()
+            with self._inbox.cond:
+                due = self._ledger.next_timer_ns(t)
+            if due is not None:
+                t_next = min(t_next, due - self._start_ns)
+            self._pace(self._start_ns + t_next, self.config.lockstep.pace)
+            self._advance(t_next)
+        self._hold()
 
-    def _phase_frames(self) -> None:
-        if self._phase_timer is not None:
-            self.destroy_timer(self._phase_timer)
-            self._phase_timer = None
-        self._frame_timer.reset()
-        self._on_frame()
+    _next_capture = 0
 
-    def _phase_imu(self) -> None:
-        if self._imu_phase_timer is not None:
-            self.destroy_timer(self._imu_phase_timer)
-            self._imu_phase_timer = None
-        assert self._imu_timer is not None
-        self._imu_timer.reset()
-        self._on_imu()
+    def _instant(self, t: int, publish: Callable[[], None]) -> None:
+        """One instant with the graph: /clock, its answer, what the world gives, the answer."""
+        assert self._clock_pub is not None
+        self._clock_pub.publish(cdr.clock_cdr(t))
+        self._wait_answered(t)
+        publish()
+        self._wait_answered(t)
 
-    def _on_imu(self) -> None:
-        """One report of the vehicle's IMU on its own grid (with ``imu_rate_hz``).
-
-        As a frame: integrated up to the grid instant, released at it; the frames whose
-        latency has passed leave with it too.
-        """
-        if self._closing:
-            return
-        st = self.plant.state
-        if self._start_ns is None:  # frozen before take-off: exact reports
-            stamp = now_ns(self)
-            gyro, acc = st.angular_velocity, self._at_rest_force()
-        else:
-            assert self._imu_ns is not None
-            grid = self._grid_instant(self._imu_ns, self._last_imu_ns)
-            if grid is None:
-                return  # a timer's catch-up after a stall: that report is out already
-            self._last_imu_ns = grid
-            self._advance_to_now(grid)
-            stamp = self._start_ns + self._sim_ns
-            st = self.plant.state
-            gyro, acc = self.imu.measure(st.angular_velocity, self._period_force())
-            self._last_gyro = gyro
-            self._release_at(stamp)
-        if self._imu_pub is not None:
-            self._imu_pub.publish(cdr.imu_cdr(stamp, gyro, rot_to_quat(st.rotation), acc))
+    def _counts_now(self) -> tuple[dict[str, int], dict[str, int]]:
+        rx = {'/fts/cmd': self._inbox.cmd_rx} if self.px4 is None else {}
+        with self._counts.lock:
+            tx = dict(self._counts.tx)
         if self.px4 is not None:
-            self.px4.send_attitude(st.rotation, gyro, acc, stamp)
-        self._release_frames(stamp)
+            more_rx, more_tx = self.px4.link.lockstep_counters()
+            rx.update(more_rx)
+            tx.update(more_tx)
+        return rx, tx
 
-    def _period_force(self) -> Any:
-        """The accelerometer's report now: the mean specific force since the last report.
+    def _wait_answered(self, t: int) -> None:
+        """Until the graph has answered the instant ``t`` (core.lockstep.Ledger.answered).
 
-        :func:`~fts_aerial.core.world.imu_specific_force`; the instant's at the first report.
+        And until every observer that reported is within ``observer_lag_s`` of it. Past
+        ``lockstep.timeout_s`` of the wall clock: the nodes it waits for are named, and the
+        plant stops (exit code :data:`EXIT_NO_ANSWER`).
         """
-        st = self.plant.state
-        prev, self._imu_prev = self._imu_prev, (self._sim_ns, st.velocity.copy())
-        if prev is None or self._sim_ns <= prev[0]:
-            return self.world.specific_force()
-        return np.array(imu_specific_force(tuple(prev[1]), tuple(st.velocity),
-                                           (self._sim_ns - prev[0]) * 1e-9,
-                                           tuple(st.rotation.ravel()),
-                                           self.vehicle.gravity_m_s2))
+        ls = self.config.lockstep
+        lag_ns = int(ls.observer_lag_s * NS)
+        wall0 = time.monotonic()
+        again = wall0 + CLOCK_AGAIN_S
+        with self._inbox.cond:
+            while True:
+                if self._closing:
+                    raise _Stop
+                rx, tx = self._counts_now()
+                verdict = self._ledger.answered(t, rx, tx)
+                waiting = list(verdict.waiting_for)
+                for name in ls.observers:
+                    seen = self._ledger.observer_clock_ns(name)
+                    if seen is not None and seen < t - lag_ns:
+                        waiting.append(f'{name}: {(t - seen) * 1e-9:.2f} s of simulated time '
+                                       'behind')
+                if not waiting:
+                    self._waited_s += time.monotonic() - wall0
+                    return
+                now = time.monotonic()
+                if now - wall0 > ls.timeout_s:
+                    self._no_answer(t, waiting)
+                if now >= again:  # a /clock sample lost on the way: the same time again
+                    assert self._clock_pub is not None
+                    self._clock_pub.publish(cdr.clock_cdr(t))
+                    again = now + CLOCK_AGAIN_S
+                self._inbox.cond.wait(timeout=0.05)
 
-    _imu_prev: tuple[int, Any] | None = None  # (sim time [ns], velocity [m/s]) of the last
+    def _no_answer(self, t: int, waiting: list[str]) -> None:
+        ls = self.config.lockstep
+        text = (f'lockstep: no answer for {ls.timeout_s:g} s (wall clock) at simulated time '
+                f'{(t - (self._start_ns or t)) * 1e-9:.3f} s of the flight: '
+                + '; '.join(waiting))
+        self.get_logger().error(text)
+        self.flight_over = text
+        self.exit_code = EXIT_NO_ANSWER
+        self._diag.publish()
+        self.context.try_shutdown()
+        raise _Stop
 
-    def _at_rest_force(self) -> Any:
-        """What the accelerometer of the frozen vehicle reads: R^T g e3 (it does not move)."""
-        return self.plant.state.rotation.T @ np.array([0.0, 0.0, self.vehicle.gravity_m_s2])
+    def _pace(self, t_next: int, pace: float, t_rest: int | None = None) -> None:
+        """Simulated time at most ``pace`` times real time (0: as fast as it goes)."""
+        if pace <= 0.0:
+            return
+        if t_rest is not None:  # at rest: real time from the plant's start
+            if not hasattr(self, '_rest_wall'):
+                self._rest_wall = (time.monotonic(), SIM_START_NS)
+            wall0, sim0 = self._rest_wall
+        else:
+            wall0, sim0 = self._takeoff_wall_ns * 1e-9, self._start_ns or 0
+        wait = wall0 + (t_next - sim0) * 1e-9 / pace - time.monotonic()
+        if wait > 0:
+            with self._inbox.cond:
+                if not self._closing:
+                    self._inbox.cond.wait(timeout=wait)
+        if self._closing:
+            raise _Stop
 
-    def _grid_instant(self, period_ns: int, last_ns: int) -> int | None:
-        """The sim time [ns] of the grid instant a timer firing now (its lead ahead) is for.
+    def _flight_ends(self, t: int) -> bool:
+        """Whether the flight is over at ``t`` (its duration, a crash, out of the box)."""
+        run, cfg = self.run, self.config
+        why = ''
+        if run.status == STATUS_CRASHED:
+            why = 'the vehicle crashed into the floor'
+        elif run.status == STATUS_LEFT_BOX:
+            why = 'the vehicle left the stop box'
+        elif run.status != STATUS_OK:
+            why = 'the simulation diverged (a non-finite state)'
+        elif cfg.flight_duration_s > 0 and run.t_ns >= int(round(cfg.flight_duration_s * NS)):
+            why = f'its {cfg.flight_duration_s:g} s are flown'
+        if not why:
+            return False
+        wall = time.monotonic_ns() - self._takeoff_wall_ns
+        rtf = run.t_ns / wall if wall > 0 else math.inf
+        self.flight_over = why
+        self.get_logger().info(f'flight over at {run.t_ns * 1e-9:.3f} s: {why}; '
+                               f'{run.t_ns * 1e-9:.2f} s of simulated time in {wall * 1e-9:.2f} s '
+                               f'(real-time factor {rtf:.2f}); waited {self._waited_s:.2f} s '
+                               'for the graph')
+        self._diag.publish()
+        return True
 
-        The nearest multiple of ``period_ns`` since take-off, not before the simulation's own
-        time; None if it is not after ``last_ns`` (the one already sent).
-        """
-        assert self._start_ns is not None
-        grid = round((now_ns(self) + self.lead_ns - self._start_ns) / period_ns) * period_ns
-        return None if grid <= last_ns else max(grid, self._sim_ns)
+    def _hold(self) -> None:
+        """The flight is over: hold the clock until the node stops."""
+        with self._inbox.cond:
+            while not self._closing:
+                self._inbox.cond.wait(timeout=0.5)
 
-    def _release_frames(self, now_stamp_ns: int) -> None:
-        """Publish the captured frames due by ``now_stamp_ns`` (capture + latency)."""
-        with self._pending_cv:
-            while self._pending and self._pending[0][0] <= now_stamp_ns:
-                release_ns, payload_msg, quad_msg = self._pending.popleft()
-                if payload_msg is not None:
-                    self._payload_pub.publish(payload_msg)
-                self._quad_pub.publish(quad_msg)
-                self.trace.mark('frame_released', release_ns - self.latency_ns)  # its stamp
-                self.frames.tick()
-
-    def _queue_frame(self, due_ns: int, payload_msg: Any, quad_msg: Any) -> None:
-        with self._pending_cv:
-            self._pending.append((due_ns, payload_msg, quad_msg))
-            self._pending_cv.notify()
-
-    def _release_loop(self) -> None:
-        """The release thread (with a latency): each frame leaves at capture + latency."""
+    # -- wall clock
+    def _drive_wall(self) -> None:
+        start = now_ns(self)
+        k_imu = k_frame = 1
+        while True:  # at rest until the flight starts
+            t = start + min(k_imu * self.imu_ns, k_frame * self.frame_ns)
+            commands = self._sleep_until(t, rest=True)
+            if (self.px4 is None and commands) or (self.px4 is not None and self.px4.flying):
+                arrival = commands[0][0] if commands else now_ns(self)
+                break
+            imu = self._rest_imu if t == start + k_imu * self.imu_ns else None
+            frame = self._rest_frame if t == start + k_frame * self.frame_ns else None
+            self._publish(t, imu, [frame] if frame else [], rest=True)
+            if imu is not None:
+                k_imu += 1
+            if frame is not None:
+                k_frame += 1
+        self._take_off(arrival, 'first command: flying' if self.px4 is None else
+                       'armed and in OFFBOARD: flying')
+        run = self.run
+        self._damage_events(run.take_off())
+        for _, cmd in commands:
+            run.send(cmd.thrust_n, cmd.torque_nm, vec3.IDENTITY)
+        run.end(self._setpoint if self.px4 is not None else None)
+        self._hold_truth(self._start_ns or 0)
+        self._truth_due_wall_ns = time.monotonic_ns() + int(TRUTH_DELAY_S * NS)
         while not self._closing:
-            with self._pending_cv:
-                if not self._pending:
-                    self._pending_cv.wait(0.05)
-                    continue
-                due = self._pending[0][0]
-            wait = due - now_ns(self)
-            if wait > self.spin_ns:
-                time.sleep((wait - self.spin_ns) * 1e-9)
-            poll_for(due - now_ns(self))
-            self._release_frames(due)
+            assert self._start_ns is not None
+            t_next = run.next_ns()
+            outputs = run.outputs_due(t_next)
+            wake = self._start_ns + t_next - (self.lead_ns if outputs else 0)
+            commands = self._sleep_until(wake)
+            for arrival, cmd in commands:  # each from the instant it arrived
+                at = max(arrival - self._start_ns, run.t_ns)
+                if at < t_next:
+                    self._advance(at)
+                    self._damage_events(run.begin()[0])
+                run.send(cmd.thrust_n, cmd.torque_nm, vec3.IDENTITY)
+                run.end(self._setpoint if self.px4 is not None else None)
+            self._apply_damage_requests()
+            self._advance(t_next)
+            applied, imu, frames = run.begin()
+            self._damage_events(applied)
+            t = self._start_ns + t_next
+            captured = run.memory.mocap.next_ns != self._next_capture
+            self._next_capture = run.memory.mocap.next_ns
+            if imu is not None or frames:
+                self._flush_truth()  # the last frame's, if no command brought it out
+                late = now_ns(self) - t
+                if late > self.frame_ns:  # its instant long past (a stall): not sent
+                    self.frames_late += 1
+                else:
+                    self._release_at(t)
+                    self._publish(t, imu, frames)
+            run.end(self._setpoint if self.px4 is not None else None)
+            if captured:
+                self._hold_truth(t)
+
+    def _sleep_until(self, t_ns: int, rest: bool = False) -> list[tuple[int, Any]]:
+        """Wait for the node-clock instant ``t_ns``: the commands that came meanwhile.
+
+        At rest, the first command ends the wait. In flight the held ground truth leaves
+        ``TRUTH_DELAY_S`` after a command came (or at ``t_ns``).
+        """
+        taken: list[tuple[int, Any]] = []
+        with self._inbox.cond:
+            while True:
+                if self._closing:
+                    raise _Stop
+                if self._inbox.commands:
+                    taken.extend(self._inbox.commands)
+                    self._inbox.commands.clear()
+                    if rest:
+                        return taken
+                    if self._truth_out and self._truth_due_wall_ns is None:
+                        self._truth_due_wall_ns = time.monotonic_ns() + int(TRUTH_DELAY_S * NS)
+                if not rest and self._truth_due_wall_ns is not None and \
+                        time.monotonic_ns() >= self._truth_due_wall_ns:
+                    self._truth_due_wall_ns = None
+                    self._flush_truth()
+                wait_ns = t_ns - now_ns(self)
+                if self.px4 is not None and rest and self.px4.flying:
+                    return taken
+                if wait_ns <= 0:
+                    return taken
+                if not rest and self._truth_due_wall_ns is not None:
+                    wait_ns = min(wait_ns, self._truth_due_wall_ns - time.monotonic_ns())
+                self._inbox.cond.wait(timeout=max(wait_ns, 0) * 1e-9)
 
     def _release_at(self, t_ns: int) -> None:
-        """Wait until the wall-clock instant ``t_ns`` (at most the frame lead).
+        """Wait until the node-clock instant ``t_ns`` (at most the frame lead) and stat it.
 
-        Sleeps until ``frame_spin_s`` before it, then polls the clock (node clock = system
-        clock, as ``time.time_ns``).
+        Sleeps until ``frame_spin_s`` before it, then polls the clock.
         """
         wait = min(t_ns - now_ns(self), self.lead_ns)
         if wait > self.spin_ns:
@@ -575,85 +777,160 @@ class PlantNode(Node):
         poll_for(min(t_ns - now_ns(self), self.lead_ns))
         self._release_late_ms.add((now_ns(self) - t_ns) * 1e-6)
 
-    def _on_shutdown(self) -> None:
-        self._closing = True
-        self._truth_out = []  # a frame integrated through a stale command: not for the bag
+    # -- both
+    def _take_off(self, t_ns: int, why: str) -> None:
+        self._start_ns = t_ns
+        self._takeoff_wall_ns = time.monotonic_ns()
+        self._next_capture = 0
+        self.get_logger().info(why)
 
-    def _on_frame(self) -> None:
-        if self._closing:
-            return
-        if self.px4 is not None and self._start_ns is None and self.px4.flying:
-            self._take_off('armed and in OFFBOARD: flying')
-            return  # the first frame comes phased to take-off
-        self._flush_truth()  # the previous frame's, if no command brought it out
-        self._log_switches()
-        # frames on an exact grid, as a mocap system's frame clock gives them: the timer fires
-        # frame_lead_s before the grid instant (plus its jitter), the plant integrates up to the
-        # instant (commands, arriving between frames, move the simulation on to the wall clock)
-        # and the frame leaves at the instant
-        grid = None
-        if self._start_ns is not None:
-            grid = self._grid_instant(self._frame_ns, self._last_frame_ns)
-            if grid is None:
-                return  # a timer's catch-up after a stall: that frame is out already
-            self._last_frame_ns = grid
-        now = self._advance_to_now(grid)
-        stamp = now if self._start_ns is None else self._start_ns + self._sim_ns
-        st = self.plant.state
-        if self._start_ns is None:
-            # frozen before take-off: exact frames, so that the scenario's random stream
-            # (noise, losses, the gyro's noise) starts at t = 0 as it does offline
-            frame = MocapFrame(stamp, st.position, rot_to_quat(st.rotation),
-                               self.plant.payload_position)
-            gyro, acc = st.angular_velocity, self._at_rest_force()
-        else:  # the flight controller's report (with imu_rate_hz: on its own grid)
-            if self._imu_ns is None:
-                gyro, acc = self.imu.measure(st.angular_velocity, self._period_force())
-            frame = self.mocap.capture(self._sim_ns, stamp, st.position, st.rotation,
-                                       self.plant.payload_position)
-        if frame is not None:
-            payload = None if frame.payload_position_m is None else \
-                cdr.pose_cdr(stamp, frame.payload_position_m, (1.0, 0.0, 0.0, 0.0))
-            self._queue_frame(stamp + self.latency_ns, payload,
-                              cdr.pose_cdr(stamp, frame.quad_position_m,
-                                           frame.quad_quaternion_wxyz))
-        if self._start_ns is not None:
-            self._release_at(stamp)
-        if self._imu_pub is not None and self._imu_ns is None:
-            self._imu_pub.publish(cdr.imu_cdr(stamp, gyro, rot_to_quat(st.rotation), acc))
-        self._release_frames(stamp)
+    def _take_commands(self) -> list[tuple[int, Any]]:
+        with self._inbox.cond:
+            taken = list(self._inbox.commands)
+            self._inbox.commands.clear()
+        return taken
+
+    def _advance(self, t_next: int) -> None:
+        """The world to ``t_next`` [ns from take-off]; its switches logged."""
+        run = self.run
+        if run.status != STATUS_OK:
+            return  # out of the stop box (or non-finite): the vehicle stays where it left
+        if self.sim:
+            self._set_clock((self._start_ns or 0) + run.t_ns)
+        events = run.advance(t_next)
+        for bit, name in EVENTS:
+            if events & bit:
+                text = f'{name} at {t_next * 1e-9:.2f} s'
+                if name == 'vehicle crashed':
+                    self.get_logger().error(text + ': it stays on the floor')
+                else:
+                    self.get_logger().info(text)
+        if run.status != STATUS_OK and run.status != self._status_told:
+            self._status_told = run.status
+            y = run.memory.y
+            where = [round(v, 2) for v in y[:3]]
+            if run.status == STATUS_LEFT_BOX:
+                box = self.config.world.stop_box_m
+                self.get_logger().error(
+                    f'the vehicle left the stop box ({box:g} m around '
+                    f'{list(self.config.world.initial_position_m)}) at {t_next * 1e-9:.2f} s, at '
+                    f'{where} m: the simulated flight has diverged and stops there')
+            elif run.status != STATUS_CRASHED:
+                self.get_logger().error(f'the simulated state is not finite at '
+                                        f'{t_next * 1e-9:.2f} s: the simulation stops there')
+
+    def _damage_events(self, applied: list[int]) -> None:
+        """The scenario's damage events the world applied (indices; 0: take-off's rows)."""
+        for k in applied:
+            if k > 0:
+                ev = self._events[k - 1]
+                self._set_damage(ev.rotor, ev.fraction)
+
+    def _apply_damage_requests(self) -> None:
+        with self._inbox.cond:
+            requests = list(self._inbox.damage)
+            self._inbox.damage.clear()
+        for values in requests:
+            for rotor, frac in enumerate(values, start=1):
+                if frac != self.mixer.damage_fraction[rotor - 1]:
+                    self._set_damage(rotor, frac)
+
+    def _set_damage(self, rotor: int, fraction: float) -> None:
+        self.mixer.set_damage(rotor, fraction)
+        self.run.set_rotors(self.mixer.actual_rows)
+        stamp = (self._start_ns or now_ns(self)) + self.run.t_ns
+        self.damage_log.append({'stamp_ns': stamp, 'rotor': rotor, 'fraction': fraction})
+        self.get_logger().warning(f'rotor {rotor} blades cut by {fraction * 100:.0f}% '
+                                  f'at t = {self.run.t_ns * 1e-9:.2f} s')
+
+    def _setpoint(self, wm: Any) -> tuple[Any, Any, float, bool]:
+        """The emulated PX4's setpoint for its autopilot's period (the world's ``end``).
+
+        Its last valid setpoint; after the offboard-loss timeout (or before any) its failsafe:
+        level at the current yaw, descending; no thrust while disarmed.
+        """
+        px4 = self.px4
+        y = wm.y
+        rot = vec3.quat_to_rot((y[10], y[11], y[12], y[13]))
+        sp = px4.setpoint()
+        if px4.check_loss(((self._start_ns or 0) + wm.t_ns) * 1e-9) or sp is None:
+            yaw = math.atan2(rot[3], rot[0])
+            r_sp = (math.cos(yaw), -math.sin(yaw), 0.0, math.sin(yaw), math.cos(yaw), 0.0, 0.0,
+                    0.0, 1.0)
+            w_ff = (0.0, 0.0, 0.0)
+            thrust = self.vehicle.hover_thrust_n * (1.0 - self.failsafe_descent)
+        else:
+            r_sp = vec3.mat(sp.rotation) if sp.use_attitude else rot
+            w_ff = vec3.vec(sp.rates) if sp.use_rates else (0.0, 0.0, 0.0)
+            thrust = sp.thrust_n
+        if not px4.armed:
+            thrust = 0.0
+        return r_sp, w_ff, thrust, True
+
+    # publishing ---------------------------------------------------------------------------------
+    def _publish(self, t: int, imu: ImuReport | None, frames: list[FrameOut],
+                 rest: bool = False) -> None:
+        """What the world gives at the node-clock instant ``t``: IMU report, frames, telemetry.
+
+        Frames carry their capture stamps (at rest: ``t`` less the latency).
+        """
+        if imu is not None:
+            if self._imu_pub is not None:
+                self._imu_pub.publish(cdr.imu_cdr(t, imu.omega_rad_s, imu.quat_wxyz,
+                                                  imu.specific_force_m_s2))
+            if self.px4 is not None:
+                self.px4.send_attitude(np.array(vec3.matrix(vec3.quat_to_rot(imu.quat_wxyz))),
+                                       np.array(imu.omega_rad_s),
+                                       np.array(imu.specific_force_m_s2), t)
+        for frame in frames:
+            stamp = t - self.latency_ns if rest else (self._start_ns or 0) + frame.stamp_ns
+            if frame.payload_position_m is not None:
+                self._payload_pub.publish(cdr.pose_cdr(stamp, frame.payload_position_m,
+                                                       (1.0, 0.0, 0.0, 0.0)))
+            self._quad_pub.publish(cdr.pose_cdr(stamp, frame.quad_position_m,
+                                                frame.quad_quat_wxyz))
+            self.trace.mark('frame_released', stamp)
+            self.frames.tick()
         if self.px4 is not None:
-            if self._imu_ns is None:
-                self.px4.send_attitude(st.rotation, gyro, acc, stamp)
-            elif self._start_ns is not None:
-                gyro = self._last_gyro  # the IMU's last report
-            on_floor = self.plant.vehicle_mode != 'airborne'
-            throttle = self.px4.model.normalise(self._wrench[0]) if self.px4.armed else 0.0
-            self.px4.send_telemetry(time.monotonic(), rotation_enu=st.rotation,
-                                    omega_flu=gyro, position_enu=st.position,
-                                    velocity_enu=st.velocity, throttle=throttle,
-                                    on_floor=on_floor)
-        if self._start_ns is None:
-            return  # ground truth only from take-off on: t = 0 of a bag is the flight's start
-        # ground truth of this frame (stamped with it) leaves TRUTH_DELAY_S after the frame's
-        # command has come back: its six messages would otherwise take the CPU and the
-        # recorder's attention while the estimator and the controller work on the frame, and
-        # sent from the command's callback they delayed the controller's publication
-        payload = self.plant.payload_position
-        # over a floor the cable may be slack: its length and the payload's height go along
-        cable = None if self.plant.ground is None else \
-            (float(np.linalg.norm(payload - st.position)), float(payload[2]))
-        self._truth_out = [
-            (self._odom_pub, cdr.odom_cdr(stamp, st)),
-            (self._swing_pub, cdr.swing_cdr(stamp, st.swing, st.swing_rate, cable)),
-            (self._force_pub, cdr.vector3_cdr(stamp, ros.WORLD_FRAME, self._truth_dis[0])),
-            (self._torque_pub, cdr.vector3_cdr(stamp, ros.BODY_FRAME, self._truth_dis[1])),
-            (self._health_pub, cdr.float_array_cdr(self.mixer.zeta_f, 'zeta_f')),
-            (self._speed_pub, cdr.float_array_cdr(self._speeds, 'motor_speed_rad_s'))]
+            self._telemetry(t, imu)
 
-    def _on_truth_due(self) -> None:
-        self._truth_due.cancel()
-        self._flush_truth()
+    def _telemetry(self, t: int, imu: ImuReport | None) -> None:
+        """The emulated PX4's heartbeat (simulated time: every second) and its streams."""
+        px4 = self.px4
+        if self.sim and t >= self._next_heartbeat_ns:
+            px4.send_heartbeat()
+            self._next_heartbeat_ns = t + NS
+        y, w = self.run.memory.y, self.run.memory.w
+        rot = np.array(vec3.matrix(vec3.quat_to_rot((y[10], y[11], y[12], y[13]))))
+        omega = np.array(imu.omega_rad_s) if imu is not None else np.array(y[14:17])
+        on_floor = VEHICLE_MODES[int(w[7])] != 'airborne'
+        thrust = self.run.memory.rotors.mix[8]
+        throttle = px4.model.normalise(thrust) if px4.armed else 0.0
+        px4.send_telemetry(t * 1e-9, rotation_enu=rot, omega_flu=omega,
+                           position_enu=np.array(y[0:3]), velocity_enu=np.array(y[3:6]),
+                           throttle=throttle, on_floor=on_floor)
+
+    def _hold_truth(self, t: int) -> None:
+        """The ground truth of the instant ``t`` (stamped with it), to go out later."""
+        if self._start_ns is None or self._closing:
+            return
+        wm = self.run.memory
+        y, w = wm.y, wm.w
+        rot = vec3.quat_to_rot((y[10], y[11], y[12], y[13]))
+        state = StateFloats((y[0], y[1], y[2]), (y[3], y[4], y[5]), (y[6], y[7]), (y[8], y[9]),
+                            rot, (y[14], y[15], y[16]))
+        force, torque = mix_disturbance(wm.rotors.mix, rot)
+        cable = None
+        if self.config.world.ground is not None:  # over a floor the cable may be slack
+            payload = payload_state(self.run.settings.plant, y, w)[0]
+            cable = (math.dist(payload, (y[0], y[1], y[2])), payload[2])
+        self._truth_out = [
+            (self._odom_pub, cdr.odom_cdr(t, state)),
+            (self._swing_pub, cdr.swing_cdr(t, state.swing, state.swing_rate, cable)),
+            (self._force_pub, cdr.vector3_cdr(t, ros.WORLD_FRAME, force)),
+            (self._torque_pub, cdr.vector3_cdr(t, ros.BODY_FRAME, torque)),
+            (self._health_pub, cdr.float_array_cdr(self.mixer.zeta_f, 'zeta_f')),
+            (self._speed_pub, cdr.float_array_cdr(wm.rotors.speeds, 'motor_speed_rad_s'))]
 
     def _flush_truth(self) -> None:
         """Publish the held ground truth (odometry first: the arrays take its stamp)."""
@@ -661,42 +938,41 @@ class PlantNode(Node):
         for pub, msg in out:
             pub.publish(msg)
 
-    def _log_switches(self) -> None:
-        """Log the plant's new switches (cable slack or taut, touchdowns, a crash)."""
-        new = self.plant.transitions[self._switches_logged:]
-        self._switches_logged += len(new)
-        for t_s, what in new:
-            if what == 'vehicle crashed':
-                self.get_logger().error(f'{what} at {t_s:.2f} s: it stays on the floor')
-            else:
-                self.get_logger().info(f'{what} at {t_s:.2f} s')
-
     def _diagnostics(self) -> tuple[int, str, dict[str, Any]]:
         flying = self._start_ns is not None
-        st = self.plant.state
+        run = self.run
+        y, w = run.memory.y, run.memory.w
+        payload = payload_state(run.settings.plant, y, w)[0]
         extra = {} if self.px4 is None else {**self.px4.counters(), 'armed': self.px4.armed,
                                              'offboard': self.px4.offboard,
                                              'failsafe': self.px4.failsafe}
+        wall = time.monotonic_ns() - self._takeoff_wall_ns
         values = {
-            'sim_time_s': self._sim_ns * 1e-9, 'mocap_rate_hz': self.frames.rate_hz(),
-            'mocap_frames_lost': self.mocap.frames_lost,
+            'clock': str(self.config.clock),
+            'sim_time_s': run.t_ns * 1e-9 if flying else 0.0,
+            'mocap_rate_hz': self.frames.rate_hz(),
+            'mocap_frames_lost': run.memory.mocap.lost, 'frames_late_not_sent': self.frames_late,
             'cmd_rate_hz': self.cmds.rate_hz(), 'commands_rejected': self.rejected_cmds,
             **self._release_late_ms.summary('frame_release_late_ms'),
-            'position_m': np.round(st.position, 4).tolist(),
-            'swing_deg': np.round(np.degrees(st.swing), 3).tolist(),
+            'position_m': [round(v, 4) for v in y[0:3]],
+            'swing_deg': [round(math.degrees(v), 3) for v in y[6:8]],
             'rotor_damage': self.mixer.damage_fraction.tolist(),
-            'payload_position_m': np.round(self.plant.payload_position, 4).tolist(),
-            'cable': self.plant.cable_mode, 'vehicle': self.plant.vehicle_mode, **extra}
-        if self.plant.crashed:
+            'payload_position_m': [round(v, 4) for v in payload],
+            'cable': CABLE_MODES[int(w[0])], 'vehicle': VEHICLE_MODES[int(w[7])],
+            'flight_over': self.flight_over,
+            'realtime_factor': round(run.t_ns / wall, 3) if flying and wall > 0 else None,
+            **extra}
+        if self.sim:
+            values['lockstep_waited_s'] = round(self._waited_s, 3)
+        if VEHICLE_MODES[int(w[7])] == 'crashed':
             return 2, 'vehicle crashed into the floor', values
-        if self.diverged:
+        if run.status == STATUS_LEFT_BOX:
             return 2, 'diverged: the vehicle left the stop box, the simulation has stopped', values
+        if self.exit_code == EXIT_NO_ANSWER:
+            return 2, self.flight_over, values
+        if self.flight_over:
+            return 0, f'flight over: {self.flight_over}', values
         return 0, 'flying' if flying else 'waiting for the first command', values
-
-    def close(self) -> None:
-        """Close the MAVLink link."""
-        if self.px4 is not None:
-            self.px4.close()
 
 
 def main(argv: Sequence[str] | None = None) -> int:
