@@ -74,10 +74,13 @@ from pathlib import Path
 from typing import IO, Any, Sequence
 
 from fts_aerial import realtime
-from fts_aerial.graph import (PROFILES, NodeSpec, check_node_parameters, mavlink_urls,
-                              plan_nodes, station_spec)
+from fts_aerial.graph import (DEFAULT_CLOCK, PROFILES, NodeSpec, check_node_parameters,
+                              mavlink_urls, plan_nodes, station_spec)
 
-__all__ = ['main', 'StatusBoard']
+#: the plant's exit code when a node stopped answering in lockstep (nodes.plant.EXIT_NO_ANSWER)
+EXIT_NO_ANSWER = 3
+
+__all__ = ['main', 'StatusBoard', 'GraphRun', 'RunPlan', 'plan_run']
 
 # SCHED_FIFO priorities under --realtime: the simulated vehicle (mocap hardware) first
 RT_PRIORITY = {'plant': 60, 'estimator': 50, 'controller': 50, 'mavlink_bridge': 50}
@@ -133,6 +136,9 @@ class StatusBoard:
         #: the recorder's last report: publishers matched per topic, and how many reports came
         self.recorder_matched: dict[str, int] = {}
         self.recorder_reports = 0
+        #: the plant's word that the flight is over (its duration flown, a crash), '' until then
+        self.flight_over = ''
+        self.realtime_factor = float('nan')  # the plant's simulated time over the wall's
 
     @staticmethod
     def _floats(text: str | None) -> list[float] | None:
@@ -163,6 +169,11 @@ class StatusBoard:
                 damage = self._floats(values.get('rotor_damage'))
                 if damage is not None and len(damage) == 4:
                     self.damage = damage
+                self.flight_over = values.get('flight_over', '') or self.flight_over
+                try:
+                    self.realtime_factor = float(values.get('realtime_factor', 'nan'))
+                except ValueError:
+                    pass
             elif st.name == '/fts/recorder' and 'matched_publishers' in values:
                 try:
                     matched = json.loads(values['matched_publishers'])
@@ -204,14 +215,19 @@ class Status:
     a second.
     """
 
-    def __init__(self, goal: Sequence[float]) -> None:
+    def __init__(self, goal: Sequence[float], *, sim_time: bool = False) -> None:
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.parameter import Parameter
 
         from fts_aerial.nodes.qos import topic_qos
         self.rclpy = rclpy
         rclpy.init()
-        self.node = rclpy.create_node('bringup', namespace='/fts')
+        # on the simulated clock bringup's own time (the sortie's, the status line's) is the
+        # plant's /clock, as every node's
+        self.node = rclpy.create_node(
+            'bringup', namespace='/fts',
+            parameter_overrides=[Parameter('use_sim_time', value=True)] if sim_time else [])
         self.board = StatusBoard(goal)
         self.node.create_subscription(DiagnosticArray, '/diagnostics', self.board.update,
                                       topic_qos('/diagnostics'))
@@ -219,8 +235,12 @@ class Status:
         self.phases: list[tuple[float, str]] = []
         self.preflight_pub: Any = None  # the pre-flight report, latched while bringup runs
 
+    def now_s(self) -> float:
+        """The node clock's time [s]: simulated time on the simulated clock (0 before any)."""
+        return self.node.get_clock().now().nanoseconds * 1e-9
+
     def spin(self, seconds: float) -> None:
-        """Process callbacks for about ``seconds``."""
+        """Process callbacks for about ``seconds`` of the wall clock."""
         end = time.monotonic() + seconds
         while time.monotonic() < end:
             self.rclpy.spin_once(self.node, timeout_sec=max(0.0, end - time.monotonic()))
@@ -354,7 +374,7 @@ class Status:
 
         def on_phase(msg: Any) -> None:
             self.phase = str(msg.data)
-            self.phases.append((time.monotonic(), self.phase))
+            self.phases.append((self.now_s(), self.phase))
         self.node.create_subscription(String, '/fts/flight/phase', on_phase,
                                       topic_qos('/fts/flight/phase'))
 
@@ -391,7 +411,7 @@ class SortieDriver:
         self.status, self.sortie, self.goal = status, sortie, list(goal)
         self.seq = SortieSequencer(sortie, damage=damage, disarm=disarm)
         self.goal_pub: Any = None
-        self._t0 = time.monotonic()
+        self._t0 = status.now_s()  # the node clock: simulated time on the simulated clock
         self._seen = 0  # phases printed
         status.watch_phase()
 
@@ -419,7 +439,7 @@ class SortieDriver:
         from fts_aerial.core.flight import SortieAction as A
         st = self.status
         self._print_phases()
-        now = time.monotonic()
+        now = st.now_s()
         action = self.seq.next(now, st.phase)
         if action is None:
             return
@@ -441,7 +461,7 @@ class SortieDriver:
         elif action is A.DISARM:
             ok, text = st.call('/fts/mavlink/arm', False)
             print(f'\n  /fts/mavlink/arm false: {text}', flush=True)
-        self.seq.result(time.monotonic(), action, ok, text)
+        self.seq.result(st.now_s(), action, ok, text)
         if self.seq.finished and self.seq.failed is not None:
             print(f'\nfts-bringup: sortie: {self.seq.failed}', file=sys.stderr, flush=True)
 
@@ -498,8 +518,8 @@ def _dead(children: list[Child]) -> Child | None:
     return None
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of ``fts-bringup``."""
+def _parser() -> argparse.ArgumentParser:
+    """fts-bringup's options."""
     from fts_aerial.core.controllers import CONTROLLERS
     p = argparse.ArgumentParser(prog='fts-bringup', description=__doc__.splitlines()[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -532,6 +552,13 @@ def main(argv: Sequence[str] | None = None) -> int:
                    'udpin:HOST:PORT, tcp:HOST:PORT or a serial device; e.g. '
                    'udpin:127.0.0.1:14540 for PX4 SITL, which sends to 14540); in sitl, '
                    'instead of the emulated PX4')
+    p.add_argument('--clock', choices=('sim', 'wall'),
+                   help='whose time the flight runs on: sim (the default with a simulated '
+                   'plant, sim and sitl: the plant drives simulated time in lockstep with the '
+                   'nodes, as fast as they answer) or wall (real time; field has only this)')
+    p.add_argument('--pace', type=float, default=None, metavar='R',
+                   help='--clock sim: at most R times real time (default: as fast as the '
+                   'graph answers; 1 with --station: an operator watches)')
     p.add_argument('--realtime', action=argparse.BooleanOptionalAction, default=True,
                    help='SCHED_FIFO for the control path (default; needs root, '
                    'CAP_SYS_NICE or an rtprio limit, else the nodes run on without)')
@@ -552,8 +579,31 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument('--station-token', default=None, metavar='TOKEN',
                    help='the token the station\'s commands must carry')
     p.add_argument('--quiet', action='store_true', help='no live status line')
-    args = p.parse_args(argv)
+    return p
 
+
+@dataclass
+class RunPlan:
+    """What one run of the graph is: the checked options, the scenario, the nodes."""
+
+    args: argparse.Namespace
+    scenario: Any
+    goal: list[float]
+    duration_s: float
+    clock: str  # 'sim' or 'wall'
+    pace: float  # simulated time at most this many times real time (0: as fast as it goes)
+    run_dir: Path
+    bag: Path | None
+    specs: list[NodeSpec]
+    preflight: Any  # the pre-flight check's plan, or None
+
+
+def plan_run(argv: Sequence[str] | None) -> RunPlan | int:
+    """Read the options, the scenario and the parameters; the run's plan or an exit code (2).
+
+    Every node's configuration is built here by the nodes' own loaders, before anything starts.
+    """
+    args = _parser().parse_args(argv)
     from fts_aerial.core.params import ParamsError
     from fts_aerial.core.scenario import load_scenario
     try:
@@ -571,6 +621,24 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.goal is not None and not all(math.isfinite(v) for v in args.goal):
         print('fts-bringup: --goal needs three finite coordinates', file=sys.stderr)
         return 2
+    clock = args.clock or DEFAULT_CLOCK[args.profile]
+    only = [n.strip() for n in args.only.split(',')] if args.only else None
+    if clock == 'sim' and only is not None and 'plant' not in only:
+        clock = 'wall' if args.clock is None else clock  # no plant started: no one drives it
+    if clock == 'sim' and args.profile == 'field':
+        print('fts-bringup: --clock sim needs a simulated plant, which the field profile has '
+              'not (its time is the vehicle\'s: --clock wall)', file=sys.stderr)
+        return 2
+    if clock == 'sim' and args.mavlink_url and args.profile != 'sitl':
+        print('fts-bringup: --clock sim with --mavlink-url: a flight controller outside the '
+              'graph runs on the wall clock (use --clock wall)', file=sys.stderr)
+        return 2
+    if args.pace is not None and (clock != 'sim' or not math.isfinite(args.pace) or
+                                  args.pace < 0.0):
+        print('fts-bringup: --pace R needs --clock sim and R >= 0 (0: as fast as the graph '
+              'answers)', file=sys.stderr)
+        return 2
+    pace = args.pace if args.pace is not None else (1.0 if args.station else 0.0)
     goal = list(args.goal) if args.goal is not None else list(scenario.goal_m)
     duration = scenario.duration_s if args.duration is None else args.duration
     if args.profile in ('sim', 'sitl'):
@@ -584,11 +652,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     (run_dir / 'logs').mkdir(exist_ok=True)
     bag = run_dir / 'run.mcap' if args.record else None
     meta = {'scenario': scenario.name, 'controller': args.controller, 'profile': args.profile,
-            'goal_m': goal, 'source': 'fts-bringup'}
-    only = [n.strip() for n in args.only.split(',')] if args.only else None
+            'goal_m': goal, 'source': 'fts-bringup', 'clock': clock}
     mavlink_url, plant_url = mavlink_urls(args.profile, args.mavlink_url)
+    # a sortie ends when it has landed; a flight after its duration (the plant says so)
+    flight_s = duration if scenario.sortie is None else 0.0
     specs = plan_nodes(args.profile, scenario, args.controller, bag, args.params, only, meta,
-                       mavlink_url, plant_url)
+                       mavlink_url, plant_url, clock=clock, pace=pace,
+                       flight_duration_s=max(flight_s, 0.0))
     if not args.viz:
         specs = [s for s in specs if s.name != 'viz']
     if args.station:
@@ -597,7 +667,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f'fts-bringup: --station-host {host} needs --station-token (commands '
                   'would be open to the network)', file=sys.stderr)
             return 2
-        specs.append(station_spec(scenario, host, args.station_port, args.station_token))
+        specs.append(station_spec(scenario, host, args.station_port, args.station_token,
+                                  sim_time=clock == 'sim'))
     preflight_plan = None
     try:
         check_node_parameters(specs)
@@ -608,47 +679,108 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ParamsError as exc:
         print(f'fts-bringup: {exc}', file=sys.stderr)
         return 2
-    print(f'fts-bringup: profile {args.profile}, scenario {scenario.name}, controller '
-          f'{args.controller}, ROS_DOMAIN_ID={os.environ.get("ROS_DOMAIN_ID", "0")}, '
-          f'logs in {run_dir / "logs"}', flush=True)
-    if args.realtime:
-        print(f'  real-time: SCHED_FIFO for '
-              f'{", ".join(s.name for s in specs if s.name in RT_PRIORITY)}', flush=True)
-    if any(s.name == 'plant' for s in specs):  # the simulated mocap's noise is the scenario's
-        from fts_aerial.core.estimator import noise_advice
-        advice = noise_advice(scenario.mocap.position_noise_std_m, scenario.estimator)
-        if advice is not None:
-            print(f'  warning: {advice}', flush=True)
-    status = Status(goal)
-    children: list[Child] = []
-    interrupted = False
-    failed: Child | None = None
+    return RunPlan(args, scenario, goal, duration, clock, pace, run_dir, bag, specs,
+                   preflight_plan)
 
-    def on_signal(signum: int, _frame: Any) -> None:
-        nonlocal interrupted
-        interrupted = True
-    _set_stop_signals(on_signal)
-    goal_pub = None
-    driver: SortieDriver | None = None
 
-    def spawn(spec: NodeSpec) -> Child:
-        log_path = run_dir / 'logs' / f'{spec.name}.log'
+class GraphRun:
+    """One run of the graph, step by step: :meth:`run` calls them in order.
+
+    :meth:`start_nodes` (the recorder, then the rest; a node that dies or does not come up
+    ends the run), :meth:`settle` (discovery, the goal), :meth:`check` (the pre-flight check),
+    :meth:`arm`, :meth:`fly` (the status line, the sortie, the end of the flight), then
+    :meth:`stop_nodes` (always) and :meth:`report` (a failed node, the summary). With
+    ``--clock sim`` the plant starts the simulated clock (``/clock``) as it comes up and ends
+    the flight after its duration (``flight_over`` in its /diagnostics); every other node,
+    bringup's own included, follows it.
+    """
+
+    def __init__(self, plan: RunPlan) -> None:
+        self.plan = plan
+        self.args = plan.args
+        self.names = {s.name for s in plan.specs}
+        self.children: list[Child] = []
+        self.failed: Child | None = None
+        self.interrupted = False
+        self.status: Status | None = None
+        self.goal_pub: Any = None
+        self.driver: SortieDriver | None = None
+        self.flight_over = ''  # the plant's word on why the flight ended (sim clock)
+
+    # the steps ----------------------------------------------------------------------------------
+    def run(self) -> int:
+        """Every step in order; the exit code."""
+        plan = self.plan
+        self._announce()
+        self.status = Status(plan.goal, sim_time=plan.clock == 'sim')
+        _set_stop_signals(self._on_signal)
+        try:
+            steps = (self.start_nodes, self.settle, self.check, self.arm)
+            for step in steps:
+                code = step()
+                if code is not None:
+                    return code
+                if not self.going:
+                    break
+            if self.going:
+                self.fly()
+        finally:
+            self.stop_nodes()
+        return self.report()
+
+    @property
+    def going(self) -> bool:
+        """Whether the run goes on (no node failed, no stop asked)."""
+        return self.failed is None and not self.interrupted
+
+    def _announce(self) -> None:
+        plan, args = self.plan, self.args
+        clock = 'simulated (lockstep' + (f', at most {plan.pace:g} x real time)' if plan.pace
+                                         else ', as fast as the graph answers)') \
+            if plan.clock == 'sim' else 'wall'
+        print(f'fts-bringup: profile {args.profile}, scenario {plan.scenario.name}, controller '
+              f'{args.controller}, clock {clock}, '
+              f'ROS_DOMAIN_ID={os.environ.get("ROS_DOMAIN_ID", "0")}, '
+              f'logs in {plan.run_dir / "logs"}', flush=True)
+        if args.realtime:
+            print(f'  real-time: SCHED_FIFO for '
+                  f'{", ".join(s.name for s in plan.specs if s.name in RT_PRIORITY)}', flush=True)
+        if 'plant' in self.names:  # the simulated mocap's noise is the scenario's
+            from fts_aerial.core.estimator import noise_advice
+            advice = noise_advice(plan.scenario.mocap.position_noise_std_m,
+                                  plan.scenario.estimator)
+            if advice is not None:
+                print(f'  warning: {advice}', flush=True)
+
+    def _on_signal(self, _signum: int, _frame: Any) -> None:
+        self.interrupted = True
+
+    def _spawn(self, spec: NodeSpec) -> Child:
+        log_path = self.plan.run_dir / 'logs' / f'{spec.name}.log'
         log = open(log_path, 'wb')
         env = dict(os.environ)
         env.pop(realtime.ENV_PRIORITY, None)
-        if args.realtime and spec.name in RT_PRIORITY:
+        if self.args.realtime and spec.name in RT_PRIORITY:
             env[realtime.ENV_PRIORITY] = str(RT_PRIORITY[spec.name])
         proc = subprocess.Popen(spec.command(), stdout=log, stderr=subprocess.STDOUT,
                                 env=env, start_new_session=True)
         return Child(spec, proc, log_path, log)
 
-    # the recorder first, so that the bag holds everything; then the others together
-    waves = [[s for s in specs if s.name == 'recorder'],
-             [s for s in specs if s.name != 'recorder']]
-    try:
+    def start_nodes(self) -> int | None:
+        """The recorder first (so the bag holds everything), then the others together.
+
+        Each must be in the graph within :data:`NODE_UP_TIMEOUT_S`; one that dies first or
+        does not come up is the run's failure. On the simulated clock the plant publishes
+        ``/clock`` from its start: the others' timers run on it.
+        """
+        status = self.status
+        assert status is not None
+        specs = self.plan.specs
+        waves = [[s for s in specs if s.name == 'recorder'],
+                 [s for s in specs if s.name != 'recorder']]
         for wave in (w for w in waves if w):
-            started = [spawn(spec) for spec in wave]
-            children.extend(started)
+            started = [self._spawn(spec) for spec in wave]
+            self.children.extend(started)
             deadline = time.monotonic() + NODE_UP_TIMEOUT_S
             pending = list(started)
             while pending:
@@ -658,122 +790,181 @@ def main(argv: Sequence[str] | None = None) -> int:
                 if not pending:
                     break
                 dead = next((c for c in pending if c.proc.poll() is not None), None)
-                if dead is not None or time.monotonic() > deadline or interrupted:
-                    if not interrupted:
-                        failed = dead or pending[0]
-                    break
+                if dead is not None or time.monotonic() > deadline or self.interrupted:
+                    if not self.interrupted:
+                        self.failed = dead or pending[0]
+                    return None
                 status.spin(0.05)
-            if failed is not None or interrupted:
-                break
             if wave[0].name == 'recorder':
                 status.spin(0.3)  # let it discover the first topics
-        if failed is None and not interrupted:
-            print(f'  graph up: {", ".join(s.name for s in specs)}', flush=True)
-        if failed is None and not interrupted and any(s.name == 'controller' for s in specs):
-            status.wait_settled([s.name for s in specs], lambda: interrupted)
-            if scenario.sortie is None:  # a sortie's goal goes out in the mission phase
-                goal_pub = status.publish_goal(goal)  # latched
-                print(f'  goal {goal} m published on /fts/goal', flush=True)
-        if failed is None and not interrupted and args.skip_preflight and \
-                args.profile in PREFLIGHT_PROFILES:
+        print(f'  graph up: {", ".join(s.name for s in specs)}', flush=True)
+        return None
+
+    def settle(self) -> int | None:
+        """Wait until discovery has settled, then latch the goal (a sortie's comes later)."""
+        status = self.status
+        assert status is not None
+        if 'controller' not in self.names:
+            return None
+        status.wait_settled(sorted(self.names), lambda: self.interrupted)
+        if self.plan.scenario.sortie is None and self.going:
+            self.goal_pub = status.publish_goal(self.plan.goal)  # latched
+            print(f'  goal {self.plan.goal} m published on /fts/goal', flush=True)
+        return None
+
+    def check(self) -> int | None:
+        """The pre-flight check (field, sitl): on no-go nothing is armed and the run ends (1)."""
+        args, plan = self.args, self.plan
+        if args.skip_preflight and args.profile in PREFLIGHT_PROFILES:
             print('fts-bringup: warning: pre-flight check skipped (--skip-preflight)',
                   file=sys.stderr, flush=True)
-        if failed is None and not interrupted and preflight_plan is not None:
-            if not _preflight(status, preflight_plan, args.preflight_duration):
-                print('fts-bringup: pre-flight check no-go: not arming (fix the rows above, '
-                      'or --skip-preflight to fly anyway)', file=sys.stderr, flush=True)
-                return 1  # the nodes are stopped below
-        if failed is None and not interrupted and any(s.name == 'mavlink_bridge'
-                                                      for s in specs):
-            if not status.arm_and_offboard(lambda: interrupted or _dead(children) is not None):
-                failed = _dead(children)
-                if failed is None and not interrupted:
+        if plan.preflight is None:
+            return None
+        assert self.status is not None
+        if not _preflight(self.status, plan.preflight, args.preflight_duration):
+            print('fts-bringup: pre-flight check no-go: not arming (fix the rows above, '
+                  'or --skip-preflight to fly anyway)', file=sys.stderr, flush=True)
+            return 1  # the nodes are stopped by run()
+        return None
+
+    def arm(self) -> int | None:
+        """Arm and switch to OFFBOARD through the bridge (with one); the sortie's driver."""
+        status = self.status
+        assert status is not None
+        if 'mavlink_bridge' in self.names:
+            if not status.arm_and_offboard(lambda: self.interrupted or
+                                           _dead(self.children) is not None):
+                self.failed = _dead(self.children)
+                if self.going:
                     print('fts-bringup: the vehicle did not accept arming and OFFBOARD',
                           file=sys.stderr)
-                    _stop(children)
-                    status.close()
                     return 1
-        names = {s.name for s in specs}
-        if failed is None and not interrupted and scenario.sortie is not None and \
-                'controller' in names and 'station' not in names:
-            driver = SortieDriver(status, scenario.sortie, goal,
-                                  disarm='mavlink_bridge' in names, damage='plant' in names)
-        if failed is None and not interrupted:
-            t0 = time.monotonic()
-            last_line = 0.0
-            rt_checked = not args.realtime
-            tty = sys.stdout.isatty() and not args.quiet
-            while not interrupted:
-                status.spin(0.1)
-                elapsed = time.monotonic() - t0
-                dead = _dead(children)
-                if dead is not None:
-                    failed = dead
+                return None
+        if self.plan.scenario.sortie is not None and 'controller' in self.names and \
+                'station' not in self.names:
+            self.driver = SortieDriver(status, self.plan.scenario.sortie, self.plan.goal,
+                                       disarm='mavlink_bridge' in self.names,
+                                       damage='plant' in self.names)
+        return None
+
+    def fly(self) -> None:
+        """Watch the flight until it ends: its duration, the sortie's end, the plant's word.
+
+        The time is the graph's: simulated time from the plant's ``/clock`` on the simulated
+        clock (the plant itself ends the flight there), else the wall clock.
+        """
+        status, args, plan = self.status, self.args, self.plan
+        assert status is not None
+        t0 = status.now_s()
+        last_line = -math.inf
+        rt_checked = not args.realtime
+        tty = sys.stdout.isatty() and not args.quiet
+        wall0 = time.monotonic()
+        while not self.interrupted:
+            status.spin(0.1)
+            elapsed = status.now_s() - t0
+            dead = _dead(self.children)
+            if dead is not None:
+                self.failed = dead
+                break
+            if not args.quiet and (tty or elapsed - last_line >= 5.0):
+                line = status.board.line(elapsed)
+                print(('\r' + line + '   ') if tty else line, end='' if tty else '\n',
+                      flush=True)
+                last_line = elapsed
+            if not rt_checked and time.monotonic() - wall0 >= 2.5:
+                rt_checked = True
+                normal = [s.name for s in plan.specs if s.name in RT_PRIORITY and
+                          status.board.scheduling.get(s.name, 'SCHED_FIFO').startswith(
+                              'SCHED_OTHER')]
+                if normal:
+                    print(f'{chr(10) if tty else ""}  real-time refused for '
+                          f'{", ".join(normal)} (no root, CAP_SYS_NICE or rtprio limit; '
+                          'see its log): normal scheduling', flush=True)
+            if status.board.flight_over:
+                self.flight_over = status.board.flight_over
+                print(f'{chr(10) if tty else ""}  flight over: {self.flight_over}', flush=True)
+                if self.driver is not None and not self.driver.done:
+                    self.driver.failed = f'the flight ended: {self.flight_over}'
+                break
+            if self.driver is not None:
+                self.driver.step()
+                if self.driver.done:
                     break
-                if not args.quiet and (tty or elapsed - last_line >= 5.0):
-                    line = status.board.line(elapsed)
-                    print(('\r' + line + '   ') if tty else line, end='' if tty else '\n',
-                          flush=True)
-                    last_line = elapsed
-                if not rt_checked and elapsed >= 2.5:
-                    rt_checked = True
-                    normal = [s.name for s in specs if s.name in RT_PRIORITY and
-                              status.board.scheduling.get(s.name, 'SCHED_FIFO').startswith(
-                                  'SCHED_OTHER')]
-                    if normal:
-                        print(f'{chr(10) if tty else ""}  real-time refused for '
-                              f'{", ".join(normal)} (no root, CAP_SYS_NICE or rtprio limit; '
-                              'see its log): normal scheduling', flush=True)
-                if driver is not None:
-                    driver.step()
-                    if driver.done:
-                        break
-                if duration > 0 and elapsed >= duration:
-                    if driver is not None:
-                        driver.failed = f'not landed within the time limit ({duration:g} s)'
-                        print(f'\nfts-bringup: sortie: {driver.failed}', file=sys.stderr)
-                    break
-            if tty:
-                print()
-    finally:
-        if goal_pub is not None:
-            status.node.destroy_publisher(goal_pub)
-        if driver is not None and driver.goal_pub is not None:
-            status.node.destroy_publisher(driver.goal_pub)
-        # the nodes run in their own sessions (a Ctrl-C reaches only bringup): a second Ctrl-C
-        # while they stop must not end bringup before them, or they fly on without it
-        _stop(children)
-        status.close()
+            if plan.duration_s > 0 and elapsed >= plan.duration_s and \
+                    (plan.clock == 'wall' or self.driver is not None):
+                if self.driver is not None:
+                    self.driver.failed = ('not landed within the time limit '
+                                          f'({plan.duration_s:g} s)')
+                    print(f'\nfts-bringup: sortie: {self.driver.failed}', file=sys.stderr)
+                break
+        if tty:
+            print()
+
+    def stop_nodes(self) -> None:
+        """Stop every node (sources first, recorder last) and leave the graph.
+
+        The nodes run in their own sessions (a Ctrl-C reaches only bringup): a second Ctrl-C
+        while they stop must not end bringup before them, or they fly on without it.
+        """
+        status = self.status
+        if status is not None:
+            for pub in (self.goal_pub, self.driver.goal_pub if self.driver else None):
+                if pub is not None:
+                    status.node.destroy_publisher(pub)
+        _stop(self.children)
+        if status is not None:
+            status.close()
         _set_stop_signals(signal.SIG_IGN)  # the nodes are stopped and the bag closed
-    if failed is not None:
-        code = failed.proc.returncode
-        print(f'fts-bringup: node {failed.spec.name} '
-              f'{"exited with code " + str(code) if code is not None else "did not come up"}'
-              f'; last lines of {failed.log_path}:\n{failed.tail()}', file=sys.stderr)
-        return 1
-    print('fts-bringup: stopped' + (' on request' if interrupted else ''), flush=True)
-    for c in children:
-        if c.spec.name == 'recorder':
-            lines = c.tail(60).splitlines()
-            start = next((i for i, line in enumerate(lines) if '[recorder]' in line), None)
-            if start is not None:
-                print('\n'.join(line.strip() for line in lines[start:start + 1]))
-    code = 0
-    if bag is not None and bag.is_file():
-        _set_stop_signals(_interrupt_once)
-        try:
-            code = _summarise(bag, run_dir, report=scenario.sortie is None)
-            if scenario.sortie is not None and code == 0:
-                code = _summarise_sortie(bag, run_dir, scenario)
-        except _SummaryInterrupted:
-            print(f'\nfts-bringup: summary interrupted; the bag is complete: {bag} '
-                  f'(fts-analyze {bag} summarises it)', file=sys.stderr, flush=True)
-            return 130
-        finally:
-            _set_stop_signals(signal.SIG_IGN)
-    if driver is not None and driver.failed is not None:
-        return 1
-    return code
+
+    def report(self) -> int:
+        """A failed node with its log's last lines (1), else the run's summary from the bag."""
+        if self.failed is not None:
+            code = self.failed.proc.returncode
+            why = 'did not come up' if code is None else f'exited with code {code}'
+            if code == EXIT_NO_ANSWER and self.failed.spec.name == 'plant':
+                why += ' (a node stopped answering in lockstep: see below)'
+            print(f'fts-bringup: node {self.failed.spec.name} {why}; last lines of '
+                  f'{self.failed.log_path}:\n{self.failed.tail()}', file=sys.stderr)
+            return 1
+        print('fts-bringup: stopped' + (' on request' if self.interrupted else ''), flush=True)
+        for c in self.children:
+            if c.spec.name == 'plant' and self.plan.clock == 'sim':
+                line = next((ln.strip() for ln in reversed(c.tail(80).splitlines())
+                             if 'real-time factor' in ln), None)
+                if line is not None:
+                    print('  ' + line[line.index('flight over'):] if 'flight over' in line
+                          else line, flush=True)
+            if c.spec.name == 'recorder':
+                lines = c.tail(60).splitlines()
+                start = next((i for i, line in enumerate(lines) if '[recorder]' in line), None)
+                if start is not None:
+                    print('\n'.join(line.strip() for line in lines[start:start + 1]))
+        code = 0
+        bag, scenario = self.plan.bag, self.plan.scenario
+        if bag is not None and bag.is_file():
+            _set_stop_signals(_interrupt_once)
+            try:
+                code = _summarise(bag, self.plan.run_dir, report=scenario.sortie is None)
+                if scenario.sortie is not None and code == 0:
+                    code = _summarise_sortie(bag, self.plan.run_dir, scenario)
+            except _SummaryInterrupted:
+                print(f'\nfts-bringup: summary interrupted; the bag is complete: {bag} '
+                      f'(fts-analyze {bag} summarises it)', file=sys.stderr, flush=True)
+                return 130
+            finally:
+                _set_stop_signals(signal.SIG_IGN)
+        if self.driver is not None and self.driver.failed is not None:
+            return 1
+        return code
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``fts-bringup``: plan the run, then run it step by step (GraphRun)."""
+    plan = plan_run(argv)
+    if isinstance(plan, int):
+        return plan
+    return GraphRun(plan).run()
 
 
 def _preflight(status: Status, plan: Any, duration_s: float) -> bool:

@@ -14,9 +14,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Sequence
 
-__all__ = ['PROFILES', 'NodeSpec', 'plan_nodes', 'mavlink_urls', 'check_node_parameters',
+__all__ = ['PROFILES', 'DEFAULT_CLOCK', 'LOCKSTEP_NODES', 'NodeSpec', 'plan_nodes',
+           'mavlink_urls', 'check_node_parameters',
            'station_spec']
 
+#: the nodes the plant waits for in lockstep, when they are in the graph (the recorder too: a
+#: lockstep flight's bag is complete)
+LOCKSTEP_NODES = ('estimator', 'controller', 'mavlink_bridge', 'recorder')
+#: the clock each profile runs on unless told (``fts-bringup --clock``)
+DEFAULT_CLOCK = {'sim': 'sim', 'sitl': 'sim', 'field': 'wall'}
 PROFILES = {'sim': ['recorder', 'plant', 'estimator', 'controller', 'viz'],
             'field': ['recorder', 'estimator', 'controller', 'viz'],
             'sitl': ['recorder', 'plant', 'estimator', 'controller', 'mavlink_bridge', 'viz']}
@@ -46,8 +52,16 @@ class NodeSpec:
 def plan_nodes(profile: str, scenario: Any, controller: str, bag: Path | None,
                extra_params: Sequence[Path], only: Sequence[str] | None,
                metadata: dict[str, Any], mavlink_url: str | None = None,
-               plant_url: str | None = None) -> list[NodeSpec]:
-    """The nodes of a profile with their parameter files, in start order."""
+               plant_url: str | None = None, clock: str = 'wall', pace: float = 0.0,
+               flight_duration_s: float = 0.0) -> list[NodeSpec]:
+    """The nodes of a profile with their parameter files, in start order.
+
+    ``clock`` ``sim`` (a profile with a simulated plant): the plant drives simulated time in
+    lockstep (``clock: sim``, at most ``pace`` times real time, 0 as fast as the graph
+    answers; the flight ends after ``flight_duration_s``), every other node runs with
+    ``use_sim_time``; the estimator, the controller, the MAVLink bridge and the recorder
+    answer each instant (:mod:`fts_aerial.core.lockstep`).
+    """
     from fts_aerial.core.scenario import find_params_file
     vehicle, gains = Path(scenario.vehicle_file), Path(scenario.gains_file)
     scen = Path(scenario.path or scenario.source)
@@ -89,6 +103,20 @@ def plan_nodes(profile: str, scenario: Any, controller: str, bag: Path | None,
             ctrl['flight.takeoff_height_m'] = repr(float(sortie.takeoff_height_m))
         for key, value in sortie.flight:
             ctrl[f'flight.{key}'] = repr(float(value))
+    if clock == 'sim':
+        if 'plant' not in names:
+            raise ValueError(f'--clock sim needs a simulated plant: the {profile} profile has '
+                             'none (use --clock wall)')
+        for name, spec in specs.items():
+            if name != 'plant':
+                spec.overrides['use_sim_time'] = 'true'
+        waited = [f'/fts/{n}' for n in LOCKSTEP_NODES if n in names and (not only or n in only)
+                  and (n != 'recorder' or bag is not None)]
+        specs['plant'].overrides.update({
+            'clock': 'sim', 'lockstep.nodes': json.dumps(waited),
+            'lockstep.observers': json.dumps(['']),
+            'lockstep.pace': repr(float(pace)),
+            'flight_duration_s': repr(float(flight_duration_s))})
     if bag is None:
         names = [n for n in names if n != 'recorder']
     if only:
@@ -100,8 +128,12 @@ def plan_nodes(profile: str, scenario: Any, controller: str, bag: Path | None,
     return [specs[n] for n in names]
 
 
-def station_spec(scenario: Any, host: str, port: int, token: str | None) -> NodeSpec:
-    """fts-station for fts-bringup --station, with the scenario's geofence."""
+def station_spec(scenario: Any, host: str, port: int, token: str | None,
+                 sim_time: bool = False) -> NodeSpec:
+    """fts-station for fts-bringup --station, with the scenario's geofence.
+
+    ``sim_time``: its node follows the plant's /clock (the simulated clock).
+    """
     argv = ['--host', host, '--port', str(port)]
     if token:
         argv += ['--token', token]
@@ -109,7 +141,8 @@ def station_spec(scenario: Any, host: str, port: int, token: str | None) -> Node
     if fence:
         lo, hi = (json.loads(fence[k]) for k in ('fence_min_m', 'fence_max_m'))
         argv += ['--fence-min', *map(repr, lo), '--fence-max', *map(repr, hi)]
-    return NodeSpec('station', 'fts_aerial.station.server', [], argv=argv)
+    return NodeSpec('station', 'fts_aerial.station.server', [], argv=argv,
+                    overrides={'use_sim_time': 'true'} if sim_time else {})
 
 
 def _fence(scenario: Any) -> dict[str, str]:
