@@ -112,8 +112,8 @@ def test_a_payload_that_is_no_report_is_refused_with_a_reason():
     msg = DiagnosticStatus(name='/fts/x', values=[KeyValue(key='seq', value='1')])
     with pytest.raises(ros.AdapterError, match='lacks clock_ns, next_timer_ns'):
         cdr.lockstep_report_from_cdr(serialize_message(msg))
-    msg.values += [KeyValue(key='clock_ns', value='soon'), KeyValue(key='next_timer_ns',
-                                                                     value='-1')]
+    msg.values += [KeyValue(key='clock_ns', value='soon'),
+                   KeyValue(key='next_timer_ns', value='-1')]
     with pytest.raises(ros.AdapterError, match='is no integer'):
         cdr.lockstep_report_from_cdr(serialize_message(msg))
     with pytest.raises(ros.AdapterError):
