@@ -116,6 +116,9 @@ def plan_nodes(profile: str, scenario: Any, controller: str, bag: Path | None,
             'clock': 'sim', 'lockstep.nodes': json.dumps(waited),
             'lockstep.observers': json.dumps(['']),
             'lockstep.pace': repr(float(pace)),
+            # a flight that starts on its goal rests as fts-sim's does, from the goal on
+            'lockstep.rest_from_goal': 'true' if profile == 'sim' and sortie is None and
+            'controller' in names else 'false',
             'flight_duration_s': repr(float(flight_duration_s))})
     if bag is None:
         names = [n for n in names if n != 'recorder']

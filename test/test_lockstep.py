@@ -127,3 +127,24 @@ def test_the_clock_round_trips_through_rclpy(t_ns):
     assert ros.time_to_ns(msg.clock) == t_ns
     assert cdr.clock_cdr(t_ns) == serialize_message(msg)
     assert cdr.clock_from_cdr(serialize_message(msg)) == t_ns
+
+
+def test_counts_start_at_the_baseline_and_the_rest_waits_only_for_the_time():
+    """A status report sent before the recorder had found its sender never arrives."""
+    rec = '/fts/recorder'
+    ledger = Ledger((EST, rec))
+    ledger.take(Report(EST, 1, T, -1, tx={'/diagnostics': 1}))
+    ledger.take(Report(rec, 1, T, -1, rx={}))
+    assert ledger.answered(T, {}, {'/diagnostics': 1}).answered  # no rx yet: not a taker
+    ledger.take(Report(rec, 2, T, -1, rx={'/diagnostics': 1}))
+    assert not ledger.answered(T, {}, {'/diagnostics': 1}).answered  # one of two
+    assert ledger.answered(T, {}, {'/diagnostics': 1}, channels=False).answered
+    ledger.baseline({}, {'/diagnostics': 1})
+    assert ledger.answered(T, {}, {'/diagnostics': 1}).answered
+    ledger.take(Report(EST, 2, T + 1, -1, tx={'/diagnostics': 2}))
+    ledger.take(Report(rec, 3, T + 1, -1, rx={'/diagnostics': 1}))
+    verdict = ledger.answered(T + 1, {}, {'/diagnostics': 1})
+    assert verdict.waiting_for == (f'{rec}: has taken 0 of the 1 messages sent on /diagnostics '
+                                   'since the flight began',)
+    ledger.take(Report(rec, 4, T + 1, -1, rx={'/diagnostics': 2}))
+    assert ledger.answered(T + 1, {}, {'/diagnostics': 1}).answered

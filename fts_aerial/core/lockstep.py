@@ -23,7 +23,10 @@ reported a time >= T and, on every channel, every node that takes it has taken a
 all the nodes (the plant included) have sent on it. By induction from the plant, whose counts
 are exact: a node that has taken everything sent to it has sent, in that same report,
 everything it will send because of it. Channels fed from outside the graph (an operator's goal,
-a test's injected samples) have no sender in the ledger and do not hold the flight up.
+a test's injected samples) have no sender in the ledger and do not hold the flight up. The
+counts start as the flight does (:meth:`Ledger.baseline`): before it, while discovery settles,
+a message can be sent before its taker has found the sender and never arrive, so the vehicle
+at rest waits only for every node to take its time.
 
 Pure logic, no ROS: the plant node feeds it; ``test/test_lockstep.py`` holds it to its
 definition.
@@ -78,6 +81,28 @@ class Ledger:
         self.nodes = tuple(nodes)
         self.reports: dict[str, Report] = {}
         self.observers: dict[str, Report] = {}
+        self._base_sent: dict[str, int] = {}
+        self._base_rx: dict[str, Mapping[str, int]] = {}
+
+    def _sent(self, own_tx: Mapping[str, int]) -> dict[str, int]:
+        sent: dict[str, int] = dict(own_tx)
+        for r in self.reports.values():
+            for channel, n in r.tx.items():
+                sent[channel] = sent.get(channel, 0) + n
+        return sent
+
+    def _takers(self, own_rx: Mapping[str, int]) -> list[tuple[str, Mapping[str, int]]]:
+        return [('the plant', own_rx)] + [(name, r.rx) for name, r in self.reports.items()]
+
+    def baseline(self, own_rx: Mapping[str, int], own_tx: Mapping[str, int]) -> None:
+        """Count from here: what was sent and taken so far is left out of :meth:`answered`.
+
+        The plant calls it as the flight starts, once discovery has settled: a message a node
+        sent before its takers had found it (a status report at start-up) never arrives, and
+        must not hold the flight for ever.
+        """
+        self._base_sent = self._sent(own_tx)
+        self._base_rx = {name: dict(rx) for name, rx in self._takers(own_rx)}
 
     def take(self, report: Report) -> bool:
         """Keep ``report`` if it is newer than the one held; whether it was kept."""
@@ -88,11 +113,13 @@ class Ledger:
         into[report.node] = report
         return True
 
-    def answered(self, t_ns: int, own_rx: Mapping[str, int], own_tx: Mapping[str, int]
-                 ) -> Verdict:
+    def answered(self, t_ns: int, own_rx: Mapping[str, int], own_tx: Mapping[str, int],
+                 channels: bool = True) -> Verdict:
         """Whether the graph has answered the instant ``t_ns`` (see the module docstring).
 
-        ``own_rx``, ``own_tx``: the plant's own counts (exact).
+        ``own_rx``, ``own_tx``: the plant's own counts (exact), since :meth:`baseline` as the
+        nodes' are. ``channels`` False: only whether every node has taken the time (the
+        vehicle at rest before its flight, while discovery may still be settling).
         """
         waiting: list[str] = []
         for name in self.nodes:
@@ -102,18 +129,21 @@ class Ledger:
             elif r.clock_ns < t_ns:
                 waiting.append(f'{name}: has not taken the time {t_ns * 1e-9:.3f} s (its last: '
                                f'{r.clock_ns * 1e-9:.3f} s)')
-        sent: dict[str, int] = dict(own_tx)
-        for r in self.reports.values():
-            for channel, n in r.tx.items():
-                sent[channel] = sent.get(channel, 0) + n
-        takers: list[tuple[str, Mapping[str, int]]] = [('the plant', own_rx)]
-        takers += [(name, r.rx) for name, r in self.reports.items()]
-        for name, rx in takers:
+        if not channels:
+            return Verdict(not waiting, tuple(waiting))
+        sent = self._sent(own_tx)
+        for name, rx in self._takers(own_rx):
+            base = self._base_rx.get(name, {})
             for channel, n in rx.items():
                 out = sent.get(channel)
-                if out is not None and n < out:
-                    waiting.append(f'{name}: has taken {n} of the {out} messages sent on '
-                                   f'{channel}')
+                if out is None:
+                    continue
+                taken = n - base.get(channel, 0)
+                due = out - self._base_sent.get(channel, 0)
+                if taken < due:
+                    waiting.append(f'{name}: has taken {taken} of the {due} messages sent on '
+                                   f'{channel}' + (' since the flight began' if self._base_sent
+                                                   else ''))
         return Verdict(not waiting, tuple(waiting))
 
     def next_timer_ns(self, after_ns: int) -> int | None:

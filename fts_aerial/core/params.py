@@ -181,6 +181,13 @@ class Fields:
                               f'must be one of {", ".join(choices)}, got {value!r}')
         return value
 
+    def boolean(self, name: str) -> bool:
+        value = self.raw(name)
+        if not isinstance(value, bool):
+            raise ParamsError(self.source, self.key(name), f'expected true or false, got '
+                              f'{value!r}')
+        return value
+
     def sub(self, name: str) -> 'Fields':
         return Fields(self.raw(name), self.source, self.key(name) + '.')
 

@@ -95,6 +95,9 @@ SIM_START_NS = NS
 EXIT_NO_ANSWER = 3
 #: while waiting for the graph, /clock goes out again this often [s] (a lost sample)
 CLOCK_AGAIN_S = 0.25
+#: at rest, how long the plant waits for a message to be taken before it takes it for lost
+#: before discovery settled (sent before its taker had found the sender) [s]
+SETTLE_S = 0.5
 
 
 class PlantInput(StrEnum):
@@ -134,7 +137,10 @@ class LockstepSettings:
     ``nodes``: the nodes that must answer every instant (fully qualified names);
     ``observers``: nodes that may fall behind by ``observer_lag_s`` of simulated time [s];
     ``timeout_s``: how long a node may take to answer, wall clock [s]; ``pace``: at most this
-    many times real time after take-off (0: as fast as the graph answers).
+    many times real time after take-off (0: as fast as the graph answers);
+    ``rest_from_goal``: the vehicle is seen only once /fts/controller has taken its goal (the
+    clock runs meanwhile), so its rest before the first command is fts-sim's, the same every
+    time (a flight that starts on its goal; a sortie or OFFBOARD starts when its operator says).
     """
 
     nodes: tuple[str, ...] = ('/fts/estimator', '/fts/controller')
@@ -142,6 +148,7 @@ class LockstepSettings:
     timeout_s: float = 10.0
     pace: float = 0.0
     observer_lag_s: float = 1.0
+    rest_from_goal: bool = False
 
 
 @dataclass(frozen=True)
@@ -181,7 +188,9 @@ def _lockstep(f: Fields) -> LockstepSettings:
         else d.timeout_s,
         pace=f.number('pace', minimum=0.0, maximum=1000.0) if f.has('pace') else d.pace,
         observer_lag_s=f.number('observer_lag_s', minimum=0.05, maximum=60.0)
-        if f.has('observer_lag_s') else d.observer_lag_s)
+        if f.has('observer_lag_s') else d.observer_lag_s,
+        rest_from_goal=f.boolean('rest_from_goal') if f.has('rest_from_goal')
+        else d.rest_from_goal)
     f.finish()
     return out
 
@@ -505,13 +514,18 @@ class PlantNode(Node):
     # -- lockstep
     def _drive_lockstep(self) -> None:
         t = SIM_START_NS
-        next_imu = next_frame = t
-        while True:  # at rest until the flight starts
+        if self.config.lockstep.rest_from_goal:
+            t = self._before_the_goal(t)
+        # at rest as fts-sim's vehicle waits (core.closed_loop._wait_at_rest): the IMU from
+        # the rest's first instant on, each frame captured on its grid from then and delivered
+        # its latency later, until the first command (or armed and in OFFBOARD)
+        next_imu, next_frame = t, t + self.latency_ns
+        while True:
             self._set_clock(t)
             imu = self._rest_imu if t == next_imu else None
             frame = self._rest_frame if t == next_frame else None
             self._instant(t, lambda: self._publish(t, imu, [frame] if frame else [],
-                                                   rest=True))
+                                                   rest=True), settling=True)
             commands = self._take_commands()
             if (self.px4 is None and commands) or (self.px4 is not None and self.px4.flying):
                 break
@@ -564,13 +578,40 @@ class PlantNode(Node):
 
     _next_capture = 0
 
-    def _instant(self, t: int, publish: Callable[[], None]) -> None:
-        """One instant with the graph: /clock, its answer, what the world gives, the answer."""
+    def _instant(self, t: int, publish: Callable[[], None], channels: bool = True,
+                 settling: bool = False) -> None:
+        """One instant with the graph: /clock, its answer, what the world gives, the answer.
+
+        ``channels`` False: the answer is every node having taken the time. ``settling`` (at
+        rest, discovery perhaps not settled): a message still missing after
+        :data:`SETTLE_S` was sent before its taker had found the sender and will never come;
+        the counts start again from there (:meth:`~fts_aerial.core.lockstep.Ledger.baseline`).
+        """
         assert self._clock_pub is not None
         self._clock_pub.publish(cdr.clock_cdr(t))
-        self._wait_answered(t)
-        publish()
-        self._wait_answered(t)
+        quiet = SETTLE_S if settling else None
+        for _ in range(2):
+            if not self._wait_answered(t, channels, quiet_after_s=quiet):
+                with self._inbox.cond:
+                    self._ledger.baseline(*self._counts_now())
+            if _ == 0:
+                publish()
+
+    def _before_the_goal(self, t: int) -> int:
+        """Run the clock at real time, the vehicle not yet seen, until the controller has its goal.
+
+        Returns the instant the rest begins (fts-sim's vehicle rests with its goal known).
+        """
+        ctl = '/fts/controller'
+        while True:
+            self._set_clock(t)
+            self._instant(t, lambda: None, channels=False)
+            with self._inbox.cond:
+                report = self._ledger.reports.get(ctl)
+                if report is not None and report.rx.get('/fts/goal', 0) > 0:
+                    return t
+            self._pace(t + self.imu_ns, 1.0, t)
+            t += self.imu_ns
 
     def _counts_now(self) -> tuple[dict[str, int], dict[str, int]]:
         rx = {'/fts/cmd': self._inbox.cmd_rx} if self.px4 is None else {}
@@ -582,12 +623,15 @@ class PlantNode(Node):
             tx.update(more_tx)
         return rx, tx
 
-    def _wait_answered(self, t: int) -> None:
+    def _wait_answered(self, t: int, channels: bool = True,
+                       quiet_after_s: float | None = None) -> bool:
         """Until the graph has answered the instant ``t`` (core.lockstep.Ledger.answered).
 
         And until every observer that reported is within ``observer_lag_s`` of it. Past
         ``lockstep.timeout_s`` of the wall clock: the nodes it waits for are named, and the
-        plant stops (exit code :data:`EXIT_NO_ANSWER`).
+        plant stops (exit code :data:`EXIT_NO_ANSWER`); with ``quiet_after_s`` it returns
+        False after that long instead, when every node has taken the time and only messages
+        are missing (one lost before discovery settled). True: answered.
         """
         ls = self.config.lockstep
         lag_ns = int(ls.observer_lag_s * NS)
@@ -598,7 +642,7 @@ class PlantNode(Node):
                 if self._closing:
                     raise _Stop
                 rx, tx = self._counts_now()
-                verdict = self._ledger.answered(t, rx, tx)
+                verdict = self._ledger.answered(t, rx, tx, channels)
                 waiting = list(verdict.waiting_for)
                 for name in ls.observers:
                     seen = self._ledger.observer_clock_ns(name)
@@ -607,8 +651,11 @@ class PlantNode(Node):
                                        'behind')
                 if not waiting:
                     self._waited_s += time.monotonic() - wall0
-                    return
+                    return True
                 now = time.monotonic()
+                if quiet_after_s is not None and now - wall0 > quiet_after_s and \
+                        self._ledger.answered(t, rx, tx, channels=False).answered:
+                    return False
                 if now - wall0 > ls.timeout_s:
                     self._no_answer(t, waiting)
                 if now >= again:  # a /clock sample lost on the way: the same time again
