@@ -45,7 +45,7 @@
           model: indoor
           intensity_m_s: 0.8
           length_m: 1.0
-      ground_effect: {}   # near the floor of a scenario with ground (the sortie's take-off)
+      ground_effect: {}   # near the floor every world has (0.045 % more thrust at 1.5 m)
       imu:
         # the flight controller's gyro: RotorS' ADIS16448 noise density (0.0003394
         # rad/s/sqrt(Hz)) and bias random walk (3.8785e-5 rad/s^2/sqrt(Hz)); PX4 reports its

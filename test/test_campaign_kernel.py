@@ -104,15 +104,18 @@ def test_compiled_rows_equal_scalar_rows(campaigns):
         for axis in 'xy':
             key = f'max_swing_deg_{axis}'
             assert _close(scalar[key], compiled[key], 1e-4), (run.run_id, key)
-        for key in ('recovered', 'recovered_alt_mae', 'diverged'):
+        for key in ('recovered', 'recovered_alt_mae', 'diverged', 'crashed'):
             assert scalar[key] == compiled[key], (run.run_id, key)
             flags.setdefault(key, set()).add(scalar[key])
         assert [k for k in METRIC_COLUMNS if not _close(scalar[k], compiled[k], 1e-6)] == [], \
             run.run_id
         assert {k: scalar[k] for k in scalar if k not in METRIC_COLUMNS and k != 'wall_s'} == \
             {k: compiled[k] for k in compiled if k not in METRIC_COLUMNS and k != 'wall_s'}
-    # the set covers recovered and lost runs, and runs that left the box
+    # the set covers recovered and lost runs, and runs that crashed into the floor (case
+    # crash: before the floor belonged to every world they fell out of the 3 m box; the
+    # kernel's box is held to the runner's in test_compiled_flight_on_the_floor_is_the_...)
     assert flags['recovered'] == {True, False} and flags['diverged'] == {True, False}
+    assert flags['crashed'] == {True, False}
 
 
 def test_compiled_flight_is_the_runner_log_sample_by_sample(campaigns):
@@ -175,11 +178,17 @@ def test_cli_flies_the_compiled_kernel(specs, campaigns, tmp_path):
 
 def test_compiled_flight_on_the_floor_is_the_runner_log():
     """The hybrid plant compiled: hover at 1.2 m over a floor, one rotor cut at 2 s. At 25 % the
-    payload touches down, is dragged up again and the vehicle recovers; at 40 % it crashes."""
+    payload touches down, is dragged up again and the vehicle recovers; at 40 % it crashes, at
+    the same instant and impact speed compiled and interpreted, and the campaign's columns of
+    the crash are equal. In free space (only in code now) the 40 % run falls out of a 0.5 m
+    stop box instead, compiled as interpreted."""
     from dataclasses import replace
 
     from fts_aerial.campaign.batch import fly_scenario_compiled
-    from fts_aerial.campaign.kernel import STATUS_CRASHED, STATUS_OK
+    from fts_aerial.campaign.kernel import STATUS_CRASHED, STATUS_LEFT_BOX, STATUS_OK
+    from fts_aerial.campaign.rows import damage_marks
+    from fts_aerial.analysis.series import series_from_log
+    from fts_aerial.core.metrics import compute_metrics
     from fts_aerial.core.plant import GroundParams
     from fts_aerial.core.world import DamageEvent
     from fts_aerial.sim.runner import run_closed_loop
@@ -201,7 +210,27 @@ def test_compiled_flight_on_the_floor_is_the_runner_log():
         events = [text for _, _, text in log.events]
         assert 'plant: payload on the floor' in events
         seen.add(log.crashed)
+        if log.crashed:
+            assert flight.crash.time_s == log.crash.time_s
+            assert abs(flight.crash.speed_m_s - log.crash.speed_m_s) < 1e-9
+            assert abs(flight.crash.vertical_speed_m_s - log.crash.vertical_speed_m_s) < 1e-9
+            assert log.crash.speed_m_s > 1.0 and 2.0 < log.crash.time_s < 8.0
+            kernel = compute_metrics(flight.series(scenario, controller).flight(),
+                                     scenario=scenario.name, controller=controller)
+            runner = compute_metrics(series_from_log(log, damage_marks(scenario)).flight(),
+                                     scenario=scenario.name, controller=controller)
+            assert kernel['crashed'] and runner['crashed']
+            for key in ('crash_time_s', 'impact_speed_m_s', 'impact_vertical_speed_m_s'):
+                assert abs(kernel[key] - runner[key]) < 1e-9, key
+        else:
+            assert flight.crash is None and log.crash is None
     assert seen == {True, False}
+    boxed = replace(scenario, ground=None, stop_box_m=0.5)  # the 40 % cut, in free space
+    log = run_closed_loop(boxed, 'proposed')
+    flight = fly_scenario_compiled(boxed, 'proposed')
+    assert flight.status == STATUS_LEFT_BOX and log.diverged and not log.crashed
+    assert np.array_equal(flight.rows[:, 0].astype(np.int64), log.arrays()['stamp_ns'])
+    assert np.abs(flight.rows[:, 1:4] - log.arrays()['position_m']).max() < 1e-9
 
 
 def _waiting_on_a_lock(pid: int) -> bool:

@@ -133,17 +133,26 @@ PARAMS_DIR = __import__('pathlib').Path(__file__).resolve().parents[1] / 'params
 
 
 def test_a_run_that_leaves_the_box_stops_early_as_diverged(hover_scenario):
-    # ec cannot hold altitude after the 30 % cut (docs/design.md section 5): it sinks 55 m
-    boxed = replace(hover_scenario, stop_box_m=20.0)
+    # ec cannot hold altitude after the 30 % cut (docs/design.md section 5): in free space (no
+    # floor, as a world can be only in code since every scenario's has one) it sinks 55 m
+    space = replace(hover_scenario, ground=None)
+    boxed = replace(space, stop_box_m=20.0)
     log = run_closed_loop(boxed, 'ec')
     a = log.arrays()
-    assert log.diverged and a['t_s'][-1] < hover_scenario.duration_s - 1.0
+    assert log.diverged and not log.crashed and a['t_s'][-1] < hover_scenario.duration_s - 1.0
     assert np.abs(a['position_m'][-1] - hover_scenario.initial_position_m).max() <= 20.5
     assert not run_closed_loop(boxed, 'proposed').diverged
     # without a box it flies on past it
-    free = run_closed_loop(hover_scenario.with_duration(a['t_s'][-1] + 1.0), 'ec')
+    free = run_closed_loop(space.with_duration(a['t_s'][-1] + 1.0), 'ec')
     assert not free.diverged
     assert np.abs(free.arrays()['position_m'][-1] - hover_scenario.initial_position_m).max() > 20
+    # over its floor it sinks slowly enough to land on it, and stays there: not a crash
+    floor = run_closed_loop(hover_scenario, 'ec')
+    z = floor.arrays()['position_m'][:, 2]
+    assert not floor.diverged and floor.crash is None
+    assert z[-1] == pytest.approx(hover_scenario.ground.vehicle_contact_height_m)
+    assert z.min() >= hover_scenario.ground.vehicle_contact_height_m - 1e-9
+    assert 'plant: vehicle landed' in [text for _, _, text in floor.events]
 
 
 def test_observer_convergence_of_two_rotors_cut_at_one_instant(tmp_path):

@@ -6,7 +6,7 @@ import json
 from pathlib import Path
 from typing import Any, Sequence
 
-__all__ = ['metrics_table', 'convergence_table', 'print_report', 'write_json']
+__all__ = ['metrics_table', 'convergence_table', 'crash_table', 'print_report', 'write_json']
 
 
 def _f(value: Any, fmt: str) -> str:
@@ -57,11 +57,26 @@ def convergence_table(records: Sequence[dict[str, Any]]) -> str:
     return '\n'.join(lines) if any_rows else ''
 
 
+def crash_table(records: Sequence[dict[str, Any]]) -> str:
+    """The runs that crashed into the floor: when, and the impact speed (total, downwards)."""
+    lines = [f'{"controller":<10} {"at (s)":>8} {"speed (m/s)":>12} {"down (m/s)":>11}']
+    lines.append('-' * len(lines[0]))
+    crashed = [r for r in records if r.get('crashed')]
+    for r in crashed:
+        lines.append(f'{r["controller"]:<10} {r["crash_time_s"]:8.3f} '
+                     f'{r["impact_speed_m_s"]:12.2f} {r["impact_vertical_speed_m_s"]:11.2f}')
+    return '\n'.join(lines) if crashed else ''
+
+
 def print_report(records: Sequence[dict[str, Any]], title: str | None = None) -> None:
-    """Print the metrics table, and the observer table when there is one."""
+    """Print the metrics table, the crashes into the floor and the observer table if any."""
     if title:
         print(title)
     print(metrics_table(records))
+    crashes = crash_table(records)
+    if crashes:
+        print('\nCrashed into the floor (the run ends there; impact speed as it met the floor):')
+        print(crashes)
     conv = convergence_table(records)
     if conv:
         print('\nFTDO convergence after each damage event (s, error < 10% of the jump):')

@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 
 from fts_aerial.bag.errors import BagError
-from fts_aerial.core.metrics import DamageMark, FlightSeries
+from fts_aerial.core.metrics import Crash, DamageMark, FlightSeries
 from fts_aerial.core.timing import NS
 
 __all__ = ['RunSeries', 'series_from_log', 'series_from_bag', 'damage_from_health',
@@ -21,7 +21,8 @@ __all__ = ['RunSeries', 'series_from_log', 'series_from_bag', 'damage_from_healt
 class RunSeries:
     """Time series of one run, all sampled at ``t_s`` (seconds from the first sample).
 
-    Vectors are world frame except torques (body). ``None`` marks what the source lacks.
+    Vectors are world frame except torques (body). ``None`` marks what the source lacks;
+    ``crash`` the crash into the floor that ended the run (None: none).
     """
 
     scenario: str
@@ -40,6 +41,7 @@ class RunSeries:
     damage: list[DamageMark] = field(default_factory=list)
     wall_time_s: float | None = None
     start_ns: int = 0
+    crash: Crash | None = None
 
     def flight(self) -> FlightSeries:
         """The subset the metrics need."""
@@ -47,7 +49,7 @@ class RunSeries:
                             swing_rad=self.swing_rad, motor_speeds_rad_s=self.motor_speeds_rad_s,
                             force_hat_n=self.force_hat_n, force_true_n=self.force_true_n,
                             torque_hat_nm=self.torque_hat_nm, torque_true_nm=self.torque_true_nm,
-                            damage=list(self.damage))
+                            damage=list(self.damage), crash=self.crash)
 
 
 def series_from_log(log: Any, damage: list[DamageMark]) -> RunSeries:
@@ -64,7 +66,8 @@ def series_from_log(log: Any, damage: list[DamageMark]) -> RunSeries:
         force_hat_n=a['force_hat_n'], force_true_n=a['force_true_n'],
         torque_hat_nm=a['torque_hat_nm'], torque_true_nm=a['torque_true_nm'],
         motor_speeds_rad_s=a['motor_speeds_rad_s'],
-        damage=marks_on_grid(damage), wall_time_s=log.wall_time_s, start_ns=0)
+        damage=marks_on_grid(damage), wall_time_s=log.wall_time_s, start_ns=0,
+        crash=log.crash)
 
 
 def marks_on_grid(damage: list[DamageMark]) -> list[DamageMark]:
@@ -104,8 +107,21 @@ def _hold(base_ns: np.ndarray, stamps_ns: np.ndarray, values: np.ndarray) -> np.
     return values[np.clip(idx, 0, len(values) - 1)]
 
 
+def _crash_from_diagnostics(values: dict[str, str]) -> Crash | None:
+    """The crash the simulated plant's /diagnostics report (its values), or None."""
+    try:
+        return Crash(float(values['crash_time_s']), float(values['impact_speed_m_s']),
+                     float(values['impact_vertical_speed_m_s']))
+    except (KeyError, ValueError):
+        return None
+
+
 def series_from_bag(path: str | Path) -> RunSeries:
-    """Rebuild a run from a bag (truth topics when the plant was simulated, else estimates)."""
+    """Rebuild a run from a bag (truth topics when the plant was simulated, else estimates).
+
+    A crash into the floor from the bag's metadata (fts-sim), else from the simulated plant's
+    last /diagnostics (``crash_time_s`` from take-off and the impact speeds).
+    """
     from fts_aerial.bag.reader import BagReader
     from msg_adapters.ros import (float_array_from_msg, goal_from_msg, odom_from_msg,
                                   swing_from_msg, time_to_ns, vector3_from_msg)
@@ -116,12 +132,17 @@ def series_from_bag(path: str | Path) -> RunSeries:
               '/sim/rotor_health', '/sim/motor_speeds']
     data: dict[str, list[tuple[int, Any]]] = {name: [] for name in wanted}
     frame_stamp: int | None = None  # stamp of the plant's latest frame, in log order
+    crash: Crash | None = None
     with BagReader(path) as bag:
         meta = bag.metadata('fts_aerial') or {}
         present = set(bag.topics())
-        for m in bag.messages([w for w in wanted if w in present]):
+        for m in bag.messages([w for w in [*wanted, '/diagnostics'] if w in present]):
             msg = m.message
-            if m.topic.endswith('/odom'):
+            if m.topic == '/diagnostics':
+                for st in msg.status:
+                    if st.name == '/fts/plant':
+                        crash = _crash_from_diagnostics({kv.key: kv.value for kv in st.values})
+            elif m.topic.endswith('/odom'):
                 stamp, state = odom_from_msg(msg)
                 data[m.topic].append((stamp, state.position))
                 if m.topic == '/sim/truth/odom':
@@ -179,6 +200,10 @@ def series_from_bag(path: str | Path) -> RunSeries:
         damage = [DamageMark((int(d['stamp_ns']) - t0) * 1e-9, int(d['rotor']),
                              float(d['fraction'])) for d in meta['damage']]
     wall = meta.get('wall_time_s')
+    told = meta.get('crash')
+    if isinstance(told, dict):  # fts-sim's own record
+        crash = Crash(float(told['time_s']), float(told['speed_m_s']),
+                      float(told['vertical_speed_m_s']))
     return RunSeries(
         scenario=str(meta.get('scenario', Path(path).stem)),
         controller=str(meta.get('controller', 'unknown')),
@@ -194,4 +219,4 @@ def series_from_bag(path: str | Path) -> RunSeries:
         torque_true_nm=series('/sim/truth/disturbance/torque'),
         motor_speeds_rad_s=series('/sim/motor_speeds'), damage=damage,
         wall_time_s=float(wall) if isinstance(wall, (int, float)) and math.isfinite(wall)
-        else None, start_ns=t0)
+        else None, start_ns=t0, crash=crash)

@@ -20,27 +20,41 @@ from typing import Any, Sequence
 import numpy as np
 
 from fts_aerial.analysis.series import RunSeries, marks_on_grid
-from fts_aerial.campaign.kernel import STATUS_OK, air_filter, compile_lock_path, fly_compiled, \
-    noise_filter
+from fts_aerial.campaign.kernel import STATUS_CRASHED, STATUS_OK, air_filter, \
+    compile_lock_path, fly_compiled, noise_filter
 from fts_aerial.campaign.rows import NAN, METRIC_COLUMNS, columns_from_series, damage_marks, \
     row_of
 from fts_aerial.core.closed_loop import LoopArgs, pack
+from fts_aerial.core.metrics import Crash
 
 __all__ = ['fly_chunk_compiled', 'fly_scenario_compiled', 'warm_up', 'CompiledFlight']
 
 
 class CompiledFlight:
-    """One run flown by the kernel: its rows (:data:`kernel.ROW_FIELDS`), status, frames lost."""
+    """One run flown by the kernel: its rows (:data:`kernel.ROW_FIELDS`), status, frames lost.
 
-    def __init__(self, rows: np.ndarray, status: int, frames_lost: int, wall_s: float) -> None:
+    ``touchdown``: the loop's (instant [ns], velocity (3) [m/s]) of the vehicle's touchdown
+    (:func:`~fts_aerial.core.world_loop.world_touchdown`).
+    """
+
+    def __init__(self, rows: np.ndarray, status: int, frames_lost: int, wall_s: float,
+                 touchdown: tuple = (-1, 0.0, 0.0, 0.0)) -> None:
         self.rows = rows
         self.status = status
         self.frames_lost = frames_lost
         self.wall_s = wall_s
+        self.touchdown = touchdown
+
+    @property
+    def crash(self) -> Crash | None:
+        """The crash into the floor that ended the run (its instant and impact), or None."""
+        if self.status != STATUS_CRASHED:
+            return None
+        return Crash.at(*self.touchdown)
 
     @property
     def diverged(self) -> bool:
-        """Whether the run stopped early (left the box or a non-finite state)."""
+        """Whether the run stopped early (left the box, crashed, or a non-finite state)."""
         return self.status != STATUS_OK
 
     def series(self, scenario: Any, controller: str) -> RunSeries:
@@ -51,7 +65,8 @@ class CompiledFlight:
             t_s=r[:, 0].astype(np.int64) * 1e-9, position_m=r[:, 1:4], goal_m=r[:, 4:7],
             swing_rad=r[:, 7:9], motor_speeds_rad_s=r[:, 9:13], force_hat_n=r[:, 13:16],
             force_true_n=r[:, 16:19], torque_hat_nm=r[:, 19:22], torque_true_nm=r[:, 22:25],
-            damage=marks_on_grid(damage_marks(scenario)), wall_time_s=self.wall_s, start_ns=0)
+            damage=marks_on_grid(damage_marks(scenario)), wall_time_s=self.wall_s, start_ns=0,
+            crash=self.crash)
 
 
 def _pack(scenario: Any, controller: str) -> LoopArgs:
@@ -93,9 +108,10 @@ def fly_scenario_compiled(scenario: Any, controller: str) -> CompiledFlight:
     _ensure_kernel()
     args = _pack(scenario, controller)
     wall0 = time.perf_counter()
-    rows, status, lost = fly_compiled(*args)
+    rows, status, lost, touchdown = fly_compiled(*args)
     return CompiledFlight(args.out[:rows], int(status), int(lost),
-                          time.perf_counter() - wall0)
+                          time.perf_counter() - wall0,
+                          (int(touchdown[0]), *(float(v) for v in touchdown[1:])))
 
 
 def fly_compiled_run(campaign: Any, run: Any) -> dict[str, Any]:

@@ -95,7 +95,7 @@ def noise_filter(coef, x, normals, out):
 
 @_njit
 def fly_compiled(world, control, duration_ns, out):
-    """Fly one run; returns (rows recorded into ``out``, status, frames lost).
+    """Fly one run; returns (rows recorded into ``out``, status, frames lost, touchdown).
 
     The arguments of :func:`~fts_aerial.core.closed_loop.pack` (a
     :class:`~fts_aerial.core.closed_loop.LoopArgs`), as

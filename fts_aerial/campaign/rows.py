@@ -2,7 +2,10 @@
 
 A row is flat and JSON-able: the run's identity and values, every metric of ``fts-sim --json``
 (docs/design.md section 6) with vectors split per axis (``steady_state_error_m_x``, ...), the
-recovery window's values, the recovery flags, and the wall time. Undefined metrics are NaN.
+recovery window's values, the recovery flags, ``diverged`` and ``crashed`` (the run ended in
+a crash into the floor; its ``crash_time_s`` and impact speeds ``impact_speed_m_s``,
+``impact_vertical_speed_m_s`` are columns, NaN without a crash), and the wall time. Undefined
+metrics are NaN.
 :func:`fly` is pure (it reads no global state and writes nothing), so an engine may run it
 anywhere and again; a run that diverges or produces a non-finite state is a row with
 ``diverged`` set, never an exception.
@@ -26,8 +29,8 @@ __all__ = ['ROW_KEYS', 'METRIC_COLUMNS', 'fly', 'fly_chunk', 'flatten_metrics',
 _AXES = {'steady_state_error_m': 'xyz', 'rise_time_s': 'xyz', 'max_swing_deg': 'xy',
          'rms_swing_deg': 'xy', 'final_position_m': 'xyz'}
 
-#: metrics of a record that are not columns: the row has its own names and wall time
-_NOT_COLUMNS = ('scenario', 'controller', 'wall_time_s', 'realtime_factor')
+#: metrics of a record that are not columns: the row has its own names, wall time and flags
+_NOT_COLUMNS = ('scenario', 'controller', 'wall_time_s', 'realtime_factor', 'crashed')
 
 #: the observer's convergence after the damage (the first damage instant of the run)
 _OBSERVER = ('observer_convergence_thrust_s', 'observer_convergence_torque_s_x',
@@ -57,7 +60,7 @@ METRIC_COLUMNS = _metric_columns() + WINDOW_COLUMNS
 
 #: the columns of runs.parquet, in order (the same for every campaign)
 ROW_KEYS = ('run_id', 'case', 'controller', 'estimator', 'seed', *PARAM_KEYS, *METRIC_COLUMNS,
-            'recovered', 'recovered_alt_mae', 'diverged', 'wall_s')
+            'recovered', 'recovered_alt_mae', 'diverged', 'crashed', 'wall_s')
 
 NAN = float('nan')
 
@@ -167,7 +170,8 @@ def row_of(campaign: Campaign, run: RunSpec, columns: dict[str, float], diverged
                            'estimator': run.estimator, 'seed': int(run.seed)}
     row.update((key, float(run.params[key])) for key in PARAM_KEYS)
     row.update((key, columns[key]) for key in METRIC_COLUMNS)
-    row.update(recovered=ok, recovered_alt_mae=ok_mae, diverged=bool(diverged), wall_s=wall_s)
+    row.update(recovered=ok, recovered_alt_mae=ok_mae, diverged=bool(diverged),
+               crashed=math.isfinite(columns['crash_time_s']), wall_s=wall_s)
     return row
 
 

@@ -8,7 +8,8 @@ attitude loop of ``scenario.attitude_loop``, or ``direct: ...``), ``world`` (the
 the world has beyond (1)-(8), :meth:`~fts_aerial.core.effects.WorldEffects.describe`) and
 ``cases``:
 ``cases[case][controller]`` holds ``runs``,
-``recovered_fraction``, ``recovered_alt_mae_fraction``, ``diverged_fraction`` and the
+``recovered_fraction``, ``recovered_alt_mae_fraction``, ``diverged_fraction``,
+``crashed_fraction`` (the runs that ended in a crash into the floor) and the
 ``median`` and ``p95`` (95th percentile, linear interpolation) of every metric column of
 runs.parquet, over the runs where it is defined (null where it never is).
 
@@ -84,7 +85,7 @@ TABLE_II: dict[str, dict[str, float]] = {
 
 #: columns that name a run or flag its outcome rather than measure it
 _NOT_METRICS = {'run_id', 'case', 'controller', 'estimator', 'seed', 'recovered',
-                'recovered_alt_mae', 'diverged', 'wall_s'}
+                'recovered_alt_mae', 'diverged', 'crashed', 'wall_s'}
 _DAMAGE_PREFIX = 'damage_fraction_'
 
 
@@ -230,6 +231,7 @@ def summarize(campaign: Any, rows: Sequence[Mapping[str, Any]], *, scenario_s: f
                 'recovered_fraction': _fraction(group, 'recovered'),
                 'recovered_alt_mae_fraction': _fraction(group, 'recovered_alt_mae'),
                 'diverged_fraction': _fraction(group, 'diverged'),
+                'crashed_fraction': _fraction(group, 'crashed'),
                 'median': {key: _stat(arr, 50.0) for key, arr in columns.items()},
                 'p95': {key: _stat(arr, 95.0) for key, arr in columns.items()},
             }

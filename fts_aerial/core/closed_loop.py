@@ -243,7 +243,12 @@ def _wait_at_rest(ws, ctl, offset_ns, hooks):
 
 @jitable
 def fly_closed_loop(ws, ctl, duration_ns, out, hooks):
-    """Fly one run; returns (rows recorded into ``out``, status, frames lost).
+    """Fly one run; returns (rows recorded into ``out``, status, frames lost, touchdown).
+
+    ``touchdown``: :func:`~fts_aerial.core.world_loop.world_touchdown` as the run ended (a
+    crash's instant [ns] and the vehicle's velocity [m/s] as it met the floor; the instant
+    ``NONE`` if it ended in the air). A crash (``STATUS_CRASHED``) ends the run at the instant
+    the world finds it, at most one event after the touchdown.
 
     ``ws`` the world's :class:`~fts_aerial.core.world_loop.WorldSettings`, ``ctl`` the
     :class:`ControlSettings`, ``duration_ns`` the run's length; ``out`` (rows, 26) receives
@@ -382,7 +387,7 @@ def fly_closed_loop(ws, ctl, duration_ns, out, hooks):
         if wm.status != STATUS_OK:
             status = wm.status
             break
-    return rows, status, wm.mocap.lost
+    return rows, status, wm.mocap.lost, world_loop.world_touchdown(wm)
 
 
 @jitable

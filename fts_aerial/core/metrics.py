@@ -9,6 +9,9 @@ They are computed one way everywhere: by ``fts-sim`` on its log and by ``fts-ana
   the jump in the true lumped disturbance (force as a vector norm, torques per axis), until the
   next event or the end of the run (sim only). The jump is the largest change of the true
   disturbance from its value just before the event, within that window.
+- a crash into the floor (every world has one, docs/world.md): its instant (s) and the
+  vehicle's impact speed, |gamma'| and the downward -z', as it met the floor (m/s); null
+  without a crash.
 """
 
 from __future__ import annotations
@@ -19,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ['FlightSeries', 'DamageMark', 'compute_metrics', 'METRIC_KEYS',
+__all__ = ['FlightSeries', 'DamageMark', 'Crash', 'compute_metrics', 'METRIC_KEYS',
            'STEADY_WINDOW_S', 'SWING_SETTLE_DEG', 'CONVERGENCE_FRACTION']
 
 STEADY_WINDOW_S = 3.0
@@ -29,8 +32,9 @@ CONVERGENCE_FRACTION = 0.1
 #: The keys of one metrics record, in order (the ``--json`` contract).
 METRIC_KEYS = ('scenario', 'controller', 'duration_s', 'wall_time_s', 'realtime_factor',
                'steady_state_error_m', 'rise_time_s', 'max_swing_deg', 'rms_swing_deg',
-               'swing_settle_s', 'final_position_m', 'min_altitude_m', 'max_motor_speed_rad_s',
-               'observer_convergence_s')
+               'swing_settle_s', 'final_position_m', 'min_altitude_m', 'crashed',
+               'crash_time_s', 'impact_speed_m_s', 'impact_vertical_speed_m_s',
+               'max_motor_speed_rad_s', 'observer_convergence_s')
 
 
 @dataclass(frozen=True)
@@ -40,6 +44,29 @@ class DamageMark:
     time_s: float
     rotor: int
     fraction: float
+
+
+@dataclass(frozen=True)
+class Crash:
+    """The vehicle crashed into the floor at ``time_s`` [s, the series' clock].
+
+    ``speed_m_s`` |gamma'| and ``vertical_speed_m_s`` -z' (positive downwards) [m/s]: its
+    velocity as it met the floor, before the floor stopped it.
+    """
+
+    time_s: float
+    speed_m_s: float
+    vertical_speed_m_s: float
+
+    @staticmethod
+    def at(t_ns: int, vx: float, vy: float, vz: float) -> 'Crash':
+        """The crash at ``t_ns`` [ns] with the velocity gamma' = (vx, vy, vz) [m/s], world ENU."""
+        return Crash(int(t_ns) / 1e9, math.sqrt(vx * vx + vy * vy + vz * vz), -float(vz))
+
+    def values(self) -> dict[str, float]:
+        """``crash_time_s``, ``impact_speed_m_s``, ``impact_vertical_speed_m_s``."""
+        return {'crash_time_s': self.time_s, 'impact_speed_m_s': self.speed_m_s,
+                'impact_vertical_speed_m_s': self.vertical_speed_m_s}
 
 
 @dataclass
@@ -55,6 +82,7 @@ class FlightSeries:
         force_hat_n, force_true_n: (N, 3) estimated and true lumped force (world, N), or None.
         torque_hat_nm, torque_true_nm: (N, 3) estimated and true torque (body, N m), or None.
         damage: the damage events.
+        crash: the crash into the floor that ended the run, or None.
     """
 
     t_s: np.ndarray
@@ -67,6 +95,7 @@ class FlightSeries:
     torque_hat_nm: np.ndarray | None = None
     torque_true_nm: np.ndarray | None = None
     damage: list[DamageMark] = field(default_factory=list)
+    crash: Crash | None = None
 
 
 def _num(value: float) -> float | None:
@@ -151,6 +180,7 @@ def compute_metrics(series: FlightSeries, *, scenario: str, controller: str,
     rise = [_rise_time(t, pos[:, i], float(pos[0, i]), float(goal[0, i])) for i in range(3)]
     settle_idx = _settle_index(np.max(np.abs(swing_deg), axis=1) < SWING_SETTLE_DEG)
     speeds = series.motor_speeds_rad_s
+    crash = series.crash
     record: dict[str, Any] = {
         'scenario': scenario,
         'controller': controller,
@@ -164,6 +194,9 @@ def compute_metrics(series: FlightSeries, *, scenario: str, controller: str,
         'swing_settle_s': None if settle_idx is None else float(t[settle_idx] - t[0]),
         'final_position_m': [float(v) for v in pos[-1]],
         'min_altitude_m': float(np.min(pos[:, 2])),
+        'crashed': crash is not None,
+        **(dict.fromkeys(('crash_time_s', 'impact_speed_m_s', 'impact_vertical_speed_m_s'))
+           if crash is None else crash.values()),
         'max_motor_speed_rad_s': None if speeds is None or len(speeds) == 0
         else float(np.max(speeds)),
         'observer_convergence_s': observer_convergence(series),

@@ -32,7 +32,8 @@ __all__ = ['PlantState', 'StateFloats', 'Plant', 'GroundParams', 'outer_loop_mat
            'payload_offset', 'payload_offset_rate', 'total_energy', 'MAX_SUBSTEP_S',
            'plant_constants', 'ground_constants', 'plant_deriv', 'rk4_advance', 'swing_angles',
            'cable_tension', 'payload_state', 'hybrid_advance',
-           'hybrid_energy', 'with_cable_direction', 'CABLE_MODES', 'VEHICLE_MODES', 'EVENTS']
+           'hybrid_energy', 'with_cable_direction', 'CABLE_MODES', 'VEHICLE_MODES', 'EVENTS',
+           'W_LENGTH', 'W_TOUCHDOWN', 'W_ON_FLOOR_S']
 
 #: Longest RK4 substep the plant takes [s].
 MAX_SUBSTEP_S = 1e-3
@@ -266,7 +267,7 @@ class Plant:
         l = self.vehicle.cable_length_m  # noqa: E741
         if payload_position_m is None:
             w: tuple[float, ...] = (float(CABLE_TAUT), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
-                                    float(vehicle))
+                                    float(vehicle), 0.0, 0.0, 0.0, 0.0)
             p, _ = payload_state(self._consts, y, w)
             if floor_on and p[2] < floor_z - 1e-9:
                 raise ValueError(f'the hanging payload at z = {p[2]:.3f} m is below the floor '
@@ -283,7 +284,7 @@ class Plant:
             v = tuple(map(float, payload_velocity_m_s))
             w = (float(CABLE_RESTING if on_floor else CABLE_FREE), p[0], p[1],
                  floor_z if on_floor else p[2], v[0], v[1], 0.0 if on_floor else v[2],
-                 float(vehicle))
+                 float(vehicle), 0.0, 0.0, 0.0, 0.0)
             y = with_cable_direction(y, d, vec3.sub(v, (y[3], y[4], y[5])))
         self._y, self._w = y, w
         self.time_s = time_s
@@ -331,6 +332,11 @@ class Plant:
     def crashed(self) -> bool:
         """Whether the vehicle hit the floor too fast or too tilted (it stays there)."""
         return self._w[7] == VEHICLE_CRASHED
+
+    @property
+    def touchdown_velocity(self) -> np.ndarray:
+        """gamma' [m/s], world, as the vehicle last met the floor (zeros until it has)."""
+        return np.array(self._w[W_TOUCHDOWN:W_TOUCHDOWN + 3])
 
     def tension(self) -> float:
         """The cable's tension under the last wrench applied [N]; 0 unless taut and hanging."""
@@ -568,10 +574,12 @@ def _renormalised(a0: float, a1: float, a2: float, a3: float, a4: float, a5: flo
 #
 # The paper's model (1)-(8) holds while the cable is taut (its Remark 1). Beyond it the payload is
 # a point mass: in free fall, or resting on the floor. The hybrid state is y (the 17 floats above)
-# and w = (cable mode, payload position (3) [m], payload velocity (3) [m/s], vehicle mode), world
-# ENU. In CABLE_TAUT y alone is the state (w's payload entries are stale); in the other modes the
-# payload is w's, and y's Theta, Theta' are kept as the direction of the cable and the rate of
-# that direction, for the logs.
+# and w = (cable mode, payload position (3) [m], payload velocity (3) [m/s], vehicle mode, the
+# vehicle's velocity gamma' as it last met the floor (3) [m/s], the time it has stood on the floor
+# since [s]), world ENU. In CABLE_TAUT y alone is the state (w's payload entries are stale); in
+# the other modes the payload is w's, and y's Theta, Theta' are kept as the direction of the
+# cable and the rate of that direction, for the logs. The touchdown's entries are a record (the
+# impact a crash reports), not dynamics: they are zeros until the vehicle first meets the floor.
 
 #: cable modes (w[0]): taut, payload hanging (the paper's model); slack, payload in the air;
 #: slack, payload on the floor; taut, payload on the floor (pulled, not lifted)
@@ -581,6 +589,15 @@ VEHICLE_AIRBORNE, VEHICLE_LANDED, VEHICLE_CRASHED = 0, 1, 2
 #: bits of the events :func:`hybrid_advance` reports
 EVENT_SLACK, EVENT_TAUT, EVENT_PAYLOAD_DOWN, EVENT_PAYLOAD_UP = 1, 2, 4, 8
 EVENT_LANDED, EVENT_CRASHED, EVENT_LIFTOFF = 16, 32, 64
+#: the length of w; the index of its touchdown velocity (3 entries) and of its time on the floor
+W_LENGTH, W_TOUCHDOWN, W_ON_FLOOR_S = 12, 8, 11
+
+
+@jitable
+def _modes(w: tuple[float, ...], cable: float, px: float, py: float, pz: float, vx: float,
+           vy: float, vz: float, vehicle: float) -> tuple[float, ...]:
+    """w with this cable mode, payload position and velocity and vehicle mode; touchdown kept."""
+    return (cable, px, py, pz, vx, vy, vz, vehicle, w[8], w[9], w[10], w[11])
 
 
 @jitable
@@ -676,7 +693,7 @@ def _to_cartesian(c: tuple[float, ...], y: tuple[float, ...], w: tuple[float, ..
                   mode: float) -> tuple[float, ...]:
     """w in cable mode ``mode`` with the payload of the taut state y."""
     p, v = payload_state(c, y, w)
-    return (mode, p[0], p[1], p[2], v[0], v[1], v[2], w[7])
+    return _modes(w, mode, p[0], p[1], p[2], v[0], v[1], v[2], w[7])
 
 
 @jitable
@@ -697,20 +714,24 @@ def _touchdown(gc: tuple[float, ...], y: tuple[float, ...], w: tuple[float, ...]
                ) -> tuple[tuple[float, ...], tuple[float, ...], int]:
     """The vehicle meets the floor: landed (slow, upright, levelled at its yaw) or crashed.
 
-    Either way it rests on the floor with no velocity (a crash is not integrated through it).
+    Either way it rests on the floor with no velocity (a crash is not integrated through it);
+    w records its velocity gamma' as it met the floor (the end of the substep whose step took
+    it below its contact height, the switch's own resolution) and starts its time on the floor.
     """
     qw, qx, qy, qz = y[10], y[11], y[12], y[13]
     upright = 1.0 - 2.0 * (qx * qx + qy * qy)
     z = gc[1] + gc[2]
     if -y[5] > gc[3] or upright < gc[4]:
+        w = (w[0], w[1], w[2], w[3], w[4], w[5], w[6], float(VEHICLE_CRASHED), y[3], y[4], y[5],
+             0.0)
         y = (y[0], y[1], z, 0.0, 0.0, 0.0, y[6], y[7], y[8], y[9], qw, qx, qy, qz, 0.0, 0.0,
              0.0)
-        return y, (w[0], w[1], w[2], w[3], w[4], w[5], w[6], float(VEHICLE_CRASHED)), \
-            EVENT_CRASHED
+        return y, w, EVENT_CRASHED
+    w = (w[0], w[1], w[2], w[3], w[4], w[5], w[6], float(VEHICLE_LANDED), y[3], y[4], y[5], 0.0)
     yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
     y = (y[0], y[1], z, 0.0, 0.0, 0.0, y[6], y[7], y[8], y[9], math.cos(0.5 * yaw), 0.0, 0.0,
          math.sin(0.5 * yaw), 0.0, 0.0, 0.0)
-    return y, (w[0], w[1], w[2], w[3], w[4], w[5], w[6], float(VEHICLE_LANDED)), EVENT_LANDED
+    return y, w, EVENT_LANDED
 
 
 @jitable
@@ -735,13 +756,14 @@ def _jerk(c: tuple[float, ...], gc: tuple[float, ...], y: tuple[float, ...],
         vpx, vpy, vpz = w[4] - s * ex, w[5] - s * ey, w[6] - s * ez
         if w[0] == CABLE_RESTING and vpz < 0.0:
             vpz = 0.0
-        return y, (w[0], w[1], w[2], w[3], vpx, vpy, vpz, w[7]), 0
+        return y, _modes(w, w[0], w[1], w[2], w[3], vpx, vpy, vpz, w[7]), 0
     j = s * big_m * m / (big_m + m)
     vpz = w[6] - j / m * ez
     if w[0] == CABLE_RESTING and vpz < gc[6]:
         y = (y[0], y[1], y[2], y[3] + s * ex, y[4] + s * ey, y[5] + s * ez, y[6], y[7], y[8],
              y[9], y[10], y[11], y[12], y[13], y[14], y[15], y[16])
-        return y, (float(CABLE_GROUNDED), w[1], w[2], gc[1], w[4], w[5], 0.0, w[7]), EVENT_TAUT
+        return y, _modes(w, float(CABLE_GROUNDED), w[1], w[2], gc[1], w[4], w[5], 0.0, w[7]), \
+            EVENT_TAUT
     y = (y[0], y[1], y[2], y[3] + j / big_m * ex, y[4] + j / big_m * ey, y[5] + j / big_m * ez,
          y[6], y[7], y[8], y[9], y[10], y[11], y[12], y[13], y[14], y[15], y[16])
     vpx, vpy = w[4] - j / m * ex, w[5] - j / m * ey
@@ -750,7 +772,7 @@ def _jerk(c: tuple[float, ...], gc: tuple[float, ...], y: tuple[float, ...],
     events = EVENT_TAUT
     if w[0] == CABLE_RESTING:
         events |= EVENT_PAYLOAD_UP
-    return y, (float(CABLE_TAUT), px, py, pz, vpx, vpy, vpz, w[7]), events
+    return y, _modes(w, float(CABLE_TAUT), px, py, pz, vpx, vpy, vpz, w[7]), events
 
 
 @jitable
@@ -817,7 +839,7 @@ def _taut_substep(c: tuple[float, ...], gc: tuple[float, ...], y: tuple[float, .
         events |= EVENT_SLACK
     elif floor and y[2] - c[2] * math.cos(y[6]) * math.cos(y[7]) < gc[1]:
         w = _to_cartesian(c, y, w, float(CABLE_RESTING))
-        w = (w[0], w[1], w[2], gc[1], w[4], w[5], 0.0, w[7])
+        w = _modes(w, w[0], w[1], w[2], gc[1], w[4], w[5], 0.0, w[7])
         events |= EVENT_PAYLOAD_DOWN | EVENT_SLACK
     if floor and y[2] < gc[1] + gc[2]:
         if w[0] == CABLE_TAUT:
@@ -840,6 +862,8 @@ def _loose_substep(c: tuple[float, ...], gc: tuple[float, ...], y: tuple[float, 
     """
     events = 0
     floor = gc[0] > 0.5
+    if w[7] != VEHICLE_AIRBORNE:  # its time on the floor
+        w = (w[0], w[1], w[2], w[3], w[4], w[5], w[6], w[7], w[8], w[9], w[10], w[11] + h)
     mode = w[0]
     if mode == CABLE_TAUT:  # a vehicle on the floor holds no hanging payload
         w = _to_cartesian(c, y, w, float(CABLE_FREE))
@@ -857,7 +881,7 @@ def _loose_substep(c: tuple[float, ...], gc: tuple[float, ...], y: tuple[float, 
         elif n <= 0.0:  # the tension lifts it: taut, hanging
             y = with_cable_direction(y, (w[1] - y[0], w[2] - y[1], w[3] - y[2]),
                                      (w[4] - y[3], w[5] - y[4], w[6] - y[5]))
-            w = (float(CABLE_TAUT), w[1], w[2], w[3], w[4], w[5], w[6], w[7])
+            w = _modes(w, float(CABLE_TAUT), w[1], w[2], w[3], w[4], w[5], w[6], w[7])
             events |= EVENT_PAYLOAD_UP
             return y, w, events
         else:
@@ -866,7 +890,7 @@ def _loose_substep(c: tuple[float, ...], gc: tuple[float, ...], y: tuple[float, 
             pull = (t * dx / dist, t * dy / dist, t * dz / dist)
     if _vehicle_moves(c, y, w, u, pull[2]):
         if w[7] == VEHICLE_LANDED:
-            w = (w[0], w[1], w[2], w[3], w[4], w[5], w[6], float(VEHICLE_AIRBORNE))
+            w = _modes(w, w[0], w[1], w[2], w[3], w[4], w[5], w[6], float(VEHICLE_AIRBORNE))
             events |= EVENT_LIFTOFF
         y = _body_rk4(c, y, u, pull, h)
     # the payload
@@ -894,7 +918,7 @@ def _loose_substep(c: tuple[float, ...], gc: tuple[float, ...], y: tuple[float, 
             px, py = px + 0.5 * (vx + nvx) * h, py + 0.5 * (vy + nvy) * h
             vx, vy = nvx, nvy
         pz, vz = gc[1], 0.0
-    w = (mode, px, py, pz, vx, vy, vz, w[7])
+    w = _modes(w, mode, px, py, pz, vx, vy, vz, w[7])
     # the cable's length: taut on a grounded payload it is kept; else it may come taut
     dx, dy, dz = px - y[0], py - y[1], pz - y[2]
     dist = math.sqrt(dx * dx + dy * dy + dz * dz)
@@ -910,7 +934,7 @@ def _loose_substep(c: tuple[float, ...], gc: tuple[float, ...], y: tuple[float, 
             return y, w, events
     if floor and w[7] == VEHICLE_AIRBORNE and y[2] < gc[1] + gc[2]:
         if w[0] == CABLE_GROUNDED:
-            w = (float(CABLE_RESTING), w[1], w[2], w[3], w[4], w[5], w[6], w[7])
+            w = _modes(w, float(CABLE_RESTING), w[1], w[2], w[3], w[4], w[5], w[6], w[7])
         y, w, ev = _touchdown(gc, y, w)
         events |= ev
     return y, w, events

@@ -46,7 +46,8 @@ class Scenario:
 
     ``attitude_loop``: fly the commands through the autopilot model of
     :class:`~fts_aerial.core.autopilot.AttitudeLoop` (as the MAVLink chain does) instead of
-    applying their torque directly. ``ground``: the floor (None: free space);
+    applying their torque directly. ``ground``: the floor, every world's (a scenario without
+    a ``ground`` mapping has the default one, z = 0; None, only in code: free space);
     ``initial_payload_position_m``: where the payload starts, the cable slack (None: hanging
     straight below the vehicle, taut). ``stop_box_m``: the flight ends, diverged, once the
     vehicle is farther than this from its start along an axis [m] (None: never; a campaign's
@@ -72,7 +73,7 @@ class Scenario:
     supervisor: SupervisorParams | None = None
     controller_file: str | None = None
     attitude_loop: AttitudeLoop | None = None
-    ground: GroundParams | None = None
+    ground: GroundParams | None = GroundParams()
     initial_payload_position_m: tuple[float, float, float] | None = None
     stop_box_m: float | None = None
     sortie: SortiePlan | None = None
@@ -115,7 +116,8 @@ class Scenario:
 class WorldSpec:
     """The scenario's world: initial position (world, m) and yaw [rad], damage, mocap, floor.
 
-    ``ground`` None: free space; ``initial_payload_position_m`` None: the payload hangs
+    ``ground``: the floor (the default one, z = 0; None, only in code: free space);
+    ``initial_payload_position_m`` None: the payload hangs
     straight below the vehicle on the taut cable. ``stop_box_m``: the simulated flight ends,
     diverged, once the vehicle is farther than this from its start along an axis, or its state
     is not finite (:func:`~fts_aerial.core.world.left_box`; None: never).
@@ -125,7 +127,7 @@ class WorldSpec:
     initial_yaw_rad: float
     damage: tuple[DamageEvent, ...]
     mocap: MocapModel
-    ground: GroundParams | None = None
+    ground: GroundParams | None = GroundParams()
     initial_payload_position_m: tuple[float, float, float] | None = None
     stop_box_m: float | None = None
     effects: WorldEffects = WorldEffects()
@@ -169,13 +171,15 @@ FLIGHT_KEYS = ('name', 'vehicle_file', 'gains_file', 'estimator_file', 'controll
 def world_from_fields(f: Fields, vehicle: VehicleParams | None = None) -> WorldSpec:
     """The world keys of a ``scenario`` mapping (strict): initial state, damage, mocap, effects.
 
-    ``mocap`` may be left out (a perfect 100 Hz mocap, seed 0), as may ``ground``,
-    ``initial_payload_position_m``, ``stop_box_m``, ``imu``, ``imu_rate_hz`` and each effect of
-    :data:`~fts_aerial.core.effects.WORLD_EFFECT_KEYS`; the plant node and ``fts-sim`` both
-    read a scenario through this (``vehicle``: for the ground effect's default rotor radius).
+    ``mocap`` may be left out (a perfect 100 Hz mocap, seed 0), as may ``ground`` (the floor
+    every world has: without the key the default :class:`~fts_aerial.core.plant.GroundParams`,
+    z = 0), ``initial_payload_position_m``, ``stop_box_m``, ``imu``, ``imu_rate_hz`` and each
+    effect of :data:`~fts_aerial.core.effects.WORLD_EFFECT_KEYS`; the plant node and ``fts-sim``
+    both read a scenario through this (``vehicle``: for the ground effect's default rotor
+    radius).
     """
     mocap = mocap_model_from_fields(f.sub('mocap')) if f.has('mocap') else MocapModel()
-    ground = ground_params_from_fields(f.sub('ground')) if f.has('ground') else None
+    ground = ground_params_from_fields(f.sub('ground')) if f.has('ground') else GroundParams()
     payload = f.vector('initial_payload_position_m', 3) if f.has('initial_payload_position_m') \
         else None
     box = f.number('stop_box_m', positive=True) if f.has('stop_box_m') else None

@@ -461,8 +461,9 @@ def ground_params_from_fields(gf: Fields) -> GroundParams:
 
     Every key is optional (the defaults of :class:`GroundParams`): ``floor_z_m``,
     ``vehicle_contact_height_m``, ``crash_speed_m_s``, ``crash_tilt_deg``,
-    ``payload_friction``, ``payload_lift_speed_m_s``. A scenario without ``ground`` flies in
-    free space, as the paper's.
+    ``payload_friction``, ``payload_lift_speed_m_s``. A scenario without ``ground`` has the
+    default floor (z = 0): every world has a floor, and a flight that hits it too fast or too
+    tilted ends there as a crash.
     """
     d = GroundParams()
 

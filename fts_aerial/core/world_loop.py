@@ -28,7 +28,8 @@ rotors, the arrays of :class:`WorldBuffers` (changed in place):
 then :func:`world_next_ns` says when the world's next event is, and :func:`world_advance`
 flies the plant (1)-(8) in the world's effects (:func:`~fts_aerial.core.effects.world_advance`)
 to the caller's next instant with the rotor speeds held, and says how the flight stands: on,
-non-finite, out of the stop box, or crashed on the floor.
+non-finite, out of the stop box, or crashed on the floor. :func:`world_touchdown` says when and
+how fast the vehicle met the floor (a crash's impact).
 
 Units: SI; positions world ENU [m]; quaternions (w, x, y, z) body FLU -> world; rotation
 matrices as 9-tuples row by row; times int ns from take-off.
@@ -52,7 +53,7 @@ __all__ = ['RotorSettings', 'MocapSettings', 'ImuSettings', 'AutopilotSettings',
            'world_set_rotors', 'world_imu_due', 'world_capture_due', 'world_delivery',
            'world_send', 'world_queue_due', 'world_autopilot_due', 'world_next_ns',
            'world_advance', 'mix_disturbance', 'world_settings', 'WorldRun', 'ImuReport',
-           'RestOutputs', 'world_at_rest',
+           'RestOutputs', 'world_at_rest', 'world_touchdown',
            'FrameOut', 'STATUS_OK', 'STATUS_LEFT_BOX', 'STATUS_NON_FINITE', 'STATUS_CRASHED',
            'RING', 'NONE']
 
@@ -622,7 +623,7 @@ def world_advance(ws: WorldSettings, wm: WorldMemory, t_next_ns: int
         ws.plant, ws.ground, ws.effects, ws.air, ws.motor_noise, ws.imbalance, ws.battery, wm.y,
         wm.w, wm.e, wm.rotors.speeds, wm.rotors.actual, wm.t_ns * 1e-9,
         (t_next_ns - wm.t_ns) * 1e-9)
-    if not (_finite(y, 17) and _finite(w, 8)):
+    if not (_finite(y, 17) and _finite(w, plant.W_LENGTH)):
         return WorldMemory(wm.t_ns, wm.y, wm.w, wm.e, wm.u, wm.rotors, wm.mocap, wm.imu,
                            wm.autopilot, wm.queue_head, wm.queue_tail,
                            STATUS_NON_FINITE), events
@@ -635,6 +636,22 @@ def world_advance(ws: WorldSettings, wm: WorldMemory, t_next_ns: int
         status = STATUS_LEFT_BOX
     return WorldMemory(t_next_ns, y, w, e, u, wm.rotors, wm.mocap, wm.imu, wm.autopilot,
                        wm.queue_head, wm.queue_tail, status), events
+
+
+@jitable
+def world_touchdown(wm: WorldMemory) -> tuple[int, float, float, float]:
+    """When and how the vehicle last met the floor, while it is on it: (instant, velocity).
+
+    The instant [ns from take-off] is the end of the plant's substep in which it came below its
+    contact height (a 1 ms resolution; its time on the floor since is in w), the velocity
+    gamma' [m/s] world ENU its velocity then, before the touchdown stopped it; a vehicle that
+    started on the floor met it at 0, at rest. (``NONE``, 0, 0, 0) while it flies.
+    """
+    w = wm.w
+    if w[7] == plant.VEHICLE_AIRBORNE:
+        return NONE, 0.0, 0.0, 0.0
+    i = plant.W_TOUCHDOWN
+    return wm.t_ns - int(round(w[plant.W_ON_FLOOR_S] * NS)), w[i], w[i + 1], w[i + 2]
 
 
 class RestOutputs(NamedTuple):
@@ -885,6 +902,17 @@ class WorldRun:
     def status(self) -> int:
         """How the flight stands (``STATUS_*``)."""
         return self.memory.status
+
+    def crash(self) -> Any:
+        """The vehicle's crash into the floor (:class:`~fts_aerial.core.metrics.Crash`), or None.
+
+        Its instant [s from take-off] and its speeds as it met the floor
+        (:func:`world_touchdown`); None while it has not crashed.
+        """
+        from fts_aerial.core.metrics import Crash
+        if self.memory.status != STATUS_CRASHED:
+            return None
+        return Crash.at(*world_touchdown(self.memory))
 
     def at_rest(self) -> tuple[ImuReport, FrameOut]:
         """What the vehicle gives while it waits for its flight (:func:`world_at_rest`)."""

@@ -699,7 +699,9 @@ class PlantNode(Node):
         run, cfg = self.run, self.config
         why = ''
         if run.status == STATUS_CRASHED:
-            why = 'the vehicle crashed into the floor'
+            crash = run.crash()
+            why = (f'the vehicle crashed into the floor at {crash.time_s:.3f} s, '
+                   f'{crash.speed_m_s:.2f} m/s ({crash.vertical_speed_m_s:.2f} m/s down)')
         elif run.status == STATUS_LEFT_BOX:
             why = 'the vehicle left the stop box'
         elif run.status != STATUS_OK:
@@ -1012,6 +1014,9 @@ class PlantNode(Node):
         if self.sim:
             values['lockstep_waited_s'] = round(self._waited_s, 3)
         if VEHICLE_MODES[int(w[7])] == 'crashed':
+            crash = run.crash()  # its instant [s from take-off] and impact speeds [m/s]
+            if crash is not None:
+                values.update(crash.values())
             return 2, 'vehicle crashed into the floor', values
         if run.status == STATUS_LEFT_BOX:
             return 2, 'diverged: the vehicle left the stop box, the simulation has stopped', values

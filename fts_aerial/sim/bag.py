@@ -137,7 +137,10 @@ def write_sim_bag(path: str | Path, log: SimLog, scenario: Scenario,
             'wall_time_s': log.wall_time_s,
             'damage': [{'stamp_ns': int(round(d.time_s * 1e9)), 'rotor': d.rotor,
                         'fraction': d.fraction} for d in scenario.damage],
-            'goal_m': list(scenario.goal_m)}
+            'goal_m': list(scenario.goal_m),
+            'crash': None if log.crash is None else {
+                'time_s': log.crash.time_s, 'speed_m_s': log.crash.speed_m_s,
+                'vertical_speed_m_s': log.crash.vertical_speed_m_s}}
         meta.update(extra_metadata or {})
         bag.add_metadata('fts_aerial', meta)
         counts = dict(bag.counts)

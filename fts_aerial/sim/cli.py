@@ -83,11 +83,12 @@ def simulate(scenario_name: str, controllers: Sequence[str], *, duration: float 
                   f'({scenario.duration_s / log.wall_time_s:.0f}x real time)      ',
                   file=sys.stderr)
         if progress and log.diverged:
-            why = 'crashed into the floor' if log.crashed else \
-                f'left the {scenario.stop_box_m:g} m stop box or went non-finite'
+            c = log.crash
             end = log.stamp_ns[-1] * 1e-9 if log.stamp_ns else 0.0
-            print(f'  {name:<9} diverged: {why} at {end:.1f} s; the run ends there',
-                  file=sys.stderr)
+            why = f'left the {scenario.stop_box_m:g} m stop box at {end:.1f} s' if c is None \
+                else f'crashed into the floor at {c.time_s:.3f} s, {c.speed_m_s:.2f} m/s ' \
+                f'({c.vertical_speed_m_s:.2f} m/s down)'
+            print(f'  {name:<9} diverged: {why}; the run ends there', file=sys.stderr)
         marks = [DamageMark(d.time_s, d.rotor, d.fraction) for d in scenario.damage]
         series = series_from_log(log, marks)
         record = compute_metrics(series.flight(), scenario=scenario.name, controller=name,

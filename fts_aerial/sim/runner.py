@@ -30,6 +30,7 @@ from fts_aerial.core.controllers import ControlStep, GeometricController, make_c
 from fts_aerial.core.estimator import SWING_LOST
 from fts_aerial.core.flight import (FlightCommand, FlightPhases, SortieAction, SortieSequencer,
                                     cut_thrust_step, supervise_phase)
+from fts_aerial.core.metrics import Crash
 from fts_aerial.core.plant import EVENTS, PlantState, StateFloats, payload_state
 from fts_aerial.core.so3 import rot_z
 from fts_aerial.core.supervisor import Supervisor, SupervisorMemory, state_events, tick_events
@@ -57,7 +58,8 @@ class SimLog:
     the vehicle meeting the floor); ``mocap`` the frames delivered (with ``keep_mocap``);
     ``diverged`` whether the run stopped early on a non-finite state, outside the scenario's
     ``stop_box_m`` or
-    on a crash; ``crashed`` whether the vehicle hit the floor too fast or too tilted.
+    on a crash; ``crashed`` whether the vehicle hit the floor too fast or too tilted, and
+    ``crash`` when and how fast (its velocity as it met the floor; None without a crash).
     """
 
     scenario: str
@@ -97,6 +99,7 @@ class SimLog:
     frames_lost: int = 0
     diverged: bool = False
     crashed: bool = False
+    crash: Crash | None = None
     #: a sortie's flight phases as they began (stamp [ns], phase), and why it failed (or None)
     phases: list[tuple[int, str]] = field(default_factory=list)
     sortie_failed: str | None = None
@@ -151,11 +154,11 @@ def run_closed_loop(scenario: Scenario, controller: str | GeometricController, *
                      keep_mocap=keep_mocap, progress=progress)
     args = hooks.args
     wall0 = time.perf_counter()
-    rows, status, frames_lost = fly_closed_loop(*args, hooks)
+    rows, status, frames_lost, touchdown = fly_closed_loop(*args, hooks)
     log.wall_time_s = time.perf_counter() - wall0
     if status == STATUS_NON_FINITE:
         raise FloatingPointError('plant state became non-finite')
-    hooks.finish(args.out[:rows], status, frames_lost)
+    hooks.finish(args.out[:rows], status, frames_lost, touchdown)
     return log
 
 
@@ -325,8 +328,9 @@ class LogHooks:
             self.next_report += self.report_every
 
     # after the loop --------------------------------------------------------------------------
-    def finish(self, rows: np.ndarray, status: int, frames_lost: int) -> None:
-        """Take the loop's recorded rows and how it ended."""
+    def finish(self, rows: np.ndarray, status: int, frames_lost: int,
+               touchdown: tuple = (-1, 0.0, 0.0, 0.0)) -> None:
+        """Take the loop's recorded rows and how it ended (``touchdown``: the loop's)."""
         log = self.log
         log.position_m = list(rows[:, 1:4])
         log.goal_m = list(rows[:, 4:7])
@@ -339,6 +343,7 @@ class LogHooks:
         log.failsafe = [bool(v) for v in rows[:, 25]]
         log.frames_lost = int(frames_lost)
         log.crashed = status == STATUS_CRASHED
+        log.crash = Crash.at(*touchdown) if log.crashed else None
         log.diverged = status in (STATUS_CRASHED, STATUS_LEFT_BOX)
         if self.sortie is not None:
             log.sortie_failed = self.sortie.failed if self.sortie.finished else \
