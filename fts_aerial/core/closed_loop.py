@@ -349,8 +349,10 @@ def fly_closed_loop(ws, ctl, duration_ns, out, hooks):
                               False)
             if hooks is not None:
                 hooks.record(0, wm.y, wm.w, cmd0)
-        if has_last_state and t_ns >= next_tick:
-            if t_ns - last_state_ns > stale_s * NS and not cut:  # no failsafe thrust on cut
+        # the stale-state watchdog (the controller node's Deadline): once the last state is
+        # older than the timeout, then every half period until the next state
+        if has_last_state and t_ns >= next_tick and t_ns - last_state_ns > stale_s * NS:
+            if not cut:  # no failsafe thrust on cut
                 was = sm.mode
                 stale_for_s = t_ns * 1e-9 - sm.last_state_t_s
                 sm, ticked, cmd = supervisor.supervisor_tick_step(sm, ss, cs, t_ns * 1e-9)

@@ -61,5 +61,8 @@ class Deadline:
 
     def _fire(self) -> None:
         if self._timer.timer_period_ns != self._repeat_ns:
+            # rcl applies a new period only after the next call, which it has already set a
+            # timeout ahead: counted again from now, the repeat is repeat_s, not timeout_s
             self._timer.timer_period_ns = self._repeat_ns
+            self._timer.reset()
         self._callback()

@@ -162,10 +162,11 @@ class ControllerNode(Node):
         # the IMU attitude is only needed by the failsafe: read then, it never wakes the node
         self._imu_sub = self._inputs.polled(Imu, '/fts/imu', cdr.imu_from_cdr,
                                             topic_qos('/fts/imu'))
-        # restarted by every state: fires once the state is stale, then every half period for
-        # the failsafe commands
+        # restarted by every state: fires once the state is stale (older than the timeout by
+        # 1 ns, core.loop.next_event_ns's rule), then every half period for the failsafe
+        # commands
         sp = settings.supervisor
-        self._watchdog = Deadline(self, sp.stale_timeout_s, self.period_ns * 1e-9 / 2.0,
+        self._watchdog = Deadline(self, sp.stale_timeout_s + 1e-9, self.period_ns * 1e-9 / 2.0,
                                   self._on_stale)
         self._rate = RateMeter(clock_s(self))
         self._latency_ms = WindowStats()
