@@ -318,6 +318,7 @@ class MavlinkBridgeNode(Node):
         self._last_timesync = -math.inf  # node clock [s]
         self._last_att: tuple[int, Any, Any] | None = None  # (time_boot_ms, R, Omega)
         self._highres = 0  # HIGHRES_IMU reports taken: /fts/imu follows them then
+        self._imu_stamp = -1  # the last /fts/imu's stamp [ns]
         self.imu_out = RateMeter(clock_s(self))
         self._imu_pub = self.create_publisher(Imu, '/fts/imu', topic_qos('/fts/imu'))
         self._att_pub = self.create_publisher(QuaternionStamped, '/fts/vehicle/attitude',
@@ -492,7 +493,14 @@ class MavlinkBridgeNode(Node):
             self.get_logger().info(f'vehicle: {msg.text}')
 
     def _publish_imu(self, stamp: int, omega: Any, rotation: Any, force: Any) -> None:
-        """/fts/imu (and the attitude, when known) of one autopilot instant at ``stamp``."""
+        """/fts/imu (and the attitude, when known) of one autopilot instant at ``stamp``.
+
+        Once per instant: the first HIGHRES_IMU comes after its instant's ATTITUDE_QUATERNION
+        went out alone (the raw IMU was not known to stream yet), and is not sent again.
+        """
+        if stamp <= self._imu_stamp:
+            return
+        self._imu_stamp = stamp
         q = None if rotation is None else rot_to_quat(rotation)
         self._imu_pub.publish(cdr.imu_cdr(stamp, omega, q, force))
         if q is not None:
