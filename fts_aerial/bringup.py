@@ -881,6 +881,15 @@ class GraphRun:
                     print(f'{chr(10) if tty else ""}  real-time refused for '
                           f'{", ".join(normal)} (no root, CAP_SYS_NICE or rtprio limit; '
                           'see its log): normal scheduling', flush=True)
+            if status.board.flight_over.startswith('lockstep:'):
+                # a node stopped answering: the plant says whom and exits (EXIT_NO_ANSWER)
+                plant = next(c for c in self.children if c.spec.name == 'plant')
+                try:
+                    plant.proc.wait(timeout=10.0)
+                except subprocess.TimeoutExpired:
+                    pass
+                self.failed = plant
+                break
             if status.board.flight_over:
                 self.flight_over = status.board.flight_over
                 print(f'{chr(10) if tty else ""}  flight over: {self.flight_over}', flush=True)

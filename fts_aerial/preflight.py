@@ -183,7 +183,11 @@ class Watch:
 
     def collect(self, spin: Callable[[float], None], duration_s: float,
                 discovery_timeout_s: float) -> None:
-        """Spin until everything is heard (at most ``discovery_timeout_s``), then watch."""
+        """Spin until everything is heard (at most ``discovery_timeout_s``), then watch.
+
+        The window is ``duration_s`` of the node's clock (simulated time under ``--clock
+        sim``), at most that plus ``discovery_timeout_s`` of the wall clock.
+        """
         deadline = time.monotonic() + discovery_timeout_s
         while not self.ready() and time.monotonic() < deadline:
             spin(0.05)
@@ -193,10 +197,13 @@ class Watch:
         self.payload.clear()
         for name, reports in self.reports.items():
             self.reports[name] = reports[-1:]
-        end = time.monotonic() + duration_s
-        while time.monotonic() < end:
-            spin(min(0.05, max(0.0, end - time.monotonic())))
-        self.window_s = duration_s
+        # on the node's clock: simulated time where the graph runs on it (a lockstep rest goes
+        # no faster than the graph answers); the wall clock bounds a clock that stops
+        end_ns = self.window_start_ns + int(duration_s * 1e9)
+        wall_end = time.monotonic() + duration_s + discovery_timeout_s
+        while self._now_ns() < end_ns and time.monotonic() < wall_end:
+            spin(min(0.05, max(0.0, (end_ns - self._now_ns()) * 1e-9)))
+        self.window_s = max(min(self._now_ns(), end_ns) - self.window_start_ns, 1) * 1e-9
 
     def rows(self) -> list[Row]:
         """The table's rows from what was collected."""
@@ -285,6 +292,10 @@ def main(argv: Sequence[str] | None = None) -> int:
                    help='how long to watch once everything is heard (default 3 s)')
     p.add_argument('--discovery-timeout', type=float, default=10.0, metavar='S',
                    help='longest wait for the streams and nodes to be heard first (default 10 s)')
+    p.add_argument('--clock', choices=('sim', 'wall'),
+                   help='the graph\'s clock, as fts-bringup --clock: sim (the default for sim '
+                   'and sitl) watches --duration of the plant\'s /clock, wall (field) of the '
+                   'wall clock')
     p.add_argument('--json', action='store_true', help='the rows as JSON')
     args = p.parse_args(argv)
     if not (math.isfinite(args.duration) and args.duration > 0.5):
@@ -318,7 +329,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     import rclpy
     from rclpy.executors import ExternalShutdownException
     rclpy.init()
-    node = rclpy.create_node('preflight', namespace='/fts', start_parameter_services=False)
+    from rclpy.parameter import Parameter
+
+    from fts_aerial.graph import DEFAULT_CLOCK
+    sim = (args.clock or DEFAULT_CLOCK[args.profile]) == 'sim'
+    node = rclpy.create_node('preflight', namespace='/fts', start_parameter_services=False,
+                             parameter_overrides=[Parameter('use_sim_time', value=True)]
+                             if sim else [])
     try:
         rows = run_check(node, lambda s: rclpy.spin_once(node, timeout_sec=s), plan,
                          args.duration, args.discovery_timeout)

@@ -95,6 +95,8 @@ SIM_START_NS = NS
 EXIT_NO_ANSWER = 3
 #: while waiting for the graph, /clock goes out again this often [s] (a lost sample)
 CLOCK_AGAIN_S = 0.25
+#: how long a node of lockstep.nodes may take to send its first report (wall clock) [s]
+STARTUP_S = 60.0
 #: at rest, how long the plant waits for a message to be taken before it takes it for lost
 #: before discovery settled (sent before its taker had found the sender) [s]
 SETTLE_S = 0.5
@@ -520,12 +522,16 @@ class PlantNode(Node):
         # the rest's first instant on, each frame captured on its grid from then and delivered
         # its latency later, until the first command (or armed and in OFFBOARD)
         next_imu, next_frame = t, t + self.latency_ns
+        # from the goal on (discovery has settled) every message of the rest is waited for:
+        # the first command is taken at the instant it answers, as fts-sim's; else (the
+        # flight starts when an operator arms) only the time, the counts starting at take-off
+        strict = self.config.lockstep.rest_from_goal
         while True:
             self._set_clock(t)
             imu = self._rest_imu if t == next_imu else None
             frame = self._rest_frame if t == next_frame else None
             self._instant(t, lambda: self._publish(t, imu, [frame] if frame else [],
-                                                   rest=True), settling=True)
+                                                   rest=True), channels=strict, settling=strict)
             commands = self._take_commands()
             if (self.px4 is None and commands) or (self.px4 is not None and self.px4.flying):
                 break
@@ -536,6 +542,10 @@ class PlantNode(Node):
             t_next = min(next_imu, next_frame)
             self._pace(t_next, 1.0, t)
             t = t_next
+        if not strict:
+            self._wait_answered(t, quiet_after_s=SETTLE_S)
+            with self._inbox.cond:
+                self._ledger.baseline(*self._counts_now())
         self._take_off(t, 'first command: flying' if self.px4 is None else
                        'armed and in OFFBOARD: flying')
         self._damage_events(self.run.take_off())
@@ -656,7 +666,10 @@ class PlantNode(Node):
                 if quiet_after_s is not None and now - wall0 > quiet_after_s and \
                         self._ledger.answered(t, rx, tx, channels=False).answered:
                     return False
-                if now - wall0 > ls.timeout_s:
+                # a node not heard from yet is starting (a Python node and its discovery can
+                # take tens of seconds on a loaded machine): bringup's own limit for it
+                starting = any(name not in self._ledger.reports for name in ls.nodes)
+                if now - wall0 > (max(ls.timeout_s, STARTUP_S) if starting else ls.timeout_s):
                     self._no_answer(t, waiting)
                 if now >= again:  # a /clock sample lost on the way: the same time again
                     assert self._clock_pub is not None
