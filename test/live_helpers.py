@@ -398,3 +398,63 @@ class DiagnosticsWatch:
         value = self.number(node, key)
         assert value is not None
         return value
+
+
+#: how closely a lockstep flight's commands and ground truth follow fts-sim's rows: the same
+#: steps in the same order, only a few sums taken in another order (5e-12 N measured)
+LOCKSTEP_TOLERANCE = 1e-9
+
+
+def lockstep_vs_offline(bag: Path, scenario: str, overlays: list[str], duration_s: float,
+                        controller: str = 'proposed') -> dict[str, Any]:
+    """A lockstep flight's bag against fts-sim's flight of the same scenario.
+
+    The commands (/fts/cmd) row by row at the same instants from the first (t = 0) and the
+    plant's ground truth (/sim/truth/odom) where its capture instant is a row's, and the
+    estimator's states (/fts/state/odom) against the estimate each row used, at its stamp:
+    the counts, whether the instants are the same, and the largest differences (thrust [N],
+    torque [N m], position and estimated position [m]; nan: none to compare).
+    """
+    import numpy as np
+
+    from fts_aerial.bag.reader import BagReader
+    from fts_aerial.core.scenario import load_scenario
+    from fts_aerial.sim.runner import run_closed_loop
+    from msg_adapters import cdr
+    cmds, odom, states = [], [], []
+    with BagReader(bag) as reader:
+        for m in reader.messages(['/fts/cmd', '/sim/truth/odom', '/fts/state/odom'],
+                                 decode=False):
+            if m.topic == '/fts/cmd':
+                c = cdr.cmd_floats_from_cdr(m.data)
+                cmds.append((c.stamp_ns, c.thrust_n, *c.torque_nm))
+            else:
+                t, s = cdr.odom_parts_from_cdr(m.data)
+                (odom if m.topic == '/sim/truth/odom' else states).append((t, *s.position))
+    live, truth, est = np.array(cmds), np.array(odom), np.array(states)
+    t0 = int(live[0, 0])
+    rows = run_closed_loop(load_scenario(scenario, overlays), controller,
+                           duration_s=duration_s).arrays()
+    n = min(len(live), len(rows['stamp_ns']))
+    at = np.array([int(c[0]) - t0 for c in cmds[:n]], dtype=np.int64)
+
+    def match(samples: list[Any], stamps: Any) -> tuple[Any, Any]:
+        seen = np.array([int(o[0]) - t0 for o in samples], dtype=np.int64)
+        k = np.searchsorted(stamps, seen)
+        return k, (k < len(stamps)) & (stamps[np.minimum(k, len(stamps) - 1)] == seen)
+    k, matched = match(odom, rows['stamp_ns'])
+    # the estimate each row's command used, at its own stamp (a stamp used by two rows once)
+    first_use = np.unique(rows['est_stamp_ns'], return_index=True)[1]
+    est_rows = {int(rows['est_stamp_ns'][i]): i for i in first_use}
+    est_k = np.array([est_rows.get(int(o[0]) - t0, -1) for o in states])
+    on_row = est_k >= 0
+    return {'commands': len(live), 'rows': len(rows['stamp_ns']),
+            'same_instants': bool(np.array_equal(at, rows['stamp_ns'][:n])),
+            'thrust_n': float(np.abs(live[:n, 1] - rows['thrust_n'][:n]).max()),
+            'torque_nm': float(np.abs(live[:n, 2:5] - rows['torque_nm'][:n]).max()),
+            'truth_matched': int(matched.sum()), 'truth_sent': len(odom),
+            'position_m': float(np.abs(truth[matched, 1:4] - rows['position_m'][k[matched]]
+                                       ).max()) if matched.any() else float('nan'),
+            'states_matched': int(on_row.sum()), 'states_sent': len(states),
+            'state_m': float(np.abs(est[on_row, 1:4] - rows['est_position_m'][est_k[on_row]]
+                                    ).max()) if on_row.any() else float('nan')}

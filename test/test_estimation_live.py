@@ -12,7 +12,8 @@ import json
 
 import numpy as np
 import pytest
-from live_helpers import CONTROL_PATH_STALL, Bringup, fresh_domain, loaded_host_preflight
+from live_helpers import (LOCKSTEP_TOLERANCE, Bringup, fresh_domain, loaded_host_preflight,
+                          lockstep_vs_offline)
 
 from fts_aerial.bag.reader import BagReader
 from msg_adapters import ros
@@ -20,7 +21,6 @@ from msg_adapters import ros
 pytestmark = pytest.mark.live
 
 
-@CONTROL_PATH_STALL
 def test_on_30_hz_mocap_the_states_come_at_the_imu_rate_and_the_flight_lands_as_offline(
         tmp_path):
     from conftest import ROOT
@@ -41,8 +41,16 @@ def test_on_30_hz_mocap_the_states_come_at_the_imu_rate_and_the_flight_lands_as_
     off = offline[0]
     assert np.linalg.norm(np.array(off['final_position_m']) - goal) < 0.02, off
     assert np.linalg.norm(np.array(live['final_position_m']) - goal) < 0.02, live
-    assert np.linalg.norm(np.subtract(live['final_position_m'], off['final_position_m'])) < 0.01
-    assert abs(max(live['max_swing_deg']) - max(off['max_swing_deg'])) < 1.5, (live, off)
+    # in lockstep the live flight is fts-sim's: every command at the same instant, the same
+    # within the sums' rounding, and so is the ground truth
+    same = lockstep_vs_offline(tmp_path / 'live' / 'run.mcap', 'flight_blade_damage', [overlay],
+                               10.0)
+    assert same['commands'] == same['rows'] == 1001 and same['same_instants'], same
+    # the states each command used (the 30 Hz frames' truth falls between the control rows)
+    assert same['states_matched'] >= 1000, same
+    assert max(same['thrust_n'], same['torque_nm'], same['state_m']) < LOCKSTEP_TOLERANCE, same
+    # (the metrics' swing: the bag's truth at the 30 Hz frames, fts-sim's at every row)
+    assert abs(max(live['max_swing_deg']) - max(off['max_swing_deg'])) < 0.05, (live, off)
     with BagReader(tmp_path / 'live' / 'run.mcap') as bag:
         odom = [m.message for m in bag.messages(['/fts/state/odom'])]
         quad = [ros.time_to_ns(m.message.header.stamp) for m in bag.messages(
@@ -51,16 +59,13 @@ def test_on_30_hz_mocap_the_states_come_at_the_imu_rate_and_the_flight_lands_as_
         diags = [st for m in bag.messages(['/diagnostics']) for st in m.message.status]
     states = [ros.time_to_ns(m.header.stamp) for m in odom]
     assert len(quad) > 200 and len(states) > 3 * len(quad) - 30
-    # the frames 30 Hz apart, the states the IMU's 10 ms, stamped with the IMU's reports
-    assert np.median(np.diff(quad)) == pytest.approx(1e9 / 30, abs=1e5)
-    assert np.median(np.diff(states)) == pytest.approx(1e7, abs=1e4)
-    # at their own time: a state at a frame's stamp that no IMU report has would be the
-    # alpha-beta way (best-effort IMU samples the recorder missed on a busy machine aside,
-    # a state's stamp not in the bag's reports is not a frame's either)
-    on_imu, on_frame = set(imu), set(quad)
-    at_frame_only = [s for s in states if s in on_frame and s not in on_imu]
-    assert len(at_frame_only) <= 0.01 * len(states), len(at_frame_only)
-    assert sum(s in on_imu for s in states) > 0.9 * len(states)
+    # the frames on the 30 Hz grid of their capture, the states on the IMU's 10 ms, each
+    # stamped with its IMU report (simulated time: exactly)
+    period = round(1e9 / 30)
+    assert set(np.diff(quad)) <= {period - 1, period, period + 1}, set(np.diff(quad))
+    assert set(np.diff(states)) == {10_000_000}, set(np.diff(states))
+    # at their own time: one state per IMU report, none at a frame's stamp (the alpha-beta way)
+    assert set(states) <= set(imu) and len(states) >= len(imu) - 1, (len(states), len(imu))
     # the odometry carries the fused covariance: once settled, the position's within a few
     # millimetres, growing over the IMU reports between frames and falling at each frame
     cov = np.array([m.pose.covariance[0] for m in odom[200:]])
@@ -72,4 +77,4 @@ def test_on_30_hz_mocap_the_states_come_at_the_imu_rate_and_the_flight_lands_as_
     assert last['estimator_kind'] == 'fusing', last
     assert int(last['frames_fused']) > 200 and int(last['dropped_too_old']) == 0, last
     assert int(last['gated_position']) == 0, last  # a clean world: no fix taken for an outlier
-    assert float(last['state_rate_hz']) > 90.0, last
+    assert float(last['state_rate_hz']) == pytest.approx(100.0, abs=0.5), last  # of sim time

@@ -19,14 +19,13 @@ import json
 
 import pytest
 
-from live_helpers import CONTROL_PATH_STALL, Bringup, fresh_domain, loaded_host_preflight
+from live_helpers import Bringup, fresh_domain, loaded_host_preflight
 
 pytestmark = pytest.mark.live
 
 SWING_LIMIT_DEG = {'sim': 10.0, 'sitl': 12.0}
 
 
-@CONTROL_PATH_STALL
 @pytest.mark.parametrize('profile', ['sim', 'sitl'])
 def test_ground_sortie_lands_disarmed_beside_an_undragged_payload(profile, tmp_path):
     short = tmp_path / 'short_mission.yaml'  # 6 s of mission, the cut 2 s into it, faster

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
+import re
 import signal
 import subprocess
 import time
@@ -21,48 +23,52 @@ from fts_aerial.nodes.qos import topic_qos
 from msg_adapters import ros
 
 from test_viz import check_viz_bag
-from live_helpers import (CONTROL_PATH_STALL, Bringup, DiagnosticsWatch, Probe, assert_bag_finite,
-                          fresh_domain, wait_for)
+from live_helpers import (CONTROL_PATH_STALL, LOCKSTEP_TOLERANCE, Bringup, DiagnosticsWatch, Probe,
+                          assert_bag_finite, fresh_domain, lockstep_vs_offline, wait_for)
 
 pytestmark = pytest.mark.live
 
 GOAL = np.array([1.0, 1.2, 1.8])
 
 
-@CONTROL_PATH_STALL
 def test_live_graph_agrees_with_the_offline_simulator(tmp_path):
-    """Same scenario, noise off: final positions within 1 cm, max swing within 1.5 deg.
+    """In lockstep (bringup's default clock) the live graph flies fts-sim's flight.
 
-    Under bringup's default real-time scheduling the live runs here end within 0.1 deg of the
-    offline one. Where SCHED_FIFO is refused (an unprivileged machine) the start-up transient
-    varies with the machine's load (up to 1.2 deg here, once 1.86 deg), so the test then allows
-    2.5 deg.
+    Every command at fts-sim's instant and within the sums' rounding of its value, the ground
+    truth too; so the metrics are the offline ones. The bag starts with the flight and holds
+    the viz node's topics.
     """
     from fts_aerial.sim.cli import simulate
     run = Bringup(['--scenario', 'flight_blade_damage', '--duration', '15'], fresh_domain(),
                   tmp_path / 'live')
     offline, _ = simulate('flight_blade_damage', ['proposed'], duration=15.0)
-    assert run.wait(timeout=120) == 0, run.output()
+    assert run.wait(timeout=180) == 0, run.output()
+    assert 'flight over: its 15 s are flown' in run.output(), run.output()
+    assert re.search(r'real-time factor \d+\.\d\d', run.output()), run.output()
     live = json.loads((tmp_path / 'live' / 'metrics.json').read_text())
     off = offline[0]
-    # the bag holds the estimates from the flight's first frame on (the bringup starts the
-    # flight once the recorder has matched every publisher)
+    same = lockstep_vs_offline(tmp_path / 'live' / 'run.mcap', 'flight_blade_damage', [], 15.0)
+    assert same['commands'] == same['rows'] == 1501 and same['same_instants'], same
+    assert same['truth_matched'] == same['truth_sent'] == 1501, same  # 100 Hz frames
+    assert max(same['thrust_n'], same['torque_nm'], same['position_m'],
+               same['state_m']) < LOCKSTEP_TOLERANCE, same
+    # the bag holds the estimates from the flight's first instant on
     first: dict[str, int] = {}
     with BagReader(tmp_path / 'live' / 'run.mcap') as bag:
         for m in bag.messages(['/sim/truth/odom', '/fts/disturbance/force',
-                               '/fts/disturbance/torque', '/sim/truth/disturbance/force']):
+                               '/fts/disturbance/torque', '/sim/truth/disturbance/force',
+                               '/fts/cmd']):
             first.setdefault(m.topic, m.log_time_ns)
-    assert len(first) == 4 and max(first.values()) - first['/sim/truth/odom'] < 20_000_000, first
-    # the viz node's topics: decoded by rclpy and rosbags, the state topics' poses, 30 Hz
+    assert len(first) == 5 and len(set(first.values())) == 1, first  # all at take-off
+    # the viz node's topics: decoded by rclpy and rosbags, the state topics' poses, 30 Hz of
+    # the flight's (simulated) time
     counts = check_viz_bag(tmp_path / 'live' / 'run.mcap')
     assert counts['/tf'] > 20 * 15 and counts['/fts/viz/markers'] > 20 * 15, counts
     assert counts['/fts/viz/path'] > 3 * 15, counts  # the tracks at 5 Hz
     colors = counts['rotor_colors']  # the plant's rotor health: rotor 2 cut
     assert colors[1][0] > 0.05 and colors[0] == (0.0, 1.0), colors
-    assert np.linalg.norm(np.subtract(live['final_position_m'], off['final_position_m'])) < 0.01
-    controller_log = (tmp_path / 'live' / 'logs' / 'controller.log').read_text()
-    tolerance = 1.5 if 'SCHED_FIFO priority' in controller_log else 2.5
-    assert abs(max(live['max_swing_deg']) - max(off['max_swing_deg'])) < tolerance, (live, off)
+    assert live['final_position_m'] == pytest.approx(off['final_position_m'], abs=1e-9)
+    assert live['max_swing_deg'] == pytest.approx(off['max_swing_deg'], abs=1e-6)
     # the observer settles as fast live as offline after each cut (the bag's damage marks sit
     # on the frame that shows the damage)
     for ev_live, ev_off in zip(live['observer_convergence_s'], off['observer_convergence_s'],
@@ -70,7 +76,7 @@ def test_live_graph_agrees_with_the_offline_simulator(tmp_path):
         assert ev_live['rotor'] == ev_off['rotor']
         for a, b in zip([ev_live['thrust_s'], *ev_live['torque_s']],
                         [ev_off['thrust_s'], *ev_off['torque_s']]):
-            assert a is not None and b is not None and abs(a - b) < 0.1, (ev_live, ev_off)
+            assert a is not None and b is not None and abs(a - b) < 0.011, (ev_live, ev_off)
 
 
 @CONTROL_PATH_STALL
@@ -154,10 +160,14 @@ def test_estimator_killed_in_flight(tmp_path):
     """The controller goes to its failsafe once the state is stale (50 ms without one, the
     stale timeout), never sooner, and its first failsafe command comes well before the
     vehicle's own failsafe (PX4's 1 s without setpoints); bringup reports the dead node and
-    exits non-zero."""
+    exits non-zero.
+
+    In real time (``--clock wall``): the failsafe is the wall clock's, a vehicle's; in lockstep
+    a dead node stops simulated time (the next test).
+    """
     domain = fresh_domain()
-    run = Bringup(['--scenario', 'flight_blade_damage', '--duration', '0'], domain,
-                  tmp_path / 'kill')
+    run = Bringup(['--scenario', 'flight_blade_damage', '--duration', '0', '--clock', 'wall'],
+                  domain, tmp_path / 'kill')
     run.wait_up()
     probe = Probe(domain)
     states, cmds = [], []
@@ -194,6 +204,40 @@ def test_estimator_killed_in_flight(tmp_path):
     assert 0.9 * 16.07 < cmd.thrust_n < 16.07 * 1.1
     for _, _, m in failsafe:
         assert ros.cmd_from_msg(m).is_finite()
+
+
+def test_in_lockstep_a_node_that_stops_answering_is_named_and_the_run_ends(tmp_path):
+    """SIGSTOP the controller in lockstep: simulated time stops with it (no failsafe: no time
+    passes), the plant's watchdog names it after ``lockstep.timeout_s`` of the wall clock and
+    exits 3, bringup says why and exits 1, and the bag so far is finalised."""
+    overlay = tmp_path / 'watchdog.yaml'
+    overlay.write_text('/fts/plant:\n  ros__parameters:\n    lockstep:\n      timeout_s: 2.0\n')
+    domain = fresh_domain()
+    run = Bringup(['--scenario', 'hover_blade_damage', '--duration', '0', '--params',
+                   str(overlay)], domain, tmp_path / 'hang')
+    run.wait_up()
+    probe = Probe(domain)
+    try:
+        watch = DiagnosticsWatch(probe)
+        watch.wait('/fts/plant', 'sim_time_s', lambda t: t >= 1.0, 60, 'the flight')
+        pid = run.pid_of('controller')
+        os.kill(pid, signal.SIGSTOP)
+        try:
+            code = run.wait(timeout=60)
+        finally:
+            with contextlib.suppress(ProcessLookupError):  # bringup has killed it
+                os.kill(pid, signal.SIGCONT)
+    finally:
+        probe.close()
+    out = run.output()
+    assert code == 1, out
+    assert 'node plant exited with code 3 (a node stopped answering in lockstep' in out, out
+    plant_log = (tmp_path / 'hang' / 'logs' / 'plant.log').read_text()
+    line = next(ln for ln in plant_log.splitlines() if 'lockstep: no answer for 2 s' in ln)
+    assert '/fts/controller' in line, line
+    assert '/fts/estimator: has not' not in line, line  # the one that hangs, not the others
+    with BagReader(tmp_path / 'hang' / 'run.mcap') as bag:
+        assert bag.finalised
 
 
 def _alive(pid: int) -> bool:

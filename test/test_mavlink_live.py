@@ -256,64 +256,26 @@ def _log_time(line: str) -> float:
     return float(m.group(1))
 
 
-@CONTROL_PATH_STALL
-def test_sitl_flight_end_to_end_and_the_failsafes(tmp_path):
-    """fts-bringup --profile sitl: the pre-flight check is go and bringup arms, OFFBOARD, flies
-    within 3 cm with swing < 12 deg; fts-preflight on the flying graph is go (armed: a
-    warning), and with a hover throttle the rotors cannot give no-go on the thrust model; then
-    with the controller killed the bridge stops its stream once /fts/cmd is stale, before PX4's
-    own 1 s offboard-loss failsafe (bringup then stops the rest: the plant's own failsafe is
-    tested on its own below)."""
+def test_sitl_flight_in_lockstep_end_to_end(tmp_path):
+    """fts-bringup --profile sitl on the simulated clock: the pre-flight check is go, bringup
+    arms and switches to OFFBOARD, the flight through the emulated PX4 over MAVLink ends after
+    its 10 s within 3 cm of the goal with swing < 12 deg. Every IMU report the bridge publishes
+    is the emulated PX4's ATTITUDE_QUATERNION (stamps shared with /fts/vehicle/attitude) and
+    sits on the plant's frame grid (TIMESYNC in simulated time: exactly, to the microsecond
+    MAVLink carries), and carries HIGHRES_IMU's accelerometer."""
     domain = fresh_domain()
     loaded = loaded_host_preflight(tmp_path)
-    run = Bringup(['--profile', 'sitl', '--scenario', 'flight_blade_damage', '--duration', '0',
+    run = Bringup(['--profile', 'sitl', '--scenario', 'flight_blade_damage', '--duration', '10',
                    '--params', str(loaded)], domain, tmp_path / 'sitl')
-    run.wait_up()
-    probe = Probe(domain)
-    try:
-        watch = DiagnosticsWatch(probe)
-        wait_for(lambda: '/fts/mavlink/offboard: offboard on: vehicle answered accepted'
-                 in run.output() or run.proc.poll() is not None, 60, 'OFFBOARD', 0.1)
-        assert run.proc.poll() is None, run.output()
-        assert 'pre-flight: GO' in run.output() and 'MAVLink ids' in run.output(), run.output()
-        sitl = ('--profile', 'sitl', '--scenario', 'flight_blade_damage', '--domain-id',
-                str(domain), '--json')
-        code, rows, text = run_preflight(live_env(domain), loaded, *sitl)
-        assert code == 0, text
-        assert rows['vehicle state']['verdict'] == 'warn' and 'armed' in \
-            rows['vehicle state']['seen'], text
-        bad = tmp_path / 'hover.yaml'
-        bad.write_text('/fts/mavlink_bridge:\n  ros__parameters:\n    hover_throttle: 0.1\n')
-        code, rows, text = run_preflight(live_env(domain), loaded, *sitl, '--params-file',
-                                         str(bad))
-        assert code == 1, text
-        assert rows['thrust model']['verdict'] == 'no-go', text
-        assert 'MPC_THR_HOVER' in rows['thrust model']['fix']
-        # 10 s of the plant's time in OFFBOARD (a loaded machine may run it slower than real;
-        # offline through PX4's loop the vehicle is 0.3 mm from its goal at 10 s)
-        t_on = watch.wait('/fts/plant', 'sim_time_s', lambda t: True, 60, 'the plant')
-        watch.wait('/fts/plant', 'sim_time_s', lambda t: t >= t_on + 10.0, 120, 'the flight')
-        kill_time = time.time()
-        os.kill(run.pid_of('controller'), signal.SIGKILL)
-    finally:
-        probe.close()
-    code = run.wait(timeout=60)
-    assert code == 1 and 'node controller exited with code -9' in run.output()
-    logs = {p.stem: p.read_text() for p in (tmp_path / 'sitl' / 'logs').glob('*.log')}
-    stale = [line for line in logs['mavlink_bridge'].splitlines()
-             if '/fts/cmd stale' in line and _log_time(line) > kill_time - 0.05]
-    assert stale, logs['mavlink_bridge']
-    # stale after 50 ms without a command; the bound is PX4's, with what a loaded machine adds
-    assert _log_time(stale[0]) - kill_time < 1.0, _log_time(stale[0]) - kill_time
-    # the flight before the kill: the bag's last 3 s include the failsafe descent, so look at
-    # the state just before the kill
+    assert run.wait(timeout=240) == 0, run.output()
+    out = run.output()
+    assert 'pre-flight: GO' in out and 'MAVLink ids' in out, out
+    assert '/fts/mavlink/offboard: offboard on: vehicle answered accepted' in out, out
+    assert 'flight over: its 10 s are flown' in out, out
     from fts_aerial.analysis.series import series_from_bag
     s = series_from_bag(tmp_path / 'sitl' / 'run.mcap')
-    t_kill = (kill_time * 1e9 - s.start_ns) * 1e-9
-    k = int(np.searchsorted(s.t_s, t_kill)) - 5
-    assert np.linalg.norm(s.position_m[k] - np.array([1.0, 1.2, 1.8])) < 0.03
-    assert np.degrees(np.abs(s.swing_rad[:k]).max()) < 12.0
-    # the flight controller's attitude came back through the bridge, converted to ENU/FLU
+    assert np.linalg.norm(s.position_m[-1] - np.array([1.0, 1.2, 1.8])) < 0.03
+    assert np.degrees(np.abs(s.swing_rad).max()) < 12.0
     from fts_aerial.bag.reader import BagReader
     from fts_aerial.core.so3 import quat_to_rot
     with BagReader(tmp_path / 'sitl' / 'run.mcap') as bag:
@@ -327,33 +289,84 @@ def test_sitl_flight_end_to_end_and_the_failsafes(tmp_path):
     imu = [ros.time_to_ns(m.header.stamp) for m in imu_msgs]
     assert len(att) > 1000
     # /fts/imu has one publisher, the bridge (an emulated PX4, like a real one, is not on
-    # DDS): its samples are the ATTITUDE_QUATERNIONs (stamps shared with the attitude, a
-    # best-effort sample lost by the recorder aside), in order, none dropped by the estimator
+    # DDS): its samples are the ATTITUDE_QUATERNIONs, in order, every one in the bag
     att_stamps = {stamp for _, stamp, _ in att}
-    assert sum(stamp in att_stamps for stamp in imu) >= 0.99 * len(imu) > 1000
+    assert set(imu) == att_stamps and len(imu) == len(att) > 1000
     assert all(b > a for a, b in zip(imu, imu[1:]))
     # hovering at the goal: thrust axis up in ENU (z component of R e3 near +1)
     assert quat_to_rot(att[len(att) // 2][2])[2, 2] > 0.95
-    # stamped when the bridge heard the vehicle, on the clock the recorder reads: before the
-    # recorder received it, and not long before (not the vehicle's boot time, nor a stale one)
+    # stamped when the bridge heard the vehicle, on the clock the recorder reads: not after
+    # the recorder received it, and not long before (not the vehicle's boot time)
     age_s = np.array([(received - stamp) * 1e-9 for received, stamp, _ in att])
-    assert np.all((age_s >= 0.0) & (age_s < 1.0)), (age_s.min(), age_s.max())
-    # at their capture: the autopilot's time_usec on this clock through TIMESYNC, so each
-    # report sits on the plant's frame grid (the mocap stamps) to within a millisecond, and
-    # it carries the accelerometer (HIGHRES_IMU)
+    assert np.all((age_s >= 0.0) & (age_s < 0.02)), (age_s.min(), age_s.max())
+    # at their capture: the autopilot's time_usec on this clock through TIMESYNC
     assert diags[-1]['clock_offset_source'] == 'timesync', diags[-1]
     assert diags[-1]['imu_source'] == 'highres_imu', diags[-1]
     grid = np.array(sorted(frames))
-    flying = [t for t in imu if grid[0] <= t <= grid[-1]]
-    nearest = np.abs(grid[np.clip(np.searchsorted(grid, flying), 1, len(grid) - 1)] -
-                     np.array(flying))
-    nearest = np.minimum(nearest, np.abs(grid[np.clip(np.searchsorted(grid, flying) - 1, 0,
-                                                      len(grid) - 1)] - np.array(flying)))
-    assert np.mean(nearest < 1_000_000) > 0.95, np.percentile(nearest, [50, 95])
+    flying = np.array([t for t in imu if grid[0] <= t <= grid[-1]])
+    k = np.clip(np.searchsorted(grid, flying), 1, len(grid) - 1)
+    nearest = np.minimum(np.abs(grid[k] - flying), np.abs(grid[k - 1] - flying))
+    assert len(flying) > 900 and nearest.max() < 1_000, np.percentile(nearest, [50, 100])
     force = np.array([[m.linear_acceleration.x, m.linear_acceleration.y,
                        m.linear_acceleration.z] for m in imu_msgs[len(imu_msgs) // 2:]])
     assert all(m.linear_acceleration_covariance[0] != -1.0 for m in imu_msgs[-100:])
     assert 8.0 < np.median(force[:, 2]) < 12.0  # hovering: about g, up in FLU
+
+
+@CONTROL_PATH_STALL
+def test_sitl_failsafes_in_real_time(tmp_path):
+    """fts-bringup --profile sitl --clock wall (a vehicle's own time): fts-preflight on the
+    flying graph is go (armed: a warning), and with a hover throttle the rotors cannot give
+    no-go on the thrust model; then with the controller killed the bridge stops its stream
+    once /fts/cmd is stale, before PX4's own 1 s offboard-loss failsafe (bringup then stops the
+    rest: the plant's own failsafe is tested on its own below)."""
+    domain = fresh_domain()
+    loaded = loaded_host_preflight(tmp_path)
+    run = Bringup(['--profile', 'sitl', '--scenario', 'flight_blade_damage', '--duration', '0',
+                   '--clock', 'wall', '--params', str(loaded)], domain, tmp_path / 'sitl')
+    run.wait_up()
+    probe = Probe(domain)
+    try:
+        watch = DiagnosticsWatch(probe)
+        wait_for(lambda: '/fts/mavlink/offboard: offboard on: vehicle answered accepted'
+                 in run.output() or run.proc.poll() is not None, 60, 'OFFBOARD', 0.1)
+        assert run.proc.poll() is None, run.output()
+        assert 'pre-flight: GO' in run.output() and 'MAVLink ids' in run.output(), run.output()
+        sitl = ('--profile', 'sitl', '--scenario', 'flight_blade_damage', '--domain-id',
+                str(domain), '--clock', 'wall', '--json')
+        code, rows, text = run_preflight(live_env(domain), loaded, *sitl)
+        assert code == 0, text
+        assert rows['vehicle state']['verdict'] == 'warn' and 'armed' in \
+            rows['vehicle state']['seen'], text
+        bad = tmp_path / 'hover.yaml'
+        bad.write_text('/fts/mavlink_bridge:\n  ros__parameters:\n    hover_throttle: 0.1\n')
+        code, rows, text = run_preflight(live_env(domain), loaded, *sitl, '--params-file',
+                                         str(bad))
+        assert code == 1, text
+        assert rows['thrust model']['verdict'] == 'no-go', text
+        assert 'MPC_THR_HOVER' in rows['thrust model']['fix']
+        # a few seconds of the plant's time in OFFBOARD (its time is the wall's here)
+        t_on = watch.wait('/fts/plant', 'sim_time_s', lambda t: True, 60, 'the plant')
+        watch.wait('/fts/plant', 'sim_time_s', lambda t: t >= t_on + 5.0, 120, 'the flight')
+        kill_time = time.time()
+        os.kill(run.pid_of('controller'), signal.SIGKILL)
+    finally:
+        probe.close()
+    code = run.wait(timeout=60)
+    assert code == 1 and 'node controller exited with code -9' in run.output()
+    logs = {p.stem: p.read_text() for p in (tmp_path / 'sitl' / 'logs').glob('*.log')}
+    stale = [line for line in logs['mavlink_bridge'].splitlines()
+             if '/fts/cmd stale' in line and _log_time(line) > kill_time - 0.05]
+    assert stale, logs['mavlink_bridge']
+    # stale after 50 ms without a command; the bound is PX4's, with what a loaded machine adds
+    assert _log_time(stale[0]) - kill_time < 1.0, _log_time(stale[0]) - kill_time
+    # flying before the kill: the bag's last 3 s include the failsafe descent, so look at the
+    # state just before it
+    from fts_aerial.analysis.series import series_from_bag
+    s = series_from_bag(tmp_path / 'sitl' / 'run.mcap')
+    t_kill = (kill_time * 1e9 - s.start_ns) * 1e-9
+    k = int(np.searchsorted(s.t_s, t_kill)) - 5
+    assert s.position_m[k][2] > 1.0 and np.degrees(np.abs(s.swing_rad[:k]).max()) < 12.0
 
 
 #: PX4's onboard-link rates (mavlink_main.cpp, MAVLINK_MODE_ONBOARD) and the frame rate [Hz]

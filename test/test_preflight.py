@@ -453,7 +453,8 @@ def test_live_sim_graph_go_then_each_mocap_and_node_failure(tmp_path):
     specs = {s.name: s for s in plan_nodes('sim', scenario, 'proposed', None, [], None, {})}
     # as in the field profile: the controller takes over at the first state (no goal needed)
     specs['controller'].overrides['goal_wait_s'] = '0.0'
-    sim = ('--profile', 'sim', '--domain-id', str(domain), '--json')
+    # the nodes here run on the wall clock (plan_nodes' default), the stand-ins too
+    sim = ('--profile', 'sim', '--domain-id', str(domain), '--clock', 'wall', '--json')
     try:
         for name in ('plant', 'estimator', 'controller'):
             procs.start(name, specs[name].command())
