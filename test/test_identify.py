@@ -2,9 +2,13 @@
 
 A bag flown by fts-sim in a calm world with known mocap latency and noise, motor lag and rotor
 drag gives each back within its interval (the motor lag within 15 %); the overlay it writes
-loads as a parameter file and flies; the gyro's noise comes back from reports at rest; and on
-a public PX4 log (pyulog's sample with PX4's own hover_thrust_estimate) the hover throttle comes
-out within 5 % of PX4's, and what the log cannot give is said, not printed as a number.
+loads as a parameter file and flies; in the lab's turbulent world every interval reported holds
+the world's value, and the lag, which the air's inflow hides, is said not identified; a
+synthetic log whose commands answer a force the model does not know is told from one whose
+commands do not; the gyro's noise comes back from reports at rest; and on a public PX4 log
+(pyulog's sample with PX4's own hover_thrust_estimate) the hover throttle comes out within 5 %
+of PX4's, and what the log cannot give is said, not printed as a number. The coverage over
+seeded flights is bench/bench_identify_coverage.py's (docs/identification.md).
 """
 
 from __future__ import annotations
@@ -74,12 +78,91 @@ def test_a_known_world_comes_back_within_its_intervals(calm_bag):
     assert up.identified and abs(up.value / 0.0125 - 1.0) < 0.15 and up.low <= 0.0125 <= up.high
     assert abs(down.value / 0.025 - 1.0) < 0.15
     drag = est['drag.rotor_drag_coefficient']
-    # the body's drag (0.03 N/(m/s)^2 at these speeds) lumps into the rotors' slope
+    # the body's drag (0.03 N/(m/s)^2) is fitted beside the rotors' slope, not lumped into it
     assert drag.identified and abs(drag.value / 1e-4 - 1.0) < 0.15, drag
-    assert est['wind.turbulence.intensity_m_s'].value < 0.1  # still air
+    assert drag.low <= 1e-4 <= drag.high, drag
+    turbulence = est['wind.turbulence.intensity_m_s']
+    assert turbulence.value < 0.1 and turbulence.low <= 0.0 <= turbulence.high  # still air
     # no rest before take-off, no bridge: said, not printed as a number
     for key in ('imu.gyro_noise_density', 'mavlink_bridge.hover_throttle'):
         assert not est[key].identified and est[key].why_not and est[key].value is None
+
+
+def test_in_the_labs_turbulence_every_interval_holds_the_world_or_says_why_not(tmp_path):
+    """The issue's flight: flight_blade_damage in params/world_lab_f450.yaml (0.8 m/s).
+
+    The lag came out 7 ms with an interval up to 11 ms for a world of 12.5 ms: the commands
+    there are mostly the loop's answer to the air's axial inflow, which the fit now measures
+    and says; whatever it does report holds the world's value.
+    """
+    from fts_aerial.analysis.identify import (FEEDBACK_SHARE_LIMIT, identify, read_log,
+                                              world_values)
+    from fts_aerial.core.scenario import load_scenario
+    lab = str(ROOT / 'params' / 'world_lab_f450.yaml')
+    bag = tmp_path / 'lab.mcap'
+    proc = subprocess.run([sys.executable, '-m', 'fts_aerial.sim', 'flight_blade_damage',
+                           '--controller', 'proposed', '--params', lab, '--mcap', str(bag),
+                           '--quiet'], cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    scenario = load_scenario('flight_blade_damage', [lab])
+    truth = world_values(scenario)
+    assert truth['wind.turbulence.intensity_m_s'] == 0.8  # the world this test is about
+    assert len(truth) == 8  # every key but the hover throttle, which needs the bridge
+    est = _by_key(identify(read_log(bag, scenario.vehicle)))
+    for key, value in truth.items():
+        e = est[key]
+        assert not e.identified or e.low <= value <= e.high, (key, value, e)
+        assert e.identified or e.why_not
+    up = est['motors.time_constant_up_s']
+    assert not up.identified and 'loop\'s answer' in up.why_not, up
+    assert up.figures['feedback_share'] > FEEDBACK_SHARE_LIMIT
+    # the mocap's own parameters do not depend on the air
+    for key in ('mocap.latency_s', 'mocap.position_noise_std_m',
+                'mocap.orientation_noise_std_rad'):
+        assert est[key].identified, est[key]
+
+
+def _synthetic_lag_log(feedback: bool, seed: int, tau_up: float = 0.0125):
+    """20 s at 100 Hz: a first-order lag (tau_up, 2 tau_up) of the commands plus a random walk.
+
+    The accelerometer reads s = lag(u) / 1.6 + d + white noise (0.04 m/s^2), d a random-walk
+    force (0.07 m/s^2 a report, its 2 s moving average out). ``feedback``: the commands answer
+    d of 50 to 150 ms before with a small excitation beside (a hover in moving air); else they
+    carry an excitation d never enters (a reference the vehicle follows in still air).
+    """
+    from fts_aerial.analysis.identify import FlightRecord, first_order_response
+    rng = np.random.default_rng(seed)
+    n, period = 2000, 10_000_000
+    cmd_ns = np.arange(n, dtype=np.int64) * period + 6_000_000  # a frame 6 ms late
+    imu_ns = np.arange(1, n + 1, dtype=np.int64) * period
+    excitation = np.convolve(rng.normal(0.0, 1.0, n), np.ones(5) / 5, 'same')
+    d = np.cumsum(rng.normal(0.0, 0.07, n))
+    d -= np.convolve(np.pad(d, 100, mode='edge'), np.ones(201) / 201, 'valid')
+    u = np.empty(n)
+    for k in range(n):
+        answer = -1.6 * d[max(0, k - 15):max(1, k - 5)].mean() if feedback else 0.0
+        u[k] = 16.0 + (0.1 if feedback else 1.0) * excitation[k] + answer
+    points = (imu_ns[:, None] - ((np.arange(8)[::-1] + 0.5) * period / 8).astype(np.int64))
+    response = first_order_response(cmd_ns, u, points.ravel(), tau_up, 2.0 * tau_up)
+    s = response.reshape(n, 8).mean(axis=1) / 1.6 + d + rng.normal(0.0, 0.04, n)
+    return FlightRecord(source='synthetic', kind='mcap', imu_ns=imu_ns,
+                        gyro_rad_s=np.zeros((n, 3)),
+                        accel_m_s2=np.column_stack([np.zeros(n), np.zeros(n), s]),
+                        cmd_ns=cmd_ns, thrust_cmd=u)
+
+
+def test_the_lag_is_told_from_the_loops_answer_to_a_force_it_does_not_know():
+    """Commands that do not know the force: the lag within its interval; commands that answer
+    it: the share of their changes that is the answer, measured and above the limit."""
+    from fts_aerial.analysis.identify import FEEDBACK_SHARE_LIMIT, estimate_motor_lag
+    for seed in (1, 2):
+        up, down = estimate_motor_lag(_synthetic_lag_log(False, seed))
+        assert up.identified and up.low <= 0.0125 <= up.high, up
+        assert down.low <= 0.025 <= down.high and abs(up.value / 0.0125 - 1.0) < 0.1
+        assert up.figures['feedback_share'] < 0.3 * FEEDBACK_SHARE_LIMIT
+        up, down = estimate_motor_lag(_synthetic_lag_log(True, seed))
+        assert not up.identified and not down.identified and 'loop\'s answer' in up.why_not
+        assert up.figures['feedback_share'] > 3.0 * FEEDBACK_SHARE_LIMIT
 
 
 def test_the_overlay_loads_and_flies_the_identified_world(calm_bag):
