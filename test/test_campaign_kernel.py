@@ -233,6 +233,132 @@ def test_compiled_flight_on_the_floor_is_the_runner_log():
     assert np.abs(flight.rows[:, 1:4] - log.arrays()['position_m']).max() < 1e-9
 
 
+SORTIE_CAMPAIGN = """\
+/**:
+  ros__parameters:
+    campaign:
+      name: kernel_equivalence_sortie
+      scenario_file: {root}/params/ground_sortie.yaml
+      duration_s: 60.0
+      controllers: [proposed, pd_ftdo]
+      seeds: 1
+      cases:
+        early:
+          time_s: 10.0
+          fraction: {{rotor_1: 0.1}}
+        late:
+          time_s: 25.0
+          fraction: {{rotor_2: 0.2}}
+"""
+
+
+def _same_log(rows: np.ndarray, log: dict) -> None:
+    """The kernel's rows are the runner's log, number for number."""
+    assert np.array_equal(rows[:, 0].astype(np.int64), log['stamp_ns'])
+    assert np.array_equal(rows[:, 1:4], log['position_m'])
+    assert np.array_equal(rows[:, 4:7], log['goal_m'])
+    assert np.array_equal(rows[:, 7:9], log['swing_rad'])
+    assert np.array_equal(rows[:, 9:13], log['motor_speeds_rad_s'])
+    assert np.array_equal(rows[:, 13:16], log['force_hat_n'])
+    assert np.array_equal(rows[:, 16:19], log['force_true_n'])
+    assert np.array_equal(rows[:, 25] > 0.5, log['failsafe'])
+
+
+def test_compiled_sortie_is_the_runner_log_sample_by_sample():
+    """ground_sortie from the floor to landed (proposed, pd_ftdo) and ec's abort that holds
+    in the air: the kernel flies the flight phases and the sortie plan itself (take-off, the
+    goal through the fence, the blade cut 4 s into the mission, landing, the end a second
+    after), and its rows are fts-sim's, every number. The cut is the world's from its instant
+    on (no true disturbance before it), and a damage event of the world after it keeps it:
+    rotor 2 cut by 0.1 by the sortie, rotor 1 by 0.2 at 25 s, both from then on."""
+    from dataclasses import replace
+
+    from fts_aerial.campaign.batch import fly_scenario_compiled
+    from fts_aerial.core.damage import blade_damage_coefficients
+    from fts_aerial.core.scenario import load_scenario
+    from fts_aerial.core.world import DamageEvent
+    from fts_aerial.sim.runner import run_closed_loop
+    sortie = load_scenario('ground_sortie')
+    after = replace(sortie, duration_s=60.0, damage=(DamageEvent(25.0, 1, 0.2),))
+    for scenario, controller in ((sortie, 'proposed'), (sortie, 'pd_ftdo'),
+                                 (replace(sortie, duration_s=40.0), 'ec'), (after, 'proposed')):
+        log = run_closed_loop(scenario, controller)
+        arrays = log.arrays()
+        flight = fly_scenario_compiled(scenario, controller)
+        _same_log(flight.rows, arrays)
+        assert not flight.diverged and not log.diverged
+        if controller == 'ec':
+            assert [ph for _, ph in log.phases] == ['idle', 'takeoff', 'abort']
+            continue
+        assert log.sortie_failed is None and log.phases[-1][1] == 'landed'
+        # the run ended with the sortie: a second after landing, long before its time limit
+        assert flight.rows[-1, 0] * 1e-9 < log.phases[-1][0] * 1e-9 + 1.1 < scenario.duration_s
+        cut_ns = next(t for t, _, text in log.events if text.startswith('sortie: rotor damage'))
+        t = flight.rows[:, 0]
+        force_true = np.abs(flight.rows[:, 16:19]).max(axis=1)
+        landing_ns = next(t for t, ph in log.phases if ph == 'landing')
+        assert force_true[t < cut_ns].max() == 0.0
+        assert force_true[(t > cut_ns) & (t < landing_ns)].min() > 0.0
+        zeta = arrays['zeta_f'][-1]
+        want = np.ones(4)
+        want[1] = blade_damage_coefficients(0.1)[0]
+        if scenario is after:
+            want[0] = blade_damage_coefficients(0.2)[0]
+            assert cut_ns < 25e9
+            # the rotors' true torque after 25 s is both cuts', not rotor 1's alone
+            late = flight.rows[t > 25e9]
+            both, alone = scenario.world.mixer(scenario.vehicle), \
+                scenario.world.mixer(scenario.vehicle)
+            nominal = np.array(both.actual_rows).reshape(4, 4)
+            both.set_damage(2, 0.1)
+            for mixer in (both, alone):
+                mixer.set_damage(1, 0.2)
+            squares = late[:, 9:13] ** 2
+            for mixer, equal in ((both, True), (alone, False)):
+                torque = squares @ (np.array(mixer.actual_rows).reshape(4, 4) - nominal)[1:].T
+                assert bool(np.abs(torque - late[:, 22:25]).max() < 1e-9) == equal
+        assert np.array_equal(zeta, want)
+
+
+def test_a_sortie_campaign_row_is_the_scalar_row(tmp_path):
+    """A campaign over ground_sortie with a blade cut in the take-off and one after the
+    sortie's own, on the sortie's rotor: each compiled row is the scalar runner's, every
+    column (but the wall time)."""
+    from fts_aerial.campaign.batch import fly_compiled_run
+    from fts_aerial.campaign.rows import fly
+    from fts_aerial.campaign.spec import load_campaign
+    from test_campaign_engine import assert_same_rows
+    spec = tmp_path / 'sortie.yaml'
+    spec.write_text(SORTIE_CAMPAIGN.format(root=ROOT))
+    campaign = load_campaign(spec)
+    assert len(campaign.runs) == 4
+    assert all(campaign.scenario(r).sortie is not None for r in campaign.runs)
+    scalar = [fly(campaign, run) for run in campaign.runs]
+    assert_same_rows([fly_compiled_run(campaign, run) for run in campaign.runs], scalar)
+    assert not any(r['diverged'] or r['crashed'] for r in scalar)
+
+
+def test_cli_flies_a_sortie_campaign_compiled(tmp_path):
+    """fts-campaign flies a sortie scenario with the compiled kernel (no --scalar needed), and
+    its row is the scalar runner's."""
+    from fts_aerial.campaign.rows import fly
+    from fts_aerial.campaign.spec import load_campaign
+    from fts_aerial.campaign.store import read_rows
+    from conftest import sortie_campaign_spec
+    from test_campaign_engine import assert_same_rows
+    spec = sortie_campaign_spec(tmp_path)
+    out = tmp_path / 'out'
+    proc = subprocess.run([sys.executable, '-m', 'fts_aerial.campaign.cli', str(spec), '--out',
+                           str(out), '--workers', '1'], cwd=ROOT, capture_output=True,
+                          text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    assert 'compiled kernel' in proc.stderr
+    campaign = load_campaign(spec)
+    assert_same_rows(read_rows(out / 'runs.parquet'),
+                     [fly(campaign, run) for run in campaign.runs])
+    assert json.loads((out / 'summary.json').read_text())['kernel'] == 'compiled'
+
+
 def _waiting_on_a_lock(pid: int) -> bool:
     """Whether ``pid`` is blocked on a file lock (a ``->`` line of /proc/locks)."""
     with open('/proc/locks') as f:

@@ -563,12 +563,12 @@ class FencedWorld(World):
     as the estimator measures it)."""
 
     def __init__(self, fence, **kw) -> None:
-        from fts_aerial.core.supervisor import SupervisorParams
+        from fts_aerial.core.supervisor import SupervisorParams, supervisor_memory
         self.sup = SimpleNamespace(
             params=SupervisorParams(fence_min_m=fence[0], fence_max_m=fence[1],
                                     stale_timeout_s=0.05, swing_timeout_s=0.05,
                                     descent_fraction=0.1, imu_timeout_s=0.1),
-            goal=None, on_swing=lambda *swing: None)
+            goal=None, memory=supervisor_memory())
         self.goals: list = []
         super().__init__(**kw)
 

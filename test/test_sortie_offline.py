@@ -1,8 +1,10 @@
 """A sortie from the floor offline: fts-sim flies ground_sortie through the flight phases.
 
-The same plan as fts-bringup's (core.flight.SortieSequencer) and the same phases in front of
-the supervisor as the live controller's (core.flight.supervise_phase), over the hybrid plant.
-The figures are the ones test_ground_sortie asserts on the live bags, here from the log.
+The same plan as fts-bringup's (the steps of core.flight.SortieSequencer) and the same phases
+in front of the supervisor as the live controller's (core.flight.flight_supervise_step, which
+its supervise_phase calls), flown by the one loop of core.closed_loop over the hybrid plant.
+The figures are the ones test_ground_sortie asserts on the live bags, here from the log. The
+compiled campaign kernel flies the same sortie: test_campaign_kernel holds its rows to these.
 """
 
 from __future__ import annotations
@@ -15,8 +17,6 @@ import pytest
 from fts_aerial.analysis.sortie import sortie_figures, sortie_from_log
 from fts_aerial.core.flight import Phase, SortieAction, SortiePlan, SortieSequencer
 from fts_aerial.core.params import ParamsError
-
-from conftest import sortie_campaign_spec
 
 
 @pytest.fixture(scope='module')
@@ -143,10 +143,3 @@ def test_sortie_keys_are_strict(tmp_path):
                        .replace('estimator_file: ', f'estimator_file: {root}/'))
         with pytest.raises(ParamsError, match=named.replace('[', r'\[')):
             load_scenario(bad)
-
-
-def test_the_compiled_campaign_refuses_a_sortie(tmp_path, capsys):
-    from fts_aerial.campaign.cli import main
-    spec = sortie_campaign_spec(tmp_path)
-    assert main([str(spec), '--out', str(tmp_path / 'out'), '--quiet']) == 2
-    assert 'flies a sortie' in capsys.readouterr().err

@@ -71,9 +71,6 @@ class CompiledFlight:
 
 def _pack(scenario: Any, controller: str) -> LoopArgs:
     """The kernel's arguments for ``scenario`` flown by ``controller`` (the runner's own)."""
-    if scenario.sortie is not None:
-        raise NotImplementedError(f'scenario {scenario.name!r} flies a sortie: the compiled '
-                                  'kernel has no flight phases (fly it with --scalar)')
     return pack(scenario, controller, air_filter=air_filter, noise_filter=noise_filter)
 
 

@@ -177,10 +177,6 @@ def _campaign(args: argparse.Namespace) -> int:
         _say(args.quiet, f'run {run_id} written to {path}')
         return 0
 
-    if not args.scalar and campaign.runs and \
-            campaign.scenario(campaign.runs[0]).sortie is not None:
-        return _fail(EXIT_USAGE, f'{campaign.name}: its scenario flies a sortie from the floor, '
-                     'which the compiled kernel does not (no flight phases): use --scalar')
     preload: tuple[str, ...] = ()
     if args.scalar:
         from fts_aerial.campaign.rows import fly_chunk as task

@@ -3,7 +3,8 @@
 :func:`fly_compiled` is :func:`fts_aerial.core.closed_loop.fly_closed_loop`, the loop
 ``fts-sim``'s runner runs interpreted, compiled with no hooks: the same event loop, the same
 step functions of the core (the plant in the world's effects, mocap, IMU, estimator,
-supervisor, controller with its FTDO, mixer, autopilot, link), recording only the rows
+supervisor, controller with its FTDO, mixer, autopilot, link; a sortie's flight phases and
+plan), recording only the rows
 (:data:`ROW_FIELDS`) the campaign's metrics read. Every function the loop calls is marked
 ``@jitable`` (:mod:`fts_aerial.core.jit`) and compiled here, not copied; nothing of the loop
 is written here. ``test/test_campaign_kernel.py`` holds the compiled and the interpreted runs
@@ -22,8 +23,8 @@ from numba.core import config as numba_config
 from numba.extending import register_jitable
 
 from fts_aerial.core import (autopilot, closed_loop, controllers, damage, effects, estimator,
-                             ftdo, fusion, jit, loop, plant, supervisor, vec3, world,
-                             world_loop)
+                             fence, flight, ftdo, fusion, jit, loop, plant, supervisor, vec3,
+                             world, world_loop)
 from fts_aerial.core.closed_loop import (ROW_FIELDS, STATUS_CRASHED, STATUS_LEFT_BOX,
                                          STATUS_NON_FINITE, STATUS_OK)
 from fts_aerial.core.jit import JITABLE
@@ -37,8 +38,8 @@ for _fn, _inline in JITABLE:
 del _fn, _inline
 
 # the modules whose functions the kernel calls (imported for their @jitable marks)
-_MODULES = (autopilot, closed_loop, controllers, damage, effects, estimator, ftdo, fusion, jit,
-            loop, plant, supervisor, vec3, world, world_loop)
+_MODULES = (autopilot, closed_loop, controllers, damage, effects, estimator, fence, flight, ftdo,
+            fusion, jit, loop, plant, supervisor, vec3, world, world_loop)
 
 
 def kernel_sources() -> list[Path]:

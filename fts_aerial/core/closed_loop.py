@@ -9,7 +9,10 @@ period, the zero-order hold of the rotor speeds and the world's advance: the pla
 the world's effects), the same steps the live plant node flies. The controller's side runs
 here between the world's two halves of an instant: the estimator, the supervisor on each
 delivered state (take-over, decimation, resync; the controller with its FTDO (9)-(16) and the
-control (24)-(37)), the watchdog's failsafe on its half-period grid. Every state is plain data
+control (24)-(37)), a sortie's flight phases and plan in front of it
+(:mod:`fts_aerial.core.flight`: its setpoints through the one fence check, its thrust cut, its
+blade damage as the world's rotors from then on; :class:`SortieLoop`), the watchdog's
+failsafe on its half-period grid. Every state is plain data
 advanced by the core's step functions, the same ones the classes of the nodes wrap; the
 settings are named (:class:`~fts_aerial.core.world_loop.WorldSettings`,
 :class:`ControlSettings`).
@@ -18,16 +21,15 @@ The loop is :func:`~fts_aerial.core.jit.jitable`: the campaign's kernel
 (:mod:`fts_aerial.campaign.kernel`) compiles it with ``hooks=None`` (numba prunes every
 ``hooks`` branch) and records :data:`ROW_FIELDS` into ``out``; ``fts-sim``'s runner
 (:mod:`fts_aerial.sim.runner`) calls it interpreted with a hooks object that keeps the full
-log, writes the supervisor's log lines and flies a sortie's flight phases, which are Python
-objects (:class:`~fts_aerial.core.flight.FlightPhases`). Both take their arguments from
-:func:`pack` (a :class:`LoopArgs`), so a scenario file means the same flight in both, by
-construction.
+log and writes the supervisor's, the plant's and a sortie's log lines; the hooks only log,
+so both fly the same flight, a sortie's too. Both take their arguments from :func:`pack` (a
+:class:`LoopArgs`), so a scenario file means the same flight in both, by construction.
 
 The hooks object (see :class:`~fts_aerial.sim.runner.LogHooks`) has ``damage(t_ns, k)``,
 ``imu(t_ns, k, omega, specific_force)``, ``frame(stamp_ns, p, q, payload, has_payload)``,
-``before_state(t_ns, stamp_ns, sm, cable_m, est, swing_status, goal, has_goal, cut, flying,
-actual)``, ``cut_command(est)``,
-``state_event(t_ns, code, was_mode, resuming)``, ``tick_event(t_ns, code, was_mode,
+``before_state(t_ns, stamp_ns, est)``, a sortie's ``flight_update(t_ns, code, was, now)``,
+``sortie_action(t_ns, action, inside, code, was, now)`` and ``sortie_state(t_ns, now,
+plan)``, ``state_event(t_ns, code, was_mode, resuming)``, ``tick_event(t_ns, code, was_mode,
 stale_for_s)``, ``record(t_ns, y, w, cmd)`` (the fields of a log row that ``out`` does not
 hold), ``world_events(t_ns, events)`` and ``progress(t_ns)``.
 """
@@ -39,14 +41,14 @@ from typing import Any, Callable, NamedTuple
 
 import numpy as np
 
-from fts_aerial.core import (controllers, estimator, fusion, loop, plant, supervisor, vec3,
-                             world_loop)
+from fts_aerial.core import (controllers, estimator, fence, flight, fusion, loop, plant,
+                             supervisor, vec3, world_loop)
 from fts_aerial.core.jit import jitable
 from fts_aerial.core.timing import NS
 
 __all__ = ['fly_closed_loop', 'pack', 'ROW_FIELDS', 'STATUS_OK', 'STATUS_LEFT_BOX',
            'STATUS_NON_FINITE', 'STATUS_CRASHED', 'record_row', 'EstimatorConfig',
-           'ControlSettings', 'LoopArgs']
+           'ControlSettings', 'SortieLoop', 'LoopArgs']
 
 #: the columns of the recorded rows (one per command sent)
 ROW_FIELDS = ('t_ns', 'x', 'y', 'z', 'goal_x', 'goal_y', 'goal_z', 'theta_x', 'theta_y',
@@ -74,12 +76,35 @@ class EstimatorConfig(NamedTuple):
     fusion: Any
 
 
+class SortieLoop(NamedTuple):
+    """A sortie from the floor in the loop (a scenario's ``sortie``; docs/flight.md).
+
+    ``on``: the scenario flies one (else the rest is unused). The phases'
+    :class:`~fts_aerial.core.flight.FlightSettings` and the plan's
+    :class:`~fts_aerial.core.flight.SortieSettings` (fts-sim's: damage, no disarm); the
+    supervisor's geofence [m], which every setpoint meets; and the actual mixer rows of the
+    plan's blade damage (``damage_rows``, ``count`` x ``count`` rows of 16, ``count`` the
+    world's damage rows): row j * count + k is the rotors after the world's damage rows 0..j,
+    the plan's damage, then rows j + 1..k (:func:`_sortie_damage_rows`), so that a damage
+    event of the world after the plan's keeps it.
+    """
+
+    on: bool
+    flight: Any
+    plan: Any
+    fence_min_m: Any
+    fence_max_m: Any
+    damage_rows: Any
+    count: int
+
+
 class ControlSettings(NamedTuple):
     """The controller's side of the loop.
 
     The control law's :class:`~fts_aerial.core.controllers.GeometricSettings`, the
     supervision's :class:`~fts_aerial.core.supervisor.SupervisorSettings`, the estimator, and
-    the goal gamma_d [m] with whether the supervisor took it (``goal_set``).
+    the goal gamma_d [m] with whether the supervisor took it (``goal_set``; a sortie's goal is
+    taken in its mission), and the :class:`SortieLoop`.
     """
 
     controller: Any
@@ -87,6 +112,7 @@ class ControlSettings(NamedTuple):
     estimator: EstimatorConfig
     goal_m: Any
     goal_set: bool
+    sortie: SortieLoop
 
 
 class LoopArgs(NamedTuple):
@@ -162,29 +188,97 @@ def _imu_estimate(es, fm):
 
 
 @jitable
-def _state(ctl, sm, cm, t_ns, stamp, est, swing_status, cable_m, goal, has_goal, cut, flying,
-           actual, hooks):
-    """A state to the supervisor (a sortie's phases in front of it, through the hooks).
+def _rows16(d: Any) -> Any:
+    """16 mixer entries as a tuple."""
+    return (d[0], d[1], d[2], d[3], d[4], d[5], d[6], d[7], d[8], d[9], d[10], d[11], d[12],
+            d[13], d[14], d[15])
 
-    Returns (sm, cm, what the supervisor did, command, goal, has goal, cut, flying, actual
-    mixer rows); the command, the flight phases' own when they cut the thrust, is meaningful
-    for STATE_SENT only.
+
+@jitable
+def _sortie_state(ctl, fm, qm, sm, t_ns, stamp, est, swing_status, cable_m, goal, has_goal,
+                  actual, applied, hooks):
+    """A sortie's phases and plan in front of the supervisor, on a state at ``t_ns``.
+
+    The phases' control period (:func:`~fts_aerial.core.flight.flight_supervise_step`: the
+    swing to the supervisor, the setpoint inside the geofence as its goal), then the plan's
+    action due (:func:`~fts_aerial.core.flight.sortie_next_step`), done as fts-bringup does
+    it: the take-off, the goal (through the fence's check, as the supervisor's ``set_goal``),
+    the blade damage (the actual mixer rows after the world's ``applied`` damage rows), the
+    landing. Returns (flight memory, sortie memory, sm, goal, has goal, cut, actual rows).
     """
-    swing_taken = False
-    if hooks is not None:  # a sortie's flight phases in front of the supervisor
-        sm, goal, has_goal, cut, flying, actual, swing_taken = hooks.before_state(
-            t_ns, stamp, sm, cable_m, est, swing_status, goal, has_goal, cut, flying, actual)
-    if not swing_taken and swing_status != estimator.SWING_LOST:
+    so = ctl.sortie
+    t_s = t_ns * 1e-9
+    has_swing = swing_status != estimator.SWING_LOST
+    was = fm
+    fm, code, sm = flight.flight_supervise_step(
+        fm, so.flight, sm, t_s, est.position, est.velocity, has_swing, stamp, est.swing,
+        est.swing_rate, True, cable_m, True, so.fence_min_m, so.fence_max_m)
+    if hooks is not None:
+        hooks.flight_update(t_ns, code, was, fm)
+    cut = flight.flight_cuts_thrust(fm)  # this period's, before the plan's command
+    goal, has_goal = fm.command_m, True
+    qm, action = flight.sortie_next_step(qm, so.plan, t_s, fm.phase)
+    if action != flight.ACTION_NONE:
+        was = fm
+        ok, inside, code = True, fence.FENCE_INSIDE, flight.ACCEPTED
+        if action == flight.ACTION_TAKEOFF:
+            fm, code = flight.flight_takeoff_step(fm, so.flight, t_s, so.flight.takeoff_height_m)
+            ok = code == flight.ACCEPTED
+        elif action == flight.ACTION_GOAL:
+            inside = fence.fence_check(ctl.goal_m, so.fence_min_m, so.fence_max_m)
+            ok = inside == fence.FENCE_INSIDE
+            if ok:
+                goal = ctl.goal_m
+                fm, code = flight.flight_goal_step(fm, goal)
+                ok = code == flight.ACCEPTED
+        elif action == flight.ACTION_DAMAGE:
+            k = applied - 1
+            actual = _rows16(so.damage_rows[k * so.count + k])
+        elif action == flight.ACTION_LAND:
+            fm, code = flight.flight_land_step(fm, so.flight, t_s)
+            ok = code == flight.ACCEPTED
+        qm = flight.sortie_result_step(qm, so.plan, t_s, action, ok)
+        if hooks is not None:
+            hooks.sortie_action(t_ns, action, inside, code, was, fm)
+    if hooks is not None:
+        hooks.sortie_state(t_ns, fm, qm)
+    return fm, qm, sm, goal, has_goal, cut, actual
+
+
+@jitable
+def _state(ctl, sm, cm, fm, qm, t_ns, stamp, est, swing_status, cable_m, goal, has_goal, cut,
+           actual, applied, hooks):
+    """A state to the supervisor (a sortie's phases and plan in front of it).
+
+    ``fm``, ``qm``: the sortie's flight and plan memories (:func:`_sortie_state`; unused
+    without one); ``actual``: the rotors' actual mixer rows, after the world's ``applied``
+    damage rows. Returns (sm, cm, fm, qm, what the supervisor did, command, goal, has goal,
+    cut, actual mixer rows); the command, the flight phases' own when they cut the thrust
+    (:func:`~fts_aerial.core.flight.flight_cut_command`), is meaningful for STATE_SENT only.
+    """
+    if hooks is not None:
+        hooks.before_state(t_ns, stamp, est)
+    if ctl.sortie.on:
+        fm, qm, sm, goal, has_goal, cut, actual = _sortie_state(
+            ctl, fm, qm, sm, t_ns, stamp, est, swing_status, cable_m, goal, has_goal, actual,
+            applied, hooks)
+    elif swing_status != estimator.SWING_LOST:
         sm = supervisor.supervisor_swing_step(sm, stamp, est.swing, est.swing_rate)
     was, resuming = sm.mode, sm.has_last_stamp
     sm, cm, done, cmd = supervisor.supervisor_state_step(
         sm, ctl.supervisor, cm, ctl.controller, t_ns * 1e-9, stamp, est, goal, has_goal, True,
         not cut)
+    if done == supervisor.STATE_SENT and cut:
+        cmd = flight.flight_cut_command(est.rotation, fm.command_m)
     if hooks is not None:
         hooks.state_event(t_ns, done, was, resuming)
-        if done == supervisor.STATE_SENT and cut:
-            cmd = hooks.cut_command(est)
-    return sm, cm, done, cmd, goal, has_goal, cut, flying, actual
+    return sm, cm, fm, qm, done, cmd, goal, has_goal, cut, actual
+
+
+@jitable
+def _flying(ctl, qm) -> bool:
+    """Whether the flight goes on: a sortie's ends once its plan is finished."""
+    return not (ctl.sortie.on and qm.finished)
 
 
 @jitable
@@ -194,18 +288,26 @@ def _wait_at_rest(ws, ctl, offset_ns, hooks):
     The mocap and the IMU report it as the world's instant 0 gives them (their first noise
     rows; the frame never lost), each on its grid, delivered after the mocap's latency; the
     estimator and the supervisor take them as in flight. Instants count from the first report
-    and carry ``offset_ns`` in their stamps and times. Returns (whether a command came, its
-    instant [ns, without the offset], the estimator's, fusing estimator's, supervisor's and
-    controller's memories, the command, goal, has goal, cut, flying, actual mixer rows).
+    and carry ``offset_ns`` in their stamps and times; a sortie's phases and plan start here
+    (on the ground, idle). Returns (whether a command came, its instant [ns, without the
+    offset], the estimator's, fusing estimator's, supervisor's and controller's memories, the
+    sortie's flight and plan memories, the command, goal, has goal, cut, flying, actual mixer
+    rows).
     """
     es = ctl.estimator
     em = estimator.estimator_memory(es.cable_length_m)
     fm = fusion.fusion_memory()
     sm = supervisor.supervisor_memory()
     cm = controllers.controller_memory()
+    lm = flight.flight_memory(ctl.sortie.flight)
+    qm = flight.sortie_memory(ctl.sortie.plan)
     goal, has_goal, cut, flying = ctl.goal_m, ctl.goal_set, False, True
     rest = world_loop.world_at_rest(ws)
     actual = rest.actual
+    applied = 0  # the world's damage rows applied at rest: those of instant 0
+    for t in ws.rotors.damage_ns:
+        if t <= 0:
+            applied += 1
     omega, quat, acc, p, q, pp, has_payload = rest.omega_rad_s, rest.imu_quat_wxyz, \
         rest.specific_force_m_s2, rest.quad_position_m, rest.quad_quat_wxyz, \
         rest.payload_position_m, rest.has_payload
@@ -232,13 +334,14 @@ def _wait_at_rest(ws, ctl, offset_ns, hooks):
                 est, swing_status, cable_m, stamp = _imu_estimate(es, fm)
             else:
                 break
-            sm, cm, done, cmd, goal, has_goal, cut, flying, actual = _state(
-                ctl, sm, cm, w + offset_ns, stamp, est, swing_status, cable_m, goal, has_goal,
-                cut, flying, actual, hooks)
+            sm, cm, lm, qm, done, cmd, goal, has_goal, cut, actual = _state(
+                ctl, sm, cm, lm, qm, w + offset_ns, stamp, est, swing_status, cable_m, goal,
+                has_goal, cut, actual, applied, hooks)
+            flying = _flying(ctl, qm)
             if done == supervisor.STATE_SENT:
-                return True, w, em, fm, sm, cm, cmd, goal, has_goal, cut, flying, actual
+                return True, w, em, fm, sm, cm, lm, qm, cmd, goal, has_goal, cut, flying, actual
         w = min(next_imu, next_frame + latency_ns)
-    return False, limit_ns, em, fm, sm, cm, cmd, goal, has_goal, cut, flying, actual
+    return False, limit_ns, em, fm, sm, cm, lm, qm, cmd, goal, has_goal, cut, flying, actual
 
 
 @jitable
@@ -267,10 +370,12 @@ def fly_closed_loop(ws, ctl, duration_ns, out, hooks):
     """
     # -- the vehicle waits at rest: first where the first command comes, then for real with
     #    that instant at 0 (the estimator and supervisor see only time differences)
-    (sent0, t_first, _, _, _, _, _, _, _, _, _, _) = _wait_at_rest(ws, ctl, 0, None)
-    (sent0, _, em, fm, sm, cm, cmd0, goal, has_goal, cut, flying,
+    (sent0, t_first, _, _, _, _, _, _, _, _, _, _, _, _) = _wait_at_rest(ws, ctl, 0, None)
+    (sent0, _, em, fm, sm, cm, lm, qm, cmd0, goal, has_goal, cut, flying,
      actual0) = _wait_at_rest(ws, ctl, -t_first, hooks)
     cs, ss, es = ctl.controller, ctl.supervisor, ctl.estimator
+    so = ctl.sortie
+    sortie_k = -1  # the world's damage rows applied when the sortie's damage came (-1: not yet)
     period_ns, stale_s = ss.period_ns, ss.stale_timeout_s
     has_est = sent0
 
@@ -293,6 +398,9 @@ def fly_closed_loop(ws, ctl, duration_ns, out, hooks):
             wm, k = world_loop.world_damage_due(ws, wm)
             if k < 0:
                 break
+            if sortie_k >= 0:  # the world's damage after the sortie's keeps the sortie's
+                row = so.damage_rows[sortie_k * so.count + k]
+                wm = world_loop.world_set_rotors(wm, _rows16(row))
             if hooks is not None:
                 hooks.damage(t_ns, k)
         if seen:
@@ -325,9 +433,13 @@ def fly_closed_loop(ws, ctl, duration_ns, out, hooks):
             else:
                 break
             has_est = True
-            sm, cm, done, cmd, goal, has_goal, cut, flying, actual = _state(
-                ctl, sm, cm, t_ns, stamp, est, swing_status, cable_m, goal, has_goal, cut,
-                flying, wm.rotors.actual, hooks)
+            damaged = qm.damaged
+            sm, cm, lm, qm, done, cmd, goal, has_goal, cut, actual = _state(
+                ctl, sm, cm, lm, qm, t_ns, stamp, est, swing_status, cable_m, goal, has_goal,
+                cut, wm.rotors.actual, wm.rotors.next_damage, hooks)
+            flying = _flying(ctl, qm)
+            if qm.damaged and not damaged:  # the sortie's blade damage, from now on
+                sortie_k = wm.rotors.next_damage - 1
             wm = world_loop.world_set_rotors(wm, actual)
             if done != supervisor.STATE_SENT:
                 continue
@@ -455,8 +567,53 @@ def pack(scenario: Any, controller: str | Any, *, rows: int | None = None,
                          float(est.cable_length_m), est.kind == 'fusing',
                          np.array(fusion_settings(est), dtype=float))
     control = ControlSettings(ctrl.settings, supervisor_settings(sup, rate_ns), es, goal,
-                              _goal_inside(goal, sup))
+                              scenario.sortie is None and _goal_inside(goal, sup),
+                              _sortie_loop(scenario, interpreted))
     return LoopArgs(ws, control, duration_ns, out)
+
+
+def _sortie_loop(scenario: Any, interpreted: bool) -> SortieLoop:
+    """The :class:`SortieLoop` of ``scenario`` (unused settings without a sortie).
+
+    The plan as fts-sim flies it (:class:`~fts_aerial.core.flight.SortieSequencer`'s
+    defaults: the damage cut in flight, no disarm), the phases with l and the fence's top.
+    """
+    from fts_aerial.core.flight import (FlightParams, SortiePlan, flight_settings,
+                                        sortie_settings)
+    veh, sup = scenario.vehicle, scenario.supervisor
+    on = scenario.sortie is not None and scenario.flight is not None
+    plan = scenario.sortie if on else SortiePlan(mission_s=1.0)
+    lo, hi = vec3.vec(sup.fence_min_m), vec3.vec(sup.fence_max_m)
+    fs = flight_settings(scenario.flight if on else FlightParams(), veh.cable_length_m, hi[2])
+    ss = sortie_settings(plan, True, False, 30.0, 90.0, 0.5, 1.0)
+    rows = _sortie_damage_rows(scenario, plan) if on else np.zeros((1, 16))
+    count = math.isqrt(rows.shape[0])
+    return SortieLoop(on, fs, ss, lo, hi, rows.tolist() if interpreted else rows, count)
+
+
+def _sortie_damage_rows(scenario: Any, plan: Any) -> np.ndarray:
+    """The actual mixer rows of a sortie's blade damage among the world's damage rows.
+
+    Row j * n + k (n the world's rows: the rotors at take-off, then one per damage event in
+    time order): the rotors after the world's rows 0..j, the plan's ``rotor_damage``, then
+    the world's rows j + 1..k; each rotor's cut the last one set, as the mixer takes it
+    (:meth:`~fts_aerial.core.damage.Mixer.set_damage`).
+    """
+    events = sorted(scenario.damage, key=lambda ev: ev.time_s)
+    n = len(events) + 1
+    rows = np.zeros((n * n, 16))
+    for j in range(n):
+        mixer = scenario.world.mixer(scenario.vehicle)
+        for ev in events[:j]:
+            mixer.set_damage(ev.rotor, ev.fraction)
+        for rotor, fraction in enumerate(plan.rotor_damage, start=1):
+            if fraction > 0.0:
+                mixer.set_damage(rotor, fraction)
+        for k in range(j, n):
+            if k > j:
+                mixer.set_damage(events[k - 1].rotor, events[k - 1].fraction)
+            rows[j * n + k] = mixer.actual_rows
+    return rows
 
 
 def _goal_inside(goal: vec3.Vec3, params: Any) -> bool:

@@ -56,6 +56,7 @@ from typing import Any, Callable, NamedTuple, Sequence
 from fts_aerial.core import vec3
 from fts_aerial.core.controllers import ControlStep
 from fts_aerial.core.fence import FENCE_INSIDE, FENCE_NON_FINITE, fence_check, fence_clamp
+from fts_aerial.core.supervisor import SupervisorMemory, supervisor_swing_step
 from fts_aerial.core.jit import jitable
 from fts_aerial.core.params import Fields, ParamsError
 from fts_aerial.core.vec3 import Vec3
@@ -69,7 +70,8 @@ __all__ = ['Phase', 'Step', 'CableStatus', 'FlightCommand', 'FlightParams', 'FLI
            'flight_goal_step', 'flight_goal_check', 'flight_height_check', 'flight_cuts_thrust',
            'flight_swing_feedback', 'update_events', 'refusal_text', 'SortieSettings',
            'SortieMemory', 'sortie_settings', 'sortie_memory', 'sortie_next_step',
-           'sortie_result_step', 'sortie_failure_text', 'phase_code']
+           'sortie_result_step', 'sortie_failure_text', 'phase_code', 'flight_supervise_step',
+           'flight_cut_command', 'command_events', 'phase_of']
 
 #: the longest a ramp advances in one update [s] (a gap in the states does not make it jump)
 MAX_RAMP_DT_S = 0.1
@@ -122,6 +124,7 @@ class CableStatus:
     payload_position_m: Vec3
 
 
+@jitable
 def payload_position(vehicle_position_m: Sequence[float], swing_rad: Sequence[float],
                      cable_length_measured_m: float) -> Vec3:
     """gamma_p = gamma + |gamma_p - gamma| p(Theta), p = [Sx Cy, Sy, -Cx Cy] (design section 3).
@@ -378,7 +381,7 @@ class FlightMemory(NamedTuple):
     """What the phases remember, as plain data.
 
     Advanced only by :func:`flight_update_step` and the command steps (the
-    :class:`FlightPhases` of the controller node and fts-sim; a compiled kernel alike).
+    :class:`FlightPhases` of the controller node; the offline loop, interpreted and compiled).
     ``phase``/``step`` codes (``PHASE_*``, ``STEP_*``); the last update's input (``has_state``
     once there was one): its clock ``t_s`` [s], the vehicle's position [m] and velocity [m/s],
     the measured cable length [m] and payload position [m] (``payload_seen``), ``armed`` (and
@@ -895,6 +898,29 @@ def update_events(code: int, was: FlightMemory, now: FlightMemory, s: FlightSett
     return out
 
 
+def command_events(command: str, code: int, was: FlightMemory, now: FlightMemory,
+                   s: FlightSettings, t_s: float = 0.0, height_m: float = 0.0,
+                   why: str = 'commanded') -> list[tuple[str, str]]:
+    """The log line (level, text) of a command step (takeoff, land, abort, goal) and its code.
+
+    ``was`` the memory before the step, ``now`` after it, ``t_s`` [s] its time, ``height_m``
+    the take-off height asked for, ``why`` an abort's reason. A refusal is a warning
+    (:func:`refusal_text`); a goal taken says nothing.
+    """
+    if code != ACCEPTED:
+        return [('warning', refusal_text(command, code, was, s, t_s, height_m))]
+    phase = _PHASES[was.phase]
+    if command == 'takeoff':
+        return [('info', f'flight phase {phase} -> takeoff (to {height_m:g} m, over the '
+                 f'payload at {now.slack_z_m:.2f} m first)')]
+    if command == 'land':
+        return [('info', f'flight phase {phase} -> landing (lowering the payload)')]
+    if command == 'abort':
+        return [('info' if why == 'commanded' else 'error', f'flight phase {phase} -> abort '
+                 f'({why})')]
+    return []
+
+
 def _no_event(level: str, text: str) -> None:
     pass
 
@@ -948,11 +974,14 @@ class FlightPhases:
         code = flight_height_check(self.settings, float(height_m))
         return None if code == ACCEPTED else _height_text(code, self.settings, height_m)
 
-    def _refuse(self, command: str, code: int, was: FlightMemory, t_s: float = 0.0,
-                height_m: float = 0.0) -> str:
-        why = refusal_text(command, code, was, self.settings, t_s, height_m)
-        self._event('warning', why)
-        return why
+    def _told(self, command: str, code: int, was: FlightMemory, t_s: float = 0.0,
+              height_m: float = 0.0, why: str = 'commanded') -> str | None:
+        """Tell a command step's log line; None if accepted, else the refusal."""
+        events = command_events(command, code, was, self.memory, self.settings, t_s, height_m,
+                                why)
+        for level, text in events:
+            self._event(level, text)
+        return None if code == ACCEPTED else events[0][1]
 
     def takeoff(self, t_s: float, height_m: float | None = None) -> str | None:
         """Start ``takeoff`` to ``height_m`` above the floor (default: the parameter's).
@@ -962,31 +991,19 @@ class FlightPhases:
         height = self.settings.takeoff_height_m if height_m is None else float(height_m)
         was = self.memory
         self.memory, code = flight_takeoff_step(was, self.settings, float(t_s), height)
-        if code != ACCEPTED:
-            return self._refuse('takeoff', code, was, float(t_s), height)
-        self._event('info', f'flight phase {_PHASES[was.phase]} -> takeoff (to {height:g} m, '
-                    f'over the payload at {self.memory.slack_z_m:.2f} m first)')
-        return None
+        return self._told('takeoff', code, was, float(t_s), height)
 
     def land(self, t_s: float) -> str | None:
         """Start ``landing`` (in mission or takeoff): None if accepted, else the reason."""
         was = self.memory
         self.memory, code = flight_land_step(was, self.settings, float(t_s))
-        if code != ACCEPTED:
-            return self._refuse('land', code, was)
-        self._event('info', f'flight phase {_PHASES[was.phase]} -> landing (lowering the '
-                    'payload)')
-        return None
+        return self._told('land', code, was)
 
     def abort(self, t_s: float, why: str = 'commanded') -> str | None:
         """Start ``abort`` (in takeoff, mission, landing): None if accepted, else the reason."""
         was = self.memory
         self.memory, code = flight_abort_step(was, self.settings, float(t_s))
-        if code != ACCEPTED:
-            return self._refuse('abort', code, was)
-        self._event('info' if why == 'commanded' else 'error',
-                    f'flight phase {_PHASES[was.phase]} -> abort ({why})')
-        return None
+        return self._told('abort', code, was, why=why)
 
     def goal_refusal(self) -> str | None:
         """Why a goal is refused in this phase, or None (goals only in mission)."""
@@ -1003,7 +1020,7 @@ class FlightPhases:
         """
         was = self.memory
         self.memory, code = flight_goal_step(was, _vec(goal_m))
-        return None if code == ACCEPTED else self._refuse('goal', code, was)
+        return self._told('goal', code, was)
 
     # the control period ---------------------------------------------------------------------
     def update(self, t_s: float, position_m: Sequence[float], velocity_m_s: Sequence[float],
@@ -1020,13 +1037,18 @@ class FlightPhases:
             cable_m, payload, seen = 0.0, vec3.ZERO, False
         else:
             cable_m, payload, seen = float(cable.length_m), _vec(cable.payload_position_m), True
-        was, s = self.memory, self.settings
-        self.memory, code = flight_update_step(was, s, float(t_s), _vec(position_m),
+        was = self.memory
+        self.memory, code = flight_update_step(was, self.settings, float(t_s), _vec(position_m),
                                                _vec(velocity_m_s), cable_m, payload, seen,
                                                bool(armed_offboard), lo, hi)
-        for level, text in update_events(code, was, self.memory, s, lo, hi):
+        return self.updated(code, was, lo, hi)
+
+    def updated(self, code: int, was: FlightMemory, fence_min_m: Vec3, fence_max_m: Vec3
+                ) -> FlightCommand:
+        """After an update step from ``was`` with ``code``: its log lines, and the command."""
+        s, m = self.settings, self.memory
+        for level, text in update_events(code, was, m, s, fence_min_m, fence_max_m):
             self._event(level, text)
-        m = self.memory
         self.last = FlightCommand(_PHASES[m.phase], _STEPS[m.step], m.command_m,
                                   swing_feedback=flight_swing_feedback(m, s),
                                   cut_thrust=flight_cuts_thrust(m))
@@ -1042,44 +1064,83 @@ class FlightPhases:
 
 
 # -- the phases around the Supervisor, and a sortie plan ----------------------------------------
+@jitable
+def flight_supervise_step(m: FlightMemory, s: FlightSettings, sm: SupervisorMemory, t_s: float,
+                          position_m: Vec3, velocity_m_s: Vec3, has_swing: bool,
+                          swing_stamp_ns: int, swing_rad: tuple[float, float],
+                          swing_rate_rad_s: tuple[float, float], has_cable: bool,
+                          cable_m: float, armed: bool, fence_min_m: Vec3, fence_max_m: Vec3
+                          ) -> tuple[FlightMemory, int, SupervisorMemory]:
+    """One control period of the phases in front of the supervision: (memory, code, sm).
+
+    The estimated position [m] and velocity [m/s] (world) at ``t_s`` [s]; the last swing
+    Theta [rad], Theta' [rad/s] taken at ``swing_stamp_ns`` (``has_swing``: fresh) with the
+    measured cable length [m] (``has_cable``). The phases get the cable status, the payload
+    at gamma + |d| p(Theta) (:func:`payload_position`), and the geofence [m]
+    (:func:`flight_update_step`); the supervision's memory ``sm`` gets the swing with the
+    cable taut and the payload off the floor (:func:`flight_swing_feedback`), zero swing
+    otherwise. The controller's goal is then the memory's ``command_m``, inside the fence.
+    """
+    seen = has_swing and has_cable
+    if seen:
+        payload = payload_position(position_m, swing_rad, cable_m)
+    else:
+        cable_m, payload = 0.0, (0.0, 0.0, 0.0)
+    m, code = flight_update_step(m, s, t_s, position_m, velocity_m_s, cable_m, payload, seen,
+                                 armed, fence_min_m, fence_max_m)
+    if has_swing:
+        if flight_swing_feedback(m, s):
+            sm = supervisor_swing_step(sm, swing_stamp_ns, swing_rad, swing_rate_rad_s)
+        else:
+            sm = supervisor_swing_step(sm, swing_stamp_ns, (0.0, 0.0), (0.0, 0.0))
+    return m, code, sm
+
+
 def supervise_phase(flight: FlightPhases, supervisor: Any, t_s: float, state: Any,
                     swing: tuple[int, tuple[float, float], tuple[float, float]] | None,
                     cable_length_m: float | None, armed_offboard: bool) -> FlightCommand:
-    """One control period of the phases in front of a :class:`Supervisor` (node and runner).
+    """One control period of the phases in front of a :class:`Supervisor` (the node).
 
     ``state``: the estimated :class:`~fts_aerial.core.plant.StateFloats`; ``swing``: the last
-    (stamp [ns], Theta, Theta') with the measured cable length, None when not fresh. The
-    phases get the cable status (the payload at gamma + |d| p(Theta)) and the supervisor's
-    geofence; the supervisor gets the swing with the cable taut and the payload off the floor,
-    zero swing otherwise, and the phase's setpoint as its goal, inside the geofence
-    (:func:`fence_check`, the decision :meth:`Supervisor.set_goal
-    <fts_aerial.core.supervisor.Supervisor.set_goal>` takes; clamped into it where the phase's
-    is not, :func:`fence_clamp`). The caller then runs ``supervisor.on_state`` and, where the
-    command says ``cut_thrust``, sends :func:`cut_thrust_step` instead of the control law.
+    (stamp [ns], Theta, Theta') with the measured cable length, None when not fresh. The step
+    is :func:`flight_supervise_step` (the offline loop's, :mod:`fts_aerial.core.closed_loop`):
+    the phases get the cable status and the supervisor's geofence, the supervisor the swing
+    (zero unless the cable is taut and the payload off the floor) and the phase's setpoint
+    as its goal, inside the geofence (:func:`fence_check`, the decision
+    :meth:`Supervisor.set_goal <fts_aerial.core.supervisor.Supervisor.set_goal>` takes;
+    clamped into it where the phase's is not, :func:`fence_clamp`). The caller then runs
+    ``supervisor.on_state`` and, where the command says ``cut_thrust``, sends
+    :func:`cut_thrust_step` instead of the control law.
     """
-    cable = None
-    if swing is not None and cable_length_m is not None:
-        cable = CableStatus(cable_length_m,
-                            payload_position(state.position, swing[1], cable_length_m))
     params = supervisor.params
-    cmd = flight.update(t_s, state.position, state.velocity, cable, armed_offboard,
-                        fence_m=(params.fence_min_m, params.fence_max_m))
-    if swing is not None:
-        if cmd.swing_feedback:
-            supervisor.on_swing(*swing)
-        else:
-            supervisor.on_swing(swing[0], (0.0, 0.0), (0.0, 0.0))
+    lo, hi = _vec(params.fence_min_m), _vec(params.fence_max_m)
+    has_swing = swing is not None
+    stamp, theta, rate = (int(swing[0]), (float(swing[1][0]), float(swing[1][1])),
+                          (float(swing[2][0]), float(swing[2][1]))) if swing is not None \
+        else (0, (0.0, 0.0), (0.0, 0.0))
+    was = flight.memory
+    flight.memory, code, supervisor.memory = flight_supervise_step(
+        was, flight.settings, supervisor.memory, float(t_s), _vec(state.position),
+        _vec(state.velocity), has_swing, stamp, theta, rate, cable_length_m is not None,
+        0.0 if cable_length_m is None else float(cable_length_m), bool(armed_offboard), lo, hi)
+    cmd = flight.updated(code, was, lo, hi)
     supervisor.goal = cmd.setpoint_m  # inside the fence: the step checked it
     return cmd
 
 
+@jitable
+def flight_cut_command(rotation: Any, setpoint_m: Vec3) -> ControlStep:
+    """The level zero-thrust command at the yaw of ``rotation`` (thrust cut, on the ground).
+
+    ``setpoint_m`` the phase's setpoint [m], as the command's virtual goal.
+    """
+    z = (0.0, 0.0, 0.0)
+    return ControlStep(0.0, z, vec3.rot_z(vec3.yaw_of(rotation)), z, setpoint_m, z, z, z)
+
+
 def cut_thrust_step(state: Any, cmd: FlightCommand) -> ControlStep:
-    """The level zero-thrust command at the state's yaw (thrust cut, on the ground)."""
-    return ControlStep(thrust_n=0.0, torque_nm=vec3.ZERO,
-                       rotation_desired=vec3.rot_z(vec3.yaw_of(state.rotation)),
-                       angular_velocity_desired=vec3.ZERO, virtual_goal_m=cmd.setpoint_m,
-                       force_disturbance_hat_n=vec3.ZERO, torque_disturbance_hat_nm=vec3.ZERO,
-                       f_gamma_n=vec3.ZERO)
+    """The level zero-thrust command at the state's yaw (:func:`flight_cut_command`)."""
+    return flight_cut_command(state.rotation, cmd.setpoint_m)
 
 
 @dataclass(frozen=True)
@@ -1303,6 +1364,11 @@ def sortie_failure_text(m: SortieMemory, s: SortieSettings, answer: str = '',
             FAILED_LAND_REFUSED: f'landing refused: {answer}',
             FAILED_DISARM_REFUSED: f'disarm refused: {answer}',
             FAILED_CALLER: answer}[m.failed]
+
+
+def phase_of(code: int) -> Phase:
+    """The :class:`Phase` of a ``PHASE_*`` code."""
+    return _PHASES[code]
 
 
 def phase_code(phase: str) -> int:

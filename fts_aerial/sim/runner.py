@@ -10,7 +10,8 @@ stale-state failsafe) on each delivered state, zero-order hold, the damaged mixe
 ``scenario.attitude_loop`` the commands reach the mixer through the autopilot model of
 :mod:`fts_aerial.core.autopilot` (tilt clamp, thrust model, attitude and rate loops at the
 autopilot's rate), as through the MAVLink chain. A scenario with a ``sortie`` flies the flight
-phases in front of the supervisor (:class:`LogHooks`).
+phases in front of the supervisor and the sortie plan, in the loop itself as the campaign
+kernel does; :class:`LogHooks` logs them.
 
 All times are int nanoseconds on one grid so that logs, bags and metrics line up exactly.
 """
@@ -27,13 +28,15 @@ from fts_aerial.core import vec3
 from fts_aerial.core.closed_loop import (STATUS_CRASHED, STATUS_LEFT_BOX, STATUS_NON_FINITE,
                                          LoopArgs, fly_closed_loop, pack)
 from fts_aerial.core.controllers import ControlStep, GeometricController, make_controller
-from fts_aerial.core.estimator import SWING_LOST
-from fts_aerial.core.flight import (FlightCommand, FlightPhases, SortieAction, SortieSequencer,
-                                    cut_thrust_step, supervise_phase)
+from fts_aerial.core.fence import FENCE_INSIDE
+from fts_aerial.core.flight import (ACCEPTED, ACTION_DAMAGE, ACTION_GOAL, ACTION_LAND,
+                                    ACTION_TAKEOFF, FlightMemory, Phase, SortieMemory,
+                                    command_events, phase_of, sortie_failure_text,
+                                    sortie_memory, update_events)
 from fts_aerial.core.metrics import Crash
 from fts_aerial.core.plant import EVENTS, PlantState, StateFloats, payload_state
 from fts_aerial.core.so3 import rot_z
-from fts_aerial.core.supervisor import Supervisor, SupervisorMemory, state_events, tick_events
+from fts_aerial.core.supervisor import Supervisor, state_events, tick_events
 from fts_aerial.core.timing import NS
 from fts_aerial.core.vec3 import Vec3
 from fts_aerial.core.world import MocapFrame
@@ -168,10 +171,12 @@ class LogHooks:
     The log's rows: the loop's recorded rows (:data:`~fts_aerial.core.closed_loop.ROW_FIELDS`,
     the campaign kernel's very columns) and the fields they do not hold. The supervisor's and
     the plant's log lines, the delivered frames and IMU reports (``keep_mocap``), and a
-    sortie's flight phases in front of the supervisor, as the live controller flies them
-    (:func:`~fts_aerial.core.flight.supervise_phase`), driven by the sortie plan as
-    fts-bringup drives it (:class:`~fts_aerial.core.flight.SortieSequencer`: take-off, the
-    goal in the mission, the damage in flight, landing); the run ends a second after landing.
+    sortie's: the loop flies its phases in front of the supervisor and its plan (take-off, the
+    goal in the mission, the damage in flight, landing; the run ends a second after landing),
+    as the kernel does; here they are only logged: the phases as they began, the phases' and
+    the plan's log lines (:func:`~fts_aerial.core.flight.update_events`,
+    :func:`~fts_aerial.core.flight.command_events`, the supervisor's goal line) and why the
+    sortie failed.
     """
 
     def __init__(self, scenario: Scenario, ctrl: GeometricController, log: SimLog,
@@ -187,27 +192,20 @@ class LogHooks:
                               on_event=lambda level, text: log.events.append(
                                   (self.t_ns, level, text)))
         self.goal = np.array(scenario.goal_m, dtype=float)
-        goal_set = self.sup.set_goal(self.goal) is None  # its log line, at t = 0
         self.progress_fn = progress
         self.duration_ns = int(args.duration_ns)
         self.report_every = max(1, self.duration_ns // 20)
         self.next_report = self.report_every
-        self.flight: FlightPhases | None = None
-        self.sortie: SortieSequencer | None = None
-        self.phase_cmd: FlightCommand | None = None
         self.est: StateFloats | None = None  # the last accepted estimate, and its stamp [ns]
         self.est_stamp_ns = 0
-        if scenario.sortie is not None and scenario.flight is not None:
-            self.flight = FlightPhases(scenario.flight, cable_length_m=veh.cable_length_m,
-                                       max_height_m=scenario.supervisor.fence_max_m[2],
-                                       on_event=lambda level, text: log.events.append(
-                                           (self.t_ns, level, f'flight: {text}')))
-            self.sortie = SortieSequencer(scenario.sortie, damage=True, disarm=False)
-            self.sup.goal = None  # the phases give the setpoints, the goal comes in the mission
-            goal_set = False
-            log.phases.append((0, self.flight.phase.value))
-        #: the loop's arguments, with the goal as the supervisor took it
-        self.args = args._replace(control=args.control._replace(goal_set=goal_set))
+        self.sortie = args.control.sortie
+        self.sortie_memory: SortieMemory = sortie_memory(self.sortie.plan)
+        self.sortie_answer = ''  # a refused landing's answer
+        self.sup.set_goal(self.goal)  # its log line, at t = 0 (the loop has the same verdict)
+        if self.sortie.on:  # the phases give the setpoints; the goal comes in the mission
+            log.phases.append((0, Phase.IDLE.value))
+        #: the loop's arguments
+        self.args = args
 
     # the loop's hooks -----------------------------------------------------------------------
     def damage(self, t_ns: int, k: int) -> None:
@@ -228,56 +226,57 @@ class LogHooks:
             self.log.mocap.append(MocapFrame(int(stamp_ns), np.array(p), np.array(q),
                                              np.array(payload) if has_payload else None))
 
-    def before_state(self, t_ns: int, stamp_ns: int, sm: SupervisorMemory,
-                     cable_m: float, est: StateFloats, swing_status: int, goal: Vec3,
-                     has_goal: bool,
-                     cut: bool, flying: bool, actual: tuple
-                     ) -> tuple[SupervisorMemory, Vec3, bool, bool, bool, tuple, bool]:
-        """A sortie's phases and plan before the supervisor takes the state.
-
-        Returns (memory, goal, has goal, cut thrust, flying, actual mixer rows, swing taken).
-        """
+    def before_state(self, t_ns: int, stamp_ns: int, est: StateFloats) -> None:
+        """A state comes to the supervisor: the log's estimate from now on."""
         self.t_ns = t_ns
-        self.est, self.est_stamp_ns = est, int(stamp_ns)  # the log's estimate from now on
-        flight, sortie = self.flight, self.sortie
-        if flight is None or sortie is None:
-            return sm, goal, has_goal, cut, flying, actual, False
-        t_s = t_ns * 1e-9
-        sup = self.sup
-        sup.memory = sm
-        swing = None if swing_status == SWING_LOST else \
-            (int(stamp_ns), est.swing, est.swing_rate)
-        self.phase_cmd = supervise_phase(flight, sup, t_s, est, swing, cable_m, True)
-        action = sortie.next(t_s, flight.phase)
-        if action is not None:
-            why: str | None = None
-            if action is SortieAction.TAKEOFF:
-                why = flight.takeoff(t_s)
-            elif action is SortieAction.GOAL:
-                why = sup.set_goal(self.goal)
-                if why is None and sup.goal is not None:
-                    why = flight.set_goal(sup.goal)
-            elif action is SortieAction.DAMAGE:
-                fractions = list(self.scenario.sortie.rotor_damage)  # type: ignore[union-attr]
-                for rotor, fraction in enumerate(fractions, start=1):
-                    if fraction > 0.0:
-                        self.mixer.set_damage(rotor, fraction)
-                actual = tuple(float(v) for v in self.mixer.actual_rows)
-                self.log.events.append((t_ns, 'info', f'sortie: rotor damage {fractions}'))
-            elif action is SortieAction.LAND:
-                why = flight.land(t_s)
-            sortie.result(t_s, action, why is None, why or '')
-            flying = not sortie.finished
-        if flight.phase.value != self.log.phases[-1][1]:
-            self.log.phases.append((t_ns, flight.phase.value))
-        g = sup.goal
-        return (sup.memory, vec3.vec(g) if g is not None else vec3.ZERO, g is not None,
-                self.phase_cmd.cut_thrust, flying, actual, True)
+        self.est, self.est_stamp_ns = est, int(stamp_ns)
 
-    def cut_command(self, est: StateFloats) -> ControlStep:
-        """The level zero-thrust command of a phase that cuts the thrust."""
-        assert self.phase_cmd is not None
-        return cut_thrust_step(est, self.phase_cmd)
+    def _flight_event(self, level: str, text: str) -> None:
+        self.log.events.append((self.t_ns, level, f'flight: {text}'))
+
+    def flight_update(self, t_ns: int, code: int, was: FlightMemory, now: FlightMemory
+                      ) -> None:
+        """The log lines of the sortie's phases' control period (``code``: its ``UPDATE_*``)."""
+        so = self.sortie
+        for level, text in update_events(code, was, now, so.flight, so.fence_min_m,
+                                         so.fence_max_m):
+            self._flight_event(level, text)
+
+    def sortie_action(self, t_ns: int, action: int, inside: int, code: int, was: FlightMemory,
+                      now: FlightMemory) -> None:
+        """The log lines of the sortie plan's ``action`` (``ACTION_*``), done with ``code``.
+
+        ``inside`` the fence's verdict on the goal of ``ACTION_GOAL``.
+        """
+        fs, t_s = self.sortie.flight, t_ns * 1e-9
+        if action == ACTION_TAKEOFF:
+            for level, text in command_events('takeoff', code, was, now, fs, t_s,
+                                              fs.takeoff_height_m):
+                self._flight_event(level, text)
+        elif action == ACTION_GOAL:
+            self.sup.set_goal(self.goal)  # its log line (the fence's verdict, as the loop's)
+            if inside == FENCE_INSIDE:
+                for level, text in command_events('goal', code, was, now, fs):
+                    self._flight_event(level, text)
+        elif action == ACTION_DAMAGE:
+            fractions = list(self.scenario.sortie.rotor_damage)  # type: ignore[union-attr]
+            for rotor, fraction in enumerate(fractions, start=1):
+                if fraction > 0.0:
+                    self.mixer.set_damage(rotor, fraction)
+            self.log.events.append((t_ns, 'info', f'sortie: rotor damage {fractions}'))
+        elif action == ACTION_LAND:
+            events = command_events('land', code, was, now, fs)
+            for level, text in events:
+                self._flight_event(level, text)
+            if code != ACCEPTED:
+                self.sortie_answer = events[0][1]
+
+    def sortie_state(self, t_ns: int, now: FlightMemory, plan: SortieMemory) -> None:
+        """After the sortie's period: the phase as it began, and where the plan is."""
+        phase = phase_of(now.phase).value
+        if phase != self.log.phases[-1][1]:
+            self.log.phases.append((t_ns, phase))
+        self.sortie_memory = plan
 
     def state_event(self, t_ns: int, code: int, was_mode: int, resuming: bool) -> None:
         """The supervisor's log lines of a state step."""
@@ -345,6 +344,8 @@ class LogHooks:
         log.crashed = status == STATUS_CRASHED
         log.crash = Crash.at(*touchdown) if log.crashed else None
         log.diverged = status in (STATUS_CRASHED, STATUS_LEFT_BOX)
-        if self.sortie is not None:
-            log.sortie_failed = self.sortie.failed if self.sortie.finished else \
+        if self.sortie.on:
+            plan = self.sortie_memory
+            log.sortie_failed = sortie_failure_text(plan, self.sortie.plan, self.sortie_answer) \
+                if plan.finished else \
                 f'not landed within the time limit ({self.duration_ns / NS:g} s)'
