@@ -524,14 +524,16 @@ class PlantNode(Node):
         next_imu, next_frame = t, t + self.latency_ns
         # from the goal on (discovery has settled) every message of the rest is waited for:
         # the first command is taken at the instant it answers, as fts-sim's; else (the
-        # flight starts when an operator arms) only the time, the counts starting at take-off
+        # flight starts when an operator arms, after the pre-flight check) only for every
+        # node to take the time, at most at real-time pace; the counts start at take-off
         strict = self.config.lockstep.rest_from_goal
         while True:
             self._set_clock(t)
             imu = self._rest_imu if t == next_imu else None
             frame = self._rest_frame if t == next_frame else None
             self._instant(t, lambda: self._publish(t, imu, [frame] if frame else [],
-                                                   rest=True), channels=strict, settling=strict)
+                                                   rest=True), channels=strict,
+                          settling=strict)
             commands = self._take_commands()
             if (self.px4 is None and commands) or (self.px4 is not None and self.px4.flying):
                 break
@@ -589,16 +591,20 @@ class PlantNode(Node):
     _next_capture = 0
 
     def _instant(self, t: int, publish: Callable[[], None], channels: bool = True,
-                 settling: bool = False) -> None:
+                 settling: bool = False, wait: bool = True) -> None:
         """One instant with the graph: /clock, its answer, what the world gives, the answer.
 
-        ``channels`` False: the answer is every node having taken the time. ``settling`` (at
+        ``wait`` False: no answer is waited for. ``channels`` False: the answer is every node
+        having taken the time. ``settling`` (at
         rest, discovery perhaps not settled): a message still missing after
         :data:`SETTLE_S` was sent before its taker had found the sender and will never come;
         the counts start again from there (:meth:`~fts_aerial.core.lockstep.Ledger.baseline`).
         """
         assert self._clock_pub is not None
         self._clock_pub.publish(cdr.clock_cdr(t))
+        if not wait:  # at rest before an operator's flight: real time, nobody waited for
+            publish()
+            return
         quiet = SETTLE_S if settling else None
         for _ in range(2):
             if not self._wait_answered(t, channels, quiet_after_s=quiet):
@@ -699,11 +705,10 @@ class PlantNode(Node):
             wall0, sim0 = self._rest_wall
         else:
             wall0, sim0 = self._takeoff_wall_ns * 1e-9, self._start_ns or 0
-        wait = wall0 + (t_next - sim0) * 1e-9 / pace - time.monotonic()
-        if wait > 0:
-            with self._inbox.cond:
-                if not self._closing:
-                    self._inbox.cond.wait(timeout=wait)
+        due = wall0 + (t_next - sim0) * 1e-9 / pace
+        with self._inbox.cond:  # woken by every message: wait again until it is due
+            while not self._closing and (wait := due - time.monotonic()) > 0:
+                self._inbox.cond.wait(timeout=wait)
         if self._closing:
             raise _Stop
 
