@@ -28,10 +28,12 @@ it arms (:func:`run_check`).
 from __future__ import annotations
 
 import argparse
+import bisect
 import math
 import os
 import sys
 import time
+from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Sequence
@@ -128,6 +130,10 @@ def plan_check(profile: str, scenario: Any, specs: Sequence[Any],
     return PreflightPlan(profile, params, tuple(nodes), link, thrust)
 
 
+#: the check's readers keep this many frames (0.2 s at 100 Hz) [messages]
+READER_DEPTH = 20
+
+
 class Watch:
     """The samples of one check, collected on ``node`` (an rclpy node; no graph of its own).
 
@@ -138,6 +144,7 @@ class Watch:
     def __init__(self, node: Any, plan: PreflightPlan) -> None:
         from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import PoseStamped
+        from rosgraph_msgs.msg import Clock
 
         from fts_aerial.nodes.qos import topic_qos
         self.node, self.plan = node, plan
@@ -146,22 +153,55 @@ class Watch:
         self.reports: dict[str, list[NodeReport]] = {n: [] for n in plan.nodes}
         self.window_start_ns: int | None = None
         self.window_s = 0.0
-        self._subs = [
+        # the contract's QoS with a deep history: a busy ground station that takes the frames
+        # late must not lose them to its own reader (and judge the mocap by that)
+        sim = node.has_parameter('use_sim_time') and bool(
+            node.get_parameter('use_sim_time').value)
+        self._clock_map: deque[tuple[int, int]] | None = deque(maxlen=4096) if sim else None
+        self._subs = [] if not sim else [
+            node.create_subscription(Clock, '/clock', self._on_clock,
+                                     topic_qos('/clock', READER_DEPTH * 5), raw=True)]
+        self._subs += [
             node.create_subscription(PoseStamped, QUAD_TOPIC, self._on_pose(self.quad),
-                                     topic_qos(QUAD_TOPIC), raw=True),
+                                     topic_qos(QUAD_TOPIC, READER_DEPTH), raw=True),
             node.create_subscription(PoseStamped, PAYLOAD_TOPIC, self._on_pose(self.payload),
-                                     topic_qos(PAYLOAD_TOPIC), raw=True),
+                                     topic_qos(PAYLOAD_TOPIC, READER_DEPTH), raw=True),
             node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics,
                                      topic_qos('/diagnostics'))]
 
     def _now_ns(self) -> int:
         return int(self.node.get_clock().now().nanoseconds)
 
+    def _on_clock(self, data: bytes, info: Any) -> None:
+        from msg_adapters import cdr, ros
+        received = info.get('received_timestamp') if isinstance(info, dict) else None
+        if not received or self._clock_map is None:
+            return
+        try:
+            self._clock_map.append((int(received), cdr.clock_from_cdr(data)))
+        except ros.AdapterError:
+            pass
+
+    def _arrival_ns(self, info: Any) -> int:
+        """When a message arrived, on the node's clock: the middleware's receive time.
+
+        Not when this node got to it (a busy ground station takes its frames late). On the
+        wall clock that is the receive timestamp itself; on simulated time the ``/clock``
+        that had arrived by then (as the recorder gives a bag its log times).
+        """
+        received = info.get('received_timestamp') if isinstance(info, dict) else None
+        if not received:
+            return self._now_ns()
+        if self._clock_map is None:
+            return int(received)
+        i = bisect.bisect_right(self._clock_map, (int(received), 2 ** 63)) - 1
+        return self._clock_map[i][1] if i >= 0 else self._now_ns()
+
     def _on_pose(self, into: list[PoseSample]) -> Callable[[bytes], None]:
         from msg_adapters import cdr, ros
 
-        def take(data: bytes) -> None:
-            t = self._now_ns()
+        def take(data: bytes, info: Any) -> None:
+            t = self._arrival_ns(info)
             try:
                 stamp, position, quat = cdr.pose_from_cdr(data)
             except ros.AdapterError:
