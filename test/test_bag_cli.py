@@ -266,7 +266,10 @@ def test_recovered_bag_is_the_rosbag2_layout(intact, tmp_path):
     assert info['custom_data']['dropped_bytes'] == '7'
     # rosbags reads the directory: every message, the counts of metadata.yaml
     got, counts, total, duration, start = _rosbags(out)
-    assert got == Counter({(t, log, data): n for (t, log, _, data), n in ours.items()})
+    expected: Counter = Counter()
+    for (t, log, _, data), n in ours.items():  # rosbags gives no publish time
+        expected[(t, log, data)] += n
+    assert got == expected
     assert total == sum(ours.values()) and counts == _yaml_counts(info)
     assert start == min(stamps) and duration == max(stamps) - min(stamps) + 1
     # our reader opens the directory too, and fts-bag info describes it
@@ -412,7 +415,10 @@ def test_sigkilled_recorder_mid_flight_is_recovered(tmp_path):
     rec_file = rec_dir / 'live_recovered_0.mcap'
     assert _seeking(rec_file) == ours
     got, rb_counts, total, _, _ = _rosbags(rec_dir)
-    assert got == Counter({(t, log, data): n for (t, log, _, data), n in ours.items()})
+    expected: Counter = Counter()
+    for (t, log, _, data), n in ours.items():  # rosbags gives no publish time
+        expected[(t, log, data)] += n
+    assert got == expected
     assert total == sum(ours.values())
     assert {t: n for t, n in rb_counts.items() if n} == {n: c for n, c in counts.items() if c}
     again = bag_info(rec_dir)

@@ -56,16 +56,24 @@ def test_on_30_hz_mocap_the_states_come_at_the_imu_rate_and_the_flight_lands_as_
         quad = [ros.time_to_ns(m.message.header.stamp) for m in bag.messages(
             ['/mocap/quad/pose'])]
         imu = [ros.time_to_ns(m.message.header.stamp) for m in bag.messages(['/fts/imu'])]
+        first_cmd = min(ros.time_to_ns(m.message.header.stamp) for m in bag.messages(
+            ['/fts/cmd']))
         diags = [st for m in bag.messages(['/diagnostics']) for st in m.message.status]
     states = [ros.time_to_ns(m.header.stamp) for m in odom]
     assert len(quad) > 200 and len(states) > 3 * len(quad) - 30
     # the frames on the 30 Hz grid of their capture, the states on the IMU's 10 ms, each
     # stamped with its IMU report (simulated time: exactly)
+    # (in flight: the rest's grid before it starts where the vehicle was first seen, as in
+    # fts-sim)
     period = round(1e9 / 30)
-    assert set(np.diff(quad)) <= {period - 1, period, period + 1}, set(np.diff(quad))
+    flying_quad = [s for s in quad if s >= first_cmd]
+    assert set(np.diff(flying_quad)) <= {period - 1, period, period + 1}, set(np.diff(quad))
     assert set(np.diff(states)) == {10_000_000}, set(np.diff(states))
-    # at their own time: one state per IMU report, none at a frame's stamp (the alpha-beta way)
-    assert set(states) <= set(imu) and len(states) >= len(imu) - 1, (len(states), len(imu))
+    # at their own time: in flight one state per IMU report, none at a frame's stamp (the
+    # alpha-beta way); the rest's first reports can precede the recorder's match
+    flying, reports = [s for s in states if s >= first_cmd], [s for s in imu if s >= first_cmd]
+    assert set(flying) <= set(reports) and len(flying) >= len(reports) - 1, \
+        (len(flying), len(reports))
     # the odometry carries the fused covariance: once settled, the position's within a few
     # millimetres, growing over the IMU reports between frames and falling at each frame
     cov = np.array([m.pose.covariance[0] for m in odom[200:]])

@@ -286,6 +286,8 @@ def test_sitl_flight_in_lockstep_end_to_end(tmp_path):
             ['/mocap/quad/pose'])]
         diags = [{kv.key: kv.value for kv in st.values} for m in bag.messages(['/diagnostics'])
                  for st in m.message.status if 'mavlink_bridge' in st.name]
+        truth = [ros.time_to_ns(m.message.header.stamp) for m in bag.messages(
+            ['/sim/truth/odom'])]
     imu = [ros.time_to_ns(m.header.stamp) for m in imu_msgs]
     assert len(att) > 1000
     # /fts/imu has one publisher, the bridge (an emulated PX4, like a real one, is not on
@@ -302,8 +304,10 @@ def test_sitl_flight_in_lockstep_end_to_end(tmp_path):
     # at their capture: the autopilot's time_usec on this clock through TIMESYNC
     assert diags[-1]['clock_offset_source'] == 'timesync', diags[-1]
     assert diags[-1]['imu_source'] == 'highres_imu', diags[-1]
+    # in flight (the plant's truth from take-off on; before it, on the ground, the bridge's
+    # TIMESYNC has not settled yet)
     grid = np.array(sorted(frames))
-    flying = np.array([t for t in imu if grid[0] <= t <= grid[-1]])
+    flying = np.array([t for t in imu if truth[0] <= t <= grid[-1]])
     k = np.clip(np.searchsorted(grid, flying), 1, len(grid) - 1)
     nearest = np.minimum(np.abs(grid[k] - flying), np.abs(grid[k - 1] - flying))
     assert len(flying) > 900 and nearest.max() < 1_000, np.percentile(nearest, [50, 100])
@@ -495,7 +499,10 @@ def test_the_emulated_px4_streams_as_px4_and_fails_safe_without_setpoints():
     assert modes[first_land][0] > 1.0 - 0.05, modes
     assert all(main == 6 for _, main, _ in modes[:first_land]), modes
     assert all(main == 4 for _, main, _ in modes[first_land:]), modes
-    assert landing[-1] == mavutil.mavlink.MAV_LANDED_STATE_LANDING, landing
+    # descending: LANDING, and once the vehicle is on the floor (every world has one) ON_GROUND
+    lands, ground = mavutil.mavlink.MAV_LANDED_STATE_LANDING, \
+        mavutil.mavlink.MAV_LANDED_STATE_ON_GROUND
+    assert lands in landing and set(landing[landing.index(lands):]) <= {lands, ground}, landing
     assert 'failsafe, holding level and descending' in out
 
 
