@@ -1,8 +1,7 @@
 """``make test``: the whole suite as two tiers side by side, and one verdict.
 
-- The live tier (``-m live``: nodes over real DDS and UDP, flights in real time) runs at the
-  normal priority, its output on the terminal as it goes. Its tests mostly wait on the clock of
-  a flight: a sim graph keeps less than one core busy.
+- The live tier (``-m live``: nodes over real DDS and UDP, simulated flights in lockstep, the
+  failsafes in real time) runs at the normal priority, its output on the terminal as it goes.
 - The fast tier (``-m "not live"``: the core maths, the offline simulator, bags, campaigns,
   the command lines; bound by the CPU) runs beside it under ``nice 19``, in the time the live
   tier leaves idle. The scheduler gives a nice-19 process the CPU only when no normal one wants
