@@ -8,7 +8,7 @@ message its executor has handed to a callback that has returned (:meth:`received
 publishes a :class:`~fts_aerial.core.lockstep.Report` on ``/fts/lockstep`` whenever the
 node's executor finds nothing more to do (:class:`~fts_aerial.nodes.executor.LeanExecutor`
 calls :meth:`report`), and whenever another thread of the node (the MAVLink bridge's receive
-thread) has finished a message. A report goes out only when something changed since the last.
+thread) has finished a message (that one only when something changed since the last).
 
 Channels besides topics (a MAVLink link's peers) come in through :meth:`add_counters`.
 """
@@ -121,7 +121,9 @@ class LockstepReporter:
         if clock_ns is None:
             clock_ns = self.node.get_clock().now().nanoseconds
         self._idle = (clock_ns, next_timer_ns)
-        self._publish(clock_ns, next_timer_ns)
+        # even unchanged: the plant sends /clock again while it waits, because a report (or
+        # the time) can be lost before discovery has matched the two ends
+        self._publish(clock_ns, next_timer_ns, again=True)
 
     def report_from_thread(self) -> None:
         """The node's other thread has finished a message: its counts.
@@ -134,7 +136,7 @@ class LockstepReporter:
 
     _idle = (-1, -1)
 
-    def _publish(self, clock_ns: int, next_timer_ns: int) -> None:
+    def _publish(self, clock_ns: int, next_timer_ns: int, again: bool = False) -> None:
         with self._lock:
             rx, tx = dict(self._rx), dict(self._sent.tx)
             for counters in self._extra:
@@ -143,7 +145,7 @@ class LockstepReporter:
                 tx.update(more_tx)
             key = (clock_ns, next_timer_ns, tuple(sorted(rx.items())),
                    tuple(sorted(tx.items())))
-            if key == self._last:
+            if key == self._last and not again:
                 return
             self._last = key
             self._seq += 1

@@ -186,7 +186,7 @@ class RecorderNode(Node):
                         break
                     self._on_message(topic, taken[0], taken[1])
                     got += 1
-            if self._reporter is not None and self._clock_map:
+            if got and self._reporter is not None and self._clock_map:
                 self._reporter.report(clock_ns=self._clock_map[-1][1])
             if not got:
                 time.sleep(0.001)
