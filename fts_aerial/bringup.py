@@ -872,7 +872,10 @@ class GraphRun:
                 print(('\r' + line + '   ') if tty else line, end='' if tty else '\n',
                       flush=True)
                 last_line = elapsed
-            if not rt_checked and time.monotonic() - wall0 >= 2.5:
+            rt_nodes = [s.name for s in plan.specs if s.name in RT_PRIORITY]
+            heard = all(n in status.board.scheduling for n in rt_nodes)
+            if not rt_checked and (heard or status.board.flight_over) and \
+                    time.monotonic() - wall0 >= 2.5:
                 rt_checked = True
                 normal = [s.name for s in plan.specs if s.name in RT_PRIORITY and
                           status.board.scheduling.get(s.name, 'SCHED_FIFO').startswith(

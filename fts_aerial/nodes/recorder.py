@@ -135,8 +135,8 @@ class RecorderNode(Node):
         Nothing a node sends before discovery would have found it is then missed.
         """
         for topic in TOPICS.values():
-            if self.wanted and topic.name not in self.wanted:
-                continue
+            if (self.wanted and topic.name not in self.wanted) or topic.name in _IGNORED:
+                continue  # (the lockstep reports are the graph's plumbing, not the flight's)
             self._subscribe(topic.name, topic.type_name, qos_profile(topic.qos, self.depth),
                             topic.qos)
 
