@@ -669,8 +669,11 @@ class PlantNode(Node):
                     self._waited_s += time.monotonic() - wall0
                     return True
                 now = time.monotonic()
+                # what is sent to the plant itself always comes (its readers were matched before
+                # the graph started the flight): only another taker's message can be lost
                 if quiet_after_s is not None and now - wall0 > quiet_after_s and \
-                        self._ledger.answered(t, rx, tx, channels=False).answered:
+                        self._ledger.answered(t, rx, tx, channels=False).answered and \
+                        not any(w.startswith('the plant:') for w in verdict.waiting_for):
                     return False
                 # a node not heard from yet is starting (a Python node and its discovery can
                 # take tens of seconds on a loaded machine): bringup's own limit for it
