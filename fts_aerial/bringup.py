@@ -859,7 +859,7 @@ class GraphRun:
         last_line = -math.inf
         rt_checked = not args.realtime
         tty = sys.stdout.isatty() and not args.quiet
-        wall0 = time.monotonic()
+        wall0 = time.monotonic()  # the processes' start-up (scheduling), not the flight's time
         while not self.interrupted:
             status.spin(0.1)
             elapsed = status.now_s() - t0
